@@ -1,0 +1,90 @@
+"""Controllers designed on the paper's linearised model, behind one interface.
+
+`make_controller` builds a named variant; ``CONTROLLERS`` lists them with a
+one-line description. Settings overrides are checked: an unknown setting or a
+wrong type is a one-line `ConfigError`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from controllers.base import ControlInfo, Controller, Observation
+from controllers.lqr import LQR, LQRSettings
+from controllers.mpc import MPC, MPCSettings
+from controllers.mpc_scipy import ScipyMPC, ScipyMPCSettings
+from controllers.pid import PID, PIDSettings, fair_settings, paper_literal_settings
+from vaisdc_mj.configtools import replace_checked
+from vaisdc_mj.errors import check_choice
+from vaisdc_mj.params import ModelParams
+
+__all__ = [
+    "Controller",
+    "ControlInfo",
+    "Observation",
+    "CONTROLLERS",
+    "make_controller",
+    "controller_settings",
+    "PID",
+    "PIDSettings",
+    "LQR",
+    "LQRSettings",
+    "MPCSettings",
+    "ScipyMPCSettings",
+    "MPC",
+    "ScipyMPC",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class _Variant:
+    cls: type[Controller]
+    settings: Callable[[], Any]
+    description: str
+
+
+CONTROLLERS: dict[str, _Variant] = {
+    "pid": _Variant(PID, fair_settings, "cascaded PID, fair tuning (optimised, saturated)"),
+    "pid-literal": _Variant(
+        PID, paper_literal_settings, "cascaded PID reproducing the paper's (unsaturated)"
+    ),
+    "lqr": _Variant(LQR, LQRSettings, "saturated discrete-time LQR, gain scheduled on f"),
+    "lqr-continuous": _Variant(
+        LQR,
+        lambda: LQRSettings(discrete=False),
+        "saturated LQR from the continuous ARE (the paper's solve_continuous_are)",
+    ),
+    "mpc": _Variant(MPC, MPCSettings, "LTV-MPC on OSQP, paper weights, Riccati terminal cost"),
+    "mpc-preview": _Variant(
+        MPC, lambda: MPCSettings(force_model="preview"), "LTV-MPC with a preview of f(t)"
+    ),
+    "mpc-literal": _Variant(
+        MPC,
+        lambda: MPCSettings(terminal="none"),
+        "LTV-MPC with the paper's literal settings (Np = Nc = 10, no terminal cost)",
+    ),
+    "mpc-scipy": _Variant(
+        ScipyMPC, ScipyMPCSettings, "the same MPC minimised by scipy.optimize.minimize"
+    ),
+}
+
+
+def controller_settings(name: str, overrides: Mapping[str, Any] | None = None) -> Any:
+    """Return the settings of variant ``name`` with ``overrides`` applied and checked."""
+    check_choice("controller", name, CONTROLLERS)
+    base = CONTROLLERS[name].settings()
+    if not overrides:
+        return base
+    return replace_checked(base, f"controllers.{name}", **dict(overrides))
+
+
+def make_controller(
+    name: str, params: ModelParams, dt: float, overrides: Mapping[str, Any] | None = None
+) -> Controller:
+    """Build controller variant ``name`` for the design model ``params`` at period ``dt``."""
+    settings = controller_settings(name, overrides)
+    ctrl = CONTROLLERS[name].cls(params, dt, settings)
+    ctrl.name = name
+    return ctrl

@@ -1,0 +1,98 @@
+"""The controller interface: ``reset()`` and a call with the observation.
+
+A controller knows only the design model (``vaisdc_mj`` model modules), never
+the plant it runs on.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vaisdc_mj.errors import ConfigError, NumericalError, check_finite
+
+__all__ = ["Observation", "ControlInfo", "Controller", "check_bounds"]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a controller sees at a control sample.
+
+    Attributes:
+        t: Time (s).
+        z: Design state ``[x, theta, xdot, thetadot]``.
+        f_measured: The measured tissue force (N).
+        f_preview: Forces at ``t, t + dt, ...`` for controllers that ask for a preview
+            (``preview_steps > 0``); None otherwise.
+    """
+
+    t: float
+    z: np.ndarray
+    f_measured: float
+    f_preview: np.ndarray | None = None
+
+
+@dataclass
+class ControlInfo:
+    """What a controller reports about one call.
+
+    Attributes:
+        solve_time: Time spent in the optimiser (s); 0 for explicit laws.
+        iterations: Optimiser iterations (0 for explicit laws).
+        status: Optimiser status (``"solved"``), or ``"explicit"`` for explicit laws.
+        fallback: ``""`` when the optimiser's answer was used, else which fallback
+            produced the input (``"shifted"``: the previous plan, ``"lqr"``).
+        plan: The optimal input sequence over the control horizon, when there is one.
+    """
+
+    solve_time: float = 0.0
+    iterations: int = 0
+    status: str = "explicit"
+    fallback: str = ""
+    plan: np.ndarray | None = field(default=None, repr=False)
+
+
+def check_bounds(u_min: float, u_max: float, where: str) -> None:
+    """Raise `ConfigError` unless ``u_min < u_max`` (infinite bounds allowed)."""
+    for name, v in (("u_min", u_min), ("u_max", u_max)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v):
+            raise ConfigError(f"{where}.{name}={v!r} is not a number")
+    if not u_min < u_max:
+        raise ConfigError(
+            f"{where}.u_min={u_min!r} is not below {where}.u_max={u_max!r}; expected u_min < u_max"
+        )
+
+
+def check_state(z: np.ndarray, t: float) -> np.ndarray:
+    """Return ``z`` as a float array of 4, or raise on a wrong shape or a NaN."""
+    z = np.asarray(z, dtype=float)
+    if z.shape != (4,):
+        raise ConfigError(f"state has shape {z.shape}; expected (4,) [x, theta, xdot, thetadot]")
+    # One dot product is the cheap test; the exact one runs only if it overflows.
+    if not math.isfinite(float(z @ z)) and not np.all(np.isfinite(z)):
+        raise NumericalError(f"state {z.tolist()} at t={t:.6g} is not finite")
+    return z
+
+
+class Controller(abc.ABC):
+    """Base class: a feedback law from observations to the base force ``u`` (N)."""
+
+    #: Registry name of the variant, set by the factory.
+    name: str = ""
+    #: Number of future force samples the controller wants in ``Observation.f_preview``.
+    preview_steps: int = 0
+
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Forget all internal state before a new run."""
+
+    @abc.abstractmethod
+    def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
+        """Return the input ``u`` for ``obs`` and an info record."""
+
+    @staticmethod
+    def _finite_force(obs: Observation) -> float:
+        return check_finite("observation.f_measured", obs.f_measured)

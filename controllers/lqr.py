@@ -1,0 +1,95 @@
+"""Saturated LQR from the Riccati equation (the paper uses ``solve_continuous_are``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
+from controllers.riccati import check_weights, riccati, riccati_table
+from vaisdc_mj.errors import check_positive
+from vaisdc_mj.params import ModelParams
+
+__all__ = ["LQR", "LQRSettings", "PAPER_Q", "PAPER_R"]
+
+#: The paper's weights (eq. 14 and the text after it).
+PAPER_Q: tuple[float, ...] = (100.0, 1.0, 1000.0, 1.0)
+PAPER_R: float = 0.1
+
+
+@dataclass(frozen=True)
+class LQRSettings:
+    """Settings of the LQR.
+
+    Attributes:
+        Q: State weight, 4 diagonal entries or a flattened symmetric 4x4 matrix.
+        R: Input weight, > 0.
+        discrete: Solve the discrete ARE of the ZOH model at the control period (the
+            default: the law runs sampled); False gives the paper's continuous ARE, whose
+            gains are too high for a 0.02 s sampled loop (it chatters at the bounds).
+        schedule: Re-evaluate the gain at the measured force each step (interpolated
+            from a table); if False the gain is designed once at ``design_force``.
+        design_force: Force (N) of the fixed design when ``schedule`` is False.
+        u_min: Lower input bound (N).
+        u_max: Upper input bound (N).
+    """
+
+    Q: tuple[float, ...] = PAPER_Q
+    R: float = PAPER_R
+    discrete: bool = True
+    schedule: bool = True
+    design_force: float = 2.0
+    u_min: float = -10.0
+    u_max: float = 10.0
+
+    def __post_init__(self) -> None:
+        check_weights(self.Q, self.R, "lqr")
+        check_bounds(self.u_min, self.u_max, "lqr")
+        check_positive("lqr.design_force", self.design_force)
+
+
+class LQR(Controller):
+    """``u = sat(-K(f) z)``, with ``K`` from the Riccati equation at the measured force.
+
+    Args:
+        params: Design-model parameters.
+        dt: Control period (s).
+        settings: LQR settings.
+    """
+
+    def __init__(self, params: ModelParams, dt: float, settings: LQRSettings | None = None):
+        self.params = params
+        self.dt = check_positive("dt", dt)
+        self.settings = s = settings or LQRSettings()
+        Q, R = check_weights(s.Q, s.R, "lqr")
+        self._table = riccati_table(params, Q, R, dt if s.discrete else None)
+        self._fixed = (
+            None
+            if s.schedule
+            else riccati(params, s.design_force, Q, R, dt if s.discrete else None)[1][0]
+        )
+
+    def reset(self) -> None:
+        """LQR is memoryless."""
+
+    def gain(self, f: float) -> np.ndarray:
+        """Return the gain row ``K`` (4,) used at force ``f``."""
+        return self._fixed if self._fixed is not None else self._table.gain(f)
+
+    def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
+        """Return the saturated LQR input."""
+        z = check_state(obs.z, obs.t)
+        f = self._finite_force(obs)
+        K = self.gain(f)
+        u = -float(K @ z)
+        s = self.settings
+        return min(max(u, s.u_min), s.u_max), ControlInfo(status="explicit")
+
+
+def saturate(u: float, lo: float, hi: float) -> float:
+    """Clip ``u`` into ``[lo, hi]``; NaN stays NaN so that it is detected downstream."""
+    if math.isnan(u):
+        return u
+    return min(max(u, lo), hi)

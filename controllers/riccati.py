@@ -1,0 +1,146 @@
+"""Riccati solutions of the linearised model, tabulated over the tissue force.
+
+``A(f)`` changes with the force, so LQR gains and the MPC's terminal cost are
+scheduled on it. Solving a Riccati equation costs about a millisecond here, so
+the solutions are computed once on a geometric force grid and interpolated
+linearly (tested against the exact solution between nodes). Near ``f = 0`` the
+tip position ``x + l theta`` is uncontrollable (it obeys ``p'' = f theta / m``),
+so forces below the grid's floor use the floor's solution.
+"""
+
+from __future__ import annotations
+
+import bisect
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_continuous_are, solve_discrete_are
+
+from vaisdc_mj.discretize import zoh
+from vaisdc_mj.dynamics import input_matrix, linearize
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.params import ModelParams
+
+__all__ = ["RiccatiTable", "riccati_table", "check_weights", "riccati"]
+
+
+def check_weights(Q: tuple[float, ...], R: float, where: str) -> tuple[np.ndarray, float]:
+    """Validate ``Q`` (4 diagonal entries or 16 entries of a symmetric PSD matrix) and ``R``."""
+    q = np.asarray(Q, dtype=float)
+    if q.size == 4:
+        q = np.diag(q)
+    elif q.size == 16:
+        q = q.reshape(4, 4)
+    else:
+        raise ConfigError(f"{where}.Q has {q.size} entries; expected 4 (diagonal) or 16 (4x4)")
+    if not np.all(np.isfinite(q)):
+        raise ConfigError(f"{where}.Q={list(Q)!r} is not finite")
+    if not np.allclose(q, q.T):
+        raise ConfigError(f"{where}.Q={list(Q)!r} is not symmetric")
+    emin = float(np.linalg.eigvalsh(q).min())
+    if emin < -1e-12 * max(1.0, float(np.abs(q).max())):
+        raise ConfigError(
+            f"{where}.Q={list(Q)!r} is not positive semi-definite (eigenvalue {emin:.3g})"
+        )
+    if isinstance(R, bool) or not isinstance(R, int | float) or not np.isfinite(R) or R <= 0:
+        raise ConfigError(f"{where}.R={R!r} is invalid; expected a finite value > 0")
+    return q, float(R)
+
+
+def riccati(
+    params: ModelParams, f: float, Q: np.ndarray, R: float, dt: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(P, K)`` at force ``f``: discrete (ZOH at ``dt``) or continuous (dt None).
+
+    ``u = -K z`` is the LQR law; ``z' P z`` its cost-to-go.
+    """
+    Rm = np.array([[R]])
+    if dt is None:
+        A, B = linearize(params, f), input_matrix(params)
+        P = solve_continuous_are(A, B, Q, Rm)
+        K = np.linalg.solve(Rm, B.T @ P)
+    else:
+        A, B = zoh(params, f, dt)
+        P = solve_discrete_are(A, B, Q, Rm)
+        K = np.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A)
+    return 0.5 * (P + P.T), K
+
+
+@dataclass(frozen=True)
+class RiccatiTable:
+    """Riccati solutions ``P(f)``, gains ``K(f)`` on a geometric force grid.
+
+    Attributes:
+        forces: Grid nodes (N), increasing.
+        P: Cost-to-go matrices, shape (n, 4, 4).
+        K: Gains, shape (n, 4).
+    """
+
+    forces: tuple[float, ...]
+    P: np.ndarray
+    K: np.ndarray
+
+    def _locate(self, f: float) -> tuple[int, float]:
+        fs = self.forces
+        if f <= fs[0]:
+            return 0, 0.0
+        if f >= fs[-1]:
+            return len(fs) - 2, 1.0
+        i = bisect.bisect_right(fs, f) - 1
+        return i, (f - fs[i]) / (fs[i + 1] - fs[i])
+
+    def at(self, f: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(P, K)`` interpolated at force ``f`` (clamped to the grid)."""
+        i, w = self._locate(float(f))
+        P = (1 - w) * self.P[i] + w * self.P[i + 1]
+        K = (1 - w) * self.K[i] + w * self.K[i + 1]
+        return P, K
+
+    def gain(self, f: float) -> np.ndarray:
+        """Return the gain row ``K(f)`` (4,)."""
+        i, w = self._locate(float(f))
+        return (1 - w) * self.K[i] + w * self.K[i + 1]
+
+    def in_range(self, f: float) -> bool:
+        """Whether ``f`` lies on the grid (else the nearest end is used)."""
+        return self.forces[0] <= f <= self.forces[-1]
+
+
+@functools.lru_cache(maxsize=64)
+def _table(
+    params: ModelParams,
+    q: tuple[float, ...],
+    R: float,
+    dt: float | None,
+    f_lo: float,
+    f_hi: float,
+    n: int,
+) -> RiccatiTable:
+    Q = np.asarray(q).reshape(4, 4)
+    forces = np.geomspace(f_lo, f_hi, n)
+    Ps, Ks = [], []
+    for f in forces:
+        P, K = riccati(params, float(f), Q, R, dt)
+        Ps.append(P)
+        Ks.append(K[0])
+    P_arr, K_arr = np.array(Ps), np.array(Ks)
+    P_arr.setflags(write=False)
+    K_arr.setflags(write=False)
+    return RiccatiTable(tuple(float(v) for v in forces), P_arr, K_arr)
+
+
+def riccati_table(
+    params: ModelParams,
+    Q: np.ndarray,
+    R: float,
+    dt: float | None,
+    force_range: tuple[float, float] = (0.25, 40.0),
+    n: int = 160,
+) -> RiccatiTable:
+    """Return the (cached) table of Riccati solutions over ``force_range``."""
+    f_lo, f_hi = force_range
+    if not 0 < f_lo < f_hi:
+        raise ConfigError(f"force_range={force_range!r}; expected 0 < lo < hi")
+    q = tuple(float(v) for v in np.asarray(Q, dtype=float).ravel())
+    return _table(params, q, float(R), None if dt is None else float(dt), f_lo, f_hi, int(n))

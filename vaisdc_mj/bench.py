@@ -1,0 +1,149 @@
+"""Benchmarks (``vaisdc-mj bench ...``): speed targets live here, not in tests.
+
+``bench mpc`` measures, in one run and on one machine, the time of one control
+step for the OSQP LTV-MPC (force preview, so ``A_k`` varies along the
+horizon), the scipy baseline (finite-difference and exact gradients), LQR, and
+OSQP's own floor (a solve started at the exact solution of the same problem).
+Every controller replays the same recorded sequence of observations from a
+closed-loop run, so all see the same problems; the closed-loop wall time of a
+10 s MPC run on the paper plant is measured too. Medians and ratios are what
+count on a shared, noisy machine.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from controllers import make_controller
+from controllers.base import Observation
+from controllers.mpc import MPC
+from vaisdc_mj.experiment import versions
+from vaisdc_mj.params import ModelParams
+from vaisdc_mj.plants import PaperPlant
+from vaisdc_mj.scenarios import get_scenario
+from vaisdc_mj.simulation import simulate
+
+__all__ = ["bench_mpc", "TARGETS"]
+
+TARGETS = {
+    "osqp_step_median_us_max": 60.0,
+    "speedup_vs_scipy_min": 30.0,
+    "closed_loop_10s_max_s": 0.2,
+}
+
+
+def _stats(samples: list[float]) -> dict[str, float]:
+    a = np.asarray(samples) * 1e6
+    return {
+        "median_us": float(np.median(a)),
+        "p99_us": float(np.percentile(a, 99)),
+        "n": int(a.size),
+    }
+
+
+def _replay(ctrl, observations: list[Observation], repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        ctrl.reset()
+        for obs in observations:
+            t0 = time.perf_counter()
+            ctrl(obs)
+            out.append(time.perf_counter() - t0)
+    return out
+
+
+def bench_mpc(
+    *, repeats: int = 3, scipy_steps: int = 100, progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    """Run the MPC benchmark and return its JSON-ready record."""
+    say = progress or (lambda _m: None)
+    params = ModelParams()
+    sc = get_scenario("linear")
+    dt = sc.dt
+    say("recording observations (mpc-preview on the linear preset)")
+    rec = simulate(PaperPlant(params), make_controller("mpc-preview", params, dt), sc)
+    fs = sc.force.values(rec.t[0] + dt * np.arange(len(rec.t) + 10))
+    obs = [
+        Observation(
+            t=float(rec.t[k]),
+            z=rec.z[k].copy(),
+            f_measured=float(rec.f[k]),
+            f_preview=fs[k : k + 10],
+        )
+        for k in range(rec.n_steps)
+    ]
+    results: dict[str, Any] = {}
+    say("osqp ltv-mpc")
+    osqp_ctrl = make_controller("mpc-preview", params, dt)
+    results["osqp_mpc"] = _stats(_replay(osqp_ctrl, obs, repeats))
+    say("osqp ltv-mpc through the public osqp API")
+    pub = MPC(params, dt, osqp_ctrl.settings, fast_osqp=False)
+    results["osqp_mpc_public_api"] = _stats(_replay(pub, obs, repeats))
+
+    say("osqp floor (solve started at the exact solution)")
+    floor = []
+    ctrl = make_controller("mpc-preview", params, dt)
+    for o in obs:
+        ctrl(o)
+        qp = ctrl._qp
+        t0 = time.perf_counter()
+        qp.solve()
+        floor.append(time.perf_counter() - t0)
+    results["osqp_floor"] = _stats(floor)
+
+    say("lqr")
+    results["lqr"] = _stats(_replay(make_controller("lqr", params, dt), obs, repeats))
+
+    step = max(1, len(obs) // scipy_steps)
+    sub = obs[::step]
+    for grad in ("finite-difference", "exact"):
+        say(f"scipy baseline ({grad} gradient, {len(sub)} steps)")
+        c = make_controller("mpc-scipy", params, dt, {"force_model": "preview", "gradient": grad})
+        results[f"scipy_mpc_{grad.replace('-', '_')}"] = _stats(_replay(c, sub, 1))
+
+    say("closed loop: 10 s, mpc on the paper plant")
+    walls = []
+    for _ in range(repeats):
+        c = make_controller("mpc", params, dt)
+        t0 = time.perf_counter()
+        simulate(PaperPlant(params), c, sc)
+        walls.append(time.perf_counter() - t0)
+    results["closed_loop_10s_mpc_s"] = {"median_s": float(np.median(walls)), "runs": walls}
+
+    med = results["osqp_mpc"]["median_us"]
+    ratios = {
+        "scipy_fd_over_osqp": results["scipy_mpc_finite_difference"]["median_us"] / med,
+        "scipy_exact_over_osqp": results["scipy_mpc_exact"]["median_us"] / med,
+        "osqp_over_floor": med / results["osqp_floor"]["median_us"],
+        "public_api_over_fast": results["osqp_mpc_public_api"]["median_us"] / med,
+    }
+    checks = {
+        "osqp_step_median_us_max": med <= TARGETS["osqp_step_median_us_max"],
+        "speedup_vs_scipy_min": ratios["scipy_fd_over_osqp"] >= TARGETS["speedup_vs_scipy_min"],
+        "speedup_vs_scipy_exact_gradient_min": ratios["scipy_exact_over_osqp"]
+        >= TARGETS["speedup_vs_scipy_min"],
+        "closed_loop_10s_max_s": results["closed_loop_10s_mpc_s"]["median_s"]
+        <= TARGETS["closed_loop_10s_max_s"],
+    }
+    return {
+        "benchmark": "mpc",
+        "results": results,
+        "ratios": ratios,
+        "targets": TARGETS,
+        "met": checks,
+        "setup": {
+            "scenario": sc.to_dict(),
+            "force_model": "preview",
+            "replayed_steps": len(obs),
+            "repeats": repeats,
+            "mpc_settings": {
+                k: getattr(osqp_ctrl.settings, k)
+                for k in ("horizon", "eps_abs", "eps_rel", "rho", "check_termination", "warm_start")
+            },
+        },
+        "versions": versions(),
+    }

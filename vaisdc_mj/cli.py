@@ -1,0 +1,202 @@
+"""The ``vaisdc-mj`` command line.
+
+Every user error (a bad name, value or file) ends with one line on stderr and
+exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from vaisdc_mj.errors import ConfigError
+
+__all__ = ["main", "build_parser"]
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"invalid seed {text!r}; expected an integer >= 0"
+        ) from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"invalid seed {text!r}; expected an integer >= 0")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"invalid value {text!r}; expected an integer >= 1"
+        ) from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"invalid value {text!r}; expected an integer >= 1")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser of ``vaisdc-mj``."""
+    p = argparse.ArgumentParser(
+        prog="vaisdc-mj",
+        description="Physics-validation testbed for the VAI-SDC deformation controller.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser(
+        "compare", help="run controllers on one scenario; metrics, trajectories, figures"
+    )
+    c.add_argument("--scenario", default=None, help="linear, runout, constant, sinusoidal, impulse")
+    c.add_argument("--controllers", default=None, help="comma-separated, e.g. pid,lqr,mpc")
+    c.add_argument("--plant", default=None, help="plant kind (paper)")
+    c.add_argument("--out", required=True, type=Path, help="output directory")
+    c.add_argument("--seed", type=_seed, default=None, help="seed of the random draws")
+    c.add_argument("--config", type=Path, default=None, help="TOML config file")
+    c.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+    a = sub.add_parser("claims", help="audit the paper's headline claims on the paper model")
+    a.add_argument("--out", required=True, type=Path)
+    a.add_argument("--seed", type=_seed, default=None)
+
+    r = sub.add_parser("report", help="the main job: comparison, figures and claims report")
+    r.add_argument("--out", type=Path, default=Path("results/report"))
+    r.add_argument("--seed", type=_seed, default=None)
+
+    b = sub.add_parser("bench", help="benchmarks, written as JSON")
+    b.add_argument("what", choices=["mpc"], help="which benchmark")
+    b.add_argument(
+        "--out", type=Path, default=None, help="JSON file (default results/bench/WHAT.json)"
+    )
+    b.add_argument("--repeats", type=_positive_int, default=3)
+
+    t = sub.add_parser("tune-pid", help="rerun the fair PID tuning (about a minute)")
+    t.add_argument("--out", type=Path, default=None, help="JSON record (default: print only)")
+    t.add_argument("--max-evals", type=_positive_int, default=600)
+
+    sub.add_parser("list", help="list the controllers and scenarios")
+    return p
+
+
+def _say(msg: str) -> None:
+    print(f"[vaisdc-mj] {msg}", file=sys.stderr, flush=True)
+
+
+def _prepare_out(path: Path) -> Path:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise ConfigError(f"output directory {str(path)!r} is not writable: {e.strerror}") from None
+    return path
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.command == "list":
+        from controllers import CONTROLLERS
+        from vaisdc_mj.scenarios import SCENARIOS
+
+        print("controllers:")
+        for n, v in CONTROLLERS.items():
+            print(f"  {n:16s} {v.description}")
+        print("scenarios: " + ", ".join(SCENARIOS))
+        return 0
+
+    if args.command == "compare":
+        from vaisdc_mj.configtools import load_toml
+        from vaisdc_mj.experiment import config_from_mapping, parse_controllers, run_compare
+
+        data = load_toml(args.config) if args.config else {}
+        ctrls = parse_controllers(args.controllers) if args.controllers else None
+        scenario = args.scenario
+        if scenario is None and "scenario" not in data:
+            scenario = "linear"
+        cfg = config_from_mapping(
+            data, scenario=scenario, controllers=ctrls, seed=args.seed, plant=args.plant
+        )
+        out = _prepare_out(args.out)
+        metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=_say)
+        for name, m in metrics["controllers"].items():
+            st = m["settling_time"]
+            print(
+                f"{name:16s} settling={'never' if st is None else f'{st:.2f}s':>8s} "
+                f"IAE={m['iae']:.4f} energy={m['energy']:.1f} stable={m['stable']} "
+                f"qp_failures={m['qp_failures']} ({m['termination']})"
+            )
+        print(f"wrote {out / 'metrics.json'}")
+        return 0
+
+    if args.command == "claims":
+        from vaisdc_mj.claims import audit, claims_markdown
+
+        out = _prepare_out(args.out)
+        rows = audit(out, seed=args.seed, progress=_say)
+        print(claims_markdown(rows), end="")
+        print(f"wrote {out / 'claims.json'} and {out / 'claims.md'}")
+        return 0
+
+    if args.command == "report":
+        from vaisdc_mj.report import make_report
+
+        out = _prepare_out(args.out)
+        path = make_report(out, seed=args.seed, progress=_say)
+        print(f"wrote {path}")
+        return 0
+
+    if args.command == "bench":
+        from vaisdc_mj.bench import bench_mpc
+        from vaisdc_mj.experiment import write_json
+
+        out = args.out or Path("results/bench") / f"{args.what}.json"
+        _prepare_out(out.parent)
+        rec = bench_mpc(repeats=args.repeats, progress=_say)
+        write_json(out, rec)
+        print(
+            json.dumps(
+                {"results": rec["results"], "ratios": rec["ratios"], "met": rec["met"]}, indent=2
+            )
+        )
+        print(f"wrote {out}")
+        return 0
+
+    if args.command == "tune-pid":
+        from vaisdc_mj.experiment import write_json
+        from vaisdc_mj.tuning import tune_pid
+
+        def prog(i: int, v: float) -> None:
+            if i % 25 == 0:
+                _say(f"evaluation {i}: objective {v:.2f}")
+
+        rec = tune_pid(max_evals=args.max_evals, progress=prog)
+        if args.out:
+            _prepare_out(args.out.parent)
+            write_json(args.out, rec)
+            print(f"wrote {args.out}")
+        print(json.dumps({"objective": rec["objective"], "gains": rec["gains"]}, indent=2))
+        return 0
+    raise AssertionError(args.command)  # pragma: no cover
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; return the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return _run(args)
+    except ConfigError as e:
+        print(f"vaisdc-mj: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vaisdc-mj: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,49 @@
+"""Error types shared by the package.
+
+Every error a user can cause (a bad value, a bad name, a malformed file) is a
+`ConfigError`: a `ValueError` whose message is one line naming the bad value
+and what is allowed. The CLI turns it into exit status 2 without a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+__all__ = ["ConfigError", "NumericalError", "check_finite", "check_positive", "check_choice"]
+
+
+class ConfigError(ValueError):
+    """A user-supplied value is invalid; the message says which and what is allowed."""
+
+
+class NumericalError(RuntimeError):
+    """Numerical trouble (NaN, divergence, integrator failure) that ends a run."""
+
+
+def check_finite(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise `ConfigError` if it is not a finite number."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}={value!r} is not a number; expected a finite float") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{name}={value!r} is not finite; expected a finite float")
+    return v
+
+
+def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as float, or raise if it is not finite and > 0 (>= 0 with allow_zero)."""
+    v = check_finite(name, value)
+    if v < 0 or (v == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{name}={value!r} is out of range; expected a finite value {bound}")
+    return v
+
+
+def check_choice(name: str, value: str, allowed: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``allowed``, else raise `ConfigError` listing them."""
+    allowed = tuple(allowed)
+    if value not in allowed:
+        raise ConfigError(f"unknown {name} {value!r}; expected one of: {', '.join(allowed)}")
+    return value

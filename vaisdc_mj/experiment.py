@@ -1,0 +1,251 @@
+"""Experiment configuration and the ``compare`` driver.
+
+A run is described by a frozen `CompareConfig` (model, scenario, plant,
+controllers and their settings, seed); the config is saved next to every
+result. Results are written as each controller finishes, so a failure later in
+the list loses nothing already computed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from controllers import CONTROLLERS, controller_settings, make_controller
+from vaisdc_mj import __version__
+from vaisdc_mj.configtools import from_mapping, to_plain
+from vaisdc_mj.errors import ConfigError, check_choice
+from vaisdc_mj.metrics import MetricSettings, compute_metrics, timings
+from vaisdc_mj.params import ModelParams
+from vaisdc_mj.plants import PaperPlant, PaperPlantSettings
+from vaisdc_mj.plants.base import Plant
+from vaisdc_mj.scenarios import Scenario, get_scenario, scenario_from_mapping
+from vaisdc_mj.simulation import Trajectory, simulate
+
+__all__ = [
+    "CompareConfig",
+    "PLANTS",
+    "config_from_mapping",
+    "make_plant",
+    "run_compare",
+    "versions",
+    "write_json",
+    "parse_controllers",
+]
+
+PLANTS = ("paper",)
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """Everything one ``compare`` run depends on.
+
+    Attributes:
+        scenario: The scenario.
+        controllers: Controller variant names, in run order.
+        model: Parameters of the paper model (plant and design model).
+        plant: Plant kind.
+        plant_settings: Integrator settings of the paper plant.
+        overrides: Per-controller settings overrides (name -> {setting: value}).
+        metrics: Metric thresholds.
+    """
+
+    scenario: Scenario = field(default_factory=lambda: get_scenario("linear"))
+    controllers: tuple[str, ...] = ("pid", "lqr", "mpc")
+    model: ModelParams = field(default_factory=ModelParams)
+    plant: str = "paper"
+    plant_settings: PaperPlantSettings = field(default_factory=PaperPlantSettings)
+    overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
+    metrics: MetricSettings = field(default_factory=MetricSettings)
+
+    def __post_init__(self) -> None:
+        if not self.controllers:
+            raise ConfigError(
+                "no controllers given; expected at least one of: " + ", ".join(CONTROLLERS)
+            )
+        for name in self.controllers:
+            check_choice("controller", name, CONTROLLERS)
+        if len(set(self.controllers)) != len(self.controllers):
+            raise ConfigError(f"controllers {list(self.controllers)!r} repeat a name")
+        check_choice("plant", self.plant, PLANTS)
+        for name, ov in self.overrides:
+            controller_settings(name, dict(ov))  # validates names, types and ranges now
+
+    def override(self, name: str) -> dict[str, Any]:
+        """Return the settings overrides of controller ``name``."""
+        return next((dict(ov) for n, ov in self.overrides if n == name), {})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-ready description, including each controller's full settings."""
+        return {
+            "scenario": self.scenario.to_dict(),
+            "controllers": list(self.controllers),
+            "controller_settings": {
+                n: to_plain(controller_settings(n, self.override(n))) for n in self.controllers
+            },
+            "model": to_plain(self.model),
+            "plant": self.plant,
+            "plant_settings": to_plain(self.plant_settings),
+            "metrics": to_plain(self.metrics),
+        }
+
+
+def parse_controllers(text: str) -> tuple[str, ...]:
+    """Split a comma-separated controller list and check every name."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise ConfigError(f"--controllers {text!r} names no controller")
+    for n in names:
+        check_choice("controller", n, CONTROLLERS)
+    return names
+
+
+def config_from_mapping(
+    data: Mapping[str, Any],
+    *,
+    scenario: str | None = None,
+    controllers: Sequence[str] | None = None,
+    seed: int | None = None,
+    plant: str | None = None,
+) -> CompareConfig:
+    """Build a `CompareConfig` from a TOML document and command-line choices.
+
+    Tables: ``[model]``, ``[scenario]`` (with ``preset`` and ``[scenario.force]``),
+    ``[plant]``, ``[metrics]``, ``[controllers.<name>]``; a top-level
+    ``controllers = [...]`` list. Command-line values win over the file.
+    """
+    data = dict(data)
+    allowed = {"model", "scenario", "plant", "metrics", "controllers"}
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ConfigError(
+            f"unknown config table {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}"
+        )
+    model = from_mapping(ModelParams, _table(data, "model"), "model")
+    sc_table = _table(data, "scenario")
+    if scenario is not None:
+        sc_table["preset"] = scenario
+    sc = scenario_from_mapping(sc_table, seed=seed)
+    plant_table = _table(data, "plant")
+    kind = plant_table.pop("kind", "paper")
+    if plant is not None:
+        kind = plant
+    check_choice("plant", kind, PLANTS)
+    plant_settings = from_mapping(PaperPlantSettings, plant_table, "plant")
+    metrics = from_mapping(MetricSettings, _table(data, "metrics"), "metrics")
+    ctrl = data.get("controllers", {})
+    names: list[str] | None = None
+    overrides: list[tuple[str, tuple[tuple[str, Any], ...]]] = []
+    if isinstance(ctrl, list):
+        names = [str(n) for n in ctrl]
+    elif isinstance(ctrl, Mapping):
+        ctrl = dict(ctrl)
+        listed = ctrl.pop("use", None)
+        if listed is not None:
+            names = [str(n) for n in listed]
+        for name, table in ctrl.items():
+            check_choice("controller", name, CONTROLLERS)
+            if not isinstance(table, Mapping):
+                raise ConfigError(f"controllers.{name} must be a table of settings")
+            overrides.append((name, tuple(sorted(dict(table).items()))))
+    else:
+        raise ConfigError("controllers must be a list of names or a table")
+    if controllers is not None:
+        names = list(controllers)
+    return CompareConfig(
+        scenario=sc,
+        controllers=tuple(names) if names is not None else CompareConfig.controllers,
+        model=model,
+        plant=kind,
+        plant_settings=plant_settings,
+        overrides=tuple(overrides),
+        metrics=metrics,
+    )
+
+
+def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
+    v = data.get(key, {})
+    if not isinstance(v, Mapping):
+        raise ConfigError(f"config entry {key!r} must be a table")
+    return dict(v)
+
+
+def make_plant(config: CompareConfig) -> Plant:
+    """Build the plant the config names."""
+    return PaperPlant(config.model, config.plant_settings)
+
+
+def versions() -> dict[str, str]:
+    """Versions of the interpreter and the numerical packages (recorded with results)."""
+    import numpy
+    import osqp
+    import scipy
+
+    return {
+        "vaisdc_mj": __version__,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+        "osqp": osqp.__version__,
+    }
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as sorted, indented JSON, atomically (no partial file is left)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(to_plain(obj), indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def run_compare(
+    config: CompareConfig,
+    out: Path | None = None,
+    *,
+    figures: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[dict[str, Any], dict[str, Trajectory]]:
+    """Run every controller of ``config``; write results under ``out`` when given.
+
+    Writes ``metrics.json`` (deterministic), ``timings.json`` (wall clock),
+    ``trajectories/<name>.npz`` and ``figures/*.png``.
+    """
+    plant = make_plant(config)
+    design = plant.design_params
+    metrics: dict[str, Any] = {
+        "controllers": {},
+        "config": config.to_dict(),
+        "plant": plant.describe(),
+        "versions": versions(),
+    }
+    times: dict[str, Any] = {"controllers": {}}
+    trajs: dict[str, Trajectory] = {}
+    for name in config.controllers:
+        if progress:
+            progress(f"{config.scenario.name}: {name}")
+        ctrl = make_controller(name, design, config.scenario.dt, config.override(name))
+        tr = simulate(plant, ctrl, config.scenario)
+        trajs[name] = tr
+        metrics["controllers"][name] = compute_metrics(tr, config.metrics)
+        times["controllers"][name] = timings(tr)
+        if out is not None:
+            (out / "trajectories").mkdir(parents=True, exist_ok=True)
+            tr.save(out / "trajectories" / f"{name}.npz")
+            write_json(out / "metrics.json", metrics)
+            write_json(out / "timings.json", times)
+    if out is not None and figures:
+        from vaisdc_mj.figures import plot_comparison
+
+        plot_comparison(trajs, out / "figures", title=config.scenario.name, params=config.model)
+    return metrics, trajs
+
+
+def replace_scenario(config: CompareConfig, scenario: Scenario) -> CompareConfig:
+    """Return ``config`` with another scenario."""
+    return dataclasses.replace(config, scenario=scenario)

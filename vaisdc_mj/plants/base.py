@@ -1,0 +1,54 @@
+"""The plant interface shared by the paper ODE and the MuJoCo chain."""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from vaisdc_mj.params import ModelParams
+from vaisdc_mj.scenarios import Scenario
+
+__all__ = ["Plant", "PlantState"]
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """What the plant reports after a reset or a step.
+
+    Attributes:
+        t: Time (s).
+        z: Design state ``[x, theta, xdot, thetadot]``.
+        f_measured: The tissue force the controller may measure (N).
+        f_true: The tissue force the scenario prescribes at ``t`` (N).
+    """
+
+    t: float
+    z: np.ndarray
+    f_measured: float
+    f_true: float
+
+
+class Plant(abc.ABC):
+    """A simulated plant stepped once per control period with a held input."""
+
+    kind: str = ""
+
+    @property
+    @abc.abstractmethod
+    def design_params(self) -> ModelParams:
+        """The design-model parameters (``M``, ``m``, ``l``) that describe this plant."""
+
+    @abc.abstractmethod
+    def reset(self, scenario: Scenario) -> PlantState:
+        """Start a run of ``scenario`` from its initial state."""
+
+    @abc.abstractmethod
+    def step(self, u: float) -> PlantState:
+        """Advance one control period with input ``u`` (N) held."""
+
+    @abc.abstractmethod
+    def describe(self) -> dict[str, Any]:
+        """Return a JSON-ready description (plant kind, parameters, integrator)."""

@@ -1,0 +1,79 @@
+"""The main job on defaults.
+
+Compares the controllers on both paper scenarios, audits the claims, and writes a
+short Markdown report with tables and figures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from vaisdc_mj.claims import audit, claims_markdown
+from vaisdc_mj.experiment import CompareConfig, run_compare
+from vaisdc_mj.figures import FIGURES
+from vaisdc_mj.scenarios import get_scenario
+
+__all__ = ["REPORT_CONTROLLERS", "make_report"]
+
+REPORT_CONTROLLERS = ("pid-literal", "pid", "lqr", "lqr-continuous", "mpc", "mpc-literal")
+_COLUMNS = (
+    ("settling_time", "settling (s)"),
+    ("iae", "IAE"),
+    ("max_abs_theta", "max abs theta"),
+    ("energy", "energy (N^2 s)"),
+    ("input_tv", "input TV (N)"),
+    ("peak_u", "peak abs u (N)"),
+    ("saturated_fraction", "saturated"),
+    ("stable", "stable"),
+)
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "never"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def metrics_table(metrics: dict[str, Any]) -> str:
+    """The per-controller metrics of one scenario as Markdown."""
+    head = "| controller | " + " | ".join(c for _, c in _COLUMNS) + " |"
+    sep = "|---" * (len(_COLUMNS) + 1) + "|"
+    rows = [head, sep]
+    for name, m in metrics["controllers"].items():
+        rows.append(f"| {name} | " + " | ".join(_cell(m.get(k)) for k, _ in _COLUMNS) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def make_report(
+    out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
+) -> Path:
+    """Write ``out/report.md`` (and everything it links to); return its path."""
+    out.mkdir(parents=True, exist_ok=True)
+    parts = [
+        "# vaisdc-mj report: the paper model\n",
+        "Controllers designed on the linearised model, run on the nonlinear paper model "
+        "(corrected eq. 9). Scenario presets, model values and controller settings are in "
+        "each `metrics.json`. Settling: absolute band 0.01 rad.\n",
+    ]
+    for name in ("linear", "runout"):
+        cfg = CompareConfig(scenario=get_scenario(name, seed=seed), controllers=REPORT_CONTROLLERS)
+        metrics, _ = run_compare(cfg, out / name, progress=progress)
+        parts.append(f"\n## Scenario `{name}`\n\n")
+        parts.append(metrics_table(metrics))
+        parts.append("\n")
+        for fig in FIGURES:
+            parts.append(f"![{fig}]({name}/figures/{fig}.png)\n")
+    rows = audit(out / "claims", seed=seed, progress=progress)
+    parts.append("\n## Claims audit\n\n")
+    parts.append(claims_markdown(rows))
+    held = sum(r["verdict"] == "holds" for r in rows)
+    parts.append(f"\n{held} of {len(rows)} claim checks hold. Details: `claims/claims.json`.\n")
+    path = out / "report.md"
+    path.write_text("".join(parts))
+    return path

@@ -1,0 +1,408 @@
+"""Disturbance scenarios: the tissue force ``f(t)``, initial state, duration, period.
+
+The paper's two disturbances (section 3.1) are the linear force
+``d(t) = a t + b`` and a discrete "runout" force that jumps between levels
+(its Fig. 4). The paper gives no coefficients; the presets below are ours and
+documented in the README. Constant, sinusoidal and impulse-train forces are
+added for wider tests. Every profile is a frozen, validated dataclass with a
+``kind`` tag so that a scenario round-trips through JSON and TOML.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from vaisdc_mj.configtools import from_mapping, replace_checked
+from vaisdc_mj.errors import ConfigError, check_choice, check_finite, check_positive
+
+__all__ = [
+    "ForceProfile",
+    "ConstantForce",
+    "LinearForce",
+    "RunoutForce",
+    "SinusoidalForce",
+    "ImpulseTrainForce",
+    "Scenario",
+    "SCENARIOS",
+    "get_scenario",
+    "scenario_from_mapping",
+    "FORCE_KINDS",
+]
+
+
+class ForceProfile:
+    """Base of the force profiles: ``f(t)`` in N, and its discontinuities."""
+
+    kind: ClassVar[str] = ""
+
+    def __call__(self, t: float) -> float:
+        """Return the force at time ``t`` (s)."""
+        raise NotImplementedError
+
+    def values(self, t: np.ndarray) -> np.ndarray:
+        """Return the force at each time of ``t``."""
+        return np.array([self(float(s)) for s in np.ravel(t)]).reshape(np.shape(t))
+
+    def breakpoints(self, t0: float, t1: float) -> list[float]:
+        """Return the times in the open interval ``(t0, t1)`` where ``f`` jumps."""
+        return []
+
+
+@dataclass(frozen=True)
+class ConstantForce(ForceProfile):
+    """A constant force ``f(t) = value``.
+
+    Attributes:
+        value: The force (N).
+    """
+
+    kind: ClassVar[str] = "constant"
+    value: float = 2.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "value", check_finite("force.value", self.value))
+
+    def __call__(self, t: float) -> float:
+        """Return the constant force."""
+        return self.value
+
+    def values(self, t: np.ndarray) -> np.ndarray:
+        """Return the force at each time of ``t``."""
+        return np.full(np.shape(t), self.value)
+
+
+@dataclass(frozen=True)
+class LinearForce(ForceProfile):
+    """The paper's linearly varying force ``f(t) = a t + b`` (section 3.1, scenario 1).
+
+    Attributes:
+        a: Slope (N/s).
+        b: Value at ``t = 0`` (N).
+    """
+
+    kind: ClassVar[str] = "linear"
+    a: float = 0.4
+    b: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "a", check_finite("force.a", self.a))
+        object.__setattr__(self, "b", check_finite("force.b", self.b))
+
+    def __call__(self, t: float) -> float:
+        """Return ``a t + b``."""
+        return self.a * t + self.b
+
+    def values(self, t: np.ndarray) -> np.ndarray:
+        """Return ``a t + b`` for each time of ``t``."""
+        return self.a * np.asarray(t, dtype=float) + self.b
+
+
+@dataclass(frozen=True)
+class RunoutForce(ForceProfile):
+    """The paper's discrete "runout" force: constant levels switching at given times.
+
+    ``f(t) = levels[i]`` for ``times[i] <= t < times[i + 1]``; ``times[0]`` must be 0.
+    Use `RunoutForce.from_seed` to draw levels and dwell times from a seed.
+
+    Attributes:
+        times: Switching times (s), strictly increasing, starting at 0.
+        levels: Force level after each switching time (N).
+    """
+
+    kind: ClassVar[str] = "runout"
+    times: tuple[float, ...] = (0.0, 2.0, 4.0, 6.0, 8.0)
+    levels: tuple[float, ...] = (1.0, 3.0, 1.5, 4.0, 2.0)
+
+    def __post_init__(self) -> None:
+        times = tuple(check_finite(f"force.times[{i}]", v) for i, v in enumerate(self.times))
+        levels = tuple(check_finite(f"force.levels[{i}]", v) for i, v in enumerate(self.levels))
+        if not times or len(times) != len(levels):
+            raise ConfigError(
+                f"force.times has {len(times)} entries and force.levels {len(levels)}; "
+                "expected the same number, at least one"
+            )
+        if times[0] != 0.0:
+            raise ConfigError(f"force.times[0]={times[0]!r}; expected 0.0")
+        for i in range(1, len(times)):
+            if times[i] <= times[i - 1]:
+                raise ConfigError(f"force.times[{i}]={times[i]!r}; expected strictly increasing")
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "levels", levels)
+
+    @classmethod
+    def from_seed(
+        cls,
+        seed: int,
+        duration: float,
+        level_range: tuple[float, float] = (0.5, 5.0),
+        dwell_range: tuple[float, float] = (1.0, 2.5),
+    ) -> RunoutForce:
+        """Draw levels uniformly in ``level_range`` with dwell times in ``dwell_range``."""
+        lo, hi = level_range
+        dlo, dhi = dwell_range
+        if not (lo <= hi and 0 < dlo <= dhi):
+            raise ConfigError(
+                f"runout ranges level={level_range!r}, dwell={dwell_range!r}; "
+                "expected lo <= hi and 0 < dwell lo <= dwell hi"
+            )
+        rng = np.random.default_rng(seed)
+        times, levels = [0.0], [float(rng.uniform(lo, hi))]
+        t = 0.0
+        while True:
+            t += float(rng.uniform(dlo, dhi))
+            if t >= duration:
+                break
+            times.append(round(t, 6))
+            levels.append(float(rng.uniform(lo, hi)))
+        return cls(times=tuple(times), levels=tuple(levels))
+
+    def __call__(self, t: float) -> float:
+        """Return the level in force at time ``t``."""
+        i = bisect.bisect_right(self.times, t) - 1
+        return self.levels[max(i, 0)]
+
+    def values(self, t: np.ndarray) -> np.ndarray:
+        """Return the level at each time of ``t``."""
+        idx = np.searchsorted(np.asarray(self.times), np.asarray(t, dtype=float), side="right") - 1
+        return np.asarray(self.levels)[np.clip(idx, 0, None)]
+
+    def breakpoints(self, t0: float, t1: float) -> list[float]:
+        """Return the switching times inside ``(t0, t1)``."""
+        return [s for s in self.times[1:] if t0 < s < t1]
+
+
+@dataclass(frozen=True)
+class SinusoidalForce(ForceProfile):
+    """A sinusoidal force ``mean + amplitude sin(2 pi freq t + phase)``.
+
+    Attributes:
+        mean: Mean force (N).
+        amplitude: Amplitude (N), >= 0.
+        frequency: Frequency (Hz), > 0.
+        phase: Phase (rad).
+    """
+
+    kind: ClassVar[str] = "sinusoidal"
+    mean: float = 2.5
+    amplitude: float = 1.5
+    frequency: float = 0.5
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mean", check_finite("force.mean", self.mean))
+        object.__setattr__(
+            self, "amplitude", check_positive("force.amplitude", self.amplitude, allow_zero=True)
+        )
+        object.__setattr__(self, "frequency", check_positive("force.frequency", self.frequency))
+        object.__setattr__(self, "phase", check_finite("force.phase", self.phase))
+
+    def __call__(self, t: float) -> float:
+        """Return the force at time ``t``."""
+        return self.mean + self.amplitude * math.sin(2 * math.pi * self.frequency * t + self.phase)
+
+    def values(self, t: np.ndarray) -> np.ndarray:
+        """Return the force at each time of ``t``."""
+        w = 2 * np.pi * self.frequency
+        return self.mean + self.amplitude * np.sin(w * np.asarray(t, dtype=float) + self.phase)
+
+
+@dataclass(frozen=True)
+class ImpulseTrainForce(ForceProfile):
+    """A base force plus rectangular pulses of ``amplitude`` and ``width`` every ``period``.
+
+    Attributes:
+        base: Force between pulses (N).
+        amplitude: Height of each pulse above the base (N).
+        period: Time between pulse starts (s), > width.
+        width: Pulse duration (s), > 0.
+        start: Start of the first pulse (s), >= 0.
+    """
+
+    kind: ClassVar[str] = "impulse"
+    base: float = 1.5
+    amplitude: float = 3.0
+    period: float = 2.0
+    width: float = 0.1
+    start: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "base", check_finite("force.base", self.base))
+        object.__setattr__(self, "amplitude", check_finite("force.amplitude", self.amplitude))
+        object.__setattr__(self, "period", check_positive("force.period", self.period))
+        object.__setattr__(self, "width", check_positive("force.width", self.width))
+        object.__setattr__(
+            self, "start", check_positive("force.start", self.start, allow_zero=True)
+        )
+        if self.width >= self.period:
+            raise ConfigError(
+                f"force.width={self.width!r} is not below force.period={self.period!r}"
+            )
+
+    def __call__(self, t: float) -> float:
+        """Return the force at time ``t``."""
+        if t < self.start:
+            return self.base
+        phase = (t - self.start) % self.period
+        return self.base + (self.amplitude if phase < self.width else 0.0)
+
+    def breakpoints(self, t0: float, t1: float) -> list[float]:
+        """Return the pulse edges inside ``(t0, t1)``."""
+        out = []
+        k = max(0, math.floor((t0 - self.start) / self.period))
+        while True:
+            s = self.start + k * self.period
+            if s >= t1:
+                break
+            for edge in (s, s + self.width):
+                if t0 < edge < t1:
+                    out.append(edge)
+            k += 1
+        return out
+
+
+FORCE_KINDS: dict[str, type[ForceProfile]] = {
+    c.kind: c for c in (ConstantForce, LinearForce, RunoutForce, SinusoidalForce, ImpulseTrainForce)
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines one closed-loop experiment apart from plant and controller.
+
+    Attributes:
+        name: A label for reports.
+        force: The tissue force profile ``f(t)``.
+        initial_state: ``[x, theta, xdot, thetadot]`` at ``t = 0`` (m, rad, m/s, rad/s).
+        duration: Length of the run (s); an integer multiple of ``dt``.
+        dt: Control period (s); the controller runs and the input is held once per period.
+        seed: Seed of the random draws (a seeded runout profile); None when nothing is drawn.
+        theta_fail: ``|theta|`` (rad) counted as collapse of the tool.
+    """
+
+    name: str = "linear"
+    force: ForceProfile = field(default_factory=LinearForce)
+    initial_state: tuple[float, float, float, float] = (0.0, 0.2, 0.0, 0.0)
+    duration: float = 10.0
+    dt: float = 0.02
+    seed: int | None = None
+    theta_fail: float = math.pi / 2
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.force, ForceProfile):
+            raise ConfigError(f"scenario.force={self.force!r} is not a force profile")
+        z0 = tuple(self.initial_state)
+        if len(z0) != 4:
+            raise ConfigError(
+                f"scenario.initial_state has {len(z0)} entries; "
+                "expected 4 (x, theta, xdot, thetadot)"
+            )
+        z0 = tuple(check_finite(f"scenario.initial_state[{i}]", v) for i, v in enumerate(z0))
+        object.__setattr__(self, "initial_state", z0)
+        dt = check_positive("scenario.dt", self.dt)
+        duration = check_positive("scenario.duration", self.duration)
+        n = round(duration / dt)
+        if n < 1 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
+            raise ConfigError(
+                f"scenario.duration={duration!r} is not an integer multiple of scenario.dt={dt!r}"
+            )
+        object.__setattr__(self, "dt", dt)
+        object.__setattr__(self, "duration", duration)
+        fail = check_positive("scenario.theta_fail", self.theta_fail)
+        object.__setattr__(self, "theta_fail", fail)
+        if abs(z0[1]) >= fail:
+            raise ConfigError(
+                f"scenario.initial_state theta={z0[1]!r} is beyond theta_fail={fail!r}"
+            )
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control periods in the run."""
+        return round(self.duration / self.dt)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-ready description of the scenario."""
+        force = {"kind": self.force.kind, **dataclasses.asdict(self.force)}
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out["force"] = force
+        out["initial_state"] = list(self.initial_state)
+        return out
+
+
+def _linear() -> Scenario:
+    return Scenario(name="linear", force=LinearForce())
+
+
+def _runout() -> Scenario:
+    return Scenario(name="runout", force=RunoutForce())
+
+
+def _constant() -> Scenario:
+    return Scenario(name="constant", force=ConstantForce())
+
+
+def _sinusoidal() -> Scenario:
+    return Scenario(name="sinusoidal", force=SinusoidalForce())
+
+
+def _impulse() -> Scenario:
+    return Scenario(name="impulse", force=ImpulseTrainForce())
+
+
+SCENARIOS = {
+    "linear": _linear,
+    "runout": _runout,
+    "constant": _constant,
+    "sinusoidal": _sinusoidal,
+    "impulse": _impulse,
+}
+
+
+def get_scenario(name: str, seed: int | None = None) -> Scenario:
+    """Return the named preset; with ``seed``, a runout preset draws its levels from it."""
+    check_choice("scenario", name, SCENARIOS)
+    sc = SCENARIOS[name]()
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError(f"seed={seed!r} is invalid; expected an integer >= 0")
+        force = sc.force
+        if isinstance(force, RunoutForce):
+            force = RunoutForce.from_seed(seed, sc.duration)
+        sc = dataclasses.replace(sc, force=force, seed=seed)
+    return sc
+
+
+def scenario_from_mapping(data: Mapping[str, Any], seed: int | None = None) -> Scenario:
+    """Build a scenario from a TOML ``[scenario]`` table.
+
+    ``preset`` (default ``"linear"``) names the starting point; ``[scenario.force]`` may
+    set ``kind`` and that profile's fields; the other keys are `Scenario` fields.
+    """
+    data = dict(data)
+    preset = data.pop("preset", "linear")
+    if not isinstance(preset, str):
+        raise ConfigError(f"scenario.preset={preset!r} has the wrong type; expected a string")
+    base = get_scenario(preset, seed=seed)
+    force_data = data.pop("force", None)
+    if "seed" in data:
+        raise ConfigError("scenario.seed is set with --seed, not in the config file")
+    force = base.force
+    if force_data is not None:
+        if not isinstance(force_data, Mapping):
+            raise ConfigError(f"scenario.force={force_data!r} must be a table")
+        force_data = dict(force_data)
+        kind = force_data.pop("kind", force.kind)
+        check_choice("force kind", kind, FORCE_KINDS)
+        cls = FORCE_KINDS[kind]
+        if kind == force.kind:
+            force = replace_checked(force, "scenario.force", **force_data)
+        else:
+            force = from_mapping(cls, force_data, "scenario.force")
+    sc = replace_checked(dataclasses.replace(base, force=force), "scenario", **data)
+    return sc

@@ -1,0 +1,175 @@
+"""The closed loop: plant, controller and scenario, one control period at a time.
+
+Numerical trouble never passes silently: a non-finite input or state, an
+integrator failure or an exploding state ends the run early with the reason
+recorded in ``Trajectory.termination``; everything computed up to then is kept.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.base import Controller, Observation
+from vaisdc_mj.errors import NumericalError
+from vaisdc_mj.plants.base import Plant
+from vaisdc_mj.scenarios import Scenario
+
+__all__ = ["Trajectory", "simulate"]
+
+# |x| or |theta| beyond this is divergence, not a result worth integrating further.
+_EXPLODE = 1e6
+
+
+@dataclass
+class Trajectory:
+    """A recorded closed-loop run.
+
+    Samples are at the control instants ``t_k = k dt``: ``z`` and ``f`` have one
+    more row than the per-step arrays (``u`` and the controller info), which hold
+    over ``[t_k, t_k+1)``.
+
+    Attributes:
+        t: Sample times (n+1,).
+        z: States (n+1, 4).
+        f: Tissue force prescribed at each sample (n+1,).
+        f_measured: Force the controller saw at each step (n,).
+        u: Applied input per step (n,).
+        iterations: Optimiser iterations per step (n,).
+        status: Optimiser status per step (n,).
+        fallback: Fallback used per step, "" for none (n,).
+        solve_time: Optimiser time per step (s) (n,); wall clock, not reproducible.
+        step_time: Wall time of each controller call (s) (n,); not reproducible.
+        termination: ``"completed"`` or the reason the run ended early.
+        controller: Controller name.
+        plant: Plant description.
+        scenario: Scenario description.
+        plans: Optimal input sequences per step (n, Nc) for optimising controllers.
+    """
+
+    t: np.ndarray
+    z: np.ndarray
+    f: np.ndarray
+    f_measured: np.ndarray
+    u: np.ndarray
+    iterations: np.ndarray
+    status: np.ndarray
+    fallback: np.ndarray
+    solve_time: np.ndarray
+    step_time: np.ndarray
+    termination: str
+    controller: str
+    plant: dict[str, Any] = field(default_factory=dict)
+    scenario: dict[str, Any] = field(default_factory=dict)
+    plans: np.ndarray | None = None
+    dt: float = 0.02
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control periods that were run."""
+        return int(self.u.shape[0])
+
+    @property
+    def completed(self) -> bool:
+        """Whether the run reached the scenario's end."""
+        return self.termination == "completed"
+
+    def save(self, path: str | Path) -> None:
+        """Write the arrays to a compressed ``.npz`` file."""
+        arrays = {
+            "t": self.t,
+            "z": self.z,
+            "f": self.f,
+            "f_measured": self.f_measured,
+            "u": self.u,
+            "iterations": self.iterations,
+            "status": self.status.astype(str),
+            "fallback": self.fallback.astype(str),
+        }
+        if self.plans is not None:
+            arrays["plans"] = self.plans
+        np.savez_compressed(path, **arrays)
+
+
+def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajectory:
+    """Run ``controller`` on ``plant`` through ``scenario`` and record the trajectory."""
+    n = scenario.n_steps
+    dt = scenario.dt
+    t = np.zeros(n + 1)
+    z = np.full((n + 1, 4), np.nan)
+    f = np.full(n + 1, np.nan)
+    fm = np.full(n, np.nan)
+    u = np.full(n, np.nan)
+    iters = np.zeros(n, dtype=np.int64)
+    status = np.empty(n, dtype=object)
+    fallback = np.empty(n, dtype=object)
+    solve_time = np.zeros(n)
+    step_time = np.zeros(n)
+    plans: list[np.ndarray | None] = []
+    preview_n = controller.preview_steps
+    profile = scenario.force
+
+    controller.reset()
+    state = plant.reset(scenario)
+    z[0], f[0], t[0] = state.z, state.f_true, state.t
+    termination = "completed"
+    k = 0
+    for k in range(n):
+        preview = None
+        if preview_n:
+            preview = profile.values(state.t + dt * np.arange(preview_n))
+        obs = Observation(t=state.t, z=state.z, f_measured=state.f_measured, f_preview=preview)
+        t0 = time.perf_counter()
+        try:
+            uk, info = controller(obs)
+        except NumericalError as e:
+            termination = f"controller error at t={state.t:.4g}: {e}"
+            break
+        step_time[k] = time.perf_counter() - t0
+        fm[k] = state.f_measured
+        iters[k], status[k], fallback[k] = info.iterations, info.status, info.fallback
+        solve_time[k] = info.solve_time
+        plans.append(info.plan)
+        if not np.isfinite(uk):
+            termination = f"controller returned u={uk!r} at t={state.t:.4g}"
+            break
+        u[k] = uk
+        try:
+            state = plant.step(uk)
+        except NumericalError as e:
+            termination = str(e)
+            break
+        t[k + 1], z[k + 1], f[k + 1] = state.t, state.z, state.f_true
+        if np.max(np.abs(state.z)) > _EXPLODE:
+            termination = f"diverged: |state| > {_EXPLODE:g} at t={state.t:.4g}"
+            k += 1
+            break
+    else:
+        k = n
+    # Keep the completed part only: k full steps and k + 1 samples.
+    m = k if termination == "completed" or termination.startswith("diverged") else k
+    plan_arr = None
+    if plans[:m] and all(p is not None for p in plans[:m]):
+        plan_arr = np.array(plans[:m])
+    return Trajectory(
+        t=t[: m + 1],
+        z=z[: m + 1],
+        f=f[: m + 1],
+        f_measured=fm[:m],
+        u=u[:m],
+        iterations=iters[:m],
+        status=status[:m].astype(str),
+        fallback=fallback[:m].astype(str),
+        solve_time=solve_time[:m],
+        step_time=step_time[:m],
+        termination=termination,
+        controller=getattr(controller, "name", type(controller).__name__),
+        plant=plant.describe(),
+        scenario=scenario.to_dict(),
+        plans=plan_arr,
+        dt=dt,
+    )
