@@ -285,20 +285,21 @@ class MPC(Controller):
         self._A_data = A_csc.data.copy()
         self._A_pos = a_order[n_fixed:]
         fac = (E[rows_a[n_fixed:]] * D[cols_a[n_fixed:]]).reshape(Np, -1)
-        K = self._G.shape[0]
-        # Scaled coefficients: held force, vals = mu^k @ G_held; preview, one block per step.
+        # Scaled coefficients: with a held force all steps share mu, so one product
+        # mu^k @ G_held gives every entry of the horizon.
         self._G_held = np.tile(self._G, (1, Np)) * fac.ravel()
-        self._G_prev = np.zeros((Np * K, fac.size))
-        for k in range(Np):
-            self._G_prev[k * K : (k + 1) * K, k * 15 : (k + 1) * 15] = self._G * fac[k]
-        self._A_fac = fac.ravel()
+        self._A_fac = fac
         self._term_pos = (
             np.array([p_order[i] for i in term_slots]) if s.terminal == "riccati" else None
         )
         if s.terminal == "riccati":
             ti, tj = t0 + iu[0], t0 + iu[1]
-            fac = c * D[ti] * D[tj]
-            self._term_nodes = 2 * self._lqr_table.P[:, iu[0], iu[1]] * fac
+            tfac = c * D[ti] * D[tj]
+            nodes = 2 * self._lqr_table.P[:, iu[0], iu[1]] * tfac
+            fs = np.asarray(self._lqr_table.forces)
+            # Linear interpolation as node + (f - f_i) * slope_i: one fused update per step.
+            self._term_nodes = nodes
+            self._term_slopes = np.diff(nodes, axis=0) / np.diff(fs)[:, None]
         self._E0 = E[:4]
         self._Du = D[nz:]
         self._l = np.concatenate([np.zeros(nz), E[nz:] * s.u_min])
@@ -333,13 +334,13 @@ class MPC(Controller):
             f = np.full(self.Np, float(f))
         mu = self._mu_per_f * f
         if np.abs(mu).max() <= _MU_MAX:
-            self._A_data[self._A_pos] = np.power.outer(mu, self._powers).ravel() @ self._G_prev
-            return
-        Ad, Bd = zoh_batch(self.params, f, self.dt)
-        ii = [i for i, _ in AD_PATTERN]
-        jj = [j for _, j in AD_PATTERN]
-        vals = -np.concatenate([Ad[:, ii, jj], Bd], axis=1)
-        self._A_data[self._A_pos] = vals.ravel() * self._A_fac
+            vals = np.power.outer(mu, self._powers) @ self._G
+        else:
+            Ad, Bd = zoh_batch(self.params, f, self.dt)
+            ii = [i for i, _ in AD_PATTERN]
+            jj = [j for _, j in AD_PATTERN]
+            vals = -np.concatenate([Ad[:, ii, jj], Bd], axis=1)
+        self._A_data[self._A_pos] = (vals * self._A_fac).ravel()
 
     def reset(self) -> None:
         """Drop the previous plan and the solver's warm start."""
@@ -373,8 +374,8 @@ class MPC(Controller):
             Px = None
             if self._term_pos is not None and fN != self._last_fN:
                 i, w = self._lqr_table._locate(fN)
-                nodes = self._term_nodes
-                self._P_data[self._term_pos] = (1 - w) * nodes[i] + w * nodes[i + 1]
+                df = w * (self._lqr_table.forces[i + 1] - self._lqr_table.forces[i])
+                self._P_data[self._term_pos] = self._term_nodes[i] + df * self._term_slopes[i]
                 Px = self._P_data
                 self._last_fN = fN
             qp.update_mat(Px, self._A_data)

@@ -40,10 +40,20 @@ def plot_comparison(
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     names = list(trajs)
+    fail = {n: float(tr.scenario.get("theta_fail", np.pi / 2)) for n, tr in trajs.items()}
+    collapsed = {n for n, tr in trajs.items() if np.any(np.abs(tr.z[:, 1]) >= fail[n])}
+    upright = [trajs[n] for n in names if n not in collapsed]
+    # A collapsed run would flatten every other curve: scale to the runs that stayed up.
+    th_lim = 1.2 * max((float(np.max(np.abs(tr.z[:, 1]))) for tr in upright), default=0.0)
 
     def each():
         for n in names:
-            yield n, trajs[n]
+            label = f"{n} (collapsed, off scale)" if n in collapsed and upright else n
+            yield label, trajs[n]
+
+    def clamp(ax, lim: float) -> None:
+        if collapsed and upright and lim > 0:
+            ax.set_ylim(-lim, lim)
 
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for n, tr in each():
@@ -71,6 +81,8 @@ def plot_comparison(
 
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for n, tr in each():
+        if n.endswith("off scale)"):
+            continue
         (line,) = ax.plot(tr.t, tip_position(params, tr.z)[:, 0], label=f"{n} tip", lw=1.2)
         ax.plot(tr.t, tr.z[:, 0], ls="--", color=line.get_color(), lw=0.8, label=f"{n} base")
     ax.set(xlabel="time (s)", ylabel="position x (m)", title=f"End-effector position: {title}")
@@ -83,6 +95,10 @@ def plot_comparison(
         ax.plot(tr.z[:, 1], tr.z[:, 3], label=n, lw=1.0)
         ax.plot(tr.z[0, 1], tr.z[0, 3], "o", color=ax.lines[-1].get_color(), ms=4)
     ax.set(xlabel="theta (rad)", ylabel="theta dot (rad/s)", title=f"Phase plane: {title}")
+    if collapsed and upright:
+        ax.set_xlim(-th_lim, th_lim)
+        w = 1.2 * max(float(np.max(np.abs(tr.z[:, 3]))) for tr in upright)
+        ax.set_ylim(-w, w)
     ax.legend(fontsize=8)
     paths.append(out / "phase.png")
     _save(fig, paths[-1])
@@ -104,6 +120,7 @@ def plot_comparison(
     for n, tr in each():
         a2.plot(tr.t, tr.z[:, 1], label=n, lw=1.0)
     a2.set(xlabel="time (s)", ylabel="theta (rad)")
+    clamp(a2, th_lim)
     a2.legend(fontsize=8)
     paths.append(out / "disturbance.png")
     _save(fig, paths[-1])

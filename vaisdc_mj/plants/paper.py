@@ -13,6 +13,7 @@ force is, by ``force_sampling``:
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -141,7 +142,10 @@ class PaperPlant(Plant):
         s = self.settings
         if self._ode is not None:
             self._ode.set_initial_value(z, t0)
-            y = self._ode.integrate(t1)
+            with warnings.catch_warnings():
+                # The failure is reported below as a NumericalError, not as a warning.
+                warnings.simplefilter("ignore", UserWarning)
+                y = self._ode.integrate(t1)
             if not self._ode.successful():
                 raise NumericalError(
                     f"paper plant: dop853 failed at t={t0:.6g} (code {self._ode.get_return_code()})"

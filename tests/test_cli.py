@@ -1,0 +1,147 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from vaisdc_mj.cli import main
+
+
+def _err(capsys):
+    err = capsys.readouterr().err.strip().splitlines()
+    return [line for line in err if not line.startswith("[vaisdc-mj]")]
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["compare", "--controllers", "pid,nope"], "unknown controller 'nope'"),
+        (["compare", "--scenario", "tsunami"], "unknown scenario 'tsunami'"),
+        (["compare", "--plant", "rubber"], "unknown plant 'rubber'"),
+    ],
+)
+def test_bad_names_exit_2_with_one_line(capsys, tmp_path, args, word):
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    lines = _err(capsys)
+    assert len(lines) == 1 and word in lines[0] and lines[0].startswith("vaisdc-mj: error:")
+
+
+CONFIGS = {
+    "malformed": ("[model\nM = 1", "not valid TOML"),
+    "mass": ("[model]\nM = 0.0", "model.M"),
+    "length": ("[model]\nl = -0.5", "model.l"),
+    "nc": ("[controllers.mpc]\nhorizon = 5\ncontrol_horizon = 8", "control_horizon"),
+    "q": ("[controllers.mpc]\nQ = [1.0, 1.0, -5.0, 1.0]", "positive semi-definite"),
+    "r": ("[controllers.lqr]\nR = 0.0", "lqr.R"),
+    "bounds": ("[controllers.mpc]\nu_min = 3.0\nu_max = -3.0", "u_min"),
+    "dt": ("[scenario]\ndt = -0.02", "scenario.dt"),
+    "dt_nan": ("[scenario]\ndt = nan", "scenario.dt"),
+    "nan_state": ("[scenario]\ninitial_state = [0.0, nan, 0.0, 0.0]", "initial_state"),
+    "unknown_key": ("[scenario]\nspeed = 3", "unknown setting scenario.speed"),
+    "unknown_table": ("[solver]\nx = 1", "unknown config table 'solver'"),
+    "wrong_type": ("[controllers.mpc]\nhorizon = 2.5", "wrong type"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CONFIGS))
+def test_bad_config_files(capsys, tmp_path, case):
+    text, word = CONFIGS[case]
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text)
+    out = tmp_path / "o"
+    assert (
+        main(["compare", "--config", str(cfg), "--out", str(out), "--controllers", "mpc,lqr"]) == 2
+    )
+    lines = _err(capsys)
+    assert len(lines) == 1 and word in lines[0], lines
+    assert not (out / "metrics.json").exists()
+
+
+def test_missing_config_file(capsys, tmp_path):
+    assert main(["compare", "--config", str(tmp_path / "none.toml"), "--out", str(tmp_path)]) == 2
+    assert "does not exist" in _err(capsys)[0]
+
+
+def test_bad_seed_is_an_argparse_error(capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["compare", "--seed", "-3", "--out", str(tmp_path)])
+    assert e.value.code == 2
+
+
+def test_unwritable_output(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["compare", "--controllers", "lqr", "--out", str(blocker / "sub")]) == 2
+    assert "not writable" in _err(capsys)[0]
+
+
+def test_console_script_prints_no_traceback(tmp_path):
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "vaisdc_mj",
+            "compare",
+            "--controllers",
+            "xx",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def _short_config(tmp_path):
+    cfg = tmp_path / "short.toml"
+    cfg.write_text('[scenario]\npreset = "runout"\nduration = 3.0\n')
+    return cfg
+
+
+def test_compare_writes_results(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["compare", "--config", str(_short_config(tmp_path)), "--controllers", "pid,lqr,mpc",
+               "--out", str(out), "--seed", "5"])  # fmt: skip
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert set(m["controllers"]) == {"pid", "lqr", "mpc"}
+    assert m["config"]["scenario"]["seed"] == 5 and m["config"]["scenario"]["duration"] == 3.0
+    assert m["config"]["controller_settings"]["mpc"]["horizon"] == 10
+    assert set(m["versions"]) >= {"numpy", "scipy", "osqp", "vaisdc_mj"}
+    for fig in ("angle", "input", "position", "phase", "integrated_error", "disturbance"):
+        assert (out / "figures" / f"{fig}.png").stat().st_size > 1000
+    assert (out / "trajectories" / "mpc.npz").exists()
+    t = json.loads((out / "timings.json").read_text())
+    assert t["controllers"]["mpc"]["solve_time_median_us"] > 0
+    assert "timings" not in json.dumps(m) and "solve_time" not in json.dumps(m)
+
+
+def test_same_seed_gives_byte_identical_metrics(tmp_path):
+    cfg = _short_config(tmp_path)
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"r{k}"
+        args = [
+            "compare",
+            "--config",
+            str(cfg),
+            "--controllers",
+            "pid,mpc,mpc-scipy",
+            "--seed",
+            "11",
+        ]
+        assert main([*args, "--out", str(out), "--no-figures"]) == 0
+        outs.append((out / "metrics.json").read_bytes())
+    assert outs[0] == outs[1]
+    out = tmp_path / "r2"
+    args = ["compare", "--config", str(cfg), "--controllers", "pid,mpc,mpc-scipy", "--seed", "12"]
+    assert main([*args, "--out", str(out), "--no-figures"]) == 0
+    assert (out / "metrics.json").read_bytes() != outs[0]
+
+
+def test_list(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "mpc-literal" in out and "runout" in out

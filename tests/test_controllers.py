@@ -1,0 +1,237 @@
+import math
+
+import numpy as np
+import pytest
+
+from controllers import CONTROLLERS, make_controller
+from controllers.base import Observation
+from controllers.lqr import LQR, LQRSettings
+from controllers.mpc import MPC, MPCSettings
+from controllers.pid import PID, fair_settings, fair_tuning, paper_literal_settings
+from controllers.riccati import riccati, riccati_table
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.metrics import compute_metrics
+from vaisdc_mj.plants import PaperPlant
+from vaisdc_mj.scenarios import ConstantForce, Scenario, get_scenario
+from vaisdc_mj.simulation import simulate
+
+DT = 0.02
+Q = np.diag([100.0, 1.0, 1000.0, 1.0])
+
+
+def test_mpc_long_horizon_unconstrained_equals_lqr(params):
+    table = riccati_table(params, Q, 0.1, DT)
+    f = table.forces[40]  # a grid node: the terminal cost is the exact Riccati solution
+    tight = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200000, "polishing": True}
+    mpc = make_controller("mpc", params, DT, {"horizon": 40, **tight})
+    _, K = riccati(params, f, Q, 0.1, DT)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        z = rng.normal(scale=[0.002, 0.002, 0.002, 0.002])
+        u, info = mpc(Observation(0.0, z, f))
+        u_lqr = -float(K[0] @ z)
+        assert info.status == "solved"
+        assert abs(u_lqr) < 5.0  # bounds inactive
+        assert u == pytest.approx(u_lqr, rel=1e-5, abs=1e-8)
+
+
+def test_mpc_equals_lqr_for_any_horizon_with_riccati_terminal(params):
+    table = riccati_table(params, Q, 0.1, DT)
+    f = table.forces[60]
+    _, K = riccati(params, f, Q, 0.1, DT)
+    z = np.array([0.001, -0.002, 0.0005, 0.001])
+    for N in (1, 5, 10):
+        mpc = make_controller(
+            "mpc",
+            params,
+            DT,
+            {"horizon": N, "eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100000},
+        )
+        u, _ = mpc(Observation(0.0, z, f))
+        assert u == pytest.approx(-float(K[0] @ z), rel=1e-4)
+
+
+def test_riccati_table_interpolation_close_to_exact(params):
+    table = riccati_table(params, Q, 0.1, DT)
+    for i in (10, 70, 150):
+        f = 0.5 * (table.forces[i] + table.forces[i + 1])
+        P_int, K_int = table.at(f)
+        P, K = riccati(params, f, Q, 0.1, DT)
+        np.testing.assert_allclose(P_int, P, rtol=2e-3)
+        np.testing.assert_allclose(K_int, K[0], rtol=2e-3)
+
+
+@pytest.mark.parametrize("name", ["mpc", "mpc-preview", "mpc-literal", "mpc-scipy", "lqr", "pid"])
+def test_inputs_never_leave_bounds(params, name):
+    sc = Scenario(force=ConstantForce(1.0), initial_state=(0.0, 0.6, 0.0, 0.0), duration=2.0)
+    tr = simulate(PaperPlant(params), make_controller(name, params, DT), sc)
+    assert np.max(np.abs(tr.u)) <= 10.0
+    if name != "mpc-literal":  # the literal MPC asks for little and lets the tool fall
+        assert np.max(np.abs(tr.u)) == pytest.approx(10.0)  # the bound was active
+
+
+@pytest.mark.parametrize("scenario", ["linear", "runout"])
+@pytest.mark.parametrize("theta0", [-0.3, -0.1, 0.15, 0.3])
+@pytest.mark.parametrize("name", ["mpc", "lqr"])
+def test_mpc_and_lqr_regulate_from_03_rad(params, scenario, theta0, name):
+    import dataclasses
+
+    sc = dataclasses.replace(get_scenario(scenario), initial_state=(0.0, theta0, 0.0, 0.0))
+    tr = simulate(PaperPlant(params), make_controller(name, params, DT), sc)
+    m = compute_metrics(tr)
+    assert tr.completed and m["qp_failures"] == 0
+    assert m["settling_time"] is not None and m["settling_time"] < 3.0
+    assert np.max(np.abs(tr.z[tr.t > 3.0, 1])) < 0.01
+
+
+def test_literal_mpc_lets_theta_fall(params):
+    # The paper's literal settings (Np = Nc = 10 at 0.02 s, no terminal cost).
+    tr = simulate(
+        PaperPlant(params), make_controller("mpc-literal", params, DT), get_scenario("linear")
+    )
+    m = compute_metrics(tr)
+    assert m["collapsed"] and not m["stable"]
+    first = tr.t[np.argmax(np.abs(tr.z[:, 1]) >= math.pi / 2)]
+    assert first < 1.0  # "theta falls within a second"
+
+
+def test_public_and_fast_osqp_paths_agree(params):
+    sc = get_scenario("linear")
+    sc = Scenario(force=sc.force, initial_state=sc.initial_state, duration=2.0)
+    a = simulate(PaperPlant(params), MPC(params, DT, MPCSettings(force_model="preview")), sc)
+    fast_off = MPC(params, DT, MPCSettings(force_model="preview"), fast_osqp=False)
+    assert not fast_off._qp.fast
+    b = simulate(PaperPlant(params), fast_off, sc)
+    np.testing.assert_array_equal(a.u, b.u)
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+
+
+def test_qp_failure_is_counted_and_falls_back(params):
+    sc = Scenario(force=ConstantForce(2.0), initial_state=(0.0, 0.2, 0.0, 0.0), duration=1.0)
+    ctrl = make_controller("mpc", params, DT, {"max_iter": 3, "check_termination": 1})
+    tr = simulate(PaperPlant(params), ctrl, sc)
+    m = compute_metrics(tr)
+    assert m["qp_failures"] > 0
+    assert m["qp_failures"] == m["fallbacks"]
+    assert set(tr.fallback) <= {"", "shifted", "lqr"} and "lqr" in set(tr.fallback)
+    assert set(tr.status) - {"solved"}  # the statuses themselves are kept
+    assert np.max(np.abs(tr.u)) <= 10.0
+
+
+def test_scipy_baseline_matches_osqp(params):
+    sc = Scenario(force=ConstantForce(2.0), initial_state=(0.0, 0.2, 0.0, 0.0), duration=1.0)
+    tight = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000, "polishing": True}
+    a = simulate(PaperPlant(params), make_controller("mpc", params, DT, tight), sc)
+    b = simulate(
+        PaperPlant(params), make_controller("mpc-scipy", params, DT, {"gradient": "exact"}), sc
+    )
+    np.testing.assert_allclose(a.u, b.u, atol=2e-3)
+
+
+def test_continuous_lqr_chatters_at_the_sample_rate(params):
+    # The paper's solve_continuous_are gains, sampled at 0.02 s, bang between the bounds.
+    tr = simulate(
+        PaperPlant(params), make_controller("lqr-continuous", params, DT), get_scenario("linear")
+    )
+    late = tr.u[tr.t[:-1] > 5.0]
+    assert np.mean(np.abs(late) >= 10.0 - 1e-9) > 0.5
+    tr2 = simulate(PaperPlant(params), make_controller("lqr", params, DT), get_scenario("linear"))
+    assert np.max(np.abs(tr2.u[tr2.t[:-1] > 5.0])) < 1.0
+
+
+def test_lqr_schedule_and_fixed_design(params):
+    sched = LQR(params, DT, LQRSettings())
+    fixed = LQR(params, DT, LQRSettings(schedule=False, design_force=2.0))
+    z = np.array([0.0, 0.01, 0.0, 0.0])
+    u2, _ = fixed(Observation(0.0, z, 2.0))
+    u5, _ = fixed(Observation(0.0, z, 5.0))
+    assert u2 == u5
+    assert sched(Observation(0.0, z, 5.0))[0] != sched(Observation(0.0, z, 2.0))[0]
+
+
+def test_pid_literal_is_unsaturated_and_lightly_damped(params):
+    tr = simulate(
+        PaperPlant(params), make_controller("pid-literal", params, DT), get_scenario("linear")
+    )
+    m = compute_metrics(tr)
+    assert m["peak_u"] > 100.0  # hundreds of newtons, as in the paper's Figs. 7 and 13
+    assert tr.u.min() < -100.0 and tr.u.max() > 100.0
+    assert m["settling_time"] is not None and m["settling_time"] > 3.0
+    zero_crossings = np.sum(np.diff(np.sign(tr.z[:, 1])) != 0)
+    assert zero_crossings > 20  # it rings
+
+
+def test_pid_anti_windup_limits_the_integrator(params):
+    s = fair_settings()
+    pid_aw = PID(params, DT, s)
+    import dataclasses
+
+    pid_no = PID(params, DT, dataclasses.replace(s, anti_windup=False))
+    z = np.array([0.0, 0.5, 0.0, 0.0])
+    for k in range(100):
+        pid_aw(Observation(k * DT, z, 2.0))
+        pid_no(Observation(k * DT, z, 2.0))
+    assert abs(pid_aw._ith) < abs(pid_no._ith) / 10
+
+
+def test_fair_tuning_record_is_reproducible(params):
+    from vaisdc_mj.tuning import lqr_matched_pid, objective, training_scenarios
+
+    rec = fair_tuning()
+    scs = training_scenarios()
+    # The committed objective is what the committed gains actually score ...
+    assert objective(fair_settings(), params, scs) == pytest.approx(rec["objective"], rel=1e-9)
+    # ... and the optimisation improved on its start.
+    start = lqr_matched_pid(params, DT)
+    assert objective(start, params, scs) == pytest.approx(rec["initial_objective"], rel=1e-9)
+    assert rec["objective"] < rec["initial_objective"]
+
+
+def test_literal_pid_settings_are_unbounded():
+    s = paper_literal_settings()
+    assert s.u_min == -math.inf and s.u_max == math.inf and not s.anti_windup
+
+
+@pytest.mark.parametrize(
+    "name, overrides, word",
+    [
+        ("mpc", {"horizon": 5, "control_horizon": 6}, "control_horizon"),
+        ("mpc", {"Q": [1.0, -1.0, 1.0, 1.0]}, "positive semi-definite"),
+        ("mpc", {"Q": [1.0, 1.0]}, "entries"),
+        ("mpc", {"R": 0.0}, "mpc.R"),
+        ("mpc", {"R": -1.0}, "mpc.R"),
+        ("mpc", {"u_min": 10.0, "u_max": 10.0}, "u_min"),
+        ("mpc", {"horizon": 0}, "horizon"),
+        ("mpc", {"terminal": "lqr"}, "terminal"),
+        ("mpc", {"bogus": 1}, "unknown setting controllers.mpc.bogus"),
+        ("mpc", {"horizon": "ten"}, "wrong type"),
+        ("lqr", {"R": float("nan")}, "lqr.R"),
+        ("lqr", {"u_min": 5.0, "u_max": -5.0}, "u_min"),
+        ("pid", {"tau_d": -1.0}, "tau_d"),
+        ("mpc-scipy", {"horizon": 3, "control_horizon": 4}, "control_horizon"),
+    ],
+)
+def test_bad_controller_settings(params, name, overrides, word):
+    with pytest.raises(ConfigError) as e:
+        make_controller(name, params, DT, overrides)
+    assert word in str(e.value) and "\n" not in str(e.value)
+
+
+def test_unknown_controller(params):
+    with pytest.raises(ConfigError, match="unknown controller 'mpcc'; expected one of"):
+        make_controller("mpcc", params, DT)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.02, float("nan")])
+def test_bad_control_period(params, dt):
+    with pytest.raises(ConfigError, match="dt"):
+        make_controller("mpc", params, dt)
+
+
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_nan_state_is_detected(params, name):
+    from vaisdc_mj.errors import NumericalError
+
+    ctrl = make_controller(name, params, DT)
+    with pytest.raises(NumericalError, match="not finite"):
+        ctrl(Observation(0.0, np.array([0.0, float("nan"), 0.0, 0.0]), 2.0, np.full(10, 2.0)))
