@@ -54,7 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--scenario", default=None, help="linear, runout, constant, sinusoidal, impulse")
     c.add_argument("--controllers", default=None, help="comma-separated, e.g. pid,lqr,mpc")
-    c.add_argument("--plant", default=None, help="plant kind (paper)")
+    c.add_argument("--plant", default=None, help="plant kind: paper (default) or mujoco")
+    c.add_argument("--segments", type=_positive_int, default=None, help="MuJoCo chain segments N")
+    c.add_argument("--tissue", default=None, help="MuJoCo tissue: contact (default) or ideal")
     c.add_argument("--out", required=True, type=Path, help="output directory")
     c.add_argument("--seed", type=_seed, default=None, help="seed of the random draws")
     c.add_argument("--config", type=Path, default=None, help="TOML config file")
@@ -119,7 +121,12 @@ def _run(args: argparse.Namespace) -> int:
         if scenario is None and "scenario" not in data:
             scenario = "linear"
         cfg = config_from_mapping(
-            data, scenario=scenario, controllers=ctrls, seed=args.seed, plant=args.plant
+            data,
+            scenario=scenario,
+            controllers=ctrls,
+            seed=args.seed,
+            plant=args.plant,
+            plant_overrides={"segments": args.segments, "tissue": args.tissue},
         )
         out = _prepare_out(args.out)
         metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=_say)

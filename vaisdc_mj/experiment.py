@@ -25,6 +25,7 @@ from vaisdc_mj.metrics import MetricSettings, compute_metrics, timings
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants import PaperPlant, PaperPlantSettings
 from vaisdc_mj.plants.base import Plant
+from vaisdc_mj.plants.mujoco_model import ChainSettings
 from vaisdc_mj.scenarios import Scenario, get_scenario, scenario_from_mapping
 from vaisdc_mj.simulation import Trajectory, simulate
 
@@ -39,7 +40,7 @@ __all__ = [
     "parse_controllers",
 ]
 
-PLANTS = ("paper",)
+PLANTS = ("paper", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,8 @@ class CompareConfig:
         scenario: The scenario.
         controllers: Controller variant names, in run order.
         model: Parameters of the paper model (plant and design model).
-        plant: Plant kind.
-        plant_settings: Integrator settings of the paper plant.
+        plant: Plant kind: ``"paper"`` (the ODE) or ``"mujoco"`` (the soft-tool chain).
+        plant_settings: `PaperPlantSettings` or, for MuJoCo, `ChainSettings`.
         overrides: Per-controller settings overrides (name -> {setting: value}).
         metrics: Metric thresholds.
     """
@@ -60,7 +61,7 @@ class CompareConfig:
     controllers: tuple[str, ...] = ("pid", "lqr", "mpc")
     model: ModelParams = field(default_factory=ModelParams)
     plant: str = "paper"
-    plant_settings: PaperPlantSettings = field(default_factory=PaperPlantSettings)
+    plant_settings: PaperPlantSettings | ChainSettings = field(default_factory=PaperPlantSettings)
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
     metrics: MetricSettings = field(default_factory=MetricSettings)
 
@@ -74,6 +75,9 @@ class CompareConfig:
         if len(set(self.controllers)) != len(self.controllers):
             raise ConfigError(f"controllers {list(self.controllers)!r} repeat a name")
         check_choice("plant", self.plant, PLANTS)
+        want = PaperPlantSettings if self.plant == "paper" else ChainSettings
+        if not isinstance(self.plant_settings, want):
+            raise ConfigError(f"plant {self.plant!r} needs {want.__name__}")
         for name, ov in self.overrides:
             controller_settings(name, dict(ov))  # validates names, types and ranges now
 
@@ -89,7 +93,7 @@ class CompareConfig:
             "controller_settings": {
                 n: to_plain(controller_settings(n, self.override(n))) for n in self.controllers
             },
-            "model": to_plain(self.model),
+            "model": to_plain(self.model) if self.plant == "paper" else "read from the MJCF",
             "plant": self.plant,
             "plant_settings": to_plain(self.plant_settings),
             "metrics": to_plain(self.metrics),
@@ -113,6 +117,7 @@ def config_from_mapping(
     controllers: Sequence[str] | None = None,
     seed: int | None = None,
     plant: str | None = None,
+    plant_overrides: Mapping[str, Any] | None = None,
 ) -> CompareConfig:
     """Build a `CompareConfig` from a TOML document and command-line choices.
 
@@ -137,7 +142,13 @@ def config_from_mapping(
     if plant is not None:
         kind = plant
     check_choice("plant", kind, PLANTS)
-    plant_settings = from_mapping(PaperPlantSettings, plant_table, "plant")
+    for key, value in (plant_overrides or {}).items():
+        if value is not None:
+            if kind != "mujoco":
+                raise ConfigError(f"--{key} applies to --plant mujoco only (plant is {kind!r})")
+            plant_table[key] = value
+    cls = PaperPlantSettings if kind == "paper" else ChainSettings
+    plant_settings = from_mapping(cls, plant_table, "plant")
     metrics = from_mapping(MetricSettings, _table(data, "metrics"), "metrics")
     ctrl = data.get("controllers", {})
     names: list[str] | None = None
@@ -178,6 +189,10 @@ def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
 
 def make_plant(config: CompareConfig) -> Plant:
     """Build the plant the config names."""
+    if config.plant == "mujoco":
+        from vaisdc_mj.plants.mujoco_plant import MujocoPlant
+
+        return MujocoPlant(config.plant_settings)
     return PaperPlant(config.model, config.plant_settings)
 
 

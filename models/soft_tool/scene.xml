@@ -1,0 +1,58 @@
+<!--
+  Scene: the soft tool, a compliant tissue block pressing its tip with the
+  scenario's force f(t), a floor, lights and cameras. The tissue's compliance is
+  the contact's: solref="-K -B" is a stiffness K (N/m) and damping B (N s/m).
+-->
+<mujoco model="soft_tool_scene">
+  <include file="soft_tool.xml"/>
+
+  <statistic center="0 0 0.3" extent="0.8"/>
+  <visual>
+    <!-- Software rendering (llvmpipe): a small shadow map and no multisampling. -->
+    <quality shadowsize="1024" offsamples="0"/>
+    <global offwidth="1920" offheight="1080"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
+  </visual>
+
+  <custom>
+    <!-- Tissue contact stiffness K (N/m) and damping B (N s/m). -->
+    <numeric name="tissue_stiffness" data="2000"/>
+    <numeric name="tissue_damping" data="20"/>
+    <!-- Sliding friction between tip and tissue; 0 means frictionless contact (condim 1). -->
+    <numeric name="tissue_friction" data="0"/>
+  </custom>
+
+  <default>
+    <!-- solref, condim and friction are written from the numerics above by the generator. -->
+    <default class="tissue">
+      <!-- priority: the contact takes the tissue's solref, solimp and friction, not a mix. -->
+      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.99 0.99 0.001 0.5 2" rgba="0.9 0.55 0.55 0.85"/>
+    </default>
+  </default>
+
+  <worldbody>
+    <light name="key_light" pos="0.4 -1.2 1.5" dir="-0.3 1 -1" diffuse="0.7 0.7 0.7" castshadow="true"/>
+    <light name="fill_light" pos="-0.8 -0.5 1.0" dir="0.8 0.5 -0.6" diffuse="0.3 0.3 0.3" castshadow="false"/>
+    <geom name="floor" type="plane" pos="0 0 -0.03" size="1.5 1.5 0.05" rgba="0.92 0.92 0.9 1" contype="0" conaffinity="0"/>
+    <camera name="side" pos="0 -1.4 0.3" xyaxes="1 0 0 0 0.2 1" fovy="40"/>
+    <camera name="oblique" pos="0.9 -1.0 0.8" xyaxes="0.74 0.67 0 -0.3 0.33 0.9" fovy="40"/>
+    <camera name="tip_closeup" mode="targetbody" target="tip" pos="0.25 -0.45 0.55" fovy="35"/>
+    <!-- The tissue block slides along the tool axis only; its press actuator supplies f(t). -->
+    <!-- Its height is set by the generator so that the face touches the straight tool's tip. -->
+    <body name="tissue" pos="0 0 0.508">
+      <joint name="tissue_slide" type="slide" axis="0 0 1" limited="false"/>
+      <geom name="tissue_geom" class="tissue" pos="0 0 0.03" size="0.35 0.08 0.03" mass="0.05"/>
+      <site name="tissue_face" pos="0 0 0" size="0.36 0.09 0.01" type="box" rgba="0 0 0 0"/>
+    </body>
+  </worldbody>
+
+  <actuator>
+    <!-- Press: ctrl = f(t) in newtons, pushing the tissue towards the base (-z). -->
+    <motor name="tissue_press" joint="tissue_slide" gear="-1" ctrlrange="0 1000"/>
+  </actuator>
+
+  <sensor>
+    <!-- Normal force of the tip-tissue contact: the controller's measured f. -->
+    <touch name="tissue_force" site="tissue_face"/>
+  </sensor>
+</mujoco>
