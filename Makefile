@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: venv demo test test-fast lint format bench claims clean
+.PHONY: venv demo test test-fast lint format bench bench-sim claims clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,9 @@ format: venv
 
 bench: venv
 	$(VENV)/bin/vaisdc-mj bench mpc --out results/bench/mpc.json
+
+bench-sim: venv
+	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
 
 claims: venv
 	$(VENV)/bin/vaisdc-mj claims --out results/claims

@@ -145,3 +145,41 @@ def test_list(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "mpc-literal" in out and "runout" in out
+
+
+def test_compare_on_the_mujoco_plant(tmp_path):
+    out = tmp_path / "mj"
+    cfg = tmp_path / "short.toml"
+    cfg.write_text('[scenario]\npreset = "runout"\nduration = 1.0\n[plant]\ndamping_ratio = 0.1\n')
+    args = [
+        "compare",
+        "--plant",
+        "mujoco",
+        "--segments",
+        "3",
+        "--tissue",
+        "contact",
+        "--config",
+        str(cfg),
+    ]
+    assert main([*args, "--controllers", "pid,lqr,mpc", "--out", str(out), "--no-figures"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["config"]["plant"] == "mujoco"
+    assert m["plant"]["chain"]["segments"] == 3
+    assert m["plant"]["chain"]["values"]["damping_ratio"] == 0.1
+    assert m["plant"]["params"] == {"M": 1.0, "m": 0.1, "l": pytest.approx(0.5)}
+    assert set(m["controllers"]) == {"pid", "lqr", "mpc"}
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["--plant", "mujoco", "--tissue", "foam"], "plant.tissue"),
+        (["--segments", "4"], "applies to --plant mujoco"),
+        (["--plant", "mujoco", "--segments", "99"], "plant.segments"),
+    ],
+)
+def test_bad_mujoco_options(capsys, tmp_path, args, word):
+    assert main(["compare", *args, "--out", str(tmp_path / "o")]) == 2
+    lines = _err(capsys)
+    assert len(lines) == 1 and word in lines[0]

@@ -276,3 +276,28 @@ def test_reset_sets_the_design_state():
         s = pl.reset(Scenario(initial_state=(0.05, -0.25, 0.1, 0.4)))
         np.testing.assert_allclose(s.z, [0.05, -0.25, 0.1, 0.4], atol=1e-12)
         assert s.f_measured == pytest.approx(1.0, rel=0.02)  # the tissue starts preloaded
+
+
+def test_model_folders_follow_the_menagerie_layout():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "models"
+    folders = [p for p in root.iterdir() if p.is_dir()]
+    assert folders
+    for folder in folders:
+        for name in (f"{folder.name}.xml", "scene.xml", "README.md", "CHANGELOG.md"):
+            assert (folder / name).is_file(), f"{folder.name} lacks {name}"
+        assert f'file="{folder.name}.xml"' in (folder / "scene.xml").read_text()
+
+
+def test_tissue_compliance_is_si():
+    chain = build_model(ChainSettings(segments=1))
+    m = chain.model
+    d = mujoco.MjData(m)
+    slide = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "tissue_slide")]
+    for f in (1.0, 4.0):
+        mujoco.mj_resetData(m, d)
+        d.ctrl[1] = f
+        mujoco.mj_step(m, d, nstep=3000)
+        assert -d.qpos[slide] == pytest.approx(f / 2000.0, rel=0.01)
+        assert d.sensordata[-1] == pytest.approx(f, rel=0.01)

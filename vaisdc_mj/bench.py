@@ -27,7 +27,7 @@ from vaisdc_mj.plants import PaperPlant
 from vaisdc_mj.scenarios import get_scenario
 from vaisdc_mj.simulation import simulate
 
-__all__ = ["bench_mpc", "TARGETS"]
+__all__ = ["bench_mpc", "bench_sim", "TARGETS", "SIM_TARGETS"]
 
 TARGETS = {
     "osqp_step_median_us_max": 60.0,
@@ -146,4 +146,85 @@ def bench_mpc(
             },
         },
         "versions": versions(),
+    }
+
+
+SIM_TARGETS = {"rtf_mpc_contact_n10_min": 200.0}
+
+
+def bench_sim(
+    *,
+    segments: tuple[int, ...] = (1, 5, 10, 20),
+    repeats: int = 3,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Physics steps per second and closed-loop real-time factors on the MuJoCo plant."""
+    import mujoco
+
+    from vaisdc_mj.plants.mujoco_model import ChainSettings
+    from vaisdc_mj.plants.mujoco_plant import MujocoPlant
+
+    say = progress or (lambda _m: None)
+    sc = get_scenario("linear")
+    rows: dict[str, Any] = {}
+    cases = [(f"N{N}", N, {}) for N in segments]
+    # The faster physics preset, for the target row (N = 10).
+    cases.append(("N10-implicitfast-5ms", 10, {"integrator": "implicitfast", "timestep": 0.005}))
+    for key, N, extra in cases:
+        say(f"{key}")
+        plant = MujocoPlant(ChainSettings(segments=N, tissue="contact", **extra))
+        m, d = plant.model, plant.data
+        n_steps = 5000
+        bare = []
+        for _ in range(repeats):
+            mujoco.mj_resetData(m, d)
+            d.ctrl[plant._press] = 1.0
+            t0 = time.perf_counter()
+            mujoco.mj_step(m, d, nstep=n_steps)
+            bare.append(n_steps / (time.perf_counter() - t0))
+        loops = {}
+        for name in ("lqr", "mpc"):
+            walls, ctrl_share = [], []
+            for _ in range(repeats):
+                ctrl = make_controller(name, plant.design_params, sc.dt)
+                t0 = time.perf_counter()
+                tr = simulate(plant, ctrl, sc)
+                wall = time.perf_counter() - t0
+                walls.append(wall)
+                ctrl_share.append(float(np.sum(tr.step_time)) / wall)
+            w = float(np.median(walls))
+            loops[name] = {
+                "wall_s": w,
+                "real_time_factor": sc.duration / w,
+                "physics_steps_per_s": sc.n_steps * round(sc.dt / m.opt.timestep) / w,
+                "controller_share": float(np.median(ctrl_share)),
+                "completed": tr.completed,
+            }
+        rows[key] = {
+            "segments": N,
+            "timestep": float(m.opt.timestep),
+            "integrator": mujoco.mjtIntegrator(m.opt.integrator).name,
+            "bare_mj_step_per_s": float(np.median(bare)),
+            "closed_loop": loops,
+        }
+    rtf = max(
+        (
+            r["closed_loop"]["mpc"]["real_time_factor"]
+            for k, r in rows.items()
+            if r["segments"] == 10
+        ),
+        default=None,
+    )
+    return {
+        "benchmark": "sim",
+        "scenario": "linear",
+        "tissue": "contact",
+        "results": rows,
+        "targets": SIM_TARGETS,
+        "met": {
+            "rtf_mpc_contact_n10_min": None
+            if rtf is None
+            else rtf >= SIM_TARGETS["rtf_mpc_contact_n10_min"]
+        },
+        "versions": {**versions(), "mujoco": mujoco.__version__},
     }

@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_seed, default=None)
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
-    b.add_argument("what", choices=["mpc"], help="which benchmark")
+    b.add_argument("what", choices=["mpc", "sim"], help="which benchmark")
     b.add_argument(
         "--out", type=Path, default=None, help="JSON file (default results/bench/WHAT.json)"
     )
@@ -158,18 +158,16 @@ def _run(args: argparse.Namespace) -> int:
         return 0
 
     if args.command == "bench":
-        from vaisdc_mj.bench import bench_mpc
+        from vaisdc_mj.bench import bench_mpc, bench_sim
         from vaisdc_mj.experiment import write_json
 
         out = args.out or Path("results/bench") / f"{args.what}.json"
         _prepare_out(out.parent)
-        rec = bench_mpc(repeats=args.repeats, progress=_say)
+        run = bench_mpc if args.what == "mpc" else bench_sim
+        rec = run(repeats=args.repeats, progress=_say)
         write_json(out, rec)
-        print(
-            json.dumps(
-                {"results": rec["results"], "ratios": rec["ratios"], "met": rec["met"]}, indent=2
-            )
-        )
+        keys = [k for k in ("results", "ratios", "met") if k in rec]
+        print(json.dumps({k: rec[k] for k in keys}, indent=2))
         print(f"wrote {out}")
         return 0
 

@@ -15,7 +15,11 @@ from vaisdc_mj.experiment import CompareConfig, run_compare
 from vaisdc_mj.figures import FIGURES
 from vaisdc_mj.scenarios import get_scenario
 
-__all__ = ["REPORT_CONTROLLERS", "make_report"]
+__all__ = ["REPORT_CONTROLLERS", "make_report", "plant_comparison"]
+
+PLANT_CONTROLLERS = ("pid", "lqr", "mpc")
+#: (label, segments) of the MuJoCo variants in the report: N = 1 and a flexible chain.
+MUJOCO_VARIANTS = (("mujoco N=1", 1), ("mujoco N=10", 10))
 
 REPORT_CONTROLLERS = ("pid-literal", "pid", "lqr", "lqr-continuous", "mpc", "mpc-literal")
 _COLUMNS = (
@@ -50,6 +54,41 @@ def metrics_table(metrics: dict[str, Any]) -> str:
     return "\n".join(rows) + "\n"
 
 
+def plant_comparison(
+    out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
+) -> str:
+    """Run the controllers on the paper plant and the MuJoCo variants; a Markdown table."""
+    from vaisdc_mj.plants.mujoco_model import ChainSettings
+
+    rows = [
+        "| scenario | controller | plant | settling (s) | IAE | max abs theta | energy | stable |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in ("linear", "runout"):
+        sc = get_scenario(name, seed=seed)
+        variants = [("paper", CompareConfig(scenario=sc, controllers=PLANT_CONTROLLERS))]
+        for label, n in MUJOCO_VARIANTS:
+            cfg = CompareConfig(
+                scenario=sc,
+                controllers=PLANT_CONTROLLERS,
+                plant="mujoco",
+                plant_settings=ChainSettings(segments=n),
+            )
+            variants.append((label, cfg))
+        results = {}
+        for label, cfg in variants:
+            sub = out / name / label.replace(" ", "_").replace("=", "")
+            results[label], _ = run_compare(cfg, sub, figures=False, progress=progress)
+        for ctrl in PLANT_CONTROLLERS:
+            for label, _ in variants:
+                m = results[label]["controllers"][ctrl]
+                rows.append(
+                    f"| {name} | {ctrl} | {label} | {_cell(m['settling_time'])} | {_cell(m['iae'])} | "
+                    f"{_cell(m['max_abs_theta'])} | {_cell(m['energy'])} | {_cell(m['stable'])} |"
+                )
+    return "\n".join(rows) + "\n"
+
+
 def make_report(
     out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
 ) -> Path:
@@ -69,6 +108,13 @@ def make_report(
         parts.append("\n")
         for fig in FIGURES:
             parts.append(f"![{fig}]({name}/figures/{fig}.png)\n")
+    parts.append("\n## Paper plant against the MuJoCo plant\n\n")
+    parts.append(
+        "The same controllers (designed on the paper model, design values read from the "
+        "compiled MJCF) on the MuJoCo soft-tool chain with the tissue in contact: N = 1 and "
+        "a flexible N = 10 chain, clamped base (`models/soft_tool/README.md`).\n\n"
+    )
+    parts.append(plant_comparison(out / "plants", seed=seed, progress=progress))
     rows = audit(out / "claims", seed=seed, progress=progress)
     parts.append("\n## Claims audit\n\n")
     parts.append(claims_markdown(rows))

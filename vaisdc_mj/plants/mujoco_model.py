@@ -42,6 +42,7 @@ from vaisdc_mj.errors import ConfigError, check_choice, check_positive
 __all__ = ["ChainSettings", "ChainModel", "build_model", "model_dir", "TISSUE_MODES"]
 
 TISSUE_MODES = ("contact", "ideal")
+INTEGRATORS = ("RK4", "implicitfast", "implicit", "Euler")
 _MAX_SEGMENTS = 50
 
 
@@ -71,6 +72,9 @@ class ChainSettings:
         tissue_damping: Contact damping (N s/m), >= 0.
         tissue_friction: Sliding friction coefficient, >= 0 (0: frictionless).
         timestep: Physics timestep (s); None: the MJCF's.
+        integrator: MuJoCo integrator (``"RK4"``, ``"implicitfast"``, ``"implicit"``,
+            ``"Euler"``); None: the MJCF's (RK4, which the N = 1 validation needs).
+            ``"implicitfast"`` at 0.005 s is about 4x faster per simulated second.
         model_dir: Folder holding ``soft_tool.xml`` and ``scene.xml``; None: `model_dir()`.
     """
 
@@ -85,6 +89,7 @@ class ChainSettings:
     tissue_damping: float | None = None
     tissue_friction: float | None = None
     timestep: float | None = None
+    integrator: str | None = None
     model_dir: str | None = None
 
     def __post_init__(self) -> None:
@@ -110,6 +115,8 @@ class ChainSettings:
             if v is not None:
                 check_positive(f"plant.{name}", v, allow_zero=zero_ok)
         check_positive("plant.inner_stiffness_scale", self.inner_stiffness_scale)
+        if self.integrator is not None:
+            check_choice("plant.integrator", self.integrator, INTEGRATORS)
 
 
 @dataclass(frozen=True)
@@ -292,11 +299,14 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         geom.set("mass", _fmt(tool_mass / N))
     tip.set("pos", f"0 0 {_fmt(lengths[-1])}")
     bodies[-1].append(tip)
-    if s.timestep is not None:
+    if s.timestep is not None or s.integrator is not None:
         opt = troot.find("option")
         if opt is None:
             opt = ET.SubElement(troot, "option")
-        opt.set("timestep", _fmt(s.timestep))
+        if s.timestep is not None:
+            opt.set("timestep", _fmt(s.timestep))
+        if s.integrator is not None:
+            opt.set("integrator", s.integrator)
 
     values = {
         "segments": float(N),
