@@ -82,10 +82,9 @@ def plant_comparison(
         for ctrl in PLANT_CONTROLLERS:
             for label, _ in variants:
                 m = results[label]["controllers"][ctrl]
-                rows.append(
-                    f"| {name} | {ctrl} | {label} | {_cell(m['settling_time'])} | {_cell(m['iae'])} | "
-                    f"{_cell(m['max_abs_theta'])} | {_cell(m['energy'])} | {_cell(m['stable'])} |"
-                )
+                keys = ("settling_time", "iae", "max_abs_theta", "energy", "stable")
+                cells = " | ".join(_cell(m[k]) for k in keys)
+                rows.append(f"| {name} | {ctrl} | {label} | {cells} |")
     return "\n".join(rows) + "\n"
 
 
