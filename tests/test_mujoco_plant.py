@@ -129,10 +129,10 @@ def _tip_deflection(N: int, P: float = 0.01) -> float:
     # Heavy damping settles fast; implicit damping keeps it stable. The equilibrium
     # does not depend on the integrator.
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    m.dof_armature[pl._slider_v] = 1e12  # hold the base: it does not accelerate
+    m.dof_armature[pl.layout.slider_v] = 1e12  # hold the base: it does not accelerate
     mujoco.mj_resetData(m, d)
     for _ in range(4000):
-        d.xfrc_applied[pl._tip, 0] = P
+        d.xfrc_applied[pl.layout.tip, 0] = P
         mujoco.mj_step(m, d)
     assert np.max(np.abs(d.qvel)) < 1e-9  # at rest
     return pl.chord()[2]
@@ -150,7 +150,7 @@ def _buckling_load(N: int) -> float:
     """Axial tip load at which MuJoCo's stiffness of the straight chain turns singular."""
     pl = MujocoPlant(ChainSettings(segments=N, tissue="ideal"))
     m, d = pl.model, pl.data
-    hq, hv, tip = pl._hq, pl._hv, pl._tip
+    hq, hv, tip = pl.layout.hinge_q, pl.layout.hinge_v, pl.layout.tip
 
     def min_eig(f: float) -> float:
         eps = 1e-6

@@ -178,7 +178,7 @@ def bench_sim(
         bare = []
         for _ in range(repeats):
             mujoco.mj_resetData(m, d)
-            d.ctrl[plant._press] = 1.0
+            d.ctrl[plant.layout.press] = 1.0
             t0 = time.perf_counter()
             mujoco.mj_step(m, d, nstep=n_steps)
             bare.append(n_steps / (time.perf_counter() - t0))

@@ -1,0 +1,234 @@
+"""State mapping of the soft-tool chain, shared by the MuJoCo plant and the dm_control suite.
+
+Everything here is derived from a compiled model (names, body offsets, joint
+stiffness, the tissue numerics), so it works on any model the generator built,
+whether it is driven through `MujocoPlant` or a ``dm_control`` ``Physics``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy.optimize import brentq
+
+from vaisdc_mj.errors import ConfigError
+
+__all__ = ["ChainLayout", "chord", "set_design_state", "measured_force", "design_values"]
+
+
+def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    i = mujoco.mj_name2id(model, kind, name)
+    if i < 0:
+        raise ConfigError(f"MuJoCo model has no {kind.name[6:].lower()} named {name!r}")
+    return i
+
+
+@dataclass(frozen=True)
+class ChainLayout:
+    """Indices and geometry of a compiled soft-tool model.
+
+    Attributes:
+        segments: N.
+        slider_q: qpos address of the slider.
+        slider_v: dof address of the slider.
+        hinge_q: qpos addresses of the hinges, base first.
+        hinge_v: dof addresses of the hinges.
+        lengths: Rigid piece lengths (m).
+        hinge_positions: Hinge positions along the tool (m).
+        stiffness: Hinge stiffness (N m/rad).
+        tip: Tip body id.
+        motor: Base motor actuator id.
+        gear: Motor gear (N per unit control).
+        ideal: True when the model has no tissue (ideal force mode).
+        press: Tissue press actuator id (-1 when ideal).
+        press_gear: The press's gear (negative: it pushes towards the base).
+        tissue_q: qpos address of the tissue slide (-1 when ideal).
+        tissue_v: dof address of the tissue slide (-1 when ideal).
+        touch: sensordata address of the tissue force (-1 when ideal).
+        tissue_z0: Tissue body height in the model (m).
+        tip_radius: Tip sphere radius (m).
+        tissue_stiffness: Tissue contact stiffness K (N/m).
+    """
+
+    segments: int
+    slider_q: int
+    slider_v: int
+    hinge_q: np.ndarray
+    hinge_v: np.ndarray
+    lengths: np.ndarray
+    hinge_positions: np.ndarray
+    stiffness: np.ndarray
+    tip: int
+    motor: int
+    gear: float
+    ideal: bool
+    press: int = -1
+    press_gear: float = -1.0
+    tissue_q: int = -1
+    tissue_v: int = -1
+    touch: int = -1
+    tissue_z0: float = 0.0
+    tip_radius: float = 0.0
+    tissue_stiffness: float = 0.0
+
+    @classmethod
+    def from_model(cls, m: mujoco.MjModel) -> ChainLayout:
+        """Read the layout from a compiled soft-tool model."""
+        J, B, A = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_ACTUATOR
+        N = 0
+        while mujoco.mj_name2id(m, J, f"hinge_{N + 1}") >= 0:
+            N += 1
+        if N == 0:
+            raise ConfigError("MuJoCo model has no joint named 'hinge_1'")
+        hinges = [_id(m, J, f"hinge_{i}") for i in range(1, N + 1)]
+        bodies = [_id(m, B, f"segment_{i}") for i in range(2, N + 1)] + [_id(m, B, "tip")]
+        lengths = np.array([float(m.body_pos[b, 2]) for b in bodies])
+        motor = _id(m, A, "motor")
+        slider = _id(m, J, "slider")
+        common = dict(
+            segments=N,
+            slider_q=int(m.jnt_qposadr[slider]),
+            slider_v=int(m.jnt_dofadr[slider]),
+            hinge_q=np.array([m.jnt_qposadr[j] for j in hinges]),
+            hinge_v=np.array([m.jnt_dofadr[j] for j in hinges]),
+            lengths=lengths,
+            hinge_positions=np.concatenate([[0.0], np.cumsum(lengths)[:-1]]),
+            stiffness=np.array([float(m.jnt_stiffness[j]) for j in hinges]),
+            tip=_id(m, B, "tip"),
+            motor=motor,
+            gear=float(m.actuator_gear[motor, 0]),
+        )
+        if mujoco.mj_name2id(m, B, "tissue") < 0:
+            return cls(ideal=True, **common)
+        slide = _id(m, J, "tissue_slide")
+        k_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "tissue_stiffness")
+        if k_id < 0:
+            raise ConfigError("MuJoCo model has no numeric named 'tissue_stiffness'")
+        press = _id(m, A, "tissue_press")
+        return cls(
+            ideal=False,
+            press=press,
+            press_gear=float(m.actuator_gear[press, 0]),
+            tissue_q=int(m.jnt_qposadr[slide]),
+            tissue_v=int(m.jnt_dofadr[slide]),
+            touch=int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, "tissue_force")]),
+            tissue_z0=float(m.body_pos[_id(m, B, "tissue"), 2]),
+            tip_radius=float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"), 0]),
+            tissue_stiffness=float(m.numeric_data[m.numeric_adr[k_id]]),
+            **common,
+        )
+
+    def shape(self) -> np.ndarray:
+        """Relative hinge rotations of the static lateral-tip-load shape (summing to 1).
+
+        With a free base hinge (or N = 1) all of it goes to the base hinge.
+        """
+        k = self.stiffness
+        w = np.zeros(self.segments)
+        if k[0] == 0 or self.segments == 1:
+            w[0] = 1.0
+            return w
+        l = float(self.lengths.sum())
+        w = (l - self.hinge_positions) / k
+        return w / w.sum()
+
+
+def design_values(m: mujoco.MjModel) -> tuple[float, float, float]:
+    """``(M, m, l)``: base body mass, tip body mass, pivot-to-tip distance at qpos0."""
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    B, S = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_SITE
+    pivot = d.site_xpos[_id(m, S, "base_pivot")]
+    tip = d.site_xpos[_id(m, S, "tip_site")]
+    return (
+        float(m.body_mass[_id(m, B, "base")]),
+        float(m.body_mass[_id(m, B, "tip")]),
+        float(np.linalg.norm(tip - pivot)),
+    )
+
+
+def chord(lay: ChainLayout, d: mujoco.MjData) -> tuple[float, float, float, float]:
+    """``(theta, thetadot, px, pz)``: chord angle, its rate and the tip offset from the pivot.
+
+    Planar chain: link angles are running sums of the hinge angles.
+    """
+    ang = np.cumsum(d.qpos[lay.hinge_q])
+    rate = np.cumsum(d.qvel[lay.hinge_v])
+    L = lay.lengths
+    s, c = np.sin(ang), np.cos(ang)
+    px, pz = float(L @ s), float(L @ c)
+    vx, vz = float(L @ (c * rate)), float(-(L @ (s * rate)))
+    r2 = px * px + pz * pz
+    # atan2 wraps at pi; the length-weighted mean link angle is unwrapped and close.
+    th = math.atan2(px, pz)
+    ref = float(L @ ang) / float(L.sum())
+    th += 2.0 * math.pi * round((ref - th) / (2.0 * math.pi))
+    return th, (pz * vx - px * vz) / r2, px, pz
+
+
+def _tip_axial_velocity(lay: ChainLayout, d: mujoco.MjData) -> float:
+    ang = np.cumsum(d.qpos[lay.hinge_q])
+    rate = np.cumsum(d.qvel[lay.hinge_v])
+    return float(-(lay.lengths @ (np.sin(ang) * rate)))
+
+
+def set_design_state(
+    lay: ChainLayout, m: mujoco.MjModel, d: mujoco.MjData, z0: tuple[float, ...], f0: float
+) -> None:
+    """Put the chain in design state ``z0`` with the tissue preloaded by ``f0``; mj_forward.
+
+    The chord angle is reached by bending the chain in its static lateral-load
+    shape (exactly, by root finding); the chord rate likewise.
+    """
+    x0, th0, xd0, thd0 = (float(v) for v in z0)
+    d.qpos[lay.slider_q] = x0
+    d.qvel[lay.slider_v] = xd0
+    w = lay.shape()
+    d.qpos[lay.hinge_q] = 0.0
+    if th0 != 0.0:
+
+        def err(a: float) -> float:
+            d.qpos[lay.hinge_q] = a * w
+            return chord(lay, d)[0] - th0
+
+        span = 4.0 * abs(th0) + 0.5
+        d.qpos[lay.hinge_q] = brentq(err, -span, span, xtol=1e-14) * w
+    d.qvel[lay.hinge_v] = w
+    unit = chord(lay, d)[1]
+    d.qvel[lay.hinge_v] = w * (thd0 / unit if unit != 0 else 0.0)
+    if not lay.ideal:
+        mujoco.mj_kinematics(m, d)
+        touch_q = float(d.xpos[lay.tip, 2]) + lay.tip_radius - lay.tissue_z0
+        d.qvel[lay.tissue_v] = _tip_axial_velocity(lay, d)
+        set_tissue_force(lay, d, f0)
+        if f0 > 0:
+            # The penetration whose contact force is f0: f0 / K for a straight tool,
+            # found exactly for a bent one (its tip then moves along the axis too).
+            def excess(pen: float) -> float:
+                d.qpos[lay.tissue_q] = touch_q - pen
+                mujoco.mj_forward(m, d)
+                return float(d.sensordata[lay.touch]) - f0
+
+            hi = 2.0 * f0 / lay.tissue_stiffness
+            while excess(hi) < 0 and hi < 1.0:
+                hi *= 2.0
+            d.qpos[lay.tissue_q] = touch_q - brentq(excess, 1e-12, hi, xtol=1e-12)
+        else:
+            d.qpos[lay.tissue_q] = touch_q
+    mujoco.mj_forward(m, d)
+
+
+def set_tissue_force(lay: ChainLayout, d: mujoco.MjData, f: float) -> None:
+    """Apply the tissue force ``f``: the press control, or the ideal force at the tip."""
+    if lay.ideal:
+        d.xfrc_applied[lay.tip, 2] = -f
+    else:
+        d.ctrl[lay.press] = -f / lay.press_gear  # a negative gear pushes towards the base
+
+
+def measured_force(lay: ChainLayout, d: mujoco.MjData, f_applied: float) -> float:
+    """The force the controller measures: the touch sensor, or the applied ``f`` if ideal."""
+    return f_applied if lay.ideal else float(d.sensordata[lay.touch])
