@@ -183,3 +183,35 @@ def test_bad_mujoco_options(capsys, tmp_path, args, word):
     assert main(["compare", *args, "--out", str(tmp_path / "o")]) == 2
     lines = _err(capsys)
     assert len(lines) == 1 and word in lines[0]
+
+
+def test_evaluate_writes_returns_and_metrics(tmp_path, capsys):
+    out = tmp_path / "ev"
+    args = ["evaluate", "--task", "soft_tool/impulse_force", "--controller", "lqr"]
+    args += ["--episodes", "2", "--seed", "3", "--time-limit", "1.0", "--out", str(out)]
+    assert main(args) == 0
+    res = json.loads((out / "evaluation.json").read_text())
+    assert res["episodes"] == 2 and set(res["return"]) == {"mean", "std", "min"}
+    assert len(res["per_episode"]) == 2 and "energy" in res["per_episode"][0]["metrics"]
+    assert "episode 2/2" in capsys.readouterr().err
+    again = tmp_path / "ev2"
+    assert main([*args[:-1], str(again)]) == 0
+    assert (again / "evaluation.json").read_bytes() == (out / "evaluation.json").read_bytes()
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["--task", "runout_force", "--controller", "mpc"], "DOMAIN/TASK"),
+        (["--task", "soft_tool/x", "--controller", "mpc"], "unknown task"),
+        (["--task", "soft_tool/runout_force", "--controller", "mpcc"], "unknown controller"),
+        (
+            ["--task", "soft_tool/runout_force", "--controller", "mpc", "--time-limit", "-1"],
+            "time-limit",
+        ),
+    ],
+)
+def test_bad_evaluate_arguments(capsys, tmp_path, args, word):
+    assert main(["evaluate", *args, "--out", str(tmp_path / "o")]) == 2
+    lines = _err(capsys)
+    assert len(lines) == 1 and word in lines[0]

@@ -81,7 +81,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", type=Path, default=None, help="JSON record (default: print only)")
     t.add_argument("--max-evals", type=_positive_int, default=600)
 
-    sub.add_parser("list", help="list the controllers and scenarios")
+    e = sub.add_parser("evaluate", help="evaluate a controller as a policy on a suite task")
+    e.add_argument("--task", required=True, help="DOMAIN/TASK, e.g. soft_tool/runout_force")
+    e.add_argument("--controller", required=True, help="a controller name or 'random'")
+    e.add_argument("--episodes", type=_positive_int, default=5)
+    e.add_argument("--seed", type=_seed, default=0)
+    e.add_argument("--segments", type=_positive_int, default=None, help="chain segments N")
+    e.add_argument("--tissue", default=None, help="contact (default) or ideal")
+    e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
+    e.add_argument("--out", required=True, type=Path)
+
+    sub.add_parser("list", help="list the controllers, scenarios and suite tasks")
     return p
 
 
@@ -109,6 +119,40 @@ def _run(args: argparse.Namespace) -> int:
         for n, v in CONTROLLERS.items():
             print(f"  {n:16s} {v.description}")
         print("scenarios: " + ", ".join(SCENARIOS))
+        from vaisdc_mj.suite import ALL_TASKS
+
+        print("suite tasks: " + ", ".join(f"{d}/{t}" for d, t in ALL_TASKS))
+        return 0
+
+    if args.command == "evaluate":
+        from vaisdc_mj.errors import check_positive
+        from vaisdc_mj.evaluate import evaluate, split_task
+        from vaisdc_mj.experiment import versions, write_json
+
+        domain, task = split_task(args.task)
+        kwargs = {}
+        if args.segments is not None:
+            kwargs["segments"] = args.segments
+        if args.tissue is not None:
+            kwargs["tissue"] = args.tissue
+        if args.time_limit is not None:
+            kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
+        out = _prepare_out(args.out)
+
+        def prog(k: int, ret: float) -> None:
+            _say(f"episode {k}/{args.episodes}: return {ret:.2f}")
+
+        res, times = evaluate(
+            domain, task, args.controller, episodes=args.episodes, seed=args.seed,
+            task_kwargs=kwargs, progress=prog,
+        )  # fmt: skip
+        res["versions"] = versions()
+        write_json(out / "evaluation.json", res)
+        write_json(out / "timings.json", times)
+        r = res["return"]
+        stats = f"mean {r['mean']:.2f} std {r['std']:.2f} min {r['min']:.2f}"
+        print(f"{args.task} {args.controller}: return {stats}")
+        print(f"wrote {out / 'evaluation.json'}")
         return 0
 
     if args.command == "compare":

@@ -212,10 +212,18 @@ def set_design_state(
                 mujoco.mj_forward(m, d)
                 return float(d.sensordata[lay.touch]) - f0
 
-            hi = 2.0 * f0 / lay.tissue_stiffness
-            while excess(hi) < 0 and hi < 1.0:
+            static = f0 / lay.tissue_stiffness
+            hi = 2.0 * static
+            while excess(hi) < 0 and hi < 0.05:
                 hi *= 2.0
-            d.qpos[lay.tissue_q] = touch_q - brentq(excess, 1e-12, hi, xtol=1e-12)
+            lo = 1e-12
+            if excess(lo) < 0 < excess(hi):
+                d.qpos[lay.tissue_q] = touch_q - brentq(excess, lo, hi, xtol=1e-12)
+            else:
+                # A bent chain far from equilibrium (above its buckling load) pushes the tip
+                # along the axis by itself: no penetration gives f0 at this instant, so
+                # start from the static one and let the contact settle.
+                d.qpos[lay.tissue_q] = touch_q - static
         else:
             d.qpos[lay.tissue_q] = touch_q
     mujoco.mj_forward(m, d)

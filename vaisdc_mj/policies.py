@@ -1,0 +1,92 @@
+"""Policies for the dm_control tasks: every controller through one adapter, and a floor.
+
+`ControllerPolicy` maps a dm_control observation to the design state
+``[x, theta, xdot, thetadot]`` and the measured force, calls the controller
+and returns the force as a normalised action (``u / gear``, clipped to [-1, 1]).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers import make_controller
+from controllers.base import ControlInfo, Controller, Observation
+from vaisdc_mj.params import ModelParams
+
+__all__ = ["ControllerPolicy", "RandomPolicy", "observation_to_design"]
+
+
+def observation_to_design(observation) -> tuple[np.ndarray, float]:
+    """``(z, f_measured)`` from a soft_tool observation (dict or flat array)."""
+    if isinstance(observation, dict) and "observations" in observation:
+        observation = observation["observations"]  # flat_observation=True
+    if isinstance(observation, dict):
+        pos, vel = observation["position"], observation["velocity"]
+        f = float(np.asarray(observation["tissue_force"]).ravel()[0])
+    else:
+        flat = np.asarray(observation).ravel()
+        pos, vel, f = flat[0:2], flat[2:4], float(flat[4])
+    return np.array([pos[0], pos[1], vel[0], vel[1]], dtype=float), f
+
+
+class ControllerPolicy:
+    """A `Controller` acting on a soft_tool environment.
+
+    Args:
+        controller: The controller (designed on the paper model).
+        gear: Motor gear (N per unit action).
+        env: The environment, for the time and (preview controllers) the task's force.
+    """
+
+    def __init__(self, controller: Controller, gear: float, env) -> None:
+        self.controller = controller
+        self.gear = float(gear)
+        self.env = env
+        self.last_info: ControlInfo | None = None
+        self.last_u = 0.0
+
+    @classmethod
+    def for_env(cls, name: str, env, overrides: dict | None = None) -> ControllerPolicy:
+        """Build controller ``name`` with design values read from the env's compiled model."""
+        physics = env.physics
+        M, m, l = physics.design_values()
+        dt = float(env.control_timestep())
+        ctrl = make_controller(name, ModelParams(M=M, m=m, l=l), dt, overrides)
+        return cls(ctrl, physics.layout().gear, env)
+
+    def reset(self) -> None:
+        """Reset the controller before an episode."""
+        self.controller.reset()
+
+    def __call__(self, time_step) -> np.ndarray:
+        """Return the normalised action for ``time_step``."""
+        z, f = observation_to_design(time_step.observation)
+        t = float(self.env.physics.data.time)
+        preview = None
+        n = self.controller.preview_steps
+        if n:
+            dt = float(self.env.control_timestep())
+            preview = self.env.task.force.values(t + dt * np.arange(n))
+        u, info = self.controller(Observation(t=t, z=z, f_measured=f, f_preview=preview))
+        self.last_u, self.last_info = float(u), info
+        return np.array([np.clip(u / self.gear, -1.0, 1.0)])
+
+
+class RandomPolicy:
+    """Uniform random actions in [-1, 1] from a seeded generator: the floor."""
+
+    def __init__(self, seed: int = 0) -> None:
+        self.seed = seed
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the generator."""
+        self._rng = np.random.default_rng(self.seed)
+        self.last_u = 0.0
+        self.last_info = ControlInfo(status="random")
+
+    def __call__(self, time_step) -> np.ndarray:
+        """Return a random action."""
+        a = self._rng.uniform(-1.0, 1.0, size=1)
+        self.last_u = float(a[0]) * 10.0
+        return a

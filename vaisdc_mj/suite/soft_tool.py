@@ -1,0 +1,223 @@
+"""The soft_tool domain: the MuJoCo soft-tool chain as dm_control tasks.
+
+Follows ``dm_control/suite/cartpole.py``: a `Physics` subclass with named
+accessors, a `ForceRejection` task, factory functions in a tagged ``SUITE``.
+The chain of N segments comes from the same generator as `MujocoPlant`
+(``models/soft_tool``). Actions are normalised to [-1, 1] (motor gear 10); the
+tissue force ``f(t)`` is applied once per control step (dm_control holds every
+control over the physics sub-steps).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+from dm_control import mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_control.utils import containers, rewards
+from dm_env import specs
+
+from vaisdc_mj.errors import check_choice
+from vaisdc_mj.plants.chain import (
+    ChainLayout,
+    chord,
+    design_values,
+    measured_force,
+    set_design_state,
+    set_tissue_force,
+)
+from vaisdc_mj.plants.mujoco_model import ChainSettings, build_model
+from vaisdc_mj.scenarios import ForceProfile, ImpulseTrainForce, LinearForce, RunoutForce
+
+__all__ = ["SUITE", "Physics", "ForceRejection", "linear_force", "runout_force", "impulse_force"]
+
+_DEFAULT_TIME_LIMIT = 10.0
+_CONTROL_TIMESTEP = 0.02
+# N = 1 by default: the paper-designed controllers work there; pass segments=N for a
+# flexible chain (on which they do worse than doing nothing, see the README).
+_DEFAULT_SEGMENTS = 1
+# Long enough for any episode: a runout profile drawn for this horizon.
+_PROFILE_HORIZON = 600.0
+FORCE_KINDS = ("linear", "runout", "impulse")
+
+SUITE = containers.TaggedTasks()
+
+
+def get_model_and_assets(
+    segments: int = _DEFAULT_SEGMENTS, tissue: str = "contact"
+) -> tuple[str, dict]:
+    """The generated scene XML and its assets (the tool XML) for N segments."""
+    chain = build_model(ChainSettings(segments=segments, tissue=tissue))
+    return chain.scene_xml, {"soft_tool.xml": chain.tool_xml.encode()}
+
+
+class Physics(mujoco.Physics):
+    """Physics of the soft-tool scene with named accessors."""
+
+    _layout_cache: tuple[int, ChainLayout] | None = None
+
+    def layout(self) -> ChainLayout:
+        """The chain's indices and geometry (read once per compiled model)."""
+        key = id(self.model.ptr)
+        if self._layout_cache is None or self._layout_cache[0] != key:
+            self._layout_cache = (key, ChainLayout.from_model(self.model.ptr))
+        return self._layout_cache[1]
+
+    def after_reset(self) -> None:
+        """Forward with actuation on: the tissue press is set by the task, and is meaningful."""
+        self.forward()
+
+    def deflection_angle(self) -> float:
+        """Chord angle of the flexible part from the tool axis (rad)."""
+        return chord(self.layout(), self.data.ptr)[0]
+
+    def deflection_rate(self) -> float:
+        """Rate of the chord angle (rad/s)."""
+        return chord(self.layout(), self.data.ptr)[1]
+
+    def tip_position(self) -> np.ndarray:
+        """World position of the tip site (m)."""
+        return self.named.data.site_xpos["tip_site"].copy()
+
+    def base_position(self) -> float:
+        """Slider position of the base (m)."""
+        return float(self.named.data.qpos["slider"][0])
+
+    def base_velocity(self) -> float:
+        """Slider velocity of the base (m/s)."""
+        return float(self.named.data.qvel["slider"][0])
+
+    def tissue_force(self, applied: float = 0.0) -> float:
+        """Tissue force on the tip: the touch sensor, or ``applied`` in ideal mode (N)."""
+        return measured_force(self.layout(), self.data.ptr, applied)
+
+    def design_values(self) -> tuple[float, float, float]:
+        """``(M, m, l)`` read from the compiled model."""
+        return design_values(self.model.ptr)
+
+
+class ForceRejection(base.Task):
+    """Keep the tool straight while the tissue force follows a random profile.
+
+    Every random choice (initial deflection and base position, the force
+    profile's coefficients) is drawn from the task's random state in
+    `initialize_episode`.
+    """
+
+    def __init__(self, force_kind: str, random=None) -> None:
+        check_choice("force kind", force_kind, FORCE_KINDS)
+        self._kind = force_kind
+        self.force: ForceProfile = LinearForce()
+        self._applied = 0.0
+        super().__init__(random=random)
+
+    def _draw_force(self) -> ForceProfile:
+        r = self.random
+        if self._kind == "linear":
+            return LinearForce(a=float(r.uniform(0.2, 0.6)), b=float(r.uniform(0.8, 1.5)))
+        if self._kind == "runout":
+            return RunoutForce.from_seed(int(r.randint(2**31 - 1)), _PROFILE_HORIZON)
+        return ImpulseTrainForce(
+            base=float(r.uniform(1.0, 2.0)),
+            amplitude=float(r.uniform(2.0, 4.0)),
+            period=float(r.uniform(1.5, 2.5)),
+            width=0.1,
+            start=float(r.uniform(0.5, 1.5)),
+        )
+
+    def initialize_episode(self, physics: Physics) -> None:
+        """Draw the force profile and the initial design state; preload the tissue."""
+        self.force = self._draw_force()
+        x0 = float(self.random.uniform(-0.05, 0.05))
+        th0 = float(self.random.uniform(0.03, 0.15)) * (1 if self.random.rand() < 0.5 else -1)
+        set_design_state(
+            physics.layout(),
+            physics.model.ptr,
+            physics.data.ptr,
+            (x0, th0, 0.0, 0.0),
+            self.force(0.0),
+        )
+        self._applied = float(self.force(0.0))
+        super().initialize_episode(physics)
+
+    def action_spec(self, physics: Physics) -> specs.BoundedArray:
+        """One normalised base-force action in [-1, 1] (the tissue press is the task's)."""
+        return specs.BoundedArray(shape=(1,), dtype=float, minimum=-1.0, maximum=1.0, name="motor")
+
+    def before_step(self, action: np.ndarray, physics: Physics) -> None:
+        """Set the motor and the tissue force for this control step."""
+        lay = physics.layout()
+        physics.data.ctrl[lay.motor] = float(np.clip(np.asarray(action).ravel()[0], -1.0, 1.0))
+        self._applied = float(self.force(physics.data.time))
+        set_tissue_force(lay, physics.data.ptr, self._applied)
+
+    def get_observation(self, physics: Physics) -> collections.OrderedDict:
+        """Position ``[x, theta]``, velocity ``[xdot, thetadot]`` and the measured tissue force."""
+        th, thd, _, _ = chord(physics.layout(), physics.data.ptr)
+        obs = collections.OrderedDict()
+        obs["position"] = np.array([physics.base_position(), th])
+        obs["velocity"] = np.array([physics.base_velocity(), thd])
+        obs["tissue_force"] = np.array([physics.tissue_force(self._applied)])
+        return obs
+
+    def get_reward(self, physics: Physics) -> float:
+        """Straight tool, base near the origin, small control; in [0, 1]."""
+        th = physics.deflection_angle()
+        straight = rewards.tolerance(th, bounds=(-0.01, 0.01), margin=0.3, sigmoid="gaussian")
+        centered = (1.0 + rewards.tolerance(physics.base_position(), margin=1.0)) / 2.0
+        small = rewards.tolerance(
+            physics.control()[0], margin=1.0, value_at_margin=0.0, sigmoid="quadratic"
+        )
+        return float(straight * centered * (4.0 + small) / 5.0)
+
+    def get_termination(self, physics: Physics) -> float | None:
+        """End the episode (discount 0) when the tool collapses (``|theta| >= pi/2``)."""
+        if abs(physics.deflection_angle()) >= math.pi / 2:
+            return 0.0
+        return None
+
+
+def _make(force_kind, time_limit, random, segments, tissue, environment_kwargs):
+    physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue))
+    task = ForceRejection(force_kind, random=random)
+    kwargs = {"control_timestep": _CONTROL_TIMESTEP, **(environment_kwargs or {})}
+    return control.Environment(physics, task, time_limit=time_limit, **kwargs)
+
+
+@SUITE.add("benchmarking", "paper")
+def linear_force(
+    time_limit: float = _DEFAULT_TIME_LIMIT,
+    random=None,
+    segments: int = _DEFAULT_SEGMENTS,
+    tissue: str = "contact",
+    environment_kwargs: dict | None = None,
+) -> control.Environment:
+    """The paper's linearly varying tissue force ``f = a t + b`` (random a, b)."""
+    return _make("linear", time_limit, random, segments, tissue, environment_kwargs)
+
+
+@SUITE.add("benchmarking", "paper")
+def runout_force(
+    time_limit: float = _DEFAULT_TIME_LIMIT,
+    random=None,
+    segments: int = _DEFAULT_SEGMENTS,
+    tissue: str = "contact",
+    environment_kwargs: dict | None = None,
+) -> control.Environment:
+    """The paper's discrete "runout" force (levels and switching times drawn)."""
+    return _make("runout", time_limit, random, segments, tissue, environment_kwargs)
+
+
+@SUITE.add("benchmarking")
+def impulse_force(
+    time_limit: float = _DEFAULT_TIME_LIMIT,
+    random=None,
+    segments: int = _DEFAULT_SEGMENTS,
+    tissue: str = "contact",
+    environment_kwargs: dict | None = None,
+) -> control.Environment:
+    """A base force with periodic pulses (random base, amplitude, period)."""
+    return _make("impulse", time_limit, random, segments, tissue, environment_kwargs)
