@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_seed, default=None)
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
-    b.add_argument("what", choices=["mpc", "sim"], help="which benchmark")
+    b.add_argument("what", choices=["mpc", "sim", "render"], help="which benchmark")
     b.add_argument(
         "--out", type=Path, default=None, help="JSON file (default results/bench/WHAT.json)"
     )
@@ -90,6 +90,28 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--tissue", default=None, help="contact (default) or ideal")
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
     e.add_argument("--out", required=True, type=Path)
+
+    v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
+    v.add_argument("--scenario", default="runout")
+    v.add_argument("--controllers", default="pid,mpc")
+    v.add_argument("--plant", default="mujoco", help="mujoco (videos need the MuJoCo plant)")
+    v.add_argument("--segments", type=_positive_int, default=None)
+    v.add_argument("--tissue", default=None, help="contact (default) or ideal")
+    v.add_argument("--width", type=int, default=480, help="panel width (px)")
+    v.add_argument("--height", type=int, default=360, help="panel height (px)")
+    v.add_argument("--fps", type=float, default=30.0)
+    v.add_argument("--duration", type=float, default=None, help="seconds to show (default: all)")
+    v.add_argument("--camera", default="side")
+    v.add_argument("--seed", type=_seed, default=None)
+    v.add_argument("--preview", type=Path, default=None, help="also write a PNG strip here")
+    v.add_argument("--out", type=Path, default=Path("renders/disturbance.mp4"))
+
+    k = sub.add_parser("check-video", help="check an mp4: frames, duration, size, not constant")
+    k.add_argument("path", type=Path)
+    k.add_argument("--frames", type=_positive_int, required=True)
+    k.add_argument("--width", type=_positive_int, required=True)
+    k.add_argument("--height", type=_positive_int, required=True)
+    k.add_argument("--fps", type=float, required=True)
 
     sub.add_parser("list", help="list the controllers, scenarios and suite tasks")
     return p
@@ -122,6 +144,18 @@ def _run(args: argparse.Namespace) -> int:
         from vaisdc_mj.suite import ALL_TASKS
 
         print("suite tasks: " + ", ".join(f"{d}/{t}" for d, t in ALL_TASKS))
+        return 0
+
+    if args.command == "render":
+        return _render(args)
+
+    if args.command == "check-video":
+        from vaisdc_mj.videocheck import check_video
+
+        report = check_video(
+            args.path, frames=args.frames, width=args.width, height=args.height, fps=args.fps
+        )
+        print(report)
         return 0
 
     if args.command == "evaluate":
@@ -202,12 +236,12 @@ def _run(args: argparse.Namespace) -> int:
         return 0
 
     if args.command == "bench":
-        from vaisdc_mj.bench import bench_mpc, bench_sim
+        from vaisdc_mj.bench import bench_mpc, bench_render, bench_sim
         from vaisdc_mj.experiment import write_json
 
         out = args.out or Path("results/bench") / f"{args.what}.json"
         _prepare_out(out.parent)
-        run = bench_mpc if args.what == "mpc" else bench_sim
+        run = {"mpc": bench_mpc, "sim": bench_sim, "render": bench_render}[args.what]
         rec = run(repeats=args.repeats, progress=_say)
         write_json(out, rec)
         keys = [k for k in ("results", "ratios", "met") if k in rec]
@@ -231,6 +265,77 @@ def _run(args: argparse.Namespace) -> int:
         print(json.dumps({"objective": rec["objective"], "gains": rec["gains"]}, indent=2))
         return 0
     raise AssertionError(args.command)  # pragma: no cover
+
+
+def _render(args: argparse.Namespace) -> int:
+    import time
+
+    from controllers import make_controller
+    from vaisdc_mj.experiment import parse_controllers
+    from vaisdc_mj.gl import require_backend
+    from vaisdc_mj.plants.mujoco_model import ChainSettings
+    from vaisdc_mj.render import (
+        RenderSettings,
+        check_size,
+        check_writable,
+        record,
+        render_frames,
+        write_preview,
+        write_video,
+    )
+    from vaisdc_mj.scenarios import get_scenario
+
+    if args.plant != "mujoco":
+        raise ConfigError(
+            f"--plant {args.plant!r} cannot be rendered: a video needs --plant mujoco"
+        )
+    settings = RenderSettings(
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        camera=args.camera,
+        duration=args.duration,
+    )
+    names = parse_controllers(args.controllers)
+    scenario = get_scenario(args.scenario, seed=args.seed)
+    chain = ChainSettings(segments=args.segments, tissue=args.tissue or "contact")
+    if args.out.suffix.lower() != ".mp4":
+        raise ConfigError(f"--out {str(args.out)!r} must end in .mp4")
+    check_writable(args.out)
+    if args.preview:
+        check_writable(args.preview)
+    backend, auto = require_backend()
+    _say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")
+    from vaisdc_mj.plants.mujoco_plant import MujocoPlant
+
+    t0 = time.perf_counter()
+    plant = MujocoPlant(chain)
+    check_size(plant.model, settings)
+    recs = []
+    for name in names:
+        _say(f"simulating {name}")
+        recs.append(
+            record(plant, make_controller(name, plant.design_params, scenario.dt), scenario)
+        )
+    title = f"{scenario.name}, N = {plant.layout.segments}, {chain.tissue}"
+    try:
+        frames = render_frames(
+            plant.model, recs, settings, title=title, progress=lambda j, n: _say(f"frame {j}/{n}")
+        )
+    except Exception as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"rendering with {backend} failed: {' '.join(str(e).split())}") from None
+    path = write_video(frames, args.out, settings.fps)
+    if args.preview:
+        write_preview(frames, args.preview)
+    h, w = frames[0].shape[:2]
+    wall = time.perf_counter() - t0
+    clip = (
+        f"{len(frames)} frames, {w}x{h}, {settings.fps:g} fps, {len(frames) / settings.fps:.2f} s"
+    )
+    print(f"wrote {path}: {clip}, backend {backend}, {wall:.1f} s wall")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -22,6 +22,12 @@
     <numeric name="tissue_friction" data="0"/>
   </custom>
 
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.62 0.72 0.82" rgb2="0.97 0.97 0.97" width="64" height="64"/>
+    <texture name="floor_texture" type="2d" builtin="checker" rgb1="0.86 0.86 0.84" rgb2="0.78 0.78 0.76" width="64" height="64"/>
+    <material name="floor_material" texture="floor_texture" texrepeat="40 4"/>
+  </asset>
+
   <default>
     <!-- solref, condim and friction are written from the numerics above by the generator. -->
     <default class="tissue">
@@ -31,12 +37,13 @@
   </default>
 
   <worldbody>
-    <light name="key_light" pos="0.4 -1.2 1.5" dir="-0.3 1 -1" diffuse="0.7 0.7 0.7" castshadow="true"/>
+    <!-- No shadows: with software rendering (llvmpipe) a shadow pass costs 2.4x (41 against 100 fps at 640x480). -->
+    <light name="key_light" pos="0.4 -1.2 1.5" dir="-0.3 1 -1" diffuse="0.7 0.7 0.7" castshadow="false"/>
     <light name="fill_light" pos="-0.8 -0.5 1.0" dir="0.8 0.5 -0.6" diffuse="0.3 0.3 0.3" castshadow="false"/>
-    <geom name="floor" type="plane" pos="0 0 -0.03" size="1.5 1.5 0.05" rgba="0.92 0.92 0.9 1" contype="0" conaffinity="0"/>
-    <camera name="side" pos="0 -1.4 0.3" xyaxes="1 0 0 0 0.2 1" fovy="40"/>
+    <geom name="floor" type="plane" pos="0 0 -0.03" size="20 2 0.05" material="floor_material" contype="0" conaffinity="0"/>
+    <!-- Fixed views; the tool's own "side" camera follows the base (soft_tool.xml). -->
+    <camera name="overview" pos="0 -2.2 0.35" xyaxes="1 0 0 0 0 1" fovy="45"/>
     <camera name="oblique" pos="0.9 -1.0 0.8" xyaxes="0.74 0.67 0 -0.3 0.33 0.9" fovy="40"/>
-    <camera name="tip_closeup" mode="targetbody" target="tip" pos="0.25 -0.45 0.55" fovy="35"/>
     <!-- The tissue block slides along the tool axis only; its press actuator supplies f(t). -->
     <!-- Its height is set by the generator so that the face touches the straight tool's tip. -->
     <body name="tissue" pos="0 0 0.508">

@@ -51,6 +51,8 @@
       <joint name="slider" type="slide" axis="1 0 0" limited="false"/>
       <geom name="base_geom" class="base" mass="1.0"/>
       <site name="base_pivot" pos="0 0 0" size="0.004"/>
+      <!-- Follows the base, so that a run-away base stays in view. -->
+      <camera name="side" mode="track" pos="0 -1.25 0.3" xyaxes="1 0 0 0 0 1" fovy="40"/>
       <!-- Template segment: position, length and joint values are set by the generator. -->
       <body name="segment_1" pos="0 0 0" childclass="tool">
         <joint name="hinge_1"/>

@@ -2,8 +2,8 @@
 
 ``load`` and ``ALL_TASKS`` work as in ``dm_control.suite``.
 
-Importing this package chooses the off-screen GL backend first (`vaisdc_mj.gl`),
-because dm_control picks one when it is imported.
+The off-screen GL backend is chosen when ``vaisdc_mj`` is imported (`vaisdc_mj.gl`),
+before dm_control picks one.
 """
 
 from __future__ import annotations
@@ -11,12 +11,8 @@ from __future__ import annotations
 import inspect
 from typing import Any
 
-from vaisdc_mj.gl import ensure_backend
-
-ensure_backend()
-
-from vaisdc_mj.errors import ConfigError  # noqa: E402
-from vaisdc_mj.suite import soft_tool  # noqa: E402
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.suite import soft_tool
 
 __all__ = ["load", "ALL_TASKS", "BENCHMARKING", "TASKS_BY_DOMAIN", "DOMAINS"]
 

@@ -1,0 +1,307 @@
+"""Headless videos of disturbance rejection on the MuJoCo plant.
+
+Several controllers run the same scenario on the same chain; each gets a panel
+(rendered off-screen by MuJoCo), labelled, with an overlay of time, deflection
+angle, input and tissue force, and an arrow in the scene for the force on the
+tip. A strip chart of theta for every controller runs under the panels. Frames
+are sampled from the recorded run at the video's own rate (decoupled from the
+physics and control rates), composed with Pillow and written by mediapy with
+imageio-ffmpeg's ffmpeg. Same seed and same backend: identical frames.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vaisdc_mj.errors import ConfigError, check_positive
+
+__all__ = [
+    "RenderSettings",
+    "Recording",
+    "record",
+    "render_frames",
+    "write_video",
+    "write_preview",
+    "check_size",
+    "check_writable",
+]
+
+_COLORS = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+]
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """Video settings.
+
+    Attributes:
+        width: Width of one panel (px).
+        height: Height of one panel (px).
+        fps: Frames per second of the video, > 0.
+        camera: Camera name in the scene.
+        chart_height: Height of the theta strip chart (px); 0 for none.
+        duration: Seconds of the scenario to show; None: all of it.
+    """
+
+    width: int = 480
+    height: int = 360
+    fps: float = 30.0
+    camera: str = "side"
+    chart_height: int = 140
+    duration: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 16:
+                raise ConfigError(f"render {name}={v!r}; expected an integer >= 16")
+        if isinstance(self.fps, bool) or not isinstance(self.fps, int | float) or not self.fps > 0:
+            raise ConfigError(f"fps={self.fps!r}; expected a number > 0")
+        check_positive("fps", self.fps)
+        if self.chart_height < 0:
+            raise ConfigError(f"chart_height={self.chart_height!r}; expected >= 0")
+        if self.duration is not None:
+            check_positive("duration", self.duration)
+
+
+@dataclass
+class Recording:
+    """One controller's run, with the MuJoCo state after every control step.
+
+    Attributes:
+        name: Controller name.
+        t: Times of the snapshots (s).
+        qpos: MuJoCo positions (n, nq).
+        theta: Chord angle (n,).
+        u: Input applied after each snapshot (n,).
+        f: Tissue force measured at each snapshot (n,).
+    """
+
+    name: str
+    t: np.ndarray
+    qpos: np.ndarray
+    theta: np.ndarray
+    u: np.ndarray
+    f: np.ndarray
+
+
+def record(plant, controller, scenario) -> Recording:
+    """Run ``controller`` on the MuJoCo ``plant`` and keep a state snapshot per control step."""
+    from controllers.base import Observation
+
+    controller.reset()
+    s = plant.reset(scenario)
+    ts, qs, th, us, fs = [], [], [], [], []
+    n = scenario.n_steps
+    for k in range(n + 1):
+        ts.append(s.t)
+        qs.append(plant.data.qpos.copy())
+        th.append(float(s.z[1]))
+        fs.append(float(s.f_measured))
+        if k == n:
+            us.append(us[-1] if us else 0.0)
+            break
+        u, _ = controller(Observation(t=s.t, z=s.z, f_measured=s.f_measured))
+        us.append(float(np.clip(u, -10.0, 10.0)))
+        try:
+            s = plant.step(u)
+        except Exception:  # noqa: BLE001 - a failed run still shows what happened until then
+            break
+    return Recording(
+        controller.name, np.array(ts), np.array(qs), np.array(th), np.array(us), np.array(fs)
+    )
+
+
+def _font(size: int):
+    from PIL import ImageFont
+
+    try:
+        from matplotlib import font_manager
+
+        return ImageFont.truetype(font_manager.findfont("DejaVu Sans"), size)
+    except Exception:  # noqa: BLE001 - fall back to Pillow's own font
+        return ImageFont.load_default(size=size)
+
+
+def _arrow(scene, tip: np.ndarray, f: float, fmax: float) -> None:
+    """Add an arrow for the tissue force pushing the tip towards the base (-z)."""
+    import mujoco
+
+    if scene.ngeom >= scene.maxgeom or f <= 0:
+        return
+    length = 0.05 + 0.12 * min(f / max(fmax, 1e-9), 1.0)
+    g = scene.geoms[scene.ngeom]
+    start = tip + np.array([0.0, 0.0, 0.02 + length])
+    mujoco.mjv_initGeom(
+        g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.zeros(9),
+        np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32),
+    )  # fmt: skip
+    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.006, start, tip + np.array([0, 0, 0.02]))
+    scene.ngeom += 1
+
+
+def render_frames(
+    model, recordings: Sequence[Recording], settings: RenderSettings, title: str = "",
+    progress: Callable[[int, int], None] | None = None,
+) -> list[np.ndarray]:  # fmt: skip
+    """Compose the video frames (H, W, 3) uint8 for ``recordings`` on ``model``."""
+    import mujoco
+    from PIL import Image, ImageDraw
+
+    s = settings
+    check_size(model, s)
+    end = min(float(r.t[-1]) for r in recordings) if s.duration is None else s.duration
+    end = min(end, max(float(r.t[-1]) for r in recordings))
+    # Frames at 0, 1/fps, ... below the end: a clip of `end` seconds has end * fps frames.
+    n_frames = max(1, int(round(end * s.fps)))
+    times = np.arange(n_frames) / s.fps
+    data = mujoco.MjData(model)
+    tip = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "tip")
+    fmax = max(float(np.max(r.f)) for r in recordings)
+    W, H, C = s.width * len(recordings), s.height, s.chart_height
+    font, small = _font(max(11, s.height // 22)), _font(max(10, s.height // 28))
+    th_lim = max(0.05, 1.1 * max(float(np.max(np.abs(r.theta))) for r in recordings))
+    th_lim = min(th_lim, np.pi)
+    frames = []
+    with mujoco.Renderer(model, s.height, s.width) as renderer:
+        for j, t in enumerate(times):
+            canvas = Image.new("RGB", (W, H + C), (255, 255, 255))
+            draw = ImageDraw.Draw(canvas)
+            for i, rec in enumerate(recordings):
+                k = min(int(np.searchsorted(rec.t, t + 1e-9, side="right")) - 1, len(rec.t) - 1)
+                k = max(k, 0)
+                data.qpos[:] = rec.qpos[k]
+                mujoco.mj_kinematics(model, data)
+                mujoco.mj_camlight(model, data)  # cameras follow the new pose
+                renderer.update_scene(data, camera=s.camera)
+                _arrow(renderer.scene, data.xpos[tip].copy(), rec.f[k], fmax)
+                canvas.paste(Image.fromarray(renderer.render()), (i * s.width, 0))
+                x0 = i * s.width
+                color = _COLORS[i % len(_COLORS)]
+                draw.rectangle([x0, 0, x0 + s.width - 1, H - 1], outline=color, width=2)
+                draw.text((x0 + 8, 6), rec.name, fill=color, font=font, stroke_width=2,
+                          stroke_fill=(255, 255, 255))  # fmt: skip
+                lines = [
+                    f"t = {t:5.2f} s",
+                    f"theta = {rec.theta[k]:+.3f} rad",
+                    f"u = {rec.u[k]:+6.2f} N",
+                    f"f = {rec.f[k]:5.2f} N",
+                ]
+                for li, text in enumerate(lines):
+                    pos = (x0 + 8, 8 + (li + 1) * (small.size + 4))
+                    draw.text(pos, text, fill=(15, 15, 15), font=small, stroke_width=2,
+                              stroke_fill=(255, 255, 255))  # fmt: skip
+            if C:
+                _chart(draw, recordings, t, end, th_lim, (0, H, W, H + C), small, title)
+            frames.append(np.asarray(canvas))
+            if progress and (j % 30 == 0 or j == n_frames - 1):
+                progress(j + 1, n_frames)
+    return frames
+
+
+def check_size(model, settings: RenderSettings) -> None:
+    """Raise unless the panel fits the model's offscreen buffer and the camera exists."""
+    import mujoco
+
+    vis = model.vis.global_
+    s = settings
+    if s.width > vis.offwidth or s.height > vis.offheight:
+        raise ConfigError(
+            f"panel size {s.width}x{s.height} exceeds the offscreen buffer "
+            f"{vis.offwidth}x{vis.offheight} set in the scene's <visual><global>"
+        )
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, s.camera) < 0:
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+        raise ConfigError(f"unknown camera {s.camera!r}; expected one of: {', '.join(names)}")
+
+
+def _chart(draw, recordings, t, end, lim, box, font, title) -> None:
+    x0, y0, x1, y1 = box
+    pad_l, pad_r, pad_t, pad_b = 50, 10, 8, 18
+    ax0, ax1, ay0, ay1 = x0 + pad_l, x1 - pad_r, y0 + pad_t, y1 - pad_b
+    draw.rectangle([ax0, ay0, ax1, ay1], outline=(120, 120, 120))
+    ymid = (ay0 + ay1) / 2
+    draw.line([ax0, ymid, ax1, ymid], fill=(200, 200, 200))
+    draw.text((x0 + 4, ay0), f"{lim:+.2f}", fill=(80, 80, 80), font=font)
+    draw.text((x0 + 4, ay1 - font.size), f"{-lim:+.2f}", fill=(80, 80, 80), font=font)
+    draw.text((x0 + 4, ymid - font.size / 2), "theta", fill=(80, 80, 80), font=font)
+    span = max(end, 1e-9)
+
+    def xy(tt, th):
+        return ax0 + (ax1 - ax0) * tt / span, ymid - (ay1 - ay0) / 2 * np.clip(th / lim, -1, 1)
+
+    for i, rec in enumerate(recordings):
+        sel = rec.t <= t + 1e-9
+        if np.count_nonzero(sel) >= 2:
+            pts = [xy(a, b) for a, b in zip(rec.t[sel], rec.theta[sel], strict=True)]
+            draw.line(pts, fill=_COLORS[i % len(_COLORS)], width=2)
+    cx = xy(t, 0)[0]
+    draw.line([cx, ay0, cx, ay1], fill=(60, 60, 60))
+    label = f"{title}   time {t:.2f} / {end:.2f} s" if title else f"time {t:.2f} / {end:.2f} s"
+    draw.text((ax0, ay1 + 2), label, fill=(60, 60, 60), font=font)
+
+
+def check_writable(path: Path) -> None:
+    """Raise a one-line `ConfigError` unless a file can be created next to ``path``."""
+    _check_writable(Path(path))
+
+
+def _check_writable(path: Path) -> None:
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=".probe-", delete=True):
+            pass
+    except OSError as e:
+        raise ConfigError(f"output path {str(path)!r} is not writable: {e.strerror}") from None
+
+
+def write_video(frames: Sequence[np.ndarray], path: Path, fps: float) -> Path:
+    """Write ``frames`` as an H.264 mp4 at ``path`` (atomically: no partial file)."""
+    import imageio_ffmpeg
+    import mediapy
+
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise ConfigError(f"output {str(path)!r} must end in .mp4")
+    _check_writable(path)
+    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
+    tmp = path.with_name(f".{path.stem}.partial.mp4")
+    try:
+        mediapy.write_video(tmp, list(frames), fps=fps, codec="h264", crf=20)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def write_preview(
+    frames: Sequence[np.ndarray], path: Path, count: int = 4, width: int = 960
+) -> Path:
+    """Write a small PNG strip of ``count`` evenly spaced frames, scaled to ``width``."""
+    from PIL import Image
+
+    path = Path(path)
+    _check_writable(path)
+    idx = np.linspace(0, len(frames) - 1, count).round().astype(int)
+    strip = np.concatenate([frames[i] for i in idx], axis=0)
+    img = Image.fromarray(strip)
+    scale = width / img.width
+    img = img.resize((width, max(1, round(img.height * scale))), Image.LANCZOS)
+    tmp = path.with_name(f".{path.stem}.partial.png")
+    img.save(tmp, optimize=True)
+    os.replace(tmp, path)
+    return path
