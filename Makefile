@@ -6,7 +6,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: venv demo test test-fast lint format bench bench-sim claims clean
+.PHONY: venv system-deps demo test test-fast lint format bench bench-sim bench-render ci-render claims clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -16,10 +16,21 @@ $(STAMP): pyproject.toml constraints.txt
 
 venv: $(STAMP)
 
-demo: venv
+# Off-screen GL for the videos and their tests: EGL (Mesa) and OSMesa. Installed with
+# apt-get when missing and we are root (CI); otherwise say what to install.
+GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6
+system-deps:
+	@if ldconfig -p | grep -q 'libEGL.so.1 ' && ldconfig -p | grep -q 'libOSMesa.so'; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  echo "installing $(GL_PACKAGES)"; \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -q $(GL_PACKAGES) >/dev/null 2>&1 || \
+	  { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $(GL_PACKAGES) >/dev/null; }; \
+	else echo "missing GL libraries: sudo apt-get install $(GL_PACKAGES)"; exit 1; fi
+
+demo: venv system-deps
 	$(VENV)/bin/vaisdc-mj report --out results/report
 
-test: venv lint
+test: venv system-deps lint
 	$(PY) -m pytest -q
 
 test-fast: venv
@@ -38,6 +49,18 @@ bench: venv
 
 bench-sim: venv
 	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
+
+bench-render: venv system-deps
+	$(VENV)/bin/vaisdc-mj bench render --out results/bench/render.json
+
+# Short clips with each backend, each in its own process, then checked: what CI runs
+# and what .github/workflows/render.yml runs on a stock runner.
+CLIP_ARGS := --scenario runout --controllers pid,lqr,mpc --segments 1 --duration 2 --width 240 --height 180 --fps 15
+ci-render: venv system-deps
+	MUJOCO_GL=egl $(VENV)/bin/vaisdc-mj render $(CLIP_ARGS) --out results/ci/egl.mp4
+	$(VENV)/bin/vaisdc-mj check-video results/ci/egl.mp4 --frames 30 --width 720 --height 320 --fps 15
+	MUJOCO_GL=osmesa $(VENV)/bin/vaisdc-mj render $(CLIP_ARGS) --out results/ci/osmesa.mp4
+	$(VENV)/bin/vaisdc-mj check-video results/ci/osmesa.mp4 --frames 30 --width 720 --height 320 --fps 15
 
 claims: venv
 	$(VENV)/bin/vaisdc-mj claims --out results/claims

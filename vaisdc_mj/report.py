@@ -88,8 +88,53 @@ def plant_comparison(
     return "\n".join(rows) + "\n"
 
 
+def render_clip(
+    path: Path,
+    report_dir: Path,
+    *,
+    seed: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> str:
+    """Render the report's side-by-side clip (runout, N = 1); Markdown that links or explains."""
+    import os
+
+    from controllers import make_controller
+    from vaisdc_mj.errors import ConfigError
+    from vaisdc_mj.gl import require_backend
+    from vaisdc_mj.plants.mujoco_model import ChainSettings
+    from vaisdc_mj.plants.mujoco_plant import MujocoPlant
+    from vaisdc_mj.render import RenderSettings, record, render_frames, write_preview, write_video
+
+    try:
+        backend, _ = require_backend()
+        sc = get_scenario("runout", seed=seed)
+        plant = MujocoPlant(ChainSettings(segments=1))
+        if progress:
+            progress(f"rendering {path} ({backend})")
+        recs = [
+            record(plant, make_controller(n, plant.design_params, sc.dt), sc)
+            for n in PLANT_CONTROLLERS
+        ]
+        settings = RenderSettings(width=400, height=300, fps=30.0, duration=6.0)
+        frames = render_frames(plant.model, recs, settings, title="runout, N = 1, contact")
+        write_video(frames, path, settings.fps)
+        write_preview(frames, path.with_suffix(".png"), width=720)
+    except ConfigError as e:
+        return f"No clip: {e}.\n"
+    rel = Path(os.path.relpath(path.resolve(), report_dir.resolve()))
+    preview = rel.with_suffix(".png").as_posix()
+    return (
+        f"Side-by-side clip (PID, LQR, MPC on the MuJoCo plant, runout, 6 s, {backend}): "
+        f"[{path}]({rel.as_posix()}); preview:\n\n![clip preview]({preview})\n"
+    )
+
+
 def make_report(
-    out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
+    out: Path,
+    *,
+    seed: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    clip: Path | None = Path("renders/report_runout.mp4"),
 ) -> Path:
     """Write ``out/report.md`` (and everything it links to); return its path."""
     out.mkdir(parents=True, exist_ok=True)
@@ -114,6 +159,9 @@ def make_report(
         "a flexible N = 10 chain, clamped base (`models/soft_tool/README.md`).\n\n"
     )
     parts.append(plant_comparison(out / "plants", seed=seed, progress=progress))
+    if clip is not None:
+        parts.append("\n## Video\n\n")
+        parts.append(render_clip(clip, out, seed=seed, progress=progress))
     rows = audit(out / "claims", seed=seed, progress=progress)
     parts.append("\n## Claims audit\n\n")
     parts.append(claims_markdown(rows))
