@@ -16,6 +16,7 @@ from controllers.lqr import LQR, LQRSettings
 from controllers.mpc import MPC, MPCSettings
 from controllers.mpc_scipy import ScipyMPC, ScipyMPCSettings
 from controllers.pid import PID, PIDSettings, fair_settings, paper_literal_settings
+from controllers.vae_mpc import VAEMPC, VAEMPCSettings
 from vaisdc_mj.configtools import replace_checked
 from vaisdc_mj.errors import check_choice
 from vaisdc_mj.params import ModelParams
@@ -35,6 +36,8 @@ __all__ = [
     "ScipyMPCSettings",
     "MPC",
     "ScipyMPC",
+    "VAEMPC",
+    "VAEMPCSettings",
 ]
 
 
@@ -67,6 +70,19 @@ CONTROLLERS: dict[str, _Variant] = {
     ),
     "mpc-scipy": _Variant(
         ScipyMPC, ScipyMPCSettings, "the same MPC minimised by scipy.optimize.minimize"
+    ),
+    "vae-mpc": _Variant(
+        VAEMPC, VAEMPCSettings, "VAE-MPC: the decoder's sequence warm-starts the MPC"
+    ),
+    "vae-mpc-prior": _Variant(
+        VAEMPC,
+        lambda: VAEMPCSettings(mode="prior"),
+        "VAE-MPC with the learned prior in the cost (lambda ||U - U_vae||^2)",
+    ),
+    "vae-mpc-amortized": _Variant(
+        VAEMPC,
+        lambda: VAEMPCSettings(mode="amortized"),
+        "the decoder's sequence applied without a QP (measurement only)",
     ),
 }
 

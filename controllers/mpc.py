@@ -215,8 +215,11 @@ class MPC(Controller):
         settings: MPCSettings | None = None,
         *,
         fast_osqp: bool | None = None,
+        prior_weight: float = 0.0,
     ):
         self.params = params
+        self.prior_weight = check_positive("prior_weight", prior_weight, allow_zero=True)
+        self.record_solution = False
         self.dt = check_positive("dt", dt)
         self.settings = s = settings or MPCSettings()
         self.Np, self.Nc = s.horizon, s.nc
@@ -241,7 +244,7 @@ class MPC(Controller):
         blocks = [np.zeros((4, 4))] + [2 * self._Q] * (Np - 1)
         term = 2 * (self._lqr_table.P[0] if s.terminal == "riccati" else self._Q)
         blocks.append(term)
-        blocks += [np.array([[2 * self._R]])] * Nc
+        blocks += [np.array([[2 * (self._R + self.prior_weight)]])] * Nc
         P = sp.triu(sp.block_diag(blocks, format="coo"), format="coo")
         t0 = 4 * Np
         keep = (P.data != 0) | ((P.row >= t0) & (P.row < t0 + 4) & (P.col < t0 + 4))
@@ -354,8 +357,14 @@ class MPC(Controller):
     # -- online -----------------------------------------------------------------------------
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
         """Solve the QP for ``obs`` and return its first input."""
+        z, f0, t0 = self._prepare(obs)
+        if self.settings.warm_start == "shifted" and self._w is not None:
+            self._qp.warm_start(*self._shifted(*self._w))
+        return self._solve(z, f0, t0)
+
+    def _prepare(self, obs: Observation) -> tuple[np.ndarray, float, float]:
+        """Write this step's data into the QP; return ``(z, f0, start time)``."""
         z = check_state(obs.z, obs.t)
-        s = self.settings
         t0 = time.perf_counter()
         if self.preview_steps:
             fp = obs.f_preview
@@ -383,18 +392,54 @@ class MPC(Controller):
         self._l[:4] = zs
         self._u[:4] = zs
         qp.update_bounds(self._l, self._u)
-        if s.warm_start == "shifted" and self._w is not None:
-            qp.warm_start(*self._shifted(*self._w))
+        return z, f0, t0
+
+    def _solve(self, z: np.ndarray, f0: float, t0: float) -> tuple[float, ControlInfo]:
+        """Solve the prepared QP; the plan, or the fallback when OSQP does not solve it."""
+        s, qp = self.settings, self._qp
         status, iters, x = qp.solve()
         solve_time = time.perf_counter() - t0
         if status == "solved":
             plan = (self._Du * x[self._nz :]).clip(s.u_min, s.u_max)
             self._fb.store(plan)
-            if s.warm_start == "shifted":
+            if s.warm_start == "shifted" or self.record_solution:
                 self._w = (x, qp.dual())
             return float(plan[0]), ControlInfo(solve_time, iters, status, "", plan)
         self.qp_failures += 1
         return self._fallback(z, f0, solve_time, iters, status)
+
+    def last_solution(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The last solved QP's primal and dual solution, unscaled (``record_solution``)."""
+        if self._w is None:
+            return None
+        x, y = self._w
+        return self._D * x, self._E * y / self._c
+
+    def predicted_states(self, z: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """States ``z_0..z_Np`` (Np+1, 4) the current model predicts under the sequence ``U``."""
+        Ad, Bd = self._model_matrices()
+        Z = np.empty((self.Np + 1, 4))
+        Z[0] = z
+        for k in range(self.Np):
+            Z[k + 1] = Ad[k] @ Z[k] + Bd[k] * U[min(k, self.Nc - 1)]
+        return Z
+
+    def _model_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        f = self._last_f
+        forces = np.full(self.Np, f) if np.ndim(f) == 0 else np.asarray(f)
+        return zoh_batch(self.params, forces, self.dt)
+
+    def warm_start_sequence(self, z: np.ndarray, U: np.ndarray) -> None:
+        """Warm-start OSQP at ``U`` with the states it predicts; the dual: the shifted last one."""
+        w = np.concatenate([self.predicted_states(z, U).ravel(), U])
+        y = self._shifted(*self._w)[1] if self._w is not None else np.zeros(self._m)
+        self._qp.warm_start(w / self._D, y)
+
+    def set_prior(self, U_ref: np.ndarray) -> None:
+        """Linear cost term of ``prior_weight * ||U - U_ref||^2`` (its quadratic part is in P)."""
+        q = np.zeros(self._n)
+        q[self._nz :] = -2.0 * self.prior_weight * np.asarray(U_ref) * self._c * self._Du
+        self._qp.update_q(q)
 
     def _shifted(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shift a scaled primal-dual solution one step forward (last stage repeated)."""
@@ -500,6 +545,12 @@ class _QP:
             self.prob.update(Ax=Ax)
         else:
             self.prob.update(Px=Px, Ax=Ax)
+
+    def update_q(self, q: np.ndarray) -> None:
+        if self._raw is not None:
+            self._raw.update_data_vec(q=q, l=None, u=None)
+        else:
+            self.prob.update(q=q)
 
     def update_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
         if self._raw is not None:

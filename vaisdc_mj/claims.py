@@ -155,21 +155,50 @@ def claims_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def audit(
-    out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
+    out: Path,
+    *,
+    seed: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    vae: Path | None = None,
+    data: Path | None = None,
 ) -> list[dict[str, Any]]:
-    """Run both paper scenarios, judge the claims, write ``claims.json`` and ``claims.md``."""
+    """Run both paper scenarios, judge the claims, write ``claims.json`` and ``claims.md``.
+
+    With a VAE checkpoint (and its dataset), the VAE-MPC claims are judged too.
+    """
     results = {}
     for name in ("linear", "runout"):
         cfg = CompareConfig(scenario=get_scenario(name, seed=seed), controllers=CLAIM_CONTROLLERS)
         metrics, _ = run_compare(cfg, out / name, figures=False, progress=progress)
         results[name] = metrics
     rows = evaluate_claims(results)
-    write_json(out / "claims.json", {"claims": rows, "definitions": CLAIMS})
+    record: dict[str, Any] = {"claims": rows, "definitions": CLAIMS}
+    vae_md = ""
+    if vae is not None:
+        from controllers.vae_mpc import load_decoder
+        from vaisdc_mj.vae.dataset import load_dataset
+        from vaisdc_mj.vae.evaluation import (
+            active_set_scores,
+            compare_vae,
+            vae_claims,
+            vae_markdown,
+        )
+
+        if progress:
+            progress("VAE-MPC variants")
+        res = compare_vae(str(vae), seed=seed)
+        vrows = vae_claims(res)
+        table2 = {}
+        if data is not None:
+            table2 = active_set_scores(load_decoder(str(vae)), load_dataset(data))
+        record["vae"] = {"variants": res, "claims": vrows, "table2": table2, "checkpoint": str(vae)}
+        vae_md = "\n## VAE-MPC against MPC\n\n" + vae_markdown(res, vrows, table2) if table2 else ""
+    write_json(out / "claims.json", record)
     header = (
         "# Claims audit on the paper model\n\n"
         "Measured on the paper model (corrected eq. 9) with the presets of the README. "
         "`reduction` = 1 - MPC/PID; `ratio` = MPC/PID. Against `pid-literal` (the paper's "
         "unsaturated PID behaviour) and `pid` (a PID tuned for the MPC's own cost).\n\n"
     )
-    (out / "claims.md").write_text(header + claims_markdown(rows))
+    (out / "claims.md").write_text(header + claims_markdown(rows) + vae_md)
     return rows

@@ -65,13 +65,18 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("claims", help="audit the paper's headline claims on the paper model")
     a.add_argument("--out", required=True, type=Path)
     a.add_argument("--seed", type=_seed, default=None)
+    a.add_argument("--vae", type=Path, default=None, help="VAE checkpoint: adds the VAE-MPC rows")
+    a.add_argument(
+        "--data", type=Path, default=None, help="its dataset (for the Table 2 counterpart)"
+    )
 
     r = sub.add_parser("report", help="the main job: comparison, figures and claims report")
     r.add_argument("--out", type=Path, default=Path("results/report"))
     r.add_argument("--seed", type=_seed, default=None)
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
-    b.add_argument("what", choices=["mpc", "sim", "render"], help="which benchmark")
+    b.add_argument("what", choices=["mpc", "sim", "render", "vae"], help="which benchmark")
+    b.add_argument("--vae", type=Path, default=None, help="checkpoint for `bench vae`")
     b.add_argument(
         "--out", type=Path, default=None, help="JSON file (default results/bench/WHAT.json)"
     )
@@ -112,6 +117,21 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--width", type=_positive_int, required=True)
     k.add_argument("--height", type=_positive_int, required=True)
     k.add_argument("--fps", type=float, required=True)
+
+    ds = sub.add_parser("make-dataset", help="MPC closed-loop data for the VAE")
+    ds.add_argument("--out", required=True, type=Path)
+    ds.add_argument("--episodes", type=_positive_int, default=80)
+    ds.add_argument("--seed", type=_seed, default=0)
+    ds.add_argument("--duration", type=float, default=4.0)
+    ds.add_argument("--plant", default="paper", help="paper (default) or mujoco")
+    ds.add_argument("--segments", type=_positive_int, default=1)
+
+    tv = sub.add_parser("train-vae", help="train the conditional VAE on a dataset")
+    tv.add_argument("--data", required=True, type=Path)
+    tv.add_argument("--out", required=True, type=Path, help="checkpoint file")
+    tv.add_argument("--epochs", type=_positive_int, default=200)
+    tv.add_argument("--seed", type=_seed, default=0)
+    tv.add_argument("--beta", type=float, default=1e-3)
 
     sub.add_parser("list", help="list the controllers, scenarios and suite tasks")
     return p
@@ -156,6 +176,35 @@ def _run(args: argparse.Namespace) -> int:
             args.path, frames=args.frames, width=args.width, height=args.height, fps=args.fps
         )
         print(report)
+        return 0
+
+    if args.command == "make-dataset":
+        from vaisdc_mj.vae.dataset import DatasetConfig, make_dataset
+
+        cfg = DatasetConfig(episodes=args.episodes, seed=args.seed, duration=args.duration,
+                            plant=args.plant, segments=args.segments)  # fmt: skip
+        out = _prepare_out(args.out)
+        path = make_dataset(cfg, out, progress=lambda k, n: _say(f"episode {k}/{n}"))
+        print(f"wrote {path}")
+        return 0
+
+    if args.command == "train-vae":
+        from vaisdc_mj.vae.dataset import load_dataset
+        from vaisdc_mj.vae.figures import plot_loss
+        from vaisdc_mj.vae.model import VAEConfig, save_checkpoint, train_vae
+
+        data = load_dataset(args.data)
+        cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta)
+        _prepare_out(args.out.parent)
+
+        def prog(e: int, n: int, tr: float, va: float) -> None:
+            if e == 1 or e % 10 == 0 or e == n:
+                _say(f"epoch {e}/{n}: training loss {tr:.4f}, validation loss {va:.4f}")
+
+        ckpt = train_vae(data, cfg, progress=prog)
+        save_checkpoint(ckpt, args.out)
+        fig = plot_loss(ckpt["history"], args.out.with_suffix(".loss.png"))
+        print(f"wrote {args.out} and {fig}")
         return 0
 
     if args.command == "evaluate":
@@ -222,7 +271,7 @@ def _run(args: argparse.Namespace) -> int:
         from vaisdc_mj.claims import audit, claims_markdown
 
         out = _prepare_out(args.out)
-        rows = audit(out, seed=args.seed, progress=_say)
+        rows = audit(out, seed=args.seed, progress=_say, vae=args.vae, data=args.data)
         print(claims_markdown(rows), end="")
         print(f"wrote {out / 'claims.json'} and {out / 'claims.md'}")
         return 0
@@ -241,8 +290,14 @@ def _run(args: argparse.Namespace) -> int:
 
         out = args.out or Path("results/bench") / f"{args.what}.json"
         _prepare_out(out.parent)
-        run = {"mpc": bench_mpc, "sim": bench_sim, "render": bench_render}[args.what]
-        rec = run(repeats=args.repeats, progress=_say)
+        if args.what == "vae":
+            from controllers.vae_mpc import DEFAULT_CHECKPOINT
+            from vaisdc_mj.bench import bench_vae
+
+            rec = bench_vae(str(args.vae or DEFAULT_CHECKPOINT), progress=_say)
+        else:
+            run = {"mpc": bench_mpc, "sim": bench_sim, "render": bench_render}[args.what]
+            rec = run(repeats=args.repeats, progress=_say)
         write_json(out, rec)
         keys = [k for k in ("results", "ratios", "met") if k in rec]
         print(json.dumps({k: rec[k] for k in keys}, indent=2))

@@ -19,8 +19,8 @@ from vaisdc_mj.simulation import Trajectory
 
 __all__ = ["MetricSettings", "compute_metrics", "timings", "settling_time", "cumulative_integral"]
 
-# Status values that mean the controller's own answer was used.
-_OK_STATUS = ("solved", "explicit")
+# Status values that mean the controller's own answer was used (no solver failure).
+_OK_STATUS = ("solved", "explicit", "amortized", "random")
 
 
 @dataclass(frozen=True)

@@ -129,12 +129,55 @@ def render_clip(
     )
 
 
+#: The main job's small VAE: a short dataset, the paper's 200 epochs.
+REPORT_DATASET = {"episodes": 40, "duration": 3.0, "seed": 0}
+
+
+def ensure_vae(folder: Path, progress: Callable[[str], None] | None = None) -> tuple[Path, Path]:
+    """The report's dataset and checkpoint in ``folder``: reused when their hashes match."""
+    from dataclasses import asdict
+
+    from vaisdc_mj.errors import ConfigError
+    from vaisdc_mj.vae.dataset import DatasetConfig, load_dataset, make_dataset
+    from vaisdc_mj.vae.figures import plot_loss
+    from vaisdc_mj.vae.model import VAEConfig, load_checkpoint, save_checkpoint, train_vae
+
+    cfg, vcfg = DatasetConfig(**REPORT_DATASET), VAEConfig()
+    data_path, ckpt_path = folder / "dataset.npz", folder / "vae.ckpt"
+    data = None
+    if data_path.is_file():
+        try:
+            data = load_dataset(data_path)
+            if data.config["config"] != asdict(cfg):
+                data = None
+        except ConfigError:
+            data = None
+    if data is None:
+        if progress:
+            progress("making the VAE dataset")
+        data = load_dataset(make_dataset(cfg, folder))
+    if ckpt_path.is_file():
+        try:
+            ck = load_checkpoint(ckpt_path, dataset_hash=data.content_hash)
+            if ck["config"] == asdict(vcfg):
+                return data_path, ckpt_path
+        except ConfigError:
+            pass
+    if progress:
+        progress(f"training the VAE ({vcfg.epochs} epochs)")
+    ck = train_vae(data, vcfg)
+    save_checkpoint(ck, ckpt_path)
+    plot_loss(ck["history"], folder / "vae.loss.png")
+    return data_path, ckpt_path
+
+
 def make_report(
     out: Path,
     *,
     seed: int | None = None,
     progress: Callable[[str], None] | None = None,
     clip: Path | None = Path("renders/report_runout.mp4"),
+    vae_dir: Path | None = None,
 ) -> Path:
     """Write ``out/report.md`` (and everything it links to); return its path."""
     out.mkdir(parents=True, exist_ok=True)
@@ -162,11 +205,16 @@ def make_report(
     if clip is not None:
         parts.append("\n## Video\n\n")
         parts.append(render_clip(clip, out, seed=seed, progress=progress))
-    rows = audit(out / "claims", seed=seed, progress=progress)
+    vae_data, vae_ckpt = ensure_vae(Path("results/vae") if vae_dir is None else vae_dir, progress)
+    rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data)
     parts.append("\n## Claims audit\n\n")
     parts.append(claims_markdown(rows))
     held = sum(r["verdict"] == "holds" for r in rows)
     parts.append(f"\n{held} of {len(rows)} claim checks hold. Details: `claims/claims.json`.\n")
+    claims_md = (out / "claims" / "claims.md").read_text()
+    if "## VAE-MPC against MPC" in claims_md:
+        parts.append("\n" + claims_md[claims_md.index("## VAE-MPC against MPC") :])
+        parts.append(f"\nVAE loss curves (Fig. 18): `{vae_ckpt.with_suffix('.loss.png')}`.\n")
     path = out / "report.md"
     path.write_text("".join(parts))
     return path

@@ -1,0 +1,147 @@
+"""VAE-MPC: the trained decoder proposes the control sequence, the MPC refines it.
+
+Modes (the paper's section 3.6, read three ways):
+
+* ``warm``: the decoder's sequence at the prior mean, conditioned on the
+  observation, clipped to the bounds, with the states it predicts, is OSQP's
+  primal warm start (the dual: the shifted previous one). A warm start of a
+  convex QP solved to tolerance changes the time, not the answer.
+* ``prior``: as ``warm``, and the cost adds ``lambda ||U - U_vae||^2``: the
+  learned prior changes the QP, and so the answer.
+* ``amortized``: the decoder's clipped sequence is applied without a QP: fast,
+  with no optimality guarantee; for measurement only (status ``"amortized"``).
+
+In ``warm`` and ``prior`` the QP always runs and the MPC's fallback applies.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
+from controllers.mpc import MPC, MPCSettings
+from vaisdc_mj.errors import ConfigError, check_choice, check_positive
+from vaisdc_mj.params import ModelParams
+
+__all__ = ["VAEMPC", "VAEMPCSettings", "DEFAULT_CHECKPOINT"]
+
+#: Where `vaisdc-mj train-vae` and the main job put the checkpoint by default.
+DEFAULT_CHECKPOINT = "results/vae/vae.ckpt"
+
+
+@dataclass(frozen=True)
+class VAEMPCSettings:
+    """Settings of VAE-MPC.
+
+    Attributes:
+        checkpoint: Path of the trained VAE (``vaisdc-mj train-vae``).
+        mode: ``"warm"``, ``"prior"`` or ``"amortized"``.
+        prior_weight: ``lambda`` of the ``prior`` mode, > 0.
+        horizon: MPC prediction horizon (must match the VAE's sequence length).
+        eps_abs: OSQP absolute tolerance.
+        eps_rel: OSQP relative tolerance.
+        check_termination: OSQP termination-check interval.
+        max_iter: OSQP iteration limit.
+        u_min: Lower input bound (N).
+        u_max: Upper input bound (N).
+    """
+
+    checkpoint: str = DEFAULT_CHECKPOINT
+    mode: str = "warm"
+    prior_weight: float = 1.0
+    horizon: int = 10
+    eps_abs: float = 1e-5
+    eps_rel: float = 1e-5
+    check_termination: int = 5
+    max_iter: int = 4000
+    u_min: float = -10.0
+    u_max: float = 10.0
+
+    def __post_init__(self) -> None:
+        check_choice("vae_mpc.mode", self.mode, ("warm", "prior", "amortized"))
+        check_positive("vae_mpc.prior_weight", self.prior_weight)
+        check_bounds(self.u_min, self.u_max, "vae_mpc")
+
+    def mpc_settings(self) -> MPCSettings:
+        """The settings of the MPC underneath (same weights and terminal cost as ``mpc``)."""
+        return MPCSettings(
+            horizon=self.horizon,
+            eps_abs=self.eps_abs,
+            eps_rel=self.eps_rel,
+            check_termination=self.check_termination,
+            max_iter=self.max_iter,
+            u_min=self.u_min,
+            u_max=self.u_max,
+            warm_start="previous",  # OSQP keeps warm starting on; each step sets its own
+        )
+
+
+@functools.lru_cache(maxsize=8)
+def _decoder(path: str, mtime: float):
+    from vaisdc_mj.vae.model import NumpyDecoder, load_checkpoint
+
+    return NumpyDecoder(load_checkpoint(Path(path)))
+
+
+def load_decoder(path: str):
+    """The numpy decoder of checkpoint ``path`` (cached while the file is unchanged)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(
+            f"VAE checkpoint {path!r} does not exist; train one with "
+            "`vaisdc-mj make-dataset` and `vaisdc-mj train-vae`"
+        )
+    return _decoder(str(p.resolve()), p.stat().st_mtime)
+
+
+class VAEMPC(Controller):
+    """VAE-MPC (see the module docstring).
+
+    Args:
+        params: Design-model parameters.
+        dt: Control period (s).
+        settings: VAE-MPC settings.
+    """
+
+    def __init__(self, params: ModelParams, dt: float, settings: VAEMPCSettings | None = None):
+        self.params = params
+        self.dt = check_positive("dt", dt)
+        self.settings = s = settings or VAEMPCSettings()
+        self.decoder = load_decoder(s.checkpoint)
+        n_u = self.decoder._W2.shape[0]
+        if n_u != s.horizon:
+            raise ConfigError(
+                f"the VAE proposes {n_u} inputs; vae_mpc.horizon={s.horizon} must match"
+            )
+        weight = s.prior_weight if s.mode == "prior" else 0.0
+        self.mpc = MPC(params, dt, s.mpc_settings(), prior_weight=weight)
+        self.mpc.record_solution = True
+        self.reset()
+
+    def reset(self) -> None:
+        """Reset the MPC and the force-rate memory."""
+        self.mpc.reset()
+        self._f_prev: float | None = None
+
+    def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
+        """Propose with the decoder, then (warm, prior) refine with the QP."""
+        s = self.settings
+        z = check_state(obs.z, obs.t)
+        f = self._finite_force(obs)
+        fdot = 0.0 if self._f_prev is None else (f - self._f_prev) / self.dt
+        self._f_prev = f
+        t0 = time.perf_counter()
+        U = np.clip(self.decoder(np.array([z[0], z[1], z[2], z[3], f, fdot])), s.u_min, s.u_max)
+        if s.mode == "amortized":
+            return float(U[0]), ControlInfo(time.perf_counter() - t0, 0, "amortized", "", U)
+        mpc = self.mpc
+        z, f0, _ = mpc._prepare(obs)
+        if s.mode == "prior":
+            mpc.set_prior(U)
+        mpc.warm_start_sequence(z, U)
+        return mpc._solve(z, f0, t0)

@@ -1,0 +1,211 @@
+"""The MPC dataset: per control step, the condition and the optimal control sequence.
+
+Condition ``c = [x, theta, xdot, thetadot, f, fdot]`` (design state, measured
+force and its backward-difference rate); target: the MPC's optimal sequence
+``U`` (length ``Nc``), with the solver's unscaled primal and dual solution.
+Episodes are randomised scenarios of both paper disturbance families; the
+train/validation split is by episode. One ``.npz`` file holds the arrays; its
+``config`` entry holds the generating config and the content hash of the arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vaisdc_mj.errors import ConfigError
+
+__all__ = ["DatasetConfig", "make_dataset", "load_dataset", "Dataset", "CONDITION"]
+
+CONDITION = ("x", "theta", "xdot", "thetadot", "f", "fdot")
+# Episodes in which |theta| passes this are dropped: the MPC lost the tool there.
+_KEEP_THETA = 0.6
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """How the dataset is generated.
+
+    Attributes:
+        episodes: Number of episodes.
+        seed: Seed of every random draw.
+        duration: Episode length (s).
+        plant: ``"paper"`` or ``"mujoco"``.
+        segments: Chain segments for the MuJoCo plant.
+        controller: MPC variant that labels the data.
+        val_fraction: Fraction of episodes held out for validation.
+    """
+
+    episodes: int = 80
+    seed: int = 0
+    duration: float = 4.0
+    plant: str = "paper"
+    segments: int = 1
+    controller: str = "mpc"
+    val_fraction: float = 0.2
+
+    def __post_init__(self) -> None:
+        if (
+            isinstance(self.episodes, bool)
+            or not isinstance(self.episodes, int)
+            or self.episodes < 2
+        ):
+            raise ConfigError(f"episodes={self.episodes!r}; expected an integer >= 2")
+        if self.plant not in ("paper", "mujoco"):
+            raise ConfigError(f"plant={self.plant!r}; expected paper or mujoco")
+        if not 0 < self.val_fraction < 1:
+            raise ConfigError(f"val_fraction={self.val_fraction!r}; expected in (0, 1)")
+
+
+@dataclass
+class Dataset:
+    """A loaded dataset (arrays per step) with its config and hash."""
+
+    condition: np.ndarray
+    sequence: np.ndarray
+    primal: np.ndarray
+    dual: np.ndarray
+    episode: np.ndarray
+    val_episodes: np.ndarray
+    config: dict[str, Any]
+    content_hash: str
+
+    @property
+    def is_val(self) -> np.ndarray:
+        """Boolean mask of validation steps."""
+        return np.isin(self.episode, self.val_episodes)
+
+
+def _scenarios(cfg: DatasetConfig):
+    from vaisdc_mj.scenarios import LinearForce, RunoutForce, Scenario
+
+    rng = np.random.default_rng(cfg.seed)
+    for k in range(cfg.episodes):
+        th0 = float(rng.uniform(-0.25, 0.25))
+        x0 = float(rng.uniform(-0.1, 0.1))
+        if k % 2 == 0:
+            force = LinearForce(a=float(rng.uniform(0.1, 0.8)), b=float(rng.uniform(0.5, 2.0)))
+        else:
+            force = RunoutForce.from_seed(int(rng.integers(2**31 - 1)), cfg.duration)
+        yield Scenario(
+            name=f"episode-{k}",
+            force=force,
+            initial_state=(x0, th0, 0.0, 0.0),
+            duration=cfg.duration,
+        )
+
+
+def _hash(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        a = np.ascontiguousarray(arrays[key])
+        h.update(key.encode())
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def make_dataset(cfg: DatasetConfig, out: Path, progress=None) -> Path:
+    """Run the MPC over ``cfg``'s episodes and write ``out/dataset.npz``."""
+    from controllers import make_controller
+    from controllers.base import Observation
+    from vaisdc_mj.experiment import versions
+    from vaisdc_mj.plants import PaperPlant
+    from vaisdc_mj.plants.mujoco_model import ChainSettings
+    from vaisdc_mj.plants.mujoco_plant import MujocoPlant
+
+    plant = (
+        PaperPlant() if cfg.plant == "paper" else MujocoPlant(ChainSettings(segments=cfg.segments))
+    )
+    params = plant.design_params
+    cond, seq, prim, dual, epi = [], [], [], [], []
+    kept = 0
+    for k, sc in enumerate(_scenarios(cfg)):
+        ctrl = make_controller(cfg.controller, params, sc.dt)
+        ctrl.record_solution = True
+        ctrl.reset()
+        s = plant.reset(sc)
+        f_prev = s.f_measured
+        rows = []
+        ok = True
+        for _ in range(sc.n_steps):
+            fdot = (s.f_measured - f_prev) / sc.dt
+            f_prev = s.f_measured
+            u, info = ctrl(Observation(t=s.t, z=s.z, f_measured=s.f_measured))
+            if info.status == "solved":
+                w, v = ctrl.last_solution()
+                rows.append(([*s.z, s.f_measured, fdot], info.plan, w, v))
+            s = plant.step(u)
+            if abs(s.z[1]) > _KEEP_THETA:
+                ok = False  # the MPC lost the tool: not data to learn from
+                break
+        if ok:
+            for c_, u_, w_, v_ in rows:
+                cond.append(c_)
+                seq.append(u_)
+                prim.append(w_)
+                dual.append(v_)
+                epi.append(kept)
+            kept += 1
+        if progress:
+            progress(k + 1, cfg.episodes)
+    arrays = {
+        "condition": np.array(cond),
+        "sequence": np.array(seq),
+        "primal": np.array(prim),
+        "dual": np.array(dual),
+        "episode": np.array(epi, dtype=np.int64),
+    }
+    if kept < 2:
+        raise ConfigError(f"only {kept} of {cfg.episodes} episodes were stabilised; no dataset")
+    rng = np.random.default_rng(cfg.seed + 1)
+    n_val = max(1, round(cfg.val_fraction * kept))
+    arrays["val_episodes"] = np.sort(rng.choice(kept, size=n_val, replace=False))
+    digest = _hash(arrays)
+    meta = {"config": asdict(cfg), "content_hash": digest, "condition": list(CONDITION),
+            "versions": versions(), "steps": int(len(epi)), "episodes_kept": kept}  # fmt: skip
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "dataset.npz"
+    tmp = out / ".dataset.partial.npz"
+    np.savez_compressed(tmp, config=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+    tmp.replace(path)
+    return path
+
+
+def load_dataset(path: Path) -> Dataset:
+    """Load a dataset written by `make_dataset`; the content hash is checked."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "dataset.npz"
+    if not path.is_file():
+        raise ConfigError(f"dataset {str(path)!r} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        raise ConfigError(f"dataset {str(path)!r} cannot be read: {e}") from None
+    try:
+        meta = json.loads(str(arrays.pop("config")))
+    except (KeyError, ValueError):
+        raise ConfigError(f"dataset {str(path)!r} has no valid config entry") from None
+    digest = _hash(arrays)
+    if digest != meta.get("content_hash"):
+        raise ConfigError(
+            f"dataset {str(path)!r} does not match its content hash (modified or corrupt)"
+        )
+    return Dataset(
+        condition=arrays["condition"],
+        sequence=arrays["sequence"],
+        primal=arrays["primal"],
+        dual=arrays["dual"],
+        episode=arrays["episode"],
+        val_episodes=arrays["val_episodes"],
+        config=meta,
+        content_hash=digest,
+    )

@@ -1,0 +1,172 @@
+"""VAE-MPC against MPC on the paper scenarios, and a defined counterpart of Table 2.
+
+Iteration counts are comparable: every QP-based variant runs with
+``check_termination=1`` at the same tolerances. A warm start of a convex QP
+solved to tolerance changes the time, not the answer: energy differences can
+only come from ``prior`` (it changes the QP) and ``amortized`` (no QP at all).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vaisdc_mj.experiment import CompareConfig, run_compare
+from vaisdc_mj.scenarios import get_scenario
+
+__all__ = ["VARIANTS", "compare_vae", "vae_claims", "active_set_scores", "vae_markdown"]
+
+PRIOR_WEIGHTS = (0.1, 1.0, 10.0)
+
+
+def VARIANTS(checkpoint: str) -> dict[str, tuple[str, dict[str, Any]]]:  # noqa: N802
+    """Label -> (controller, overrides) of the compared variants."""
+    ct = {"check_termination": 1}
+    out = {
+        "mpc (cold)": ("mpc", {**ct, "warm_start": "none"}),
+        "mpc (shifted plan)": ("mpc", {**ct, "warm_start": "shifted"}),
+        "vae-mpc warm": ("vae-mpc", {**ct, "checkpoint": checkpoint}),
+    }
+    for lam in PRIOR_WEIGHTS:
+        out[f"vae-mpc prior {lam:g}"] = (
+            "vae-mpc-prior",
+            {**ct, "checkpoint": checkpoint, "prior_weight": lam},
+        )
+    out["vae-mpc amortized"] = ("vae-mpc-amortized", {"checkpoint": checkpoint})
+    return out
+
+
+def compare_vae(
+    checkpoint: str, out: Path | None = None, seed: int | None = None
+) -> dict[str, Any]:
+    """Metrics and timings of every variant on both paper scenarios."""
+    results: dict[str, Any] = {}
+    for sc_name in ("linear", "runout"):
+        sc = get_scenario(sc_name, seed=seed)
+        rows = {}
+        for label, (name, ov) in VARIANTS(checkpoint).items():
+            cfg = CompareConfig(
+                scenario=sc, controllers=(name,), overrides=((name, tuple(sorted(ov.items()))),)
+            )
+            metrics, trajs = run_compare(cfg, None, figures=False)
+            m = metrics["controllers"][name]
+            tr = trajs[name]
+            rows[label] = {**m, "step_time_median_us": float(np.median(tr.step_time) * 1e6)}
+        results[sc_name] = rows
+    return results
+
+
+def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """Verdicts: about 17% less energy, higher accuracy, less online computation."""
+    rows = []
+    for sc, variants in results.items():
+        cold, shifted = variants["mpc (cold)"], variants["mpc (shifted plan)"]
+        for label, m in variants.items():
+            if not label.startswith("vae-mpc"):
+                continue
+            e = m["energy"] / cold["energy"] if cold["energy"] else None
+            iae = m["iae"] / cold["iae"] if cold["iae"] else None
+            t_ratio = m["step_time_median_us"] / shifted["step_time_median_us"]
+            it_ratio = (
+                m["iterations_mean"] / cold["iterations_mean"] if cold["iterations_mean"] else None
+            )
+            ok = bool(m["stable"])
+            # Ratios within 0.1% of 1 are solver noise, not an improvement.
+            rows.append({
+                "scenario": sc,
+                "variant": label,
+                "energy_ratio": e,
+                "energy_verdict": _verdict(ok, e is not None and e <= 0.83),
+                "iae_ratio": iae,
+                "accuracy_verdict": _verdict(ok, iae is not None and iae < 0.999),
+                "step_time_ratio_vs_shifted": t_ratio,
+                "iterations_ratio_vs_cold": it_ratio,
+                "computation_verdict": _verdict(ok, t_ratio < 1.0),
+                "stable": m["stable"],
+            })  # fmt: skip
+    return rows
+
+
+def _verdict(stable: bool, holds: bool) -> str:
+    if not stable:
+        return "does not hold (unstable)"
+    return "holds" if holds else "does not hold"
+
+
+def active_set_scores(decoder, dataset, u_max: float = 10.0, tol: float = 1e-3) -> dict[str, float]:
+    """Table 2's counterpart on the validation set, with definitions.
+
+    Per step and per input of the sequence, "at a bound" means ``|u| >= u_max - tol``
+    (tol = 1e-3 N for the MPC's sequence; the decoder's sequence is judged after
+    clipping, with the same rule). Accuracy, precision and recall of the decoder's
+    at-bound prediction; reconstruction RMSE (N) and R^2 of the whole sequence.
+    """
+    v = dataset.is_val
+    T = dataset.sequence[v]
+    P = np.clip(decoder.batch(dataset.condition[v]), -u_max, u_max)
+    truth = np.abs(T) >= u_max - tol
+    pred = np.abs(P) >= u_max - tol
+    tp = int(np.sum(truth & pred))
+    fp = int(np.sum(~truth & pred))
+    fn = int(np.sum(truth & ~pred))
+    tn = int(np.sum(~truth & ~pred))
+    ss = float(np.sum((T - T.mean(0)) ** 2))
+    return {
+        "accuracy": (tp + tn) / truth.size,
+        "precision": tp / (tp + fp) if tp + fp else float("nan"),
+        "recall": tp / (tp + fn) if tp + fn else float("nan"),
+        "positives": int(truth.sum()),
+        "predicted_positives": int(pred.sum()),
+        "rmse": float(np.sqrt(np.mean((P - T) ** 2))),
+        "r2": 1.0 - float(np.sum((P - T) ** 2)) / ss if ss else float("nan"),
+        "steps": int(v.sum()),
+    }
+
+
+def vae_markdown(
+    results: dict[str, Any], claims: list[dict[str, Any]], table2: dict[str, float]
+) -> str:
+    """The VAE rows of the report and of claims.md."""
+    lines = [
+        "| scenario | variant | energy | IAE | settling (s) | mean QP iterations | step time (us) | stable |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for sc, variants in results.items():
+        for label, m in variants.items():
+            st = "never" if m["settling_time"] is None else f"{m['settling_time']:.2f}"
+            lines.append(
+                f"| {sc} | {label} | {m['energy']:.3f} | {m['iae']:.4f} | {st} | "
+                f"{m['iterations_mean']:.1f} | {m['step_time_median_us']:.0f} | {'yes' if m['stable'] else 'no'} |"
+            )
+    lines += [
+        "",
+        "| scenario | variant | energy / MPC (paper: 0.83) | IAE / MPC (< 1) | step time / MPC shifted (< 1) | "
+        "iterations / MPC cold | verdicts (energy, accuracy, computation) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in claims:
+        it = (
+            "n/a"
+            if r["iterations_ratio_vs_cold"] is None
+            else f"{r['iterations_ratio_vs_cold']:.2f}"
+        )
+        lines.append(
+            f"| {r['scenario']} | {r['variant']} | {r['energy_ratio']:.3f} | {r['iae_ratio']:.3f} | "
+            f"{r['step_time_ratio_vs_shifted']:.2f} | {it} | {r['energy_verdict']}, {r['accuracy_verdict']}, "
+            f"{r['computation_verdict']} |"
+        )
+    lines += [
+        "",
+        "Warm starts do not change the QP's answer (same energy as MPC to solver tolerance); energy "
+        "differences come from `prior` (the learned prior changes the QP) and `amortized` (no QP).",
+        "",
+        "Table 2 counterpart (validation set; paper: accuracy 0.935, precision 0.901, recall 0.865, "
+        "undefined there): per input of the sequence, is it at a bound (|u| >= 10 N - 1e-3)?",
+        "",
+        f"accuracy {table2['accuracy']:.3f}, precision {table2['precision']:.3f}, recall {table2['recall']:.3f} "
+        f"({table2['positives']} at-bound inputs of {table2['steps'] * 10}); reconstruction RMSE "
+        f"{table2['rmse']:.3f} N, R^2 {table2['r2']:.3f}.",
+    ]
+    return "\n".join(lines) + "\n"
