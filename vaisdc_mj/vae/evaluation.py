@@ -89,6 +89,10 @@ def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
+def _num(v: float | None) -> str:
+    return "undefined" if v is None else f"{v:.3f}"
+
+
 def _verdict(stable: bool, holds: bool) -> str:
     if not stable:
         return "does not hold (unstable)"
@@ -115,12 +119,13 @@ def active_set_scores(decoder, dataset, u_max: float = 10.0, tol: float = 1e-3) 
     ss = float(np.sum((T - T.mean(0)) ** 2))
     return {
         "accuracy": (tp + tn) / truth.size,
-        "precision": tp / (tp + fp) if tp + fp else float("nan"),
-        "recall": tp / (tp + fn) if tp + fn else float("nan"),
+        # None where undefined (no predicted, or no actual, at-bound inputs).
+        "precision": tp / (tp + fp) if tp + fp else None,
+        "recall": tp / (tp + fn) if tp + fn else None,
         "positives": int(truth.sum()),
         "predicted_positives": int(pred.sum()),
         "rmse": float(np.sqrt(np.mean((P - T) ** 2))),
-        "r2": 1.0 - float(np.sum((P - T) ** 2)) / ss if ss else float("nan"),
+        "r2": 1.0 - float(np.sum((P - T) ** 2)) / ss if ss else None,
         "steps": int(v.sum()),
     }
 
@@ -165,8 +170,8 @@ def vae_markdown(
         "Table 2 counterpart (validation set; paper: accuracy 0.935, precision 0.901, recall 0.865, "
         "undefined there): per input of the sequence, is it at a bound (|u| >= 10 N - 1e-3)?",
         "",
-        f"accuracy {table2['accuracy']:.3f}, precision {table2['precision']:.3f}, recall {table2['recall']:.3f} "
+        f"accuracy {table2['accuracy']:.3f}, precision {_num(table2['precision'])}, recall {_num(table2['recall'])} "
         f"({table2['positives']} at-bound inputs of {table2['steps'] * 10}); reconstruction RMSE "
-        f"{table2['rmse']:.3f} N, R^2 {table2['r2']:.3f}.",
+        f"{table2['rmse']:.3f} N, R^2 {_num(table2['r2'])}.",
     ]
     return "\n".join(lines) + "\n"
