@@ -352,3 +352,47 @@ def bench_vae(checkpoint: str, *, progress: Callable[[str], None] | None = None)
     }
     return {"benchmark": "vae", "results": out, "ratios": ratios, "targets": VAE_TARGETS, "met": met,
             "checkpoint": checkpoint, "versions": versions()}  # fmt: skip
+
+
+SWEEP_TARGETS = {"two_over_one_workers_min": 1.7, "dask_over_local_min": 0.85}
+
+
+def bench_sweep(
+    *, runs: int = 24, repeats: int = 1, progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    """Sweep throughput (runs/s) on 1 and 2 local workers and through a Dask LocalCluster."""
+    import tempfile
+    from pathlib import Path
+
+    from distributed import LocalCluster
+
+    from vaisdc_mj.sweep import run_sweep
+
+    say = progress or (lambda _m: None)
+    cfgs = [
+        {"controller": "lqr", "seed": k, "plant": {"kind": "mujoco", "segments": 3, "tissue": "ideal"},
+         "scenario": {"preset": "runout", "duration": 2.0}}
+        for k in range(runs)
+    ]  # fmt: skip
+    out: dict[str, Any] = {"runs": runs}
+    with tempfile.TemporaryDirectory() as tmp:
+        for key, kw in (("local_1", {"workers": 1}), ("local_2", {"workers": 2})):
+            say(key)
+            t0 = time.perf_counter()
+            run_sweep(cfgs, Path(tmp) / f"{key}.sqlite", **kw)
+            out[key] = runs / (time.perf_counter() - t0)
+        say("dask LocalCluster, 2 workers")
+        with LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cl:
+            t0 = time.perf_counter()
+            run_sweep(cfgs, Path(tmp) / "dask.sqlite", scheduler=cl.scheduler_address)
+            out["dask_2"] = runs / (time.perf_counter() - t0)
+    ratios = {
+        "two_over_one_workers": out["local_2"] / out["local_1"],
+        "dask_over_local": out["dask_2"] / out["local_2"],
+    }
+    met = {"two_over_one_workers_min": ratios["two_over_one_workers"] >= SWEEP_TARGETS["two_over_one_workers_min"],
+           "dask_over_local_min": ratios["dask_over_local"] >= SWEEP_TARGETS["dask_over_local_min"]}  # fmt: skip
+    return {"benchmark": "sweep", "results": {"runs_per_s": out}, "ratios": ratios, "targets": SWEEP_TARGETS,
+            "met": met, "versions": versions()}  # fmt: skip

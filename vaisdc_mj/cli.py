@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_seed, default=None)
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
-    b.add_argument("what", choices=["mpc", "sim", "render", "vae"], help="which benchmark")
+    b.add_argument("what", choices=["mpc", "sim", "render", "vae", "sweep"], help="which benchmark")
     b.add_argument("--vae", type=Path, default=None, help="checkpoint for `bench vae`")
     b.add_argument(
         "--out", type=Path, default=None, help="JSON file (default results/bench/WHAT.json)"
@@ -133,6 +133,32 @@ def build_parser() -> argparse.ArgumentParser:
     tv.add_argument("--seed", type=_seed, default=0)
     tv.add_argument("--beta", type=float, default=1e-3)
 
+    sw = sub.add_parser("sweep", help="run a sweep file; results into SQLite (resumable)")
+    sw.add_argument("config", type=Path)
+    sw.add_argument("--db", required=True, type=Path)
+    sw.add_argument(
+        "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
+    )
+    sw.add_argument("--scheduler", default=None, help="Dask scheduler address (HOST:PORT)")
+
+    sr = sub.add_parser("sweep-report", help="export a sweep database: CSV, Parquet, figures")
+    sr.add_argument("--db", required=True, type=Path)
+    sr.add_argument("--out", required=True, type=Path)
+
+    gp = sub.add_parser("gap", help="sim-to-model gap: paper plant against MuJoCo variants")
+    gp.add_argument("--scenario", default="runout")
+    gp.add_argument("--controllers", default="pid,lqr,mpc")
+    gp.add_argument("--segments", default="1,2,5,10,20")
+    gp.add_argument(
+        "--stiffness", default=None, help="base hinge stiffness values, comma-separated"
+    )
+    gp.add_argument("--tissue-stiffness", default=None, help="tissue stiffness values (N/m)")
+    gp.add_argument("--friction", default=None, help="tip-tissue friction values")
+    gp.add_argument("--tissue", default="contact")
+    gp.add_argument("--seed", type=_seed, default=None)
+    gp.add_argument("--workers", type=_positive_int, default=None)
+    gp.add_argument("--out", required=True, type=Path)
+
     sub.add_parser("list", help="list the controllers, scenarios and suite tasks")
     return p
 
@@ -176,6 +202,66 @@ def _run(args: argparse.Namespace) -> int:
             args.path, frames=args.frames, width=args.width, height=args.height, fps=args.fps
         )
         print(report)
+        return 0
+
+    if args.command == "sweep":
+        import os
+
+        from vaisdc_mj.sweep import expand, load_sweep, run_sweep
+
+        spec = load_sweep(args.config)
+        runs = expand(spec)
+        _prepare_out(args.db.parent if str(args.db.parent) else Path("."))
+        workers = args.workers or os.cpu_count() or 1
+        where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local workers"
+        _say(f"{len(runs)} runs on {where}")
+        counts = run_sweep(runs, args.db, name=spec["name"], workers=workers, scheduler=args.scheduler,
+                           progress=lambda k, n, st: _say(f"[{k}/{n}] {st}"))  # fmt: skip
+        print(
+            f"{args.db}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} already there"
+        )
+        return 0
+
+    if args.command == "sweep-report":
+        from vaisdc_mj.sweepreport import export
+
+        out = _prepare_out(args.out)
+        paths = export(args.db, out)
+        print("wrote " + ", ".join(str(p) for p in paths))
+        return 0
+
+    if args.command == "gap":
+        import os
+
+        from vaisdc_mj.experiment import parse_controllers
+        from vaisdc_mj.gap import gap_runs, gap_study
+        from vaisdc_mj.scenarios import get_scenario
+
+        get_scenario(args.scenario)
+
+        def values(text, cast, name):
+            if text is None:
+                return (None,)
+            try:
+                return tuple(cast(v) for v in text.split(",") if v.strip())
+            except ValueError:
+                raise ConfigError(f"--{name} {text!r}: expected comma-separated numbers") from None
+
+        runs = gap_runs(
+            args.scenario, parse_controllers(args.controllers), values(args.segments, int, "segments"),
+            base_stiffness=values(args.stiffness, float, "stiffness"),
+            tissue_stiffness=values(args.tissue_stiffness, float, "tissue-stiffness"),
+            friction=values(args.friction, float, "friction"), tissue=args.tissue, seed=args.seed,
+        )  # fmt: skip
+        from vaisdc_mj.sweep import _build
+
+        for cfg in runs:
+            _build(cfg)
+        out = _prepare_out(args.out)
+        path = gap_study(runs, out, f"{args.scenario}, {args.tissue}", workers=args.workers or os.cpu_count() or 1,
+                         progress=lambda k, n, st: _say(f"[{k}/{n}] {st}"))  # fmt: skip
+        print(path.read_text(), end="")
+        print(f"wrote {path}")
         return 0
 
     if args.command == "make-dataset":
@@ -296,7 +382,14 @@ def _run(args: argparse.Namespace) -> int:
 
             rec = bench_vae(str(args.vae or DEFAULT_CHECKPOINT), progress=_say)
         else:
-            run = {"mpc": bench_mpc, "sim": bench_sim, "render": bench_render}[args.what]
+            from vaisdc_mj.bench import bench_sweep
+
+            run = {
+                "mpc": bench_mpc,
+                "sim": bench_sim,
+                "render": bench_render,
+                "sweep": bench_sweep,
+            }[args.what]
             rec = run(repeats=args.repeats, progress=_say)
         write_json(out, rec)
         keys = [k for k in ("results", "ratios", "met") if k in rec]

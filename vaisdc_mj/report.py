@@ -88,6 +88,29 @@ def plant_comparison(
     return "\n".join(rows) + "\n"
 
 
+def gap_table(
+    out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
+) -> str:
+    """A small gap table: a few MuJoCo variants, both scenarios, via the sweep engine."""
+    import os
+
+    from vaisdc_mj.gap import gap_markdown, gap_runs
+    from vaisdc_mj.sweep import config_hash, read_results, run_sweep
+
+    parts = []
+    for name in ("linear", "runout"):
+        runs = gap_runs(name, PLANT_CONTROLLERS, (1, 5), base_stiffness=(None, 0.0), seed=seed)
+        db = out / f"{name}.sqlite"
+        run_sweep(runs, db, name=f"report-gap-{name}", workers=min(2, os.cpu_count() or 1))
+        rows = {r["hash"]: r for r in read_results(db)}
+        parts.append(
+            gap_markdown([rows[config_hash(c)] for c in runs], f"{name}, tissue in contact")
+        )
+        if progress:
+            progress(f"gap table {name}")
+    return "\n".join(parts) + "\n(kb=0: free base hinge; otherwise clamped.)\n"
+
+
 def render_clip(
     path: Path,
     report_dir: Path,
@@ -202,6 +225,8 @@ def make_report(
         "a flexible N = 10 chain, clamped base (`models/soft_tool/README.md`).\n\n"
     )
     parts.append(plant_comparison(out / "plants", seed=seed, progress=progress))
+    parts.append("\n## Sim-to-model gap (through the sweep engine, local pool)\n\n")
+    parts.append(gap_table(out / "gap", seed=seed, progress=progress))
     if clip is not None:
         parts.append("\n## Video\n\n")
         parts.append(render_clip(clip, out, seed=seed, progress=progress))

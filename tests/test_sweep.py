@@ -1,0 +1,183 @@
+"""Sweeps and gap studies: resumable, identical locally and on Dask, honest gaps."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from vaisdc_mj.cli import main
+from vaisdc_mj.sweep import config_hash, expand, load_sweep, read_results, run_one, run_sweep
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _spec(tmp_path, text):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return load_sweep(p)
+
+
+SMALL = """
+[sweep]
+mode = "grid"
+[base]
+controller = "lqr"
+plant.kind = "mujoco"
+plant.tissue = "ideal"
+scenario.duration = 1.0
+[grid]
+controller = ["pid", "lqr"]
+"plant.segments" = [1, 3]
+"scenario.preset" = ["linear", "runout"]
+"""
+
+
+def test_examples_expand():
+    assert len(expand(load_sweep(EXAMPLES / "small_sweep.toml"))) == 36
+    assert len(expand(load_sweep(EXAMPLES / "gap_study.toml"))) == 12
+
+
+def test_local_pool_and_dask_give_identical_metrics(tmp_path):
+    from distributed import LocalCluster
+
+    runs = expand(_spec(tmp_path, SMALL))
+    run_sweep(runs, tmp_path / "local.sqlite", workers=2)
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        run_sweep(runs, tmp_path / "dask.sqlite", scheduler=cluster.scheduler_address)
+    a = {r["hash"]: r for r in read_results(tmp_path / "local.sqlite")}
+    b = {r["hash"]: r for r in read_results(tmp_path / "dask.sqlite")}
+    assert set(a) == set(b) == {config_hash(c) for c in runs}
+    for h in a:
+        assert a[h]["status"] == b[h]["status"] == "done"
+        assert a[h]["metrics"] == b[h]["metrics"]
+
+
+def test_killed_sweep_resumes_without_repeats(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(SMALL.replace("[1, 3]", "[1, 2, 3]"))
+    db = tmp_path / "r.sqlite"
+    cmd = [sys.executable, "-m", "vaisdc_mj", "sweep", str(cfg), "--db", str(db), "--workers", "1"]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        time.sleep(0.3)
+        if db.exists() and 2 <= len(read_results(db)) < 12:
+            break
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = len(read_results(db))
+    assert 0 < partial < 12
+    assert main(["sweep", str(cfg), "--db", str(db), "--workers", "1"]) == 0
+    rows = read_results(db)
+    assert len(rows) == 12 and len({r["hash"] for r in rows}) == 12
+    assert all(r["status"] == "done" for r in rows)
+
+
+def test_failed_run_is_recorded_and_the_sweep_goes_on(tmp_path):
+    runs = expand(_spec(tmp_path, SMALL))[:2]
+    bad = {
+        **runs[0],
+        "scenario": {"preset": "linear", "duration": 1.0, "initial_state": [0.0, 1.5, 0.0, 0.0]},
+    }
+    # theta0 = 1.5 rad is valid, the run itself then fails? No: make it fail inside the plant.
+    bad["plant"] = {
+        **bad["plant"],
+        "timestep": 0.003,
+    }  # control period not a multiple: fails in the run
+    counts = run_sweep([bad, *runs], tmp_path / "f.sqlite")
+    assert counts["failed"] == 1 and counts["done"] == 2
+    rows = {r["hash"]: r for r in read_results(tmp_path / "f.sqlite")}
+    assert "not an integer multiple" in rows[config_hash(bad)]["error"]
+
+
+@pytest.mark.parametrize(
+    "text, word",
+    [
+        (
+            '[base]\ncontroller = "lqr"\nplant.kind = "mujoco"\n[grid]\n"plant.wings" = [1]\n',
+            "unknown setting plant.wings",
+        ),
+        (
+            '[base]\ncontroller = "lqr"\nplant.kind = "mujoco"\n[grid]\n"plant.segments" = ["five"]\n',
+            "wrong type",
+        ),
+        ('[base]\ncontroller = "lqr"\nplant.kind = "mujoco"\n[grid]\n', "empty grid"),
+        (
+            '[base]\ncontroller = "lqr"\nplant.kind = "mujoco"\n[grid]\n"plant.segments" = []\n',
+            "non-empty list",
+        ),
+        (
+            '[base]\ncontroller = "lqr"\nplant.kind = "mujoco"\n[grid]\n"solver.x" = [1]\n',
+            "unknown sweep field",
+        ),
+        ('[sweep]\nmode = "lattice"\n', "sweep.mode"),
+        ('[base]\ncontroller = "lqx"\n[grid]\nseed = [1]\n', "unknown controller"),
+    ],
+)
+def test_bad_sweep_configs_fail_before_any_run(tmp_path, capsys, text, word):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    db = tmp_path / "bad.sqlite"
+    assert main(["sweep", str(cfg), "--db", str(db)]) == 2
+    err = [x for x in capsys.readouterr().err.splitlines() if not x.startswith("[vaisdc-mj]")]
+    assert len(err) == 1 and word in err[0], err
+    assert not db.exists()
+
+
+def test_unreachable_scheduler(tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(SMALL)
+    assert (
+        main(["sweep", str(cfg), "--db", str(tmp_path / "x.sqlite"), "--scheduler", "127.0.0.1:9"])
+        == 2
+    )
+    assert "unreachable" in capsys.readouterr().err
+
+
+def test_gap_of_the_paper_like_chain_is_below_tolerance():
+    cfg = {"controller": "mpc", "gap": True,
+           "plant": {"kind": "mujoco", "segments": 1, "tissue": "ideal", "base_stiffness": 0.0, "tool_mass": 1e-7},
+           "scenario": {"preset": "runout", "duration": 3.0}}  # fmt: skip
+    res = run_one(cfg)
+    assert res["status"] == "done"
+    assert res["metrics"]["gap"]["theta_max"] < 1e-3
+
+
+def test_stiffer_inner_hinges_give_a_smaller_gap():
+    def gap(scale):
+        cfg = {"controller": "lqr", "gap": True,
+               "plant": {"kind": "mujoco", "segments": 5, "tissue": "ideal", "base_stiffness": 0.0,
+                         "tool_mass": 0.02, "inner_stiffness_scale": scale},
+               "scenario": {"preset": "runout", "duration": 3.0}}  # fmt: skip
+        res = run_one(cfg)
+        assert res["status"] == "done", res["error"]
+        return res["metrics"]["gap"]["theta_rms"]
+
+    soft, stiff = gap(0.3), gap(100.0)
+    assert stiff < soft
+
+
+def test_gap_cli_and_sweep_report(tmp_path, capsys):
+    out = tmp_path / "gap"
+    args = ["gap", "--scenario", "linear", "--controllers", "lqr", "--segments", "1,3", "--tissue", "ideal",
+            "--workers", "1", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    text = (out / "gap.md").read_text()
+    assert "| lqr | N=1 |" in text and "| lqr | N=3 |" in text
+    assert (out / "gap_vs_segments.png").stat().st_size > 1000
+    assert (
+        main(["sweep-report", "--db", str(out / "gap.sqlite"), "--out", str(tmp_path / "rep")]) == 0
+    )
+    header = (tmp_path / "rep" / "runs.csv").read_text().splitlines()[0]
+    assert "cfg.plant.segments" in header and "m.gap.theta_rms" in header
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(tmp_path / "rep" / "runs.parquet").num_rows == 2

@@ -1,0 +1,337 @@
+"""Sweeps: a grid or seeded random sample over any config field, resumable, local or on Dask.
+
+A sweep file (TOML) has ``[sweep]`` (``mode = "grid"`` or ``"random"``, ``samples``,
+``seed``), ``[base]`` (a run's config: ``controller``, ``seed``, ``gap`` and the
+``model``/``scenario``/``plant``/``controllers`` tables of ``compare``) and
+``[grid]`` (field path -> list of values) or ``[random]`` (field path ->
+``[lo, hi]`` for a uniform draw or a list to choose from). Field paths are
+dotted: ``plant.segments``, ``scenario.force.a``, ``controllers.mpc.horizon``.
+
+Every run is one controller on one plant variant and scenario; with ``gap``
+(the default for MuJoCo runs) it also runs the paper plant with the same
+scenario and seed and records the gap. Each run's config, metrics and status
+go into SQLite keyed by the hash of its config, written as each run finishes,
+so an interrupted sweep resumes without repeating or losing runs; a failed run
+is recorded with its error. The same code path runs on a local process pool or
+on a Dask cluster (``--scheduler ADDRESS``).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import sqlite3
+import time
+import traceback
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vaisdc_mj.errors import ConfigError
+
+__all__ = ["load_sweep", "expand", "run_one", "run_sweep", "config_hash", "open_db", "read_results"]
+
+_RUN_KEYS = {"controller", "seed", "gap", "model", "scenario", "plant", "controllers", "metrics"}
+
+
+def config_hash(cfg: Mapping[str, Any]) -> str:
+    """SHA-256 of the run config's canonical JSON."""
+    return hashlib.sha256(
+        json.dumps(cfg, sort_keys=True, separators=(",", ":")).encode()
+    ).hexdigest()
+
+
+def _set(cfg: dict[str, Any], path: str, value: Any) -> None:
+    keys = path.split(".")
+    if keys[0] not in _RUN_KEYS:
+        raise ConfigError(
+            f"unknown sweep field {path!r}; fields start with one of: {', '.join(sorted(_RUN_KEYS))}"
+        )
+    node = cfg
+    for k in keys[:-1]:
+        nxt = node.setdefault(k, {})
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"sweep field {path!r} goes through {k!r}, which is not a table")
+        node = nxt
+    node[keys[-1]] = value
+
+
+def load_sweep(path: Path) -> dict[str, Any]:
+    """Read and check the sweep file's structure (the runs are checked by `expand`)."""
+    from vaisdc_mj.configtools import load_toml
+
+    doc = load_toml(path)
+    unknown = sorted(set(doc) - {"sweep", "base", "grid", "random"})
+    if unknown:
+        raise ConfigError(f"unknown sweep table {unknown[0]!r}; allowed: base, grid, random, sweep")
+    sweep = dict(doc.get("sweep", {}))
+    mode = sweep.pop("mode", "grid")
+    if mode not in ("grid", "random"):
+        raise ConfigError(f"sweep.mode={mode!r}; expected grid or random")
+    samples = sweep.pop("samples", 0)
+    seed = sweep.pop("seed", 0)
+    name = sweep.pop("name", Path(path).stem)
+    if sweep:
+        raise ConfigError(
+            f"unknown setting sweep.{sorted(sweep)[0]}; allowed: mode, name, samples, seed"
+        )
+    for key, kind in (("samples", int), ("seed", int)):
+        v = samples if key == "samples" else seed
+        if isinstance(v, bool) or not isinstance(v, kind) or v < 0:
+            raise ConfigError(f"sweep.{key}={v!r}; expected an integer >= 0")
+    space = doc.get("grid" if mode == "grid" else "random", {})
+    if not space and mode == "grid" and "random" in doc:
+        raise ConfigError("sweep.mode is 'grid' but the file has [random]; set mode = \"random\"")
+    return {"name": name, "mode": mode, "samples": samples, "seed": seed,
+            "base": doc.get("base", {}), "space": space}  # fmt: skip
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def expand(spec: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every run config of the sweep, each checked by building it (no run starts before)."""
+    space = _flatten(spec["space"])
+    if not space:
+        raise ConfigError("the sweep has an empty grid: give [grid] or [random] at least one field")
+    base = spec["base"]
+    runs = []
+    if spec["mode"] == "grid":
+        for path, values in space.items():
+            if not isinstance(values, list) or not values:
+                raise ConfigError(f"grid field {path!r} must be a non-empty list")
+        for combo in itertools.product(*space.values()):
+            cfg = copy.deepcopy(base)
+            for path, value in zip(space, combo, strict=True):
+                _set(cfg, path, value)
+            runs.append(cfg)
+    else:
+        if spec["samples"] < 1:
+            raise ConfigError("sweep.samples must be >= 1 for a random sweep")
+        rng = np.random.default_rng(spec["seed"])
+        for _ in range(spec["samples"]):
+            cfg = copy.deepcopy(base)
+            for path, dom in space.items():
+                if (
+                    isinstance(dom, list)
+                    and len(dom) == 2
+                    and all(isinstance(x, float) for x in dom)
+                ):
+                    _set(cfg, path, float(rng.uniform(dom[0], dom[1])))
+                elif isinstance(dom, list) and dom:
+                    _set(cfg, path, dom[int(rng.integers(len(dom)))])
+                else:
+                    raise ConfigError(
+                        f"random field {path!r}: give [lo, hi] floats or a list of choices"
+                    )
+            runs.append(cfg)
+    for cfg in runs:
+        _build(cfg)
+    return runs
+
+
+def _build(cfg: Mapping[str, Any]):
+    from controllers import CONTROLLERS
+    from vaisdc_mj.errors import check_choice
+    from vaisdc_mj.experiment import config_from_mapping
+
+    unknown = sorted(set(cfg) - _RUN_KEYS)
+    if unknown:
+        raise ConfigError(
+            f"unknown run field {unknown[0]!r}; allowed: {', '.join(sorted(_RUN_KEYS))}"
+        )
+    name = cfg.get("controller")
+    if not isinstance(name, str):
+        raise ConfigError("every run needs a controller (base.controller or a grid over it)")
+    check_choice("controller", name, CONTROLLERS)
+    seed = cfg.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise ConfigError(f"seed={seed!r}; expected an integer >= 0")
+    doc = {
+        k: v
+        for k, v in cfg.items()
+        if k in ("model", "scenario", "plant", "controllers", "metrics")
+    }
+    return config_from_mapping(doc, controllers=(name,), seed=seed)
+
+
+def run_one(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Run one sweep config; never raises (a failure is a result with its error)."""
+    t0 = time.perf_counter()
+    try:
+        compare = _build(cfg)
+        from vaisdc_mj.experiment import run_compare
+
+        name = compare.controllers[0]
+        metrics, trajs = run_compare(compare, None, figures=False)
+        out: dict[str, Any] = {"plant": metrics["controllers"][name]}
+        gap = cfg.get("gap", compare.plant == "mujoco")
+        if gap and compare.plant == "mujoco":
+            import dataclasses
+
+            from vaisdc_mj.plants import PaperPlantSettings
+
+            n = round(compare.scenario.dt / 0.002)
+            paper_cfg = dataclasses.replace(
+                compare,
+                plant="paper",
+                plant_settings=PaperPlantSettings(force_sampling="substep", substeps=n),
+            )
+            pm, ptr = run_compare(paper_cfg, None, figures=False)
+            out["paper"] = pm["controllers"][name]
+            out["gap"] = gap_stats(out["paper"], out["plant"], ptr[name], trajs[name])
+        return {"status": "done", "metrics": out, "error": None, "wall_s": time.perf_counter() - t0}
+    except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
+        msg = f"{type(e).__name__}: {' '.join(str(e).split())}"
+        return {"status": "failed", "metrics": None, "error": msg, "trace": traceback.format_exc(limit=3),
+                "wall_s": time.perf_counter() - t0}  # fmt: skip
+
+
+GAP_METRICS = ("iae", "energy", "settling_time", "max_abs_theta", "input_tv")
+
+
+def gap_stats(paper: dict, plant: dict, tr_paper, tr_plant) -> dict[str, Any]:
+    """Metric differences (plant - paper) and the RMS / max difference of the theta trajectories."""
+    out: dict[str, Any] = {}
+    for k in GAP_METRICS:
+        a, b = paper.get(k), plant.get(k)
+        out[f"d_{k}"] = None if a is None or b is None else b - a
+    n = min(len(tr_paper.t), len(tr_plant.t))
+    d = tr_plant.z[:n, 1] - tr_paper.z[:n, 1]
+    out["theta_rms"] = float(np.sqrt(np.mean(d**2)))
+    out["theta_max"] = float(np.max(np.abs(d)))
+    out["stable_paper"] = bool(paper["stable"])
+    out["stable_plant"] = bool(plant["stable"])
+    return out
+
+
+def open_db(path: Path) -> sqlite3.Connection:
+    """Open (create) the results database."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    con = sqlite3.connect(path, timeout=30)
+    con.execute("PRAGMA journal_mode=WAL")
+    con.execute(
+        "CREATE TABLE IF NOT EXISTS runs (hash TEXT PRIMARY KEY, sweep TEXT, config TEXT NOT NULL, "
+        "status TEXT NOT NULL, metrics TEXT, error TEXT, wall_s REAL)"
+    )
+    con.commit()
+    return con
+
+
+def _record(con: sqlite3.Connection, sweep: str, cfg: dict, h: str, res: dict) -> None:
+    con.execute(
+        "INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?)",
+        (h, sweep, json.dumps(cfg, sort_keys=True), res["status"],
+         None if res["metrics"] is None else json.dumps(res["metrics"], sort_keys=True),
+         res["error"], res["wall_s"]),
+    )  # fmt: skip
+    con.commit()
+
+
+def _check_scheduler(address: str) -> None:
+    import socket
+    from urllib.parse import urlparse
+
+    u = urlparse(address if "://" in address else f"tcp://{address}")
+    if not u.hostname or not u.port:
+        raise ConfigError(f"scheduler address {address!r} is not HOST:PORT or tcp://HOST:PORT")
+    try:
+        with socket.create_connection((u.hostname, u.port), timeout=5):
+            pass
+    except OSError as e:
+        raise ConfigError(f"scheduler {address!r} is unreachable: {e.strerror or e}") from None
+
+
+def run_sweep(
+    runs: Iterable[dict[str, Any]],
+    db: Path,
+    *,
+    name: str = "sweep",
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> dict[str, int]:
+    """Run every config not yet in ``db``; record each as it finishes. Returns counts."""
+    runs = list(runs)
+    if scheduler is not None:
+        _check_scheduler(scheduler)
+    con = open_db(db)
+    done = {row[0] for row in con.execute("SELECT hash FROM runs")}
+    todo = []
+    for cfg in runs:
+        h = config_hash(cfg)
+        if h not in done:
+            todo.append((h, cfg))
+            done.add(h)  # duplicates in the sweep run once
+    total = len(todo)
+    counts = {"total": len(runs), "skipped": len(runs) - total, "done": 0, "failed": 0}
+    if not todo:
+        return counts
+    k = 0
+    if scheduler is not None:
+        from distributed import Client, as_completed
+
+        with Client(scheduler) as client:
+            futures = {client.submit(run_one, cfg, pure=False): (h, cfg) for h, cfg in todo}
+            for fut in as_completed(futures):
+                h, cfg = futures[fut]
+                res = fut.result()
+                _record(con, name, cfg, h, res)
+                counts[res["status"]] += 1
+                k += 1
+                if progress:
+                    progress(k, total, res["status"])
+    elif workers <= 1:
+        for h, cfg in todo:
+            res = run_one(cfg)
+            _record(con, name, cfg, h, res)
+            counts[res["status"]] += 1
+            k += 1
+            if progress:
+                progress(k, total, res["status"])
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        # fork: workers start with the modules already imported (spawn costs ~2 s each).
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {pool.submit(run_one, cfg): (h, cfg) for h, cfg in todo}
+            for fut in as_completed(futures):
+                h, cfg = futures[fut]
+                res = fut.result()
+                _record(con, name, cfg, h, res)
+                counts[res["status"]] += 1
+                k += 1
+                if progress:
+                    progress(k, total, res["status"])
+    con.close()
+    return counts
+
+
+def read_results(db: Path) -> list[dict[str, Any]]:
+    """All rows of ``db`` as dicts (config and metrics parsed)."""
+    if not Path(db).is_file():
+        raise ConfigError(f"database {str(db)!r} does not exist")
+    con = sqlite3.connect(db)
+    rows = []
+    for h, sweep, cfg, status, metrics, error, wall in con.execute(
+        "SELECT * FROM runs ORDER BY hash"
+    ):
+        rows.append({"hash": h, "sweep": sweep, "config": json.loads(cfg), "status": status,
+                     "metrics": json.loads(metrics) if metrics else None, "error": error, "wall_s": wall})  # fmt: skip
+    con.close()
+    return rows
