@@ -280,44 +280,33 @@ def run_sweep(
     counts = {"total": len(runs), "skipped": len(runs) - total, "done": 0, "failed": 0}
     if not todo:
         return counts
-    k = 0
+
+    def finished(pairs) -> None:
+        # Each (run, result) is stored the moment it arrives: a kill loses nothing.
+        for k, ((h, cfg), res) in enumerate(pairs, start=1):
+            _record(con, name, cfg, h, res)
+            counts[res["status"]] += 1
+            if progress:
+                progress(k, total, res["status"])
+
     if scheduler is not None:
         from distributed import Client, as_completed
 
         with Client(scheduler) as client:
             futures = {client.submit(run_one, cfg, pure=False): (h, cfg) for h, cfg in todo}
-            for fut in as_completed(futures):
-                h, cfg = futures[fut]
-                res = fut.result()
-                _record(con, name, cfg, h, res)
-                counts[res["status"]] += 1
-                k += 1
-                if progress:
-                    progress(k, total, res["status"])
+            finished((futures[f], f.result()) for f in as_completed(futures))
     elif workers <= 1:
-        for h, cfg in todo:
-            res = run_one(cfg)
-            _record(con, name, cfg, h, res)
-            counts[res["status"]] += 1
-            k += 1
-            if progress:
-                progress(k, total, res["status"])
+        finished(((h, cfg), run_one(cfg)) for h, cfg in todo)
     else:
         import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import as_completed as done_first
 
         # fork: workers start with the modules already imported (spawn costs ~2 s each).
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             futures = {pool.submit(run_one, cfg): (h, cfg) for h, cfg in todo}
-            for fut in as_completed(futures):
-                h, cfg = futures[fut]
-                res = fut.result()
-                _record(con, name, cfg, h, res)
-                counts[res["status"]] += 1
-                k += 1
-                if progress:
-                    progress(k, total, res["status"])
+            finished((futures[f], f.result()) for f in done_first(futures))
     con.close()
     return counts
 
