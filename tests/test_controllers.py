@@ -228,8 +228,8 @@ def test_bad_control_period(params, dt):
         make_controller("mpc", params, dt)
 
 
-@pytest.mark.parametrize("name", sorted(CONTROLLERS))
-def test_nan_state_is_detected(params, name):
+@pytest.mark.parametrize("name", sorted(n for n in CONTROLLERS if not n.startswith("vae")))
+def test_nan_state_is_detected(params, name):  # the VAE variants: tests/test_vae.py
     from vaisdc_mj.errors import NumericalError
 
     ctrl = make_controller(name, params, DT)

@@ -180,3 +180,12 @@ def test_cli_make_dataset_train_and_claims(tmp_path, capsys):
         == 2
     )
     assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("mode", ["vae-mpc", "vae-mpc-prior", "vae-mpc-amortized"])
+def test_nan_state_is_detected(small, mode):
+    from vaisdc_mj.errors import NumericalError
+
+    ctrl = make_controller(mode, PaperPlant().params, 0.02, {"checkpoint": str(small[3])})
+    with pytest.raises(NumericalError, match="not finite"):
+        ctrl(Observation(0.0, np.array([0.0, float("nan"), 0.0, 0.0]), 2.0))
