@@ -159,6 +159,16 @@ def build_parser() -> argparse.ArgumentParser:
     gp.add_argument("--workers", type=_positive_int, default=None)
     gp.add_argument("--out", required=True, type=Path)
 
+    ev = sub.add_parser(
+        "envelope", help="stability envelopes: force slope, runout jump, noise, delay"
+    )
+    ev.add_argument("--controllers", default="pid,lqr,mpc")
+    ev.add_argument("--plant", default="paper", help="paper or mujoco")
+    ev.add_argument("--segments", type=_positive_int, default=None)
+    ev.add_argument("--tissue", default=None)
+    ev.add_argument("--iterations", type=_positive_int, default=8, help="bisection steps")
+    ev.add_argument("--out", required=True, type=Path)
+
     sub.add_parser("list", help="list the controllers, scenarios and suite tasks")
     return p
 
@@ -262,6 +272,41 @@ def _run(args: argparse.Namespace) -> int:
                          progress=lambda k, n, st: _say(f"[{k}/{n}] {st}"))  # fmt: skip
         print(path.read_text(), end="")
         print(f"wrote {path}")
+        return 0
+
+    if args.command == "envelope":
+        from vaisdc_mj.envelope import envelope_markdown, run_envelopes
+        from vaisdc_mj.experiment import parse_controllers, write_json
+        from vaisdc_mj.plants import PaperPlant
+
+        names = parse_controllers(args.controllers)
+        if args.plant == "paper":
+            if args.segments is not None or args.tissue is not None:
+                raise ConfigError("--segments and --tissue apply to --plant mujoco only")
+
+            def make_plant():
+                return PaperPlant()
+
+            title = "paper plant"
+        elif args.plant == "mujoco":
+            from vaisdc_mj.plants.mujoco_model import ChainSettings
+            from vaisdc_mj.plants.mujoco_plant import MujocoPlant
+
+            chain = ChainSettings(segments=args.segments, tissue=args.tissue or "contact")
+            MujocoPlant(chain)  # checks the settings once, before any run
+
+            def make_plant():
+                return MujocoPlant(chain)
+
+            title = f"MuJoCo plant, N = {chain.segments or 'default'}, {chain.tissue}"
+        else:
+            raise ConfigError(f"unknown plant {args.plant!r}; expected one of: paper, mujoco")
+        out = _prepare_out(args.out)
+        res = run_envelopes(names, make_plant, args.iterations, progress=_say)
+        write_json(out / "envelope.json", {"plant": title, "envelopes": res})
+        md = envelope_markdown(res, title)
+        (out / "envelope.md").write_text(md)
+        print(md, end="")
         return 0
 
     if args.command == "make-dataset":

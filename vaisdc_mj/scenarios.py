@@ -282,8 +282,13 @@ class Scenario:
         initial_state: ``[x, theta, xdot, thetadot]`` at ``t = 0`` (m, rad, m/s, rad/s).
         duration: Length of the run (s); an integer multiple of ``dt``.
         dt: Control period (s); the controller runs and the input is held once per period.
-        seed: Seed of the random draws (a seeded runout profile); None when nothing is drawn.
+        seed: Seed of the random draws (a seeded runout profile, sensor noise); None: 0
+            for the noise.
         theta_fail: ``|theta|`` (rad) counted as collapse of the tool.
+        sensor_noise: Standard deviation of Gaussian noise on each measured state
+            component ``[x, theta, xdot, thetadot]`` (m, rad, m/s, rad/s).
+        force_noise: Standard deviation of Gaussian noise on the measured force (N).
+        input_delay: Control periods between a command and its application (>= 0).
     """
 
     name: str = "linear"
@@ -293,6 +298,9 @@ class Scenario:
     dt: float = 0.02
     seed: int | None = None
     theta_fail: float = math.pi / 2
+    sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    force_noise: float = 0.0
+    input_delay: int = 0
 
     def __post_init__(self) -> None:
         if not isinstance(self.force, ForceProfile):
@@ -314,6 +322,24 @@ class Scenario:
             )
         object.__setattr__(self, "dt", dt)
         object.__setattr__(self, "duration", duration)
+        noise = tuple(self.sensor_noise)
+        if len(noise) != 4:
+            raise ConfigError(f"scenario.sensor_noise has {len(noise)} entries; expected 4")
+        noise = tuple(
+            check_positive(f"scenario.sensor_noise[{i}]", v, allow_zero=True)
+            for i, v in enumerate(noise)
+        )
+        object.__setattr__(self, "sensor_noise", noise)
+        object.__setattr__(
+            self,
+            "force_noise",
+            check_positive("scenario.force_noise", self.force_noise, allow_zero=True),
+        )
+        d = self.input_delay
+        if isinstance(d, bool) or not isinstance(d, int) or d < 0:
+            raise ConfigError(
+                f"scenario.input_delay={d!r}; expected an integer >= 0 (control periods)"
+            )
         fail = check_positive("scenario.theta_fail", self.theta_fail)
         object.__setattr__(self, "theta_fail", fail)
         if abs(z0[1]) >= fail:
@@ -332,6 +358,7 @@ class Scenario:
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         out["force"] = force
         out["initial_state"] = list(self.initial_state)
+        out["sensor_noise"] = list(self.sensor_noise)
         return out
 
 

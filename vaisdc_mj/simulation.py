@@ -7,6 +7,7 @@ recorded in ``Trajectory.termination``; everything computed up to then is kept.
 
 from __future__ import annotations
 
+import collections
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +39,7 @@ class Trajectory:
         z: States (n+1, 4).
         f: Tissue force prescribed at each sample (n+1,).
         f_measured: Force the controller saw at each step (n,).
-        u: Applied input per step (n,).
+        u: Applied input per step (n,) (with an input delay: the command of earlier steps).
         iterations: Optimiser iterations per step (n,).
         status: Optimiser status per step (n,).
         fallback: Fallback used per step, "" for none (n,).
@@ -113,6 +114,14 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
     preview_n = controller.preview_steps
     profile = scenario.force
 
+    # Sensor noise and input delay (scenario options): seeded, so runs stay reproducible.
+    noise = np.asarray(scenario.sensor_noise, dtype=float)
+    noisy = bool(np.any(noise > 0) or scenario.force_noise > 0)
+    rng = (
+        np.random.default_rng([0 if scenario.seed is None else scenario.seed, 7]) if noisy else None
+    )
+    pending = collections.deque([0.0] * scenario.input_delay)
+
     controller.reset()
     state = plant.reset(scenario)
     z[0], f[0], t[0] = state.z, state.f_true, state.t
@@ -122,7 +131,11 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
         preview = None
         if preview_n:
             preview = profile.values(state.t + dt * np.arange(preview_n))
-        obs = Observation(t=state.t, z=state.z, f_measured=state.f_measured, f_preview=preview)
+        z_obs, f_obs = state.z, state.f_measured
+        if rng is not None:
+            z_obs = z_obs + rng.normal(0.0, 1.0, 4) * noise
+            f_obs = f_obs + float(rng.normal(0.0, 1.0)) * scenario.force_noise
+        obs = Observation(t=state.t, z=z_obs, f_measured=f_obs, f_preview=preview)
         t0 = time.perf_counter()
         try:
             uk, info = controller(obs)
@@ -130,13 +143,16 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
             termination = f"controller error at t={state.t:.4g}: {e}"
             break
         step_time[k] = time.perf_counter() - t0
-        fm[k] = state.f_measured
+        fm[k] = f_obs
         iters[k], status[k], fallback[k] = info.iterations, info.status, info.fallback
         solve_time[k] = info.solve_time
         plans.append(info.plan)
         if not np.isfinite(uk):
             termination = f"controller returned u={uk!r} at t={state.t:.4g}"
             break
+        if pending:
+            pending.append(float(uk))
+            uk = pending.popleft()  # the command of input_delay periods ago
         u[k] = uk
         try:
             state = plant.step(uk)
@@ -151,7 +167,7 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
     else:
         k = n
     # Keep the completed part only: k full steps and k + 1 samples.
-    m = k if termination == "completed" or termination.startswith("diverged") else k
+    m = k
     plan_arr = None
     if plans[:m] and all(p is not None for p in plans[:m]):
         plan_arr = np.array(plans[:m])

@@ -1,0 +1,70 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from controllers import make_controller
+from vaisdc_mj.envelope import envelope, largest
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.metrics import compute_metrics
+from vaisdc_mj.plants import PaperPlant
+from vaisdc_mj.scenarios import Scenario, get_scenario
+from vaisdc_mj.simulation import simulate
+
+
+def _run(name, **kw):
+    p = PaperPlant().params
+    sc = dataclasses.replace(get_scenario("runout"), **kw)
+    return simulate(PaperPlant(p), make_controller(name, p, 0.02), sc)
+
+
+def test_largest_bisects_a_threshold():
+    x, note = largest(lambda v: v <= 1.234, 0.0, 4.0, iterations=20)
+    assert x == pytest.approx(1.234, abs=1e-5) and note == ""
+    assert largest(lambda v: True, 0.0, 4.0)[0] == 4.0
+    assert largest(lambda v: False, 0.0, 4.0)[0] is None
+
+
+def test_input_delay_shifts_the_applied_input():
+    a = _run("lqr")
+    b = _run("lqr", input_delay=1)
+    assert b.u[0] == 0.0  # nothing commanded yet reaches the plant
+    assert b.u[1] == a.u[0]  # the same first command, one period later
+
+
+def test_sensor_noise_is_seeded_and_hurts():
+    clean = compute_metrics(_run("mpc"))
+    n1 = _run("mpc", sensor_noise=(0.0, 0.005, 0.0, 0.05), seed=3)
+    n2 = _run("mpc", sensor_noise=(0.0, 0.005, 0.0, 0.05), seed=3)
+    n3 = _run("mpc", sensor_noise=(0.0, 0.005, 0.0, 0.05), seed=4)
+    np.testing.assert_array_equal(n1.u, n2.u)
+    assert not np.array_equal(n1.u, n3.u)
+    assert compute_metrics(n1)["iae"] > clean["iae"]
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [{"sensor_noise": (0.0, -1.0, 0.0, 0.0)}, {"input_delay": -1}, {"force_noise": float("nan")}],
+)
+def test_bad_noise_and_delay(kw):
+    with pytest.raises(ConfigError):
+        Scenario(**kw)
+
+
+def test_envelope_survives_below_and_fails_above():
+    env = envelope("pid", PaperPlant, iterations=6)
+    a = env["slope"]["value"]
+    assert a is not None and 0 < a < 4.0
+    p = PaperPlant().params
+    from vaisdc_mj.scenarios import LinearForce
+
+    def stable(slope):
+        sc = Scenario(
+            initial_state=(0.0, 0.1, 0.0, 0.0), duration=10.0, force=LinearForce(a=slope, b=1.0)
+        )
+        return compute_metrics(simulate(PaperPlant(p), make_controller("pid", p, 0.02), sc))[
+            "stable"
+        ]
+
+    assert stable(a) and not stable(a + 4.0 / 2**6 + 1e-9)
+    assert env["delay"]["value"] is not None and env["delay"]["value"] < 6

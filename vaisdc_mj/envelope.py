@@ -1,0 +1,106 @@
+"""Stability envelopes: how much disturbance, noise and delay a controller survives.
+
+For each controller on a plant variant, found by bisection on "the run is
+stable" (`compute_metrics`'s ``stable``: completed, no collapse, ``|theta| <=
+0.05`` rad over the last second):
+
+* the largest force slope ``a`` of the linear scenario ``f = a t + 1`` (10 s);
+* the largest jump ``J`` of a runout ``1 N -> 1 + J N`` at 2 s (6 s);
+* the largest sensor noise on theta (std, rad; the rate gets ten times it) on
+  the runout preset;
+* the largest input delay (control periods, 0 to 6) on the runout preset.
+
+A value at the top of the searched range is reported as a lower bound; a
+controller that fails at the bottom gets ``None``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from controllers import make_controller
+from vaisdc_mj.metrics import compute_metrics
+from vaisdc_mj.scenarios import LinearForce, RunoutForce, Scenario, get_scenario
+from vaisdc_mj.simulation import simulate
+
+__all__ = ["largest", "envelope", "envelope_markdown", "RANGES"]
+
+RANGES = {"slope": (0.0, 4.0), "jump": (0.0, 20.0), "noise": (0.0, 0.05), "delay": (0, 6)}
+
+
+def largest(
+    ok: Callable[[float], bool], lo: float, hi: float, iterations: int = 8
+) -> tuple[float | None, str]:
+    """Largest ``x`` in ``[lo, hi]`` with ``ok(x)``, assuming ``ok`` holds below it."""
+    if not ok(lo):
+        return None, "fails at the bottom of the range"
+    if ok(hi):
+        return hi, "survives the whole range (a lower bound)"
+    a, b = lo, hi
+    for _ in range(iterations):
+        mid = 0.5 * (a + b)
+        a, b = (mid, b) if ok(mid) else (a, mid)
+    return a, ""
+
+
+def envelope(controller: str, make_plant: Callable[[], Any], iterations: int = 8) -> dict[str, Any]:
+    """The envelope of ``controller`` on plants from ``make_plant`` (a new one per run)."""
+
+    def stable(sc: Scenario) -> bool:
+        plant = make_plant()
+        ctrl = make_controller(controller, plant.design_params, sc.dt)
+        return bool(compute_metrics(simulate(plant, ctrl, sc))["stable"])
+
+    base = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=10.0)
+    out: dict[str, Any] = {}
+    a, why = largest(lambda a: stable(dataclasses.replace(base, force=LinearForce(a=a, b=1.0))),
+                     *RANGES["slope"], iterations)  # fmt: skip
+    out["slope"] = {"value": a, "unit": "N/s", "note": why}
+    jump_sc = dataclasses.replace(base, duration=6.0)
+    j, why = largest(lambda j: stable(dataclasses.replace(
+        jump_sc, force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 1.0 + j)))), *RANGES["jump"], iterations)  # fmt: skip
+    out["jump"] = {"value": j, "unit": "N", "note": why}
+    runout = get_scenario("runout")
+    s, why = largest(lambda s: stable(dataclasses.replace(runout, sensor_noise=(0.0, s, 0.0, 10.0 * s))),
+                     *RANGES["noise"], iterations)  # fmt: skip
+    out["noise"] = {"value": s, "unit": "rad (theta std)", "note": why}
+    lo, hi = RANGES["delay"]
+    best, why = None, "fails with no delay"
+    for d in range(lo, hi + 1):
+        if not stable(dataclasses.replace(runout, input_delay=d)):
+            break
+        best, why = d, ("survives the whole range (a lower bound)" if d == hi else "")
+    out["delay"] = {"value": best, "unit": "control periods", "note": why}
+    return out
+
+
+def envelope_markdown(results: dict[str, dict[str, Any]], title: str) -> str:
+    """The envelopes as a Markdown table."""
+
+    def cell(e):
+        if e["value"] is None:
+            return "none"
+        v = f"{e['value']:.3g}" if isinstance(e["value"], float) else str(e["value"])
+        return (">= " + v) if "lower bound" in e["note"] else v
+
+    lines = [f"### Stability envelopes: {title}", "",
+             "| controller | force slope (N/s) | runout jump (N) | theta noise std (rad) | input delay (periods) |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for name, env in results.items():
+        lines.append(
+            f"| {name} | {cell(env['slope'])} | {cell(env['jump'])} | {cell(env['noise'])} | {cell(env['delay'])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], iterations: int = 8,
+                  progress: Callable[[str], None] | None = None) -> dict[str, dict[str, Any]]:  # fmt: skip
+    """Envelopes of every controller."""
+    out = {}
+    for c in controllers:
+        if progress:
+            progress(f"envelope of {c}")
+        out[c] = envelope(c, make_plant, iterations)
+    return out
