@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,10 +85,3 @@ class LQR(Controller):
         u = -float(K @ z)
         s = self.settings
         return min(max(u, s.u_min), s.u_max), ControlInfo(status="explicit")
-
-
-def saturate(u: float, lo: float, hi: float) -> float:
-    """Clip ``u`` into ``[lo, hi]``; NaN stays NaN so that it is detected downstream."""
-    if math.isnan(u):
-        return u
-    return min(max(u, lo), hi)

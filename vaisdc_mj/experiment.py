@@ -8,7 +8,6 @@ the list loses nothing already computed.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import platform
@@ -259,8 +258,3 @@ def run_compare(
 
         plot_comparison(trajs, out / "figures", title=config.scenario.name, params=config.model)
     return metrics, trajs
-
-
-def replace_scenario(config: CompareConfig, scenario: Scenario) -> CompareConfig:
-    """Return ``config`` with another scenario."""
-    return dataclasses.replace(config, scenario=scenario)
