@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from vaisdc_mj.errors import NumericalError
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.scenarios import Scenario
 
@@ -52,3 +54,13 @@ class Plant(abc.ABC):
     @abc.abstractmethod
     def describe(self) -> dict[str, Any]:
         """Return a JSON-ready description (plant kind, parameters, integrator)."""
+
+    def _begin_step(self, u: float) -> tuple[Scenario, float]:
+        """The running scenario and ``u`` as a float; raises before a reset or on a NaN input."""
+        sc = getattr(self, "_scenario", None)
+        if sc is None:
+            raise RuntimeError(f"{type(self).__name__}.step called before reset")
+        u = float(u)
+        if not math.isfinite(u):
+            raise NumericalError(f"{self.kind} plant: input u={u!r} is not finite")
+        return sc, u

@@ -12,7 +12,6 @@ touch sensor); in ``ideal`` mode it is the applied ``f``. Design values
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict
 from typing import Any
 
@@ -106,12 +105,7 @@ class MujocoPlant(Plant):
 
     def step(self, u: float) -> PlantState:
         """Advance one control period with ``u`` (N) held; ``f`` held per physics step."""
-        sc = self._scenario
-        if sc is None:
-            raise RuntimeError("MujocoPlant.step called before reset")
-        u = float(u)
-        if not math.isfinite(u):
-            raise NumericalError(f"mujoco plant: input u={u!r} is not finite")
+        sc, u = self._begin_step(u)
         m, d, lay = self.model, self.data, self.layout
         d.ctrl[lay.motor] = u / lay.gear
         n = self._substeps

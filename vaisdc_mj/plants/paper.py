@@ -12,7 +12,6 @@ force is, by ``force_sampling``:
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -159,12 +158,7 @@ class PaperPlant(Plant):
 
     def step(self, u: float) -> PlantState:
         """Advance one control period with ``u`` held."""
-        sc = self._scenario
-        if sc is None:
-            raise RuntimeError("PaperPlant.step called before reset")
-        u = float(u)
-        if not math.isfinite(u):
-            raise NumericalError(f"paper plant: input u={u!r} is not finite at t={self._t:.6g}")
+        sc, u = self._begin_step(u)
         t0 = self._k * sc.dt
         t1 = (self._k + 1) * sc.dt
         z = self._z
