@@ -195,7 +195,7 @@ def _run(args: argparse.Namespace) -> int:
 
         print("controllers:")
         for n, v in CONTROLLERS.items():
-            print(f"  {n:16s} {v.description}")
+            print(f"  {n:18s} {v.description}")
         print("scenarios: " + ", ".join(SCENARIOS))
         from vaisdc_mj.suite import ALL_TASKS
 
