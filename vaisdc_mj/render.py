@@ -255,10 +255,7 @@ def _chart(draw, recordings, t, end, lim, box, font, title) -> None:
 
 def check_writable(path: Path) -> None:
     """Raise a one-line `ConfigError` unless a file can be created next to ``path``."""
-    _check_writable(Path(path))
-
-
-def _check_writable(path: Path) -> None:
+    path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -276,7 +273,7 @@ def write_video(frames: Sequence[np.ndarray], path: Path, fps: float) -> Path:
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise ConfigError(f"output {str(path)!r} must end in .mp4")
-    _check_writable(path)
+    check_writable(path)
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     tmp = path.with_name(f".{path.stem}.partial.mp4")
     try:
@@ -295,7 +292,7 @@ def write_preview(
     from PIL import Image
 
     path = Path(path)
-    _check_writable(path)
+    check_writable(path)
     idx = np.linspace(0, len(frames) - 1, count).round().astype(int)
     strip = np.concatenate([frames[i] for i in idx], axis=0)
     img = Image.fromarray(strip)
