@@ -1,21 +1,27 @@
-"""Linear time-varying MPC on OSQP (the paper's eq. 14, solved as a sparse QP).
+"""Linear time-varying MPC on OSQP (the paper's eq. 14).
 
-Decision variables ``w = [z_0, ..., z_Np, u_0, ..., u_{Nc-1}]``; the input is
-held at ``u_{Nc-1}`` after the control horizon. The QP
+The QP over the inputs ``U = [u_0, ..., u_{Nc-1}]`` (held at ``u_{Nc-1}`` after
+the control horizon) and the predicted states
 
     min  sum_{i=1}^{Np-1} z_i' Q z_i + z_Np' Q_N z_Np + sum_{j<Nc} R u_j^2
     s.t. z_0 = z_measured,  z_{k+1} = Ad(f_k) z_k + Bd(f_k) u_{min(k, Nc-1)},
          u_min <= u_j <= u_max
 
-is set up once; each step only the force-dependent entries of the equality
-block, the measured state and (with a Riccati terminal cost) the terminal block
-change, and OSQP is updated in place and warm-started. ``Q_N`` is ``Q`` in the
-paper-literal variant and the discrete Riccati solution at the last predicted
-force otherwise.
+is set up once and then updated in place and warm-started each step. ``Q_N`` is
+``Q`` in the paper-literal variant and the discrete Riccati solution at the last
+predicted force otherwise; ``f_k`` is the measured force held over the horizon,
+or a preview of the scenario's forces.
 
-Every ZOH entry is an entire function of ``mu = f (M+m)/(M m l) dt^2``; the
-entries of all horizon steps are one Vandermonde-times-coefficients product
-(exact to 1e-16 for ``|mu| <= 2``, the closed form beyond), not ``expm`` calls.
+Two formulations of the same QP (``MPCSettings.formulation``):
+
+- ``"condensed"`` (default, `controllers.qp_condensed`): the states are
+  eliminated, ``Nc`` variables and box constraints; fastest for the paper's
+  horizon.
+- ``"sparse"`` (`controllers.qp_sparse`): states and inputs as variables, the
+  dynamics as equality rows; its cost grows linearly with the horizon.
+
+Both give the same optimum (tested); they differ in OSQP's iterates, so inputs
+agree to the solver tolerance, not bit for bit.
 
 Any OSQP status other than ``solved`` is counted and handled by a fallback: the
 shifted previous plan while one lasts, else the saturated discrete LQR.
@@ -27,35 +33,22 @@ import math
 import time
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
 from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
+from controllers.horizon_model import HorizonModel
 from controllers.lqr import PAPER_Q, PAPER_R
+from controllers.qp_condensed import CondensedQP
+from controllers.qp_sparse import SparseQP
 from controllers.riccati import check_weights, riccati_table
-from vaisdc_mj.discretize import zoh_batch
 from vaisdc_mj.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.params import ModelParams
 
-__all__ = ["MPC", "MPCSettings", "AD_PATTERN", "PlanFallback", "ruiz_equilibrate"]
+__all__ = ["MPC", "MPCSettings", "PlanFallback", "FORMULATIONS"]
 
-#: Structurally nonzero entries of ``Ad(f)`` (row, column).
-AD_PATTERN = (
-    (0, 0),
-    (0, 1),
-    (0, 2),
-    (0, 3),
-    (1, 1),
-    (1, 3),
-    (2, 1),
-    (2, 2),
-    (2, 3),
-    (3, 1),
-    (3, 3),
-)
-_N_SERIES = 10
-_MU_MAX = 2.0
+#: The QP formulations, by name.
+FORMULATIONS = {"condensed": CondensedQP, "sparse": SparseQP}
 
 
 @dataclass(frozen=True)
@@ -73,15 +66,23 @@ class MPCSettings:
             ``"preview"`` (the scenario's future forces, an idealised preview).
         u_min: Lower input bound (N).
         u_max: Upper input bound (N).
-        eps_abs: OSQP absolute tolerance.
-        eps_rel: OSQP relative tolerance.
+        formulation: ``"condensed"`` (inputs only) or ``"sparse"`` (states and
+            inputs); see the module docstring.
+        eps_abs: OSQP absolute tolerance (on the scaled QP).
+        eps_rel: OSQP relative tolerance (on the scaled QP).
         max_iter: OSQP iteration limit.
         check_termination: OSQP's interval between termination checks.
         polishing: OSQP solution polishing.
         warm_start: ``"previous"`` (OSQP keeps the last solution), ``"shifted"``
             (the previous plan shifted by one step) or ``"none"`` (cold start).
-        rho: OSQP's initial ADMM step.
-        adaptive_rho: Let OSQP adapt ``rho`` during a solve (costs refactorisations).
+        rho: OSQP's initial ADMM step; None takes the formulation's tuned value
+            (condensed 0.05, sparse 30).
+        adaptive_rho: Let OSQP adapt ``rho`` during a solve (each change costs a
+            refactorisation); None takes the formulation's default (condensed on:
+            with active bounds a fixed small ``rho`` needs 10^4-10^5 iterations,
+            adapted about 25; sparse off: adapting made its solves slower here).
+        adaptive_rho_interval: ADMM iterations between ``rho`` updates. Fixed, so
+            that runs are reproducible (OSQP's own 0 picks it from timings).
     """
 
     horizon: int = 10
@@ -92,17 +93,19 @@ class MPCSettings:
     force_model: str = "held"
     u_min: float = -10.0
     u_max: float = 10.0
+    formulation: str = "condensed"
     eps_abs: float = 1e-5
     eps_rel: float = 1e-5
     max_iter: int = 4000
     check_termination: int = 5
     polishing: bool = False
     warm_start: str = "previous"
-    rho: float = 30.0
-    adaptive_rho: bool = False
+    rho: float | None = None
+    adaptive_rho: bool | None = None
+    adaptive_rho_interval: int = 25
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "max_iter", "check_termination"):
+        for name in ("horizon", "max_iter", "check_termination", "adaptive_rho_interval"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"mpc.{name}={v!r}; expected an integer >= 1")
@@ -119,84 +122,19 @@ class MPCSettings:
         check_choice("mpc.terminal", self.terminal, ("riccati", "none"))
         check_choice("mpc.force_model", self.force_model, ("held", "preview"))
         check_choice("mpc.warm_start", self.warm_start, ("previous", "shifted", "none"))
+        check_choice("mpc.formulation", self.formulation, tuple(FORMULATIONS))
         check_bounds(self.u_min, self.u_max, "mpc")
         if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)):
             raise ConfigError("mpc.u_min and mpc.u_max must be finite")
-        for name in ("eps_abs", "eps_rel", "rho"):
+        for name in ("eps_abs", "eps_rel"):
             check_positive(f"mpc.{name}", getattr(self, name))
+        if self.rho is not None:
+            check_positive("mpc.rho", self.rho)
 
     @property
     def nc(self) -> int:
         """The control horizon ``Nc``."""
         return self.horizon if self.control_horizon is None else self.control_horizon
-
-
-def _series_entries(params: ModelParams, h: float) -> np.ndarray:
-    """Coefficients G (K+1, 15): the 11 ``Ad`` and 4 ``Bd`` entries as polynomials in mu."""
-    a, M, b = params.theta_gain, params.M, params.input_gain
-    K = _N_SERIES
-    deg = K + 1
-
-    def phi(j: int) -> np.ndarray:
-        c = np.zeros(deg)
-        c[:K] = [h**j / math.factorial(2 * k + j) for k in range(K)]
-        return c
-
-    def shift(c: np.ndarray) -> np.ndarray:  # multiply by mu
-        return np.concatenate([[0.0], c[:-1]])
-
-    def const(v: float) -> np.ndarray:
-        c = np.zeros(deg)
-        c[0] = v
-        return c
-
-    cf = 1.0 / (a * h * h * M)  # c = f / M = cf * mu
-    p0, p1, p2, p3, p4 = (phi(j) for j in range(5))
-    cols = [
-        const(1.0),  # (0,0)
-        -cf * shift(p2),  # (0,1)
-        const(h),  # (0,2)
-        -cf * shift(p3),  # (0,3)
-        p0,  # (1,1)
-        p1,  # (1,3)
-        -cf * shift(p1),  # (2,1)
-        const(1.0),  # (2,2)
-        -cf * shift(p2),  # (2,3)
-        shift(p1) / (h * h),  # (3,1): lam phi1
-        p0,  # (3,3)
-        const(h * h / (2 * M)) + cf * b * shift(p4),  # Bd0
-        -b * p2,  # Bd1
-        const(h / M) + cf * b * shift(p3),  # Bd2
-        -b * p1,  # Bd3
-    ]
-    return np.stack(cols, axis=1)
-
-
-def ruiz_equilibrate(
-    P: sp.csc_matrix, A: sp.csc_matrix, iterations: int = 15
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Return ``(D, E, c)`` that equilibrate the KKT matrix of ``(P, A)`` (Ruiz).
-
-    The scaled problem has ``c D P D`` and ``E A D``. OSQP does the same at set-up,
-    but redoes it on every matrix update; here it is done once, for data that
-    change little from step to step.
-    """
-    n, m = P.shape[0], A.shape[0]
-    Pf = (P + sp.triu(P, 1).T).tocsc()
-    D, E = np.ones(n), np.ones(m)
-    for _ in range(iterations):
-        Ps = sp.diags(D) @ Pf @ sp.diags(D)
-        As = sp.diags(E) @ A @ sp.diags(D)
-        col = np.maximum(
-            abs(Ps).max(axis=0).toarray().ravel(), abs(As).max(axis=0).toarray().ravel()
-        )
-        row = abs(As).max(axis=1).toarray().ravel()
-        D *= 1.0 / np.sqrt(np.clip(col, 1e-4, 1e4))
-        E *= 1.0 / np.sqrt(np.clip(row, 1e-4, 1e4))
-    Ps = sp.diags(D) @ Pf @ sp.diags(D)
-    mean_col = float(np.mean(abs(Ps).max(axis=0).toarray()))
-    c = 1.0 / min(max(mean_col, 1e-4), 1e4)
-    return D, E, c
 
 
 class MPC(Controller):
@@ -206,6 +144,9 @@ class MPC(Controller):
         params: Design-model parameters.
         dt: Control period (s).
         settings: MPC settings.
+        fast_osqp: Call OSQP's compiled solver object directly (None: when the
+            installed osqp has one); False uses the public API.
+        prior_weight: ``lambda`` of a prior term ``lambda ||U - U_ref||^2`` (VAE-MPC).
     """
 
     def __init__(
@@ -225,134 +166,43 @@ class MPC(Controller):
         self.Np, self.Nc = s.horizon, s.nc
         self.preview_steps = self.Np if s.force_model == "preview" else 0
         Q, R = check_weights(s.Q, s.R, "mpc")
-        self._Q, self._R = Q, R
         self._lqr_table = riccati_table(params, Q, R, dt)
-        self._mu_per_f = params.theta_gain * dt * dt
-        self._G = -_series_entries(params, dt)  # the equality rows hold -Ad, -Bd
-        self._powers = np.arange(self._G.shape[0], dtype=float)
-        self._nz = 4 * (self.Np + 1)
-        self._build(fast_osqp)
+        self._model = HorizonModel(params, dt)
+        form = FORMULATIONS[s.formulation]
+        #: The initial ADMM step and whether OSQP adapts it.
+        self.rho = form.DEFAULT_RHO if s.rho is None else float(s.rho)
+        self.adaptive_rho = form.ADAPTIVE_RHO if s.adaptive_rho is None else s.adaptive_rho
+        osqp_settings = {
+            "verbose": False,
+            "eps_abs": s.eps_abs,
+            "eps_rel": s.eps_rel,
+            "max_iter": s.max_iter,
+            "check_termination": s.check_termination,
+            "polishing": s.polishing,
+            "warm_starting": s.warm_start != "none",
+            "rho": self.rho,
+            "adaptive_rho": self.adaptive_rho,
+            "adaptive_rho_interval": s.adaptive_rho_interval,
+            "scaling": 0,  # each formulation scales its QP once, itself
+        }
+        self._form = form(
+            self._model, s, Q, R + self.prior_weight, self._lqr_table, osqp_settings, fast_osqp
+        )
+        self._qp = self._form.qp
+        self._nz = self._form.nz
+        self._Du = self._form.D[self._nz :]
         self._fb = PlanFallback(self._lqr_table, self.Nc, s.u_min, s.u_max)
         self.reset()
-
-    # -- set-up -----------------------------------------------------------------------------
-    def _build(self, fast_osqp: bool | None) -> None:
-        s, Np, Nc, nz = self.settings, self.Np, self.Nc, self._nz
-        n, m = nz + Nc, nz + Nc
-        # Cost: OSQP minimises 1/2 w'Pw, so P holds twice the weights of eq. 14. The
-        # terminal block is dense (a Riccati matrix) so its pattern never changes.
-        blocks = [np.zeros((4, 4))] + [2 * self._Q] * (Np - 1)
-        term = 2 * (self._lqr_table.P[0] if s.terminal == "riccati" else self._Q)
-        blocks.append(term)
-        blocks += [np.array([[2 * (self._R + self.prior_weight)]])] * Nc
-        P = sp.triu(sp.block_diag(blocks, format="coo"), format="coo")
-        t0 = 4 * Np
-        keep = (P.data != 0) | ((P.row >= t0) & (P.row < t0 + 4) & (P.col < t0 + 4))
-        P = sp.coo_matrix((P.data[keep], (P.row[keep], P.col[keep])), shape=(n, n))
-        P_csc, p_order = _csc_with_order(P.row, P.col, P.data, (n, n))
-        iu = np.triu_indices(4)
-        lookup = {(int(r), int(c)): i for i, (r, c) in enumerate(zip(P.row, P.col, strict=True))}
-        term_slots = [lookup.get((t0 + int(r), t0 + int(c)), -1) for r, c in zip(*iu, strict=True)]
-
-        # Constraints: fixed entries first, then one slot per force-dependent entry.
-        rows, cols, vals = list(range(4)), list(range(4)), [1.0] * 4
-        for k in range(Np):
-            r0 = 4 * (k + 1)
-            rows += [r0 + i for i in range(4)]  # +z_{k+1}
-            cols += [r0 + i for i in range(4)]
-            vals += [1.0] * 4
-        rows += [nz + j for j in range(Nc)]
-        cols += [nz + j for j in range(Nc)]
-        vals += [1.0] * Nc
-        n_fixed = len(rows)
-        for k in range(Np):
-            r0 = 4 * (k + 1)
-            for i, j in AD_PATTERN:
-                rows.append(r0 + i)
-                cols.append(4 * k + j)
-            uc = nz + min(k, Nc - 1)
-            rows += [r0 + i for i in range(4)]
-            cols += [uc] * 4
-        rows_a, cols_a = np.array(rows), np.array(cols)
-        # Generic force for the set-up, so that no entry is a numerical zero.
-        var0 = (self._mu_per_f**self._powers) @ self._G
-        data0 = np.concatenate([vals, np.tile(var0, Np)])
-        A_csc, a_order = _csc_with_order(rows_a, cols_a, data0, (m, n))
-
-        # Scale once; every later update writes scaled values through fixed factors.
-        D, E, c = ruiz_equilibrate(P_csc, A_csc)
-        self._D, self._E, self._c = D, E, c
-        _scale_csc(P_csc, c * D, D)
-        _scale_csc(A_csc, E, D)
-        self._P_data = P_csc.data.copy()
-        self._A_data = A_csc.data.copy()
-        self._A_pos = a_order[n_fixed:]
-        fac = (E[rows_a[n_fixed:]] * D[cols_a[n_fixed:]]).reshape(Np, -1)
-        # Scaled coefficients: with a held force all steps share mu, so one product
-        # mu^k @ G_held gives every entry of the horizon.
-        self._G_held = np.tile(self._G, (1, Np)) * fac.ravel()
-        self._A_fac = fac
-        self._term_pos = (
-            np.array([p_order[i] for i in term_slots]) if s.terminal == "riccati" else None
-        )
-        if s.terminal == "riccati":
-            ti, tj = t0 + iu[0], t0 + iu[1]
-            tfac = c * D[ti] * D[tj]
-            nodes = 2 * self._lqr_table.P[:, iu[0], iu[1]] * tfac
-            fs = np.asarray(self._lqr_table.forces)
-            # Linear interpolation as node + (f - f_i) * slope_i: one fused update per step.
-            self._term_nodes = nodes
-            self._term_slopes = np.diff(nodes, axis=0) / np.diff(fs)[:, None]
-        self._E0 = E[:4]
-        self._Du = D[nz:]
-        self._l = np.concatenate([np.zeros(nz), E[nz:] * s.u_min])
-        self._u = np.concatenate([np.zeros(nz), E[nz:] * s.u_max])
-        self.solver = osqp.OSQP()
-        self.solver.setup(
-            P_csc,
-            np.zeros(n),
-            A_csc,
-            self._l,
-            self._u,
-            verbose=False,
-            eps_abs=s.eps_abs,
-            eps_rel=s.eps_rel,
-            max_iter=s.max_iter,
-            check_termination=s.check_termination,
-            polishing=s.polishing,
-            warm_starting=s.warm_start != "none",
-            rho=s.rho,
-            adaptive_rho=s.adaptive_rho,
-            scaling=0,  # done above, once (see ruiz_equilibrate)
-        )
-        self._n, self._m = n, m
-        self._qp = _QP(self.solver, fast_osqp)
-
-    def _fill_A(self, f: float | np.ndarray) -> None:
-        if np.ndim(f) == 0:
-            mu = self._mu_per_f * float(f)
-            if abs(mu) <= _MU_MAX:
-                self._A_data[self._A_pos] = (mu**self._powers) @ self._G_held
-                return
-            f = np.full(self.Np, float(f))
-        mu = self._mu_per_f * f
-        if np.abs(mu).max() <= _MU_MAX:
-            vals = np.power.outer(mu, self._powers) @ self._G
-        else:
-            Ad, Bd = zoh_batch(self.params, f, self.dt)
-            ii = [i for i, _ in AD_PATTERN]
-            jj = [j for _, j in AD_PATTERN]
-            vals = -np.concatenate([Ad[:, ii, jj], Bd], axis=1)
-        self._A_data[self._A_pos] = (vals * self._A_fac).ravel()
 
     def reset(self) -> None:
         """Drop the previous plan and the solver's warm start."""
         self._fb.reset()
-        self._w: np.ndarray | None = None
-        self._last_f: float | np.ndarray | None = None
-        self._last_fN: float | None = None
+        self._form.reset()
+        self._w: tuple[np.ndarray, np.ndarray] | None = None
+        self._held = np.zeros(1)  # the measured force, held over the horizon
         self.qp_failures = 0
-        self.solver.warm_start(x=np.zeros(self._n), y=np.zeros(self._m))
+        self._qp.warm_start(np.zeros(self._form.n), np.zeros(self._form.m))
+        self._form.prob.update_settings(rho=self.rho)  # an adapted rho outlives a solve
 
     # -- online -----------------------------------------------------------------------------
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
@@ -370,28 +220,13 @@ class MPC(Controller):
             fp = obs.f_preview
             if fp is None or len(fp) < self.Np:
                 raise ConfigError("mpc with force_model='preview' needs Np preview forces")
-            forces = np.asarray(fp[: self.Np], dtype=float)
-            changed = self._last_f is None or not np.array_equal(forces, self._last_f)
-            f0, fN = float(forces[0]), float(forces[-1])
+            forces = np.asarray(fp, dtype=float)
+            f0 = float(forces[0])
         else:
-            forces = f0 = fN = self._finite_force(obs)
-            changed = forces != self._last_f
-        qp = self._qp
-        if changed:
-            self._fill_A(forces)
-            self._last_f = forces
-            Px = None
-            if self._term_pos is not None and fN != self._last_fN:
-                i, w = self._lqr_table._locate(fN)
-                df = w * (self._lqr_table.forces[i + 1] - self._lqr_table.forces[i])
-                self._P_data[self._term_pos] = self._term_nodes[i] + df * self._term_slopes[i]
-                Px = self._P_data
-                self._last_fN = fN
-            qp.update_mat(Px, self._A_data)
-        zs = self._E0 * z
-        self._l[:4] = zs
-        self._u[:4] = zs
-        qp.update_bounds(self._l, self._u)
+            f0 = self._finite_force(obs)
+            forces = self._held
+            forces[0] = f0
+        self._form.prepare(forces, z)
         return z, f0, t0
 
     def _solve(self, z: np.ndarray, f0: float, t0: float) -> tuple[float, ControlInfo]:
@@ -400,68 +235,72 @@ class MPC(Controller):
         status, iters, x = qp.solve()
         solve_time = time.perf_counter() - t0
         if status == "solved":
-            plan = (self._Du * x[self._nz :]).clip(s.u_min, s.u_max)
+            plan = _unscale_clip(x, self._Du, self._nz, s.u_min, s.u_max)
             self._fb.store(plan)
             if s.warm_start == "shifted" or self.record_solution:
                 self._w = (x, qp.dual())
             return float(plan[0]), ControlInfo(solve_time, iters, status, "", plan)
         self.qp_failures += 1
-        return self._fallback(z, f0, solve_time, iters, status)
+        return self._fb.step(z, f0, solve_time, iters, status)
 
     def last_solution(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The last solved QP's primal and dual solution, unscaled (``record_solution``)."""
+        """The last solved QP's primal and dual solution, unscaled (``record_solution``).
+
+        Their layout is the formulation's: condensed ``(U, box duals)``; sparse
+        ``([z_0..z_Np, U], [initial-state, dynamics, box duals])``.
+        """
         if self._w is None:
             return None
         x, y = self._w
-        return self._D * x, self._E * y / self._c
+        f = self._form
+        return f.D * x, f.E * y / f.c
 
     def predicted_states(self, z: np.ndarray, U: np.ndarray) -> np.ndarray:
         """States ``z_0..z_Np`` (Np+1, 4) the current model predicts under the sequence ``U``."""
-        Ad, Bd = self._model_matrices()
+        Ad, Bd = self._model.matrices(self._form.forces())
         Z = np.empty((self.Np + 1, 4))
         Z[0] = z
         for k in range(self.Np):
             Z[k + 1] = Ad[k] @ Z[k] + Bd[k] * U[min(k, self.Nc - 1)]
         return Z
 
-    def _model_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        f = self._last_f
-        forces = np.full(self.Np, f) if np.ndim(f) == 0 else np.asarray(f)
-        return zoh_batch(self.params, forces, self.dt)
-
     def warm_start_sequence(self, z: np.ndarray, U: np.ndarray) -> None:
-        """Warm-start OSQP at ``U`` with the states it predicts; the dual: the shifted last one."""
-        w = np.concatenate([self.predicted_states(z, U).ravel(), U])
-        y = self._shifted(*self._w)[1] if self._w is not None else np.zeros(self._m)
-        self._qp.warm_start(w / self._D, y)
+        """Warm-start OSQP at ``U`` (sparse: with its predicted states), dual: the last, shifted."""
+        U = np.asarray(U, dtype=float)
+        w = np.concatenate([self.predicted_states(z, U).ravel(), U]) if self._nz else U
+        y = self._shifted(*self._w)[1] if self._w is not None else np.zeros(self._form.m)
+        self._qp.warm_start(w / self._form.D, y)
 
     def set_prior(self, U_ref: np.ndarray) -> None:
         """Linear cost term of ``prior_weight * ||U - U_ref||^2`` (its quadratic part is in P)."""
-        q = np.zeros(self._n)
-        q[self._nz :] = -2.0 * self.prior_weight * np.asarray(U_ref) * self._c * self._Du
-        self._qp.update_q(q)
+        self._form.set_linear_cost(-2.0 * self.prior_weight * np.asarray(U_ref, dtype=float))
 
     def _shifted(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shift a scaled primal-dual solution one step forward (last stage repeated)."""
-        nz, D, E, c = self._nz, self._D, self._E, self._c
-        w = D * x
-        ws = np.empty_like(w)
-        ws[: nz - 4] = w[4:nz]
-        ws[nz - 4 : nz] = w[nz - 4 : nz]
-        ws[nz:-1] = w[nz + 1 :]
-        ws[-1] = w[-1]
-        v = E * y / c
-        vs = np.empty_like(v)
-        vs[: nz - 4] = v[4:nz]
-        vs[nz - 4 : nz] = v[nz - 4 : nz]
-        vs[nz:-1] = v[nz + 1 :]
-        vs[-1] = v[-1]
-        return ws / D, vs * c / E
+        f = self._form
+        ws = _shift(f.D * x, self._nz)
+        vs = _shift(f.E * y / f.c, self._nz)
+        return ws / f.D, vs * f.c / f.E
 
-    def _fallback(
-        self, z: np.ndarray, f: float, solve_time: float, iters: int, status: str
-    ) -> tuple[float, ControlInfo]:
-        return self._fb.step(z, f, solve_time, iters, status)
+
+@numba.njit(cache=True)
+def _unscale_clip(x: np.ndarray, D: np.ndarray, nz: int, lo: float, hi: float) -> np.ndarray:
+    # The plan from OSQP's scaled primal; one compiled call instead of three ufuncs.
+    out = np.empty(D.shape[0])
+    for j in range(D.shape[0]):
+        out[j] = min(max(D[j] * x[nz + j], lo), hi)
+    return out
+
+
+def _shift(v: np.ndarray, nz: int) -> np.ndarray:
+    """Shift ``[4-blocks of states (nz entries), inputs]`` by one stage, last repeated."""
+    out = np.empty_like(v)
+    if nz:
+        out[: nz - 4] = v[4:nz]
+        out[nz - 4 : nz] = v[nz - 4 : nz]
+    out[nz:-1] = v[nz + 1 :]
+    out[-1] = v[-1]
+    return out
 
 
 class PlanFallback:
@@ -496,83 +335,3 @@ class PlanFallback:
         K = self.table.gain(f)
         u = min(max(-float(K @ z), self.u_min), self.u_max)
         return u, ControlInfo(solve_time, iters, status, "lqr", None)
-
-
-def _scale_csc(M: sp.csc_matrix, row_scale: np.ndarray, col_scale: np.ndarray) -> None:
-    """Scale ``M`` in place to ``diag(row_scale) M diag(col_scale)``, keeping its pattern."""
-    cols = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
-    M.data *= row_scale[M.indices] * col_scale[cols]
-
-
-def _csc_with_order(
-    rows: np.ndarray, cols: np.ndarray, data: np.ndarray, shape: tuple[int, int]
-) -> tuple[sp.csc_matrix, np.ndarray]:
-    """Return the CSC matrix and, for each input entry, its position in ``csc.data``."""
-    rows, cols = np.asarray(rows), np.asarray(cols)
-    ids = np.arange(1, rows.size + 1, dtype=float)
-    M_id = sp.csc_matrix((ids, (rows, cols)), shape=shape)
-    M_id.sort_indices()
-    if M_id.nnz != rows.size:
-        raise RuntimeError("duplicate entries in a QP matrix")  # pragma: no cover
-    order = np.empty(rows.size, dtype=np.int64)
-    order[(M_id.data - 1).astype(np.int64)] = np.arange(rows.size)
-    data_csc = np.empty(rows.size)
-    data_csc[order] = data
-    return sp.csc_matrix((data_csc, M_id.indices, M_id.indptr), shape=shape), order
-
-
-class _QP:
-    """Thin access to an OSQP problem's update and solve calls.
-
-    The public ``OSQP.update``/``OSQP.solve`` wrappers add about 40 us per step here
-    (clipping copies, a derivative cache, an info namespace rebuilt per solve) to a
-    solve of about 15 us. When the installed osqp exposes its compiled solver
-    object, its methods are called directly; otherwise the public API is used.
-    Both paths are exercised by the tests.
-    """
-
-    def __init__(self, prob: osqp.OSQP, fast: bool | None = None) -> None:
-        self.prob = prob
-        raw = getattr(prob, "_solver", None)
-        has = all(hasattr(raw, a) for a in ("update_data_vec", "update_data_mat", "solve"))
-        self.fast = has if fast is None else (fast and has)
-        self._raw = raw if self.fast else None
-
-    def update_mat(self, Px: np.ndarray | None, Ax: np.ndarray) -> None:
-        if self._raw is not None:
-            self._raw.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
-        elif Px is None:
-            self.prob.update(Ax=Ax)
-        else:
-            self.prob.update(Px=Px, Ax=Ax)
-
-    def update_q(self, q: np.ndarray) -> None:
-        if self._raw is not None:
-            self._raw.update_data_vec(q=q, l=None, u=None)
-        else:
-            self.prob.update(q=q)
-
-    def update_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
-        if self._raw is not None:
-            self._raw.update_data_vec(q=None, l=l, u=u)
-        else:
-            self.prob.update(l=l, u=u)
-
-    def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
-        if self._raw is not None:
-            self._raw.warm_start(x, y)
-        else:
-            self.prob.warm_start(x=x, y=y)
-
-    def dual(self) -> np.ndarray:
-        if self._raw is not None:
-            return np.array(self._raw.solution.y)
-        return np.array(self._last.y)
-
-    def solve(self) -> tuple[str, int, np.ndarray]:
-        if self._raw is not None:
-            self._raw.solve()
-            info = self._raw.info
-            return info.status, int(info.iter), np.array(self._raw.solution.x)
-        res = self._last = self.prob.solve(raise_error=False)
-        return res.info.status, int(res.info.iter), np.asarray(res.x)

@@ -38,9 +38,9 @@ def test_dataset_split_by_episode_and_hashed(small, tmp_path):
     val = data.is_val
     assert 0 < val.sum() < len(val)
     assert not set(data.episode[val]) & set(data.episode[~val])
-    assert data.primal.shape[1] == 54 and data.dual.shape[1] == 54
-    # The stored primal's input block is the stored sequence (before clipping it is the QP's).
-    np.testing.assert_allclose(np.clip(data.primal[:, 44:], -10, 10), data.sequence, atol=1e-9)
+    # The default (condensed) QP's primal is the input sequence, its dual the bounds' duals.
+    assert data.primal.shape[1] == 10 and data.dual.shape[1] == 10
+    np.testing.assert_allclose(np.clip(data.primal, -10, 10), data.sequence, atol=1e-9)
     # A modified file is refused.
     import numpy as _np
 

@@ -45,6 +45,11 @@ def _stats(samples: list[float]) -> dict[str, float]:
     }
 
 
+def _iterations(ctrl, observations: list[Observation]) -> float:
+    ctrl.reset()
+    return float(np.median([ctrl(o)[1].iterations for o in observations]))
+
+
 def _replay(ctrl, observations: list[Observation], repeats: int) -> list[float]:
     out = []
     for _ in range(repeats):
@@ -77,9 +82,14 @@ def bench_mpc(
         for k in range(rec.n_steps)
     ]
     results: dict[str, Any] = {}
-    say("osqp ltv-mpc")
     osqp_ctrl = make_controller("mpc-preview", params, dt)
+    say(f"osqp ltv-mpc ({osqp_ctrl.settings.formulation} QP)")
     results["osqp_mpc"] = _stats(_replay(osqp_ctrl, obs, repeats))
+    results["osqp_mpc"]["iterations_median"] = _iterations(osqp_ctrl, obs)
+    say("osqp ltv-mpc, sparse QP (states as variables)")
+    sparse = make_controller("mpc-preview", params, dt, {"formulation": "sparse"})
+    results["osqp_mpc_sparse"] = _stats(_replay(sparse, obs, repeats))
+    results["osqp_mpc_sparse"]["iterations_median"] = _iterations(sparse, obs)
     say("osqp ltv-mpc through the public osqp API")
     pub = MPC(params, dt, osqp_ctrl.settings, fast_osqp=False)
     results["osqp_mpc_public_api"] = _stats(_replay(pub, obs, repeats))
@@ -120,6 +130,7 @@ def bench_mpc(
         "scipy_exact_over_osqp": results["scipy_mpc_exact"]["median_us"] / med,
         "osqp_over_floor": med / results["osqp_floor"]["median_us"],
         "public_api_over_fast": results["osqp_mpc_public_api"]["median_us"] / med,
+        "sparse_over_condensed": results["osqp_mpc_sparse"]["median_us"] / med,
     }
     checks = {
         "osqp_step_median_us_max": med <= TARGETS["osqp_step_median_us_max"],
@@ -141,8 +152,18 @@ def bench_mpc(
             "replayed_steps": len(obs),
             "repeats": repeats,
             "mpc_settings": {
-                k: getattr(osqp_ctrl.settings, k)
-                for k in ("horizon", "eps_abs", "eps_rel", "rho", "check_termination", "warm_start")
+                **{
+                    k: getattr(osqp_ctrl.settings, k)
+                    for k in (
+                        "horizon",
+                        "formulation",
+                        "eps_abs",
+                        "eps_rel",
+                        "check_termination",
+                        "warm_start",
+                    )
+                },
+                "rho": osqp_ctrl.rho,
             },
         },
         "versions": versions(),

@@ -2,7 +2,10 @@
 
 Condition ``c = [x, theta, xdot, thetadot, f, fdot]`` (design state, measured
 force and its backward-difference rate); target: the MPC's optimal sequence
-``U`` (length ``Nc``), with the solver's unscaled primal and dual solution.
+``U`` (length ``Nc``), with the solver's unscaled primal and dual solution
+(in the layout of the MPC's QP formulation: for the default condensed QP the
+primal is ``U`` before clipping and the dual that of the input bounds; see
+`controllers.mpc.MPC.last_solution`).
 Episodes are randomised scenarios of both paper disturbance families; the
 train/validation split is by episode. One ``.npz`` file holds the arrays; its
 ``config`` entry holds the generating config and the content hash of the arrays.

@@ -1,0 +1,343 @@
+"""The MPC's QP in condensed form: the states are eliminated, the inputs remain.
+
+With ``z_k = Phi_k z_0 + Gamma_k U`` (``U = [u_0, ..., u_{Nc-1}]``, the input held
+after ``Nc``) the cost of eq. 14 becomes ``U' H U + 2 z_0' F' U + const`` with
+
+    H = R I + sum_k Gamma_k' Q_k Gamma_k,   F = sum_k Gamma_k' Q_k Phi_k,
+
+``Q_k = Q`` for ``k < Np`` and the terminal weight at ``k = Np``; the only
+constraints left are the input bounds. The QP has ``Nc`` variables instead of
+``4 (Np + 1) + Nc``, and OSQP's iterations cost about a quarter as much and
+converge in fewer steps. Condensing costs ``O(Np Nc^2)`` flops: a few
+microseconds for the paper's horizon in compiled code (numba; the same loops in
+numpy cost about 250 us of interpreter overhead), but it grows faster than the
+sparse form's ``O(Np)``, which is the better choice for long horizons.
+
+The variables are scaled once, at set-up, by ``D = 1/sqrt(diag H)`` at zero
+force, so that the QP OSQP sees has unit-order diagonal whatever the weights.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from controllers.horizon_model import AD_PATTERN, MU_MAX, N_ENTRIES, HorizonModel
+from controllers.osqp_access import OSQPAccess
+from controllers.riccati import RiccatiTable
+
+_MU_MAX = MU_MAX
+
+__all__ = ["CondensedQP", "condensed_cost"]
+
+
+@numba.njit(cache=True)
+def _series(mu_per_f: float, forces: np.ndarray, G: np.ndarray, ent: np.ndarray) -> bool:
+    # Horner on the series of every entry; False when a |mu| is beyond the series' range.
+    K = G.shape[0] - 1
+    Np = ent.shape[0]
+    rows = 1 if forces.shape[0] == 1 else Np  # one held force: one row, copied
+    for k in range(rows):
+        m = mu_per_f * forces[k]
+        if not abs(m) <= _MU_MAX:
+            return False
+        for e in range(G.shape[1]):
+            acc = G[K, e]
+            for p in range(K - 1, -1, -1):
+                acc = acc * m + G[p, e]
+            ent[k, e] = acc
+    for k in range(rows, Np):
+        ent[k, :] = ent[0, :]
+    return True
+
+
+@numba.njit(cache=True)
+def _terminal(tf: np.ndarray, tP: np.ndarray, fN: float, out: np.ndarray) -> None:
+    # The same clamped linear interpolation as RiccatiTable.at.
+    n = tf.shape[0]
+    if fN <= tf[0]:
+        i, w = 0, 0.0
+    elif fN >= tf[n - 1]:
+        i, w = n - 2, 1.0
+    else:
+        i = np.searchsorted(tf, fN, side="right") - 1
+        w = (fN - tf[i]) / (tf[i + 1] - tf[i])
+    for a in range(4):
+        for b in range(4):
+            out[a, b] = (1.0 - w) * tP[i, a, b] + w * tP[i + 1, a, b]
+
+
+@numba.njit(cache=True)
+def _condense(
+    ent: np.ndarray, nc: int, Q: np.ndarray, QN: np.ndarray, H: np.ndarray, F: np.ndarray
+) -> None:
+    # H (upper triangle, without R) and F of the module docstring.
+    Np = ent.shape[0]
+    A = np.zeros((4, 4))
+    Phi = np.eye(4)
+    G = np.zeros((4, nc))
+    T = np.zeros(4)
+    Tm = np.zeros((4, 4))
+    QG = np.zeros((4, nc))
+    QPhi = np.zeros((4, 4))
+    H[:, :] = 0.0
+    F[:, :] = 0.0
+    for k in range(Np):
+        A[0, 0] = ent[k, 0]
+        A[0, 1] = ent[k, 1]
+        A[0, 2] = ent[k, 2]
+        A[0, 3] = ent[k, 3]
+        A[1, 1] = ent[k, 4]
+        A[1, 3] = ent[k, 5]
+        A[2, 1] = ent[k, 6]
+        A[2, 2] = ent[k, 7]
+        A[2, 3] = ent[k, 8]
+        A[3, 1] = ent[k, 9]
+        A[3, 3] = ent[k, 10]
+        jn = min(k, nc - 1) + 1  # inputs that reach z_{k+1}
+        for j in range(jn):  # Gamma_{k+1} = A Gamma_k + B e_{min(k, Nc-1)}
+            for i in range(4):
+                T[i] = A[i, 0] * G[0, j] + A[i, 1] * G[1, j] + A[i, 2] * G[2, j] + A[i, 3] * G[3, j]
+            for i in range(4):
+                G[i, j] = T[i]
+        for i in range(4):
+            G[i, jn - 1] += ent[k, 11 + i]
+        for i in range(4):
+            for j in range(4):
+                Tm[i, j] = (
+                    A[i, 0] * Phi[0, j]
+                    + A[i, 1] * Phi[1, j]
+                    + A[i, 2] * Phi[2, j]
+                    + A[i, 3] * Phi[3, j]
+                )
+        Phi[:, :] = Tm
+        W = QN if k == Np - 1 else Q
+        for i in range(4):
+            for j in range(jn):
+                QG[i, j] = (
+                    W[i, 0] * G[0, j] + W[i, 1] * G[1, j] + W[i, 2] * G[2, j] + W[i, 3] * G[3, j]
+                )
+            for j in range(4):
+                QPhi[i, j] = (
+                    W[i, 0] * Phi[0, j]
+                    + W[i, 1] * Phi[1, j]
+                    + W[i, 2] * Phi[2, j]
+                    + W[i, 3] * Phi[3, j]
+                )
+        for a in range(jn):
+            for b in range(a, jn):
+                H[a, b] += (
+                    G[0, a] * QG[0, b]
+                    + G[1, a] * QG[1, b]
+                    + G[2, a] * QG[2, b]
+                    + G[3, a] * QG[3, b]
+                )
+            for j in range(4):
+                F[a, j] += (
+                    G[0, a] * QPhi[0, j]
+                    + G[1, a] * QPhi[1, j]
+                    + G[2, a] * QPhi[2, j]
+                    + G[3, a] * QPhi[3, j]
+                )
+
+
+@numba.njit(cache=True)
+def _write_qp(
+    ent: np.ndarray,
+    fN: float,
+    terminal: bool,
+    tf: np.ndarray,
+    tP: np.ndarray,
+    Q: np.ndarray,
+    R: float,
+    D: np.ndarray,
+    Pdata: np.ndarray,
+    Fs: np.ndarray,
+) -> None:
+    # Condense and write OSQP's scaled P (upper triangle, CSC order) and 2 D F.
+    nc = D.shape[0]
+    QN = Q.copy()
+    if terminal:
+        _terminal(tf, tP, fN, QN)
+    H = np.empty((nc, nc))
+    F = np.empty((nc, 4))
+    _condense(ent, nc, Q, QN, H, F)
+    idx = 0
+    for b in range(nc):
+        for a in range(b + 1):
+            h = H[a, b] + (R if a == b else 0.0)
+            Pdata[idx] = 2.0 * D[a] * D[b] * h
+            idx += 1
+        for j in range(4):
+            Fs[b, j] = 2.0 * D[b] * F[b, j]
+
+
+@numba.njit(cache=True)
+def _linear_cost(Fs: np.ndarray, z: np.ndarray, q_lin: np.ndarray, q: np.ndarray) -> None:
+    for a in range(Fs.shape[0]):
+        q[a] = Fs[a, 0] * z[0] + Fs[a, 1] * z[1] + Fs[a, 2] * z[2] + Fs[a, 3] * z[3] + q_lin[a]
+
+
+@numba.njit(cache=True)
+def _step(
+    forces: np.ndarray,
+    z: np.ndarray,
+    last_f: np.ndarray,
+    mu_per_f: float,
+    Gc: np.ndarray,
+    ent: np.ndarray,
+    terminal: bool,
+    tf: np.ndarray,
+    tP: np.ndarray,
+    Q: np.ndarray,
+    R: float,
+    D: np.ndarray,
+    Pdata: np.ndarray,
+    Fs: np.ndarray,
+    q_lin: np.ndarray,
+    q: np.ndarray,
+) -> int:
+    # One call per control step: 0 model unchanged, 1 P rewritten, 2 needs the closed form.
+    # last_f holds the forces of the model in P (a NaN after a reset: never equal).
+    Np = ent.shape[0]
+    n = 1 if forces.shape[0] == 1 else Np
+    changed = False
+    for k in range(n):
+        if forces[k] != last_f[k]:
+            changed = True
+            break
+    code = 0
+    if changed:
+        if not _series(mu_per_f, forces, Gc, ent):
+            last_f[0] = np.nan
+            return 2
+        last_f[:n] = forces[:n]
+        _write_qp(ent, forces[n - 1], terminal, tf, tP, Q, R, D, Pdata, Fs)
+        code = 1
+    _linear_cost(Fs, z, q_lin, q)
+    return code
+
+
+def condensed_cost(
+    Ad: np.ndarray, Bd: np.ndarray, nc: int, Q: np.ndarray, QN: np.ndarray, R: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(H, F)`` of the condensed cost for the models ``Ad (Np, 4, 4)``, ``Bd (Np, 4)``.
+
+    ``H`` is symmetric (Nc, Nc) with ``R`` on its diagonal, ``F`` is (Nc, 4); ``Ad``
+    must have the structure of the design model (zeros off `AD_PATTERN`).
+    """
+    ii = [i for i, _ in AD_PATTERN]
+    jj = [j for _, j in AD_PATTERN]
+    ent = np.ascontiguousarray(np.concatenate([Ad[:, ii, jj], Bd], axis=1))
+    H, F = np.zeros((nc, nc)), np.zeros((nc, 4))
+    _condense(ent, nc, np.ascontiguousarray(Q, float), np.ascontiguousarray(QN, float), H, F)
+    H = np.triu(H) + np.triu(H, 1).T + R * np.eye(nc)
+    return H, F
+
+
+class CondensedQP:
+    """Condensed LTV-MPC QP on OSQP (see the module docstring).
+
+    Args:
+        model: The prediction model's entries along the horizon.
+        settings: The MPC settings (`controllers.mpc.MPCSettings`).
+        Q: State weight (4, 4).
+        R: Input weight, prior weight included.
+        table: Riccati solutions for the terminal cost.
+        osqp_settings: OSQP's settings (``scaling=0``: the QP arrives scaled).
+        fast_osqp: Call OSQP's compiled solver directly (None: when available).
+    """
+
+    #: OSQP's ADMM step tuned for this formulation's scaling (unit-order diagonal).
+    DEFAULT_RHO = 0.05
+    #: Adapt rho by default: with active bounds a fixed rho converges very slowly.
+    ADAPTIVE_RHO = True
+
+    def __init__(
+        self,
+        model: HorizonModel,
+        settings,
+        Q: np.ndarray,
+        R: float,
+        table: RiccatiTable,
+        osqp_settings: dict,
+        fast_osqp: bool | None,
+    ) -> None:
+        s = settings
+        self.model = model
+        self.Np, self.Nc = Np, Nc = s.horizon, s.nc
+        self.nz = 0
+        self._terminal = s.terminal == "riccati"
+        self._Q = np.ascontiguousarray(Q, dtype=float)
+        self._R = float(R)
+        self._tf = np.asarray(table.forces, dtype=float)
+        self._tP = np.ascontiguousarray(table.P, dtype=float)
+        self._Gc = np.ascontiguousarray(model.G)
+        self._ent = np.zeros((Np, N_ENTRIES))
+        self._last_f = np.full(Np, np.nan)
+        self._P_data = np.zeros(Nc * (Nc + 1) // 2)
+        self._Fs = np.zeros((Nc, 4))
+        self._q = np.zeros(Nc)
+        self._q_lin = np.zeros(Nc)
+        self._z = np.zeros(4)
+        # Scale from the cost at zero force: diag(D H D) = 1.
+        self.D = np.ones(Nc)
+        self._compute(np.zeros(1), self._z)
+        diag = self._P_data[[(j * (j + 1)) // 2 + j for j in range(Nc)]]
+        self.D = 1.0 / np.sqrt(0.5 * diag)
+        self.E, self.c = 1.0 / self.D, 1.0
+        self.reset()
+        self._compute(np.zeros(1), self._z)
+        rows = np.concatenate([np.arange(j + 1) for j in range(Nc)])
+        ptr = np.concatenate([[0], np.cumsum(np.arange(1, Nc + 1))])
+        P = sp.csc_matrix((self._P_data.copy(), rows, ptr), shape=(Nc, Nc))
+        self.prob = osqp.OSQP()
+        self.prob.setup(
+            P,
+            self._q,
+            sp.identity(Nc, format="csc"),
+            s.u_min / self.D,
+            s.u_max / self.D,
+            **osqp_settings,
+        )
+        self.n = self.m = Nc
+        self.qp = OSQPAccess(self.prob, fast_osqp)
+
+    def reset(self) -> None:
+        """Forget the model in P: the next step condenses anew."""
+        self._last_f[:] = np.nan
+
+    def forces(self) -> np.ndarray:
+        """The forces along the horizon of the model in the QP (Np,)."""
+        f = self._last_f
+        return np.full(self.Np, f[0]) if self._held else f.copy()
+
+    def _compute(self, forces: np.ndarray, z: np.ndarray) -> int:
+        self._z = z
+        self._held = forces.shape[0] == 1
+        code = _step(forces, z, self._last_f, self.model.mu_per_f, self._Gc, self._ent,
+                     self._terminal, self._tf, self._tP, self._Q, self._R, self.D,
+                     self._P_data, self._Fs, self._q_lin, self._q)  # fmt: skip
+        if code == 2:  # beyond the series: the closed form (forces of hundreds of N)
+            fz = np.full(self.Np, forces[0]) if self._held else forces[: self.Np]
+            self._ent[:] = self.model.entries(fz)
+            _write_qp(self._ent, float(fz[-1]), self._terminal, self._tf, self._tP,
+                      self._Q, self._R, self.D, self._P_data, self._Fs)  # fmt: skip
+            _linear_cost(self._Fs, z, self._q_lin, self._q)
+            n = 1 if self._held else self.Np
+            self._last_f[:n] = forces[:n]
+        return code
+
+    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:
+        """Write the model at ``forces`` (one held force, or >= Np) and the state ``z``."""
+        if self._compute(forces, z):
+            self.qp.update_mat(self._P_data, None)
+        self.qp.update_q(self._q)
+
+    def set_linear_cost(self, q_u: np.ndarray) -> None:
+        """Add an unscaled linear cost on the inputs (the prior's ``-2 lambda U_ref``)."""
+        self._q_lin[:] = q_u * self.c * self.D
+        _linear_cost(self._Fs, self._z, self._q_lin, self._q)
+        self.qp.update_q(self._q)
