@@ -33,7 +33,7 @@ class OSQPAccess:
     def update_mat(self, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
         """Write new values of ``P`` and/or ``A`` (same pattern); OSQP refactorises."""
         if self._raw is not None:
-            self._raw.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+            self._raw.update_data_mat(Px, None, Ax, None)  # positional: P_x, P_i, A_x, A_i
         else:
             kw = {k: v for k, v in (("Px", Px), ("Ax", Ax)) if v is not None}
             self.prob.update(**kw)
@@ -41,14 +41,14 @@ class OSQPAccess:
     def update_q(self, q: np.ndarray) -> None:
         """Write a new linear cost."""
         if self._raw is not None:
-            self._raw.update_data_vec(q=q, l=None, u=None)
+            self._raw.update_data_vec(q, None, None)  # positional: q, l, u
         else:
             self.prob.update(q=q)
 
     def update_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
         """Write new constraint bounds."""
         if self._raw is not None:
-            self._raw.update_data_vec(q=None, l=l, u=u)
+            self._raw.update_data_vec(None, l, u)
         else:
             self.prob.update(l=l, u=u)
 

@@ -283,11 +283,10 @@ class CondensedQP:
         self._q_lin = np.zeros(Nc)
         self._z = np.zeros(4)
         # Scale from the cost at zero force: diag(D H D) = 1.
-        self.D = np.ones(Nc)
+        self._set_scaling(np.ones(Nc))
         self._compute(np.zeros(1), self._z)
         diag = self._P_data[[(j * (j + 1)) // 2 + j for j in range(Nc)]]
-        self.D = 1.0 / np.sqrt(0.5 * diag)
-        self.E, self.c = 1.0 / self.D, 1.0
+        self._set_scaling(1.0 / np.sqrt(0.5 * diag))
         self.reset()
         self._compute(np.zeros(1), self._z)
         rows = np.concatenate([np.arange(j + 1) for j in range(Nc)])
@@ -305,6 +304,13 @@ class CondensedQP:
         self.n = self.m = Nc
         self.qp = OSQPAccess(self.prob, fast_osqp)
 
+    def _set_scaling(self, D: np.ndarray) -> None:
+        self.D, self.E, self.c = D, 1.0 / D, 1.0
+        # The kernel's fixed arguments, looked up once rather than on every step.
+        self._kargs = (self._last_f, self.model.mu_per_f, self._Gc, self._ent, self._terminal,
+                       self._tf, self._tP, self._Q, self._R, D, self._P_data, self._Fs,
+                       self._q_lin, self._q)  # fmt: skip
+
     def reset(self) -> None:
         """Forget the model in P: the next step condenses anew."""
         self._last_f[:] = np.nan
@@ -317,9 +323,7 @@ class CondensedQP:
     def _compute(self, forces: np.ndarray, z: np.ndarray) -> int:
         self._z = z
         self._held = forces.shape[0] == 1
-        code = _step(forces, z, self._last_f, self.model.mu_per_f, self._Gc, self._ent,
-                     self._terminal, self._tf, self._tP, self._Q, self._R, self.D,
-                     self._P_data, self._Fs, self._q_lin, self._q)  # fmt: skip
+        code = _step(forces, z, *self._kargs)
         if code == 2:  # beyond the series: the closed form (forces of hundreds of N)
             fz = np.full(self.Np, forces[0]) if self._held else forces[: self.Np]
             self._ent[:] = self.model.entries(fz)
