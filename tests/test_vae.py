@@ -38,6 +38,8 @@ def test_dataset_split_by_episode_and_hashed(small, tmp_path):
     val = data.is_val
     assert 0 < val.sum() < len(val)
     assert not set(data.episode[val]) & set(data.episode[~val])
+    # The generating controller's settings travel with the data (a cache compares them).
+    assert data.config["controller_settings"]["formulation"] == "condensed"
     # The default (condensed) QP's primal is the input sequence, its dual the bounds' duals.
     assert data.primal.shape[1] == 10 and data.dual.shape[1] == 10
     np.testing.assert_allclose(np.clip(data.primal, -10, 10), data.sequence, atol=1e-9)

@@ -161,7 +161,12 @@ def ensure_vae(folder: Path, progress: Callable[[str], None] | None = None) -> t
     from dataclasses import asdict
 
     from vaisdc_mj.errors import ConfigError
-    from vaisdc_mj.vae.dataset import DatasetConfig, load_dataset, make_dataset
+    from vaisdc_mj.vae.dataset import (
+        DatasetConfig,
+        controller_settings_record,
+        load_dataset,
+        make_dataset,
+    )
     from vaisdc_mj.vae.figures import plot_loss
     from vaisdc_mj.vae.model import VAEConfig, load_checkpoint, save_checkpoint, train_vae
 
@@ -171,7 +176,10 @@ def ensure_vae(folder: Path, progress: Callable[[str], None] | None = None) -> t
     if data_path.is_file():
         try:
             data = load_dataset(data_path)
-            if data.config["config"] != asdict(cfg):
+            same_settings = data.config.get("controller_settings") == controller_settings_record(
+                cfg.controller
+            )
+            if data.config["config"] != asdict(cfg) or not same_settings:
                 data = None
         except ConfigError:
             data = None

@@ -113,6 +113,17 @@ def _hash(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
+def controller_settings_record(name: str) -> dict[str, Any]:
+    """The settings of the generating controller variant, as stored with the data.
+
+    A cached dataset made with other settings (another QP formulation, say) is
+    not the data the current code would make, so its users compare this record.
+    """
+    from controllers import controller_settings
+
+    return json.loads(json.dumps(asdict(controller_settings(name))))
+
+
 def make_dataset(cfg: DatasetConfig, out: Path, progress=None) -> Path:
     """Run the MPC over ``cfg``'s episodes and write ``out/dataset.npz``."""
     from controllers import make_controller
@@ -171,7 +182,8 @@ def make_dataset(cfg: DatasetConfig, out: Path, progress=None) -> Path:
     arrays["val_episodes"] = np.sort(rng.choice(kept, size=n_val, replace=False))
     digest = _hash(arrays)
     meta = {"config": asdict(cfg), "content_hash": digest, "condition": list(CONDITION),
-            "versions": versions(), "steps": int(len(epi)), "episodes_kept": kept}  # fmt: skip
+            "versions": versions(), "steps": int(len(epi)), "episodes_kept": kept,
+            "controller_settings": controller_settings_record(cfg.controller)}  # fmt: skip
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "dataset.npz"
