@@ -19,14 +19,17 @@ force, so that the QP OSQP sees has unit-order diagonal whatever the weights.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numba
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
-from controllers.horizon_model import AD_PATTERN, MU_MAX, N_ENTRIES, HorizonModel
-from controllers.osqp_access import OSQPAccess
-from controllers.riccati import RiccatiTable
+from controllers.horizon_model import AD_PATTERN, MU_MAX, N_ENTRIES
+from controllers.qp_base import QPFormulation
+
+if TYPE_CHECKING:
+    from controllers.mpc import MPCSettings
 
 _MU_MAX = MU_MAX
 
@@ -237,37 +240,21 @@ def condensed_cost(
     return H, F
 
 
-class CondensedQP:
+class CondensedQP(QPFormulation):
     """Condensed LTV-MPC QP on OSQP (see the module docstring).
 
-    Args:
-        model: The prediction model's entries along the horizon.
-        settings: The MPC settings (`controllers.mpc.MPCSettings`).
-        Q: State weight (4, 4).
-        R: Input weight, prior weight included.
-        table: Riccati solutions for the terminal cost.
-        osqp_settings: OSQP's settings (``scaling=0``: the QP arrives scaled).
-        fast_osqp: Call OSQP's compiled solver directly (None: when available).
+    Arguments as `controllers.qp_base.QPFormulation`.
     """
 
-    #: OSQP's ADMM step tuned for this formulation's scaling (unit-order diagonal).
-    DEFAULT_RHO = 0.05
-    #: Adapt rho by default: with active bounds a fixed rho converges very slowly.
+    DEFAULT_RHO = 0.05  # for the unit-order diagonal of the scaled P
+    # Adapt rho by default: with active bounds a fixed rho converges very slowly.
     ADAPTIVE_RHO = True
 
-    def __init__(
-        self,
-        model: HorizonModel,
-        settings,
-        Q: np.ndarray,
-        R: float,
-        table: RiccatiTable,
-        osqp_settings: dict,
-        fast_osqp: bool | None,
+    def _build(
+        self, s: MPCSettings, Q: np.ndarray, R: float, osqp_settings: dict[str, Any], fast_osqp
     ) -> None:
-        s = settings
-        self.model = model
-        self.Np, self.Nc = Np, Nc = s.horizon, s.nc
+        model, table = self.model, self.table
+        Np, Nc = self.Np, self.Nc
         self.nz = 0
         self._terminal = s.terminal == "riccati"
         self._Q = np.ascontiguousarray(Q, dtype=float)
@@ -292,17 +279,8 @@ class CondensedQP:
         rows = np.concatenate([np.arange(j + 1) for j in range(Nc)])
         ptr = np.concatenate([[0], np.cumsum(np.arange(1, Nc + 1))])
         P = sp.csc_matrix((self._P_data.copy(), rows, ptr), shape=(Nc, Nc))
-        self.prob = osqp.OSQP()
-        self.prob.setup(
-            P,
-            self._q,
-            sp.identity(Nc, format="csc"),
-            s.u_min / self.D,
-            s.u_max / self.D,
-            **osqp_settings,
-        )
-        self.n = self.m = Nc
-        self.qp = OSQPAccess(self.prob, fast_osqp)
+        A = sp.identity(Nc, format="csc")
+        self._setup(P, A, s.u_min / self.D, s.u_max / self.D, osqp_settings, fast_osqp)
 
     def _set_scaling(self, D: np.ndarray) -> None:
         self.D, self.E, self.c = D, 1.0 / D, 1.0
@@ -311,12 +289,10 @@ class CondensedQP:
                        self._tf, self._tP, self._Q, self._R, D, self._P_data, self._Fs,
                        self._q_lin, self._q)  # fmt: skip
 
-    def reset(self) -> None:
-        """Forget the model in P: the next step condenses anew."""
+    def reset(self) -> None:  # noqa: D102
         self._last_f[:] = np.nan
 
-    def forces(self) -> np.ndarray:
-        """The forces along the horizon of the model in the QP (Np,)."""
+    def forces(self) -> np.ndarray:  # noqa: D102
         f = self._last_f
         return np.full(self.Np, f[0]) if self._held else f.copy()
 
@@ -334,14 +310,12 @@ class CondensedQP:
             self._last_f[:n] = forces[:n]
         return code
 
-    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:
-        """Write the model at ``forces`` (one held force, or >= Np) and the state ``z``."""
+    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:  # noqa: D102
         if self._compute(forces, z):
             self.qp.update_mat(self._P_data, None)
         self.qp.update_q(self._q)
 
-    def set_linear_cost(self, q_u: np.ndarray) -> None:
-        """Add an unscaled linear cost on the inputs (the prior's ``-2 lambda U_ref``)."""
+    def set_linear_cost(self, q_u: np.ndarray) -> None:  # noqa: D102
         self._q_lin[:] = q_u * self.c * self.D
         _linear_cost(self._Fs, self._z, self._q_lin, self._q)
         self.qp.update_q(self._q)

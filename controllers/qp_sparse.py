@@ -11,48 +11,36 @@ faster.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
-from controllers.horizon_model import AD_PATTERN, MU_MAX, HorizonModel
-from controllers.osqp_access import OSQPAccess, csc_with_order, ruiz_equilibrate, scale_csc
-from controllers.riccati import RiccatiTable
+from controllers.horizon_model import AD_PATTERN, MU_MAX
+from controllers.osqp_access import csc_with_order, ruiz_equilibrate, scale_csc
+from controllers.qp_base import QPFormulation
+
+if TYPE_CHECKING:
+    from controllers.mpc import MPCSettings
 
 __all__ = ["SparseQP"]
 
 
-class SparseQP:
+class SparseQP(QPFormulation):
     """Sparse LTV-MPC QP on OSQP, scaled once (Ruiz) and updated in place.
 
-    Args:
-        model: The prediction model's entries along the horizon.
-        settings: The MPC settings (`controllers.mpc.MPCSettings`).
-        Q: State weight (4, 4).
-        R: Input weight, prior weight included.
-        table: Riccati solutions for the terminal cost.
-        osqp_settings: OSQP's settings (``scaling=0``: the QP arrives scaled).
-        fast_osqp: Call OSQP's compiled solver directly (None: when available).
+    Arguments as `controllers.qp_base.QPFormulation`.
     """
 
-    #: OSQP's ADMM step tuned for this formulation's scaling.
     DEFAULT_RHO = 30.0
-    #: Fixed rho by default: adapting it made this form slower on the paper scenarios.
+    # Fixed rho by default: adapting it made this form slower on the paper scenarios.
     ADAPTIVE_RHO = False
 
-    def __init__(
-        self,
-        model: HorizonModel,
-        settings,
-        Q: np.ndarray,
-        R: float,
-        table: RiccatiTable,
-        osqp_settings: dict,
-        fast_osqp: bool | None,
+    def _build(
+        self, s: MPCSettings, Q: np.ndarray, R: float, osqp_settings: dict[str, Any], fast_osqp
     ) -> None:
-        s = settings
-        self.model, self.table = model, table
-        self.Np, self.Nc = Np, Nc = s.horizon, s.nc
+        model, table = self.model, self.table
+        Np, Nc = self.Np, self.Nc
         self.nz = nz = 4 * (Np + 1)
         n = m = nz + Nc
         # Cost: OSQP minimises 1/2 w'Pw, so P holds twice the weights of eq. 14. The
@@ -124,18 +112,13 @@ class SparseQP:
         self._q = np.zeros(n)
         self._l = np.concatenate([np.zeros(nz), E[nz:] * s.u_min])
         self._u = np.concatenate([np.zeros(nz), E[nz:] * s.u_max])
-        self.prob = osqp.OSQP()
-        self.prob.setup(P_csc, self._q, A_csc, self._l, self._u, **osqp_settings)
-        self.n, self.m = n, m
-        self.qp = OSQPAccess(self.prob, fast_osqp)
+        self._setup(P_csc, A_csc, self._l, self._u, osqp_settings, fast_osqp)
 
-    def reset(self) -> None:
-        """Forget the model in the QP: the next step writes it anew."""
+    def reset(self) -> None:  # noqa: D102
         self._last_f: float | np.ndarray | None = None
         self._last_fN: float | None = None
 
-    def forces(self) -> np.ndarray:
-        """The forces along the horizon of the model in the QP (Np,)."""
+    def forces(self) -> np.ndarray:  # noqa: D102
         f = self._last_f
         return np.full(self.Np, f) if np.ndim(f) == 0 else f.copy()
 
@@ -150,8 +133,7 @@ class SparseQP:
         vals = -mdl.entries(f)
         self._A_data[self._A_pos] = (vals * self._A_fac).ravel()
 
-    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:
-        """Write the model at ``forces`` (one held force, or >= Np) and the state ``z``."""
+    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:  # noqa: D102
         if forces.shape[0] == 1:
             f = fN = float(forces[0])
             changed = f != self._last_f
@@ -181,7 +163,6 @@ class SparseQP:
         self._u[:4] = zs
         self.qp.update_bounds(self._l, self._u)
 
-    def set_linear_cost(self, q_u: np.ndarray) -> None:
-        """Set the unscaled linear cost on the inputs (states get none)."""
+    def set_linear_cost(self, q_u: np.ndarray) -> None:  # noqa: D102
         self._q[self.nz :] = q_u * self.c * self._Du
         self.qp.update_q(self._q)

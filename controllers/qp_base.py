@@ -1,0 +1,92 @@
+"""What the MPC needs of a QP formulation (`controllers.qp_condensed`, `controllers.qp_sparse`)."""
+
+from __future__ import annotations
+
+import abc
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import osqp
+
+from controllers.horizon_model import HorizonModel
+from controllers.osqp_access import OSQPAccess
+from controllers.riccati import RiccatiTable
+
+if TYPE_CHECKING:
+    from controllers.mpc import MPCSettings
+
+__all__ = ["QPFormulation"]
+
+
+class QPFormulation(abc.ABC):
+    """One formulation of the MPC's QP on OSQP, set up once and updated in place.
+
+    OSQP sees a scaled QP: primal ``x = w / D``, dual ``y = c v / E`` of the
+    unscaled ``(w, v)``; the inputs are the last ``Nc`` entries of ``w`` after
+    ``nz`` state entries (0 when the states are eliminated).
+
+    Args:
+        model: The prediction model's entries along the horizon.
+        settings: The MPC settings.
+        Q: State weight (4, 4).
+        R: Input weight, prior weight included.
+        table: Riccati solutions for the terminal cost.
+        osqp_settings: OSQP's settings (``scaling=0``: the QP arrives scaled).
+        fast_osqp: Call OSQP's compiled solver directly (None: when available).
+    """
+
+    #: OSQP's initial ADMM step tuned for this formulation's scaling.
+    DEFAULT_RHO: float
+    #: Whether OSQP adapts rho by default.
+    ADAPTIVE_RHO: bool
+
+    nz: int
+    n: int
+    m: int
+    D: np.ndarray
+    E: np.ndarray
+    c: float
+    prob: osqp.OSQP
+    qp: OSQPAccess
+
+    def __init__(
+        self,
+        model: HorizonModel,
+        settings: MPCSettings,
+        Q: np.ndarray,
+        R: float,
+        table: RiccatiTable,
+        osqp_settings: dict[str, Any],
+        fast_osqp: bool | None,
+    ) -> None:
+        self.model, self.table = model, table
+        self.Np, self.Nc = settings.horizon, settings.nc
+        self._build(settings, Q, R, osqp_settings, fast_osqp)
+
+    @abc.abstractmethod
+    def _build(
+        self, s: MPCSettings, Q: np.ndarray, R: float, osqp_settings: dict[str, Any], fast_osqp
+    ) -> None:
+        """Build the QP and set it up (`_setup`)."""
+
+    def _setup(self, P, A, l: np.ndarray, u: np.ndarray, osqp_settings, fast_osqp) -> None:
+        self.n, self.m = A.shape[1], A.shape[0]
+        self.prob = osqp.OSQP()
+        self.prob.setup(P, np.zeros(self.n), A, l, u, **osqp_settings)
+        self.qp = OSQPAccess(self.prob, fast_osqp)
+
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Forget the model in the QP: the next step writes it anew."""
+
+    @abc.abstractmethod
+    def forces(self) -> np.ndarray:
+        """The forces along the horizon of the model in the QP (Np,)."""
+
+    @abc.abstractmethod
+    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:
+        """Write the model at ``forces`` (one held force, or >= Np) and the state ``z``."""
+
+    @abc.abstractmethod
+    def set_linear_cost(self, q_u: np.ndarray) -> None:
+        """Set an unscaled linear cost on the inputs (the prior's ``-2 lambda U_ref``)."""
