@@ -2,7 +2,7 @@
 
 ``bench mpc`` measures, in one run and on one machine, the time of one control
 step for the OSQP LTV-MPC (force preview, so ``A_k`` varies along the
-horizon), the scipy baseline (finite-difference and exact gradients), LQR, and
+horizon; the default condensed QP, and the sparse one beside it), the scipy baseline (finite-difference and exact gradients), LQR, and
 OSQP's own floor (a solve started at the exact solution of the same problem).
 Every controller replays the same recorded sequence of observations from a
 closed-loop run, so all see the same problems; the closed-loop wall time of a

@@ -101,6 +101,8 @@ def gap_table(
     for name in ("linear", "runout"):
         runs = gap_runs(name, PLANT_CONTROLLERS, (1, 5), base_stiffness=(None, 0.0), seed=seed)
         db = out / f"{name}.sqlite"
+        # A fresh store: a sweep resumes by config hash, but the report must reflect this code.
+        db.unlink(missing_ok=True)
         run_sweep(runs, db, name=f"report-gap-{name}", workers=min(2, os.cpu_count() or 1))
         rows = {r["hash"]: r for r in read_results(db)}
         parts.append(
