@@ -201,7 +201,9 @@ class MPC(Controller):
         self._w: tuple[np.ndarray, np.ndarray] | None = None
         self._held = np.zeros(1)  # the measured force, held over the horizon
         self.qp_failures = 0
-        self._qp.warm_start(np.zeros(self._form.n), np.zeros(self._form.m))
+        if self.settings.warm_start != "none":
+            # OSQP's warm_start also switches warm starting on: never for a cold-start MPC.
+            self._qp.warm_start(np.zeros(self._form.n), np.zeros(self._form.m))
         self._form.prob.update_settings(rho=self.rho)  # an adapted rho outlives a solve
 
     # -- online -----------------------------------------------------------------------------

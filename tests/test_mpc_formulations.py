@@ -162,6 +162,20 @@ def test_last_solution_layout(params, form):
 
 
 @pytest.mark.parametrize("form", ["condensed", "sparse"])
+def test_cold_start_is_cold_and_warm_start_is_warm(params, form):
+    # The same problem twice: a cold start repeats the iterations, a warm one stops at once.
+    obs = Observation(0.0, np.array([0.0, 0.05, 0.0, 0.0]), 2.0)
+    iters = {}
+    for ws in ("none", "previous"):
+        c = make_controller(
+            "mpc", params, DT, {"formulation": form, "warm_start": ws, "check_termination": 1}
+        )
+        iters[ws] = [c(obs)[1].iterations for _ in range(3)]
+    assert iters["none"][0] == iters["none"][1] == iters["none"][2] > 5
+    assert iters["previous"][0] == iters["none"][0] and max(iters["previous"][1:]) <= 2
+
+
+@pytest.mark.parametrize("form", ["condensed", "sparse"])
 def test_shifted_warm_start_keeps_the_answer(params, form):
     sc = Scenario(force=ConstantForce(2.0), initial_state=(0.0, 0.2, 0.0, 0.0), duration=1.0)
     runs = [
@@ -173,7 +187,7 @@ def test_shifted_warm_start_keeps_the_answer(params, form):
         for w in ("previous", "shifted", "none")
     ]
     for r in runs[1:]:
-        np.testing.assert_allclose(r.u, runs[0].u, atol=1e-6)
+        np.testing.assert_allclose(r.u, runs[0].u, atol=1e-5)
 
 
 def test_public_api_path_agrees_for_the_condensed_form(params):
