@@ -3,8 +3,9 @@
 Modes (the paper's section 3.6, read three ways):
 
 * ``warm``: the decoder's sequence at the prior mean, conditioned on the
-  observation, clipped to the bounds, with the states it predicts, is OSQP's
-  primal warm start (the dual: the shifted previous one). A warm start of a
+  observation, clipped to the bounds, is OSQP's primal warm start (with the
+  sparse QP, together with the states it predicts; the dual: the shifted
+  previous one). A warm start of a
   convex QP solved to tolerance changes the time, not the answer.
 * ``prior``: as ``warm``, and the cost adds ``lambda ||U - U_vae||^2``: the
   learned prior changes the QP, and so the answer.
