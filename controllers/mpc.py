@@ -228,12 +228,15 @@ class MPC(Controller):
             f0 = self._finite_force(obs)
             forces = self._held
             forces[0] = f0
-        self._form.prepare(forces, z)
+        self._prepared = self._form.prepare(forces, z)
         return z, f0, t0
 
     def _solve(self, z: np.ndarray, f0: float, t0: float) -> tuple[float, ControlInfo]:
         """Solve the prepared QP; the plan, or the fallback when OSQP does not solve it."""
         s, qp = self.settings, self._qp
+        if not self._prepared:  # no valid QP to solve this step (the reason is the status)
+            self.qp_failures += 1
+            return self._fb.step(z, f0, time.perf_counter() - t0, 0, self._form.failure)
         status, iters, x = qp.solve()
         solve_time = time.perf_counter() - t0
         if status == "solved":

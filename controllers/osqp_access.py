@@ -30,13 +30,21 @@ class OSQPAccess:
         self.fast = has if fast is None else (fast and has)
         self._raw = raw if self.fast else None
 
-    def update_mat(self, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
-        """Write new values of ``P`` and/or ``A`` (same pattern); OSQP refactorises."""
-        if self._raw is not None:
-            self._raw.update_data_mat(Px, None, Ax, None)  # positional: P_x, P_i, A_x, A_i
-        else:
+    def update_mat(self, Px: np.ndarray | None, Ax: np.ndarray | None) -> bool:
+        """Write new values of ``P`` and/or ``A`` (same pattern); OSQP refactorises.
+
+        Returns False when the refactorisation failed (OSQP: "new KKT matrix is not
+        quasidefinite"): OSQP then keeps the old factorisation and would go on to
+        report "solved" for a problem it did not solve, so the caller must not
+        solve. OSQP's public ``update`` drops this return code; matrices therefore
+        always go through the compiled solver object when it exists.
+        """
+        solver = getattr(self.prob, "_solver", None)
+        if solver is None:  # pragma: no cover - every osqp 1.x has one
             kw = {k: v for k, v in (("Px", Px), ("Ax", Ax)) if v is not None}
             self.prob.update(**kw)
+            return True
+        return solver.update_data_mat(Px, None, Ax, None) == 0  # P_x, P_i, A_x, A_i
 
     def update_q(self, q: np.ndarray) -> None:
         """Write a new linear cost."""

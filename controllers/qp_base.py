@@ -15,7 +15,10 @@ from controllers.riccati import RiccatiTable
 if TYPE_CHECKING:
     from controllers.mpc import MPCSettings
 
-__all__ = ["QPFormulation"]
+__all__ = ["QPFormulation", "UPDATE_FAILED"]
+
+#: Status of a step whose new QP matrices OSQP could not factorise (no solve ran).
+UPDATE_FAILED = "matrix update failed (KKT not quasidefinite)"
 
 
 class QPFormulation(abc.ABC):
@@ -48,6 +51,8 @@ class QPFormulation(abc.ABC):
     c: float
     prob: osqp.OSQP
     qp: OSQPAccess
+    #: Why the last `prepare` returned False (a status for the step).
+    failure: str = ""
 
     def __init__(
         self,
@@ -84,8 +89,13 @@ class QPFormulation(abc.ABC):
         """The forces along the horizon of the model in the QP (Np,)."""
 
     @abc.abstractmethod
-    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:
-        """Write the model at ``forces`` (one held force, or >= Np) and the state ``z``."""
+    def prepare(self, forces: np.ndarray, z: np.ndarray) -> bool:
+        """Write the model at ``forces`` (one held force, or >= Np) and the state ``z``.
+
+        Returns False when OSQP could not take the new matrices (see
+        `OSQPAccess.update_mat`); the model is then forgotten, so that the next
+        step writes it again.
+        """
 
     @abc.abstractmethod
     def set_linear_cost(self, q_u: np.ndarray) -> None:

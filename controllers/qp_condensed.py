@@ -26,14 +26,21 @@ import numpy as np
 import scipy.sparse as sp
 
 from controllers.horizon_model import AD_PATTERN, MU_MAX, N_ENTRIES
-from controllers.qp_base import QPFormulation
+from controllers.qp_base import UPDATE_FAILED, QPFormulation
 
 if TYPE_CHECKING:
     from controllers.mpc import MPCSettings
 
 _MU_MAX = MU_MAX
+#: Largest conditioning estimate of the scaled condensed P that is solved. Condensing an
+#: unstable model over a long horizon squares its growth into P: at Np = 10 the estimate
+#: stays below 1e4 up to 20 N, at Np = 60 it passes 1e11 near 5 N and closed-loop results
+#: degrade, at Np = 80 it is infinite (P numerically indefinite) near 10 N. Above it the
+#: step is a counted failure; the sparse formulation is the one for long horizons.
+COND_MAX = 1e10
+ILL_CONDITIONED = "condensed QP ill-conditioned (long horizon: use formulation='sparse')"
 
-__all__ = ["CondensedQP", "condensed_cost"]
+__all__ = ["CondensedQP", "condensed_cost", "COND_MAX", "ILL_CONDITIONED"]
 
 
 @numba.njit(cache=True)
@@ -158,8 +165,9 @@ def _write_qp(
     D: np.ndarray,
     Pdata: np.ndarray,
     Fs: np.ndarray,
-) -> None:
-    # Condense and write OSQP's scaled P (upper triangle, CSC order) and 2 D F.
+) -> float:
+    # Condense and write OSQP's scaled P (upper triangle, CSC order) and 2 D F; return
+    # the conditioning estimate of P (`_conditioning`).
     nc = D.shape[0]
     QN = Q.copy()
     if terminal:
@@ -175,6 +183,35 @@ def _write_qp(
             idx += 1
         for j in range(4):
             Fs[b, j] = 2.0 * D[b] * F[b, j]
+    return _conditioning(Pdata, nc)
+
+
+@numba.njit(cache=True)
+def _conditioning(Pdata: np.ndarray, nc: int) -> float:
+    # (max L_jj / min L_jj)^2 of the Cholesky factor of P: a lower bound on cond(P),
+    # inf when P is not numerically positive definite.
+    L = np.zeros((nc, nc))
+    idx = 0
+    for b in range(nc):
+        for a in range(b + 1):
+            L[b, a] = Pdata[idx]  # the lower triangle of symmetric P
+            idx += 1
+    lo, hi = np.inf, 0.0
+    for j in range(nc):
+        d = L[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return np.inf
+        d = np.sqrt(d)
+        L[j, j] = d
+        lo, hi = min(lo, d), max(hi, d)
+        for i in range(j + 1, nc):
+            v = L[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / d
+    return (hi / lo) ** 2
 
 
 @numba.njit(cache=True)
@@ -202,7 +239,8 @@ def _step(
     q_lin: np.ndarray,
     q: np.ndarray,
 ) -> int:
-    # One call per control step: 0 model unchanged, 1 P rewritten, 2 needs the closed form.
+    # One call per control step: 0 model unchanged, 1 P rewritten, 2 needs the closed form,
+    # 3 P rewritten but too ill-conditioned to solve (see COND_MAX).
     # last_f holds the forces of the model in P (a NaN after a reset: never equal).
     Np = ent.shape[0]
     n = 1 if forces.shape[0] == 1 else Np
@@ -217,8 +255,8 @@ def _step(
             last_f[0] = np.nan
             return 2
         last_f[:n] = forces[:n]
-        _write_qp(ent, forces[n - 1], terminal, tf, tP, Q, R, D, Pdata, Fs)
-        code = 1
+        cond = _write_qp(ent, forces[n - 1], terminal, tf, tP, Q, R, D, Pdata, Fs)
+        code = 1 if cond <= COND_MAX else 3
     _linear_cost(Fs, z, q_lin, q)
     return code
 
@@ -303,17 +341,26 @@ class CondensedQP(QPFormulation):
         if code == 2:  # beyond the series: the closed form (forces of hundreds of N)
             fz = np.full(self.Np, forces[0]) if self._held else forces[: self.Np]
             self._ent[:] = self.model.entries(fz)
-            _write_qp(self._ent, float(fz[-1]), self._terminal, self._tf, self._tP,
-                      self._Q, self._R, self.D, self._P_data, self._Fs)  # fmt: skip
+            cond = _write_qp(self._ent, float(fz[-1]), self._terminal, self._tf, self._tP,
+                             self._Q, self._R, self.D, self._P_data, self._Fs)  # fmt: skip
             _linear_cost(self._Fs, z, self._q_lin, self._q)
             n = 1 if self._held else self.Np
             self._last_f[:n] = forces[:n]
+            code = 1 if cond <= COND_MAX else 3
         return code
 
-    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:  # noqa: D102
-        if self._compute(forces, z):
-            self.qp.update_mat(self._P_data, None)
+    def prepare(self, forces: np.ndarray, z: np.ndarray) -> bool:  # noqa: D102
+        code = self._compute(forces, z)
+        if code == 3:
+            self.failure = ILL_CONDITIONED
+            self.reset()
+            return False
+        if code and not self.qp.update_mat(self._P_data, None):
+            self.failure = UPDATE_FAILED
+            self.reset()
+            return False
         self.qp.update_q(self._q)
+        return True
 
     def set_linear_cost(self, q_u: np.ndarray) -> None:  # noqa: D102
         self._q_lin[:] = q_u * self.c * self.D

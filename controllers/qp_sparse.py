@@ -18,7 +18,7 @@ import scipy.sparse as sp
 
 from controllers.horizon_model import AD_PATTERN, MU_MAX
 from controllers.osqp_access import csc_with_order, ruiz_equilibrate, scale_csc
-from controllers.qp_base import QPFormulation
+from controllers.qp_base import UPDATE_FAILED, QPFormulation
 
 if TYPE_CHECKING:
     from controllers.mpc import MPCSettings
@@ -133,7 +133,7 @@ class SparseQP(QPFormulation):
         vals = -mdl.entries(f)
         self._A_data[self._A_pos] = (vals * self._A_fac).ravel()
 
-    def prepare(self, forces: np.ndarray, z: np.ndarray) -> None:  # noqa: D102
+    def prepare(self, forces: np.ndarray, z: np.ndarray) -> bool:  # noqa: D102
         if forces.shape[0] == 1:
             f = fN = float(forces[0])
             changed = f != self._last_f
@@ -153,8 +153,12 @@ class SparseQP(QPFormulation):
                 self._P_data[self._term_pos] = self._term_nodes[i] + df * self._term_slopes[i]
                 Px = self._P_data
                 self._last_fN = fN
-            self.qp.update_mat(Px, self._A_data)
+            if not self.qp.update_mat(Px, self._A_data):
+                self.failure = UPDATE_FAILED
+                self.reset()
+                return False
         self.set_state(z)
+        return True
 
     def set_state(self, z: np.ndarray) -> None:
         """Write the measured state (the initial-state rows' bounds)."""

@@ -8,7 +8,7 @@ from controllers.base import Observation
 from controllers.horizon_model import MU_MAX, HorizonModel
 from controllers.mpc import MPC, MPCSettings
 from controllers.mpc_scipy import condense as numpy_condense
-from controllers.qp_condensed import condensed_cost
+from controllers.qp_condensed import ILL_CONDITIONED, condensed_cost
 from controllers.riccati import riccati_table
 from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.plants import PaperPlant
@@ -212,3 +212,36 @@ def test_public_api_path_agrees_for_the_condensed_form(params):
 def test_bad_formulation_settings(params, overrides, match):
     with pytest.raises(ConfigError, match=match):
         make_controller("mpc", params, DT, overrides)
+
+
+def test_refused_matrix_update_is_reported_not_solved():
+    # OSQP keeps its old factorisation when a new P makes the KKT matrix indefinite and
+    # then reports "solved"; OSQPAccess must say the update failed.
+    import osqp
+    import scipy.sparse as sp
+
+    from controllers.osqp_access import OSQPAccess
+
+    prob = osqp.OSQP()
+    prob.setup(sp.csc_matrix([[2.0]]), np.array([1.0]), sp.csc_matrix([[1.0]]), np.array([-1.0]),
+               np.array([1.0]), verbose=False)  # fmt: skip
+    for fast in (True, False):
+        qp = OSQPAccess(prob, fast)
+        assert qp.update_mat(np.array([3.0]), None)
+        assert not qp.update_mat(np.array([-5.0]), None)
+
+
+def test_ill_conditioned_condensed_qp_is_a_counted_failure(params):
+    # Np = 80 at 10 N: the condensed P is numerically indefinite; the step must not be
+    # "solved" but counted and handled by the fallback. The sparse form solves it.
+    z = np.array([0.0, 0.01, 0.0, 0.0])
+    c = make_controller("mpc", params, DT, {"horizon": 80})
+    u, info = c(Observation(0.0, z, 10.0))
+    assert info.status == ILL_CONDITIONED and info.fallback == "lqr" and c.qp_failures == 1
+    assert abs(u) <= 10.0
+    s = make_controller("mpc", params, DT, {"horizon": 80, "formulation": "sparse"})
+    assert s(Observation(0.0, z, 10.0))[1].status == "solved"
+    # The paper's horizon is far from the limit, up to 40 N.
+    short = make_controller("mpc", params, DT)
+    for f in (1.0, 10.0, 40.0):
+        assert short(Observation(0.0, z, f))[1].status == "solved"
