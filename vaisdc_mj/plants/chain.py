@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import mujoco
+import numba
 import numpy as np
 from scipy.optimize import brentq
 
@@ -153,20 +154,32 @@ def design_values(m: mujoco.MjModel) -> tuple[float, float, float]:
 def chord(lay: ChainLayout, d: mujoco.MjData) -> tuple[float, float, float, float]:
     """``(theta, thetadot, px, pz)``: chord angle, its rate and the tip offset from the pivot.
 
-    Planar chain: link angles are running sums of the hinge angles.
+    Planar chain: link angles are running sums of the hinge angles. atan2 wraps at
+    pi; the length-weighted mean link angle is unwrapped and close, and picks the
+    branch. Compiled (numba): the observer runs every control step of every sweep
+    run, and as numpy calls it cost about 35 us.
     """
-    ang = np.cumsum(d.qpos[lay.hinge_q])
-    rate = np.cumsum(d.qvel[lay.hinge_v])
-    L = lay.lengths
-    s, c = np.sin(ang), np.cos(ang)
-    px, pz = float(L @ s), float(L @ c)
-    vx, vz = float(L @ (c * rate)), float(-(L @ (s * rate)))
-    r2 = px * px + pz * pz
-    # atan2 wraps at pi; the length-weighted mean link angle is unwrapped and close.
+    return _chord(d.qpos, d.qvel, lay.hinge_q, lay.hinge_v, lay.lengths)
+
+
+@numba.njit(cache=True)
+def _chord(
+    qpos: np.ndarray, qvel: np.ndarray, iq: np.ndarray, iv: np.ndarray, L: np.ndarray
+) -> tuple[float, float, float, float]:
+    ang = rate = px = pz = vx = vz = ref = total = 0.0
+    for k in range(iq.shape[0]):
+        ang += qpos[iq[k]]
+        rate += qvel[iv[k]]
+        s, c = math.sin(ang), math.cos(ang)
+        px += L[k] * s
+        pz += L[k] * c
+        vx += L[k] * c * rate
+        vz -= L[k] * s * rate
+        ref += L[k] * ang
+        total += L[k]
     th = math.atan2(px, pz)
-    ref = float(L @ ang) / float(L.sum())
-    th += 2.0 * math.pi * round((ref - th) / (2.0 * math.pi))
-    return th, (pz * vx - px * vz) / r2, px, pz
+    th += 2.0 * math.pi * np.rint((ref / total - th) / (2.0 * math.pi))
+    return th, (pz * vx - px * vz) / (px * px + pz * pz), px, pz
 
 
 def _tip_axial_velocity(lay: ChainLayout, d: mujoco.MjData) -> float:

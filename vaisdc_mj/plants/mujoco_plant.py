@@ -12,6 +12,7 @@ touch sensor); in ``ideal`` mode it is the applied ``f``. Design values
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict
 from typing import Any
 
@@ -100,7 +101,7 @@ class MujocoPlant(Plant):
         mujoco.mj_resetData(m, d)
         f0 = float(scenario.force(0.0))
         set_design_state(self.layout, m, d, scenario.initial_state, f0)
-        self._warn0 = [d.warning[i].number for i in range(len(d.warning))]
+        self._warn0 = d.warning.number.copy()
         return self._observe(0.0, f0, f0)
 
     def step(self, u: float) -> PlantState:
@@ -119,11 +120,12 @@ class MujocoPlant(Plant):
             d.xfrc_applied[lay.tip, 2] = 0.0  # applied per step, never left behind
         self._k += 1
         t1 = self._k * sc.dt
-        for i in range(len(d.warning)):
-            if d.warning[i].number != self._warn0[i]:
-                name = mujoco.mjtWarning(i).name
-                raise NumericalError(f"mujoco plant: MuJoCo warning {name} at t={t1:.4g}")
-        if not np.all(np.isfinite(d.qpos)):
+        counts = d.warning.number
+        if not np.array_equal(counts, self._warn0):
+            name = mujoco.mjtWarning(int(np.flatnonzero(counts != self._warn0)[0])).name
+            raise NumericalError(f"mujoco plant: MuJoCo warning {name} at t={t1:.4g}")
+        # One dot product is the cheap test; the exact one runs only if it overflows.
+        if not math.isfinite(float(d.qpos @ d.qpos)) and not np.all(np.isfinite(d.qpos)):
             raise NumericalError(f"mujoco plant: state is not finite at t={t1:.4g}")
         f1 = float(force(t1))
         return self._observe(t1, f1, f1)
