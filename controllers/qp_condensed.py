@@ -11,7 +11,9 @@ constraints left are the input bounds. The QP has ``Nc`` variables instead of
 converge in fewer steps. Condensing costs ``O(Np Nc^2)`` flops: a few
 microseconds for the paper's horizon in compiled code (numba; the same loops in
 numpy cost about 250 us of interpreter overhead), but it grows faster than the
-sparse form's ``O(Np)``, which is the better choice for long horizons.
+sparse form's ``O(Np)``, and condensing an unstable model squares its growth
+over the horizon into ``H`` (see `COND_MAX`): the sparse form is the one for
+long horizons.
 
 The variables are scaled once, at set-up, by ``D = 1/sqrt(diag H)`` at zero
 force, so that the QP OSQP sees has unit-order diagonal whatever the weights.
