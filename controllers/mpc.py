@@ -273,7 +273,7 @@ class MPC(Controller):
         """Warm-start OSQP at ``U`` (sparse: with its predicted states), dual: the last, shifted."""
         U = np.asarray(U, dtype=float)
         w = np.concatenate([self.predicted_states(z, U).ravel(), U]) if self._nz else U
-        y = self._shifted(*self._w)[1] if self._w is not None else np.zeros(self._form.m)
+        y = self._shifted_dual(self._w[1]) if self._w is not None else np.zeros(self._form.m)
         self._qp.warm_start(w / self._form.D, y)
 
     def set_prior(self, U_ref: np.ndarray) -> None:
@@ -282,10 +282,11 @@ class MPC(Controller):
 
     def _shifted(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shift a scaled primal-dual solution one step forward (last stage repeated)."""
-        f = self._form
-        ws = _shift(f.D * x, self._nz)
-        vs = _shift(f.E * y / f.c, self._nz)
-        return ws / f.D, vs * f.c / f.E
+        return _shift(self._form.D * x, self._nz) / self._form.D, self._shifted_dual(y)
+
+    def _shifted_dual(self, y: np.ndarray) -> np.ndarray:
+        f = self._form  # shifted unscaled: the scale factors differ from row to row
+        return _shift(f.E * y / f.c, self._nz) * f.c / f.E
 
 
 @numba.njit(cache=True)

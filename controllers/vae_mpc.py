@@ -131,18 +131,20 @@ class VAEMPC(Controller):
 
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
         """Propose with the decoder, then (warm, prior) refine with the QP."""
-        s = self.settings
-        z = check_state(obs.z, obs.t)
-        f = self._finite_force(obs)
+        s, mpc = self.settings, self.mpc
+        if s.mode == "amortized":
+            z = check_state(obs.z, obs.t)
+            f = self._finite_force(obs)
+            t0 = time.perf_counter()
+        else:  # the QP's data first (it checks the observation); the clock runs from here
+            z, f, t0 = mpc._prepare(obs)
         fdot = 0.0 if self._f_prev is None else (f - self._f_prev) / self.dt
         self._f_prev = f
-        t0 = time.perf_counter()
-        U = np.clip(self.decoder(np.array([z[0], z[1], z[2], z[3], f, fdot])), s.u_min, s.u_max)
+        c = np.array([z[0], z[1], z[2], z[3], f, fdot])
+        U = np.minimum(np.maximum(self.decoder(c), s.u_min), s.u_max)
         if s.mode == "amortized":
             return float(U[0]), ControlInfo(time.perf_counter() - t0, 0, "amortized", "", U)
-        mpc = self.mpc
-        z, f0, _ = mpc._prepare(obs)
         if s.mode == "prior":
             mpc.set_prior(U)
         mpc.warm_start_sequence(z, U)
-        return mpc._solve(z, f0, t0)
+        return mpc._solve(z, f, t0)
