@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vaisdc_mj.errors import ConfigError, NumericalError, check_finite
+from vaisdc_mj.errors import ConfigError, NumericalError, all_finite, check_finite
 
 __all__ = ["Observation", "ControlInfo", "Controller", "check_bounds"]
 
@@ -71,8 +71,7 @@ def check_state(z: np.ndarray, t: float) -> np.ndarray:
     z = np.asarray(z, dtype=float)
     if z.shape != (4,):
         raise ConfigError(f"state has shape {z.shape}; expected (4,) [x, theta, xdot, thetadot]")
-    # One dot product is the cheap test; the exact one runs only if it overflows.
-    if not math.isfinite(float(z @ z)) and not np.all(np.isfinite(z)):
+    if not all_finite(z):
         raise NumericalError(f"state {z.tolist()} at t={t:.6g} is not finite")
     return z
 

@@ -192,6 +192,7 @@ class MPC(Controller):
         self._nz = self._form.nz
         self._Du = self._form.D[self._nz :]
         self._fb = PlanFallback(self._lqr_table, self.Nc, s.u_min, s.u_max)
+        self._held = np.zeros(1)  # buffer: the measured force, held over the horizon
         self.reset()
 
     def reset(self) -> None:
@@ -199,7 +200,7 @@ class MPC(Controller):
         self._fb.reset()
         self._form.reset()
         self._w: tuple[np.ndarray, np.ndarray] | None = None
-        self._held = np.zeros(1)  # the measured force, held over the horizon
+        self._prepared = False  # whether _prepare wrote a QP that can be solved
         self.qp_failures = 0
         if self.settings.warm_start != "none":
             # OSQP's warm_start also switches warm starting on: never for a cold-start MPC.

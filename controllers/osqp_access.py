@@ -25,7 +25,7 @@ class OSQPAccess:
 
     def __init__(self, prob: osqp.OSQP, fast: bool | None = None) -> None:
         self.prob = prob
-        raw = getattr(prob, "_solver", None)
+        raw = self._solver = getattr(prob, "_solver", None)
         has = all(hasattr(raw, a) for a in ("update_data_vec", "update_data_mat", "solve"))
         self.fast = has if fast is None else (fast and has)
         self._raw = raw if self.fast else None
@@ -39,7 +39,7 @@ class OSQPAccess:
         solve. OSQP's public ``update`` drops this return code; matrices therefore
         always go through the compiled solver object when it exists.
         """
-        solver = getattr(self.prob, "_solver", None)
+        solver = self._solver
         if solver is None:  # pragma: no cover - every osqp 1.x has one
             kw = {k: v for k, v in (("Px", Px), ("Ax", Ax)) if v is not None}
             self.prob.update(**kw)

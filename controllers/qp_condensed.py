@@ -226,6 +226,7 @@ def _linear_cost(Fs: np.ndarray, z: np.ndarray, q_lin: np.ndarray, q: np.ndarray
 def _step(
     forces: np.ndarray,
     z: np.ndarray,
+    series: bool,
     last_f: np.ndarray,
     mu_per_f: float,
     Gc: np.ndarray,
@@ -242,7 +243,8 @@ def _step(
     q: np.ndarray,
 ) -> int:
     # One call per control step: 0 model unchanged, 1 P rewritten, 2 needs the closed form,
-    # 3 P rewritten but too ill-conditioned to solve (see COND_MAX).
+    # 3 P rewritten but too ill-conditioned to solve (see COND_MAX). series=False: the
+    # caller has put the entries in ent (the closed form, after a 2).
     # last_f holds the forces of the model in P (a NaN after a reset: never equal).
     Np = ent.shape[0]
     n = 1 if forces.shape[0] == 1 else Np
@@ -253,7 +255,7 @@ def _step(
             break
     code = 0
     if changed:
-        if not _series(mu_per_f, forces, Gc, ent):
+        if series and not _series(mu_per_f, forces, Gc, ent):
             last_f[0] = np.nan
             return 2
         last_f[:n] = forces[:n]
@@ -339,16 +341,11 @@ class CondensedQP(QPFormulation):
     def _compute(self, forces: np.ndarray, z: np.ndarray) -> int:
         self._z = z
         self._held = forces.shape[0] == 1
-        code = _step(forces, z, *self._kargs)
+        code = _step(forces, z, True, *self._kargs)
         if code == 2:  # beyond the series: the closed form (forces of hundreds of N)
             fz = np.full(self.Np, forces[0]) if self._held else forces[: self.Np]
             self._ent[:] = self.model.entries(fz)
-            cond = _write_qp(self._ent, float(fz[-1]), self._terminal, self._tf, self._tP,
-                             self._Q, self._R, self.D, self._P_data, self._Fs)  # fmt: skip
-            _linear_cost(self._Fs, z, self._q_lin, self._q)
-            n = 1 if self._held else self.Np
-            self._last_f[:n] = forces[:n]
-            code = 1 if cond <= COND_MAX else 3
+            code = _step(forces, z, False, *self._kargs)
         return code
 
     def prepare(self, forces: np.ndarray, z: np.ndarray) -> bool:  # noqa: D102

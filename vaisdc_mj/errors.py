@@ -10,7 +10,16 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-__all__ = ["ConfigError", "NumericalError", "check_finite", "check_positive", "check_choice"]
+import numpy as np
+
+__all__ = [
+    "ConfigError",
+    "NumericalError",
+    "all_finite",
+    "check_finite",
+    "check_positive",
+    "check_choice",
+]
 
 
 class ConfigError(ValueError):
@@ -19,6 +28,11 @@ class ConfigError(ValueError):
 
 class NumericalError(RuntimeError):
     """Numerical trouble (NaN, divergence, integrator failure) that ends a run."""
+
+
+def all_finite(v: np.ndarray) -> bool:
+    """Whether every entry of ``v`` is finite (one dot product; the exact test if it overflows)."""
+    return math.isfinite(float(v @ v)) or bool(np.all(np.isfinite(v)))
 
 
 def check_finite(name: str, value: float) -> float:

@@ -159,13 +159,14 @@ def chord(lay: ChainLayout, d: mujoco.MjData) -> tuple[float, float, float, floa
     branch. Compiled (numba): the observer runs every control step of every sweep
     run, and as numpy calls it cost about 35 us.
     """
-    return _chord(d.qpos, d.qvel, lay.hinge_q, lay.hinge_v, lay.lengths)
+    return _chord(d.qpos, d.qvel, lay.hinge_q, lay.hinge_v, lay.lengths)[:4]
 
 
 @numba.njit(cache=True)
 def _chord(
     qpos: np.ndarray, qvel: np.ndarray, iq: np.ndarray, iv: np.ndarray, L: np.ndarray
-) -> tuple[float, float, float, float]:
+) -> tuple[float, float, float, float, float, float]:
+    # (theta, thetadot, px, pz, vx, vz): chord, tip offset and tip velocity.
     ang = rate = px = pz = vx = vz = ref = total = 0.0
     for k in range(iq.shape[0]):
         ang += qpos[iq[k]]
@@ -179,13 +180,11 @@ def _chord(
         total += L[k]
     th = math.atan2(px, pz)
     th += 2.0 * math.pi * np.rint((ref / total - th) / (2.0 * math.pi))
-    return th, (pz * vx - px * vz) / (px * px + pz * pz), px, pz
+    return th, (pz * vx - px * vz) / (px * px + pz * pz), px, pz, vx, vz
 
 
 def _tip_axial_velocity(lay: ChainLayout, d: mujoco.MjData) -> float:
-    ang = np.cumsum(d.qpos[lay.hinge_q])
-    rate = np.cumsum(d.qvel[lay.hinge_v])
-    return float(-(lay.lengths @ (np.sin(ang) * rate)))
+    return _chord(d.qpos, d.qvel, lay.hinge_q, lay.hinge_v, lay.lengths)[5]
 
 
 def set_design_state(

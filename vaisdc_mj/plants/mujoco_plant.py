@@ -12,14 +12,13 @@ touch sensor); in ``ideal`` mode it is the applied ``f``. Design values
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from vaisdc_mj.errors import ConfigError, NumericalError
+from vaisdc_mj.errors import ConfigError, NumericalError, all_finite
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants.base import Plant, PlantState
 from vaisdc_mj.plants.chain import (
@@ -124,8 +123,7 @@ class MujocoPlant(Plant):
         if not np.array_equal(counts, self._warn0):
             name = mujoco.mjtWarning(int(np.flatnonzero(counts != self._warn0)[0])).name
             raise NumericalError(f"mujoco plant: MuJoCo warning {name} at t={t1:.4g}")
-        # One dot product is the cheap test; the exact one runs only if it overflows.
-        if not math.isfinite(float(d.qpos @ d.qpos)) and not np.all(np.isfinite(d.qpos)):
+        if not all_finite(d.qpos):
             raise NumericalError(f"mujoco plant: state is not finite at t={t1:.4g}")
         f1 = float(force(t1))
         return self._observe(t1, f1, f1)

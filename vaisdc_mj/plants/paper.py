@@ -20,7 +20,7 @@ import numpy as np
 from scipy.integrate import ode, solve_ivp
 
 from vaisdc_mj.dynamics import accelerations
-from vaisdc_mj.errors import ConfigError, NumericalError, check_choice, check_positive
+from vaisdc_mj.errors import ConfigError, NumericalError, all_finite, check_choice, check_positive
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants.base import Plant, PlantState
 from vaisdc_mj.scenarios import Scenario
@@ -176,7 +176,7 @@ class PaperPlant(Plant):
                 a = t0 + i * h
                 fa = float(sc.force(a))
                 z = self._integrate(z, a, a + h, u, lambda _t, fa=fa: fa)
-        if not np.all(np.isfinite(z)):
+        if not all_finite(z):
             raise NumericalError(f"paper plant: state is not finite at t={t1:.6g}")
         self._z = np.asarray(z, dtype=float)
         self._k += 1
