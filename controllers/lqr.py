@@ -9,7 +9,7 @@ import numpy as np
 from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
 from controllers.riccati import check_weights, riccati, riccati_table
 from vaisdc_mj.errors import check_positive
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.params import U_MAX, ModelParams
 
 __all__ = ["LQR", "LQRSettings", "PAPER_Q", "PAPER_R"]
 
@@ -40,8 +40,8 @@ class LQRSettings:
     discrete: bool = True
     schedule: bool = True
     design_force: float = 2.0
-    u_min: float = -10.0
-    u_max: float = 10.0
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
 
     def __post_init__(self) -> None:
         check_weights(self.Q, self.R, "lqr")

@@ -23,7 +23,7 @@ from controllers.mpc import PlanFallback
 from controllers.riccati import check_weights, riccati_table
 from vaisdc_mj.discretize import PhiEvaluator, zoh_batch
 from vaisdc_mj.errors import ConfigError, check_choice, check_positive
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.params import U_MAX, ModelParams
 
 __all__ = ["ScipyMPC", "ScipyMPCSettings", "condense"]
 
@@ -52,8 +52,8 @@ class ScipyMPCSettings:
     R: float = PAPER_R
     terminal: str = "riccati"
     force_model: str = "held"
-    u_min: float = -10.0
-    u_max: float = 10.0
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
     tol: float = 1e-10
     max_iter: int = 1000
     gradient: str = "finite-difference"

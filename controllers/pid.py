@@ -24,7 +24,7 @@ from importlib import resources
 
 from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
 from vaisdc_mj.errors import ConfigError, check_finite, check_positive
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.params import U_MAX, ModelParams
 
 __all__ = ["PID", "PIDSettings", "fair_tuning", "paper_literal_settings"]
 
@@ -58,8 +58,8 @@ class PIDSettings:
     theta_ref_limit: float = 0.3
     x_ref: float = 0.0
     anti_windup: bool = True
-    u_min: float = -10.0
-    u_max: float = 10.0
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
 
     def __post_init__(self) -> None:
         for name in ("kp_theta", "ki_theta", "kd_theta", "kp_x", "ki_x", "kd_x", "x_ref"):

@@ -13,7 +13,7 @@ from controllers.osqp_access import OSQPAccess
 from controllers.riccati import RiccatiTable
 
 if TYPE_CHECKING:
-    from controllers.mpc import MPCSettings
+    from controllers.mpc_settings import MPCSettings
 
 __all__ = ["QPFormulation", "UPDATE_FAILED"]
 

@@ -31,7 +31,7 @@ from controllers.horizon_model import AD_PATTERN, MU_MAX, N_ENTRIES
 from controllers.qp_base import UPDATE_FAILED, QPFormulation
 
 if TYPE_CHECKING:
-    from controllers.mpc import MPCSettings
+    from controllers.mpc_settings import MPCSettings
 
 _MU_MAX = MU_MAX
 #: Largest conditioning estimate of the scaled condensed P that is solved. Condensing an

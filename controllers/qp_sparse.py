@@ -21,7 +21,7 @@ from controllers.osqp_access import csc_with_order, ruiz_equilibrate, scale_csc
 from controllers.qp_base import UPDATE_FAILED, QPFormulation
 
 if TYPE_CHECKING:
-    from controllers.mpc import MPCSettings
+    from controllers.mpc_settings import MPCSettings
 
 __all__ = ["SparseQP"]
 

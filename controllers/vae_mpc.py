@@ -17,17 +17,16 @@ In ``warm`` and ``prior`` the QP always runs and the MPC's fallback applies.
 
 from __future__ import annotations
 
-import functools
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
+from controllers.decoder import load_decoder
 from controllers.mpc import MPC, MPCSettings
 from vaisdc_mj.errors import ConfigError, check_choice, check_positive
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.params import U_MAX, ModelParams
 
 __all__ = ["VAEMPC", "VAEMPCSettings", "DEFAULT_CHECKPOINT"]
 
@@ -60,8 +59,8 @@ class VAEMPCSettings:
     eps_rel: float = 1e-5
     check_termination: int = 5
     max_iter: int = 4000
-    u_min: float = -10.0
-    u_max: float = 10.0
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
 
     def __post_init__(self) -> None:
         check_choice("vae_mpc.mode", self.mode, ("warm", "prior", "amortized"))
@@ -82,24 +81,6 @@ class VAEMPCSettings:
         )
 
 
-@functools.lru_cache(maxsize=8)
-def _decoder(path: str, mtime: float):
-    from vaisdc_mj.vae.model import NumpyDecoder, load_checkpoint
-
-    return NumpyDecoder(load_checkpoint(Path(path)))
-
-
-def load_decoder(path: str):
-    """The numpy decoder of checkpoint ``path`` (cached while the file is unchanged)."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(
-            f"VAE checkpoint {path!r} does not exist; train one with "
-            "`vaisdc-mj make-dataset` and `vaisdc-mj train-vae`"
-        )
-    return _decoder(str(p.resolve()), p.stat().st_mtime)
-
-
 class VAEMPC(Controller):
     """VAE-MPC (see the module docstring).
 
@@ -114,7 +95,7 @@ class VAEMPC(Controller):
         self.dt = check_positive("dt", dt)
         self.settings = s = settings or VAEMPCSettings()
         self.decoder = load_decoder(s.checkpoint)
-        n_u = self.decoder._W2.shape[0]
+        n_u = self.decoder.n_u
         if n_u != s.horizon:
             raise ConfigError(
                 f"the VAE proposes {n_u} inputs; vae_mpc.horizon={s.horizon} must match"

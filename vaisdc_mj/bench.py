@@ -21,9 +21,9 @@ import numpy as np
 from controllers import make_controller
 from controllers.base import Observation
 from controllers.mpc import MPC
-from vaisdc_mj.experiment import versions
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants import PaperPlant
+from vaisdc_mj.provenance import versions
 from vaisdc_mj.scenarios import get_scenario
 from vaisdc_mj.simulation import simulate
 
@@ -306,7 +306,7 @@ def bench_vae(checkpoint: str, *, progress: Callable[[str], None] | None = None)
     """
     import torch
 
-    from controllers.vae_mpc import load_decoder
+    from controllers.decoder import load_decoder
     from vaisdc_mj.vae.model import load_checkpoint
 
     say = progress or (lambda _m: None)

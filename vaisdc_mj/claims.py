@@ -21,7 +21,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from vaisdc_mj.experiment import CompareConfig, run_compare, write_json
+from vaisdc_mj.experiment import CompareConfig, run_compare
+from vaisdc_mj.provenance import write_json
 from vaisdc_mj.scenarios import get_scenario
 
 __all__ = ["CLAIMS", "audit", "evaluate_claims", "claims_markdown", "BASELINES"]
@@ -166,6 +167,14 @@ def audit(
 
     With a VAE checkpoint (and its dataset), the VAE-MPC claims are judged too.
     """
+    if vae is not None:  # check the inputs before any run: a bad file loses no work
+        from controllers.decoder import load_decoder
+
+        load_decoder(str(vae))
+        if data is not None:
+            from vaisdc_mj.vae.dataset import load_dataset
+
+            load_dataset(data)
     results = {}
     for name in ("linear", "runout"):
         cfg = CompareConfig(scenario=get_scenario(name, seed=seed), controllers=CLAIM_CONTROLLERS)
@@ -175,7 +184,7 @@ def audit(
     record: dict[str, Any] = {"claims": rows, "definitions": CLAIMS}
     vae_md = ""
     if vae is not None:
-        from controllers.vae_mpc import load_decoder
+        from controllers.decoder import load_decoder
         from vaisdc_mj.vae.dataset import load_dataset
         from vaisdc_mj.vae.evaluation import (
             active_set_scores,

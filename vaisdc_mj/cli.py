@@ -263,10 +263,10 @@ def _run(args: argparse.Namespace) -> int:
             tissue_stiffness=values(args.tissue_stiffness, float, "tissue-stiffness"),
             friction=values(args.friction, float, "friction"), tissue=args.tissue, seed=args.seed,
         )  # fmt: skip
-        from vaisdc_mj.sweep import _build
+        from vaisdc_mj.sweep import build_run
 
         for cfg in runs:
-            _build(cfg)
+            build_run(cfg)
         out = _prepare_out(args.out)
         path = gap_study(runs, out, f"{args.scenario}, {args.tissue}", workers=args.workers or os.cpu_count() or 1,
                          progress=lambda k, n, st: _say(f"[{k}/{n}] {st}"))  # fmt: skip
@@ -276,8 +276,9 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.command == "envelope":
         from vaisdc_mj.envelope import envelope_markdown, run_envelopes
-        from vaisdc_mj.experiment import parse_controllers, write_json
+        from vaisdc_mj.experiment import parse_controllers
         from vaisdc_mj.plants import PaperPlant
+        from vaisdc_mj.provenance import write_json
 
         names = parse_controllers(args.controllers)
         if args.plant == "paper":
@@ -341,7 +342,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "evaluate":
         from vaisdc_mj.errors import check_positive
         from vaisdc_mj.evaluate import evaluate, split_task
-        from vaisdc_mj.experiment import versions, write_json
+        from vaisdc_mj.provenance import versions, write_json
 
         domain, task = split_task(args.task)
         kwargs = {}
@@ -417,7 +418,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.command == "bench":
         from vaisdc_mj.bench import bench_mpc, bench_render, bench_sim
-        from vaisdc_mj.experiment import write_json
+        from vaisdc_mj.provenance import write_json
 
         out = args.out or Path("results/bench") / f"{args.what}.json"
         _prepare_out(out.parent)
@@ -443,7 +444,7 @@ def _run(args: argparse.Namespace) -> int:
         return 0
 
     if args.command == "tune-pid":
-        from vaisdc_mj.experiment import write_json
+        from vaisdc_mj.provenance import write_json
         from vaisdc_mj.tuning import tune_pid
 
         def prog(i: int, v: float) -> None:

@@ -3,7 +3,7 @@
 State ``z = [x, theta, xdot, thetadot]``, input ``F`` (actuating force on the
 base, N), disturbance ``f`` (tissue force on the tip along the undeflected
 tool axis towards the base, N). Derived from the paper's Lagrangian (eq. 4)
-through eq. 5; see ``physics-notes.md``.
+through eq. 5; see ``docs/physics.md``.
 
 Where the printed paper differs:
 

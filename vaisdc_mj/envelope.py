@@ -25,7 +25,7 @@ from vaisdc_mj.metrics import compute_metrics
 from vaisdc_mj.scenarios import LinearForce, RunoutForce, Scenario, get_scenario
 from vaisdc_mj.simulation import simulate
 
-__all__ = ["largest", "envelope", "envelope_markdown", "RANGES"]
+__all__ = ["largest", "envelope", "envelope_markdown", "run_envelopes", "plant_envelopes", "RANGES"]
 
 RANGES = {"slope": (0.0, 4.0), "jump": (0.0, 20.0), "noise": (0.0, 0.05), "delay": (0, 6)}
 
@@ -104,3 +104,26 @@ def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], ite
             progress(f"envelope of {c}")
         out[c] = envelope(c, make_plant, iterations)
     return out
+
+
+def plant_envelopes(
+    controllers: Sequence[str],
+    plant: str,
+    settings: Any,
+    iterations: int = 8,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[str, dict[str, dict[str, Any]]]:
+    """Envelopes on plant ``plant`` (a registry kind) with ``settings``; ``(title, results)``.
+
+    The plant is built once first, so that bad settings fail before any run.
+    """
+    from vaisdc_mj.plants import make_plant
+
+    first = make_plant(plant, settings)
+    d = first.describe()
+    title = f"{plant} plant" + (
+        f", N = {d['chain']['segments']}, {d['tissue']}" if "chain" in d else ""
+    )
+    return title, run_envelopes(
+        controllers, lambda: make_plant(plant, settings), iterations, progress
+    )

@@ -1,84 +1,77 @@
-"""Evaluating a controller (or the random floor) as a policy on a suite task.
+"""Evaluating a controller (or the random floor) on a suite task.
 
-Each episode is recorded like a closed-loop run (`Trajectory`), so the
+Each episode runs through the one closed loop (`simulate`) on a `SuitePlant`,
+so it is recorded like any closed-loop run (`Trajectory`): the prescribed and
+the measured force apart, the applied input, the task's reward per step. The
 foundation's metrics apply per episode, next to the episode return.
 """
 
 from __future__ import annotations
 
-import time
+import inspect
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from controllers.base import ControlInfo, Controller, Observation
+from vaisdc_mj.errors import ConfigError, check_choice
 from vaisdc_mj.metrics import compute_metrics, timings
-from vaisdc_mj.simulation import Trajectory
+from vaisdc_mj.simulation import Trajectory, simulate
 
-__all__ = ["evaluate", "run_episode", "split_task"]
+__all__ = ["evaluate", "run_episode", "split_task", "RandomController"]
 
 
 def split_task(text: str) -> tuple[str, str]:
     """``"domain/task"`` to ``(domain, task)``."""
-    from vaisdc_mj.errors import ConfigError
-
     parts = text.split("/")
     if len(parts) != 2 or not all(parts):
         raise ConfigError(f"--task {text!r} is not DOMAIN/TASK, e.g. soft_tool/runout_force")
     return parts[0], parts[1]
 
 
-def run_episode(env, policy) -> tuple[float, Trajectory]:
-    """Run one episode of ``policy`` on ``env``; return its return and trajectory."""
-    from vaisdc_mj.policies import observation_to_design
+class RandomController(Controller):
+    """Uniform random base force over the actuator's range, seeded: the floor.
 
-    policy.reset()
-    ts = env.reset()
-    dt = float(env.control_timestep())
-    t, z, fm, u, rewards_, iters, status, fallback, solve = [], [], [], [], [], [], [], [], []
-    zk, fk = observation_to_design(ts.observation)
-    t.append(float(env.physics.data.time))
-    z.append(zk)
-    total = 0.0
-    termination = "completed"
-    step_time = []
-    while not ts.last():
-        t0 = time.perf_counter()
-        action = policy(ts)
-        step_time.append(time.perf_counter() - t0)
-        info = policy.last_info
-        fm.append(fk)
-        u.append(policy.last_u)
-        iters.append(info.iterations if info else 0)
-        status.append(info.status if info else "")
-        fallback.append(info.fallback if info else "")
-        solve.append(info.solve_time if info else 0.0)
-        ts = env.step(action)
-        total += float(ts.reward or 0.0)
-        rewards_.append(float(ts.reward or 0.0))
-        zk, fk = observation_to_design(ts.observation)
-        t.append(float(env.physics.data.time))
-        z.append(zk)
-    if ts.discount is not None and ts.discount == 0.0:
-        termination = f"collapsed at t={t[-1]:.4g}"
-    n = len(u)
-    tr = Trajectory(
-        t=np.array(t),
-        z=np.array(z),
-        f=np.array([*fm, fk]),
-        f_measured=np.array(fm),
-        u=np.array(u),
-        iterations=np.array(iters, dtype=np.int64),
-        status=np.array(status if n else [], dtype=str),
-        fallback=np.array(fallback if n else [], dtype=str),
-        solve_time=np.array(solve),
-        step_time=np.array(step_time),
-        termination=termination,
-        controller=getattr(getattr(policy, "controller", None), "name", "random"),
-        scenario={"theta_fail": float(np.pi / 2)},
-        dt=dt,
-    )
+    Args:
+        u_range: The actuator's force range ``(lo, hi)`` (N).
+        seed: Seed of the generator (restarted by `reset`).
+    """
+
+    name = "random"
+
+    def __init__(self, u_range: tuple[float, float], seed: int = 0) -> None:
+        self.lo, self.hi = (float(v) for v in u_range)
+        if not (np.isfinite(self.lo) and np.isfinite(self.hi)):
+            raise ConfigError("the random policy needs a plant with a finite input range")
+        self.seed = seed
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the generator."""
+        self._rng = np.random.default_rng(self.seed)
+
+    def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
+        """A uniform draw in the input range."""
+        return float(self._rng.uniform(self.lo, self.hi)), ControlInfo(status="random")
+
+
+def run_episode(
+    plant: Any, controller: Controller, name: str = "episode"
+) -> tuple[float, Trajectory]:
+    """Run one episode of ``controller`` on a `SuitePlant`; return its return and trajectory."""
+    tr = simulate(plant, controller, plant.begin_episode(name))
+    total = float(np.sum(tr.reward)) if tr.reward is not None else 0.0
     return total, tr
+
+
+def _time_limit(domain: str, task: str, kwargs: dict[str, Any]) -> float:
+    from vaisdc_mj import suite
+
+    if "time_limit" in kwargs:
+        return float(kwargs["time_limit"])
+    factory = suite.DOMAINS[domain].SUITE[task]
+    return float(inspect.signature(factory).parameters["time_limit"].default)
 
 
 def evaluate(
@@ -96,21 +89,21 @@ def evaluate(
     Returns ``(results, timings)``: the deterministic record (returns, per-episode
     metrics) and the wall-clock timings kept apart.
     """
-    from controllers import CONTROLLERS
+    from controllers import CONTROLLERS, make_controller
     from vaisdc_mj import suite
-    from vaisdc_mj.errors import check_choice
-    from vaisdc_mj.policies import ControllerPolicy, RandomPolicy
+    from vaisdc_mj.suite.plant import SuitePlant
 
     check_choice("controller", controller, ("random", *CONTROLLERS))
     kwargs = {"random": seed, **(task_kwargs or {})}
     env = suite.load(domain, task, task_kwargs=kwargs)
+    plant = SuitePlant(env, _time_limit(domain, task, kwargs))
     if controller == "random":
-        policy = RandomPolicy(seed=seed)
+        ctrl: Controller = RandomController(plant.input_limits, seed=seed)
     else:
-        policy = ControllerPolicy.for_env(controller, env)
+        ctrl = make_controller(controller, plant.design_params, float(env.control_timestep()))
     returns, per_episode, times = [], [], []
     for k in range(episodes):
-        ret, tr = run_episode(env, policy)
+        ret, tr = run_episode(plant, ctrl, f"{domain}/{task} episode {k}")
         returns.append(ret)
         per_episode.append({"return": ret, "metrics": compute_metrics(tr)})
         times.append(timings(tr))

@@ -8,38 +8,30 @@ the list loses nothing already computed.
 
 from __future__ import annotations
 
-import json
-import os
-import platform
+import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from controllers import CONTROLLERS, controller_settings, make_controller
-from vaisdc_mj import __version__
 from vaisdc_mj.configtools import from_mapping, to_plain
 from vaisdc_mj.errors import ConfigError, check_choice
 from vaisdc_mj.metrics import MetricSettings, compute_metrics, timings
 from vaisdc_mj.params import ModelParams
-from vaisdc_mj.plants import PaperPlant, PaperPlantSettings
-from vaisdc_mj.plants.base import Plant
-from vaisdc_mj.plants.mujoco_model import ChainSettings
+from vaisdc_mj.plants import PLANTS, PaperPlantSettings, Plant, plant_settings
+from vaisdc_mj.plants import make_plant as _build_plant
+from vaisdc_mj.provenance import versions, write_json
 from vaisdc_mj.scenarios import Scenario, get_scenario, scenario_from_mapping
 from vaisdc_mj.simulation import Trajectory, simulate
 
 __all__ = [
     "CompareConfig",
-    "PLANTS",
     "config_from_mapping",
     "make_plant",
     "run_compare",
-    "versions",
-    "write_json",
     "parse_controllers",
 ]
-
-PLANTS = ("paper", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -50,8 +42,9 @@ class CompareConfig:
         scenario: The scenario.
         controllers: Controller variant names, in run order.
         model: Parameters of the paper model (plant and design model).
-        plant: Plant kind: ``"paper"`` (the ODE) or ``"mujoco"`` (the soft-tool chain).
-        plant_settings: `PaperPlantSettings` or, for MuJoCo, `ChainSettings`.
+        plant: Plant kind, a key of `vaisdc_mj.plants.PLANTS` (``"paper"``: the ODE,
+            ``"mujoco"``: the soft-tool chain).
+        plant_settings: That plant's settings (`PaperPlantSettings`, `ChainSettings`, ...).
         overrides: Per-controller settings overrides (name -> {setting: value}).
         metrics: Metric thresholds.
     """
@@ -60,7 +53,7 @@ class CompareConfig:
     controllers: tuple[str, ...] = ("pid", "lqr", "mpc")
     model: ModelParams = field(default_factory=ModelParams)
     plant: str = "paper"
-    plant_settings: PaperPlantSettings | ChainSettings = field(default_factory=PaperPlantSettings)
+    plant_settings: Any = field(default_factory=PaperPlantSettings)
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
     metrics: MetricSettings = field(default_factory=MetricSettings)
 
@@ -74,7 +67,7 @@ class CompareConfig:
         if len(set(self.controllers)) != len(self.controllers):
             raise ConfigError(f"controllers {list(self.controllers)!r} repeat a name")
         check_choice("plant", self.plant, PLANTS)
-        want = PaperPlantSettings if self.plant == "paper" else ChainSettings
+        want = PLANTS[self.plant].settings
         if not isinstance(self.plant_settings, want):
             raise ConfigError(f"plant {self.plant!r} needs {want.__name__}")
         for name, ov in self.overrides:
@@ -92,7 +85,9 @@ class CompareConfig:
             "controller_settings": {
                 n: to_plain(controller_settings(n, self.override(n))) for n in self.controllers
             },
-            "model": to_plain(self.model) if self.plant == "paper" else "read from the MJCF",
+            "model": to_plain(self.model)
+            if PLANTS[self.plant].uses_model
+            else "read from the MJCF",
             "plant": self.plant,
             "plant_settings": to_plain(self.plant_settings),
             "metrics": to_plain(self.metrics),
@@ -141,24 +136,32 @@ def config_from_mapping(
     if plant is not None:
         kind = plant
     check_choice("plant", kind, PLANTS)
+    fields = {f.name for f in dataclasses.fields(PLANTS[kind].settings)}
     for key, value in (plant_overrides or {}).items():
         if value is not None:
-            if kind != "mujoco":
-                raise ConfigError(f"--{key} applies to --plant mujoco only (plant is {kind!r})")
+            if key not in fields:
+                have = [
+                    k
+                    for k, e in PLANTS.items()
+                    if key in {f.name for f in dataclasses.fields(e.settings)}
+                ]
+                raise ConfigError(
+                    f"--{key} applies to --plant {' or --plant '.join(have) or '(none)'} only "
+                    f"(plant is {kind!r})"
+                )
             plant_table[key] = value
-    cls = PaperPlantSettings if kind == "paper" else ChainSettings
-    plant_settings = from_mapping(cls, plant_table, "plant")
+    settings = plant_settings(kind, plant_table)
     metrics = from_mapping(MetricSettings, _table(data, "metrics"), "metrics")
     ctrl = data.get("controllers", {})
     names: list[str] | None = None
     overrides: list[tuple[str, tuple[tuple[str, Any], ...]]] = []
     if isinstance(ctrl, list):
-        names = [str(n) for n in ctrl]
+        names = _names(ctrl, "controllers")
     elif isinstance(ctrl, Mapping):
         ctrl = dict(ctrl)
         listed = ctrl.pop("use", None)
         if listed is not None:
-            names = [str(n) for n in listed]
+            names = _names(listed, "controllers.use")
         for name, table in ctrl.items():
             check_choice("controller", name, CONTROLLERS)
             if not isinstance(table, Mapping):
@@ -173,10 +176,24 @@ def config_from_mapping(
         controllers=tuple(names) if names is not None else CompareConfig.controllers,
         model=model,
         plant=kind,
-        plant_settings=plant_settings,
+        plant_settings=settings,
         overrides=tuple(overrides),
         metrics=metrics,
     )
+
+
+def _names(values: Any, where: str) -> list[str]:
+    """A list of controller names from a config file: strings only, each one registered."""
+    if not isinstance(values, list):
+        raise ConfigError(f"{where}={values!r}; expected a list of controller names")
+    for v in values:
+        if not isinstance(v, str):
+            raise ConfigError(
+                f"{where} holds {v!r}, not a controller name; expected strings from: "
+                + ", ".join(CONTROLLERS)
+            )
+        check_choice("controller", v, CONTROLLERS)
+    return list(values)
 
 
 def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
@@ -187,35 +204,8 @@ def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
 
 
 def make_plant(config: CompareConfig) -> Plant:
-    """Build the plant the config names."""
-    if config.plant == "mujoco":
-        from vaisdc_mj.plants.mujoco_plant import MujocoPlant
-
-        return MujocoPlant(config.plant_settings)
-    return PaperPlant(config.model, config.plant_settings)
-
-
-def versions() -> dict[str, str]:
-    """Versions of the interpreter and the numerical packages (recorded with results)."""
-    import numpy
-    import osqp
-    import scipy
-
-    return {
-        "vaisdc_mj": __version__,
-        "python": platform.python_version(),
-        "numpy": numpy.__version__,
-        "scipy": scipy.__version__,
-        "osqp": osqp.__version__,
-    }
-
-
-def write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as sorted, indented JSON, atomically (no partial file is left)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(to_plain(obj), indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    """Build the plant the config names (through the plant registry)."""
+    return _build_plant(config.plant, config.plant_settings, config.model)
 
 
 def run_compare(
@@ -231,6 +221,7 @@ def run_compare(
     ``trajectories/<name>.npz`` and ``figures/*.png``.
     """
     plant = make_plant(config)
+    plant.check_scenario(config.scenario)  # before any run: nothing half-done on a bad scenario
     design = plant.design_params
     metrics: dict[str, Any] = {
         "controllers": {},

@@ -14,9 +14,23 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from vaisdc_mj.sweep import config_hash, read_results, run_sweep
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.sweep import build_run, config_hash, read_results, run_sweep
 
-__all__ = ["gap_runs", "gap_study", "gap_markdown"]
+__all__ = ["parse_values", "gap_runs", "gap_study", "gap_markdown"]
+
+
+def parse_values(text: str | None, cast: Callable[[str], Any], name: str) -> tuple[Any, ...]:
+    """Comma-separated values of option ``--name`` (None: the default, one ``None``)."""
+    if text is None:
+        return (None,)
+    try:
+        vals = tuple(cast(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ConfigError(f"--{name} {text!r}: expected comma-separated numbers") from None
+    if not vals:
+        raise ConfigError(f"--{name} {text!r} gives no value")
+    return vals
 
 
 def gap_runs(
@@ -30,7 +44,7 @@ def gap_runs(
     tissue: str = "contact",
     seed: int | None = None,
 ) -> list[dict[str, Any]]:
-    """The run configs of a gap study (one per controller and plant variant)."""
+    """The run configs of a gap study (one per controller and plant variant), each checked."""
     runs = []
     for c, n, kb, kt, mu in itertools.product(
         controllers, segments, base_stiffness, tissue_stiffness, friction
@@ -50,6 +64,7 @@ def gap_runs(
         }
         if seed is not None:
             cfg["seed"] = int(seed)
+        build_run(cfg)  # every variant is checked before any run starts
         runs.append(cfg)
     return runs
 

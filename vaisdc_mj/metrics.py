@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from vaisdc_mj.params import U_MAX
 from vaisdc_mj.simulation import Trajectory
 
 __all__ = ["MetricSettings", "compute_metrics", "timings", "settling_time", "cumulative_integral"]
@@ -38,7 +39,7 @@ class MetricSettings:
     settling_band: float = 0.01
     stable_band: float = 0.05
     stable_window: float = 1.0
-    u_limit: float = 10.0
+    u_limit: float = U_MAX
 
 
 def settling_time(t: np.ndarray, theta: np.ndarray, band: float) -> float | None:
@@ -92,6 +93,7 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         iterations_mean: Mean optimiser iterations per step.
         qp_failures: Steps whose optimiser status was not success.
         fallbacks: Steps whose input came from a fallback.
+        input_clipped: Steps whose command the plant's actuator range clipped.
         completed: Whether the run reached the scenario's end.
         termination: Why the run ended.
         duration: Simulated time (s).
@@ -133,6 +135,7 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         "iterations_mean": _f(np.mean(tr.iterations)) if u.size else 0.0,
         "qp_failures": int(np.sum(~ok)),
         "fallbacks": int(np.sum(tr.fallback != "")),
+        "input_clipped": int(tr.input_clipped),
         "completed": tr.completed,
         "termination": tr.termination,
         "duration": _f(t[-1]),

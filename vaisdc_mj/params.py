@@ -3,7 +3,7 @@
 The paper (Table 1) names the symbols but gives no values. The defaults are
 the classic cart-pole values (1 kg cart, 0.1 kg pole, 0.5 m), which with the
 paper's +-10 N input bound make the model the textbook cart-pole when the
-tissue force equals ``m g`` (see ``physics-notes.md``, "Sanity anchor").
+tissue force equals ``m g`` (see ``docs/physics.md``, "Sanity anchor").
 """
 
 from __future__ import annotations
@@ -12,7 +12,12 @@ from dataclasses import dataclass
 
 from vaisdc_mj.errors import check_positive
 
-__all__ = ["ModelParams"]
+__all__ = ["ModelParams", "U_MAX"]
+
+#: The paper's bound on the base force, ``|u| <= U_MAX`` (N): the one place the design
+#: bound lives (controllers' defaults, metrics' saturation). A MuJoCo plant's actuator
+#: range is its own, read from the MJCF (``motor`` gear and ctrlrange).
+U_MAX: float = 10.0
 
 
 @dataclass(frozen=True)

@@ -12,21 +12,9 @@ import numpy as np
 from controllers import make_controller
 from controllers.base import ControlInfo, Controller, Observation
 from vaisdc_mj.params import ModelParams
+from vaisdc_mj.suite.plant import observation_to_design
 
 __all__ = ["ControllerPolicy", "RandomPolicy", "observation_to_design"]
-
-
-def observation_to_design(observation) -> tuple[np.ndarray, float]:
-    """``(z, f_measured)`` from a soft_tool observation (dict or flat array)."""
-    if isinstance(observation, dict) and "observations" in observation:
-        observation = observation["observations"]  # flat_observation=True
-    if isinstance(observation, dict):
-        pos, vel = observation["position"], observation["velocity"]
-        f = float(np.asarray(observation["tissue_force"]).ravel()[0])
-    else:
-        flat = np.asarray(observation).ravel()
-        pos, vel, f = flat[0:2], flat[2:4], float(flat[4])
-    return np.array([pos[0], pos[1], vel[0], vel[1]], dtype=float), f
 
 
 class ControllerPolicy:
@@ -73,11 +61,23 @@ class ControllerPolicy:
 
 
 class RandomPolicy:
-    """Uniform random actions in [-1, 1] from a seeded generator: the floor."""
+    """Uniform random actions in [-1, 1] from a seeded generator: the floor.
 
-    def __init__(self, seed: int = 0) -> None:
+    Args:
+        seed: Seed of the generator.
+        gear: Motor gear (N per unit action), for ``last_u`` in newtons; read it
+            from the model (``physics.layout().gear``), as `for_env` does.
+    """
+
+    def __init__(self, seed: int = 0, gear: float = 1.0) -> None:
         self.seed = seed
+        self.gear = float(gear)
         self.reset()
+
+    @classmethod
+    def for_env(cls, env, seed: int = 0) -> RandomPolicy:
+        """A random policy whose ``last_u`` is in newtons for ``env``'s motor."""
+        return cls(seed, env.physics.layout().gear)
 
     def reset(self) -> None:
         """Restart the generator."""
@@ -88,5 +88,5 @@ class RandomPolicy:
     def __call__(self, time_step) -> np.ndarray:
         """Return a random action."""
         a = self._rng.uniform(-1.0, 1.0, size=1)
-        self.last_u = float(a[0]) * 10.0
+        self.last_u = float(a[0]) * self.gear
         return a

@@ -16,10 +16,16 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vaisdc_mj.errors import ConfigError, check_positive
+
+if TYPE_CHECKING:
+    from controllers.base import Controller
+    from vaisdc_mj.plants import MujocoPlant, PlantState
+    from vaisdc_mj.scenarios import Scenario
 
 __all__ = [
     "RenderSettings",
@@ -97,31 +103,24 @@ class Recording:
     f: np.ndarray
 
 
-def record(plant, controller, scenario) -> Recording:
-    """Run ``controller`` on the MuJoCo ``plant`` and keep a state snapshot per control step."""
-    from controllers.base import Observation
+def record(plant: MujocoPlant, controller: Controller, scenario: Scenario) -> Recording:
+    """Run ``controller`` on the MuJoCo ``plant`` through the closed loop; keep ``qpos`` per sample.
 
-    controller.reset()
-    s = plant.reset(scenario)
-    ts, qs, th, us, fs = [], [], [], [], []
-    n = scenario.n_steps
-    for k in range(n + 1):
-        ts.append(s.t)
+    The run is `simulate`'s, so preview, delay, noise and the actuator's range are
+    those of ``compare``; a run that ends early shows what happened until then.
+    """
+    from vaisdc_mj.simulation import simulate
+
+    qs: list[np.ndarray] = []
+    fs: list[float] = []
+
+    def snapshot(_k: int, state: PlantState) -> None:
         qs.append(plant.data.qpos.copy())
-        th.append(float(s.z[1]))
-        fs.append(float(s.f_measured))
-        if k == n:
-            us.append(us[-1] if us else 0.0)
-            break
-        u, _ = controller(Observation(t=s.t, z=s.z, f_measured=s.f_measured))
-        us.append(float(np.clip(u, -10.0, 10.0)))
-        try:
-            s = plant.step(u)
-        except Exception:  # noqa: BLE001 - a failed run still shows what happened until then
-            break
-    return Recording(
-        controller.name, np.array(ts), np.array(qs), np.array(th), np.array(us), np.array(fs)
-    )
+        fs.append(float(state.f_measured))
+
+    tr = simulate(plant, controller, scenario, on_sample=snapshot)
+    u = np.append(tr.u, tr.u[-1] if tr.u.size else 0.0)  # the last sample holds the last input
+    return Recording(controller.name, tr.t.copy(), np.array(qs), tr.z[:, 1].copy(), u, np.array(fs))
 
 
 def _font(size: int):

@@ -1,5 +1,16 @@
 """The closed loop: plant, controller and scenario, one control period at a time.
 
+This is the only closed loop in the package: ``compare``, sweeps, envelopes,
+``render`` (through ``on_sample``), the VAE dataset (through ``on_step``) and
+suite evaluation (a `Plant` around the dm_control environment) all run it, so
+the force preview, sensor noise, input delay, the actuator's input range and
+the recording are written once.
+
+Per control period: observe (with the scenario's seeded sensor noise), call
+the controller (with a preview of ``f`` if it asks), delay the command by the
+scenario's input delay, clip it to the plant's actuator range (counted in
+``Trajectory.input_clipped``), step the plant, record.
+
 Numerical trouble never passes silently: a non-finite input or state, an
 integrator failure or an exploding state ends the run early with the reason
 recorded in ``Trajectory.termination``; everything computed up to then is kept.
@@ -9,18 +20,19 @@ from __future__ import annotations
 
 import collections
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controllers.base import Controller, Observation
+from controllers.base import ControlInfo, Controller, Observation
 from vaisdc_mj.errors import NumericalError
-from vaisdc_mj.plants.base import Plant
+from vaisdc_mj.plants.base import Plant, PlantState
 from vaisdc_mj.scenarios import Scenario
 
-__all__ = ["Trajectory", "simulate"]
+__all__ = ["Trajectory", "Step", "simulate"]
 
 # |x| or |theta| beyond this is divergence, not a result worth integrating further.
 _EXPLODE = 1e6
@@ -50,6 +62,10 @@ class Trajectory:
         plant: Plant description.
         scenario: Scenario description.
         plans: Optimal input sequences per step (n, Nc) for optimising controllers.
+        dt: Control period (s).
+        u_command: The controller's command per step (n,), before delay and clipping.
+        input_clipped: Steps whose input the plant's actuator range clipped.
+        reward: Per-step reward (n,) when the plant is a suite task, else None.
     """
 
     t: np.ndarray
@@ -68,6 +84,9 @@ class Trajectory:
     scenario: dict[str, Any] = field(default_factory=dict)
     plans: np.ndarray | None = None
     dt: float = 0.02
+    u_command: np.ndarray | None = None
+    input_clipped: int = 0
+    reward: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -93,11 +112,54 @@ class Trajectory:
         }
         if self.plans is not None:
             arrays["plans"] = self.plans
+        if self.u_command is not None:
+            arrays["u_command"] = self.u_command
+        if self.reward is not None:
+            arrays["reward"] = self.reward
         np.savez_compressed(path, **arrays)
 
 
-def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajectory:
-    """Run ``controller`` on ``plant`` through ``scenario`` and record the trajectory."""
+@dataclass(frozen=True)
+class Step:
+    """One control period as the ``on_step`` hook of `simulate` sees it.
+
+    Attributes:
+        k: Index of the period.
+        obs: What the controller saw.
+        u: The input the plant applied (delayed and clipped).
+        info: The controller's report.
+        state: The plant's state at the end of the period.
+    """
+
+    k: int
+    obs: Observation
+    u: float
+    info: ControlInfo
+    state: PlantState
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    scenario: Scenario,
+    *,
+    on_sample: Callable[[int, PlantState], None] | None = None,
+    on_step: Callable[[Step], str | None] | None = None,
+) -> Trajectory:
+    """Run ``controller`` on ``plant`` through ``scenario`` and record the trajectory.
+
+    Args:
+        plant: The plant (reset here to the scenario's initial state).
+        controller: The controller (reset here).
+        scenario: Force, initial state, duration, period, noise and delay.
+        on_sample: Called with ``(k, state)`` at every sample ``k = 0..n`` while
+            the plant holds that state (``render`` snapshots MuJoCo's ``qpos``).
+        on_step: Called after every period; a non-empty return ends the run
+            with that string as its termination (the dataset's cut-off).
+
+    Returns:
+        The trajectory, cut at the last completed period if the run ended early.
+    """
     n = scenario.n_steps
     dt = scenario.dt
     t = np.zeros(n + 1)
@@ -105,6 +167,8 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
     f = np.full(n + 1, np.nan)
     fm = np.full(n, np.nan)
     u = np.full(n, np.nan)
+    u_cmd = np.full(n, np.nan)
+    reward = np.full(n, np.nan)
     iters = np.zeros(n, dtype=np.int64)
     status = np.empty(n, dtype=object)
     fallback = np.empty(n, dtype=object)
@@ -113,6 +177,9 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
     plans: list[np.ndarray | None] = []
     preview_n = controller.preview_steps
     profile = scenario.force
+    u_lo, u_hi = plant.input_limits
+    clipped = 0
+    rewarded = False
 
     # Sensor noise and input delay (scenario options): seeded, so runs stay reproducible.
     noise = np.asarray(scenario.sensor_noise, dtype=float)
@@ -125,6 +192,8 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
     controller.reset()
     state = plant.reset(scenario)
     z[0], f[0], t[0] = state.z, state.f_true, state.t
+    if on_sample is not None:
+        on_sample(0, state)
     termination = "completed"
     k = 0
     for k in range(n):
@@ -150,9 +219,13 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
         if not np.isfinite(uk):
             termination = f"controller returned u={uk!r} at t={state.t:.4g}"
             break
+        u_cmd[k] = uk
         if pending:
             pending.append(float(uk))
             uk = pending.popleft()  # the command of input_delay periods ago
+        if not u_lo <= uk <= u_hi:  # the actuator's range, as the plant would clip it
+            uk = min(max(uk, u_lo), u_hi)
+            clipped += 1
         u[k] = uk
         try:
             state = plant.step(uk)
@@ -160,8 +233,17 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
             termination = str(e)
             break
         t[k + 1], z[k + 1], f[k + 1] = state.t, state.z, state.f_true
+        if state.reward is not None:
+            reward[k], rewarded = state.reward, True
+        if on_sample is not None:
+            on_sample(k + 1, state)
+        stop = on_step(Step(k, obs, float(uk), info, state)) if on_step is not None else None
         if np.max(np.abs(state.z)) > _EXPLODE:
             termination = f"diverged: |state| > {_EXPLODE:g} at t={state.t:.4g}"
+            k += 1
+            break
+        if state.terminal or stop:
+            termination = state.terminal or str(stop)
             k += 1
             break
     else:
@@ -188,4 +270,7 @@ def simulate(plant: Plant, controller: Controller, scenario: Scenario) -> Trajec
         scenario=scenario.to_dict(),
         plans=plan_arr,
         dt=dt,
+        u_command=u_cmd[:m],
+        input_clipped=clipped,
+        reward=reward[:m] if rewarded else None,
     )

@@ -19,7 +19,6 @@ on a Dask cluster (``--scheduler ADDRESS``).
 from __future__ import annotations
 
 import copy
-import hashlib
 import itertools
 import json
 import sqlite3
@@ -32,17 +31,20 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.provenance import config_hash
 
-__all__ = ["load_sweep", "expand", "run_one", "run_sweep", "config_hash", "open_db", "read_results"]
+__all__ = [
+    "load_sweep",
+    "expand",
+    "run_one",
+    "run_sweep",
+    "config_hash",
+    "build_run",
+    "open_db",
+    "read_results",
+]
 
 _RUN_KEYS = {"controller", "seed", "gap", "model", "scenario", "plant", "controllers", "metrics"}
-
-
-def config_hash(cfg: Mapping[str, Any]) -> str:
-    """SHA-256 of the run config's canonical JSON."""
-    return hashlib.sha256(
-        json.dumps(cfg, sort_keys=True, separators=(",", ":")).encode()
-    ).hexdigest()
 
 
 def _set(cfg: dict[str, Any], path: str, value: Any) -> None:
@@ -138,11 +140,12 @@ def expand(spec: dict[str, Any]) -> list[dict[str, Any]]:
                     )
             runs.append(cfg)
     for cfg in runs:
-        _build(cfg)
+        build_run(cfg)
     return runs
 
 
-def _build(cfg: Mapping[str, Any]):
+def build_run(cfg: Mapping[str, Any]):
+    """Check one run config and return its `CompareConfig` (raises `ConfigError`)."""
     from controllers import CONTROLLERS
     from vaisdc_mj.errors import check_choice
     from vaisdc_mj.experiment import config_from_mapping
@@ -171,7 +174,7 @@ def run_one(cfg: dict[str, Any]) -> dict[str, Any]:
     """Run one sweep config; never raises (a failure is a result with its error)."""
     t0 = time.perf_counter()
     try:
-        compare = _build(cfg)
+        compare = build_run(cfg)
         from vaisdc_mj.experiment import run_compare
 
         name = compare.controllers[0]
@@ -183,7 +186,9 @@ def run_one(cfg: dict[str, Any]) -> dict[str, Any]:
 
             from vaisdc_mj.plants import PaperPlantSettings
 
-            n = round(compare.scenario.dt / 0.002)
+            # The paper twin holds f over the MuJoCo plant's own physics steps (its compiled
+            # timestep, which a [plant] override may have changed).
+            n = round(compare.scenario.dt / metrics["plant"]["timestep"])
             paper_cfg = dataclasses.replace(
                 compare,
                 plant="paper",
@@ -317,10 +322,14 @@ def read_results(db: Path) -> list[dict[str, Any]]:
         raise ConfigError(f"database {str(db)!r} does not exist")
     con = sqlite3.connect(db)
     rows = []
-    for h, sweep, cfg, status, metrics, error, wall in con.execute(
-        "SELECT * FROM runs ORDER BY hash"
-    ):
-        rows.append({"hash": h, "sweep": sweep, "config": json.loads(cfg), "status": status,
-                     "metrics": json.loads(metrics) if metrics else None, "error": error, "wall_s": wall})  # fmt: skip
-    con.close()
+    try:
+        for h, sweep, cfg, status, metrics, error, wall in con.execute(
+            "SELECT hash, sweep, config, status, metrics, error, wall_s FROM runs ORDER BY hash"
+        ):
+            rows.append({"hash": h, "sweep": sweep, "config": json.loads(cfg), "status": status,
+                         "metrics": json.loads(metrics) if metrics else None, "error": error, "wall_s": wall})  # fmt: skip
+    except (sqlite3.DatabaseError, ValueError) as e:
+        raise ConfigError(f"{str(db)!r} is not a sweep database ({e})") from None
+    finally:
+        con.close()
     return rows

@@ -23,9 +23,16 @@ def read_frames(path: Path) -> tuple[list[np.ndarray], dict]:
     if not path.is_file():
         raise ConfigError(f"video {str(path)!r} does not exist")
     gen = imageio_ffmpeg.read_frames(str(path))
-    meta = next(gen)
-    w, h = meta["size"]
-    frames = [np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3) for buf in gen]
+    try:
+        meta = next(gen)
+        w, h = meta["size"]
+        frames = [np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3) for buf in gen]
+    except (OSError, RuntimeError, StopIteration, KeyError, ValueError) as e:
+        # ffmpeg's own report is many lines; the first says what is wrong.
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ConfigError(f"{str(path)!r} is not a readable video: {first}") from None
+    finally:
+        gen.close()
     return frames, meta
 
 

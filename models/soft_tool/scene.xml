@@ -29,10 +29,11 @@
   </asset>
 
   <default>
-    <!-- solref, condim and friction are written from the numerics above by the generator. -->
+    <!-- solref and condim are written from the numerics above by the generator, and the
+         sliding friction from tissue_friction; torsional and rolling friction stay as here. -->
     <default class="tissue">
       <!-- priority: the contact takes the tissue's solref, solimp and friction, not a mix. -->
-      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.99 0.99 0.001 0.5 2" rgba="0.9 0.55 0.55 0.85"/>
+      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.99 0.99 0.001 0.5 2" friction="0 0.005 0.0001" rgba="0.9 0.55 0.55 0.85"/>
     </default>
   </default>
 

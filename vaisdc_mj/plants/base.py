@@ -25,18 +25,46 @@ class PlantState:
         z: Design state ``[x, theta, xdot, thetadot]``.
         f_measured: The tissue force the controller may measure (N).
         f_true: The tissue force the scenario prescribes at ``t`` (N).
+        reward: The task's reward for the step that led here (suite plants), else None.
+        terminal: Non-empty when the plant ended the episode (a suite task's
+            termination); the reason, recorded as the run's termination.
     """
 
     t: float
     z: np.ndarray
     f_measured: float
     f_true: float
+    reward: float | None = None
+    terminal: str = ""
 
 
 class Plant(abc.ABC):
     """A simulated plant stepped once per control period with a held input."""
 
     kind: str = ""
+
+    @property
+    def input_limits(self) -> tuple[float, float]:
+        """The actuator's range of the base force ``(lo, hi)`` (N); the closed loop clips to it.
+
+        The paper plant has none (its PID reproduces the paper's unbounded input);
+        a MuJoCo plant reads it from the motor's ``ctrlrange`` and ``gear``.
+        """
+        return (-math.inf, math.inf)
+
+    @property
+    def timestep(self) -> float | None:
+        """The physics timestep (s) of a plant stepped in fixed substeps, else None."""
+        return None
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """Raise `ConfigError` if this plant cannot run ``scenario`` as stated.
+
+        Called before any run starts (e.g. a force outside an actuator's range,
+        or a control period that is not a multiple of the physics timestep).
+        The base class accepts every scenario.
+        """
+        return None
 
     @property
     @abc.abstractmethod

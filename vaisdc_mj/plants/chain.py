@@ -17,7 +17,15 @@ from scipy.optimize import brentq
 
 from vaisdc_mj.errors import ConfigError
 
-__all__ = ["ChainLayout", "chord", "set_design_state", "measured_force", "design_values"]
+__all__ = [
+    "ChainLayout",
+    "chord",
+    "set_design_state",
+    "set_tissue_force",
+    "step_with_force",
+    "measured_force",
+    "design_values",
+]
 
 
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
@@ -52,6 +60,10 @@ class ChainLayout:
         tissue_z0: Tissue body height in the model (m).
         tip_radius: Tip sphere radius (m).
         tissue_stiffness: Tissue contact stiffness K (N/m).
+        u_range: The base force the motor can apply ``(lo, hi)`` (N): its
+            ``ctrlrange`` times its gear (infinite when not ``ctrllimited``).
+        force_range: The tissue force the press can apply ``(lo, hi)`` (N); in
+            ideal mode any force.
     """
 
     segments: int
@@ -74,6 +86,8 @@ class ChainLayout:
     tissue_z0: float = 0.0
     tip_radius: float = 0.0
     tissue_stiffness: float = 0.0
+    u_range: tuple[float, float] = (-math.inf, math.inf)
+    force_range: tuple[float, float] = (-math.inf, math.inf)
 
     @classmethod
     def from_model(cls, m: mujoco.MjModel) -> ChainLayout:
@@ -101,6 +115,7 @@ class ChainLayout:
             tip=_id(m, B, "tip"),
             motor=motor,
             gear=float(m.actuator_gear[motor, 0]),
+            u_range=_force_range(m, motor),
         )
         if mujoco.mj_name2id(m, B, "tissue") < 0:
             return cls(ideal=True, **common)
@@ -113,6 +128,7 @@ class ChainLayout:
             ideal=False,
             press=press,
             press_gear=float(m.actuator_gear[press, 0]),
+            force_range=_force_range(m, press, sign=-1.0),  # f = -gear * ctrl
             tissue_q=int(m.jnt_qposadr[slide]),
             tissue_v=int(m.jnt_dofadr[slide]),
             touch=int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, "tissue_force")]),
@@ -135,6 +151,31 @@ class ChainLayout:
         l = float(self.lengths.sum())
         w = (l - self.hinge_positions) / k
         return w / w.sum()
+
+
+def _force_range(m: mujoco.MjModel, act: int, sign: float = 1.0) -> tuple[float, float]:
+    """The force ``sign * gear * ctrl`` actuator ``act`` can exert over its ctrlrange."""
+    if not m.actuator_ctrllimited[act]:
+        return (-math.inf, math.inf)
+    g = sign * float(m.actuator_gear[act, 0])
+    a, b = (g * float(v) for v in m.actuator_ctrlrange[act])
+    return (min(a, b), max(a, b))
+
+
+def step_with_force(
+    m: mujoco.MjModel, d: mujoco.MjData, lay: ChainLayout, force, t0: float, n: int
+) -> None:
+    """Advance ``n`` physics steps from time ``t0``, the tissue force held per physics step.
+
+    The one place that applies ``f(t)``: `MujocoPlant` and the suite's `Physics`
+    both step through it, so both plants see the force at the same rate.
+    """
+    ts = float(m.opt.timestep)
+    for j in range(n):
+        set_tissue_force(lay, d, float(force(t0 + j * ts)))
+        mujoco.mj_step(m, d)
+    if lay.ideal:
+        d.xfrc_applied[lay.tip, 2] = 0.0  # applied per step, never left behind
 
 
 def design_values(m: mujoco.MjModel) -> tuple[float, float, float]:

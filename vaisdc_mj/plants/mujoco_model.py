@@ -194,6 +194,17 @@ def _attr(root: ET.Element, el: ET.Element, attr: str, where: Path) -> str:
     raise ConfigError(f"MJCF file {str(where)!r}: {el.tag} {el.get('name')!r} has no {attr!r}")
 
 
+def _tissue_friction(sroot: ET.Element, path: Path) -> list[str]:
+    """The ``friction`` triple of the scene's ``tissue`` default class."""
+    for d in sroot.iter("default"):
+        g = d.find("geom")
+        if d.get("class") == "tissue" and g is not None and g.get("friction"):
+            parts = g.get("friction", "").split()
+            if len(parts) == 3:
+                return parts
+    raise ConfigError(f"{str(path)!r}: the 'tissue' default class needs friction=\"s t r\"")
+
+
 def _tissue_impedance(root: ET.Element, where: Path) -> float:
     """The tissue class's constant impedance ``d`` (its solimp must have dmin = dmax)."""
     for el in root.iter("default"):
@@ -342,7 +353,8 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         scale = (1.0 - d_imp) / (d_imp * m_t)
         tg.set("solref", f"{_fmt(-K * scale)} {_fmt(-B * scale)}")
         tg.set("condim", "1" if mu == 0 else "3")
-        tg.set("friction", f"{_fmt(mu)} 0.005 0.0001")
+        # Sliding friction from the numeric; torsional and rolling from the tissue class.
+        tg.set("friction", " ".join([_fmt(mu), *_tissue_friction(sroot, scene_path)[1:]]))
         r_tip = float(_attr(troot, tip_geom, "size", tool_path).split()[0])
         tissue_body.set("pos", f"0 0 {_fmt(l + r_tip)}")
         values.update(tissue_stiffness=K, tissue_damping=B, tissue_friction=mu)

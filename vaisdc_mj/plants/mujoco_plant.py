@@ -3,7 +3,7 @@
 One control period is several physics steps with the input held; the tissue
 force is held over each physics step (``f`` at the step's start), the same
 discretisation the paper plant uses with ``force_sampling="substep"``
-(physics-notes.md). The observer maps MuJoCo's state to the design state
+(docs/physics.md). The observer maps MuJoCo's state to the design state
 ``[x, theta, xdot, thetadot]`` with theta the base-to-tip chord angle, and the
 measured force is the tip-tissue contact's normal force (the ``tissue_force``
 touch sensor); in ``ideal`` mode it is the applied ``f``. Design values
@@ -12,6 +12,7 @@ touch sensor); in ``ideal`` mode it is the applied ``f``. Design values
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict
 from typing import Any
 
@@ -27,7 +28,7 @@ from vaisdc_mj.plants.chain import (
     design_values,
     measured_force,
     set_design_state,
-    set_tissue_force,
+    step_with_force,
 )
 from vaisdc_mj.plants.mujoco_model import ChainModel, ChainSettings, build_model, describe_chain
 from vaisdc_mj.scenarios import Scenario
@@ -71,6 +72,7 @@ class MujocoPlant(Plant):
             "settings": {k: v for k, v in asdict(self.settings).items() if k != "model_dir"},
             "chain": describe_chain(self.chain),
             "integrator": mujoco.mjtIntegrator(self.model.opt.integrator).name,
+            "timestep": self.timestep,
             "params": {"M": p.M, "m": p.m, "l": p.l},
         }
 
@@ -84,17 +86,45 @@ class MujocoPlant(Plant):
         z = np.array([d.qpos[lay.slider_q], th, d.qvel[lay.slider_v], thd])
         return PlantState(t=t, z=z, f_measured=measured_force(lay, d, f_applied), f_true=f_true)
 
-    def reset(self, scenario: Scenario) -> PlantState:
-        """Start ``scenario``: the chain bent to the initial chord angle, tissue preloaded."""
-        m, d = self.model, self.data
-        ts = float(m.opt.timestep)
+    @property
+    def input_limits(self) -> tuple[float, float]:
+        """The motor's force range (N), from its ``ctrlrange`` and ``gear`` in the MJCF."""
+        return self.layout.u_range
+
+    @property
+    def timestep(self) -> float:
+        """The compiled model's physics timestep (s)."""
+        return float(self.model.opt.timestep)
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """Refuse a control period off the timestep grid, or a force the press cannot apply."""
+        ts = self.timestep
         n = round(scenario.dt / ts)
         if n < 1 or abs(n * ts - scenario.dt) > 1e-9 * scenario.dt:
             raise ConfigError(
                 f"control period {scenario.dt!r} s is not an integer multiple of the MuJoCo "
                 f"timestep {ts!r} s"
             )
-        self._substeps = n
+        lo, hi = self.layout.force_range
+        if math.isinf(lo) and math.isinf(hi):
+            return
+        times = np.add.outer(np.arange(scenario.n_steps) * scenario.dt, np.arange(n) * ts)
+        f = np.asarray(scenario.force.values(np.append(times.ravel(), 0.0)), dtype=float)
+        bad = np.flatnonzero(~((f >= lo) & (f <= hi)))
+        if bad.size:
+            k = int(bad[0])
+            t_bad = 0.0 if k == f.size - 1 else float(times.ravel()[k])
+            raise ConfigError(
+                f"scenario {scenario.name!r}: tissue force {float(f[k])!r} N at t={t_bad:.4g} s "
+                f"is outside the press actuator's range [{lo:g}, {hi:g}] N "
+                "(tissue_press ctrlrange in the MJCF)"
+            )
+
+    def reset(self, scenario: Scenario) -> PlantState:
+        """Start ``scenario``: the chain bent to the initial chord angle, tissue preloaded."""
+        self.check_scenario(scenario)
+        m, d = self.model, self.data
+        self._substeps = round(scenario.dt / self.timestep)
         self._scenario = scenario
         self._k = 0
         mujoco.mj_resetData(m, d)
@@ -108,15 +138,8 @@ class MujocoPlant(Plant):
         sc, u = self._begin_step(u)
         m, d, lay = self.model, self.data, self.layout
         d.ctrl[lay.motor] = u / lay.gear
-        n = self._substeps
-        ts = sc.dt / n
-        t0 = self._k * sc.dt
         force = sc.force
-        for j in range(n):
-            set_tissue_force(lay, d, force(t0 + j * ts))
-            mujoco.mj_step(m, d)
-        if lay.ideal:
-            d.xfrc_applied[lay.tip, 2] = 0.0  # applied per step, never left behind
+        step_with_force(m, d, lay, force, self._k * sc.dt, self._substeps)
         self._k += 1
         t1 = self._k * sc.dt
         counts = d.warning.number

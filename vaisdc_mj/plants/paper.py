@@ -6,7 +6,7 @@ force is, by ``force_sampling``:
 * ``"continuous"``: ``f(t)`` evaluated inside the integrator (the paper's
   ``solve_ivp`` set-up); the interval is split at the profile's jumps;
 * ``"substep"``: held over each of ``substeps`` equal sub-intervals, as a
-  MuJoCo plant with ``timestep = dt / substeps`` sees it (physics-notes.md:
+  MuJoCo plant with ``timestep = dt / substeps`` sees it (docs/physics.md:
   discretise the disturbance the same way in both plants when comparing).
 """
 

@@ -3,9 +3,10 @@
 Follows ``dm_control/suite/cartpole.py``: a `Physics` subclass with named
 accessors, a `ForceRejection` task, factory functions in a tagged ``SUITE``.
 The chain of N segments comes from the same generator as `MujocoPlant`
-(``models/soft_tool``). Actions are normalised to [-1, 1] (motor gear 10); the
-tissue force ``f(t)`` is applied once per control step (dm_control holds every
-control over the physics sub-steps).
+(``models/soft_tool``). Actions are normalised to the motor's ``ctrlrange``
+(``[-1, 1]``; its gear in the MJCF makes the force); the tissue force ``f(t)`` is
+applied once per *physics* step, through the same function as `MujocoPlant`
+(`chain.step_with_force`), so both see the disturbance at the same rate.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import collections
 import math
 
+import mujoco as mjc
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
@@ -28,13 +30,15 @@ from vaisdc_mj.plants.chain import (
     measured_force,
     set_design_state,
     set_tissue_force,
+    step_with_force,
 )
 from vaisdc_mj.plants.mujoco_model import ChainSettings, build_model
 from vaisdc_mj.scenarios import ForceProfile, ImpulseTrainForce, LinearForce, RunoutForce
 
 __all__ = ["SUITE", "Physics", "ForceRejection", "linear_force", "runout_force", "impulse_force"]
 
-_DEFAULT_TIME_LIMIT = 10.0
+#: Episode length (s) when the task factory is given none.
+DEFAULT_TIME_LIMIT = 10.0
 _CONTROL_TIMESTEP = 0.02
 # N = 1 by default: the paper-designed controllers work there; pass segments=N for a
 # flexible chain (on which they do worse than doing nothing, see the README).
@@ -58,6 +62,19 @@ class Physics(mujoco.Physics):
     """Physics of the soft-tool scene with named accessors."""
 
     _layout_cache: tuple[int, ChainLayout] | None = None
+    #: The tissue force profile ``f(t)`` the task applies per physics step (None: none).
+    force_profile: ForceProfile | None = None
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` physics steps with the task's tissue force held per step."""
+        if self.force_profile is None:
+            super().step(nstep)
+            return
+        m, d = self.model.ptr, self.data.ptr
+        with self.check_invalid_state():
+            step_with_force(m, d, self.layout(), self.force_profile, float(d.time), nstep)
+            if self.legacy_step:
+                mjc.mj_step1(m, d)  # sensors of the new state
 
     def layout(self) -> ChainLayout:
         """The chain's indices and geometry (read once per compiled model)."""
@@ -141,18 +158,27 @@ class ForceRejection(base.Task):
             self.force(0.0),
         )
         self._applied = float(self.force(0.0))
+        physics.force_profile = self.force
+        set_tissue_force(physics.layout(), physics.data.ptr, self._applied)
         super().initialize_episode(physics)
 
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
         """One normalised base-force action in [-1, 1] (the tissue press is the task's)."""
-        return specs.BoundedArray(shape=(1,), dtype=float, minimum=-1.0, maximum=1.0, name="motor")
+        lo, hi = physics.model.actuator_ctrlrange[physics.layout().motor]
+        return specs.BoundedArray(
+            shape=(1,), dtype=float, minimum=float(lo), maximum=float(hi), name="motor"
+        )
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
-        """Set the motor and the tissue force for this control step."""
+        """Set the motor (clipped to its ctrlrange); the force is applied per physics step."""
         lay = physics.layout()
-        physics.data.ctrl[lay.motor] = float(np.clip(np.asarray(action).ravel()[0], -1.0, 1.0))
+        lo, hi = physics.model.actuator_ctrlrange[lay.motor]
+        physics.data.ctrl[lay.motor] = float(np.clip(np.asarray(action).ravel()[0], lo, hi))
+
+    def after_step(self, physics: Physics) -> None:
+        """Remember the force now applied (ideal mode measures it)."""
         self._applied = float(self.force(physics.data.time))
-        set_tissue_force(lay, physics.data.ptr, self._applied)
+        super().after_step(physics)
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
         """Position ``[x, theta]``, velocity ``[xdot, thetadot]`` and the measured tissue force."""
@@ -189,7 +215,7 @@ def _make(force_kind, time_limit, random, segments, tissue, environment_kwargs):
 
 @SUITE.add("benchmarking", "paper")
 def linear_force(
-    time_limit: float = _DEFAULT_TIME_LIMIT,
+    time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
     segments: int = _DEFAULT_SEGMENTS,
     tissue: str = "contact",
@@ -201,7 +227,7 @@ def linear_force(
 
 @SUITE.add("benchmarking", "paper")
 def runout_force(
-    time_limit: float = _DEFAULT_TIME_LIMIT,
+    time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
     segments: int = _DEFAULT_SEGMENTS,
     tissue: str = "contact",
@@ -213,7 +239,7 @@ def runout_force(
 
 @SUITE.add("benchmarking")
 def impulse_force(
-    time_limit: float = _DEFAULT_TIME_LIMIT,
+    time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
     segments: int = _DEFAULT_SEGMENTS,
     tissue: str = "contact",

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.errors import ConfigError, check_choice
 
 __all__ = ["DatasetConfig", "make_dataset", "load_dataset", "Dataset", "CONDITION"]
 
@@ -59,8 +59,9 @@ class DatasetConfig:
             or self.episodes < 2
         ):
             raise ConfigError(f"episodes={self.episodes!r}; expected an integer >= 2")
-        if self.plant not in ("paper", "mujoco"):
-            raise ConfigError(f"plant={self.plant!r}; expected paper or mujoco")
+        from vaisdc_mj.plants import PLANTS
+
+        check_choice("plant", self.plant, PLANTS)
         if not 0 < self.val_fraction < 1:
             raise ConfigError(f"val_fraction={self.val_fraction!r}; expected in (0, 1)")
 
@@ -127,38 +128,33 @@ def controller_settings_record(name: str) -> dict[str, Any]:
 def make_dataset(cfg: DatasetConfig, out: Path, progress=None) -> Path:
     """Run the MPC over ``cfg``'s episodes and write ``out/dataset.npz``."""
     from controllers import make_controller
-    from controllers.base import Observation
-    from vaisdc_mj.experiment import versions
-    from vaisdc_mj.plants import PaperPlant
-    from vaisdc_mj.plants.mujoco_model import ChainSettings
-    from vaisdc_mj.plants.mujoco_plant import MujocoPlant
+    from vaisdc_mj.plants import make_plant, plant_settings
+    from vaisdc_mj.provenance import versions
+    from vaisdc_mj.simulation import Step, simulate
 
-    plant = (
-        PaperPlant() if cfg.plant == "paper" else MujocoPlant(ChainSettings(segments=cfg.segments))
-    )
+    chain = {"segments": cfg.segments} if cfg.plant == "mujoco" else {}
+    plant = make_plant(cfg.plant, plant_settings(cfg.plant, chain))
     params = plant.design_params
     cond, seq, prim, dual, epi = [], [], [], [], []
     kept = 0
     for k, sc in enumerate(_scenarios(cfg)):
         ctrl = make_controller(cfg.controller, params, sc.dt)
         ctrl.record_solution = True
-        ctrl.reset()
-        s = plant.reset(sc)
-        f_prev = s.f_measured
         rows = []
-        ok = True
-        for _ in range(sc.n_steps):
-            fdot = (s.f_measured - f_prev) / sc.dt
-            f_prev = s.f_measured
-            u, info = ctrl(Observation(t=s.t, z=s.z, f_measured=s.f_measured))
-            if info.status == "solved":
+        f_prev: list[float] = []
+
+        def label(step: Step, ctrl=ctrl, rows=rows, f_prev=f_prev, dt=sc.dt) -> str | None:
+            f = step.obs.f_measured
+            fdot = (f - f_prev[0]) / dt if f_prev else 0.0
+            f_prev[:] = [f]
+            if step.info.status == "solved":
                 w, v = ctrl.last_solution()
-                rows.append(([*s.z, s.f_measured, fdot], info.plan, w, v))
-            s = plant.step(u)
-            if abs(s.z[1]) > _KEEP_THETA:
-                ok = False  # the MPC lost the tool: not data to learn from
-                break
-        if ok:
+                rows.append(([*step.obs.z, f, fdot], step.info.plan, w, v))
+            # The MPC lost the tool: not data to learn from.
+            return "lost" if abs(step.state.z[1]) > _KEEP_THETA else None
+
+        tr = simulate(plant, ctrl, sc, on_step=label)
+        if tr.completed:
             for c_, u_, w_, v_ in rows:
                 cond.append(c_)
                 seq.append(u_)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.experiment import CompareConfig, run_compare
+from vaisdc_mj.params import U_MAX
 from vaisdc_mj.scenarios import get_scenario
 
 __all__ = ["VARIANTS", "compare_vae", "vae_claims", "active_set_scores", "vae_markdown"]
@@ -99,7 +100,9 @@ def _verdict(stable: bool, holds: bool) -> str:
     return "holds" if holds else "does not hold"
 
 
-def active_set_scores(decoder, dataset, u_max: float = 10.0, tol: float = 1e-3) -> dict[str, float]:
+def active_set_scores(
+    decoder, dataset, u_max: float = U_MAX, tol: float = 1e-3
+) -> dict[str, float]:
     """Table 2's counterpart on the validation set, with definitions.
 
     Per step and per input of the sequence, "at a bound" means ``|u| >= u_max - tol``

@@ -20,11 +20,12 @@ from typing import Any
 
 import numpy as np
 
+from controllers.decoder import CHECKPOINT_FORMAT, NumpyDecoder, read_checkpoint
 from vaisdc_mj.errors import ConfigError
 
 __all__ = ["VAEConfig", "train_vae", "save_checkpoint", "load_checkpoint", "NumpyDecoder", "CVAE"]
 
-_FORMAT = "vaisdc-mj-cvae-1"
+_FORMAT = CHECKPOINT_FORMAT
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ def train_vae(dataset, cfg: VAEConfig, progress=None) -> dict[str, Any]:
         history["val_mse"].append(float(vmse))
         if progress:
             progress(epoch + 1, cfg.epochs, history["train"][-1], history["val"][-1])
-    from vaisdc_mj.experiment import versions
+    from vaisdc_mj.provenance import versions
 
     return {
         "format": _FORMAT,
@@ -173,20 +174,7 @@ def save_checkpoint(ckpt: dict[str, Any], path: Path) -> Path:
 
 def load_checkpoint(path: Path, *, dataset_hash: str | None = None) -> dict[str, Any]:
     """Load and check a checkpoint: integrity, format, config, shapes, dataset hash."""
-    torch = _torch()
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"checkpoint {str(path)!r} does not exist")
-    raw = path.read_bytes()
-    data, digest = raw[:-64], raw[-64:]
-    if len(raw) < 64 or hashlib.sha256(data).hexdigest().encode() != digest:
-        raise ConfigError(f"checkpoint {str(path)!r} is corrupted (checksum mismatch)")
-    try:
-        ckpt = torch.load(io.BytesIO(data), weights_only=False)
-    except Exception as e:  # noqa: BLE001
-        raise ConfigError(f"checkpoint {str(path)!r} cannot be read: {e}") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != _FORMAT:
-        raise ConfigError(f"checkpoint {str(path)!r} is not a {_FORMAT} checkpoint")
+    ckpt = read_checkpoint(path)
     try:
         cfg = VAEConfig(**ckpt["config"])
     except (TypeError, ConfigError) as e:
@@ -205,39 +193,3 @@ def load_checkpoint(path: Path, *, dataset_hash: str | None = None) -> dict[str,
         )
     ckpt["model"] = model
     return ckpt
-
-
-class NumpyDecoder:
-    """The decoder at the prior mean, evaluated with numpy from the trained weights.
-
-    torch's per-call overhead (about 25 us) dominates a network this small; numpy
-    does it in a few microseconds.
-    """
-
-    def __init__(self, ckpt: dict[str, Any]) -> None:
-        sd = {k: v.detach().numpy().astype(np.float64) for k, v in ckpt["state_dict"].items()}
-        self.latent = int(ckpt["config"]["latent"])
-        self.W = [sd["dec.0.weight"], sd["dec.2.weight"], sd["dec.4.weight"]]
-        self.b = [sd["dec.0.bias"], sd["dec.2.bias"], sd["dec.4.bias"]]
-        n = ckpt["norm"]
-        self.c_mean, self.c_std = np.asarray(n["c_mean"]), np.asarray(n["c_std"])
-        self.u_mean, self.u_std = np.asarray(n["u_mean"]), np.asarray(n["u_std"])
-        # The latent enters at zero: only the condition's columns of the first layer matter.
-        self._W0c = self.W[0][:, self.latent :] / self.c_std
-        self._b0 = self.b[0] - self._W0c @ self.c_mean
-
-        # Fold the output scaling into the last layer as well.
-        self._W2 = self.W[2] * self.u_std[:, None]
-        self._b2 = self.b[2] * self.u_std + self.u_mean
-
-    def __call__(self, c: np.ndarray) -> np.ndarray:
-        """The proposed sequence (unstandardised) for condition ``c`` (6,)."""
-        h = self._W0c @ c + self._b0
-        h = self.W[1] @ np.maximum(h, 0.0, out=h) + self.b[1]
-        return self._W2 @ np.maximum(h, 0.0, out=h) + self._b2
-
-    def batch(self, C: np.ndarray) -> np.ndarray:
-        """`__call__` for many conditions (n, 6) at once."""
-        h = np.maximum(C @ self._W0c.T + self._b0, 0.0)
-        h = np.maximum(h @ self.W[1].T + self.b[1], 0.0)
-        return h @ self._W2.T + self._b2

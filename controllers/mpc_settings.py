@@ -1,0 +1,108 @@
+"""Settings of the LTV-MPC.
+
+Kept apart from the controller so that the QP formulations
+(`controllers.qp_condensed`, `controllers.qp_sparse`) can depend on them without
+importing the controller back.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controllers.base import check_bounds
+from controllers.lqr import PAPER_Q, PAPER_R
+from controllers.riccati import check_weights
+from vaisdc_mj.errors import ConfigError, check_choice, check_positive
+from vaisdc_mj.params import U_MAX
+
+__all__ = ["MPCSettings", "FORMULATION_NAMES"]
+
+#: The QP formulations `controllers.mpc.MPC` can use (see its module docstring).
+FORMULATION_NAMES = ("condensed", "sparse")
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Settings of the LTV-MPC.
+
+    Attributes:
+        horizon: Prediction horizon ``Np`` (steps), >= 1.
+        control_horizon: Control horizon ``Nc <= Np``; None means ``Nc = Np``.
+        Q: State weight (4 diagonal entries or a flattened symmetric 4x4 matrix).
+        R: Input weight, > 0.
+        terminal: ``"riccati"`` (discrete Riccati cost-to-go at the last predicted
+            force) or ``"none"`` (the paper's literal eq. 14).
+        force_model: ``"held"`` (the measured force over the whole horizon) or
+            ``"preview"`` (the scenario's future forces, an idealised preview).
+        u_min: Lower input bound (N).
+        u_max: Upper input bound (N).
+        formulation: ``"condensed"`` (inputs only) or ``"sparse"`` (states and
+            inputs); see the module docstring.
+        eps_abs: OSQP absolute tolerance (on the scaled QP).
+        eps_rel: OSQP relative tolerance (on the scaled QP).
+        max_iter: OSQP iteration limit.
+        check_termination: OSQP's interval between termination checks.
+        polishing: OSQP solution polishing.
+        warm_start: ``"previous"`` (OSQP keeps the last solution), ``"shifted"``
+            (the previous plan shifted by one step) or ``"none"`` (cold start).
+        rho: OSQP's initial ADMM step; None takes the formulation's tuned value
+            (condensed 0.05, sparse 30).
+        adaptive_rho: Let OSQP adapt ``rho`` during a solve (each change costs a
+            refactorisation); None takes the formulation's default (condensed on:
+            with active bounds a fixed small ``rho`` needs 10^4-10^5 iterations,
+            adapted about 25; sparse off: adapting made its solves slower here).
+        adaptive_rho_interval: ADMM iterations between ``rho`` updates. Fixed, so
+            that runs are reproducible (OSQP's own 0 picks it from timings).
+    """
+
+    horizon: int = 10
+    control_horizon: int | None = None
+    Q: tuple[float, ...] = PAPER_Q
+    R: float = PAPER_R
+    terminal: str = "riccati"
+    force_model: str = "held"
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+    formulation: str = "condensed"
+    eps_abs: float = 1e-5
+    eps_rel: float = 1e-5
+    max_iter: int = 4000
+    check_termination: int = 5
+    polishing: bool = False
+    warm_start: str = "previous"
+    rho: float | None = None
+    adaptive_rho: bool | None = None
+    adaptive_rho_interval: int = 25
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "max_iter", "check_termination", "adaptive_rho_interval"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"mpc.{name}={v!r}; expected an integer >= 1")
+        nc = self.control_horizon
+        if nc is not None:
+            if isinstance(nc, bool) or not isinstance(nc, int) or nc < 1:
+                raise ConfigError(f"mpc.control_horizon={nc!r}; expected an integer >= 1")
+            if nc > self.horizon:
+                raise ConfigError(
+                    f"mpc.control_horizon={nc!r} exceeds mpc.horizon={self.horizon!r}; "
+                    "expected Nc <= Np"
+                )
+        check_weights(self.Q, self.R, "mpc")
+        check_choice("mpc.terminal", self.terminal, ("riccati", "none"))
+        check_choice("mpc.force_model", self.force_model, ("held", "preview"))
+        check_choice("mpc.warm_start", self.warm_start, ("previous", "shifted", "none"))
+        check_choice("mpc.formulation", self.formulation, FORMULATION_NAMES)
+        check_bounds(self.u_min, self.u_max, "mpc")
+        if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)):
+            raise ConfigError("mpc.u_min and mpc.u_max must be finite")
+        for name in ("eps_abs", "eps_rel"):
+            check_positive(f"mpc.{name}", getattr(self, name))
+        if self.rho is not None:
+            check_positive("mpc.rho", self.rho)
+
+    @property
+    def nc(self) -> int:
+        """The control horizon ``Nc``."""
+        return self.horizon if self.control_horizon is None else self.control_horizon

@@ -1,0 +1,123 @@
+"""A suite task as a `Plant`, so that evaluation runs the one closed loop.
+
+`SuitePlant` wraps a ``soft_tool`` dm_control environment: `begin_episode`
+resets it (the task draws the force profile and initial state from its own
+random state) and returns the episode as a `Scenario`; `simulate` then drives
+it like any plant. Each step passes the base force as the normalised action
+(``u / gear``), and reports the task's reward and termination with the state.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.params import ModelParams
+from vaisdc_mj.plants.base import Plant, PlantState
+from vaisdc_mj.scenarios import Scenario
+
+__all__ = ["SuitePlant", "observation_to_design"]
+
+
+def observation_to_design(observation: Any) -> tuple[np.ndarray, float]:
+    """``(z, f_measured)`` from a soft_tool observation (dict or flat array)."""
+    if isinstance(observation, dict) and "observations" in observation:
+        observation = observation["observations"]  # flat_observation=True
+    if isinstance(observation, dict):
+        pos, vel = observation["position"], observation["velocity"]
+        f = float(np.asarray(observation["tissue_force"]).ravel()[0])
+    else:
+        flat = np.asarray(observation).ravel()
+        pos, vel, f = flat[0:2], flat[2:4], float(flat[4])
+    return np.array([pos[0], pos[1], vel[0], vel[1]], dtype=float), f
+
+
+class SuitePlant(Plant):
+    """A soft_tool environment behind the `Plant` interface.
+
+    Args:
+        env: A ``soft_tool`` environment (`vaisdc_mj.suite.load`).
+        time_limit: Its episode length (s), as given to the task factory.
+    """
+
+    kind = "suite"
+
+    def __init__(self, env: Any, time_limit: float) -> None:
+        self.env = env
+        self.time_limit = float(time_limit)
+        physics = env.physics
+        self._layout = physics.layout()
+        M, m, l = physics.design_values()
+        self._params = ModelParams(M=M, m=m, l=l)
+        self._pending: Scenario | None = None
+        self._scenario: Scenario | None = None
+        self._first: PlantState | None = None
+
+    @property
+    def design_params(self) -> ModelParams:
+        """``M``, ``m``, ``l`` read from the environment's compiled model."""
+        return self._params
+
+    @property
+    def input_limits(self) -> tuple[float, float]:
+        """The motor's force range (N), from the MJCF."""
+        return self._layout.u_range
+
+    @property
+    def timestep(self) -> float:
+        """The physics timestep (s)."""
+        return float(self.env.physics.timestep())
+
+    def describe(self) -> dict[str, Any]:
+        """Plant kind, task and design parameters."""
+        p = self._params
+        return {
+            "kind": self.kind,
+            "task": type(self.env.task).__name__,
+            "segments": self._layout.segments,
+            "timestep": self.timestep,
+            "params": {"M": p.M, "m": p.m, "l": p.l},
+        }
+
+    def begin_episode(self, name: str = "episode") -> Scenario:
+        """Reset the environment; return the episode (drawn force, initial state) as a scenario."""
+        ts = self.env.reset()
+        z, f = observation_to_design(ts.observation)
+        t = float(self.env.physics.data.time)
+        force = self.env.task.force
+        self._pending = Scenario(
+            name=name,
+            force=force,
+            initial_state=tuple(float(v) for v in z),
+            duration=self.time_limit,
+            dt=float(self.env.control_timestep()),
+        )
+        self._first = PlantState(t=t, z=z, f_measured=f, f_true=float(force(t)))
+        return self._pending
+
+    def reset(self, scenario: Scenario) -> PlantState:
+        """Start the episode `begin_episode` returned (the environment is already reset)."""
+        if scenario is not self._pending or self._first is None:
+            raise ConfigError("SuitePlant runs the scenario of begin_episode(); call it first")
+        self._scenario, self._pending = scenario, None
+        return self._first
+
+    def step(self, u: float) -> PlantState:
+        """One control step of the environment with the base force ``u`` (N)."""
+        sc, u = self._begin_step(u)
+        ts = self.env.step(np.array([u / self._layout.gear]))
+        z, f = observation_to_design(ts.observation)
+        t = float(self.env.physics.data.time)
+        terminal = ""
+        if ts.last():
+            collapsed = ts.discount is not None and ts.discount == 0.0
+            terminal = f"collapsed at t={t:.4g}" if collapsed else "completed"
+        reward = float(ts.reward or 0.0)
+        if not math.isfinite(reward):
+            terminal = f"reward {reward!r} is not finite at t={t:.4g}"
+        return PlantState(
+            t=t, z=z, f_measured=f, f_true=float(sc.force(t)), reward=reward, terminal=terminal
+        )
