@@ -14,7 +14,7 @@ from pathlib import Path
 
 from vaisdc_mj.errors import ConfigError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "COMMANDS"]
 
 
 def _seed(text: str) -> int:
@@ -188,348 +188,333 @@ def _prepare_out(path: Path) -> Path:
     return path
 
 
-def _run(args: argparse.Namespace) -> int:
-    if args.command == "list":
-        from controllers import CONTROLLERS
-        from vaisdc_mj.scenarios import SCENARIOS
+def _progress(k: int, n: int, status: str) -> None:
+    _say(f"[{k}/{n}] {status}")
 
-        print("controllers:")
-        for n, v in CONTROLLERS.items():
-            print(f"  {n:18s} {v.description}")
-        print("scenarios: " + ", ".join(SCENARIOS))
-        from vaisdc_mj.suite import ALL_TASKS
 
-        print("suite tasks: " + ", ".join(f"{d}/{t}" for d, t in ALL_TASKS))
-        return 0
+def _provenance(path: Path, args: argparse.Namespace, config: dict, seed: int | None) -> None:
+    from vaisdc_mj.provenance import write_provenance
 
-    if args.command == "render":
-        return _render(args)
+    write_provenance(path, args.command, config, seed)
 
-    if args.command == "check-video":
-        from vaisdc_mj.videocheck import check_video
 
-        report = check_video(
+def _cmd_list(args: argparse.Namespace) -> int:
+    from controllers import CONTROLLERS
+    from vaisdc_mj.plants import PLANTS
+    from vaisdc_mj.scenarios import SCENARIOS
+    from vaisdc_mj.suite import ALL_TASKS
+
+    print("controllers:")
+    for n, v in CONTROLLERS.items():
+        print(f"  {n:18s} {v.description}")
+    print("plants:")
+    for n, e in PLANTS.items():
+        print(f"  {n:18s} {e.description}")
+    print("scenarios: " + ", ".join(SCENARIOS))
+    print("suite tasks: " + ", ".join(f"{d}/{t}" for d, t in ALL_TASKS))
+    return 0
+
+
+def _cmd_check_video(args: argparse.Namespace) -> int:
+    from vaisdc_mj.videocheck import check_video
+
+    print(
+        check_video(
             args.path, frames=args.frames, width=args.width, height=args.height, fps=args.fps
         )
-        print(report)
-        return 0
+    )
+    return 0
 
-    if args.command == "sweep":
-        import os
 
-        from vaisdc_mj.sweep import expand, load_sweep, run_sweep
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import os
 
-        spec = load_sweep(args.config)
-        runs = expand(spec)
-        _prepare_out(args.db.parent if str(args.db.parent) else Path("."))
-        workers = args.workers or os.cpu_count() or 1
-        where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local workers"
-        _say(f"{len(runs)} runs on {where}")
-        counts = run_sweep(runs, args.db, name=spec["name"], workers=workers, scheduler=args.scheduler,
-                           progress=lambda k, n, st: _say(f"[{k}/{n}] {st}"))  # fmt: skip
+    from vaisdc_mj.sweep import expand, load_sweep, run_sweep
+
+    spec = load_sweep(args.config)
+    runs = expand(spec)
+    _prepare_out(args.db.parent if str(args.db.parent) else Path("."))
+    workers = args.workers or os.cpu_count() or 1
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local workers"
+    _say(f"{len(runs)} runs on {where}")
+    _provenance(args.db.with_name(args.db.name + ".json"), args, spec, spec.get("seed"))
+    counts = run_sweep(runs, args.db, name=spec["name"], workers=workers, scheduler=args.scheduler,
+                       progress=_progress)  # fmt: skip
+    print(
+        f"{args.db}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} already there"
+    )
+    return 0
+
+
+def _cmd_sweep_report(args: argparse.Namespace) -> int:
+    from vaisdc_mj.sweep import read_results
+    from vaisdc_mj.sweepreport import export
+
+    read_results(args.db)  # a file that is not a sweep database fails here, before any output
+    out = _prepare_out(args.out)
+    paths = export(args.db, out)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _cmd_gap(args: argparse.Namespace) -> int:
+    import os
+
+    from vaisdc_mj.experiment import parse_controllers
+    from vaisdc_mj.gap import gap_runs, gap_study, parse_values
+    from vaisdc_mj.scenarios import get_scenario
+
+    get_scenario(args.scenario)
+    runs = gap_runs(
+        args.scenario, parse_controllers(args.controllers), parse_values(args.segments, int, "segments"),
+        base_stiffness=parse_values(args.stiffness, float, "stiffness"),
+        tissue_stiffness=parse_values(args.tissue_stiffness, float, "tissue-stiffness"),
+        friction=parse_values(args.friction, float, "friction"), tissue=args.tissue, seed=args.seed,
+    )  # fmt: skip
+    out = _prepare_out(args.out)
+    _provenance(out / "provenance.json", args, {"runs": runs}, args.seed)
+    path = gap_study(runs, out, f"{args.scenario}, {args.tissue}", workers=args.workers or os.cpu_count() or 1,
+                     progress=_progress)  # fmt: skip
+    print(path.read_text(), end="")
+    print(f"wrote {path}")
+    return 0
+
+
+def _cmd_envelope(args: argparse.Namespace) -> int:
+    from vaisdc_mj.envelope import envelope_markdown, plant_envelopes
+    from vaisdc_mj.experiment import parse_controllers
+    from vaisdc_mj.plants import plant_settings
+    from vaisdc_mj.provenance import write_json
+
+    names = parse_controllers(args.controllers)
+    chain = {
+        k: v for k, v in (("segments", args.segments), ("tissue", args.tissue)) if v is not None
+    }
+    settings = plant_settings(args.plant, chain)
+    out = _prepare_out(args.out)
+    config = {"controllers": names, "plant": args.plant, "plant_settings": settings,
+              "iterations": args.iterations}  # fmt: skip
+    _provenance(out / "provenance.json", args, config, None)
+    title, res = plant_envelopes(names, args.plant, settings, args.iterations, progress=_say)
+    write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
+    md = envelope_markdown(res, title)
+    (out / "envelope.md").write_text(md)
+    print(md, end="")
+    return 0
+
+
+def _cmd_make_dataset(args: argparse.Namespace) -> int:
+    from vaisdc_mj.vae.dataset import DatasetConfig, make_dataset
+
+    cfg = DatasetConfig(episodes=args.episodes, seed=args.seed, duration=args.duration,
+                        plant=args.plant, segments=args.segments)  # fmt: skip
+    out = _prepare_out(args.out)
+    path = make_dataset(cfg, out, progress=lambda k, n: _say(f"episode {k}/{n}"))
+    print(f"wrote {path}")
+    return 0
+
+
+def _cmd_train_vae(args: argparse.Namespace) -> int:
+    from vaisdc_mj.vae.dataset import load_dataset
+    from vaisdc_mj.vae.figures import plot_loss
+    from vaisdc_mj.vae.model import VAEConfig, save_checkpoint, train_vae
+
+    data = load_dataset(args.data)
+    cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta)
+    _prepare_out(args.out.parent)
+
+    def prog(e: int, n: int, tr: float, va: float) -> None:
+        if e == 1 or e % 10 == 0 or e == n:
+            _say(f"epoch {e}/{n}: training loss {tr:.4f}, validation loss {va:.4f}")
+
+    ckpt = train_vae(data, cfg, progress=prog)
+    save_checkpoint(ckpt, args.out)
+    _provenance(args.out.with_name(args.out.name + ".json"), args,
+                {"vae": cfg, "dataset": str(args.data), "dataset_hash": data.content_hash}, args.seed)  # fmt: skip
+    fig = plot_loss(ckpt["history"], args.out.with_suffix(".loss.png"))
+    print(f"wrote {args.out} and {fig}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from vaisdc_mj.errors import check_positive
+    from vaisdc_mj.evaluate import evaluate, split_task
+    from vaisdc_mj.provenance import versions, write_json
+
+    domain, task = split_task(args.task)
+    kwargs = {}
+    if args.segments is not None:
+        kwargs["segments"] = args.segments
+    if args.tissue is not None:
+        kwargs["tissue"] = args.tissue
+    if args.time_limit is not None:
+        kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
+    out = _prepare_out(args.out)
+
+    def prog(k: int, ret: float) -> None:
+        _say(f"episode {k}/{args.episodes}: return {ret:.2f}")
+
+    res, times = evaluate(
+        domain, task, args.controller, episodes=args.episodes, seed=args.seed,
+        task_kwargs=kwargs, progress=prog,
+    )  # fmt: skip
+    res["versions"] = versions()
+    write_json(out / "evaluation.json", res)
+    write_json(out / "timings.json", times)
+    config = {"task": args.task, "controller": args.controller, "episodes": args.episodes,
+              "task_kwargs": kwargs}  # fmt: skip
+    _provenance(out / "provenance.json", args, config, args.seed)
+    r = res["return"]
+    print(
+        f"{args.task} {args.controller}: return mean {r['mean']:.2f} std {r['std']:.2f} min {r['min']:.2f}"
+    )
+    print(f"wrote {out / 'evaluation.json'}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from vaisdc_mj.configtools import load_toml
+    from vaisdc_mj.experiment import config_from_mapping, parse_controllers, run_compare
+
+    data = load_toml(args.config) if args.config else {}
+    ctrls = parse_controllers(args.controllers) if args.controllers else None
+    scenario = args.scenario
+    if scenario is None and "scenario" not in data:
+        scenario = "linear"
+    cfg = config_from_mapping(
+        data, scenario=scenario, controllers=ctrls, seed=args.seed, plant=args.plant,
+        plant_overrides={"segments": args.segments, "tissue": args.tissue},
+    )  # fmt: skip
+    out = _prepare_out(args.out)
+    _provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed)
+    metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=_say)
+    for name, m in metrics["controllers"].items():
+        st = m["settling_time"]
         print(
-            f"{args.db}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} already there"
+            f"{name:16s} settling={'never' if st is None else f'{st:.2f}s':>8s} "
+            f"IAE={m['iae']:.4f} energy={m['energy']:.1f} stable={m['stable']} "
+            f"qp_failures={m['qp_failures']} ({m['termination']})"
         )
-        return 0
+    print(f"wrote {out / 'metrics.json'}")
+    return 0
 
-    if args.command == "sweep-report":
-        from vaisdc_mj.sweepreport import export
 
-        out = _prepare_out(args.out)
-        paths = export(args.db, out)
-        print("wrote " + ", ".join(str(p) for p in paths))
-        return 0
+def _cmd_claims(args: argparse.Namespace) -> int:
+    from vaisdc_mj.claims import audit, claims_markdown
 
-    if args.command == "gap":
-        import os
+    out = _prepare_out(args.out)
+    _provenance(out / "provenance.json", args, {"vae": args.vae, "data": args.data}, args.seed)
+    rows = audit(out, seed=args.seed, progress=_say, vae=args.vae, data=args.data)
+    print(claims_markdown(rows), end="")
+    print(f"wrote {out / 'claims.json'} and {out / 'claims.md'}")
+    return 0
 
-        from vaisdc_mj.experiment import parse_controllers
-        from vaisdc_mj.gap import gap_runs, gap_study
-        from vaisdc_mj.scenarios import get_scenario
 
-        get_scenario(args.scenario)
+def _cmd_report(args: argparse.Namespace) -> int:
+    from vaisdc_mj.report import make_report
 
-        def values(text, cast, name):
-            if text is None:
-                return (None,)
-            try:
-                return tuple(cast(v) for v in text.split(",") if v.strip())
-            except ValueError:
-                raise ConfigError(f"--{name} {text!r}: expected comma-separated numbers") from None
+    out = _prepare_out(args.out)
+    _provenance(out / "provenance.json", args, {"out": args.out}, args.seed)
+    path = make_report(out, seed=args.seed, progress=_say)
+    print(f"wrote {path}")
+    return 0
 
-        runs = gap_runs(
-            args.scenario, parse_controllers(args.controllers), values(args.segments, int, "segments"),
-            base_stiffness=values(args.stiffness, float, "stiffness"),
-            tissue_stiffness=values(args.tissue_stiffness, float, "tissue-stiffness"),
-            friction=values(args.friction, float, "friction"), tissue=args.tissue, seed=args.seed,
-        )  # fmt: skip
-        from vaisdc_mj.sweep import build_run
 
-        for cfg in runs:
-            build_run(cfg)
-        out = _prepare_out(args.out)
-        path = gap_study(runs, out, f"{args.scenario}, {args.tissue}", workers=args.workers or os.cpu_count() or 1,
-                         progress=lambda k, n, st: _say(f"[{k}/{n}] {st}"))  # fmt: skip
-        print(path.read_text(), end="")
-        print(f"wrote {path}")
-        return 0
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from vaisdc_mj import bench
+    from vaisdc_mj.provenance import write_json
 
-    if args.command == "envelope":
-        from vaisdc_mj.envelope import envelope_markdown, run_envelopes
-        from vaisdc_mj.experiment import parse_controllers
-        from vaisdc_mj.plants import PaperPlant
-        from vaisdc_mj.provenance import write_json
+    out = args.out or Path("results/bench") / f"{args.what}.json"
+    _prepare_out(out.parent)
+    if args.what == "vae":
+        from controllers.decoder import load_decoder
+        from controllers.vae_mpc import DEFAULT_CHECKPOINT
 
-        names = parse_controllers(args.controllers)
-        if args.plant == "paper":
-            if args.segments is not None or args.tissue is not None:
-                raise ConfigError("--segments and --tissue apply to --plant mujoco only")
+        checkpoint = str(args.vae or DEFAULT_CHECKPOINT)
+        load_decoder(checkpoint)  # a missing or broken checkpoint fails before the bench
+        rec = bench.bench_vae(checkpoint, progress=_say)
+    else:
+        run = {"mpc": bench.bench_mpc, "sim": bench.bench_sim, "render": bench.bench_render,
+               "sweep": bench.bench_sweep}[args.what]  # fmt: skip
+        rec = run(repeats=args.repeats, progress=_say)
+    write_json(out, rec)
+    keys = [k for k in ("results", "ratios", "met") if k in rec]
+    print(json.dumps({k: rec[k] for k in keys}, indent=2))
+    print(f"wrote {out}")
+    return 0
 
-            def make_plant():
-                return PaperPlant()
 
-            title = "paper plant"
-        elif args.plant == "mujoco":
-            from vaisdc_mj.plants.mujoco_model import ChainSettings
-            from vaisdc_mj.plants.mujoco_plant import MujocoPlant
+def _cmd_tune_pid(args: argparse.Namespace) -> int:
+    from vaisdc_mj.provenance import write_json
+    from vaisdc_mj.tuning import tune_pid
 
-            chain = ChainSettings(segments=args.segments, tissue=args.tissue or "contact")
-            MujocoPlant(chain)  # checks the settings once, before any run
+    def prog(i: int, v: float) -> None:
+        if i % 25 == 0:
+            _say(f"evaluation {i}: objective {v:.2f}")
 
-            def make_plant():
-                return MujocoPlant(chain)
-
-            title = f"MuJoCo plant, N = {chain.segments or 'default'}, {chain.tissue}"
-        else:
-            raise ConfigError(f"unknown plant {args.plant!r}; expected one of: paper, mujoco")
-        out = _prepare_out(args.out)
-        res = run_envelopes(names, make_plant, args.iterations, progress=_say)
-        write_json(out / "envelope.json", {"plant": title, "envelopes": res})
-        md = envelope_markdown(res, title)
-        (out / "envelope.md").write_text(md)
-        print(md, end="")
-        return 0
-
-    if args.command == "make-dataset":
-        from vaisdc_mj.vae.dataset import DatasetConfig, make_dataset
-
-        cfg = DatasetConfig(episodes=args.episodes, seed=args.seed, duration=args.duration,
-                            plant=args.plant, segments=args.segments)  # fmt: skip
-        out = _prepare_out(args.out)
-        path = make_dataset(cfg, out, progress=lambda k, n: _say(f"episode {k}/{n}"))
-        print(f"wrote {path}")
-        return 0
-
-    if args.command == "train-vae":
-        from vaisdc_mj.vae.dataset import load_dataset
-        from vaisdc_mj.vae.figures import plot_loss
-        from vaisdc_mj.vae.model import VAEConfig, save_checkpoint, train_vae
-
-        data = load_dataset(args.data)
-        cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta)
+    if args.out:
         _prepare_out(args.out.parent)
-
-        def prog(e: int, n: int, tr: float, va: float) -> None:
-            if e == 1 or e % 10 == 0 or e == n:
-                _say(f"epoch {e}/{n}: training loss {tr:.4f}, validation loss {va:.4f}")
-
-        ckpt = train_vae(data, cfg, progress=prog)
-        save_checkpoint(ckpt, args.out)
-        fig = plot_loss(ckpt["history"], args.out.with_suffix(".loss.png"))
-        print(f"wrote {args.out} and {fig}")
-        return 0
-
-    if args.command == "evaluate":
-        from vaisdc_mj.errors import check_positive
-        from vaisdc_mj.evaluate import evaluate, split_task
-        from vaisdc_mj.provenance import versions, write_json
-
-        domain, task = split_task(args.task)
-        kwargs = {}
-        if args.segments is not None:
-            kwargs["segments"] = args.segments
-        if args.tissue is not None:
-            kwargs["tissue"] = args.tissue
-        if args.time_limit is not None:
-            kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
-        out = _prepare_out(args.out)
-
-        def prog(k: int, ret: float) -> None:
-            _say(f"episode {k}/{args.episodes}: return {ret:.2f}")
-
-        res, times = evaluate(
-            domain, task, args.controller, episodes=args.episodes, seed=args.seed,
-            task_kwargs=kwargs, progress=prog,
-        )  # fmt: skip
-        res["versions"] = versions()
-        write_json(out / "evaluation.json", res)
-        write_json(out / "timings.json", times)
-        r = res["return"]
-        stats = f"mean {r['mean']:.2f} std {r['std']:.2f} min {r['min']:.2f}"
-        print(f"{args.task} {args.controller}: return {stats}")
-        print(f"wrote {out / 'evaluation.json'}")
-        return 0
-
-    if args.command == "compare":
-        from vaisdc_mj.configtools import load_toml
-        from vaisdc_mj.experiment import config_from_mapping, parse_controllers, run_compare
-
-        data = load_toml(args.config) if args.config else {}
-        ctrls = parse_controllers(args.controllers) if args.controllers else None
-        scenario = args.scenario
-        if scenario is None and "scenario" not in data:
-            scenario = "linear"
-        cfg = config_from_mapping(
-            data,
-            scenario=scenario,
-            controllers=ctrls,
-            seed=args.seed,
-            plant=args.plant,
-            plant_overrides={"segments": args.segments, "tissue": args.tissue},
-        )
-        out = _prepare_out(args.out)
-        metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=_say)
-        for name, m in metrics["controllers"].items():
-            st = m["settling_time"]
-            print(
-                f"{name:16s} settling={'never' if st is None else f'{st:.2f}s':>8s} "
-                f"IAE={m['iae']:.4f} energy={m['energy']:.1f} stable={m['stable']} "
-                f"qp_failures={m['qp_failures']} ({m['termination']})"
-            )
-        print(f"wrote {out / 'metrics.json'}")
-        return 0
-
-    if args.command == "claims":
-        from vaisdc_mj.claims import audit, claims_markdown
-
-        out = _prepare_out(args.out)
-        rows = audit(out, seed=args.seed, progress=_say, vae=args.vae, data=args.data)
-        print(claims_markdown(rows), end="")
-        print(f"wrote {out / 'claims.json'} and {out / 'claims.md'}")
-        return 0
-
-    if args.command == "report":
-        from vaisdc_mj.report import make_report
-
-        out = _prepare_out(args.out)
-        path = make_report(out, seed=args.seed, progress=_say)
-        print(f"wrote {path}")
-        return 0
-
-    if args.command == "bench":
-        from vaisdc_mj.bench import bench_mpc, bench_render, bench_sim
-        from vaisdc_mj.provenance import write_json
-
-        out = args.out or Path("results/bench") / f"{args.what}.json"
-        _prepare_out(out.parent)
-        if args.what == "vae":
-            from controllers.vae_mpc import DEFAULT_CHECKPOINT
-            from vaisdc_mj.bench import bench_vae
-
-            rec = bench_vae(str(args.vae or DEFAULT_CHECKPOINT), progress=_say)
-        else:
-            from vaisdc_mj.bench import bench_sweep
-
-            run = {
-                "mpc": bench_mpc,
-                "sim": bench_sim,
-                "render": bench_render,
-                "sweep": bench_sweep,
-            }[args.what]
-            rec = run(repeats=args.repeats, progress=_say)
-        write_json(out, rec)
-        keys = [k for k in ("results", "ratios", "met") if k in rec]
-        print(json.dumps({k: rec[k] for k in keys}, indent=2))
-        print(f"wrote {out}")
-        return 0
-
-    if args.command == "tune-pid":
-        from vaisdc_mj.provenance import write_json
-        from vaisdc_mj.tuning import tune_pid
-
-        def prog(i: int, v: float) -> None:
-            if i % 25 == 0:
-                _say(f"evaluation {i}: objective {v:.2f}")
-
-        rec = tune_pid(max_evals=args.max_evals, progress=prog)
-        if args.out:
-            _prepare_out(args.out.parent)
-            write_json(args.out, rec)
-            print(f"wrote {args.out}")
-        print(json.dumps({"objective": rec["objective"], "gains": rec["gains"]}, indent=2))
-        return 0
-    raise AssertionError(args.command)  # pragma: no cover
+    rec = tune_pid(max_evals=args.max_evals, progress=prog)
+    if args.out:
+        write_json(args.out, rec)
+        print(f"wrote {args.out}")
+    print(json.dumps({"objective": rec["objective"], "gains": rec["gains"]}, indent=2))
+    return 0
 
 
-def _render(args: argparse.Namespace) -> int:
+def _cmd_render(args: argparse.Namespace) -> int:
     import time
 
-    from controllers import make_controller
     from vaisdc_mj.experiment import parse_controllers
     from vaisdc_mj.gl import require_backend
-    from vaisdc_mj.plants.mujoco_model import ChainSettings
-    from vaisdc_mj.render import (
-        RenderSettings,
-        check_size,
-        check_writable,
-        record,
-        render_frames,
-        write_preview,
-        write_video,
-    )
+    from vaisdc_mj.plants import plant_settings
+    from vaisdc_mj.render import RenderSettings, VideoJob, render_video
     from vaisdc_mj.scenarios import get_scenario
 
     if args.plant != "mujoco":
         raise ConfigError(
             f"--plant {args.plant!r} cannot be rendered: a video needs --plant mujoco"
         )
-    settings = RenderSettings(
-        width=args.width,
-        height=args.height,
-        fps=args.fps,
-        camera=args.camera,
-        duration=args.duration,
+    settings = RenderSettings(width=args.width, height=args.height, fps=args.fps,
+                              camera=args.camera, duration=args.duration)  # fmt: skip
+    chain = {"segments": args.segments, "tissue": args.tissue or "contact"}
+    job = VideoJob(
+        scenario=get_scenario(args.scenario, seed=args.seed),
+        controllers=parse_controllers(args.controllers),
+        chain=plant_settings("mujoco", chain),
+        settings=settings,
     )
-    names = parse_controllers(args.controllers)
-    scenario = get_scenario(args.scenario, seed=args.seed)
-    chain = ChainSettings(segments=args.segments, tissue=args.tissue or "contact")
-    if args.out.suffix.lower() != ".mp4":
-        raise ConfigError(f"--out {str(args.out)!r} must end in .mp4")
-    check_writable(args.out)
-    if args.preview:
-        check_writable(args.preview)
     backend, auto = require_backend()
     _say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")
-    from vaisdc_mj.plants.mujoco_plant import MujocoPlant
-
     t0 = time.perf_counter()
-    plant = MujocoPlant(chain)
-    check_size(plant.model, settings)
-    recs = []
-    for name in names:
-        _say(f"simulating {name}")
-        recs.append(
-            record(plant, make_controller(name, plant.design_params, scenario.dt), scenario)
-        )
-    title = f"{scenario.name}, N = {plant.layout.segments}, {chain.tissue}"
-    try:
-        frames = render_frames(
-            plant.model, recs, settings, title=title, progress=lambda j, n: _say(f"frame {j}/{n}")
-        )
-    except Exception as e:
-        if isinstance(e, ConfigError):
-            raise
-        raise ConfigError(f"rendering with {backend} failed: {' '.join(str(e).split())}") from None
-    path = write_video(frames, args.out, settings.fps)
-    if args.preview:
-        write_preview(frames, args.preview)
+    path, frames = render_video(job, args.out, args.preview, progress=_say)
+    _provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed)
     h, w = frames[0].shape[:2]
-    wall = time.perf_counter() - t0
     clip = (
         f"{len(frames)} frames, {w}x{h}, {settings.fps:g} fps, {len(frames) / settings.fps:.2f} s"
     )
-    print(f"wrote {path}: {clip}, backend {backend}, {wall:.1f} s wall")
+    print(f"wrote {path}: {clip}, backend {backend}, {time.perf_counter() - t0:.1f} s wall")
     return 0
+
+
+#: One small handler per command: parse into a config, call one library function.
+COMMANDS = {
+    "compare": _cmd_compare,
+    "claims": _cmd_claims,
+    "report": _cmd_report,
+    "bench": _cmd_bench,
+    "tune-pid": _cmd_tune_pid,
+    "evaluate": _cmd_evaluate,
+    "render": _cmd_render,
+    "check-video": _cmd_check_video,
+    "make-dataset": _cmd_make_dataset,
+    "train-vae": _cmd_train_vae,
+    "sweep": _cmd_sweep,
+    "sweep-report": _cmd_sweep_report,
+    "gap": _cmd_gap,
+    "envelope": _cmd_envelope,
+    "list": _cmd_list,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -537,7 +522,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return _run(args)
+        from vaisdc_mj.gl import check_environment
+
+        check_environment()  # a bad MUJOCO_GL is refused before anything imports mujoco
+        return COMMANDS[args.command](args)
     except ConfigError as e:
         print(f"vaisdc-mj: error: {e}", file=sys.stderr)
         return 2

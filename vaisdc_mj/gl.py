@@ -20,6 +20,7 @@ __all__ = [
     "BACKENDS",
     "configure",
     "require_backend",
+    "check_environment",
     "backend_available",
     "subprocess_env",
     "PACKAGES",
@@ -33,7 +34,12 @@ _LIBRARIES = {
 #: What to install (Debian/Ubuntu) for each backend.
 PACKAGES = {"egl": "libegl1 and Mesa (libegl-mesa0, libgl1-mesa-dri)", "osmesa": "libosmesa6"}
 
-_state: dict[str, str | bool | None] = {"backend": None, "auto": False, "error": None}
+_state: dict[str, str | bool | None] = {
+    "backend": None,
+    "auto": False,
+    "error": None,
+    "invalid": False,
+}
 
 
 def backend_available(name: str) -> bool:
@@ -62,6 +68,7 @@ def configure() -> str | None:
                 f"PYOPENGL_PLATFORM={pyopengl!r} conflicts with MUJOCO_GL={value!r}; "
                 "unset PYOPENGL_PLATFORM or make them the same"
             )
+            _state["invalid"] = True
         elif value in BACKENDS:
             _state["backend"] = value
         else:
@@ -69,6 +76,10 @@ def configure() -> str | None:
                 f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not an off-screen backend; "
                 f"expected one of: {', '.join(BACKENDS)}"
             )
+            _state["invalid"] = True
+            # mujoco raises at import on a value it does not know: keep it importable, so
+            # that the error above is what the user sees (`check_environment`).
+            os.environ["MUJOCO_GL"] = "disable"
         return _state["backend"]  # type: ignore[return-value]
     for name in BACKENDS:
         if pyopengl and pyopengl != name:
@@ -90,6 +101,16 @@ def subprocess_env(backend: str) -> dict[str, str]:
     env = {**os.environ, "MUJOCO_GL": backend}
     env.pop("PYOPENGL_PLATFORM", None)  # mujoco sets it to its own backend on import
     return env
+
+
+def check_environment() -> None:
+    """Raise the one-line `ConfigError` if ``MUJOCO_GL`` or ``PYOPENGL_PLATFORM`` is invalid.
+
+    A machine without any GL library passes: only rendering needs one (`require_backend`).
+    """
+    configure()
+    if _state["invalid"]:
+        raise ConfigError(str(_state["error"]))
 
 
 def require_backend() -> tuple[str, bool]:

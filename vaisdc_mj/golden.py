@@ -21,7 +21,7 @@ def golden_frame(width: int = 160, height: int = 120) -> np.ndarray:
 
     from vaisdc_mj.plants.mujoco_model import ChainSettings
     from vaisdc_mj.plants.mujoco_plant import MujocoPlant
-    from vaisdc_mj.render import _arrow
+    from vaisdc_mj.render import force_arrow
     from vaisdc_mj.scenarios import ConstantForce, Scenario
 
     plant = MujocoPlant(ChainSettings(segments=5))
@@ -31,7 +31,7 @@ def golden_frame(width: int = 160, height: int = 120) -> np.ndarray:
     m, d = plant.model, plant.data
     with mujoco.Renderer(m, height, width) as r:
         r.update_scene(d, camera="side")
-        _arrow(r.scene, d.xpos[plant.layout.tip].copy(), 2.0, 2.0)
+        force_arrow(r.scene, d.xpos[plant.layout.tip].copy(), 2.0, 2.0)
         return r.render().copy()
 
 

@@ -16,19 +16,21 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vaisdc_mj.errors import ConfigError, check_positive
+from vaisdc_mj.scenarios import Scenario
 
 if TYPE_CHECKING:
     from controllers.base import Controller
     from vaisdc_mj.plants import MujocoPlant, PlantState
-    from vaisdc_mj.scenarios import Scenario
 
 __all__ = [
     "RenderSettings",
+    "VideoJob",
+    "render_video",
     "Recording",
     "record",
     "render_frames",
@@ -134,7 +136,7 @@ def _font(size: int):
         return ImageFont.load_default(size=size)
 
 
-def _arrow(scene, tip: np.ndarray, f: float, fmax: float) -> None:
+def force_arrow(scene, tip: np.ndarray, f: float, fmax: float) -> None:
     """Add an arrow for the tissue force pushing the tip towards the base (-z)."""
     import mujoco
 
@@ -185,7 +187,7 @@ def render_frames(
                 mujoco.mj_kinematics(model, data)
                 mujoco.mj_camlight(model, data)  # cameras follow the new pose
                 renderer.update_scene(data, camera=s.camera)
-                _arrow(renderer.scene, data.xpos[tip].copy(), rec.f[k], fmax)
+                force_arrow(renderer.scene, data.xpos[tip].copy(), rec.f[k], fmax)
                 canvas.paste(Image.fromarray(renderer.render()), (i * s.width, 0))
                 x0 = i * s.width
                 color = _COLORS[i % len(_COLORS)]
@@ -301,3 +303,74 @@ def write_preview(
     img.save(tmp, optimize=True)
     os.replace(tmp, path)
     return path
+
+
+@dataclass(frozen=True)
+class VideoJob:
+    """Everything one ``render`` video depends on (saved as JSON beside the mp4).
+
+    Attributes:
+        scenario: The scenario every controller runs.
+        controllers: Controller names, one panel each.
+        chain: The MuJoCo chain's settings (`ChainSettings`).
+        settings: Video settings.
+    """
+
+    scenario: Scenario
+    controllers: tuple[str, ...]
+    chain: Any
+    settings: RenderSettings
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready description."""
+        from vaisdc_mj.configtools import to_plain
+
+        return {
+            "scenario": self.scenario.to_dict(),
+            "controllers": list(self.controllers),
+            "chain": to_plain(self.chain),
+            "settings": to_plain(self.settings),
+        }
+
+
+def render_video(
+    job: VideoJob,
+    out: Path,
+    preview: Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[Path, list[np.ndarray]]:
+    """Simulate every controller of ``job`` on the MuJoCo plant and write the mp4 at ``out``.
+
+    All inputs are checked (camera, panel size, paths, scenario) before the first run.
+    """
+    from controllers import make_controller
+    from vaisdc_mj.plants import make_plant
+
+    if Path(out).suffix.lower() != ".mp4":
+        raise ConfigError(f"--out {str(out)!r} must end in .mp4")
+    check_writable(Path(out))
+    if preview is not None:
+        check_writable(Path(preview))
+    plant = make_plant("mujoco", job.chain)
+    check_size(plant.model, job.settings)
+    plant.check_scenario(job.scenario)
+    recs = []
+    for name in job.controllers:
+        if progress:
+            progress(f"simulating {name}")
+        ctrl = make_controller(name, plant.design_params, job.scenario.dt)
+        recs.append(record(plant, ctrl, job.scenario))
+    title = f"{job.scenario.name}, N = {plant.layout.segments}, {job.chain.tissue}"
+    try:
+        frame_progress = (lambda j, n: progress(f"frame {j}/{n}")) if progress else None
+        frames = render_frames(
+            plant.model, recs, job.settings, title=title, progress=frame_progress
+        )
+    except ConfigError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a GL failure is the user's environment: one line
+        raise ConfigError(f"rendering failed: {' '.join(str(e).split())}") from None
+    path = write_video(frames, Path(out), job.settings.fps)
+    if preview is not None:
+        write_preview(frames, Path(preview))
+    return path, frames

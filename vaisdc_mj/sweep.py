@@ -92,12 +92,13 @@ def load_sweep(path: Path) -> dict[str, Any]:
             "base": doc.get("base", {}), "space": space}  # fmt: skip
 
 
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested tables to one level of dotted keys (``plant.segments``)."""
     out = {}
     for k, v in d.items():
         key = f"{prefix}{k}"
         if isinstance(v, Mapping):
-            out.update(_flatten(v, key + "."))
+            out.update(flatten(v, key + "."))
         else:
             out[key] = v
     return out
@@ -105,7 +106,7 @@ def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def expand(spec: dict[str, Any]) -> list[dict[str, Any]]:
     """Every run config of the sweep, each checked by building it (no run starts before)."""
-    space = _flatten(spec["space"])
+    space = flatten(spec["space"])
     if not space:
         raise ConfigError("the sweep has an empty grid: give [grid] or [random] at least one field")
     base = spec["base"]

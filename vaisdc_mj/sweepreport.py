@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from vaisdc_mj.sweep import _flatten, read_results
+from vaisdc_mj.sweep import flatten, read_results
 
 __all__ = ["export", "flat_rows"]
 
@@ -16,9 +16,9 @@ def flat_rows(db: Path) -> list[dict]:
     for r in read_results(db):
         row = {"hash": r["hash"], "sweep": r["sweep"], "status": r["status"], "error": r["error"] or "",
                "wall_s": r["wall_s"]}  # fmt: skip
-        row.update({f"cfg.{k}": v for k, v in _flatten(r["config"]).items()})
+        row.update({f"cfg.{k}": v for k, v in flatten(r["config"]).items()})
         if r["metrics"]:
-            row.update({f"m.{k}": v for k, v in _flatten(r["metrics"]).items()})
+            row.update({f"m.{k}": v for k, v in flatten(r["metrics"]).items()})
         rows.append(row)
     return rows
 

@@ -1,0 +1,112 @@
+"""The floor plan: layers without cycles, no private imports, controllers free of MuJoCo."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("controllers", "vaisdc_mj")
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(name: str, path: Path):
+    """(imported module, imported names) for every import in the file, lazy ones included."""
+    tree = ast.parse(path.read_text())
+    pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, []
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                base = ".".join([*up, base] if base else up)
+            yield base, [a.name for a in node.names]
+
+
+def _project_edges(name: str, path: Path) -> set[str]:
+    edges = set()
+    for mod, names in _imports(name, path):
+        if mod.split(".")[0] not in PACKAGES:
+            continue
+        targets = [f"{mod}.{n}" for n in names if f"{mod}.{n}" in MODULES] or [mod]
+        for t in targets:
+            while t not in MODULES and "." in t:
+                t = t.rpartition(".")[0]
+            if t in MODULES and t != name:
+                edges.add(t)
+    return edges
+
+
+def test_no_import_cycle():
+    graph = {m: _project_edges(m, p) for m, p in MODULES.items()}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        stack.append(m)
+        for n in sorted(graph[m]):
+            if state.get(n) == 1:
+                cycle = stack[stack.index(n) :] + [n]
+                pytest.fail("import cycle: " + " -> ".join(cycle))
+            if n not in state:
+                visit(n)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+
+
+def test_no_private_name_is_imported_across_modules():
+    bad = []
+    for name, path in MODULES.items():
+        for mod, names in _imports(name, path):
+            if mod.split(".")[0] not in PACKAGES:
+                continue
+            bad += [f"{name}: from {mod} import {n}" for n in names if n.startswith("_") and not n.startswith("__")]
+            if any(part.startswith("_") and part != "__init__" for part in mod.split(".")):
+                bad.append(f"{name}: import {mod}")
+    assert not bad, bad
+
+
+def test_controllers_depend_only_on_the_model_layer():
+    allowed = {"vaisdc_mj", "vaisdc_mj.errors", "vaisdc_mj.params", "vaisdc_mj.dynamics",
+               "vaisdc_mj.discretize", "vaisdc_mj.configtools", "vaisdc_mj.gl"}  # fmt: skip
+    for name, path in MODULES.items():
+        if name.split(".")[0] != "controllers":
+            continue
+        for dep in _project_edges(name, path):
+            assert dep.startswith("controllers") or dep in allowed, f"{name} imports {dep}"
+
+
+def test_importing_every_controller_module_loads_no_mujoco():
+    names = [m for m in MODULES if m.split(".")[0] == "controllers"]
+    code = (
+        "import importlib, sys\n"
+        f"for m in {names!r}: importlib.import_module(m)\n"
+        "bad = sorted(k for k in sys.modules if k.split('.')[0] in ('mujoco', 'dm_control'))\n"
+        "print(','.join(bad))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ""
