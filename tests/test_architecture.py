@@ -83,7 +83,11 @@ def test_no_private_name_is_imported_across_modules():
         for mod, names in _imports(name, path):
             if mod.split(".")[0] not in PACKAGES:
                 continue
-            bad += [f"{name}: from {mod} import {n}" for n in names if n.startswith("_") and not n.startswith("__")]
+            bad += [
+                f"{name}: from {mod} import {n}"
+                for n in names
+                if n.startswith("_") and not n.startswith("__")
+            ]
             if any(part.startswith("_") and part != "__init__" for part in mod.split(".")):
                 bad.append(f"{name}: import {mod}")
     assert not bad, bad

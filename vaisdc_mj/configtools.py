@@ -11,7 +11,7 @@ import dataclasses
 import tomllib
 import typing
 from collections.abc import Mapping
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any, TypeVar
 
 from vaisdc_mj.errors import ConfigError
@@ -115,6 +115,8 @@ def to_plain(obj: Any) -> Any:
         return {str(k): to_plain(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
         return [to_plain(v) for v in obj]
+    if isinstance(obj, PurePath):
+        return str(obj)
     if hasattr(obj, "item") and callable(obj.item):
         return obj.item()
     return obj
