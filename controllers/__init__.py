@@ -18,6 +18,7 @@ from controllers.mpc_scipy import ScipyMPC, ScipyMPCSettings
 from controllers.pid import PID, PIDSettings, fair_settings, paper_literal_settings
 from controllers.vae_mpc import VAEMPC, VAEMPCSettings
 from vaisdc_mj.configtools import replace_checked
+from vaisdc_mj.design import DesignModel
 from vaisdc_mj.errors import check_choice
 from vaisdc_mj.params import ModelParams
 
@@ -97,10 +98,23 @@ def controller_settings(name: str, overrides: Mapping[str, Any] | None = None) -
 
 
 def make_controller(
-    name: str, params: ModelParams, dt: float, overrides: Mapping[str, Any] | None = None
+    name: str,
+    model: DesignModel | ModelParams,
+    dt: float,
+    overrides: Mapping[str, Any] | None = None,
 ) -> Controller:
-    """Build controller variant ``name`` for the design model ``params`` at period ``dt``."""
+    """Build controller variant ``name`` for the design ``model`` at period ``dt``.
+
+    ``model`` is a `DesignModel`, or `ModelParams` taken as the paper's model with them.
+
+    Example:
+        >>> from controllers import make_controller
+        >>> from vaisdc_mj.design import PaperDesignModel
+        >>> ctrl = make_controller("lqr", PaperDesignModel(), 0.02)
+        >>> ctrl.name
+        'lqr'
+    """
     settings = controller_settings(name, overrides)
-    ctrl = CONTROLLERS[name].cls(params, dt, settings)
+    ctrl = CONTROLLERS[name].cls(model, dt, settings)
     ctrl.name = name
     return ctrl

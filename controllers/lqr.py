@@ -8,6 +8,7 @@ import numpy as np
 
 from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
 from controllers.riccati import check_weights, riccati, riccati_table
+from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import check_positive
 from vaisdc_mj.params import U_MAX, ModelParams
 
@@ -53,21 +54,23 @@ class LQR(Controller):
     """``u = sat(-K(f) z)``, with ``K`` from the Riccati equation at the measured force.
 
     Args:
-        params: Design-model parameters.
+        model: The design model (`DesignModel`; `ModelParams` are taken as the paper's).
         dt: Control period (s).
         settings: LQR settings.
     """
 
-    def __init__(self, params: ModelParams, dt: float, settings: LQRSettings | None = None):
-        self.params = params
+    def __init__(
+        self, model: DesignModel | ModelParams, dt: float, settings: LQRSettings | None = None
+    ):
+        self.design = design = design_model(model)
         self.dt = check_positive("dt", dt)
         self.settings = s = settings or LQRSettings()
         Q, R = check_weights(s.Q, s.R, "lqr")
-        self._table = riccati_table(params, Q, R, dt if s.discrete else None)
+        self._table = riccati_table(design, Q, R, dt if s.discrete else None)
         self._fixed = (
             None
             if s.schedule
-            else riccati(params, s.design_force, Q, R, dt if s.discrete else None)[1][0]
+            else riccati(design, s.design_force, Q, R, dt if s.discrete else None)[1][0]
         )
 
     def reset(self) -> None:

@@ -40,6 +40,7 @@ from controllers.mpc_settings import FORMULATION_NAMES, MPCSettings
 from controllers.qp_condensed import CondensedQP
 from controllers.qp_sparse import SparseQP
 from controllers.riccati import check_weights, riccati_table
+from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import ConfigError, check_positive
 from vaisdc_mj.params import ModelParams
 
@@ -55,7 +56,7 @@ class MPC(Controller):
     """LTV-MPC on OSQP (see the module docstring).
 
     Args:
-        params: Design-model parameters.
+        model: The design model (`DesignModel`; `ModelParams` are taken as the paper's).
         dt: Control period (s).
         settings: MPC settings.
         fast_osqp: Call OSQP's compiled solver object directly (None: when the
@@ -65,14 +66,14 @@ class MPC(Controller):
 
     def __init__(
         self,
-        params: ModelParams,
+        model: DesignModel | ModelParams,
         dt: float,
         settings: MPCSettings | None = None,
         *,
         fast_osqp: bool | None = None,
         prior_weight: float = 0.0,
     ):
-        self.params = params
+        self.design = design = design_model(model)
         self.prior_weight = check_positive("prior_weight", prior_weight, allow_zero=True)
         self.record_solution = False
         self.dt = check_positive("dt", dt)
@@ -80,8 +81,8 @@ class MPC(Controller):
         self.Np, self.Nc = s.horizon, s.nc
         self.preview_steps = self.Np if s.force_model == "preview" else 0
         Q, R = check_weights(s.Q, s.R, "mpc")
-        self._lqr_table = riccati_table(params, Q, R, dt)
-        self._model = HorizonModel(params, dt)
+        self._lqr_table = riccati_table(design, Q, R, dt)
+        self._model = HorizonModel(design, dt)
         form = FORMULATIONS[s.formulation]
         #: The initial ADMM step and whether OSQP adapts it.
         self.rho = form.DEFAULT_RHO if s.rho is None else float(s.rho)

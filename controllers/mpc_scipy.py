@@ -21,7 +21,7 @@ from controllers.base import ControlInfo, Controller, Observation, check_bounds,
 from controllers.lqr import PAPER_Q, PAPER_R
 from controllers.mpc import PlanFallback
 from controllers.riccati import check_weights, riccati_table
-from vaisdc_mj.discretize import PhiEvaluator, zoh_batch
+from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.params import U_MAX, ModelParams
 
@@ -106,20 +106,24 @@ class ScipyMPC(Controller):
     """Condensed MPC minimised by ``scipy.optimize.minimize`` (L-BFGS-B).
 
     Args:
-        params: Design-model parameters.
+        model: The design model (`DesignModel`; `ModelParams` are taken as the paper's).
         dt: Control period (s).
         settings: Baseline settings.
     """
 
-    def __init__(self, params: ModelParams, dt: float, settings: ScipyMPCSettings | None = None):
-        self.params = params
+    def __init__(
+        self,
+        model: DesignModel | ModelParams,
+        dt: float,
+        settings: ScipyMPCSettings | None = None,
+    ):
+        self.design = design_model(model)
         self.dt = check_positive("dt", dt)
         self.settings = s = settings or ScipyMPCSettings()
         self.Np, self.Nc = s.horizon, s.nc
         self.preview_steps = self.Np if s.force_model == "preview" else 0
         self._Q, self._R = check_weights(s.Q, s.R, "mpc_scipy")
-        self._table = riccati_table(params, self._Q, self._R, dt)
-        self._phi = PhiEvaluator(dt)
+        self._table = riccati_table(self.design, self._Q, self._R, dt)
         self._bounds = [(s.u_min, s.u_max)] * self.Nc
         self._fb = PlanFallback(self._table, self.Nc, s.u_min, s.u_max)
         self.reset()
@@ -140,7 +144,7 @@ class ScipyMPC(Controller):
         else:
             forces = np.full(self.Np, self._finite_force(obs))
         t0 = time.perf_counter()
-        Ad, Bd = zoh_batch(self.params, forces, self.dt, self._phi)
+        Ad, Bd = self.design.discrete_batch(forces, self.dt)
         Qs = [self._Q] * self.Np
         if s.terminal == "riccati":
             Qs[-1] = self._table.at(float(forces[-1]))[0]

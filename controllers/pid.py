@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from importlib import resources
 
 from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
+from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import ConfigError, check_finite, check_positive
 from vaisdc_mj.params import U_MAX, ModelParams
 
@@ -117,13 +118,15 @@ class PID(Controller):
     """Cascaded PID (see the module docstring).
 
     Args:
-        params: Design-model parameters (unused by the law; kept for one factory signature).
+        model: The design model (unused by the law; kept for one factory signature).
         dt: Control period (s).
         settings: Gains and limits.
     """
 
-    def __init__(self, params: ModelParams, dt: float, settings: PIDSettings | None = None):
-        self.params = params
+    def __init__(
+        self, model: DesignModel | ModelParams, dt: float, settings: PIDSettings | None = None
+    ):
+        self.design = design_model(model)
         self.dt = check_positive("dt", dt)
         self.settings = settings or PIDSettings()
         s = self.settings

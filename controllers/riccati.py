@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_continuous_are, solve_discrete_are
 
-from vaisdc_mj.discretize import zoh
-from vaisdc_mj.dynamics import input_matrix, linearize
+from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.params import ModelParams
 
@@ -49,19 +48,20 @@ def check_weights(Q: tuple[float, ...], R: float, where: str) -> tuple[np.ndarra
 
 
 def riccati(
-    params: ModelParams, f: float, Q: np.ndarray, R: float, dt: float | None
+    model: DesignModel | ModelParams, f: float, Q: np.ndarray, R: float, dt: float | None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Return ``(P, K)`` at force ``f``: discrete (ZOH at ``dt``) or continuous (dt None).
 
     ``u = -K z`` is the LQR law; ``z' P z`` its cost-to-go.
     """
+    model = design_model(model)
     Rm = np.array([[R]])
     if dt is None:
-        A, B = linearize(params, f), input_matrix(params)
+        A, B = model.continuous(f)
         P = solve_continuous_are(A, B, Q, Rm)
         K = np.linalg.solve(Rm, B.T @ P)
     else:
-        A, B = zoh(params, f, dt)
+        A, B = model.discrete(f, dt)
         P = solve_discrete_are(A, B, Q, Rm)
         K = np.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A)
     return 0.5 * (P + P.T), K
@@ -109,7 +109,7 @@ class RiccatiTable:
 
 @functools.lru_cache(maxsize=64)
 def _table(
-    params: ModelParams,
+    model: DesignModel,
     q: tuple[float, ...],
     R: float,
     dt: float | None,
@@ -121,7 +121,7 @@ def _table(
     forces = np.geomspace(f_lo, f_hi, n)
     Ps, Ks = [], []
     for f in forces:
-        P, K = riccati(params, float(f), Q, R, dt)
+        P, K = riccati(model, float(f), Q, R, dt)
         Ps.append(P)
         Ks.append(K[0])
     P_arr, K_arr = np.array(Ps), np.array(Ks)
@@ -131,7 +131,7 @@ def _table(
 
 
 def riccati_table(
-    params: ModelParams,
+    model: DesignModel | ModelParams,
     Q: np.ndarray,
     R: float,
     dt: float | None,
@@ -143,4 +143,5 @@ def riccati_table(
     if not 0 < f_lo < f_hi:
         raise ConfigError(f"force_range={force_range!r}; expected 0 < lo < hi")
     q = tuple(float(v) for v in np.asarray(Q, dtype=float).ravel())
-    return _table(params, q, float(R), None if dt is None else float(dt), f_lo, f_hi, int(n))
+    dt_ = None if dt is None else float(dt)
+    return _table(design_model(model), q, float(R), dt_, f_lo, f_hi, int(n))

@@ -25,6 +25,7 @@ import numpy as np
 from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
 from controllers.decoder import load_decoder
 from controllers.mpc import MPC, MPCSettings
+from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.params import U_MAX, ModelParams
 
@@ -85,13 +86,15 @@ class VAEMPC(Controller):
     """VAE-MPC (see the module docstring).
 
     Args:
-        params: Design-model parameters.
+        model: The design model (`DesignModel`; `ModelParams` are taken as the paper's).
         dt: Control period (s).
         settings: VAE-MPC settings.
     """
 
-    def __init__(self, params: ModelParams, dt: float, settings: VAEMPCSettings | None = None):
-        self.params = params
+    def __init__(
+        self, model: DesignModel | ModelParams, dt: float, settings: VAEMPCSettings | None = None
+    ):
+        self.design = design_model(model)
         self.dt = check_positive("dt", dt)
         self.settings = s = settings or VAEMPCSettings()
         self.decoder = load_decoder(s.checkpoint)
@@ -101,7 +104,7 @@ class VAEMPC(Controller):
                 f"the VAE proposes {n_u} inputs; vae_mpc.horizon={s.horizon} must match"
             )
         weight = s.prior_weight if s.mode == "prior" else 0.0
-        self.mpc = MPC(params, dt, s.mpc_settings(), prior_weight=weight)
+        self.mpc = MPC(self.design, dt, s.mpc_settings(), prior_weight=weight)
         self.mpc.record_solution = True
         self.reset()
 

@@ -95,12 +95,16 @@ def test_no_private_name_is_imported_across_modules():
 
 def test_controllers_depend_only_on_the_model_layer():
     allowed = {"vaisdc_mj", "vaisdc_mj.errors", "vaisdc_mj.params", "vaisdc_mj.dynamics",
-               "vaisdc_mj.discretize", "vaisdc_mj.configtools", "vaisdc_mj.gl"}  # fmt: skip
+               "vaisdc_mj.discretize", "vaisdc_mj.design", "vaisdc_mj.configtools",
+               "vaisdc_mj.gl"}  # fmt: skip
     for name, path in MODULES.items():
         if name.split(".")[0] != "controllers":
             continue
         for dep in _project_edges(name, path):
             assert dep.startswith("controllers") or dep in allowed, f"{name} imports {dep}"
+    for name in allowed:  # the model layer stays below the controllers
+        for dep in _project_edges(name, MODULES[name]):
+            assert dep in allowed, f"model-layer module {name} imports {dep}"
 
 
 def test_importing_every_controller_module_loads_no_mujoco():

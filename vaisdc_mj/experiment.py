@@ -16,6 +16,7 @@ from typing import Any
 
 from controllers import CONTROLLERS, controller_settings, make_controller
 from vaisdc_mj.configtools import from_mapping, to_plain
+from vaisdc_mj.design import DESIGN_MODELS
 from vaisdc_mj.errors import ConfigError, check_choice
 from vaisdc_mj.metrics import MetricSettings, compute_metrics, timings
 from vaisdc_mj.params import ModelParams
@@ -47,6 +48,8 @@ class CompareConfig:
         plant_settings: That plant's settings (`PaperPlantSettings`, `ChainSettings`, ...).
         overrides: Per-controller settings overrides (name -> {setting: value}).
         metrics: Metric thresholds.
+        design: Kind of design model the controllers are designed on (a key of
+            `vaisdc_mj.design.DESIGN_MODELS`), built from the plant's design values.
     """
 
     scenario: Scenario = field(default_factory=lambda: get_scenario("linear"))
@@ -56,8 +59,10 @@ class CompareConfig:
     plant_settings: Any = field(default_factory=PaperPlantSettings)
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
     metrics: MetricSettings = field(default_factory=MetricSettings)
+    design: str = "paper"
 
     def __post_init__(self) -> None:
+        check_choice("design model", self.design, DESIGN_MODELS)
         if not self.controllers:
             raise ConfigError(
                 "no controllers given; expected at least one of: " + ", ".join(CONTROLLERS)
@@ -91,6 +96,7 @@ class CompareConfig:
             "plant": self.plant,
             "plant_settings": to_plain(self.plant_settings),
             "metrics": to_plain(self.metrics),
+            "design": self.design,
         }
 
 
@@ -120,7 +126,7 @@ def config_from_mapping(
     ``controllers = [...]`` list. Command-line values win over the file.
     """
     data = dict(data)
-    allowed = {"model", "scenario", "plant", "metrics", "controllers"}
+    allowed = {"model", "scenario", "plant", "metrics", "controllers", "design"}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ConfigError(
@@ -152,6 +158,10 @@ def config_from_mapping(
             plant_table[key] = value
     settings = plant_settings(kind, plant_table)
     metrics = from_mapping(MetricSettings, _table(data, "metrics"), "metrics")
+    design_table = _table(data, "design")
+    design = design_table.pop("kind", "paper")
+    if design_table:
+        raise ConfigError(f"unknown setting design.{sorted(design_table)[0]}; allowed: kind")
     ctrl = data.get("controllers", {})
     names: list[str] | None = None
     overrides: list[tuple[str, tuple[tuple[str, Any], ...]]] = []
@@ -179,6 +189,7 @@ def config_from_mapping(
         plant_settings=settings,
         overrides=tuple(overrides),
         metrics=metrics,
+        design=design,
     )
 
 
@@ -222,7 +233,7 @@ def run_compare(
     """
     plant = make_plant(config)
     plant.check_scenario(config.scenario)  # before any run: nothing half-done on a bad scenario
-    design = plant.design_params
+    design = DESIGN_MODELS[config.design](plant.design_params)
     metrics: dict[str, Any] = {
         "controllers": {},
         "config": config.to_dict(),

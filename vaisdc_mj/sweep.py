@@ -44,7 +44,17 @@ __all__ = [
     "read_results",
 ]
 
-_RUN_KEYS = {"controller", "seed", "gap", "model", "scenario", "plant", "controllers", "metrics"}
+_RUN_KEYS = {
+    "controller",
+    "seed",
+    "gap",
+    "model",
+    "scenario",
+    "plant",
+    "controllers",
+    "metrics",
+    "design",
+}
 
 
 def _set(cfg: dict[str, Any], path: str, value: Any) -> None:
@@ -166,7 +176,7 @@ def build_run(cfg: Mapping[str, Any]):
     doc = {
         k: v
         for k, v in cfg.items()
-        if k in ("model", "scenario", "plant", "controllers", "metrics")
+        if k in ("model", "scenario", "plant", "controllers", "metrics", "design")
     }
     return config_from_mapping(doc, controllers=(name,), seed=seed)
 

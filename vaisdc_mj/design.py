@@ -1,0 +1,194 @@
+"""Design models: what a controller is designed on, as data.
+
+A controller never sees the plant; it sees a `DesignModel`: the linear(ised)
+dynamics ``z' = A(f) z + B(f) u`` scheduled on the measured tissue force ``f``,
+their zero-order hold at the control period, and the input bound. LQR, both
+MPC formulations, the Riccati tables and the scipy baseline take one. The
+paper's linearised model (`PaperDesignModel`) is the default entry of
+``DESIGN_MODELS``; identified or linearised models are further entries, and
+nothing in the controllers changes for them.
+
+A design model may offer its ZOH entries as polynomials in ``mu = mu_per_f * f``
+(`DesignModel.horizon_series`): the MPC's compiled kernels evaluate those by
+Horner's rule. One that does not is evaluated through `discrete_batch` at every
+new force (correct, slower).
+
+Example:
+    >>> from vaisdc_mj.design import PaperDesignModel, design_model
+    >>> model = design_model(None)  # the paper's, default parameters
+    >>> Ad, Bd = model.discrete(2.0, 0.02)
+    >>> Ad.shape, Bd.shape
+    ((4, 4), (4, 1))
+"""
+
+from __future__ import annotations
+
+import abc
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.linalg import expm
+
+from vaisdc_mj.discretize import PhiEvaluator, zoh_batch
+from vaisdc_mj.dynamics import input_matrix, linearize
+from vaisdc_mj.errors import ConfigError, check_choice
+from vaisdc_mj.params import U_MAX, ModelParams
+
+__all__ = [
+    "DesignModel",
+    "PaperDesignModel",
+    "DESIGN_MODELS",
+    "design_model",
+    "series_coefficients",
+    "SERIES_TERMS",
+]
+
+#: Terms of the polynomial-in-mu series of the ZOH entries.
+SERIES_TERMS = 10
+
+
+class DesignModel(abc.ABC):
+    """The linear design model ``z' = A(f) z + B(f) u`` with ``u_min <= u <= u_max``.
+
+    Subclasses are frozen dataclasses (hashable: Riccati tables are cached per model).
+    """
+
+    #: Registry name of the kind of model.
+    kind: str = ""
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+
+    @abc.abstractmethod
+    def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(A (4, 4), B (4, 1))`` of the continuous-time model at force ``f``."""
+
+    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Ad (4, 4), Bd (4, 1))``: the exact zero-order hold at period ``dt``."""
+        A, B = self.continuous(f)
+        aug = np.zeros((5, 5))
+        aug[:4, :4], aug[:4, 4:] = A * dt, B * dt
+        E = expm(aug)
+        return E[:4, :4], E[:4, 4:]
+
+    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Ad (N, 4, 4), Bd (N, 4))`` at each force."""
+        mats = [self.discrete(float(f), dt) for f in np.atleast_1d(forces)]
+        return np.array([a for a, _ in mats]), np.array([b[:, 0] for _, b in mats])
+
+    def horizon_series(self, dt: float) -> tuple[float, np.ndarray] | None:
+        """``(mu_per_f, G)``: ZOH entries as polynomials in ``mu = mu_per_f f`` (None: none).
+
+        ``G`` is (SERIES_TERMS + 1, 15): the 11 structural entries of ``Ad`` (see
+        `controllers.horizon_model.AD_PATTERN`) then the 4 of ``Bd``, valid for
+        ``|mu| <= 2``.
+        """
+        return None
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-ready description (kind and parameters)."""
+        return {"kind": self.kind, "u_min": self.u_min, "u_max": self.u_max}
+
+
+@dataclass(frozen=True)
+class PaperDesignModel(DesignModel):
+    """The paper's model linearised about the upright (corrected eq. 13), ``|u| <= U_MAX``.
+
+    ``A(f)`` is affine in ``f``; every ZOH entry is an entire function of
+    ``mu = f (M+m)/(M m l) dt^2``, evaluated by its series or closed form.
+
+    Attributes:
+        params: Masses and length.
+        u_min: Lower input bound (N).
+        u_max: Upper input bound (N).
+    """
+
+    params: ModelParams = field(default_factory=ModelParams)
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+    kind = "paper"
+
+    def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        return linearize(self.params, f), input_matrix(self.params)
+
+    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        return zoh_batch(self.params, forces, dt, _phi(float(dt)))
+
+    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        Ad, Bd = self.discrete_batch(np.array([f]), dt)
+        return Ad[0], Bd[0][:, None]
+
+    def horizon_series(self, dt: float) -> tuple[float, np.ndarray]:  # noqa: D102
+        return self.params.theta_gain * dt * dt, series_coefficients(self.params, dt)
+
+    def describe(self) -> dict[str, Any]:  # noqa: D102
+        p = self.params
+        return {**super().describe(), "params": {"M": p.M, "m": p.m, "l": p.l}}
+
+
+@functools.lru_cache(maxsize=16)
+def _phi(dt: float) -> PhiEvaluator:
+    return PhiEvaluator(dt)
+
+
+def series_coefficients(params: ModelParams, h: float) -> np.ndarray:
+    """Coefficients (K+1, 15): the 11 ``Ad`` and 4 ``Bd`` entries as polynomials in mu."""
+    a, M, b = params.theta_gain, params.M, params.input_gain
+    K = SERIES_TERMS
+    deg = K + 1
+
+    def phi(j: int) -> np.ndarray:
+        c = np.zeros(deg)
+        c[:K] = [h**j / math.factorial(2 * k + j) for k in range(K)]
+        return c
+
+    def shift(c: np.ndarray) -> np.ndarray:  # multiply by mu
+        return np.concatenate([[0.0], c[:-1]])
+
+    def const(v: float) -> np.ndarray:
+        c = np.zeros(deg)
+        c[0] = v
+        return c
+
+    cf = 1.0 / (a * h * h * M)  # c = f / M = cf * mu
+    p0, p1, p2, p3, p4 = (phi(j) for j in range(5))
+    cols = [
+        const(1.0),  # (0,0)
+        -cf * shift(p2),  # (0,1)
+        const(h),  # (0,2)
+        -cf * shift(p3),  # (0,3)
+        p0,  # (1,1)
+        p1,  # (1,3)
+        -cf * shift(p1),  # (2,1)
+        const(1.0),  # (2,2)
+        -cf * shift(p2),  # (2,3)
+        shift(p1) / (h * h),  # (3,1): lam phi1
+        p0,  # (3,3)
+        const(h * h / (2 * M)) + cf * b * shift(p4),  # Bd0
+        -b * p2,  # Bd1
+        const(h / M) + cf * b * shift(p3),  # Bd2
+        -b * p1,  # Bd3
+    ]
+    return np.stack(cols, axis=1)
+
+
+#: The design models, by kind: ``kind -> builder(params)``. The paper's is the default.
+DESIGN_MODELS: dict[str, Callable[[ModelParams], DesignModel]] = {
+    "paper": lambda params: PaperDesignModel(params),
+}
+
+
+def design_model(model: DesignModel | ModelParams | None, kind: str = "paper") -> DesignModel:
+    """A `DesignModel` from a design model (returned as is), ``ModelParams`` or None.
+
+    Parameters (or None: the defaults) are turned into the design model of ``kind``.
+    """
+    if isinstance(model, DesignModel):
+        return model
+    if model is not None and not isinstance(model, ModelParams):
+        raise ConfigError(f"design model {model!r} is neither a DesignModel nor ModelParams")
+    check_choice("design model", kind, DESIGN_MODELS)
+    return DESIGN_MODELS[kind](model or ModelParams())
