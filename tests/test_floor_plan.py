@@ -251,3 +251,40 @@ def test_every_command_writes_its_provenance(tmp_path):
     assert main(["envelope", "--controllers", "lqr", "--iterations", "1", "--out", str(ev)]) == 0
     assert json.loads((ev / "provenance.json").read_text())["config"]["plant"] == "paper"
     assert not math.isnan(1.0)
+
+
+def test_a_collapsed_run_does_not_set_the_angle_scale(tmp_path):
+    from vaisdc_mj.experiment import config_from_mapping, run_compare
+    from vaisdc_mj.figures import plot_comparison, theta_scale
+
+    cfg = config_from_mapping({}, scenario="linear", controllers=("lqr", "mpc", "mpc-literal"))
+    _, trajs = run_compare(cfg, None, figures=False)
+    lim, collapsed = theta_scale(trajs)
+    assert collapsed == {"mpc-literal"}
+    up = max(float(np.max(np.abs(trajs[n].z[:, 1]))) for n in ("lqr", "mpc"))
+    assert lim == pytest.approx(1.2 * up) and lim < 0.5 < np.max(
+        np.abs(trajs["mpc-literal"].z[:, 1])
+    )
+    assert len(plot_comparison(trajs, tmp_path, "linear", cfg.model)) == 6
+
+
+def test_home_keyframe_is_the_straight_tool_touching_the_tissue():
+    import mujoco
+
+    for kw in ({"segments": 1}, {"segments": 6}, {"segments": 3, "tissue": "ideal"}):
+        plant = make_plant("mujoco", PLANTS["mujoco"].settings(**kw))
+        m = plant.model
+        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+        assert key >= 0 and np.all(m.key_qpos[key] == 0.0) and m.key_qpos.shape[1] == m.nq
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, key)
+        mujoco.mj_forward(m, d)
+        G = mujoco.mjtObj.mjOBJ_GEOM
+        tip = mujoco.mj_name2id(m, G, "tip_geom")
+        assert d.geom_xpos[tip][0] == pytest.approx(0.0, abs=1e-12)  # straight, at the origin
+        if kw.get("tissue") != "ideal":
+            face = mujoco.mj_name2id(m, G, "tissue_geom")
+            gap = (d.geom_xpos[face][2] - m.geom_size[face][2]) - (
+                d.geom_xpos[tip][2] + m.geom_size[tip][0]
+            )
+            assert gap == pytest.approx(0.0, abs=1e-9)

@@ -8,7 +8,6 @@ foundation's metrics apply per episode, next to the episode return.
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable
 from typing import Any
 
@@ -65,15 +64,6 @@ def run_episode(
     return total, tr
 
 
-def _time_limit(domain: str, task: str, kwargs: dict[str, Any]) -> float:
-    from vaisdc_mj import suite
-
-    if "time_limit" in kwargs:
-        return float(kwargs["time_limit"])
-    factory = suite.DOMAINS[domain].SUITE[task]
-    return float(inspect.signature(factory).parameters["time_limit"].default)
-
-
 def evaluate(
     domain: str,
     task: str,
@@ -90,13 +80,12 @@ def evaluate(
     metrics) and the wall-clock timings kept apart.
     """
     from controllers import CONTROLLERS, make_controller
-    from vaisdc_mj import suite
     from vaisdc_mj.suite.plant import SuitePlant
 
     check_choice("controller", controller, ("random", *CONTROLLERS))
     kwargs = {"random": seed, **(task_kwargs or {})}
-    env = suite.load(domain, task, task_kwargs=kwargs)
-    plant = SuitePlant(env, _time_limit(domain, task, kwargs))
+    plant = SuitePlant.load(domain, task, kwargs)
+    env = plant.env
     if controller == "random":
         ctrl: Controller = RandomController(plant.input_limits, seed=seed)
     else:

@@ -21,7 +21,7 @@ from vaisdc_mj.metrics import cumulative_integral  # noqa: E402
 from vaisdc_mj.params import ModelParams  # noqa: E402
 from vaisdc_mj.simulation import Trajectory  # noqa: E402
 
-__all__ = ["plot_comparison", "FIGURES"]
+__all__ = ["plot_comparison", "theta_scale", "FIGURES"]
 
 FIGURES = ("angle", "input", "position", "phase", "integrated_error", "disturbance")
 
@@ -33,6 +33,32 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
+def theta_scale(trajs: Mapping[str, Trajectory]) -> tuple[float, set[str]]:
+    """``(limit, collapsed)``: the theta axis limit from the runs that stayed up, and the rest.
+
+    A collapsed run (``|theta|`` reached its scenario's ``theta_fail``) would set the
+    range and flatten every other curve; it is drawn to the edge and marked instead.
+    ``limit`` is 0 when no run stayed up (then the axes scale to the data).
+    """
+    fail = {n: float(tr.scenario.get("theta_fail", np.pi / 2)) for n, tr in trajs.items()}
+    collapsed = {n for n, tr in trajs.items() if np.any(np.abs(tr.z[:, 1]) >= fail[n])}
+    upright = [tr for n, tr in trajs.items() if n not in collapsed]
+    lim = 1.2 * max((float(np.max(np.abs(tr.z[:, 1]))) for tr in upright), default=0.0)
+    return (max(lim, 1e-3) if upright else 0.0), collapsed
+
+
+def _mark_exit(ax, t: np.ndarray, y: np.ndarray, lim: float, color) -> None:
+    """An x where a curve leaves the axis at +-lim, with the time it left."""
+    out = np.flatnonzero(np.abs(y) > lim)
+    if lim > 0 and out.size:
+        k = int(out[0])
+        edge = float(np.sign(y[k]) * lim)
+        ax.plot([t[k]], [edge], "x", color=color, ms=7, mew=2, clip_on=False)
+        off = (4, -10 if edge > 0 else 4)
+        ax.annotate(f"off scale from {t[k]:.2f} s", (t[k], edge), xytext=off,
+                    textcoords="offset points", fontsize=7, color=color)  # fmt: skip
+
+
 def plot_comparison(
     trajs: Mapping[str, Trajectory], out: Path, title: str, params: ModelParams
 ) -> list[Path]:
@@ -40,11 +66,9 @@ def plot_comparison(
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     names = list(trajs)
-    fail = {n: float(tr.scenario.get("theta_fail", np.pi / 2)) for n, tr in trajs.items()}
-    collapsed = {n for n, tr in trajs.items() if np.any(np.abs(tr.z[:, 1]) >= fail[n])}
-    upright = [trajs[n] for n in names if n not in collapsed]
     # A collapsed run would flatten every other curve: scale to the runs that stayed up.
-    th_lim = 1.2 * max((float(np.max(np.abs(tr.z[:, 1]))) for tr in upright), default=0.0)
+    th_lim, collapsed = theta_scale(trajs)
+    upright = [trajs[n] for n in names if n not in collapsed]
 
     def each():
         for n in names:
@@ -57,12 +81,15 @@ def plot_comparison(
 
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for n, tr in each():
-        ax.plot(tr.t, tr.z[:, 1], label=n, lw=1.2)
+        (line,) = ax.plot(tr.t, tr.z[:, 1], label=n, lw=1.2)
+        if n.endswith("off scale)"):
+            _mark_exit(ax, tr.t, tr.z[:, 1], th_lim, line.get_color())
     ax.set(
         xlabel="time (s)",
         ylabel="deflection angle theta (rad)",
         title=f"Angle convergence: {title}",
     )
+    clamp(ax, th_lim)
     ax.axhline(0, color="k", lw=0.5)
     ax.legend(fontsize=8)
     paths.append(out / "angle.png")
@@ -106,6 +133,8 @@ def plot_comparison(
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for n, tr in each():
         ax.plot(tr.t, cumulative_integral(tr.t, tr.z[:, 1]), label=n, lw=1.2)
+    ie = [float(np.max(np.abs(cumulative_integral(tr.t, tr.z[:, 1])))) for tr in upright]
+    clamp(ax, 1.2 * max(ie, default=0.0))
     ax.set(
         xlabel="time (s)", ylabel="int theta dt (rad s)", title=f"Integrated angle error: {title}"
     )
@@ -118,7 +147,9 @@ def plot_comparison(
     a1.plot(first.t, first.f, color="k", lw=1.2)
     a1.set(ylabel="tissue force f (N)", title=f"Disturbance rejection: {title}")
     for n, tr in each():
-        a2.plot(tr.t, tr.z[:, 1], label=n, lw=1.0)
+        (line,) = a2.plot(tr.t, tr.z[:, 1], label=n, lw=1.0)
+        if n.endswith("off scale)"):
+            _mark_exit(a2, tr.t, tr.z[:, 1], th_lim, line.get_color())
     a2.set(xlabel="time (s)", ylabel="theta (rad)")
     clamp(a2, th_lim)
     a2.legend(fontsize=8)

@@ -59,6 +59,12 @@
     <motor name="tissue_press" joint="tissue_slide" gear="-1" ctrlrange="0 1000"/>
   </actuator>
 
+  <keyframe>
+    <!-- Straight tool at the origin, tissue face on the tip: slider, hinge_1, tissue_slide.
+         The generator writes one zero per coordinate of the N-segment chain. -->
+    <key name="home" qpos="0 0 0"/>
+  </keyframe>
+
   <sensor>
     <!-- Normal force of the tip-tissue contact: the controller's measured f. -->
     <touch name="tissue_force" site="tissue_face"/>

@@ -359,6 +359,12 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         tissue_body.set("pos", f"0 0 {_fmt(l + r_tip)}")
         values.update(tissue_stiffness=K, tissue_damping=B, tissue_friction=mu)
 
+    # The home keyframe: straight tool at the origin, the tissue face on the tip (every
+    # coordinate at its reference). Its length follows the generated chain.
+    for key in sroot.iter("key"):
+        if key.get("name") == "home":
+            nq = 1 + N + (0 if s.tissue == "ideal" else 1)
+            key.set("qpos", " ".join(["0"] * nq))
     tool_xml = ET.tostring(troot, encoding="unicode")
     scene_xml = ET.tostring(sroot, encoding="unicode")
     try:

@@ -56,6 +56,28 @@ class SuitePlant(Plant):
         self._scenario: Scenario | None = None
         self._first: PlantState | None = None
 
+    @classmethod
+    def load(cls, domain: str, task: str, task_kwargs: dict[str, Any] | None = None) -> SuitePlant:
+        """`vaisdc_mj.suite.load` the task and wrap it, with its episode length.
+
+        Example:
+            >>> plant = SuitePlant.load("soft_tool", "runout_force", {"random": 0})
+            >>> plant.time_limit
+            10.0
+        """
+        import inspect
+
+        from vaisdc_mj import suite
+
+        kwargs = dict(task_kwargs or {})
+        env = suite.load(domain, task, task_kwargs=kwargs)
+        if "time_limit" in kwargs:
+            limit = float(kwargs["time_limit"])
+        else:
+            factory = suite.DOMAINS[domain].SUITE[task]
+            limit = float(inspect.signature(factory).parameters["time_limit"].default)
+        return cls(env, limit)
+
     @property
     def design_params(self) -> ModelParams:
         """``M``, ``m``, ``l`` read from the environment's compiled model."""
