@@ -169,7 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--iterations", type=_positive_int, default=8, help="bisection steps")
     ev.add_argument("--out", required=True, type=Path)
 
-    sub.add_parser("list", help="list the controllers, scenarios and suite tasks")
+    sub.add_parser(
+        "list", help="list the registries: controllers, plants, design models, scenarios, tasks"
+    )
     return p
 
 
@@ -200,6 +202,7 @@ def _provenance(path: Path, args: argparse.Namespace, config: dict, seed: int | 
 
 def _cmd_list(args: argparse.Namespace) -> int:
     from controllers import CONTROLLERS
+    from vaisdc_mj.design import DESIGN_MODELS
     from vaisdc_mj.plants import PLANTS
     from vaisdc_mj.scenarios import SCENARIOS
     from vaisdc_mj.suite import ALL_TASKS
@@ -210,6 +213,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("plants:")
     for n, e in PLANTS.items():
         print(f"  {n:18s} {e.description}")
+    print("design models: " + ", ".join(DESIGN_MODELS))
     print("scenarios: " + ", ".join(SCENARIOS))
     print("suite tasks: " + ", ".join(f"{d}/{t}" for d, t in ALL_TASKS))
     return 0

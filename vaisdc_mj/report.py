@@ -123,27 +123,27 @@ def render_clip(
     """Render the report's side-by-side clip (runout, N = 1); Markdown that links or explains."""
     import os
 
-    from controllers import make_controller
     from vaisdc_mj.errors import ConfigError
     from vaisdc_mj.gl import require_backend
-    from vaisdc_mj.plants.mujoco_model import ChainSettings
-    from vaisdc_mj.plants.mujoco_plant import MujocoPlant
-    from vaisdc_mj.render import RenderSettings, record, render_frames, write_preview, write_video
+    from vaisdc_mj.plants import plant_settings
+    from vaisdc_mj.provenance import write_provenance
+    from vaisdc_mj.render import RenderSettings, VideoJob, render_video, write_preview
 
     try:
         backend, _ = require_backend()
-        sc = get_scenario("runout", seed=seed)
-        plant = MujocoPlant(ChainSettings(segments=1))
+        job = VideoJob(
+            scenario=get_scenario("runout", seed=seed),
+            controllers=tuple(PLANT_CONTROLLERS),
+            chain=plant_settings("mujoco", {"segments": 1}),
+            settings=RenderSettings(width=400, height=300, fps=30.0, duration=6.0),
+        )
         if progress:
             progress(f"rendering {path} ({backend})")
-        recs = [
-            record(plant, make_controller(n, plant.design_params, sc.dt), sc)
-            for n in PLANT_CONTROLLERS
-        ]
-        settings = RenderSettings(width=400, height=300, fps=30.0, duration=6.0)
-        frames = render_frames(plant.model, recs, settings, title="runout, N = 1, contact")
-        write_video(frames, path, settings.fps)
+        _, frames = render_video(job, path)
         write_preview(frames, path.with_suffix(".png"), width=720)
+        write_provenance(
+            path.with_suffix(".json"), "report", {**job.to_dict(), "backend": backend}, seed
+        )
     except ConfigError as e:
         return f"No clip: {e}.\n"
     rel = Path(os.path.relpath(path.resolve(), report_dir.resolve()))
