@@ -103,7 +103,7 @@ def test_every_element_named_and_two_cameras(segments, tissue):
         for i in range(start, count):
             assert mujoco.mj_id2name(m, kind, i), f"unnamed {kind.name} {i}"
     assert m.ncam >= 2
-    assert m.njnt == segments + 1 + (tissue == "contact")
+    assert m.njnt == segments + 1 + 2 * (tissue == "contact")  # tissue: track and slide
 
 
 @pytest.mark.parametrize("scenario", ["linear", "runout"])

@@ -93,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=_seed, default=0)
     e.add_argument("--segments", type=_positive_int, default=None, help="chain segments N")
     e.add_argument("--tissue", default=None, help="contact (default) or ideal")
+    e.add_argument("--base", default=None, help="base hinge: free (default, the paper's) or clamped")
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
     e.add_argument("--out", required=True, type=Path)
 
@@ -351,6 +352,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         kwargs["segments"] = args.segments
     if args.tissue is not None:
         kwargs["tissue"] = args.tissue
+    if args.base is not None:
+        kwargs["base"] = args.base
     if args.time_limit is not None:
         kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
     out = _prepare_out(args.out)

@@ -18,7 +18,14 @@ import numpy as np
 from vaisdc_mj.params import U_MAX
 from vaisdc_mj.simulation import Trajectory
 
-__all__ = ["MetricSettings", "compute_metrics", "timings", "settling_time", "cumulative_integral"]
+__all__ = [
+    "contact_metrics",
+    "MetricSettings",
+    "compute_metrics",
+    "timings",
+    "settling_time",
+    "cumulative_integral",
+]
 
 # Status values that mean the controller's own answer was used (no solver failure).
 _OK_STATUS = ("solved", "explicit", "amortized", "random")
@@ -94,6 +101,12 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         qp_failures: Steps whose optimiser status was not success.
         fallbacks: Steps whose input came from a fallback.
         input_clipped: Steps whose command the plant's actuator range clipped.
+        contact_fraction: Fraction of samples at which the tool touched the tissue (None:
+            a plant without a tissue body).
+        contact_lost_at: Time of the first sample without contact (None: never lost).
+        contact_kept: Contact at every sample (None without a tissue body): a verdict
+            of its own beside ``stable``; a run that loses contact measures a tool in
+            free air, not disturbance rejection.
         completed: Whether the run reached the scenario's end.
         termination: Why the run ended.
         duration: Simulated time (s).
@@ -136,9 +149,23 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         "qp_failures": int(np.sum(~ok)),
         "fallbacks": int(np.sum(tr.fallback != "")),
         "input_clipped": int(tr.input_clipped),
+        **contact_metrics(tr),
         "completed": tr.completed,
         "termination": tr.termination,
         "duration": _f(t[-1]),
+    }
+
+
+def contact_metrics(tr: Trajectory) -> dict[str, Any]:
+    """``contact_fraction``, ``contact_lost_at`` and ``contact_kept`` of ``tr`` (see above)."""
+    c = tr.contact
+    if c is None or not c.size:
+        return {"contact_fraction": None, "contact_lost_at": None, "contact_kept": None}
+    lost = np.flatnonzero(~c)
+    return {
+        "contact_fraction": _f(np.mean(c)),
+        "contact_lost_at": _f(tr.t[lost[0]]) if lost.size else None,
+        "contact_kept": not lost.size,
     }
 
 

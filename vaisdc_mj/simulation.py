@@ -66,6 +66,8 @@ class Trajectory:
         u_command: The controller's command per step (n,), before delay and clipping.
         input_clipped: Steps whose input the plant's actuator range clipped.
         reward: Per-step reward (n,) when the plant is a suite task, else None.
+        contact: Whether the tool touched the tissue at each sample (n+1,); None for a
+            plant without a tissue body.
     """
 
     t: np.ndarray
@@ -87,6 +89,7 @@ class Trajectory:
     u_command: np.ndarray | None = None
     input_clipped: int = 0
     reward: np.ndarray | None = None
+    contact: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -116,6 +119,8 @@ class Trajectory:
             arrays["u_command"] = self.u_command
         if self.reward is not None:
             arrays["reward"] = self.reward
+        if self.contact is not None:
+            arrays["contact"] = self.contact
         np.savez_compressed(path, **arrays)
 
 
@@ -180,6 +185,7 @@ def simulate(
     u_lo, u_hi = plant.input_limits
     clipped = 0
     rewarded = False
+    contact = np.zeros(n + 1, dtype=bool)
 
     # Sensor noise and input delay (scenario options): seeded, so runs stay reproducible.
     noise = np.asarray(scenario.sensor_noise, dtype=float)
@@ -192,6 +198,8 @@ def simulate(
     controller.reset()
     state = plant.reset(scenario)
     z[0], f[0], t[0] = state.z, state.f_true, state.t
+    touching = state.contact is not None
+    contact[0] = bool(state.contact)
     if on_sample is not None:
         on_sample(0, state)
     termination = "completed"
@@ -233,6 +241,7 @@ def simulate(
             termination = str(e)
             break
         t[k + 1], z[k + 1], f[k + 1] = state.t, state.z, state.f_true
+        contact[k + 1] = bool(state.contact)
         if state.reward is not None:
             reward[k], rewarded = state.reward, True
         if on_sample is not None:
@@ -273,4 +282,5 @@ def simulate(
         u_command=u_cmd[:m],
         input_clipped=clipped,
         reward=reward[:m] if rewarded else None,
+        contact=contact[: m + 1] if touching else None,
     )

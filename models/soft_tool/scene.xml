@@ -1,7 +1,8 @@
 <!--
   Scene: the soft tool, a compliant tissue block pressing its tip with the
   scenario's force f(t), a floor, lights and cameras. The tissue's compliance is
-  the contact's: solref="-K -B" is a stiffness K (N/m) and damping B (N s/m).
+  the contact's: a spring K (N/m) and damper B (N s/m) in SI, from which the
+  generator writes solref using the compiled contact's inverse weight (README).
 -->
 <mujoco model="soft_tool_scene">
   <include file="soft_tool.xml"/>
@@ -32,8 +33,11 @@
     <!-- solref and condim are written from the numerics above by the generator, and the
          sliding friction from tissue_friction; torsional and rolling friction stay as here. -->
     <default class="tissue">
-      <!-- priority: the contact takes the tissue's solref, solimp and friction, not a mix. -->
-      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.99 0.99 0.001 0.5 2" friction="0 0.005 0.0001" rgba="0.9 0.55 0.55 0.85"/>
+      <!-- priority: the contact takes the tissue's solref, solimp and friction, not a mix.
+           A small constant impedance (0.002) makes the soft contact a true spring-damper
+           on the tissue's mass (README, "Tissue contact"): its regularisation is then
+           far larger than the contact's inverse inertia. -->
+      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.002 0.002 0.001 0.5 2" friction="0 0.005 0.0001" rgba="0.9 0.55 0.55 0.85"/>
     </default>
   </default>
 
@@ -45,12 +49,17 @@
     <!-- Fixed views; the tool's own "side" camera follows the base (soft_tool.xml). -->
     <camera name="overview" pos="0 -2.2 0.35" xyaxes="1 0 0 0 0 1" fovy="45"/>
     <camera name="oblique" pos="0.9 -1.0 0.8" xyaxes="0.74 0.67 0 -0.3 0.33 0.9" fovy="40"/>
-    <!-- The tissue block slides along the tool axis only; its press actuator supplies f(t). -->
-    <!-- Its height is set by the generator so that the face touches the straight tool's tip. -->
+    <!-- The tissue block slides along the tool axis; its press actuator supplies f(t). Its
+         lateral position is prescribed to follow the tool base (tissue_track, set every
+         physics step), so the force acts along the tool axis wherever the base goes, as
+         in the paper model: contact is lost by the tool's motion, never by the scene's size.
+         Its height is set by the generator so that the face touches the straight tool's tip. -->
     <body name="tissue" pos="0 0 0.508">
+      <joint name="tissue_track" type="slide" axis="1 0 0" limited="false"/>
       <joint name="tissue_slide" type="slide" axis="0 0 1" limited="false"/>
-      <geom name="tissue_geom" class="tissue" pos="0 0 0.03" size="0.35 0.08 0.03" mass="0.05"/>
-      <site name="tissue_face" pos="0 0 0" size="0.36 0.09 0.01" type="box" rgba="0 0 0 0"/>
+      <!-- Half-width 0.6 m > l: the tip leaves the face sideways only when the tool lies flat. -->
+      <geom name="tissue_geom" class="tissue" pos="0 0 0.03" size="0.6 0.08 0.03" mass="0.05"/>
+      <site name="tissue_face" pos="0 0 0" size="0.61 0.09 0.01" type="box" rgba="0 0 0 0"/>
     </body>
   </worldbody>
 
@@ -60,9 +69,9 @@
   </actuator>
 
   <keyframe>
-    <!-- Straight tool at the origin, tissue face on the tip: slider, hinge_1, tissue_slide.
-         The generator writes one zero per coordinate of the N-segment chain. -->
-    <key name="home" qpos="0 0 0"/>
+    <!-- Straight tool at the origin, tissue face on the tip: slider, hinge_1, tissue_track,
+         tissue_slide. The generator writes one zero per coordinate of the N-segment chain. -->
+    <key name="home" qpos="0 0 0 0"/>
   </keyframe>
 
   <sensor>

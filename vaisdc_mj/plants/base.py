@@ -28,6 +28,7 @@ class PlantState:
         reward: The task's reward for the step that led here (suite plants), else None.
         terminal: Non-empty when the plant ended the episode (a suite task's
             termination); the reason, recorded as the run's termination.
+        contact: Whether the tool touches the tissue (None: the plant has no tissue body).
     """
 
     t: float
@@ -36,6 +37,7 @@ class PlantState:
     f_true: float
     reward: float | None = None
     terminal: str = ""
+    contact: bool | None = None
 
 
 class Plant(abc.ABC):

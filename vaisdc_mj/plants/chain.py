@@ -23,6 +23,7 @@ __all__ = [
     "set_design_state",
     "set_tissue_force",
     "step_with_force",
+    "in_contact",
     "measured_force",
     "design_values",
 ]
@@ -56,6 +57,10 @@ class ChainLayout:
         press_gear: The press's gear (negative: it pushes towards the base).
         tissue_q: qpos address of the tissue slide (-1 when ideal).
         tissue_v: dof address of the tissue slide (-1 when ideal).
+        track_q: qpos address of the tissue's lateral track (-1 when ideal).
+        track_v: dof address of the tissue's lateral track (-1 when ideal).
+        tip_geom: Geom id of the tip sphere.
+        tissue_geom: Geom id of the tissue block (-1 when ideal).
         touch: sensordata address of the tissue force (-1 when ideal).
         tissue_z0: Tissue body height in the model (m).
         tip_radius: Tip sphere radius (m).
@@ -82,6 +87,10 @@ class ChainLayout:
     press_gear: float = -1.0
     tissue_q: int = -1
     tissue_v: int = -1
+    track_q: int = -1
+    track_v: int = -1
+    tip_geom: int = -1
+    tissue_geom: int = -1
     touch: int = -1
     tissue_z0: float = 0.0
     tip_radius: float = 0.0
@@ -116,6 +125,7 @@ class ChainLayout:
             motor=motor,
             gear=float(m.actuator_gear[motor, 0]),
             u_range=_force_range(m, motor),
+            tip_geom=_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"),
         )
         if mujoco.mj_name2id(m, B, "tissue") < 0:
             return cls(ideal=True, **common)
@@ -124,6 +134,7 @@ class ChainLayout:
         if k_id < 0:
             raise ConfigError("MuJoCo model has no numeric named 'tissue_stiffness'")
         press = _id(m, A, "tissue_press")
+        track = _id(m, J, "tissue_track")
         return cls(
             ideal=False,
             press=press,
@@ -131,6 +142,9 @@ class ChainLayout:
             force_range=_force_range(m, press, sign=-1.0),  # f = -gear * ctrl
             tissue_q=int(m.jnt_qposadr[slide]),
             tissue_v=int(m.jnt_dofadr[slide]),
+            track_q=int(m.jnt_qposadr[track]),
+            track_v=int(m.jnt_dofadr[track]),
+            tissue_geom=_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom"),
             touch=int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, "tissue_force")]),
             tissue_z0=float(m.body_pos[_id(m, B, "tissue"), 2]),
             tip_radius=float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"), 0]),
@@ -168,14 +182,36 @@ def step_with_force(
     """Advance ``n`` physics steps from time ``t0``, the tissue force held per physics step.
 
     The one place that applies ``f(t)``: `MujocoPlant` and the suite's `Physics`
-    both step through it, so both plants see the force at the same rate.
+    both step through it, so both plants see the force at the same rate. The
+    tissue's lateral track follows the base at every step (a prescribed motion).
+    Ends with ``mj_forward``, so that sensors (the touch force) and contacts are
+    those of the new state, not of the state one physics step before.
     """
     ts = float(m.opt.timestep)
     for j in range(n):
         set_tissue_force(lay, d, float(force(t0 + j * ts)))
+        if not lay.ideal:
+            d.qpos[lay.track_q] = d.qpos[lay.slider_q]
+            d.qvel[lay.track_v] = d.qvel[lay.slider_v]
         mujoco.mj_step(m, d)
     if lay.ideal:
         d.xfrc_applied[lay.tip, 2] = 0.0  # applied per step, never left behind
+    else:
+        d.qpos[lay.track_q] = d.qpos[lay.slider_q]
+        d.qvel[lay.track_v] = d.qvel[lay.slider_v]
+    mujoco.mj_forward(m, d)
+
+
+def in_contact(lay: ChainLayout, d: mujoco.MjData) -> bool | None:
+    """Whether the tip touches the tissue (a penetrating contact); None in ideal mode."""
+    if lay.ideal:
+        return None
+    pair = {lay.tip_geom, lay.tissue_geom}
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if {int(c.geom1), int(c.geom2)} == pair and c.dist < 0:
+            return True
+    return False
 
 
 def design_values(m: mujoco.MjModel) -> tuple[float, float, float]:
@@ -239,6 +275,8 @@ def set_design_state(
     x0, th0, xd0, thd0 = (float(v) for v in z0)
     d.qpos[lay.slider_q] = x0
     d.qvel[lay.slider_v] = xd0
+    if not lay.ideal:
+        d.qpos[lay.track_q], d.qvel[lay.track_v] = x0, xd0
     w = lay.shape()
     d.qpos[lay.hinge_q] = 0.0
     if th0 != 0.0:

@@ -194,6 +194,15 @@ def _attr(root: ET.Element, el: ET.Element, attr: str, where: Path) -> str:
     raise ConfigError(f"MJCF file {str(where)!r}: {el.tag} {el.get('name')!r} has no {attr!r}")
 
 
+def _compile(sroot: ET.Element, tool_xml: str, folder: Path) -> mujoco.MjModel:
+    scene_xml = ET.tostring(sroot, encoding="unicode")
+    try:
+        return mujoco.MjModel.from_xml_string(scene_xml, {"soft_tool.xml": tool_xml.encode()})
+    except ValueError as e:
+        msg = " ".join(str(e).split())
+        raise ConfigError(f"MJCF in {str(folder)!r} does not compile: {msg}") from None
+
+
 def _tissue_friction(sroot: ET.Element, path: Path) -> list[str]:
     """The ``friction`` triple of the scene's ``tissue`` default class."""
     for d in sroot.iter("default"):
@@ -275,7 +284,11 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     s_pos = np.array([0.0] + [(i - 1) * h for i in range(2, N + 1)])
     lengths = np.diff(np.append(s_pos, l))
     k = np.full(N, EI / h * s.inner_stiffness_scale)
-    k[0] = 2.0 * EI / h if k_base < 0 else k_base
+    # Clamped base: the half element [0, h/2], 2 EI / h. For N = 1 the single hinge is a
+    # pseudo-rigid-body model of the whole beam: k = pi^2 EI / (4 l) makes its buckling
+    # load k / l Euler's pi^2 EI / (4 l^2) (EI / l would buckle at 0.41 of it).
+    clamped = 2.0 * EI / h if N > 1 else math.pi**2 * EI / (4.0 * l)
+    k[0] = clamped if k_base < 0 else k_base
     arm = k * t_arm**2
     damp = 2.0 * zeta * np.sqrt(k * (m_tip * (l - s_pos) ** 2 + arm))
 
@@ -347,11 +360,8 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         d_imp = _tissue_impedance(sroot, scene_path)
         if not m_t > 0:
             raise ConfigError(f"tissue_geom mass in {str(scene_path)!r} must be > 0")
-        # MuJoCo's negative solref is a spring-damper in acceleration units; at constant
-        # impedance d its static stiffness is d k / ((1 - d) A), with A the contact's inverse
-        # mass: 1 / m_t for the straight tool, whose tip cannot move along its axis.
-        scale = (1.0 - d_imp) / (d_imp * m_t)
-        tg.set("solref", f"{_fmt(-K * scale)} {_fmt(-B * scale)}")
+        # Written after a first compile, from the contact's inverse weight (below).
+        tissue_solref = (tg, K, B, d_imp)
         tg.set("condim", "1" if mu == 0 else "3")
         # Sliding friction from the numeric; torsional and rolling from the tissue class.
         tg.set("friction", " ".join([_fmt(mu), *_tissue_friction(sroot, scene_path)[1:]]))
@@ -363,15 +373,32 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     # coordinate at its reference). Its length follows the generated chain.
     for key in sroot.iter("key"):
         if key.get("name") == "home":
-            nq = 1 + N + (0 if s.tissue == "ideal" else 1)
+            nq = 1 + N + (0 if s.tissue == "ideal" else 2)
             key.set("qpos", " ".join(["0"] * nq))
     tool_xml = ET.tostring(troot, encoding="unicode")
+    model = _compile(sroot, tool_xml, folder)
+    if s.tissue != "ideal":
+        # MuJoCo's negative solref (-k', -b') sets the reference acceleration
+        # -b'/d v - k'/d r (at a constant impedance d), acting through the regularisation
+        # R = (1 - d) / d * A, with A the sum of the two bodies' invweight0 (the diagonal
+        # approximation of the contact's inverse inertia): the force is (k' r + b' v) /
+        # ((1 - d) A). So k' = K (1 - d) A and b' = B (1 - d) A give the stated K and B in
+        # SI; with d small, R far exceeds the true inverse inertia and the contact is that
+        # spring-damper dynamically too (the model README derives it).
+        tg, K, B, d_imp = tissue_solref
+        B_ = mujoco.mjtObj.mjOBJ_BODY
+        A = float(model.body_invweight0[mujoco.mj_name2id(model, B_, "tip"), 0]) + float(
+            model.body_invweight0[mujoco.mj_name2id(model, B_, "tissue"), 0]
+        )
+        k_ref, b_ref = K * (1.0 - d_imp) * A, B * (1.0 - d_imp) * A
+        tg.set("solref", f"{_fmt(-k_ref)} {_fmt(-b_ref)}")
+        model = _compile(sroot, tool_xml, folder)
+        m_t = float(model.body_mass[mujoco.mj_name2id(model, B_, "tissue")])
+        values.update(
+            tissue_mode_frequency=math.sqrt(K / m_t),
+            tissue_mode_damping_ratio=B / (2.0 * math.sqrt(K * m_t)),
+        )
     scene_xml = ET.tostring(sroot, encoding="unicode")
-    try:
-        model = mujoco.MjModel.from_xml_string(scene_xml, {"soft_tool.xml": tool_xml.encode()})
-    except ValueError as e:
-        msg = " ".join(str(e).split())
-        raise ConfigError(f"MJCF in {str(folder)!r} does not compile: {msg}") from None
     return ChainModel(
         model=model,
         segments=N,

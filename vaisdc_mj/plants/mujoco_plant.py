@@ -26,6 +26,7 @@ from vaisdc_mj.plants.chain import (
     ChainLayout,
     chord,
     design_values,
+    in_contact,
     measured_force,
     set_design_state,
     step_with_force,
@@ -84,7 +85,13 @@ class MujocoPlant(Plant):
         d, lay = self.data, self.layout
         th, thd, _, _ = chord(lay, d)
         z = np.array([d.qpos[lay.slider_q], th, d.qvel[lay.slider_v], thd])
-        return PlantState(t=t, z=z, f_measured=measured_force(lay, d, f_applied), f_true=f_true)
+        return PlantState(
+            t=t,
+            z=z,
+            f_measured=measured_force(lay, d, f_applied),
+            f_true=f_true,
+            contact=in_contact(lay, d),
+        )
 
     @property
     def input_limits(self) -> tuple[float, float]:

@@ -117,7 +117,9 @@ class SuitePlant(Plant):
             duration=self.time_limit,
             dt=float(self.env.control_timestep()),
         )
-        self._first = PlantState(t=t, z=z, f_measured=f, f_true=float(force(t)))
+        self._first = PlantState(
+            t=t, z=z, f_measured=f, f_true=float(force(t)), contact=self.env.physics.in_contact()
+        )
         return self._pending
 
     def reset(self, scenario: Scenario) -> PlantState:
@@ -134,12 +136,20 @@ class SuitePlant(Plant):
         z, f = observation_to_design(ts.observation)
         t = float(self.env.physics.data.time)
         terminal = ""
+        contact = self.env.physics.in_contact()
         if ts.last():
-            collapsed = ts.discount is not None and ts.discount == 0.0
-            terminal = f"collapsed at t={t:.4g}" if collapsed else "completed"
+            ended = ts.discount is not None and ts.discount == 0.0
+            why = "contact lost" if contact is False else "collapsed"
+            terminal = f"{why} at t={t:.4g}" if ended else "completed"
         reward = float(ts.reward or 0.0)
         if not math.isfinite(reward):
             terminal = f"reward {reward!r} is not finite at t={t:.4g}"
         return PlantState(
-            t=t, z=z, f_measured=f, f_true=float(sc.force(t)), reward=reward, terminal=terminal
+            t=t,
+            z=z,
+            f_measured=f,
+            f_true=float(sc.force(t)),
+            reward=reward,
+            terminal=terminal,
+            contact=contact,
         )

@@ -14,7 +14,6 @@ from __future__ import annotations
 import collections
 import math
 
-import mujoco as mjc
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
@@ -27,6 +26,7 @@ from vaisdc_mj.plants.chain import (
     ChainLayout,
     chord,
     design_values,
+    in_contact,
     measured_force,
     set_design_state,
     set_tissue_force,
@@ -40,7 +40,12 @@ __all__ = ["SUITE", "Physics", "ForceRejection", "linear_force", "runout_force",
 #: Episode length (s) when the task factory is given none.
 DEFAULT_TIME_LIMIT = 10.0
 _CONTROL_TIMESTEP = 0.02
-# N = 1 by default: the paper-designed controllers work there; pass segments=N for a
+#: Base hinge of the task's tool: "free" (the paper's assumption: an unsprung base hinge,
+#: which the paper-designed controllers are designed for) or "clamped" (the beam's root,
+#: 2 EI / h; a self-stable tool below buckling, on which they fail: docs/findings.md).
+BASES = ("free", "clamped")
+_DEFAULT_BASE = "free"
+# N = 1 by default; pass segments=N for a
 # flexible chain (on which they do worse than doing nothing, see the README).
 _DEFAULT_SEGMENTS = 1
 # Long enough for any episode: a runout profile drawn for this horizon.
@@ -51,10 +56,12 @@ SUITE = containers.TaggedTasks()
 
 
 def get_model_and_assets(
-    segments: int = _DEFAULT_SEGMENTS, tissue: str = "contact"
+    segments: int = _DEFAULT_SEGMENTS, tissue: str = "contact", base: str = _DEFAULT_BASE
 ) -> tuple[str, dict]:
     """The generated scene XML and its assets (the tool XML) for N segments."""
-    chain = build_model(ChainSettings(segments=segments, tissue=tissue))
+    check_choice("base", base, BASES)
+    stiffness = 0.0 if base == "free" else None
+    chain = build_model(ChainSettings(segments=segments, tissue=tissue, base_stiffness=stiffness))
     return chain.scene_xml, {"soft_tool.xml": chain.tool_xml.encode()}
 
 
@@ -72,9 +79,8 @@ class Physics(mujoco.Physics):
             return
         m, d = self.model.ptr, self.data.ptr
         with self.check_invalid_state():
+            # Ends with mj_forward: sensors and contacts of the new state.
             step_with_force(m, d, self.layout(), self.force_profile, float(d.time), nstep)
-            if self.legacy_step:
-                mjc.mj_step1(m, d)  # sensors of the new state
 
     def layout(self) -> ChainLayout:
         """The chain's indices and geometry (read once per compiled model)."""
@@ -114,6 +120,10 @@ class Physics(mujoco.Physics):
     def design_values(self) -> tuple[float, float, float]:
         """``(M, m, l)`` read from the compiled model."""
         return design_values(self.model.ptr)
+
+    def in_contact(self) -> bool | None:
+        """Whether the tip touches the tissue (None: ideal force, no tissue body)."""
+        return in_contact(self.layout(), self.data.ptr)
 
 
 class ForceRejection(base.Task):
@@ -200,14 +210,18 @@ class ForceRejection(base.Task):
         return float(straight * centered * (4.0 + small) / 5.0)
 
     def get_termination(self, physics: Physics) -> float | None:
-        """End the episode (discount 0) when the tool collapses (``|theta| >= pi/2``)."""
-        if abs(physics.deflection_angle()) >= math.pi / 2:
+        """End the episode (discount 0) when the tool collapses or loses the tissue.
+
+        Collapse: ``|theta| >= pi/2``. Contact lost: the tip no longer touches the
+        tissue, so what follows would be a tool in free air, not force rejection.
+        """
+        if abs(physics.deflection_angle()) >= math.pi / 2 or physics.in_contact() is False:
             return 0.0
         return None
 
 
-def _make(force_kind, time_limit, random, segments, tissue, environment_kwargs):
-    physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue))
+def _make(force_kind, time_limit, random, segments, tissue, base, environment_kwargs):
+    physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue, base))
     task = ForceRejection(force_kind, random=random)
     kwargs = {"control_timestep": _CONTROL_TIMESTEP, **(environment_kwargs or {})}
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
@@ -219,10 +233,11 @@ def linear_force(
     random=None,
     segments: int = _DEFAULT_SEGMENTS,
     tissue: str = "contact",
+    base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
 ) -> control.Environment:
     """The paper's linearly varying tissue force ``f = a t + b`` (random a, b)."""
-    return _make("linear", time_limit, random, segments, tissue, environment_kwargs)
+    return _make("linear", time_limit, random, segments, tissue, base, environment_kwargs)
 
 
 @SUITE.add("benchmarking", "paper")
@@ -231,10 +246,11 @@ def runout_force(
     random=None,
     segments: int = _DEFAULT_SEGMENTS,
     tissue: str = "contact",
+    base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
 ) -> control.Environment:
     """The paper's discrete "runout" force (levels and switching times drawn)."""
-    return _make("runout", time_limit, random, segments, tissue, environment_kwargs)
+    return _make("runout", time_limit, random, segments, tissue, base, environment_kwargs)
 
 
 @SUITE.add("benchmarking")
@@ -243,7 +259,8 @@ def impulse_force(
     random=None,
     segments: int = _DEFAULT_SEGMENTS,
     tissue: str = "contact",
+    base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
 ) -> control.Environment:
     """A base force with periodic pulses (random base, amplitude, period)."""
-    return _make("impulse", time_limit, random, segments, tissue, environment_kwargs)
+    return _make("impulse", time_limit, random, segments, tissue, base, environment_kwargs)
