@@ -96,7 +96,7 @@ def test_no_private_name_is_imported_across_modules():
 def test_controllers_depend_only_on_the_model_layer():
     allowed = {"vaisdc_mj", "vaisdc_mj.errors", "vaisdc_mj.params", "vaisdc_mj.dynamics",
                "vaisdc_mj.discretize", "vaisdc_mj.design", "vaisdc_mj.configtools",
-               "vaisdc_mj.gl"}  # fmt: skip
+               "vaisdc_mj.gl", "vaisdc_mj.provenance"}  # fmt: skip
     for name, path in MODULES.items():
         if name.split(".")[0] != "controllers":
             continue

@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=_seed, default=None, help="seed of the random draws")
     c.add_argument("--config", type=Path, default=None, help="TOML config file")
     c.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    c.add_argument(
+        "--design-model", type=Path, default=None, help="design-model file (vaisdc-mj identify)"
+    )
 
     a = sub.add_parser("claims", help="audit the paper's headline claims on the paper model")
     a.add_argument("--out", required=True, type=Path)
@@ -93,7 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=_seed, default=0)
     e.add_argument("--segments", type=_positive_int, default=None, help="chain segments N")
     e.add_argument("--tissue", default=None, help="contact (default) or ideal")
-    e.add_argument("--base", default=None, help="base hinge: free (default, the paper's) or clamped")
+    e.add_argument(
+        "--base", default=None, help="base hinge: free (default, the paper's) or clamped"
+    )
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
     e.add_argument("--out", required=True, type=Path)
 
@@ -156,6 +161,12 @@ def build_parser() -> argparse.ArgumentParser:
     gp.add_argument("--tissue-stiffness", default=None, help="tissue stiffness values (N/m)")
     gp.add_argument("--friction", default=None, help="tip-tissue friction values")
     gp.add_argument("--tissue", default="contact")
+    gp.add_argument("--base", default=None, help="base hinges, comma-separated: clamped, free")
+    gp.add_argument(
+        "--close",
+        action="store_true",
+        help="also identify, redesign and rerun: gap.json, gap closed",
+    )
     gp.add_argument("--seed", type=_seed, default=None)
     gp.add_argument("--workers", type=_positive_int, default=None)
     gp.add_argument("--out", required=True, type=Path)
@@ -169,6 +180,21 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--tissue", default=None)
     ev.add_argument("--iterations", type=_positive_int, default=8, help="bisection steps")
     ev.add_argument("--out", required=True, type=Path)
+
+    for name, helptext in (
+        ("linearize", "linearise the MuJoCo plant: poles, gains, zeros, closed loops"),
+        ("identify", "identify a 4-state design model of the MuJoCo plant from excited data"),
+    ):
+        li = sub.add_parser(name, help=helptext)
+        li.add_argument("--plant", default="mujoco", help="mujoco (identify also: paper)")
+        li.add_argument("--segments", type=_positive_int, default=None)
+        li.add_argument("--base", default="clamped", help="clamped (default) or free")
+        li.add_argument("--tissue", default=None, help="contact (default) or ideal")
+        li.add_argument("--forces", default=None, help="force levels (N), comma-separated")
+        li.add_argument("--seed", type=_seed, default=0)
+        li.add_argument("--out", required=True, type=Path)
+        if name == "linearize":
+            li.add_argument("--controllers", default="lqr,mpc")
 
     sub.add_parser(
         "list", help="list the registries: controllers, plants, design models, scenarios, tasks"
@@ -270,17 +296,116 @@ def _cmd_gap(args: argparse.Namespace) -> int:
     from vaisdc_mj.scenarios import get_scenario
 
     get_scenario(args.scenario)
+    stiffness = parse_values(args.stiffness, float, "stiffness")
+    if args.base is not None:
+        if args.stiffness is not None:
+            raise ConfigError("give --base or --stiffness, not both")
+        stiffness = tuple(_base_stiffness(b) for b in args.base.split(",") if b.strip())
     runs = gap_runs(
         args.scenario, parse_controllers(args.controllers), parse_values(args.segments, int, "segments"),
-        base_stiffness=parse_values(args.stiffness, float, "stiffness"),
+        base_stiffness=stiffness,
         tissue_stiffness=parse_values(args.tissue_stiffness, float, "tissue-stiffness"),
         friction=parse_values(args.friction, float, "friction"), tissue=args.tissue, seed=args.seed,
     )  # fmt: skip
     out = _prepare_out(args.out)
-    _provenance(out / "provenance.json", args, {"runs": runs}, args.seed)
-    path = gap_study(runs, out, f"{args.scenario}, {args.tissue}", workers=args.workers or os.cpu_count() or 1,
-                     progress=_progress)  # fmt: skip
+    _provenance(out / "provenance.json", args, {"runs": runs, "close": args.close}, args.seed)
+    workers = args.workers or os.cpu_count() or 1
+    title = f"{args.scenario}, {args.tissue}"
+    if args.close:
+        from vaisdc_mj.gap import close_study
+
+        path, _ = close_study(runs, out, title, workers=workers, progress=_say, step=_progress)
+    else:
+        path = gap_study(runs, out, title, workers=workers, progress=_progress)
     print(path.read_text(), end="")
+    print(f"wrote {path}")
+    return 0
+
+
+def _base_stiffness(text: str) -> float | None:
+    from vaisdc_mj.errors import check_choice
+
+    check_choice("base", text.strip(), ("clamped", "free"))
+    return None if text.strip() == "clamped" else 0.0
+
+
+def _chain_args(args: argparse.Namespace) -> dict:
+    chain = {"base_stiffness": _base_stiffness(args.base)}
+    if args.segments is not None:
+        chain["segments"] = args.segments
+    if args.tissue is not None:
+        chain["tissue"] = args.tissue
+    return {k: v for k, v in chain.items() if v is not None}
+
+
+def _cmd_linearize(args: argparse.Namespace) -> int:
+    from controllers import make_controller
+    from vaisdc_mj.design import PaperDesignModel
+    from vaisdc_mj.experiment import parse_controllers
+    from vaisdc_mj.gap import parse_values
+    from vaisdc_mj.linearize import (
+        analyse,
+        buckling_onset,
+        check_forces,
+        linearize_markdown,
+        linearize_plant,
+    )
+    from vaisdc_mj.plants import make_plant, plant_settings
+    from vaisdc_mj.provenance import write_json
+
+    if args.plant != "mujoco":
+        raise ConfigError(f"--plant {args.plant!r}: linearize works on the mujoco plant")
+    forces = check_forces(parse_values(args.forces or "1,2,3,4", float, "forces"))
+    names = parse_controllers(args.controllers)
+    settings = plant_settings("mujoco", _chain_args(args))
+    plant = make_plant("mujoco", settings)
+    out = _prepare_out(args.out)
+    config = {"plant": settings, "forces": forces, "controllers": names}
+    _provenance(out / "provenance.json", args, config, None)
+    design = PaperDesignModel(plant.design_params)
+    ctrls = {n: make_controller(n, design, 0.02) for n in names}
+    rows = []
+    for f in forces:
+        _say(f"linearising at f = {f:g} N")
+        rows.append(analyse(linearize_plant(plant, f), design, ctrls))
+    onset = buckling_onset(plant, 0.05, 2.0 * max(forces))
+    title = f"MuJoCo N = {plant.layout.segments}, {args.base} base, {settings.tissue}"
+    write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows})
+    md = linearize_markdown(rows, title, onset)
+    (out / "linearize.md").write_text(md)
+    print(md, end="")
+    return 0
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from vaisdc_mj.design import save_design_model
+    from vaisdc_mj.gap import parse_values
+    from vaisdc_mj.identify import IdentifySettings, identify
+    from vaisdc_mj.plants import make_plant, plant_settings
+    from vaisdc_mj.provenance import config_hash, versions
+
+    kw = {"seed": args.seed}
+    if args.forces:
+        kw["forces"] = parse_values(args.forces, float, "forces")
+    s = IdentifySettings(**kw)
+    chain = _chain_args(args) if args.plant == "mujoco" else {}
+    if args.plant == "paper" and (args.segments or args.tissue):
+        raise ConfigError("--segments and --tissue apply to --plant mujoco only")
+    settings = plant_settings(args.plant, chain)
+    make_plant(args.plant, settings)  # bad settings fail before any run
+    out = _prepare_out(args.out)
+    plant_cfg = {"kind": args.plant, **chain}
+    meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
+            "versions": versions()}  # fmt: skip
+    _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed)
+    model = identify(lambda: make_plant(args.plant, settings), s, meta, progress=_say)
+    path = save_design_model(model, out / "design_model.json")
+    for fit in model.meta["fit"]:
+        res = max(fit["holdout_normalised_residual"].values())
+        poles = ", ".join(f"{a:+.3g}{b:+.3g}j" for a, b in fit["poles"][:2])
+        print(
+            f"f = {fit['force']:g} N: holdout residual {res:.2e}, poles {poles}, f_eff {fit['f_eff']:+.3g} N"
+        )
     print(f"wrote {path}")
     return 0
 
@@ -391,6 +516,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     cfg = config_from_mapping(
         data, scenario=scenario, controllers=ctrls, seed=args.seed, plant=args.plant,
         plant_overrides={"segments": args.segments, "tissue": args.tissue},
+        design_model_file=args.design_model,
     )  # fmt: skip
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed)
@@ -520,6 +646,8 @@ COMMANDS = {
     "sweep-report": _cmd_sweep_report,
     "gap": _cmd_gap,
     "envelope": _cmd_envelope,
+    "linearize": _cmd_linearize,
+    "identify": _cmd_identify,
     "list": _cmd_list,
 }
 

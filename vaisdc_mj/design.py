@@ -28,6 +28,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,10 @@ __all__ = [
     "PaperDesignModel",
     "DESIGN_MODELS",
     "design_model",
+    "make_design_model",
+    "TabulatedDesignModel",
+    "save_design_model",
+    "load_design_model",
     "series_coefficients",
     "SERIES_TERMS",
 ]
@@ -175,20 +180,163 @@ def series_coefficients(params: ModelParams, h: float) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-#: The design models, by kind: ``kind -> builder(params)``. The paper's is the default.
-DESIGN_MODELS: dict[str, Callable[[ModelParams], DesignModel]] = {
-    "paper": lambda params: PaperDesignModel(params),
+#: Format tag and version of a design-model file (`save_design_model`).
+FILE_FORMAT = "vaisdc-mj-design-model"
+FILE_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class TabulatedDesignModel(DesignModel):
+    """A design model given as data: ``Ad(f)``, ``Bd(f)`` at force nodes, for one period.
+
+    Between nodes the entries are interpolated linearly; beyond the ends the end
+    node is used (as the Riccati tables do). Identified and linearised models are
+    of this kind; they exist only at the control period they were made for.
+
+    Attributes:
+        forces: Force nodes (N), increasing.
+        Ad: State maps at the nodes (n, 4, 4).
+        Bd: Input maps at the nodes (n, 4).
+        dt: The control period of the maps (s).
+        kind: ``"identified"`` or ``"linearized"``.
+        u_min: Lower input bound (N).
+        u_max: Upper input bound (N).
+        meta: Where it came from (plant config and hash, seed, versions, fit quality).
+    """
+
+    forces: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    dt: float
+    kind: str = "identified"
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def _check_dt(self, dt: float) -> None:
+        if abs(float(dt) - self.dt) > 1e-12 * self.dt:
+            raise ConfigError(
+                f"the {self.kind} design model was made for dt={self.dt!r} s; asked for dt={dt!r}"
+            )
+
+    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        self._check_dt(dt)
+        fs = self.forces
+        f = np.clip(np.atleast_1d(np.asarray(forces, dtype=float)), fs[0], fs[-1])
+        if len(fs) == 1:
+            return np.repeat(self.Ad, len(f), 0), np.repeat(self.Bd, len(f), 0)
+        i = np.clip(np.searchsorted(fs, f, side="right") - 1, 0, len(fs) - 2)
+        w = (f - fs[i]) / (fs[i + 1] - fs[i])
+        Ad = (1 - w)[:, None, None] * self.Ad[i] + w[:, None, None] * self.Ad[i + 1]
+        Bd = (1 - w)[:, None] * self.Bd[i] + w[:, None] * self.Bd[i + 1]
+        return Ad, Bd
+
+    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        Ad, Bd = self.discrete_batch(np.array([f]), dt)
+        return Ad[0], Bd[0][:, None]
+
+    def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:
+        """The continuous model whose ZOH is the table's (matrix logarithm)."""
+        from scipy.linalg import logm
+
+        Ad, Bd = self.discrete(f, self.dt)
+        aug = np.eye(5)
+        aug[:4, :4], aug[:4, 4:] = Ad, Bd
+        L = np.real(logm(aug)) / self.dt
+        return L[:4, :4], L[:4, 4:]
+
+    def describe(self) -> dict[str, Any]:  # noqa: D102
+        return {**super().describe(), "dt": self.dt, "forces": self.forces.tolist(),
+                "source": self.meta.get("source")}  # fmt: skip
+
+
+def save_design_model(model: TabulatedDesignModel, path: str | Path) -> Path:
+    """Write ``model`` as a versioned JSON file (atomically)."""
+    from vaisdc_mj.provenance import write_json
+
+    path = Path(path)
+    write_json(path, {
+        "format": FILE_FORMAT, "version": FILE_VERSION, "kind": model.kind, "dt": model.dt,
+        "forces": model.forces.tolist(), "Ad": model.Ad.tolist(), "Bd": model.Bd.tolist(),
+        "u_min": model.u_min, "u_max": model.u_max, "meta": model.meta,
+    })  # fmt: skip
+    return path
+
+
+def load_design_model(path: str | Path) -> TabulatedDesignModel:
+    """Read a design-model file; a wrong format, version, shape or a NaN is a one-line error."""
+    import json
+
+    path = Path(path)
+    where = f"design model {str(path)!r}"
+    if not path.is_file():
+        raise ConfigError(f"{where} does not exist")
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ConfigError(f"{where} is not JSON: {e}") from None
+    if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
+        raise ConfigError(f"{where} is not a {FILE_FORMAT} file")
+    if doc.get("version") != FILE_VERSION:
+        raise ConfigError(f"{where} has version {doc.get('version')!r}; expected {FILE_VERSION}")
+    try:
+        forces = np.asarray(doc["forces"], dtype=float)
+        Ad, Bd = np.asarray(doc["Ad"], dtype=float), np.asarray(doc["Bd"], dtype=float)
+        dt = float(doc["dt"])
+        kind = str(doc["kind"])
+        lo, hi = float(doc.get("u_min", -U_MAX)), float(doc.get("u_max", U_MAX))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError(f"{where} is malformed: {e}") from None
+    n = forces.shape[0] if forces.ndim == 1 else -1
+    if n < 1 or Ad.shape != (n, 4, 4) or Bd.shape != (n, 4):
+        raise ConfigError(
+            f"{where}: shapes forces {forces.shape}, Ad {Ad.shape}, Bd {Bd.shape}; "
+            "expected (n,), (n, 4, 4), (n, 4)"
+        )
+    for name, a in (("forces", forces), ("Ad", Ad), ("Bd", Bd)):
+        if not np.all(np.isfinite(a)):
+            raise ConfigError(f"{where}: {name} holds a value that is not finite")
+    if not (dt > 0 and np.all(forces > 0) and np.all(np.diff(forces) > 0) and lo < hi):
+        raise ConfigError(f"{where}: expected dt > 0, increasing forces > 0 and u_min < u_max")
+    check_choice(f"{where} kind", kind, ("identified", "linearized"))
+    meta = dict(doc.get("meta") or {})
+    meta.setdefault("source", str(path))
+    return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta)
+
+
+def _from_file(path: str | None, kind: str) -> TabulatedDesignModel:
+    if path is None:
+        raise ConfigError(f"a {kind!r} design model needs its file (--design-model FILE)")
+    model = load_design_model(path)
+    if model.kind != kind:
+        raise ConfigError(f"design model {str(path)!r} is {model.kind!r}, not {kind!r}")
+    return model
+
+
+#: The design models, by kind: ``kind -> builder(params, path)``. ``paper`` (the default) is
+#: built from the plant's design values; the others are read from a design-model file.
+DESIGN_MODELS: dict[str, Callable[[ModelParams, str | None], DesignModel]] = {
+    "paper": lambda params, path: PaperDesignModel(params),
+    "identified": lambda params, path: _from_file(path, "identified"),
+    "linearized": lambda params, path: _from_file(path, "linearized"),
 }
 
 
-def design_model(model: DesignModel | ModelParams | None, kind: str = "paper") -> DesignModel:
+def make_design_model(
+    kind: str, params: ModelParams | None = None, path: str | None = None
+) -> DesignModel:
+    """Build the design model of ``kind`` (a `DESIGN_MODELS` key)."""
+    check_choice("design model", kind, DESIGN_MODELS)
+    return DESIGN_MODELS[kind](params or ModelParams(), path)
+
+
+def design_model(model: DesignModel | ModelParams | None) -> DesignModel:
     """A `DesignModel` from a design model (returned as is), ``ModelParams`` or None.
 
-    Parameters (or None: the defaults) are turned into the design model of ``kind``.
+    Parameters (or None: the defaults) are turned into the paper's design model.
     """
     if isinstance(model, DesignModel):
         return model
     if model is not None and not isinstance(model, ModelParams):
         raise ConfigError(f"design model {model!r} is neither a DesignModel nor ModelParams")
-    check_choice("design model", kind, DESIGN_MODELS)
-    return DESIGN_MODELS[kind](model or ModelParams())
+    return PaperDesignModel(model or ModelParams())

@@ -16,7 +16,7 @@ from typing import Any
 
 from controllers import CONTROLLERS, controller_settings, make_controller
 from vaisdc_mj.configtools import from_mapping, to_plain
-from vaisdc_mj.design import DESIGN_MODELS
+from vaisdc_mj.design import DESIGN_MODELS, make_design_model
 from vaisdc_mj.errors import ConfigError, check_choice
 from vaisdc_mj.metrics import MetricSettings, compute_metrics, timings
 from vaisdc_mj.params import ModelParams
@@ -49,7 +49,9 @@ class CompareConfig:
         overrides: Per-controller settings overrides (name -> {setting: value}).
         metrics: Metric thresholds.
         design: Kind of design model the controllers are designed on (a key of
-            `vaisdc_mj.design.DESIGN_MODELS`), built from the plant's design values.
+            `vaisdc_mj.design.DESIGN_MODELS`): ``paper`` from the plant's design values,
+            ``identified`` or ``linearized`` from ``design_file``.
+        design_file: A design-model file (`vaisdc-mj identify`); its kind sets ``design``.
     """
 
     scenario: Scenario = field(default_factory=lambda: get_scenario("linear"))
@@ -60,9 +62,17 @@ class CompareConfig:
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
     metrics: MetricSettings = field(default_factory=MetricSettings)
     design: str = "paper"
+    design_file: str | None = None
 
     def __post_init__(self) -> None:
         check_choice("design model", self.design, DESIGN_MODELS)
+        if self.design_file is not None:
+            from vaisdc_mj.design import load_design_model
+
+            kind = load_design_model(self.design_file).kind  # checked now, before any run
+            if self.design not in ("paper", kind):
+                raise ConfigError(f"design = {self.design!r} but {self.design_file!r} is {kind!r}")
+            object.__setattr__(self, "design", kind)
         if not self.controllers:
             raise ConfigError(
                 "no controllers given; expected at least one of: " + ", ".join(CONTROLLERS)
@@ -97,6 +107,7 @@ class CompareConfig:
             "plant_settings": to_plain(self.plant_settings),
             "metrics": to_plain(self.metrics),
             "design": self.design,
+            "design_file": self.design_file,
         }
 
 
@@ -118,6 +129,7 @@ def config_from_mapping(
     seed: int | None = None,
     plant: str | None = None,
     plant_overrides: Mapping[str, Any] | None = None,
+    design_model_file: str | Path | None = None,
 ) -> CompareConfig:
     """Build a `CompareConfig` from a TOML document and command-line choices.
 
@@ -160,8 +172,11 @@ def config_from_mapping(
     metrics = from_mapping(MetricSettings, _table(data, "metrics"), "metrics")
     design_table = _table(data, "design")
     design = design_table.pop("kind", "paper")
+    design_file = design_table.pop("file", None)
     if design_table:
-        raise ConfigError(f"unknown setting design.{sorted(design_table)[0]}; allowed: kind")
+        raise ConfigError(f"unknown setting design.{sorted(design_table)[0]}; allowed: file, kind")
+    if design_model_file is not None:
+        design_file = str(design_model_file)
     ctrl = data.get("controllers", {})
     names: list[str] | None = None
     overrides: list[tuple[str, tuple[tuple[str, Any], ...]]] = []
@@ -190,6 +205,7 @@ def config_from_mapping(
         overrides=tuple(overrides),
         metrics=metrics,
         design=design,
+        design_file=design_file,
     )
 
 
@@ -233,7 +249,7 @@ def run_compare(
     """
     plant = make_plant(config)
     plant.check_scenario(config.scenario)  # before any run: nothing half-done on a bad scenario
-    design = DESIGN_MODELS[config.design](plant.design_params)
+    design = make_design_model(config.design, plant.design_params, config.design_file)
     metrics: dict[str, Any] = {
         "controllers": {},
         "config": config.to_dict(),

@@ -14,10 +14,22 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.sweep import build_run, config_hash, read_results, run_sweep
 
-__all__ = ["parse_values", "gap_runs", "gap_study", "gap_markdown"]
+__all__ = [
+    "parse_values",
+    "gap_runs",
+    "gap_study",
+    "gap_markdown",
+    "close_runs",
+    "closure_rows",
+    "closure_markdown",
+    "close_study",
+    "base_label",
+]
 
 
 def parse_values(text: str | None, cast: Callable[[str], Any], name: str) -> tuple[Any, ...]:
@@ -148,3 +160,176 @@ def _figures(rows: list[dict[str, Any]], out: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(out / "gap_vs_segments.png", dpi=110, metadata={"Software": None})
     plt.close(fig)
+
+
+def base_label(plant: dict[str, Any]) -> str:
+    """``clamped`` (the MJCF's base hinge), ``free`` (0) or ``k=<value>``."""
+    kb = plant.get("base_stiffness")
+    return "clamped" if kb is None else ("free" if kb == 0 else f"k={kb:g}")
+
+
+def _variant_key(plant: dict[str, Any]) -> str:
+    return config_hash({k: v for k, v in plant.items()})[:12]
+
+
+def close_runs(
+    runs: list[dict[str, Any]],
+    out: Path,
+    identify_settings: Any = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Identify a design model per MuJoCo variant of ``runs``; the redesigned runs.
+
+    Each model is written to ``out/models/<variant>.json`` (its plant config inside);
+    each redesigned run is its paper-designed run with ``design = identified``.
+    """
+    from vaisdc_mj.design import save_design_model
+    from vaisdc_mj.identify import IdentifySettings, identify
+    from vaisdc_mj.plants import make_plant, plant_settings
+    from vaisdc_mj.provenance import versions
+
+    s = identify_settings or IdentifySettings()
+    models: dict[str, str] = {}
+    closed = []
+    for cfg in runs:
+        plant = dict(cfg["plant"])
+        key = _variant_key(plant)
+        if key not in models:
+            settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
+            if progress:
+                progress(f"identifying {_variant(cfg)}, {base_label(plant)}")
+            meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
+                    "versions": versions()}  # fmt: skip
+            model = identify(lambda settings=settings: make_plant("mujoco", settings), s, meta)
+            path = out / "models" / f"{key}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_design_model(model, path)
+            models[key] = str(path)
+        new = {**cfg, "design": {"kind": "identified", "file": models[key]}, "gap": False}
+        build_run(new)
+        closed.append(new)
+    return closed
+
+
+def _spectral_radius(cfg: dict[str, Any], metrics_f: float) -> float | None:
+    """The dominant closed-loop eigenvalue (magnitude) of the run's controller on the linearised plant."""
+    from controllers import make_controller
+    from vaisdc_mj.design import make_design_model
+    from vaisdc_mj.linearize import controller_gain, linearize_plant
+    from vaisdc_mj.plants import make_plant, plant_settings
+
+    plant = make_plant(
+        "mujoco", plant_settings("mujoco", {k: v for k, v in cfg["plant"].items() if k != "kind"})
+    )
+    design = cfg.get("design") or {}
+    dm = make_design_model(design.get("kind", "paper"), plant.design_params, design.get("file"))
+    ctrl = make_controller(cfg["controller"], dm, 0.02)
+    K = controller_gain(ctrl, metrics_f)
+    if K is None:
+        return None
+    lin = linearize_plant(plant, metrics_f)
+    return float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
+
+
+def closure_rows(
+    paper_rows: list[dict[str, Any]], closed_rows: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """``gap.json`` rows: per controller and variant, paper-designed and redesigned.
+
+    ``gap_closed = 1 - dIAE_redesigned / dIAE_paper_designed``, with ``dIAE`` the
+    MuJoCo IAE minus the paper-designed controller's IAE on the paper plant (the
+    performance the design model promises), same scenario and seed; None where the
+    paper-designed gap is within 5% of that IAE (nothing to close).
+    """
+    from vaisdc_mj.scenarios import scenario_from_mapping
+
+    out = []
+    for pr, cr in zip(paper_rows, closed_rows, strict=True):
+        cfg = pr["config"]
+        sc = scenario_from_mapping(cfg["scenario"], seed=cfg.get("seed"))
+        f_mean = float(np.mean(sc.force.values(np.arange(sc.n_steps) * sc.dt)))
+        variant = {"segments": cfg["plant"]["segments"], "base": base_label(cfg["plant"]),
+                   "tissue": cfg["plant"].get("tissue", "contact")}  # fmt: skip
+        if pr["status"] != "done" or cr["status"] != "done":
+            out.append(
+                {
+                    "controller": cfg["controller"],
+                    "variant": variant,
+                    "error": pr["error"] or cr["error"],
+                }
+            )
+            continue
+        ref = pr["metrics"]["paper"]["iae"]
+        d_pd = pr["metrics"]["plant"]["iae"] - ref
+        for design, row in (("paper", pr), ("identified", cr)):
+            m = row["metrics"]["plant"]
+            d = m["iae"] - ref
+            out.append({
+                "controller": cfg["controller"], "variant": variant, "design": design,
+                "iae_paper_plant": ref, "iae_mujoco": m["iae"], "energy_mujoco": m["energy"],
+                "contact_fraction": m.get("contact_fraction"), "contact_kept": m.get("contact_kept"),
+                "stable": m["stable"],
+                # No gap to close (within 5% of the promised IAE): no fraction either.
+                "gap_closed": None if design == "paper" or abs(d_pd) <= 0.05 * ref else 1.0 - d / d_pd,
+                "closed_loop_spectral_radius": _spectral_radius(row["config"], f_mean),
+                "at_force": f_mean,
+            })  # fmt: skip
+    return out
+
+
+def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
+    """The closure table: paper-designed against redesigned, per controller and variant."""
+
+    def num(v, fmt):
+        return "n/a" if v is None else format(v, fmt)
+
+    lines = [f"### Closing the gap: {title}", "",
+             "| controller | N | base | design | IAE paper plant | IAE MuJoCo | gap closed | contact | stable | closed-loop |eig| |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        v = r["variant"]
+        if "error" in r:
+            lines.append(
+                f"| {r['controller']} | {v['segments']} | {v['base']} | failed: {r['error']} ||||||"
+            )
+            continue
+        contact = (
+            "n/a"
+            if r["contact_kept"] is None
+            else ("kept" if r["contact_kept"] else f"{r['contact_fraction']:.0%}")
+        )
+        closed = (f"{r['gap_closed']:.1%}" if r["gap_closed"] is not None
+                  else ("" if r["design"] == "paper" else "no gap"))  # fmt: skip
+        lines.append(
+            f"| {r['controller']} | {v['segments']} | {v['base']} | {r['design']} | {r['iae_paper_plant']:.4g} | "
+            f"{r['iae_mujoco']:.4g} | {closed} | {contact} | {'yes' if r['stable'] else 'no'} | "
+            f"{num(r['closed_loop_spectral_radius'], '.4f')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def close_study(
+    runs: list[dict[str, Any]],
+    out: Path,
+    title: str,
+    *,
+    workers: int = 1,
+    identify_settings: Any = None,
+    progress: Callable[[str], None] | None = None,
+    step: Callable[[int, int, str], None] | None = None,
+) -> tuple[Path, list[dict[str, Any]]]:
+    """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``."""
+    from vaisdc_mj.provenance import write_json
+
+    md = gap_study(runs, out, title, workers=workers, progress=step)
+    closed = close_runs(runs, out, identify_settings, progress)
+    db = out / "gap.sqlite"
+    run_sweep(closed, db, name="gap-closed", workers=workers, progress=step)
+    by_hash = {r["hash"]: r for r in read_results(db)}
+    rows = closure_rows(
+        [by_hash[config_hash(c)] for c in runs], [by_hash[config_hash(c)] for c in closed]
+    )
+    write_json(out / "gap.json", rows)
+    with md.open("a") as fh:
+        fh.write("\n" + closure_markdown(rows, title))
+    return md, rows
