@@ -211,8 +211,11 @@ def close_runs(
     return closed
 
 
-def _spectral_radius(cfg: dict[str, Any], metrics_f: float) -> float | None:
-    """The dominant closed-loop eigenvalue (magnitude) of the run's controller on the linearised plant."""
+def _spectral_radius(cfg: dict[str, Any], forces: np.ndarray) -> float | None:
+    """Largest closed-loop eigenvalue magnitude on the plant linearised at each force.
+
+    ``forces`` span the scenario's range; above 1 somewhere, the loop is unstable there.
+    """
     from controllers import make_controller
     from vaisdc_mj.design import make_design_model
     from vaisdc_mj.linearize import controller_gain, linearize_plant
@@ -224,11 +227,16 @@ def _spectral_radius(cfg: dict[str, Any], metrics_f: float) -> float | None:
     design = cfg.get("design") or {}
     dm = make_design_model(design.get("kind", "paper"), plant.design_params, design.get("file"))
     ctrl = make_controller(cfg["controller"], dm, 0.02)
-    K = controller_gain(ctrl, metrics_f)
-    if K is None:
-        return None
-    lin = linearize_plant(plant, metrics_f)
-    return float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
+    worst = 0.0
+    for f in forces:
+        K = controller_gain(ctrl, float(f))
+        if K is None:
+            return None
+        lin = linearize_plant(plant, float(f))
+        worst = max(
+            worst, float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
+        )
+    return worst
 
 
 def closure_rows(
@@ -247,7 +255,8 @@ def closure_rows(
     for pr, cr in zip(paper_rows, closed_rows, strict=True):
         cfg = pr["config"]
         sc = scenario_from_mapping(cfg["scenario"], seed=cfg.get("seed"))
-        f_mean = float(np.mean(sc.force.values(np.arange(sc.n_steps) * sc.dt)))
+        fv = sc.force.values(np.arange(sc.n_steps) * sc.dt)
+        forces = np.linspace(max(float(np.min(fv)), 0.05), float(np.max(fv)), 5)
         variant = {"segments": cfg["plant"]["segments"], "base": base_label(cfg["plant"]),
                    "tissue": cfg["plant"].get("tissue", "contact")}  # fmt: skip
         if pr["status"] != "done" or cr["status"] != "done":
@@ -271,8 +280,8 @@ def closure_rows(
                 "stable": m["stable"],
                 # No gap to close (within 5% of the promised IAE): no fraction either.
                 "gap_closed": None if design == "paper" or abs(d_pd) <= 0.05 * ref else 1.0 - d / d_pd,
-                "closed_loop_spectral_radius": _spectral_radius(row["config"], f_mean),
-                "at_force": f_mean,
+                "closed_loop_spectral_radius": _spectral_radius(row["config"], forces),
+                "at_forces": forces.tolist(),
             })  # fmt: skip
     return out
 
@@ -284,7 +293,7 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
         return "n/a" if v is None else format(v, fmt)
 
     lines = [f"### Closing the gap: {title}", "",
-             "| controller | N | base | design | IAE paper plant | IAE MuJoCo | gap closed | contact | stable | closed-loop |eig| |",
+             "| controller | N | base | design | IAE paper plant | IAE MuJoCo | gap closed | contact | stable | max closed-loop |eig| over f |",
              "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         v = r["variant"]

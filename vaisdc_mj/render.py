@@ -314,12 +314,21 @@ class VideoJob:
         controllers: Controller names, one panel each.
         chain: The MuJoCo chain's settings (`ChainSettings`).
         settings: Video settings.
+        design_files: Per panel, a design-model file its controller is designed on
+            (None: the paper model); empty: the paper model for every panel.
     """
 
     scenario: Scenario
     controllers: tuple[str, ...]
     chain: Any
     settings: RenderSettings
+    design_files: tuple[str | None, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.design_files and len(self.design_files) != len(self.controllers):
+            raise ConfigError(
+                f"{len(self.design_files)} design files for {len(self.controllers)} controllers"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready description."""
@@ -330,6 +339,7 @@ class VideoJob:
             "controllers": list(self.controllers),
             "chain": to_plain(self.chain),
             "settings": to_plain(self.settings),
+            "design_files": list(self.design_files),
         }
 
 
@@ -344,6 +354,7 @@ def render_video(
     All inputs are checked (camera, panel size, paths, scenario) before the first run.
     """
     from controllers import make_controller
+    from vaisdc_mj.design import load_design_model
     from vaisdc_mj.plants import make_plant
 
     if Path(out).suffix.lower() != ".mp4":
@@ -354,11 +365,15 @@ def render_video(
     plant = make_plant("mujoco", job.chain)
     check_size(plant.model, job.settings)
     plant.check_scenario(job.scenario)
+    files = job.design_files or (None,) * len(job.controllers)
+    designs = [plant.design_params if f is None else load_design_model(f) for f in files]
     recs = []
-    for name in job.controllers:
+    for name, design, f in zip(job.controllers, designs, files, strict=True):
         if progress:
             progress(f"simulating {name}")
-        ctrl = make_controller(name, plant.design_params, job.scenario.dt)
+        ctrl = make_controller(name, design, job.scenario.dt)
+        if job.design_files:
+            ctrl.name = f"{name} ({'paper' if f is None else design.kind})"
         recs.append(record(plant, ctrl, job.scenario))
     title = f"{job.scenario.name}, N = {plant.layout.segments}, {job.chain.tissue}"
     try:

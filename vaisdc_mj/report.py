@@ -18,6 +18,8 @@ from vaisdc_mj.scenarios import get_scenario
 __all__ = ["REPORT_CONTROLLERS", "make_report", "plant_comparison"]
 
 PLANT_CONTROLLERS = ("pid", "lqr", "mpc")
+#: The controllers the gap study redesigns (PID's law does not use a design model).
+CLOSE_CONTROLLERS = ("lqr", "mpc")
 #: (label, segments) of the MuJoCo variants in the report: N = 1 and a flexible chain.
 MUJOCO_VARIANTS = (("mujoco N=1", 1), ("mujoco N=10", 10))
 
@@ -91,23 +93,23 @@ def plant_comparison(
 def gap_table(
     out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
 ) -> str:
-    """A small gap table: a few MuJoCo variants, both scenarios, via the sweep engine."""
+    """The gap at N = 10 (clamped and free base) and its closure, both scenarios.
+
+    Through the sweep engine; each variant identified, LQR and MPC redesigned on it.
+    """
     import os
 
-    from vaisdc_mj.gap import gap_markdown, gap_runs
-    from vaisdc_mj.sweep import config_hash, read_results, run_sweep
+    from vaisdc_mj.gap import close_study, gap_runs
 
     parts = []
     for name in ("linear", "runout"):
-        runs = gap_runs(name, PLANT_CONTROLLERS, (1, 5), base_stiffness=(None, 0.0), seed=seed)
-        db = out / f"{name}.sqlite"
+        runs = gap_runs(name, CLOSE_CONTROLLERS, (10,), base_stiffness=(None, 0.0), seed=seed)
+        sub = out / name
         # A fresh store: a sweep resumes by config hash, but the report must reflect this code.
-        db.unlink(missing_ok=True)
-        run_sweep(runs, db, name=f"report-gap-{name}", workers=min(2, os.cpu_count() or 1))
-        rows = {r["hash"]: r for r in read_results(db)}
-        parts.append(
-            gap_markdown([rows[config_hash(c)] for c in runs], f"{name}, tissue in contact")
-        )
+        (sub / "gap.sqlite").unlink(missing_ok=True)
+        md, _ = close_study(runs, sub, f"{name}, tissue in contact",
+                            workers=min(2, os.cpu_count() or 1), progress=progress)  # fmt: skip
+        parts.append(md.read_text())
         if progress:
             progress(f"gap table {name}")
     return "\n".join(parts) + "\n(kb=0: free base hinge; otherwise clamped.)\n"
@@ -119,8 +121,13 @@ def render_clip(
     *,
     seed: int | None = None,
     progress: Callable[[str], None] | None = None,
+    design_file: Path | None = None,
 ) -> str:
-    """Render the report's side-by-side clip (runout, N = 1); Markdown that links or explains."""
+    """Render the report's clip: paper-designed against redesigned MPC on the N = 10 chain.
+
+    Runout force, clamped base; without ``design_file`` (an identified model of that
+    chain), PID, LQR and MPC designed on the paper model. Markdown that links or explains.
+    """
     import os
 
     from vaisdc_mj.errors import ConfigError
@@ -131,11 +138,16 @@ def render_clip(
 
     try:
         backend, _ = require_backend()
+        if design_file is not None:
+            ctrls, files = ("mpc", "mpc"), (None, str(design_file))
+        else:
+            ctrls, files = tuple(PLANT_CONTROLLERS), ()
         job = VideoJob(
             scenario=get_scenario("runout", seed=seed),
-            controllers=tuple(PLANT_CONTROLLERS),
-            chain=plant_settings("mujoco", {"segments": 1}),
+            controllers=ctrls,
+            chain=plant_settings("mujoco", {"segments": 10}),
             settings=RenderSettings(width=400, height=300, fps=30.0, duration=6.0),
+            design_files=files,
         )
         if progress:
             progress(f"rendering {path} ({backend})")
@@ -148,10 +160,19 @@ def render_clip(
         return f"No clip: {e}.\n"
     rel = Path(os.path.relpath(path.resolve(), report_dir.resolve()))
     preview = rel.with_suffix(".png").as_posix()
+    what = "PID, LQR, MPC designed on the paper model"
+    if design_file is not None:
+        what = "MPC designed on the paper model against MPC designed on the identified model"
     return (
-        f"Side-by-side clip (PID, LQR, MPC on the MuJoCo plant, runout, 6 s, {backend}): "
+        f"Side-by-side clip ({what}; MuJoCo N = 10, clamped base, runout, 6 s, {backend}): "
         f"[{path}]({rel.as_posix()}); preview:\n\n![clip preview]({preview})\n"
     )
+
+
+def _is_clamped(path: Path) -> bool:
+    from vaisdc_mj.design import load_design_model
+
+    return load_design_model(path).meta.get("plant", {}).get("base_stiffness") is None
 
 
 #: The main job's small VAE: a short dataset, the paper's 200 epochs.
@@ -235,11 +256,18 @@ def make_report(
         "a flexible N = 10 chain, clamped base (`models/soft_tool/README.md`).\n\n"
     )
     parts.append(plant_comparison(out / "plants", seed=seed, progress=progress))
-    parts.append("\n## Sim-to-model gap (through the sweep engine, local pool)\n\n")
+    parts.append("\n## Sim-to-model gap and its closure (sweep engine, local pool)\n\n")
+    parts.append(
+        "Each MuJoCo variant is identified (`vaisdc-mj identify`: a 4-state model per force "
+        "from excited data) and LQR and MPC are redesigned on it with the paper's weights; "
+        "`gap closed` is `1 - dIAE_redesigned / dIAE_paper_designed` against the paper plant.\n\n"
+    )
     parts.append(gap_table(out / "gap", seed=seed, progress=progress))
     if clip is not None:
         parts.append("\n## Video\n\n")
-        parts.append(render_clip(clip, out, seed=seed, progress=progress))
+        models = sorted((out / "gap" / "runout" / "models").glob("*.json"))
+        clamped = next((m for m in models if _is_clamped(m)), None)
+        parts.append(render_clip(clip, out, seed=seed, progress=progress, design_file=clamped))
     vae_data, vae_ckpt = ensure_vae(Path("results/vae") if vae_dir is None else vae_dir, progress)
     rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data)
     parts.append("\n## Claims audit\n\n")

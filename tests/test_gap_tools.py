@@ -1,0 +1,149 @@
+"""Linearise, identify, redesign: each checked against physics computed another way."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from controllers import make_controller
+from controllers.base import Observation
+from vaisdc_mj.cli import main
+from vaisdc_mj.design import (
+    PaperDesignModel,
+    TabulatedDesignModel,
+    load_design_model,
+    save_design_model,
+)
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.identify import IdentifySettings, identify
+from vaisdc_mj.linearize import analyse, buckling_onset, linearize_plant
+from vaisdc_mj.plants import make_plant, plant_settings
+
+
+def _chain(**kw):
+    return make_plant("mujoco", plant_settings("mujoco", kw))
+
+
+@pytest.fixture(scope="module")
+def clamped10():
+    return _chain(segments=10)
+
+
+def test_free_base_chain_linearises_to_the_paper_model():
+    plant = _chain(segments=10, base_stiffness=0.0)
+    paper = PaperDesignModel(plant.design_params)
+    for f in (1.0, 3.0):
+        r = analyse(linearize_plant(plant, f), paper, {})
+        lam = r["dominant_poles"][0][0]
+        assert lam == pytest.approx(math.sqrt(paper.continuous(f)[0][3, 1]), rel=0.01)
+        assert r["static_gain_theta_per_F"] == pytest.approx(
+            r["paper"]["static_gain_theta_per_F"], rel=0.01
+        )
+
+
+@pytest.mark.parametrize("f", [1.0, 2.0])
+def test_clamped_chain_static_lean_is_the_beam_columns(clamped10, f):
+    """Base accelerating at F / (total mass): the tip's inertial load bends a beam-column."""
+    EI, l, m_tip = 0.25, 0.5, 0.1
+    total = 1.0 + m_tip + 0.001
+    k = math.sqrt(f / EI)
+    per_load = (math.tan(k * l) - k * l) / (k**3 * EI)  # tip deflection per lateral tip load
+    beam = -per_load * m_tip / total / l  # chord angle per newton of base force
+    r = analyse(linearize_plant(clamped10, f), PaperDesignModel(clamped10.design_params), {})
+    assert r["static_gain_theta_per_F"] == pytest.approx(beam, rel=0.02)
+    assert (
+        r["paper"]["static_gain_theta_per_F"] > 0 > r["static_gain_theta_per_F"]
+    )  # opposite signs
+
+
+def test_buckling_onset_is_eulers_and_the_paper_lqr_is_unstable_below_it(clamped10):
+    onset = buckling_onset(clamped10, 0.5, 5.0)
+    assert onset == pytest.approx(math.pi**2 * 0.25 / (4 * 0.25), rel=0.02)
+    lqr = make_controller("lqr", clamped10.design_params, 0.02)
+    r = analyse(
+        linearize_plant(clamped10, 1.0), PaperDesignModel(clamped10.design_params), {"lqr": lqr}
+    )
+    assert (
+        r["closed_loop"]["lqr"]["mujoco_spectral_radius"]
+        > 1.0
+        > r["closed_loop"]["lqr"]["paper_spectral_radius"]
+    )
+    assert r["dominant_poles"][0][0] < 0  # self-stable below buckling
+
+
+def test_identify_recovers_the_paper_model():
+    model = identify(lambda: make_plant("paper"), IdentifySettings(forces=(1.0, 3.0)))
+    paper = PaperDesignModel()
+    for f in (1.0, 3.0):
+        A, B = model.continuous(f)
+        Ap, Bp = paper.continuous(f)
+        for i, j in ((2, 1), (3, 1)):
+            assert A[i, j] == pytest.approx(Ap[i, j], rel=0.01)
+        np.testing.assert_allclose(B[2:, 0], Bp[2:, 0], rtol=0.01)
+
+
+def test_identified_poles_match_the_linearisation(clamped10):
+    model = identify(lambda: clamped10, IdentifySettings(forces=(1.0, 4.0)))
+    for f in (1.0, 4.0):
+        lin = analyse(linearize_plant(clamped10, f), PaperDesignModel(clamped10.design_params), {})
+        ident = max(
+            np.linalg.eigvals(model.continuous(f)[0]),
+            key=lambda p: p.real if abs(p) > 1e-6 else -1e9,
+        )
+        lam = complex(*lin["dominant_poles"][0])
+        assert abs(ident - lam) <= 0.05 * abs(lam)
+
+
+def test_a_controller_designed_from_the_file_equals_one_from_memory(tmp_path):
+    model = identify(
+        lambda: make_plant("paper"), IdentifySettings(forces=(1.0, 2.0, 4.0), bursts=10)
+    )
+    path = save_design_model(model, tmp_path / "design_model.json")
+    loaded = load_design_model(path)
+    for name in ("lqr", "mpc"):
+        a, b = make_controller(name, model, 0.02), make_controller(name, loaded, 0.02)
+        obs = Observation(t=0.0, z=np.array([0.01, 0.05, 0.0, 0.1]), f_measured=2.5)
+        assert a(obs)[0] == b(obs)[0]
+    with pytest.raises(ConfigError, match="dt=0.02"):
+        make_controller("lqr", loaded, 0.01)
+
+
+@pytest.mark.parametrize(
+    "edit, word",
+    [
+        (lambda d: d.update(version=99), "version 99"),
+        (lambda d: d.update(Ad=d["Ad"][:1]), "shapes"),
+        (lambda d: d["Bd"][0].__setitem__(1, float("nan")), "not finite"),
+        (lambda d: d.update(format="x"), "not a vaisdc-mj-design-model file"),
+    ],
+)
+def test_a_bad_design_model_file_is_a_one_line_error(tmp_path, capsys, edit, word):
+    m = TabulatedDesignModel(np.array([1.0, 2.0]), np.stack([np.eye(4)] * 2), np.ones((2, 4)), 0.02)
+    path = save_design_model(m, tmp_path / "m.json")
+    doc = json.loads(path.read_text())
+    edit(doc)
+    path.write_text(json.dumps(doc).replace("NaN", "NaN"))
+    with pytest.raises(ConfigError, match=word):
+        load_design_model(path)
+    assert main(["compare", "--design-model", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = [x for x in capsys.readouterr().err.splitlines() if not x.startswith("[")]
+    assert len(err) == 1 and word.split()[0] in err[0]
+
+
+def test_gap_close_redesigns_and_closes_most_of_the_gap(tmp_path):
+    out = tmp_path / "gap"
+    args = ["gap", "--scenario", "runout", "--controllers", "lqr", "--segments", "5",
+            "--base", "clamped", "--close", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    rows = json.loads((out / "gap.json").read_text())
+    keys = {"controller", "variant", "design", "iae_paper_plant", "iae_mujoco",
+            "contact_fraction", "stable", "gap_closed"}  # fmt: skip
+    assert all(keys <= set(r) for r in rows)
+    paper, ident = rows
+    assert paper["design"] == "paper" and not paper["stable"]
+    assert ident["design"] == "identified" and ident["stable"] and ident["contact_fraction"] == 1.0
+    assert ident["gap_closed"] >= 0.9
+    assert ident["variant"] == {"segments": 5, "base": "clamped", "tissue": "contact"}
+    model = load_design_model(next((out / "models").glob("*.json")))
+    assert model.meta["plant"]["segments"] == 5 and "versions" in model.meta
