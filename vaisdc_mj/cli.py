@@ -523,10 +523,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=_say)
     for name, m in metrics["controllers"].items():
         st = m["settling_time"]
+        kept = m.get("contact_kept")
+        contact = (
+            "n/a" if kept is None else ("kept" if kept else f"lost at {m['contact_lost_at']:.3g}s")
+        )
         print(
             f"{name:16s} settling={'never' if st is None else f'{st:.2f}s':>8s} "
             f"IAE={m['iae']:.4f} energy={m['energy']:.1f} stable={m['stable']} "
-            f"qp_failures={m['qp_failures']} ({m['termination']})"
+            f"contact={contact} qp_failures={m['qp_failures']} ({m['termination']})"
         )
     print(f"wrote {out / 'metrics.json'}")
     return 0

@@ -63,8 +63,9 @@ def plant_comparison(
     from vaisdc_mj.plants.mujoco_model import ChainSettings
 
     rows = [
-        "| scenario | controller | plant | settling (s) | IAE | max abs theta | energy | stable |",
-        "|---|---|---|---|---|---|---|---|",
+        "| scenario | controller | plant | settling (s) | IAE | max abs theta | energy | stable "
+        "| contact kept |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in ("linear", "runout"):
         sc = get_scenario(name, seed=seed)
@@ -84,8 +85,10 @@ def plant_comparison(
         for ctrl in PLANT_CONTROLLERS:
             for label, _ in variants:
                 m = results[label]["controllers"][ctrl]
-                keys = ("settling_time", "iae", "max_abs_theta", "energy", "stable")
-                cells = " | ".join(_cell(m[k]) for k in keys)
+                keys = ("settling_time", "iae", "max_abs_theta", "energy", "stable", "contact_kept")
+                cells = " | ".join(
+                    "n/a" if k == "contact_kept" and m[k] is None else _cell(m[k]) for k in keys
+                )
                 rows.append(f"| {name} | {ctrl} | {label} | {cells} |")
     return "\n".join(rows) + "\n"
 
