@@ -60,7 +60,12 @@ CONTROLLERS: dict[str, _Variant] = {
         lambda: LQRSettings(discrete=False),
         "saturated LQR from the continuous ARE (the paper's solve_continuous_are)",
     ),
-    "mpc": _Variant(MPC, MPCSettings, "LTV-MPC on OSQP, paper weights, Riccati terminal cost"),
+    "mpc": _Variant(MPC, MPCSettings, "LTV-MPC on DAQP, paper weights, Riccati terminal cost"),
+    "mpc-osqp": _Variant(
+        MPC,
+        lambda: MPCSettings(solver="osqp"),
+        "the same LTV-MPC on OSQP (ADMM, to its tolerance) instead of DAQP",
+    ),
     "mpc-preview": _Variant(
         MPC, lambda: MPCSettings(force_model="preview"), "LTV-MPC with a preview of f(t)"
     ),

@@ -120,7 +120,8 @@ class MPC(Controller):
         if self.settings.warm_start != "none":
             # OSQP's warm_start also switches warm starting on: never for a cold-start MPC.
             self._qp.warm_start(np.zeros(self._form.n), np.zeros(self._form.m))
-        self._form.prob.update_settings(rho=self.rho)  # an adapted rho outlives a solve
+        if self._form.prob is not None:
+            self._form.prob.update_settings(rho=self.rho)  # an adapted rho outlives a solve
 
     # -- online -----------------------------------------------------------------------------
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:

@@ -16,10 +16,12 @@ from controllers.riccati import check_weights
 from vaisdc_mj.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.params import U_MAX
 
-__all__ = ["MPCSettings", "FORMULATION_NAMES"]
+__all__ = ["MPCSettings", "FORMULATION_NAMES", "SOLVERS"]
 
 #: The QP formulations `controllers.mpc.MPC` can use (see its module docstring).
 FORMULATION_NAMES = ("condensed", "sparse")
+#: The QP solvers (see `MPCSettings.solver`).
+SOLVERS = ("osqp", "daqp")
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,13 @@ class MPCSettings:
         u_min: Lower input bound (N).
         u_max: Upper input bound (N).
         formulation: ``"condensed"`` (inputs only) or ``"sparse"`` (states and
-            inputs); see the module docstring.
+            inputs); see `controllers.mpc`.
+        solver: ``"daqp"`` (a dual active-set method: the exact optimum of the
+            condensed QP, whose constraints are bounds only) or ``"osqp"`` (ADMM; both
+            formulations); None: DAQP for the condensed form, OSQP for the sparse one
+            (`backend`). DAQP is the default because `vaisdc-mj bench mpc` measures it
+            faster and exact where OSQP stops at its tolerance (docs/benchmarks.md).
+        daqp_tol: DAQP's primal feasibility tolerance.
         eps_abs: OSQP absolute tolerance (on the scaled QP).
         eps_rel: OSQP relative tolerance (on the scaled QP).
         max_iter: OSQP iteration limit.
@@ -65,6 +73,8 @@ class MPCSettings:
     u_min: float = -U_MAX
     u_max: float = U_MAX
     formulation: str = "condensed"
+    solver: str | None = None
+    daqp_tol: float = 1e-9
     eps_abs: float = 1e-5
     eps_rel: float = 1e-5
     max_iter: int = 4000
@@ -94,6 +104,14 @@ class MPCSettings:
         check_choice("mpc.force_model", self.force_model, ("held", "preview"))
         check_choice("mpc.warm_start", self.warm_start, ("previous", "shifted", "none"))
         check_choice("mpc.formulation", self.formulation, FORMULATION_NAMES)
+        if self.solver is not None:
+            check_choice("mpc.solver", self.solver, SOLVERS)
+        if self.solver == "daqp" and self.formulation != "condensed":
+            raise ConfigError(
+                f"mpc.solver='daqp' needs mpc.formulation='condensed' (got {self.formulation!r}): "
+                "the active-set backend takes box constraints only"
+            )
+        check_positive("mpc.daqp_tol", self.daqp_tol)
         check_bounds(self.u_min, self.u_max, "mpc")
         if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)):
             raise ConfigError("mpc.u_min and mpc.u_max must be finite")
@@ -101,6 +119,13 @@ class MPCSettings:
             check_positive(f"mpc.{name}", getattr(self, name))
         if self.rho is not None:
             check_positive("mpc.rho", self.rho)
+
+    @property
+    def backend(self) -> str:
+        """The QP solver in use: `solver`, or the formulation's default."""
+        if self.solver is not None:
+            return self.solver
+        return "daqp" if self.formulation == "condensed" else "osqp"
 
     @property
     def nc(self) -> int:

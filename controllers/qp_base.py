@@ -49,8 +49,8 @@ class QPFormulation(abc.ABC):
     D: np.ndarray
     E: np.ndarray
     c: float
-    prob: osqp.OSQP
-    qp: OSQPAccess
+    prob: osqp.OSQP | None
+    qp: Any
     #: Why the last `prepare` returned False (a status for the step).
     failure: str = ""
 
@@ -66,6 +66,9 @@ class QPFormulation(abc.ABC):
     ) -> None:
         self.model, self.table = model, table
         self.Np, self.Nc = settings.horizon, settings.nc
+        self.solver = settings.backend
+        self._warm = settings.warm_start != "none"
+        self._daqp_settings = {"primal_tol": settings.daqp_tol, "iter_limit": settings.max_iter}
         self._build(settings, Q, R, osqp_settings, fast_osqp)
 
     @abc.abstractmethod
@@ -76,6 +79,12 @@ class QPFormulation(abc.ABC):
 
     def _setup(self, P, A, l: np.ndarray, u: np.ndarray, osqp_settings, fast_osqp) -> None:
         self.n, self.m = A.shape[1], A.shape[0]
+        if self.solver == "daqp":  # box constraints only (the condensed form): A is I
+            from controllers.daqp_access import DAQPAccess
+
+            self.prob = None
+            self.qp = DAQPAccess(P.data, self.n, l, u, self._daqp_settings, warm=self._warm)
+            return
         self.prob = osqp.OSQP()
         self.prob.setup(P, np.zeros(self.n), A, l, u, **osqp_settings)
         self.qp = OSQPAccess(self.prob, fast_osqp)

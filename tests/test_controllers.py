@@ -98,8 +98,9 @@ def test_literal_mpc_lets_theta_fall(params):
 def test_public_and_fast_osqp_paths_agree(params):
     sc = get_scenario("linear")
     sc = Scenario(force=sc.force, initial_state=sc.initial_state, duration=2.0)
-    a = simulate(PaperPlant(params), MPC(params, DT, MPCSettings(force_model="preview")), sc)
-    fast_off = MPC(params, DT, MPCSettings(force_model="preview"), fast_osqp=False)
+    osqp = MPCSettings(force_model="preview", solver="osqp")
+    a = simulate(PaperPlant(params), MPC(params, DT, osqp), sc)
+    fast_off = MPC(params, DT, osqp, fast_osqp=False)
     assert not fast_off._qp.fast
     b = simulate(PaperPlant(params), fast_off, sc)
     np.testing.assert_array_equal(a.u, b.u)

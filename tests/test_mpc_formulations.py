@@ -167,9 +167,8 @@ def test_cold_start_is_cold_and_warm_start_is_warm(params, form):
     obs = Observation(0.0, np.array([0.0, 0.05, 0.0, 0.0]), 2.0)
     iters = {}
     for ws in ("none", "previous"):
-        c = make_controller(
-            "mpc", params, DT, {"formulation": form, "warm_start": ws, "check_termination": 1}
-        )
+        over = {"formulation": form, "warm_start": ws, "check_termination": 1, "solver": "osqp"}
+        c = make_controller("mpc", params, DT, over)
         iters[ws] = [c(obs)[1].iterations for _ in range(3)]
     assert iters["none"][0] == iters["none"][1] == iters["none"][2] > 5
     assert iters["previous"][0] == iters["none"][0] and max(iters["previous"][1:]) <= 2

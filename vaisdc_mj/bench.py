@@ -31,6 +31,10 @@ __all__ = ["bench_mpc", "bench_sim", "TARGETS", "SIM_TARGETS"]
 
 TARGETS = {
     "osqp_step_median_us_max": 60.0,
+    # The active-set step at most this fraction of the OSQP condensed step, same run.
+    "daqp_over_osqp_max": 0.5,
+    # Every replayed DAQP plan within this of the exact box-QP optimum (bvls), N.
+    "daqp_exact_error_max_n": 1e-6,
     "speedup_vs_scipy_min": 30.0,
     "closed_loop_10s_max_s": 0.2,
 }
@@ -48,6 +52,38 @@ def _stats(samples: list[float]) -> dict[str, float]:
 def _iterations(ctrl, observations: list[Observation]) -> float:
     ctrl.reset()
     return float(np.median([ctrl(o)[1].iterations for o in observations]))
+
+
+def _exactness(params: ModelParams, dt: float, observations: list[Observation]) -> dict[str, float]:
+    """Largest distance (N) of each solver's replayed plans from the exact box-QP optimum.
+
+    The exact optimum: the condensed QP's data at each step, solved by bounded least
+    squares (scipy's bvls) on its Cholesky factor, an independent method.
+    """
+    from scipy.optimize import lsq_linear
+
+    out = {}
+    for solver in ("osqp", "daqp"):
+        c = make_controller("mpc-preview", params, dt, {"solver": solver})
+        c.reset()
+        worst = 0.0
+        for o in observations:
+            _, info = c(o)
+            form = c._form
+            n = form.n
+            rows = np.concatenate([np.arange(j + 1) for j in range(n)])
+            cols = np.concatenate([np.full(j + 1, j) for j in range(n)])
+            H = np.zeros((n, n))
+            H[rows, cols] = form._P_data
+            H = H + np.triu(H, 1).T
+            L = np.linalg.cholesky(H)
+            lo, hi = c.settings.u_min / form.D, c.settings.u_max / form.D
+            r = lsq_linear(
+                L.T, -np.linalg.solve(L, form._q), bounds=(lo, hi), method="bvls", tol=1e-14
+            )
+            worst = max(worst, float(np.max(np.abs(info.plan - form.D * r.x))))
+        out[f"{solver}_max"] = worst
+    return out
 
 
 def _replay(ctrl, observations: list[Observation], repeats: int) -> list[float]:
@@ -82,7 +118,7 @@ def bench_mpc(
         for k in range(rec.n_steps)
     ]
     results: dict[str, Any] = {}
-    osqp_ctrl = make_controller("mpc-preview", params, dt)
+    osqp_ctrl = make_controller("mpc-preview", params, dt, {"solver": "osqp"})
     say(f"osqp ltv-mpc ({osqp_ctrl.settings.formulation} QP)")
     results["osqp_mpc"] = _stats(_replay(osqp_ctrl, obs, repeats))
     results["osqp_mpc"]["iterations_median"] = _iterations(osqp_ctrl, obs)
@@ -96,7 +132,7 @@ def bench_mpc(
 
     say("osqp floor (solve started at the exact solution)")
     floor = []
-    ctrl = make_controller("mpc-preview", params, dt)
+    ctrl = make_controller("mpc-preview", params, dt, {"solver": "osqp"})
     for o in obs:
         ctrl(o)
         qp = ctrl._qp
@@ -104,6 +140,24 @@ def bench_mpc(
         qp.solve()
         floor.append(time.perf_counter() - t0)
     results["osqp_floor"] = _stats(floor)
+
+    for warm in ("previous", "shifted", "none"):
+        say(f"daqp ltv-mpc (active set, warm start {warm})")
+        dq = make_controller("mpc-preview", params, dt, {"solver": "daqp", "warm_start": warm})
+        key = "daqp_mpc" if warm == "previous" else f"daqp_mpc_{warm}"
+        results[key] = _stats(_replay(dq, obs, repeats))
+        results[key]["iterations_median"] = _iterations(dq, obs)
+    say("daqp floor (its bare solve, the data already written)")
+    floor = []
+    dq = make_controller("mpc-preview", params, dt, {"solver": "daqp"})
+    for o in obs:
+        dq(o)
+        t0 = time.perf_counter()
+        dq._qp.model.solve()
+        floor.append(time.perf_counter() - t0)
+    results["daqp_floor"] = _stats(floor)
+    say("exactness: both solvers against the bounded least-squares optimum")
+    results["exact_error_n"] = _exactness(params, dt, obs)
 
     say("lqr")
     results["lqr"] = _stats(_replay(make_controller("lqr", params, dt), obs, repeats))
@@ -131,6 +185,9 @@ def bench_mpc(
         "osqp_over_floor": med / results["osqp_floor"]["median_us"],
         "public_api_over_fast": results["osqp_mpc_public_api"]["median_us"] / med,
         "sparse_over_condensed": results["osqp_mpc_sparse"]["median_us"] / med,
+        "daqp_over_osqp": results["daqp_mpc"]["median_us"] / med,
+        "daqp_p99_over_osqp_p99": results["daqp_mpc"]["p99_us"] / results["osqp_mpc"]["p99_us"],
+        "daqp_over_floor": results["daqp_mpc"]["median_us"] / results["daqp_floor"]["median_us"],
     }
     checks = {
         "osqp_step_median_us_max": med <= TARGETS["osqp_step_median_us_max"],
@@ -139,6 +196,9 @@ def bench_mpc(
         >= TARGETS["speedup_vs_scipy_min"],
         "closed_loop_10s_max_s": results["closed_loop_10s_mpc_s"]["median_s"]
         <= TARGETS["closed_loop_10s_max_s"],
+        "daqp_over_osqp_max": ratios["daqp_over_osqp"] <= TARGETS["daqp_over_osqp_max"],
+        "daqp_exact_error_max_n": results["exact_error_n"]["daqp_max"]
+        <= TARGETS["daqp_exact_error_max_n"],
     }
     return {
         "benchmark": "mpc",

@@ -1,0 +1,85 @@
+"""The active-set backend: exact on the box QP, warm-startable, failures counted."""
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from controllers import make_controller
+from controllers.base import Observation
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.params import ModelParams
+from vaisdc_mj.plants import PaperPlant
+from vaisdc_mj.scenarios import ConstantForce, Scenario
+from vaisdc_mj.simulation import simulate
+
+DT = 0.02
+
+
+def _exact(ctrl) -> np.ndarray:
+    """The box QP in the controller now, solved by bounded least squares (bvls)."""
+    form = ctrl._form
+    n = form.n
+    rows = np.concatenate([np.arange(j + 1) for j in range(n)])
+    cols = np.concatenate([np.full(j + 1, j) for j in range(n)])
+    H = np.zeros((n, n))
+    H[rows, cols] = form._P_data
+    H = H + np.triu(H, 1).T
+    L = np.linalg.cholesky(H)
+    lo, hi = ctrl.settings.u_min / form.D, ctrl.settings.u_max / form.D
+    r = lsq_linear(L.T, -np.linalg.solve(L, form._q), bounds=(lo, hi), method="bvls", tol=1e-14)
+    return form.D * r.x
+
+
+@pytest.mark.parametrize("solver, tol", [("daqp", 1e-6), ("osqp", 0.5)])
+def test_both_backends_reach_the_bvls_optimum_with_active_bounds(solver, tol):
+    ctrl = make_controller("mpc", ModelParams(), DT, {"solver": solver})
+    rng = np.random.default_rng(3)
+    active = 0
+    errs = []
+    for _ in range(60):
+        z = rng.normal(0.0, [0.05, 0.15, 0.1, 0.5])
+        ctrl.reset()
+        u, info = ctrl(Observation(t=0.0, z=z, f_measured=float(rng.uniform(0.5, 8.0))))
+        exact = _exact(ctrl)
+        errs.append(np.max(np.abs(info.plan - exact)))
+        active += int(np.any(np.abs(exact) >= 10.0 - 1e-9))
+    assert active >= 10  # the bounds matter in these states
+    assert max(errs) <= tol
+    if solver == "osqp":  # ADMM stops at its tolerance: the active set is exact, OSQP is not
+        assert max(errs) > 1e-6
+
+
+def test_daqp_warm_start_from_the_working_set():
+    obs = Observation(0.0, np.array([0.0, 0.3, 0.0, 0.0]), 2.0)  # saturating: bounds active
+    iters = {}
+    for ws in ("none", "previous"):
+        c = make_controller("mpc", ModelParams(), DT, {"warm_start": ws})
+        iters[ws] = [c(obs)[1].iterations for _ in range(3)]
+    assert iters["none"][0] == iters["none"][1] == iters["none"][2] >= 2
+    assert iters["previous"][0] == iters["none"][0] and max(iters["previous"][1:]) <= 1
+
+
+def test_warm_starts_never_change_the_answer():
+    sc = Scenario(force=ConstantForce(2.0), initial_state=(0.0, 0.2, 0.0, 0.0), duration=1.0)
+    us = [simulate(PaperPlant(), make_controller("mpc", ModelParams(), DT, {"warm_start": w}), sc).u
+          for w in ("none", "previous", "shifted")]  # fmt: skip
+    np.testing.assert_allclose(us[1], us[0], atol=1e-9)
+    np.testing.assert_allclose(us[2], us[0], atol=1e-9)
+
+
+def test_a_failing_active_set_solve_is_counted_and_falls_back():
+    sc = Scenario(force=ConstantForce(2.0), initial_state=(0.0, 0.3, 0.0, 0.0), duration=0.6)
+    ctrl = make_controller("mpc", ModelParams(), DT, {"max_iter": 1, "warm_start": "none"})
+    tr = simulate(PaperPlant(), ctrl, sc)
+    assert ctrl.qp_failures > 0 and "iteration limit reached" in set(tr.status)
+    assert np.all(tr.fallback[tr.status != "solved"] != "")
+    assert tr.completed
+
+
+def test_daqp_needs_the_condensed_form():
+    with pytest.raises(ConfigError, match="condensed"):
+        make_controller("mpc", ModelParams(), DT, {"solver": "daqp", "formulation": "sparse"})
+    assert (
+        make_controller("mpc", ModelParams(), DT, {"formulation": "sparse"}).settings.backend
+        == "osqp"
+    )
