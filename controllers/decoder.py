@@ -53,7 +53,8 @@ class NumpyDecoder:
     def __init__(self, ckpt: dict[str, Any]) -> None:
         try:
             sd = {k: v.detach().numpy().astype(np.float64) for k, v in ckpt["state_dict"].items()}
-            self.latent = int(ckpt["config"]["latent"])
+            mlp = ckpt["config"].get("model", "cvae") == "mlp"
+            self.latent = 0 if mlp else int(ckpt["config"]["latent"])
             self.W = [sd["dec.0.weight"], sd["dec.2.weight"], sd["dec.4.weight"]]
             self.b = [sd["dec.0.bias"], sd["dec.2.bias"], sd["dec.4.bias"]]
             n = ckpt["norm"]

@@ -186,12 +186,31 @@ class MPC(Controller):
             Z[k + 1] = Ad[k] @ Z[k] + Bd[k] * U[min(k, self.Nc - 1)]
         return Z
 
-    def warm_start_sequence(self, z: np.ndarray, U: np.ndarray) -> None:
-        """Warm-start OSQP at ``U`` (sparse: with its predicted states), dual: the last, shifted."""
+    def warm_start_sequence(self, z: np.ndarray, U: np.ndarray, dual: str = "shifted") -> None:
+        """Warm-start the solver at the proposed sequence ``U`` (sparse: with its states).
+
+        ``dual``: ``"shifted"`` (the last solve's, shifted: OSQP's primal warm start
+        with the best dual at hand), ``"zero"`` (none: DAQP then takes its working set
+        from the bounds ``U`` touches) or ``"implied"`` (condensed QP only: the duals
+        that make ``U`` a KKT point, ``y = -(P x + q)`` on the bounds ``U`` touches and
+        0 elsewhere; exact when ``U`` is the optimum). Call after the step's data are
+        written (`_prepare`).
+        """
         U = np.asarray(U, dtype=float)
+        form = self._form
         w = np.concatenate([self.predicted_states(z, U).ravel(), U]) if self._nz else U
-        y = self._shifted_dual(self._w[1]) if self._w is not None else np.zeros(self._form.m)
-        self._qp.warm_start(w / self._form.D, y)
+        x = w / form.D
+        if dual == "implied":
+            if self._nz:
+                raise ConfigError("implied duals need formulation='condensed'")
+            y = _implied_dual(
+                form._P_data, form._q, x, form.D, self.settings.u_min, self.settings.u_max
+            )
+        elif dual == "shifted" and self._w is not None:
+            y = self._shifted_dual(self._w[1])
+        else:
+            y = np.zeros(form.m)
+        self._qp.warm_start(x, y)
 
     def set_prior(self, U_ref: np.ndarray) -> None:
         """Linear cost term of ``prior_weight * ||U - U_ref||^2`` (its quadratic part is in P)."""
@@ -213,6 +232,30 @@ def _unscale_clip(x: np.ndarray, D: np.ndarray, nz: int, lo: float, hi: float) -
     for j in range(D.shape[0]):
         out[j] = min(max(D[j] * x[nz + j], lo), hi)
     return out
+
+
+@numba.njit(cache=True)
+def _implied_dual(
+    P_data: np.ndarray, q: np.ndarray, x: np.ndarray, D: np.ndarray, lo: float, hi: float
+) -> np.ndarray:
+    # KKT of min 0.5 x'Px + q'x, l <= x <= u: P x + q + y = 0, y != 0 only on active bounds.
+    n = x.shape[0]
+    g = q.copy()
+    k = 0
+    for j in range(n):
+        for i in range(j + 1):
+            g[i] += P_data[k] * x[j]
+            if i != j:
+                g[j] += P_data[k] * x[i]
+            k += 1
+    y = np.zeros(n)
+    for i in range(n):
+        u = D[i] * x[i]
+        at_hi = u >= hi - 1e-9 * max(1.0, abs(hi))
+        at_lo = u <= lo + 1e-9 * max(1.0, abs(lo))
+        if (at_hi and -g[i] > 0) or (at_lo and -g[i] < 0):
+            y[i] = -g[i]
+    return y
 
 
 def _shift(v: np.ndarray, nz: int) -> np.ndarray:

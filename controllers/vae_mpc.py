@@ -41,13 +41,17 @@ class VAEMPCSettings:
 
     Attributes:
         checkpoint: Path of the trained VAE (``vaisdc-mj train-vae``).
-        mode: ``"warm"``, ``"prior"`` or ``"amortized"``.
+        mode: ``"warm"`` (the decoder's sequence as the primal warm start, the
+            shifted previous duals beside it), ``"warm-dual"`` (the sequence and the duals
+            it implies: OSQP starts at a primal-dual pair, DAQP at the working set of the
+            bounds the sequence touches), ``"prior"`` or ``"amortized"``.
         prior_weight: ``lambda`` of the ``prior`` mode, > 0.
         horizon: MPC prediction horizon (must match the VAE's sequence length).
         eps_abs: OSQP absolute tolerance.
         eps_rel: OSQP relative tolerance.
         check_termination: OSQP termination-check interval.
-        max_iter: OSQP iteration limit.
+        max_iter: Solver iteration limit.
+        solver: The MPC's QP solver (None: its default, DAQP); see `MPCSettings.solver`.
         u_min: Lower input bound (N).
         u_max: Upper input bound (N).
     """
@@ -62,9 +66,12 @@ class VAEMPCSettings:
     max_iter: int = 4000
     u_min: float = -U_MAX
     u_max: float = U_MAX
+    solver: str | None = None
 
     def __post_init__(self) -> None:
-        check_choice("vae_mpc.mode", self.mode, ("warm", "prior", "amortized"))
+        check_choice("vae_mpc.mode", self.mode, ("warm", "warm-dual", "prior", "amortized"))
+        if self.solver is not None:
+            check_choice("vae_mpc.solver", self.solver, ("osqp", "daqp"))
         check_positive("vae_mpc.prior_weight", self.prior_weight)
         check_bounds(self.u_min, self.u_max, "vae_mpc")
 
@@ -78,7 +85,8 @@ class VAEMPCSettings:
             max_iter=self.max_iter,
             u_min=self.u_min,
             u_max=self.u_max,
-            warm_start="previous",  # OSQP keeps warm starting on; each step sets its own
+            warm_start="previous",  # the solver keeps warm starting on; each step sets its own
+            solver=self.solver,
         )
 
 
@@ -130,5 +138,6 @@ class VAEMPC(Controller):
             return float(U[0]), ControlInfo(time.perf_counter() - t0, 0, "amortized", "", U)
         if s.mode == "prior":
             mpc.set_prior(U)
-        mpc.warm_start_sequence(z, U)
+        own = "zero" if mpc.settings.backend == "daqp" else "shifted"  # DAQP: U's working set
+        mpc.warm_start_sequence(z, U, "implied" if s.mode == "warm-dual" else own)
         return mpc._solve(z, f, t0)

@@ -162,6 +162,7 @@ def audit(
     progress: Callable[[str], None] | None = None,
     vae: Path | None = None,
     data: Path | None = None,
+    mlp: Path | None = None,
 ) -> list[dict[str, Any]]:
     """Run both paper scenarios, judge the claims, write ``claims.json`` and ``claims.md``.
 
@@ -171,6 +172,8 @@ def audit(
         from controllers.decoder import load_decoder
 
         load_decoder(str(vae))
+        if mlp is not None:
+            load_decoder(str(mlp))
         if data is not None:
             from vaisdc_mj.vae.dataset import load_dataset
 
@@ -195,11 +198,14 @@ def audit(
 
         if progress:
             progress("VAE-MPC variants")
-        res = compare_vae(str(vae), seed=seed)
+        res = compare_vae(str(vae), seed=seed, mlp=None if mlp is None else str(mlp))
         vrows = vae_claims(res)
         table2 = {}
         if data is not None:
-            table2 = active_set_scores(load_decoder(str(vae)), load_dataset(data))
+            ds = load_dataset(data)
+            table2 = active_set_scores(load_decoder(str(vae)), ds)
+            if mlp is not None:
+                table2["mlp"] = active_set_scores(load_decoder(str(mlp)), ds)
         record["vae"] = {"variants": res, "claims": vrows, "table2": table2, "checkpoint": str(vae)}
         vae_md = "\n## VAE-MPC against MPC\n\n" + vae_markdown(res, vrows, table2) if table2 else ""
     write_json(out / "claims.json", record)

@@ -72,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument(
         "--data", type=Path, default=None, help="its dataset (for the Table 2 counterpart)"
     )
+    a.add_argument(
+        "--mlp", type=Path, default=None, help="an MLP checkpoint: the amortized reference"
+    )
 
     r = sub.add_parser("report", help="the main job: comparison, figures and claims report")
     r.add_argument("--out", type=Path, default=Path("results/report"))
@@ -138,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     tv.add_argument("--epochs", type=_positive_int, default=200)
     tv.add_argument("--seed", type=_seed, default=0)
     tv.add_argument("--beta", type=float, default=1e-3)
+    tv.add_argument("--model", default="cvae", help="cvae (the paper's) or mlp (its decoder alone)")
 
     sw = sub.add_parser("sweep", help="run a sweep file; results into SQLite (resumable)")
     sw.add_argument("config", type=Path)
@@ -450,7 +454,7 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
     from vaisdc_mj.vae.model import VAEConfig, save_checkpoint, train_vae
 
     data = load_dataset(args.data)
-    cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta)
+    cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta, model=args.model)
     _prepare_out(args.out.parent)
 
     def prog(e: int, n: int, tr: float, va: float) -> None:
@@ -541,7 +545,7 @@ def _cmd_claims(args: argparse.Namespace) -> int:
 
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, {"vae": args.vae, "data": args.data}, args.seed)
-    rows = audit(out, seed=args.seed, progress=_say, vae=args.vae, data=args.data)
+    rows = audit(out, seed=args.seed, progress=_say, vae=args.vae, data=args.data, mlp=args.mlp)
     print(claims_markdown(rows), end="")
     print(f"wrote {out / 'claims.json'} and {out / 'claims.md'}")
     return 0

@@ -179,11 +179,18 @@ def _is_clamped(path: Path) -> bool:
 
 
 #: The main job's small VAE: a short dataset, the paper's 200 epochs.
-REPORT_DATASET = {"episodes": 40, "duration": 3.0, "seed": 0}
+#: Ten times the data of the first version: with 40 episodes the validation R^2 of even a
+#: deterministic regressor stayed below 0.9 (docs/findings.md, "A fair VAE").
+REPORT_DATASET = {"episodes": 400, "duration": 4.0, "seed": 0}
+#: beta = 1: with the paper-like 1e-3 the latent carries the sequence, and the decoder at
+#: the prior mean explains 63% of its variance; 100 epochs reach the plateau on this data.
+REPORT_VAE = {"beta": 1.0, "epochs": 100}
 
 
-def ensure_vae(folder: Path, progress: Callable[[str], None] | None = None) -> tuple[Path, Path]:
-    """The report's dataset and checkpoint in ``folder``: reused when their hashes match."""
+def ensure_vae(
+    folder: Path, progress: Callable[[str], None] | None = None
+) -> tuple[Path, Path, Path]:
+    """The report's dataset, VAE and MLP checkpoints in ``folder``: reused when they match."""
     from dataclasses import asdict
 
     from vaisdc_mj.errors import ConfigError
@@ -196,8 +203,8 @@ def ensure_vae(folder: Path, progress: Callable[[str], None] | None = None) -> t
     from vaisdc_mj.vae.figures import plot_loss
     from vaisdc_mj.vae.model import VAEConfig, load_checkpoint, save_checkpoint, train_vae
 
-    cfg, vcfg = DatasetConfig(**REPORT_DATASET), VAEConfig()
-    data_path, ckpt_path = folder / "dataset.npz", folder / "vae.ckpt"
+    cfg = DatasetConfig(**REPORT_DATASET)
+    data_path = folder / "dataset.npz"
     data = None
     if data_path.is_file():
         try:
@@ -213,19 +220,24 @@ def ensure_vae(folder: Path, progress: Callable[[str], None] | None = None) -> t
         if progress:
             progress("making the VAE dataset")
         data = load_dataset(make_dataset(cfg, folder))
-    if ckpt_path.is_file():
-        try:
-            ck = load_checkpoint(ckpt_path, dataset_hash=data.content_hash)
-            if ck["config"] == asdict(vcfg):
-                return data_path, ckpt_path
-        except ConfigError:
-            pass
-    if progress:
-        progress(f"training the VAE ({vcfg.epochs} epochs)")
-    ck = train_vae(data, vcfg)
-    save_checkpoint(ck, ckpt_path)
-    plot_loss(ck["history"], folder / "vae.loss.png")
-    return data_path, ckpt_path
+    paths = []
+    for name, vcfg in (("vae", VAEConfig(**REPORT_VAE)),
+                       ("mlp", VAEConfig(**REPORT_VAE, model="mlp"))):  # fmt: skip
+        ckpt_path = folder / f"{name}.ckpt"
+        paths.append(ckpt_path)
+        if ckpt_path.is_file():
+            try:
+                ck = load_checkpoint(ckpt_path, dataset_hash=data.content_hash)
+                if ck["config"] == asdict(vcfg):
+                    continue
+            except ConfigError:
+                pass
+        if progress:
+            progress(f"training the {name.upper()} ({vcfg.epochs} epochs)")
+        ck = train_vae(data, vcfg)
+        save_checkpoint(ck, ckpt_path)
+        plot_loss(ck["history"], folder / f"{name}.loss.png")
+    return data_path, paths[0], paths[1]
 
 
 def make_report(
@@ -271,8 +283,11 @@ def make_report(
         models = sorted((out / "gap" / "runout" / "models").glob("*.json"))
         clamped = next((m for m in models if _is_clamped(m)), None)
         parts.append(render_clip(clip, out, seed=seed, progress=progress, design_file=clamped))
-    vae_data, vae_ckpt = ensure_vae(Path("results/vae") if vae_dir is None else vae_dir, progress)
-    rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data)
+    vae_data, vae_ckpt, mlp_ckpt = ensure_vae(
+        Path("results/vae") if vae_dir is None else vae_dir, progress
+    )
+    rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data,
+                 mlp=mlp_ckpt)  # fmt: skip
     parts.append("\n## Claims audit\n\n")
     parts.append(claims_markdown(rows))
     held = sum(r["verdict"] == "holds" for r in rows)

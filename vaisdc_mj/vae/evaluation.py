@@ -22,32 +22,48 @@ __all__ = ["VARIANTS", "compare_vae", "vae_claims", "active_set_scores", "vae_ma
 PRIOR_WEIGHTS = (0.1, 1.0, 10.0)
 
 
-def VARIANTS(checkpoint: str) -> dict[str, tuple[str, dict[str, Any]]]:  # noqa: N802
-    """Label -> (controller, overrides) of the compared variants."""
+SOLVERS = ("daqp", "osqp")
+
+
+def VARIANTS(checkpoint: str, mlp: str | None = None) -> dict[str, tuple[str, dict[str, Any]]]:  # noqa: N802
+    """Label -> (controller, overrides) of the compared variants, per QP solver.
+
+    For each solver: MPC cold, MPC warm-started from the shifted previous plan and
+    its duals (the strongest non-learned warm start), VAE-MPC warm (OSQP: the
+    decoder's primal; DAQP: the working set of the bounds it touches) and warm+dual
+    (the decoder's primal and the duals it implies). Then the learned prior at three
+    weights and the amortized decoder (no QP), and the amortized MLP when given.
+    """
     ct = {"check_termination": 1}
-    out = {
-        "mpc (cold)": ("mpc", {**ct, "warm_start": "none"}),
-        "mpc (shifted plan)": ("mpc", {**ct, "warm_start": "shifted"}),
-        "vae-mpc warm": ("vae-mpc", {**ct, "checkpoint": checkpoint}),
-    }
+    out: dict[str, tuple[str, dict[str, Any]]] = {}
+    for sv in SOLVERS:
+        out[f"mpc {sv} (cold)"] = ("mpc", {**ct, "solver": sv, "warm_start": "none"})
+        out[f"mpc {sv} (shifted plan)"] = ("mpc", {**ct, "solver": sv, "warm_start": "shifted"})
+        out[f"vae-mpc {sv} warm"] = ("vae-mpc", {**ct, "solver": sv, "checkpoint": checkpoint})
+        out[f"vae-mpc {sv} warm+dual"] = (
+            "vae-mpc",
+            {**ct, "solver": sv, "checkpoint": checkpoint, "mode": "warm-dual"},
+        )
     for lam in PRIOR_WEIGHTS:
-        out[f"vae-mpc prior {lam:g}"] = (
+        out[f"vae-mpc daqp prior {lam:g}"] = (
             "vae-mpc-prior",
             {**ct, "checkpoint": checkpoint, "prior_weight": lam},
         )
     out["vae-mpc amortized"] = ("vae-mpc-amortized", {"checkpoint": checkpoint})
+    if mlp is not None:
+        out["mlp amortized"] = ("vae-mpc-amortized", {"checkpoint": mlp})
     return out
 
 
 def compare_vae(
-    checkpoint: str, out: Path | None = None, seed: int | None = None
+    checkpoint: str, out: Path | None = None, seed: int | None = None, mlp: str | None = None
 ) -> dict[str, Any]:
     """Metrics and timings of every variant on both paper scenarios."""
     results: dict[str, Any] = {}
     for sc_name in ("linear", "runout"):
         sc = get_scenario(sc_name, seed=seed)
         rows = {}
-        for label, (name, ov) in VARIANTS(checkpoint).items():
+        for label, (name, ov) in VARIANTS(checkpoint, mlp).items():
             cfg = CompareConfig(
                 scenario=sc, controllers=(name,), overrides=((name, tuple(sorted(ov.items()))),)
             )
@@ -63,10 +79,11 @@ def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
     """Verdicts: about 17% less energy, higher accuracy, less online computation."""
     rows = []
     for sc, variants in results.items():
-        cold, shifted = variants["mpc (cold)"], variants["mpc (shifted plan)"]
         for label, m in variants.items():
-            if not label.startswith("vae-mpc"):
+            if not label.startswith(("vae-mpc", "mlp")):
                 continue
+            sv = next((v for v in SOLVERS if f" {v} " in f"{label} "), "daqp")
+            cold, shifted = variants[f"mpc {sv} (cold)"], variants[f"mpc {sv} (shifted plan)"]
             e = m["energy"] / cold["energy"] if cold["energy"] else None
             iae = m["iae"] / cold["iae"] if cold["iae"] else None
             t_ratio = m["step_time_median_us"] / shifted["step_time_median_us"]
@@ -78,6 +95,11 @@ def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             rows.append({
                 "scenario": sc,
                 "variant": label,
+                "solver": sv,
+                "iterations_ratio_vs_shifted": (
+                    m["iterations_mean"] / shifted["iterations_mean"]
+                    if shifted["iterations_mean"] else None
+                ),
                 "energy_ratio": e,
                 "energy_verdict": _verdict(ok, e is not None and e <= 0.83),
                 "iae_ratio": iae,
@@ -173,8 +195,29 @@ def vae_markdown(
         "Table 2 counterpart (validation set; paper: accuracy 0.935, precision 0.901, recall 0.865, "
         "undefined there): per input of the sequence, is it at a bound (|u| >= 10 N - 1e-3)?",
         "",
-        f"accuracy {table2['accuracy']:.3f}, precision {_num(table2['precision'])}, recall {_num(table2['recall'])} "
-        f"({table2['positives']} at-bound inputs of {table2['steps'] * 10}); reconstruction RMSE "
-        f"{table2['rmse']:.3f} N, R^2 {_num(table2['r2'])}.",
+        f"VAE at the prior mean: accuracy {table2['accuracy']:.3f}, precision {_num(table2['precision'])}, "
+        f"recall {_num(table2['recall'])} ({table2['positives']} at-bound inputs of {table2['steps'] * 10}); "
+        f"reconstruction RMSE {table2['rmse']:.3f} N, R^2 {_num(table2['r2'])}.",
     ]
+    mlp = table2.get("mlp")
+    if mlp:
+        lines += [
+            "",
+            f"MLP of the decoder's size (the amortized reference): accuracy {mlp['accuracy']:.3f}, "
+            f"precision {_num(mlp['precision'])}, recall {_num(mlp['recall'])}; RMSE {mlp['rmse']:.3f} N, "
+            f"R^2 {_num(mlp['r2'])}.",
+        ]
+    lines += ["", WARM_START_NOTE]
     return "\n".join(lines) + "\n"
+
+
+#: What a learned warm start can and cannot buy, per solver (the rows above measure it).
+WARM_START_NOTE = (
+    "What a learned warm start can buy: OSQP warm-started with a primal alone takes as many "
+    "iterations as cold (its ADMM iterates need the duals too), so `warm` cannot pay on OSQP; "
+    "`warm+dual` gives it the duals the decoder's sequence implies (KKT on the bounds it "
+    "touches), which pays only as far as the decoder's active set is right. DAQP needs about "
+    "one iteration from a cold start on this QP (its working set is usually empty or one "
+    "bound), so no warm start can save 30% of its iterations; its step time is the condensing "
+    "and the Python around a 2-3 us solve, which a decoder call only adds to."
+)

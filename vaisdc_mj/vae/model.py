@@ -40,6 +40,10 @@ class VAEConfig:
         batch: Batch size.
         epochs: Training epochs.
         seed: Seed of initialisation and batching.
+        model: ``"cvae"`` (the paper's conditional VAE) or ``"mlp"``: its decoder alone,
+            a deterministic regressor of the sequence on the condition (do-mpc's
+            approximate MPC), the reference that judges "learning the MPC" apart from
+            "the VAE".
     """
 
     latent: int = 2
@@ -49,8 +53,11 @@ class VAEConfig:
     batch: int = 64
     epochs: int = 200
     seed: int = 0
+    model: str = "cvae"
 
     def __post_init__(self) -> None:
+        if self.model not in ("cvae", "mlp"):
+            raise ConfigError(f"vae.model={self.model!r}; expected cvae or mlp")
         for name in ("latent", "hidden", "batch", "epochs"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -95,7 +102,20 @@ def CVAE(n_u: int, n_c: int, cfg: VAEConfig):  # noqa: N802 - a model factory, n
             zlat = torch.zeros((c.shape[0], cfg.latent), dtype=c.dtype)
             return self.dec(torch.cat([zlat, c], dim=1))
 
-    return _CVAE()
+    class _MLP(nn.Module):
+        # The decoder without a latent: the same layers, the same state-dict names.
+        def __init__(self) -> None:
+            super().__init__()
+            h = cfg.hidden
+            self.dec = nn.Sequential(
+                nn.Linear(n_c, h), nn.ReLU(), nn.Linear(h, h), nn.ReLU(), nn.Linear(h, n_u)
+            )
+
+        def forward(self, u, c):
+            zero = torch.zeros((c.shape[0], 1), dtype=c.dtype)
+            return self.dec(c), zero, zero
+
+    return _MLP() if cfg.model == "mlp" else _CVAE()
 
 
 def _loss(torch, out, target, mu, logvar, beta):
@@ -127,7 +147,9 @@ def train_vae(dataset, cfg: VAEConfig, progress=None) -> dict[str, Any]:
         for i in range(0, len(perm), cfg.batch):
             b = torch.as_tensor(perm[i : i + cfg.batch])
             out, mu, logvar = model(U[b], C[b])
-            loss, _, _ = _loss(torch, out, U[b], mu, logvar, cfg.beta)
+            loss, _, _ = _loss(
+                torch, out, U[b], mu, logvar, 0.0 if cfg.model == "mlp" else cfg.beta
+            )
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -137,7 +159,9 @@ def train_vae(dataset, cfg: VAEConfig, progress=None) -> dict[str, Any]:
         with torch.no_grad():
             vb = torch.as_tensor(va_idx)
             out, mu, logvar = model(U[vb], C[vb])
-            vloss, vmse, _ = _loss(torch, out, U[vb], mu, logvar, cfg.beta)
+            vloss, vmse, _ = _loss(
+                torch, out, U[vb], mu, logvar, 0.0 if cfg.model == "mlp" else cfg.beta
+            )
         history["train"].append(total / max(count, 1))
         history["val"].append(float(vloss))
         history["val_mse"].append(float(vmse))
