@@ -191,8 +191,11 @@ def test_evaluate_writes_returns_and_metrics(tmp_path, capsys):
     args += ["--episodes", "2", "--seed", "3", "--time-limit", "1.0", "--out", str(out)]
     assert main(args) == 0
     res = json.loads((out / "evaluation.json").read_text())
-    assert res["episodes"] == 2 and set(res["return"]) == {"mean", "std", "min"}
-    assert len(res["per_episode"]) == 2 and "energy" in res["per_episode"][0]["metrics"]
+    lqr = res["controllers"]["lqr"]
+    assert res["episodes"] == 2 and {"mean", "median", "iqm", "iqm_ci95", "std", "min"} <= set(
+        lqr["return"]
+    )
+    assert len(lqr["per_episode"]) == 2 and "energy" in lqr["per_episode"][0]["metrics"]
     assert "episode 2/2" in capsys.readouterr().err
     again = tmp_path / "ev2"
     assert main([*args[:-1], str(again)]) == 0

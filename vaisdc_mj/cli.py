@@ -11,6 +11,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from vaisdc_mj.errors import ConfigError
 
@@ -94,8 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="evaluate a controller as a policy on a suite task")
     e.add_argument("--task", required=True, help="DOMAIN/TASK, e.g. soft_tool/runout_force")
-    e.add_argument("--controller", required=True, help="a controller name or 'random'")
-    e.add_argument("--episodes", type=_positive_int, default=5)
+    e.add_argument("--controller", default=None, help="a controller name or 'random'")
+    e.add_argument(
+        "--controllers", default=None, help="several, comma-separated, on the same episode seeds"
+    )
+    e.add_argument("--episodes", type=_positive_int, default=100)
     e.add_argument("--seed", type=_seed, default=0)
     e.add_argument("--segments", type=_positive_int, default=None, help="chain segments N")
     e.add_argument("--tissue", default=None, help="contact (default) or ideal")
@@ -221,8 +225,38 @@ def _prepare_out(path: Path) -> Path:
     return path
 
 
+def _bar(total: int, unit: str):
+    """A progress callback: a tqdm bar (rate, time left) on a terminal, plain lines otherwise."""
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True)
+
+        def step(msg: str) -> None:
+            bar.set_postfix_str(msg[-60:], refresh=False)
+            bar.update(1)
+            if bar.n >= total:
+                bar.close()
+
+        return step
+    return _say
+
+
 def _progress(k: int, n: int, status: str) -> None:
-    _say(f"[{k}/{n}] {status}")
+    if sys.stderr.isatty():
+        _progress_bar(n)(status)
+    else:
+        _say(f"[{k}/{n}] {status}")
+
+
+_BARS: dict[int, Any] = {}
+
+
+def _progress_bar(n: int):
+    # One bar per total for the (k, n, status) callbacks of sweeps and gap studies.
+    if n not in _BARS:
+        _BARS[n] = _bar(n, "runs")
+    return _BARS[n]
 
 
 def _provenance(path: Path, args: argparse.Namespace, config: dict, seed: int | None) -> None:
@@ -471,40 +505,60 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from vaisdc_mj.errors import check_positive
-    from vaisdc_mj.evaluate import evaluate, split_task
+    from controllers import CONTROLLERS
+    from vaisdc_mj.errors import check_choice, check_positive
+    from vaisdc_mj.evaluate import evaluate_many, performance_profile_figure, split_task
     from vaisdc_mj.provenance import versions, write_json
 
     domain, task = split_task(args.task)
+    if (args.controller is None) == (args.controllers is None):
+        raise ConfigError("give --controller NAME or --controllers A,B,...")
+    text = args.controller if args.controllers is None else args.controllers
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names or len(set(names)) != len(names):
+        raise ConfigError(f"--controllers {text!r}: expected distinct names")
+    for n in names:
+        check_choice("controller", n, ("random", *CONTROLLERS))
     kwargs = {}
-    if args.segments is not None:
-        kwargs["segments"] = args.segments
-    if args.tissue is not None:
-        kwargs["tissue"] = args.tissue
-    if args.base is not None:
-        kwargs["base"] = args.base
+    for key in ("segments", "tissue", "base"):
+        if getattr(args, key) is not None:
+            kwargs[key] = getattr(args, key)
     if args.time_limit is not None:
         kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
+    from vaisdc_mj import suite
+
+    suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all first
     out = _prepare_out(args.out)
+    config = {
+        "task": args.task,
+        "controllers": names,
+        "episodes": args.episodes,
+        "task_kwargs": kwargs,
+    }
+    _provenance(out / "provenance.json", args, config, args.seed)
+    bar = _bar(len(names) * args.episodes, "episodes")
 
-    def prog(k: int, ret: float) -> None:
-        _say(f"episode {k}/{args.episodes}: return {ret:.2f}")
+    def prog(name: str, k: int, ret: float) -> None:
+        bar(f"{name} episode {k}/{args.episodes}: return {ret:.2f}")
 
-    res, times = evaluate(
-        domain, task, args.controller, episodes=args.episodes, seed=args.seed,
-        task_kwargs=kwargs, progress=prog,
-    )  # fmt: skip
+    res, times = evaluate_many(domain, task, names, episodes=args.episodes, seed=args.seed,
+                               task_kwargs=kwargs, progress=prog)  # fmt: skip
     res["versions"] = versions()
     write_json(out / "evaluation.json", res)
     write_json(out / "timings.json", times)
-    config = {"task": args.task, "controller": args.controller, "episodes": args.episodes,
-              "task_kwargs": kwargs}  # fmt: skip
-    _provenance(out / "provenance.json", args, config, args.seed)
-    r = res["return"]
-    print(
-        f"{args.task} {args.controller}: return mean {r['mean']:.2f} std {r['std']:.2f} min {r['min']:.2f}"
-    )
-    print(f"wrote {out / 'evaluation.json'}")
+    fig = performance_profile_figure(res, out / "performance_profile.png")
+    for name, r in res["controllers"].items():
+        st = r["return"]
+        ci = st["iqm_ci95"]
+        band = "" if ci is None else f" [{ci[0]:.2f}, {ci[1]:.2f}]"
+        print(f"{args.task} {name}: return IQM {st['iqm']:.2f}{band}, mean {st['mean']:.2f}, "
+              f"median {st['median']:.2f}, min {st['min']:.2f} ({st['n']} episodes)")  # fmt: skip
+    for pair, v in res["probability_of_improvement"].items():
+        ci = v["ci95"]
+        print(
+            f"P({pair}) = {v['value']:.3f}" + ("" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]")
+        )
+    print(f"wrote {out / 'evaluation.json'} and {fig}")
     return 0
 
 

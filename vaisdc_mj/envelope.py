@@ -10,8 +10,11 @@ stable" (`compute_metrics`'s ``stable``: completed, no collapse, ``|theta| <=
   the runout preset;
 * the largest input delay (control periods, 0 to 6) on the runout preset.
 
-A value at the top of the searched range is reported as a lower bound; a
-controller that fails at the bottom gets ``None``.
+The search range grows (doubling) until the controller fails, so that every
+value is a limit, not a censored range; it stops at a stated physical bound
+(`BOUNDS`: the press actuator's 1000 N for forces, half a radian of noise, a
+second of delay), and a value there is reported as a lower bound with that bound
+named. A controller that fails at the bottom gets ``None``.
 """
 
 from __future__ import annotations
@@ -28,16 +31,35 @@ from vaisdc_mj.simulation import simulate
 __all__ = ["largest", "envelope", "envelope_markdown", "run_envelopes", "plant_envelopes", "RANGES"]
 
 RANGES = {"slope": (0.0, 4.0), "jump": (0.0, 20.0), "noise": (0.0, 0.05), "delay": (0, 6)}
+#: How far each range may grow, and why there: (bound, reason).
+BOUNDS = {
+    "slope": (99.9, "f = 1 + 10 a reaches the press actuator's 1000 N"),
+    "jump": (999.0, "1 + J reaches the press actuator's 1000 N"),
+    "noise": (0.5, "a theta noise std of 0.5 rad"),
+    "delay": (50, "one second of delay"),
+}
 
 
 def largest(
-    ok: Callable[[float], bool], lo: float, hi: float, iterations: int = 8
+    ok: Callable[[float], bool],
+    lo: float,
+    hi: float,
+    iterations: int = 8,
+    bound: tuple[float, str] | None = None,
 ) -> tuple[float | None, str]:
-    """Largest ``x`` in ``[lo, hi]`` with ``ok(x)``, assuming ``ok`` holds below it."""
+    """Largest ``x`` in ``[lo, hi]`` with ``ok(x)``, assuming ``ok`` holds below it.
+
+    With ``bound = (limit, reason)`` the range doubles while ``ok(hi)`` holds, up to
+    ``limit``; surviving there is reported as a lower bound with its reason.
+    """
     if not ok(lo):
         return None, "fails at the bottom of the range"
-    if ok(hi):
-        return hi, "survives the whole range (a lower bound)"
+    while ok(hi):
+        if bound is None:
+            return hi, "survives the whole range (a lower bound)"
+        if hi >= bound[0]:
+            return hi, f"survives up to the stated bound: {bound[1]} (a lower bound)"
+        lo, hi = hi, min(2.0 * hi, bound[0])
     a, b = lo, hi
     for _ in range(iterations):
         mid = 0.5 * (a + b)
@@ -56,22 +78,28 @@ def envelope(controller: str, make_plant: Callable[[], Any], iterations: int = 8
     base = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=10.0)
     out: dict[str, Any] = {}
     a, why = largest(lambda a: stable(dataclasses.replace(base, force=LinearForce(a=a, b=1.0))),
-                     *RANGES["slope"], iterations)  # fmt: skip
+                     *RANGES["slope"], iterations, BOUNDS["slope"])  # fmt: skip
     out["slope"] = {"value": a, "unit": "N/s", "note": why}
     jump_sc = dataclasses.replace(base, duration=6.0)
     j, why = largest(lambda j: stable(dataclasses.replace(
-        jump_sc, force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 1.0 + j)))), *RANGES["jump"], iterations)  # fmt: skip
+        jump_sc, force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 1.0 + j)))), *RANGES["jump"], iterations,
+        BOUNDS["jump"])  # fmt: skip
     out["jump"] = {"value": j, "unit": "N", "note": why}
     runout = get_scenario("runout")
     s, why = largest(lambda s: stable(dataclasses.replace(runout, sensor_noise=(0.0, s, 0.0, 10.0 * s))),
-                     *RANGES["noise"], iterations)  # fmt: skip
+                     *RANGES["noise"], iterations, BOUNDS["noise"])  # fmt: skip
     out["noise"] = {"value": s, "unit": "rad (theta std)", "note": why}
-    lo, hi = RANGES["delay"]
+    lo, hi = RANGES["delay"][0], BOUNDS["delay"][0]
     best, why = None, "fails with no delay"
     for d in range(lo, hi + 1):
         if not stable(dataclasses.replace(runout, input_delay=d)):
             break
-        best, why = d, ("survives the whole range (a lower bound)" if d == hi else "")
+        best = d
+        why = (
+            f"survives up to the stated bound: {BOUNDS['delay'][1]} (a lower bound)"
+            if d == hi
+            else ""
+        )
     out["delay"] = {"value": best, "unit": "control periods", "note": why}
     return out
 

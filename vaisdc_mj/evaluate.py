@@ -8,7 +8,8 @@ foundation's metrics apply per episode, next to the episode return.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,8 +18,16 @@ from controllers.base import ControlInfo, Controller, Observation
 from vaisdc_mj.errors import ConfigError, check_choice
 from vaisdc_mj.metrics import compute_metrics, timings
 from vaisdc_mj.simulation import Trajectory, simulate
+from vaisdc_mj.stats import summary
 
-__all__ = ["evaluate", "run_episode", "split_task", "RandomController"]
+__all__ = [
+    "evaluate",
+    "evaluate_many",
+    "performance_profile_figure",
+    "run_episode",
+    "split_task",
+    "RandomController",
+]
 
 
 def split_task(text: str) -> tuple[str, str]:
@@ -98,14 +107,73 @@ def evaluate(
         times.append(timings(tr))
         if progress:
             progress(k + 1, ret)
-    r = np.asarray(returns)
     results = {
         "task": f"{domain}/{task}",
         "controller": controller,
         "episodes": episodes,
         "seed": seed,
         "task_kwargs": {k: v for k, v in kwargs.items() if k != "random"},
-        "return": {"mean": float(r.mean()), "std": float(r.std()), "min": float(r.min())},
+        # Mean, median and IQM with 95% bootstrap intervals (vaisdc_mj.stats).
+        "return": summary(returns, seed=seed),
         "per_episode": per_episode,
     }
     return results, {"per_episode": times}
+
+
+def evaluate_many(
+    domain: str,
+    task: str,
+    controllers: Sequence[str],
+    *,
+    episodes: int = 100,
+    seed: int = 0,
+    task_kwargs: dict[str, Any] | None = None,
+    progress: Callable[[str, int, float], None] | None = None,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Evaluate several controllers on the same episodes (the same task seed).
+
+    Returns ``(results, timings)``: per controller its `evaluate` record, and for each
+    ordered pair the probability of improvement ``P(return_a > return_b)``.
+    """
+    from vaisdc_mj.stats import probability_of_improvement
+
+    per: dict[str, Any] = {}
+    times: dict[str, Any] = {}
+    for name in controllers:
+        cb = (lambda k, r, name=name: progress(name, k, r)) if progress else None
+        per[name], times[name] = evaluate(domain, task, name, episodes=episodes, seed=seed,
+                                          task_kwargs=task_kwargs, progress=cb)  # fmt: skip
+    rets = {n: [e["return"] for e in r["per_episode"]] for n, r in per.items()}
+    poi = {f"{a} > {b}": probability_of_improvement(rets[a], rets[b], seed=seed)
+           for a in controllers for b in controllers if a != b}  # fmt: skip
+    results = {"task": f"{domain}/{task}", "episodes": episodes, "seed": seed,
+               "controllers": per, "probability_of_improvement": poi}  # fmt: skip
+    return results, times
+
+
+def performance_profile_figure(results: dict[str, Any], path: Path) -> Path:
+    """Fraction of episodes whose return exceeds each threshold, per controller (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vaisdc_mj.stats import performance_profile
+
+    rets = {n: [e["return"] for e in r["per_episode"]] for n, r in results["controllers"].items()}
+    hi = max(max(v) for v in rets.values())
+    taus = np.linspace(0.0, hi, 200)
+    prof = performance_profile(rets, taus)
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for name, frac in prof.items():
+        ax.plot(taus, frac, label=name)
+    title = f"Performance profile: {results['task']}, {results['episodes']} episodes"
+    ax.set(
+        xlabel="episode return tau", ylabel="fraction of episodes with return > tau", title=title
+    )
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path
