@@ -83,3 +83,32 @@ def test_daqp_needs_the_condensed_form():
         make_controller("mpc", ModelParams(), DT, {"formulation": "sparse"}).settings.backend
         == "osqp"
     )
+
+
+def test_an_exact_primal_pays_on_osqp_only_with_its_implied_duals():
+    """The oracle of a learned warm start: the exact U (from DAQP) and the duals it implies."""
+    from controllers.mpc import _implied_dual
+
+    rng = np.random.default_rng(5)
+    cold, primal, both = [], [], []
+    for _ in range(30):
+        obs = Observation(
+            0.0, rng.normal(0.0, [0.05, 0.15, 0.1, 0.5]), float(rng.uniform(0.5, 8.0))
+        )
+        d = make_controller("mpc", ModelParams(), DT, {"warm_start": "none"})
+        d.record_solution = True
+        d(obs)
+        x, y_daqp = d._w
+        ct = {"solver": "osqp", "check_termination": 1}
+        c = make_controller("mpc", ModelParams(), DT, {**ct, "warm_start": "none"})
+        cold.append(c(obs)[1].iterations)
+        f = c._form
+        y = _implied_dual(f._P_data, f._q, x, f.D, -10.0, 10.0)
+        np.testing.assert_allclose(y, y_daqp, atol=1e-8)  # KKT gives DAQP's duals back
+        for dual, out in ((np.zeros_like(y), primal), (y, both)):
+            w = make_controller("mpc", ModelParams(), DT, {**ct, "warm_start": "previous"})
+            w._prepare(obs)
+            w._qp.warm_start(x, dual)
+            out.append(w._qp.solve()[1])
+    assert np.mean(primal) > 0.8 * np.mean(cold)  # the primal alone buys little
+    assert max(both) <= 2  # primal and dual: OSQP stops at its first checks

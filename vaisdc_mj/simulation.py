@@ -32,7 +32,7 @@ from vaisdc_mj.errors import NumericalError
 from vaisdc_mj.plants.base import Plant, PlantState
 from vaisdc_mj.scenarios import Scenario
 
-__all__ = ["Trajectory", "Step", "simulate"]
+__all__ = ["Trajectory", "Step", "ClosedLoop", "simulate"]
 
 # |x| or |theta| beyond this is divergence, not a result worth integrating further.
 _EXPLODE = 1e6
@@ -143,6 +143,167 @@ class Step:
     state: PlantState
 
 
+class ClosedLoop:
+    """One episode's closed loop, one control period at a time: the loop `simulate` runs.
+
+    Split into `command` (observe, call the controller, delay and clip) and `record`
+    (store the plant's new state, run the hooks), so that a batch of episodes can
+    step its plants together between the two (`vaisdc_mj.batch`) with exactly the
+    arithmetic of one episode alone.
+
+    Args:
+        controller: The controller (reset by `start`).
+        scenario: The scenario.
+        input_limits: The plant's actuator range ``(lo, hi)`` (N).
+        on_sample: As in `simulate`.
+        on_step: As in `simulate`.
+    """
+
+    def __init__(
+        self,
+        controller: Controller,
+        scenario: Scenario,
+        input_limits: tuple[float, float],
+        on_sample: Callable[[int, PlantState], None] | None = None,
+        on_step: Callable[[Step], str | None] | None = None,
+    ) -> None:
+        n = scenario.n_steps
+        self.controller, self.scenario, self.n = controller, scenario, n
+        self.on_sample, self.on_step = on_sample, on_step
+        self.t = np.zeros(n + 1)
+        self.z = np.full((n + 1, 4), np.nan)
+        self.f = np.full(n + 1, np.nan)
+        self.fm = np.full(n, np.nan)
+        self.u = np.full(n, np.nan)
+        self.u_cmd = np.full(n, np.nan)
+        self.reward = np.full(n, np.nan)
+        self.iters = np.zeros(n, dtype=np.int64)
+        self.status = np.empty(n, dtype=object)
+        self.fallback = np.empty(n, dtype=object)
+        self.solve_time = np.zeros(n)
+        self.step_time = np.zeros(n)
+        self.plans: list[np.ndarray | None] = []
+        self.contact = np.zeros(n + 1, dtype=bool)
+        self.u_lo, self.u_hi = input_limits
+        self.clipped = 0
+        self.rewarded = False
+        self.touching = False
+        # Sensor noise and input delay (scenario options): seeded, so runs stay reproducible.
+        self.noise = np.asarray(scenario.sensor_noise, dtype=float)
+        noisy = bool(np.any(self.noise > 0) or scenario.force_noise > 0)
+        seed = 0 if scenario.seed is None else scenario.seed
+        self.rng = np.random.default_rng([seed, 7]) if noisy else None
+        self.pending = collections.deque([0.0] * scenario.input_delay)
+        self.termination = "completed"
+        self.k = 0  # completed periods
+        self.done = False
+        self._obs: Observation | None = None
+        self._info: ControlInfo | None = None
+
+    def start(self, state: PlantState) -> None:
+        """Record the initial state (after the controller's and the plant's reset)."""
+        self.z[0], self.f[0], self.t[0] = state.z, state.f_true, state.t
+        self.touching = state.contact is not None
+        self.contact[0] = bool(state.contact)
+        self.state = state
+        if self.on_sample is not None:
+            self.on_sample(0, state)
+
+    def end(self, termination: str) -> None:
+        """End the episode early with ``termination`` (the completed part is kept)."""
+        self.termination, self.done = termination, True
+
+    def command(self) -> float | None:
+        """The input for this period, delayed and clipped; None if the episode ended."""
+        k, state, sc = self.k, self.state, self.scenario
+        preview = None
+        if self.controller.preview_steps:
+            preview = sc.force.values(state.t + sc.dt * np.arange(self.controller.preview_steps))
+        z_obs, f_obs = state.z, state.f_measured
+        if self.rng is not None:
+            z_obs = z_obs + self.rng.normal(0.0, 1.0, 4) * self.noise
+            f_obs = f_obs + float(self.rng.normal(0.0, 1.0)) * sc.force_noise
+        obs = Observation(t=state.t, z=z_obs, f_measured=f_obs, f_preview=preview)
+        t0 = time.perf_counter()
+        try:
+            uk, info = self.controller(obs)
+        except NumericalError as e:
+            self.end(f"controller error at t={state.t:.4g}: {e}")
+            return None
+        self.step_time[k] = time.perf_counter() - t0
+        self.fm[k] = f_obs
+        self.iters[k], self.status[k], self.fallback[k] = (
+            info.iterations,
+            info.status,
+            info.fallback,
+        )
+        self.solve_time[k] = info.solve_time
+        self.plans.append(info.plan)
+        if not np.isfinite(uk):
+            self.end(f"controller returned u={uk!r} at t={state.t:.4g}")
+            return None
+        self.u_cmd[k] = uk
+        if self.pending:
+            self.pending.append(float(uk))
+            uk = self.pending.popleft()  # the command of input_delay periods ago
+        if not self.u_lo <= uk <= self.u_hi:  # the actuator's range, as the plant would clip it
+            uk = min(max(uk, self.u_lo), self.u_hi)
+            self.clipped += 1
+        self.u[k] = uk
+        self._obs, self._info = obs, info
+        return float(uk)
+
+    def record(self, state: PlantState) -> None:
+        """Store the state the plant reached with the last command; run the hooks."""
+        k = self.k
+        self.t[k + 1], self.z[k + 1], self.f[k + 1] = state.t, state.z, state.f_true
+        self.contact[k + 1] = bool(state.contact)
+        if state.reward is not None:
+            self.reward[k], self.rewarded = state.reward, True
+        self.state = state
+        self.k = k + 1
+        if self.on_sample is not None:
+            self.on_sample(k + 1, state)
+        stop = None
+        if self.on_step is not None:
+            stop = self.on_step(Step(k, self._obs, float(self.u[k]), self._info, state))
+        if np.max(np.abs(state.z)) > _EXPLODE:
+            self.end(f"diverged: |state| > {_EXPLODE:g} at t={state.t:.4g}")
+        elif state.terminal or stop:
+            self.end(state.terminal or str(stop))
+        elif self.k == self.n:
+            self.done = True
+
+    def result(self, plant: Plant) -> Trajectory:
+        """The trajectory: the completed periods and their samples."""
+        m = self.k
+        plan_arr = None
+        if self.plans[:m] and all(p is not None for p in self.plans[:m]):
+            plan_arr = np.array(self.plans[:m])
+        return Trajectory(
+            t=self.t[: m + 1],
+            z=self.z[: m + 1],
+            f=self.f[: m + 1],
+            f_measured=self.fm[:m],
+            u=self.u[:m],
+            iterations=self.iters[:m],
+            status=self.status[:m].astype(str),
+            fallback=self.fallback[:m].astype(str),
+            solve_time=self.solve_time[:m],
+            step_time=self.step_time[:m],
+            termination=self.termination,
+            controller=getattr(self.controller, "name", type(self.controller).__name__),
+            plant=plant.describe(),
+            scenario=self.scenario.to_dict(),
+            plans=plan_arr,
+            dt=self.scenario.dt,
+            u_command=self.u_cmd[:m],
+            input_clipped=self.clipped,
+            reward=self.reward[:m] if self.rewarded else None,
+            contact=self.contact[: m + 1] if self.touching else None,
+        )
+
+
 def simulate(
     plant: Plant,
     controller: Controller,
@@ -165,122 +326,17 @@ def simulate(
     Returns:
         The trajectory, cut at the last completed period if the run ended early.
     """
-    n = scenario.n_steps
-    dt = scenario.dt
-    t = np.zeros(n + 1)
-    z = np.full((n + 1, 4), np.nan)
-    f = np.full(n + 1, np.nan)
-    fm = np.full(n, np.nan)
-    u = np.full(n, np.nan)
-    u_cmd = np.full(n, np.nan)
-    reward = np.full(n, np.nan)
-    iters = np.zeros(n, dtype=np.int64)
-    status = np.empty(n, dtype=object)
-    fallback = np.empty(n, dtype=object)
-    solve_time = np.zeros(n)
-    step_time = np.zeros(n)
-    plans: list[np.ndarray | None] = []
-    preview_n = controller.preview_steps
-    profile = scenario.force
-    u_lo, u_hi = plant.input_limits
-    clipped = 0
-    rewarded = False
-    contact = np.zeros(n + 1, dtype=bool)
-
-    # Sensor noise and input delay (scenario options): seeded, so runs stay reproducible.
-    noise = np.asarray(scenario.sensor_noise, dtype=float)
-    noisy = bool(np.any(noise > 0) or scenario.force_noise > 0)
-    rng = (
-        np.random.default_rng([0 if scenario.seed is None else scenario.seed, 7]) if noisy else None
-    )
-    pending = collections.deque([0.0] * scenario.input_delay)
-
+    loop = ClosedLoop(controller, scenario, plant.input_limits, on_sample, on_step)
     controller.reset()
-    state = plant.reset(scenario)
-    z[0], f[0], t[0] = state.z, state.f_true, state.t
-    touching = state.contact is not None
-    contact[0] = bool(state.contact)
-    if on_sample is not None:
-        on_sample(0, state)
-    termination = "completed"
-    k = 0
-    for k in range(n):
-        preview = None
-        if preview_n:
-            preview = profile.values(state.t + dt * np.arange(preview_n))
-        z_obs, f_obs = state.z, state.f_measured
-        if rng is not None:
-            z_obs = z_obs + rng.normal(0.0, 1.0, 4) * noise
-            f_obs = f_obs + float(rng.normal(0.0, 1.0)) * scenario.force_noise
-        obs = Observation(t=state.t, z=z_obs, f_measured=f_obs, f_preview=preview)
-        t0 = time.perf_counter()
+    loop.start(plant.reset(scenario))
+    while not loop.done:
+        u = loop.command()
+        if u is None:
+            break
         try:
-            uk, info = controller(obs)
+            state = plant.step(u)
         except NumericalError as e:
-            termination = f"controller error at t={state.t:.4g}: {e}"
+            loop.end(str(e))
             break
-        step_time[k] = time.perf_counter() - t0
-        fm[k] = f_obs
-        iters[k], status[k], fallback[k] = info.iterations, info.status, info.fallback
-        solve_time[k] = info.solve_time
-        plans.append(info.plan)
-        if not np.isfinite(uk):
-            termination = f"controller returned u={uk!r} at t={state.t:.4g}"
-            break
-        u_cmd[k] = uk
-        if pending:
-            pending.append(float(uk))
-            uk = pending.popleft()  # the command of input_delay periods ago
-        if not u_lo <= uk <= u_hi:  # the actuator's range, as the plant would clip it
-            uk = min(max(uk, u_lo), u_hi)
-            clipped += 1
-        u[k] = uk
-        try:
-            state = plant.step(uk)
-        except NumericalError as e:
-            termination = str(e)
-            break
-        t[k + 1], z[k + 1], f[k + 1] = state.t, state.z, state.f_true
-        contact[k + 1] = bool(state.contact)
-        if state.reward is not None:
-            reward[k], rewarded = state.reward, True
-        if on_sample is not None:
-            on_sample(k + 1, state)
-        stop = on_step(Step(k, obs, float(uk), info, state)) if on_step is not None else None
-        if np.max(np.abs(state.z)) > _EXPLODE:
-            termination = f"diverged: |state| > {_EXPLODE:g} at t={state.t:.4g}"
-            k += 1
-            break
-        if state.terminal or stop:
-            termination = state.terminal or str(stop)
-            k += 1
-            break
-    else:
-        k = n
-    # Keep the completed part only: k full steps and k + 1 samples.
-    m = k
-    plan_arr = None
-    if plans[:m] and all(p is not None for p in plans[:m]):
-        plan_arr = np.array(plans[:m])
-    return Trajectory(
-        t=t[: m + 1],
-        z=z[: m + 1],
-        f=f[: m + 1],
-        f_measured=fm[:m],
-        u=u[:m],
-        iterations=iters[:m],
-        status=status[:m].astype(str),
-        fallback=fallback[:m].astype(str),
-        solve_time=solve_time[:m],
-        step_time=step_time[:m],
-        termination=termination,
-        controller=getattr(controller, "name", type(controller).__name__),
-        plant=plant.describe(),
-        scenario=scenario.to_dict(),
-        plans=plan_arr,
-        dt=dt,
-        u_command=u_cmd[:m],
-        input_clipped=clipped,
-        reward=reward[:m] if rewarded else None,
-        contact=contact[: m + 1] if touching else None,
-    )
+        loop.record(state)
+    return loop.result(plant)
