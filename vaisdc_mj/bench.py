@@ -21,6 +21,7 @@ import numpy as np
 from controllers import make_controller
 from controllers.base import Observation
 from controllers.mpc import MPC
+from vaisdc_mj.metrics import compute_metrics
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants import PaperPlant
 from vaisdc_mj.provenance import versions
@@ -487,3 +488,72 @@ def bench_sweep(
            "dask_over_local_min": ratios["dask_over_local"] >= SWEEP_TARGETS["dask_over_local_min"]}  # fmt: skip
     return {"benchmark": "sweep", "results": {"runs_per_s": out}, "ratios": ratios, "targets": SWEEP_TARGETS,
             "met": met, "versions": versions()}  # fmt: skip
+
+
+EVAL_TARGETS = {"eval_1000_episodes_max_s": 60.0, "batch_over_single_rate_min": 1.8}
+
+
+def _eval_scenarios(n: int, seed: int, duration: float) -> list:
+    from vaisdc_mj.scenarios import RunoutForce, Scenario
+
+    rng = np.random.default_rng(seed)
+    return [
+        Scenario(name=f"episode-{i}", force=RunoutForce.from_seed(int(rng.integers(2**31 - 1)), duration),
+                 initial_state=(0.0, float(rng.uniform(-0.15, 0.15)), 0.0, 0.0), duration=duration)
+        for i in range(n)
+    ]  # fmt: skip
+
+
+def bench_eval(
+    *, repeats: int = 1, episodes: int = 1000, single_episodes: int = 40,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """Episodes per second on the N = 10 contact chain: batched against one at a time.
+
+    ``episodes`` randomised 10 s runout episodes run batched (every CPU); the first
+    ``single_episodes`` of them also one at a time, in the same run, for the ratio of
+    rates. LQR (the physics-bound case) and MPC.
+    """
+    import os
+
+    from vaisdc_mj.batch import simulate_batch
+    from vaisdc_mj.plants import make_plant, plant_settings
+
+    say = progress or (lambda _m: None)
+    settings = plant_settings("mujoco", {"segments": 10})
+    plant = make_plant("mujoco", settings)
+    scs = _eval_scenarios(episodes, 0, 10.0)
+    results: dict[str, Any] = {}
+    for name in ("lqr", "mpc"):
+        say(f"{name}: {single_episodes} episodes one at a time")
+        t0 = time.perf_counter()
+        single = [simulate(plant, make_controller(name, plant.design_params, 0.02), sc)
+                  for sc in scs[:single_episodes]]  # fmt: skip
+        t_single = time.perf_counter() - t0
+        say(f"{name}: {episodes} episodes batched")
+        t0 = time.perf_counter()
+        ctrls = [make_controller(name, plant.design_params, 0.02) for _ in scs]
+        batch = simulate_batch(settings, ctrls, scs)
+        t_batch = time.perf_counter() - t0
+        same = all(np.array_equal(a.z, b.z) and np.array_equal(a.u, b.u)
+                   for a, b in zip(single, batch, strict=False))  # fmt: skip
+        results[name] = {
+            "single_episodes_per_s": single_episodes / t_single,
+            "batch_episodes_per_s": episodes / t_batch,
+            "batch_wall_s": t_batch,
+            "episodes": episodes,
+            "identical_to_single": bool(same),
+            "stable_fraction": float(np.mean([compute_metrics(tr)["stable"] for tr in batch])),
+        }
+    ratios = {f"{n}_batch_over_single": r["batch_episodes_per_s"] / r["single_episodes_per_s"]
+              for n, r in results.items()}  # fmt: skip
+    met = {
+        "eval_1000_episodes_max_s": results["lqr"]["batch_wall_s"] * 1000 / episodes
+        <= EVAL_TARGETS["eval_1000_episodes_max_s"],
+        "batch_over_single_rate_min": min(ratios.values())
+        >= EVAL_TARGETS["batch_over_single_rate_min"],
+        "identical": all(r["identical_to_single"] for r in results.values()),
+    }
+    return {"benchmark": "eval", "results": results, "ratios": ratios, "targets": EVAL_TARGETS,
+            "met": met, "setup": {"plant": "mujoco N = 10, contact, RK4 2 ms", "cpus": os.cpu_count(),
+                                  "duration_s": 10.0}, "versions": versions()}  # fmt: skip

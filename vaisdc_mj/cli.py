@@ -82,7 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_seed, default=None)
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
-    b.add_argument("what", choices=["mpc", "sim", "render", "vae", "sweep"], help="which benchmark")
+    b.add_argument(
+        "what", choices=["mpc", "sim", "render", "vae", "sweep", "eval"], help="which benchmark"
+    )
+    b.add_argument("--episodes", type=_positive_int, default=1000, help="bench eval: episodes")
     b.add_argument("--vae", type=Path, default=None, help="checkpoint for `bench vae`")
     b.add_argument(
         "--out", type=Path, default=None, help="JSON file (default results/bench/WHAT.json)"
@@ -630,8 +633,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         rec = bench.bench_vae(checkpoint, progress=_say)
     else:
         run = {"mpc": bench.bench_mpc, "sim": bench.bench_sim, "render": bench.bench_render,
-               "sweep": bench.bench_sweep}[args.what]  # fmt: skip
-        rec = run(repeats=args.repeats, progress=_say)
+               "sweep": bench.bench_sweep, "eval": bench.bench_eval}[args.what]  # fmt: skip
+        kw = {"episodes": args.episodes} if args.what == "eval" else {}
+        rec = run(repeats=args.repeats, progress=_say, **kw)
     write_json(out, rec)
     keys = [k for k in ("results", "ratios", "met") if k in rec]
     print(json.dumps({k: rec[k] for k in keys}, indent=2))

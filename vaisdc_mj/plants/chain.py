@@ -24,6 +24,8 @@ __all__ = [
     "set_tissue_force",
     "step_with_force",
     "in_contact",
+    "contact_from_xpos",
+    "chord_rows",
     "measured_force",
     "design_values",
 ]
@@ -61,6 +63,7 @@ class ChainLayout:
         track_v: dof address of the tissue's lateral track (-1 when ideal).
         tip_geom: Geom id of the tip sphere.
         tissue_geom: Geom id of the tissue block (-1 when ideal).
+        tissue_half: The block's half-width and half-height (m).
         touch: sensordata address of the tissue force (-1 when ideal).
         tissue_z0: Tissue body height in the model (m).
         tip_radius: Tip sphere radius (m).
@@ -91,6 +94,7 @@ class ChainLayout:
     track_v: int = -1
     tip_geom: int = -1
     tissue_geom: int = -1
+    tissue_half: tuple[float, float] = (0.0, 0.0)
     touch: int = -1
     tissue_z0: float = 0.0
     tip_radius: float = 0.0
@@ -145,6 +149,10 @@ class ChainLayout:
             track_q=int(m.jnt_qposadr[track]),
             track_v=int(m.jnt_dofadr[track]),
             tissue_geom=_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom"),
+            tissue_half=(
+                float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom"), 0]),
+                float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom"), 2]),
+            ),
             touch=int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, "tissue_force")]),
             tissue_z0=float(m.body_pos[_id(m, B, "tissue"), 2]),
             tip_radius=float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"), 0]),
@@ -203,15 +211,23 @@ def step_with_force(
 
 
 def in_contact(lay: ChainLayout, d: mujoco.MjData) -> bool | None:
-    """Whether the tip touches the tissue (a penetrating contact); None in ideal mode."""
+    """Whether the tip touches the tissue; None in ideal mode.
+
+    The tip sphere penetrates the block's lower face (and lies under it): the
+    contact MuJoCo computes between them, read from the geometry so that a batch
+    of simulations decides it with the same arithmetic (`contact_from_xpos`).
+    """
     if lay.ideal:
         return None
-    pair = {lay.tip_geom, lay.tissue_geom}
-    for i in range(d.ncon):
-        c = d.contact[i]
-        if {int(c.geom1), int(c.geom2)} == pair and c.dist < 0:
-            return True
-    return False
+    return contact_from_xpos(lay, d.geom_xpos)
+
+
+def contact_from_xpos(lay: ChainLayout, geom_xpos: np.ndarray) -> bool:
+    """`in_contact` from one simulation's ``geom_xpos`` (ngeom, 3)."""
+    tip, box = geom_xpos[lay.tip_geom], geom_xpos[lay.tissue_geom]
+    hx, hz = lay.tissue_half
+    pen = (tip[2] + lay.tip_radius) - (box[2] - hz)
+    return bool(pen > 0.0 and abs(tip[0] - box[0]) < hx)
 
 
 def design_values(m: mujoco.MjModel) -> tuple[float, float, float]:
@@ -237,6 +253,12 @@ def chord(lay: ChainLayout, d: mujoco.MjData) -> tuple[float, float, float, floa
     run, and as numpy calls it cost about 35 us.
     """
     return _chord(d.qpos, d.qvel, lay.hinge_q, lay.hinge_v, lay.lengths)[:4]
+
+
+def chord_rows(lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray) -> tuple[float, float]:
+    """``(theta, thetadot)`` from one simulation's ``qpos`` and ``qvel`` (a batch's rows)."""
+    out = _chord(qpos, qvel, lay.hinge_q, lay.hinge_v, lay.lengths)
+    return out[0], out[1]
 
 
 @numba.njit(cache=True)
