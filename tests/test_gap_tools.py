@@ -147,3 +147,32 @@ def test_gap_close_redesigns_and_closes_most_of_the_gap(tmp_path):
     assert ident["variant"] == {"segments": 5, "base": "clamped", "tissue": "contact"}
     model = load_design_model(next((out / "models").glob("*.json")))
     assert model.meta["plant"]["segments"] == 5 and "versions" in model.meta
+
+
+def test_the_design_model_is_selectable_everywhere(tmp_path, capsys):
+    model = identify(lambda: _chain(segments=3), IdentifySettings(forces=(1.0, 3.0), bursts=10))
+    path = str(save_design_model(model, tmp_path / "dm.json"))
+    # Per controller in a config file, and for all of them on the command line.
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        f'[controllers]\nuse = ["lqr", "mpc"]\n[controllers.lqr]\ndesign_model = "{path}"\n'
+    )
+    out = tmp_path / "cmp"
+    args = ["compare", "--config", str(cfg), "--plant", "mujoco", "--segments", "3",
+            "--scenario", "runout", "--out", str(out), "--no-figures"]  # fmt: skip
+    assert main(args) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["config"]["designs"] == {"lqr": path}
+    assert m["controllers"]["lqr"]["stable"] and not m["controllers"]["mpc"]["stable"]
+    ev = tmp_path / "ev"
+    assert main(["evaluate", "--task", "soft_tool/runout_force", "--controller", "lqr", "--base",
+                 "clamped", "--segments", "3", "--episodes", "2", "--time-limit", "1",
+                 "--design-model", path, "--out", str(ev)]) == 0  # fmt: skip
+    assert (
+        json.loads((ev / "evaluation.json").read_text())["controllers"]["lqr"]["design_file"]
+        == path
+    )
+    gp = tmp_path / "gap"
+    assert main(["gap", "--scenario", "runout", "--controllers", "lqr", "--segments", "3",
+                 "--design-model", path, "--out", str(gp)]) == 0  # fmt: skip
+    assert "| lqr | N=3 |" in (gp / "gap.md").read_text()

@@ -110,6 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--base", default=None, help="base hinge: free (default, the paper's) or clamped"
     )
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
+    e.add_argument("--design-model", type=Path, default=None, help="design-model file (identify)")
     e.add_argument("--out", required=True, type=Path)
 
     v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
@@ -126,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--seed", type=_seed, default=None)
     v.add_argument("--preview", type=Path, default=None, help="also write a PNG strip here")
     v.add_argument("--out", type=Path, default=Path("renders/disturbance.mp4"))
+    v.add_argument(
+        "--design-model", type=Path, default=None, help="design-model file for every panel"
+    )
 
     k = sub.add_parser("check-video", help="check an mp4: frames, duration, size, not constant")
     k.add_argument("path", type=Path)
@@ -173,6 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
     gp.add_argument("--friction", default=None, help="tip-tissue friction values")
     gp.add_argument("--tissue", default="contact")
     gp.add_argument("--base", default=None, help="base hinges, comma-separated: clamped, free")
+    gp.add_argument(
+        "--design-model", type=Path, default=None, help="design every controller on this file"
+    )
     gp.add_argument(
         "--close",
         action="store_true",
@@ -342,8 +349,11 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         if args.stiffness is not None:
             raise ConfigError("give --base or --stiffness, not both")
         stiffness = tuple(_base_stiffness(b) for b in args.base.split(",") if b.strip())
+    if args.design_model is not None and args.close:
+        raise ConfigError("--design-model and --close both set the design model; give one")
     runs = gap_runs(
         args.scenario, parse_controllers(args.controllers), parse_values(args.segments, int, "segments"),
+        design_file=None if args.design_model is None else str(args.design_model),
         base_stiffness=stiffness,
         tissue_stiffness=parse_values(args.tissue_stiffness, float, "tissue-stiffness"),
         friction=parse_values(args.friction, float, "friction"), tissue=args.tissue, seed=args.seed,
@@ -480,7 +490,8 @@ def _cmd_make_dataset(args: argparse.Namespace) -> int:
     cfg = DatasetConfig(episodes=args.episodes, seed=args.seed, duration=args.duration,
                         plant=args.plant, segments=args.segments)  # fmt: skip
     out = _prepare_out(args.out)
-    path = make_dataset(cfg, out, progress=lambda k, n: _say(f"episode {k}/{n}"))
+    bar = _bar(cfg.episodes, "episodes")
+    path = make_dataset(cfg, out, progress=lambda k, n: bar(f"episode {k}/{n}"))
     print(f"wrote {path}")
     return 0
 
@@ -494,8 +505,12 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
     cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta, model=args.model)
     _prepare_out(args.out.parent)
 
+    bar = _bar(cfg.epochs, "epochs") if sys.stderr.isatty() else None
+
     def prog(e: int, n: int, tr: float, va: float) -> None:
-        if e == 1 or e % 10 == 0 or e == n:
+        if bar is not None:
+            bar(f"loss {tr:.4f} / {va:.4f}")
+        elif e == 1 or e % 10 == 0 or e == n:
             _say(f"epoch {e}/{n}: training loss {tr:.4f}, validation loss {va:.4f}")
 
     ckpt = train_vae(data, cfg, progress=prog)
@@ -531,6 +546,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vaisdc_mj import suite
 
     suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all first
+    if args.design_model is not None:
+        from vaisdc_mj.design import load_design_model
+
+        load_design_model(args.design_model)
     out = _prepare_out(args.out)
     config = {
         "task": args.task,
@@ -545,7 +564,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         bar(f"{name} episode {k}/{args.episodes}: return {ret:.2f}")
 
     res, times = evaluate_many(domain, task, names, episodes=args.episodes, seed=args.seed,
-                               task_kwargs=kwargs, progress=prog)  # fmt: skip
+                               task_kwargs=kwargs, progress=prog, design_file=args.design_model)  # fmt: skip
     res["versions"] = versions()
     write_json(out / "evaluation.json", res)
     write_json(out / "timings.json", times)
@@ -677,11 +696,19 @@ def _cmd_render(args: argparse.Namespace) -> int:
     settings = RenderSettings(width=args.width, height=args.height, fps=args.fps,
                               camera=args.camera, duration=args.duration)  # fmt: skip
     chain = {"segments": args.segments, "tissue": args.tissue or "contact"}
+    names = parse_controllers(args.controllers)
+    files: tuple[str | None, ...] = ()
+    if args.design_model is not None:
+        from vaisdc_mj.design import load_design_model
+
+        load_design_model(args.design_model)  # checked before any run
+        files = (str(args.design_model),) * len(names)
     job = VideoJob(
         scenario=get_scenario(args.scenario, seed=args.seed),
-        controllers=parse_controllers(args.controllers),
+        controllers=names,
         chain=plant_settings("mujoco", chain),
         settings=settings,
+        design_files=files,
     )
     backend, auto = require_backend()
     _say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")

@@ -82,8 +82,12 @@ def evaluate(
     seed: int = 0,
     task_kwargs: dict[str, Any] | None = None,
     progress: Callable[[int, float], None] | None = None,
+    design_file: str | Path | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Evaluate ``controller`` (a name from `controllers.CONTROLLERS`, or ``"random"``).
+
+    ``design_file``: a design-model file the controller is designed on (default: the
+    paper model with the task's design values).
 
     Returns ``(results, timings)``: the deterministic record (returns, per-episode
     metrics) and the wall-clock timings kept apart.
@@ -98,7 +102,10 @@ def evaluate(
     if controller == "random":
         ctrl: Controller = RandomController(plant.input_limits, seed=seed)
     else:
-        ctrl = make_controller(controller, plant.design_params, float(env.control_timestep()))
+        from vaisdc_mj.design import load_design_model
+
+        design = plant.design_params if design_file is None else load_design_model(design_file)
+        ctrl = make_controller(controller, design, float(env.control_timestep()))
     returns, per_episode, times = [], [], []
     for k in range(episodes):
         ret, tr = run_episode(plant, ctrl, f"{domain}/{task} episode {k}")
@@ -113,6 +120,7 @@ def evaluate(
         "episodes": episodes,
         "seed": seed,
         "task_kwargs": {k: v for k, v in kwargs.items() if k != "random"},
+        "design_file": None if design_file is None else str(design_file),
         # Mean, median and IQM with 95% bootstrap intervals (vaisdc_mj.stats).
         "return": summary(returns, seed=seed),
         "per_episode": per_episode,
@@ -129,6 +137,7 @@ def evaluate_many(
     seed: int = 0,
     task_kwargs: dict[str, Any] | None = None,
     progress: Callable[[str, int, float], None] | None = None,
+    design_file: str | Path | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Evaluate several controllers on the same episodes (the same task seed).
 
@@ -141,8 +150,9 @@ def evaluate_many(
     times: dict[str, Any] = {}
     for name in controllers:
         cb = (lambda k, r, name=name: progress(name, k, r)) if progress else None
-        per[name], times[name] = evaluate(domain, task, name, episodes=episodes, seed=seed,
-                                          task_kwargs=task_kwargs, progress=cb)  # fmt: skip
+        dm = None if name == "random" else design_file
+        kw = {"task_kwargs": task_kwargs, "progress": cb, "design_file": dm}
+        per[name], times[name] = evaluate(domain, task, name, episodes=episodes, seed=seed, **kw)
     rets = {n: [e["return"] for e in r["per_episode"]] for n, r in per.items()}
     poi = {f"{a} > {b}": probability_of_improvement(rets[a], rets[b], seed=seed)
            for a in controllers for b in controllers if a != b}  # fmt: skip

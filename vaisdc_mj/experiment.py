@@ -52,6 +52,8 @@ class CompareConfig:
             `vaisdc_mj.design.DESIGN_MODELS`): ``paper`` from the plant's design values,
             ``identified`` or ``linearized`` from ``design_file``.
         design_file: A design-model file (`vaisdc-mj identify`); its kind sets ``design``.
+        designs: Per-controller design-model files (``[controllers.<name>] design_model``),
+            overriding ``design`` for those controllers.
     """
 
     scenario: Scenario = field(default_factory=lambda: get_scenario("linear"))
@@ -63,6 +65,7 @@ class CompareConfig:
     metrics: MetricSettings = field(default_factory=MetricSettings)
     design: str = "paper"
     design_file: str | None = None
+    designs: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         check_choice("design model", self.design, DESIGN_MODELS)
@@ -73,6 +76,11 @@ class CompareConfig:
             if self.design not in ("paper", kind):
                 raise ConfigError(f"design = {self.design!r} but {self.design_file!r} is {kind!r}")
             object.__setattr__(self, "design", kind)
+        from vaisdc_mj.design import load_design_model
+
+        for name, path in self.designs:
+            check_choice("controller", name, CONTROLLERS)
+            load_design_model(path)  # checked now
         if not self.controllers:
             raise ConfigError(
                 "no controllers given; expected at least one of: " + ", ".join(CONTROLLERS)
@@ -108,6 +116,7 @@ class CompareConfig:
             "metrics": to_plain(self.metrics),
             "design": self.design,
             "design_file": self.design_file,
+            "designs": {n: p for n, p in self.designs},
         }
 
 
@@ -180,6 +189,7 @@ def config_from_mapping(
     ctrl = data.get("controllers", {})
     names: list[str] | None = None
     overrides: list[tuple[str, tuple[tuple[str, Any], ...]]] = []
+    designs: list[tuple[str, str]] = []
     if isinstance(ctrl, list):
         names = _names(ctrl, "controllers")
     elif isinstance(ctrl, Mapping):
@@ -191,7 +201,13 @@ def config_from_mapping(
             check_choice("controller", name, CONTROLLERS)
             if not isinstance(table, Mapping):
                 raise ConfigError(f"controllers.{name} must be a table of settings")
-            overrides.append((name, tuple(sorted(dict(table).items()))))
+            table = dict(table)
+            path = table.pop("design_model", None)
+            if path is not None:
+                if not isinstance(path, str):
+                    raise ConfigError(f"controllers.{name}.design_model={path!r}; expected a path")
+                designs.append((name, path))
+            overrides.append((name, tuple(sorted(table.items()))))
     else:
         raise ConfigError("controllers must be a list of names or a table")
     if controllers is not None:
@@ -206,6 +222,7 @@ def config_from_mapping(
         metrics=metrics,
         design=design,
         design_file=design_file,
+        designs=tuple(designs),
     )
 
 
@@ -261,7 +278,11 @@ def run_compare(
     for name in config.controllers:
         if progress:
             progress(f"{config.scenario.name}: {name}")
-        ctrl = make_controller(name, design, config.scenario.dt, config.override(name))
+        own = dict(config.designs).get(name)
+        from vaisdc_mj.design import load_design_model
+
+        dm = design if own is None else load_design_model(own)
+        ctrl = make_controller(name, dm, config.scenario.dt, config.override(name))
         tr = simulate(plant, ctrl, config.scenario)
         trajs[name] = tr
         metrics["controllers"][name] = compute_metrics(tr, config.metrics)

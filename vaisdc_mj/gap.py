@@ -55,8 +55,13 @@ def gap_runs(
     friction: Sequence[float | None] = (None,),
     tissue: str = "contact",
     seed: int | None = None,
+    design_file: str | None = None,
 ) -> list[dict[str, Any]]:
-    """The run configs of a gap study (one per controller and plant variant), each checked."""
+    """The run configs of a gap study (one per controller and plant variant), each checked.
+
+    With ``design_file`` every controller is designed on that design model (on both
+    plants: a model identified on one plant may control another, a robustness study).
+    """
     runs = []
     for c, n, kb, kt, mu in itertools.product(
         controllers, segments, base_stiffness, tissue_stiffness, friction
@@ -76,6 +81,10 @@ def gap_runs(
         }
         if seed is not None:
             cfg["seed"] = int(seed)
+        if design_file is not None:
+            from vaisdc_mj.design import load_design_model
+
+            cfg["design"] = {"kind": load_design_model(design_file).kind, "file": design_file}
         build_run(cfg)  # every variant is checked before any run starts
         runs.append(cfg)
     return runs

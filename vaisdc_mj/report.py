@@ -296,6 +296,20 @@ def make_report(
     if "## VAE-MPC against MPC" in claims_md:
         parts.append("\n" + claims_md[claims_md.index("## VAE-MPC against MPC") :])
         parts.append(f"\nVAE loss curves (Fig. 18): `{vae_ckpt.with_suffix('.loss.png')}`.\n")
+        from vaisdc_mj.plants import plant_settings
+        from vaisdc_mj.vae.evaluation import compare_vae, solver_markdown
+
+        if progress:
+            progress("VAE-MPC warm starts on the MuJoCo plant")
+        chain = plant_settings("mujoco", {"segments": 1, "base_stiffness": 0.0})
+        res = compare_vae(str(vae_ckpt), seed=seed, mlp=str(mlp_ckpt), plant="mujoco",
+                          plant_settings=chain)  # fmt: skip
+        parts.append(
+            "\n"
+            + solver_markdown(
+                res, "Warm starts on the MuJoCo plant (N = 1, free base, tissue in contact)"
+            )
+        )
     path = out / "report.md"
     path.write_text("".join(parts))
     return path

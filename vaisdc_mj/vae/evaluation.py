@@ -17,7 +17,14 @@ from vaisdc_mj.experiment import CompareConfig, run_compare
 from vaisdc_mj.params import U_MAX
 from vaisdc_mj.scenarios import get_scenario
 
-__all__ = ["VARIANTS", "compare_vae", "vae_claims", "active_set_scores", "vae_markdown"]
+__all__ = [
+    "VARIANTS",
+    "compare_vae",
+    "vae_claims",
+    "active_set_scores",
+    "vae_markdown",
+    "solver_markdown",
+]
 
 PRIOR_WEIGHTS = (0.1, 1.0, 10.0)
 
@@ -56,17 +63,26 @@ def VARIANTS(checkpoint: str, mlp: str | None = None) -> dict[str, tuple[str, di
 
 
 def compare_vae(
-    checkpoint: str, out: Path | None = None, seed: int | None = None, mlp: str | None = None
+    checkpoint: str,
+    out: Path | None = None,
+    seed: int | None = None,
+    mlp: str | None = None,
+    plant: str = "paper",
+    plant_settings: Any = None,
 ) -> dict[str, Any]:
-    """Metrics and timings of every variant on both paper scenarios."""
+    """Metrics and timings of every variant on both paper scenarios (on ``plant``)."""
+    from vaisdc_mj.plants import PLANTS
+
+    settings = plant_settings if plant_settings is not None else PLANTS[plant].settings()
     results: dict[str, Any] = {}
     for sc_name in ("linear", "runout"):
         sc = get_scenario(sc_name, seed=seed)
         rows = {}
         for label, (name, ov) in VARIANTS(checkpoint, mlp).items():
             cfg = CompareConfig(
-                scenario=sc, controllers=(name,), overrides=((name, tuple(sorted(ov.items()))),)
-            )
+                scenario=sc, controllers=(name,), overrides=((name, tuple(sorted(ov.items()))),),
+                plant=plant, plant_settings=settings,
+            )  # fmt: skip
             metrics, trajs = run_compare(cfg, None, figures=False)
             m = metrics["controllers"][name]
             tr = trajs[name]
@@ -153,6 +169,24 @@ def active_set_scores(
         "r2": 1.0 - float(np.sum((P - T) ** 2)) / ss if ss else None,
         "steps": int(v.sum()),
     }
+
+
+def solver_markdown(results: dict[str, Any], title: str) -> str:
+    """Iterations and step time of each warm start, per solver (a compact table)."""
+    lines = [f"### {title}", "",
+             "| scenario | variant | mean QP iterations | step time (us) | energy | IAE | stable | contact kept |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for sc, variants in results.items():
+        for label, m in variants.items():
+            if "prior" in label:
+                continue
+            kept = m.get("contact_kept")
+            lines.append(
+                f"| {sc} | {label} | {m['iterations_mean']:.1f} | {m['step_time_median_us']:.0f} | "
+                f"{m['energy']:.3f} | {m['iae']:.4f} | {'yes' if m['stable'] else 'no'} | "
+                f"{'n/a' if kept is None else ('yes' if kept else 'no')} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def vae_markdown(
