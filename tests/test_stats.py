@@ -59,3 +59,15 @@ def test_evaluate_needs_exactly_one_of_controller_and_controllers(capsys, tmp_pa
     assert main(["evaluate", "--task", "soft_tool/runout_force", "--out", str(tmp_path)]) == 2
     assert main(["evaluate", "--task", "soft_tool/runout_force", "--controllers", "lqr,lqr",
                  "--out", str(tmp_path)]) == 2  # fmt: skip
+
+
+def test_evaluation_does_not_depend_on_how_the_episodes_are_split():
+    from vaisdc_mj.evaluate import evaluate
+
+    kw = {"time_limit": 0.6}
+    serial, _ = evaluate("soft_tool", "impulse_force", "lqr", episodes=5, seed=4, task_kwargs=kw)
+    pooled, _ = evaluate("soft_tool", "impulse_force", "lqr", episodes=5, seed=4, task_kwargs=kw,
+                         workers=2)  # fmt: skip
+    assert json.dumps(serial, sort_keys=True) == json.dumps(pooled, sort_keys=True)
+    other, _ = evaluate("soft_tool", "impulse_force", "lqr", episodes=5, seed=5, task_kwargs=kw)
+    assert other["per_episode"] != serial["per_episode"]

@@ -111,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
     e.add_argument("--design-model", type=Path, default=None, help="design-model file (identify)")
+    e.add_argument(
+        "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
+    )
+    e.add_argument("--scheduler", default=None, help="Dask scheduler address (HOST:PORT)")
     e.add_argument("--out", required=True, type=Path)
 
     v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
@@ -523,6 +527,8 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    import os
+
     from controllers import CONTROLLERS
     from vaisdc_mj.errors import check_choice, check_positive
     from vaisdc_mj.evaluate import evaluate_many, performance_profile_figure, split_task
@@ -564,7 +570,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         bar(f"{name} episode {k}/{args.episodes}: return {ret:.2f}")
 
     res, times = evaluate_many(domain, task, names, episodes=args.episodes, seed=args.seed,
-                               task_kwargs=kwargs, progress=prog, design_file=args.design_model)  # fmt: skip
+                               task_kwargs=kwargs, progress=prog, design_file=args.design_model,
+                               workers=args.workers or os.cpu_count() or 1, scheduler=args.scheduler)  # fmt: skip
     res["versions"] = versions()
     write_json(out / "evaluation.json", res)
     write_json(out / "timings.json", times)

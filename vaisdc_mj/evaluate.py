@@ -73,59 +73,118 @@ def run_episode(
     return total, tr
 
 
+def episode_seed(seed: int, k: int) -> int:
+    """The task seed of episode ``k`` of an evaluation seeded ``seed``.
+
+    Each episode has its own, so that any subset of the episodes, on any worker,
+    draws what it would draw in a serial run.
+    """
+    return int(np.random.default_rng([seed, k]).integers(2**31 - 1))
+
+
+def _run_episodes(job: dict[str, Any]) -> list[tuple[int, float, dict, dict]]:
+    """Episodes ``job['ks']`` of one evaluation (a worker's share); picklable for pools."""
+    from controllers import make_controller
+    from vaisdc_mj.design import load_design_model
+    from vaisdc_mj.suite.plant import SuitePlant
+
+    domain, task, controller = job["domain"], job["task"], job["controller"]
+    plant = SuitePlant.load(domain, task, {**job["task_kwargs"], "random": job["seed"]})
+    env = plant.env
+    if controller == "random":
+        ctrl: Controller = RandomController(plant.input_limits, seed=job["seed"])
+    else:
+        dfile = job["design_file"]
+        design = plant.design_params if dfile is None else load_design_model(dfile)
+        ctrl = make_controller(controller, design, float(env.control_timestep()))
+    out = []
+    for k in job["ks"]:
+        env.task.random.seed(episode_seed(job["seed"], k))
+        if controller == "random":
+            ctrl.seed = episode_seed(job["seed"] + 1, k)
+        ret, tr = run_episode(plant, ctrl, f"{domain}/{task} episode {k}")
+        out.append((k, ret, compute_metrics(tr), timings(tr)))
+    return out
+
+
+def _map(jobs: list[dict[str, Any]], workers: int, scheduler: str | None):
+    """Run ``jobs`` serially, on a local process pool, or on a Dask scheduler; yield results."""
+    if scheduler is not None:
+        from distributed import Client, as_completed
+
+        with Client(scheduler) as client:
+            futures = [client.submit(_run_episodes, j, pure=False) for j in jobs]
+            for f in as_completed(futures):
+                yield f.result()
+        return
+    if workers <= 1 or len(jobs) <= 1:
+        for j in jobs:
+            yield _run_episodes(j)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        for f in as_completed([pool.submit(_run_episodes, j) for j in jobs]):
+            yield f.result()
+
+
 def evaluate(
     domain: str,
     task: str,
     controller: str,
     *,
-    episodes: int = 5,
+    episodes: int = 100,
     seed: int = 0,
     task_kwargs: dict[str, Any] | None = None,
     progress: Callable[[int, float], None] | None = None,
     design_file: str | Path | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Evaluate ``controller`` (a name from `controllers.CONTROLLERS`, or ``"random"``).
 
-    ``design_file``: a design-model file the controller is designed on (default: the
-    paper model with the task's design values).
+    Episode ``k`` runs on task seed `episode_seed` ``(seed, k)``, so the results do not
+    depend on how the episodes are split: serially, over ``workers`` local processes,
+    or on the Dask ``scheduler`` (the sweep engine's two back ends). ``design_file``: a
+    design-model file the controller is designed on (default: the paper model with
+    the task's design values).
 
-    Returns ``(results, timings)``: the deterministic record (returns, per-episode
-    metrics) and the wall-clock timings kept apart.
+    Returns ``(results, timings)``: the deterministic record (returns with their
+    statistics, per-episode metrics) and the wall-clock timings kept apart.
     """
-    from controllers import CONTROLLERS, make_controller
-    from vaisdc_mj.suite.plant import SuitePlant
+    from controllers import CONTROLLERS
+    from vaisdc_mj import suite
 
     check_choice("controller", controller, ("random", *CONTROLLERS))
-    kwargs = {"random": seed, **(task_kwargs or {})}
-    plant = SuitePlant.load(domain, task, kwargs)
-    env = plant.env
-    if controller == "random":
-        ctrl: Controller = RandomController(plant.input_limits, seed=seed)
-    else:
-        from vaisdc_mj.design import load_design_model
-
-        design = plant.design_params if design_file is None else load_design_model(design_file)
-        ctrl = make_controller(controller, design, float(env.control_timestep()))
-    returns, per_episode, times = [], [], []
-    for k in range(episodes):
-        ret, tr = run_episode(plant, ctrl, f"{domain}/{task} episode {k}")
-        returns.append(ret)
-        per_episode.append({"return": ret, "metrics": compute_metrics(tr)})
-        times.append(timings(tr))
-        if progress:
-            progress(k + 1, ret)
+    kwargs = dict(task_kwargs or {})
+    suite.load(domain, task, task_kwargs={**kwargs, "random": seed})  # checked once, here
+    chunks = max(1, min(episodes, 4 * max(workers, 1) if scheduler is None else 4 * 8))
+    ks = np.array_split(np.arange(episodes), chunks)
+    dfile = None if design_file is None else str(design_file)
+    jobs = [{"domain": domain, "task": task, "controller": controller, "seed": seed,
+             "task_kwargs": kwargs, "design_file": dfile,
+             "ks": [int(k) for k in part]} for part in ks if len(part)]  # fmt: skip
+    done: dict[int, tuple[float, dict, dict]] = {}
+    for rows in _map(jobs, workers, scheduler):
+        for k, ret, metrics, times in rows:
+            done[k] = (ret, metrics, times)
+            if progress:
+                progress(len(done), ret)
+    returns = [done[k][0] for k in range(episodes)]
     results = {
         "task": f"{domain}/{task}",
         "controller": controller,
         "episodes": episodes,
         "seed": seed,
-        "task_kwargs": {k: v for k, v in kwargs.items() if k != "random"},
+        "task_kwargs": kwargs,
         "design_file": None if design_file is None else str(design_file),
         # Mean, median and IQM with 95% bootstrap intervals (vaisdc_mj.stats).
         "return": summary(returns, seed=seed),
-        "per_episode": per_episode,
+        "per_episode": [{"return": done[k][0], "metrics": done[k][1]} for k in range(episodes)],
     }
-    return results, {"per_episode": times}
+    return results, {"per_episode": [done[k][2] for k in range(episodes)]}
 
 
 def evaluate_many(
@@ -138,8 +197,10 @@ def evaluate_many(
     task_kwargs: dict[str, Any] | None = None,
     progress: Callable[[str, int, float], None] | None = None,
     design_file: str | Path | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Evaluate several controllers on the same episodes (the same task seed).
+    """Evaluate several controllers on the same episodes (the same episode seeds).
 
     Returns ``(results, timings)``: per controller its `evaluate` record, and for each
     ordered pair the probability of improvement ``P(return_a > return_b)``.
@@ -151,7 +212,8 @@ def evaluate_many(
     for name in controllers:
         cb = (lambda k, r, name=name: progress(name, k, r)) if progress else None
         dm = None if name == "random" else design_file
-        kw = {"task_kwargs": task_kwargs, "progress": cb, "design_file": dm}
+        kw = {"task_kwargs": task_kwargs, "progress": cb, "design_file": dm, "workers": workers,
+              "scheduler": scheduler}  # fmt: skip
         per[name], times[name] = evaluate(domain, task, name, episodes=episodes, seed=seed, **kw)
     rets = {n: [e["return"] for e in r["per_episode"]] for n, r in per.items()}
     poi = {f"{a} > {b}": probability_of_improvement(rets[a], rets[b], seed=seed)
