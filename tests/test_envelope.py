@@ -68,3 +68,12 @@ def test_envelope_survives_below_and_fails_above():
 
     assert stable(a) and not stable(a + 4.0 / 2**6 + 1e-9)
     assert env["delay"]["value"] is not None and env["delay"]["value"] < 6
+
+
+def test_the_range_grows_until_failure_or_the_stated_bound():
+    from vaisdc_mj.envelope import largest
+
+    v, why = largest(lambda x: x <= 37.0, 0.0, 4.0, iterations=30, bound=(100.0, "a bound"))
+    assert v == pytest.approx(37.0, abs=1e-6) and why == ""
+    v, why = largest(lambda x: True, 0.0, 4.0, bound=(100.0, "the press"))
+    assert v == 100.0 and "the press" in why and "lower bound" in why

@@ -67,12 +67,14 @@ def largest(
     return a, ""
 
 
-def envelope(controller: str, make_plant: Callable[[], Any], iterations: int = 8) -> dict[str, Any]:
+def envelope(
+    controller: str, make_plant: Callable[[], Any], iterations: int = 8, design: Any = None
+) -> dict[str, Any]:
     """The envelope of ``controller`` on plants from ``make_plant`` (a new one per run)."""
 
     def stable(sc: Scenario) -> bool:
         plant = make_plant()
-        ctrl = make_controller(controller, plant.design_params, sc.dt)
+        ctrl = make_controller(controller, plant.design_params if design is None else design, sc.dt)
         return bool(compute_metrics(simulate(plant, ctrl, sc))["stable"])
 
     base = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=10.0)
@@ -124,13 +126,14 @@ def envelope_markdown(results: dict[str, dict[str, Any]], title: str) -> str:
 
 
 def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], iterations: int = 8,
-                  progress: Callable[[str], None] | None = None) -> dict[str, dict[str, Any]]:  # fmt: skip
+                  progress: Callable[[str], None] | None = None,
+                  design: Any = None) -> dict[str, dict[str, Any]]:  # fmt: skip
     """Envelopes of every controller."""
     out = {}
     for c in controllers:
         if progress:
             progress(f"envelope of {c}")
-        out[c] = envelope(c, make_plant, iterations)
+        out[c] = envelope(c, make_plant, iterations, design)
     return out
 
 
@@ -140,11 +143,16 @@ def plant_envelopes(
     settings: Any,
     iterations: int = 8,
     progress: Callable[[str], None] | None = None,
+    design_file: str | None = None,
 ) -> tuple[str, dict[str, dict[str, Any]]]:
     """Envelopes on plant ``plant`` (a registry kind) with ``settings``; ``(title, results)``.
 
-    The plant is built once first, so that bad settings fail before any run.
+    The plant is built once first, so that bad settings fail before any run. With
+    ``design_file`` the controllers are designed on that design model.
     """
+    from vaisdc_mj.design import load_design_model
+
+    design = None if design_file is None else load_design_model(design_file)
     from vaisdc_mj.plants import make_plant
 
     first = make_plant(plant, settings)
@@ -152,6 +160,8 @@ def plant_envelopes(
     title = f"{plant} plant" + (
         f", N = {d['chain']['segments']}, {d['tissue']}" if "chain" in d else ""
     )
+    if design is not None:
+        title += f", designed on the {design.kind} model"
     return title, run_envelopes(
-        controllers, lambda: make_plant(plant, settings), iterations, progress
+        controllers, lambda: make_plant(plant, settings), iterations, progress, design
     )
