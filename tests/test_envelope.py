@@ -77,3 +77,14 @@ def test_the_range_grows_until_failure_or_the_stated_bound():
     assert v == pytest.approx(37.0, abs=1e-6) and why == ""
     v, why = largest(lambda x: True, 0.0, 4.0, bound=(100.0, "the press"))
     assert v == 100.0 and "the press" in why and "lower bound" in why
+
+
+def test_seeded_envelopes_give_a_median_and_an_interval():
+    res = envelope("lqr", PaperPlant, iterations=3, seeds=3)
+    for key in ("slope", "jump", "noise", "delay"):
+        cell = res[key]
+        assert len(cell["per_seed"]) == 3
+        assert cell["value"] == pytest.approx(float(np.median(cell["per_seed"])))
+        lo, hi = cell["ci95"]
+        assert min(cell["per_seed"]) <= lo <= cell["value"] <= hi <= max(cell["per_seed"])
+    assert envelope("lqr", PaperPlant, iterations=3, seeds=3) == res  # seeded

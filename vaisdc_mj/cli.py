@@ -202,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--tissue", default=None)
     ev.add_argument("--iterations", type=_positive_int, default=8, help="bisection steps")
     ev.add_argument("--base", default=None, help="MuJoCo base hinge: clamped or free")
+    ev.add_argument(
+        "--seeds", type=int, default=0, help="randomised searches per controller (0: one, fixed)"
+    )
     ev.add_argument("--design-model", type=Path, default=None, help="design-model file (identify)")
     ev.add_argument("--out", required=True, type=Path)
 
@@ -480,11 +483,14 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     settings = plant_settings(args.plant, chain)
     out = _prepare_out(args.out)
     config = {"controllers": names, "plant": args.plant, "plant_settings": settings,
-              "iterations": args.iterations, "design_model": args.design_model}  # fmt: skip
+              "iterations": args.iterations, "design_model": args.design_model,
+              "seeds": args.seeds}  # fmt: skip
     _provenance(out / "provenance.json", args, config, None)
     dfile = None if args.design_model is None else str(args.design_model)
+    if args.seeds < 0:
+        raise ConfigError(f"--seeds {args.seeds}; expected an integer >= 0")
     title, res = plant_envelopes(names, args.plant, settings, args.iterations, progress=_say,
-                                 design_file=dfile)  # fmt: skip
+                                 design_file=dfile, seeds=args.seeds)  # fmt: skip
     write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
     md = envelope_markdown(res, title)
     (out / "envelope.md").write_text(md)

@@ -23,6 +23,8 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
+
 from controllers import make_controller
 from vaisdc_mj.metrics import compute_metrics
 from vaisdc_mj.scenarios import LinearForce, RunoutForce, Scenario, get_scenario
@@ -68,16 +70,57 @@ def largest(
 
 
 def envelope(
-    controller: str, make_plant: Callable[[], Any], iterations: int = 8, design: Any = None
+    controller: str,
+    make_plant: Callable[[], Any],
+    iterations: int = 8,
+    design: Any = None,
+    seeds: int = 0,
 ) -> dict[str, Any]:
-    """The envelope of ``controller`` on plants from ``make_plant`` (a new one per run)."""
+    """The envelope of ``controller`` on plants from ``make_plant`` (a new one per run).
 
+    ``seeds = 0``: one search from the fixed initial deflection (0.1 rad). ``seeds = R``:
+    R searches, each from a random initial deflection (0.05-0.2 rad, either sign) and
+    with its own sensor-noise seed; each limit is then the median over the R searches
+    with a 95% bootstrap interval (``ci95``) and the R values (``per_seed``).
+    """
+    if seeds:
+        rng = np.random.default_rng(seeds)
+        runs = []
+        for r in range(seeds):
+            th0 = float(rng.uniform(0.05, 0.2)) * (1.0 if rng.random() < 0.5 else -1.0)
+            runs.append(_envelope_once(controller, make_plant, iterations, design, th0, r + 1))
+        return {key: _aggregate([run[key] for run in runs], seeds) for key in runs[0]}
+    return _envelope_once(controller, make_plant, iterations, design, 0.1, None)
+
+
+def _aggregate(cells: list[dict[str, Any]], seed: int) -> dict[str, Any]:
+    from vaisdc_mj.stats import summary
+
+    vals = [c["value"] for c in cells]
+    known = [float(v) for v in vals if v is not None]
+    out = {"unit": cells[0]["unit"], "per_seed": vals,
+           "note": "; ".join(sorted({c["note"] for c in cells if c["note"]}))}  # fmt: skip
+    if len(known) < len(vals):  # some searches failed at the bottom: the median is not a limit
+        out.update(value=None if len(known) * 2 < len(vals) else float(np.median(known)), ci95=None)
+        out["note"] = (
+            out["note"] + "; " if out["note"] else ""
+        ) + f"{len(vals) - len(known)} of {len(vals)} fail at the bottom"
+        return out
+    st = summary(known, seed=seed)
+    out.update(value=st["median"], ci95=st["median_ci95"])
+    return out
+
+
+def _envelope_once(
+    controller: str, make_plant: Callable[[], Any], iterations: int, design: Any,
+    theta0: float, noise_seed: int | None,
+) -> dict[str, Any]:  # fmt: skip
     def stable(sc: Scenario) -> bool:
         plant = make_plant()
         ctrl = make_controller(controller, plant.design_params if design is None else design, sc.dt)
         return bool(compute_metrics(simulate(plant, ctrl, sc))["stable"])
 
-    base = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=10.0)
+    base = Scenario(initial_state=(0.0, theta0, 0.0, 0.0), duration=10.0)
     out: dict[str, Any] = {}
     a, why = largest(lambda a: stable(dataclasses.replace(base, force=LinearForce(a=a, b=1.0))),
                      *RANGES["slope"], iterations, BOUNDS["slope"])  # fmt: skip
@@ -88,6 +131,8 @@ def envelope(
         BOUNDS["jump"])  # fmt: skip
     out["jump"] = {"value": j, "unit": "N", "note": why}
     runout = get_scenario("runout")
+    if noise_seed is not None:  # a randomised search: its own deflection and noise seed
+        runout = dataclasses.replace(runout, initial_state=(0.0, theta0, 0.0, 0.0), seed=noise_seed)
     s, why = largest(lambda s: stable(dataclasses.replace(runout, sensor_noise=(0.0, s, 0.0, 10.0 * s))),
                      *RANGES["noise"], iterations, BOUNDS["noise"])  # fmt: skip
     out["noise"] = {"value": s, "unit": "rad (theta std)", "note": why}
@@ -113,7 +158,9 @@ def envelope_markdown(results: dict[str, dict[str, Any]], title: str) -> str:
         if e["value"] is None:
             return "none"
         v = f"{e['value']:.3g}" if isinstance(e["value"], float) else str(e["value"])
-        return (">= " + v) if "lower bound" in e["note"] else v
+        v = (">= " + v) if "lower bound" in e["note"] else v
+        ci = e.get("ci95")
+        return v if not ci else f"{v} [{ci[0]:.3g}, {ci[1]:.3g}]"
 
     lines = [f"### Stability envelopes: {title}", "",
              "| controller | force slope (N/s) | runout jump (N) | theta noise std (rad) | input delay (periods) |",
@@ -127,13 +174,13 @@ def envelope_markdown(results: dict[str, dict[str, Any]], title: str) -> str:
 
 def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], iterations: int = 8,
                   progress: Callable[[str], None] | None = None,
-                  design: Any = None) -> dict[str, dict[str, Any]]:  # fmt: skip
+                  design: Any = None, seeds: int = 0) -> dict[str, dict[str, Any]]:  # fmt: skip
     """Envelopes of every controller."""
     out = {}
     for c in controllers:
         if progress:
             progress(f"envelope of {c}")
-        out[c] = envelope(c, make_plant, iterations, design)
+        out[c] = envelope(c, make_plant, iterations, design, seeds)
     return out
 
 
@@ -144,6 +191,7 @@ def plant_envelopes(
     iterations: int = 8,
     progress: Callable[[str], None] | None = None,
     design_file: str | None = None,
+    seeds: int = 0,
 ) -> tuple[str, dict[str, dict[str, Any]]]:
     """Envelopes on plant ``plant`` (a registry kind) with ``settings``; ``(title, results)``.
 
@@ -163,5 +211,5 @@ def plant_envelopes(
     if design is not None:
         title += f", designed on the {design.kind} model"
     return title, run_envelopes(
-        controllers, lambda: make_plant(plant, settings), iterations, progress, design
+        controllers, lambda: make_plant(plant, settings), iterations, progress, design, seeds
     )
