@@ -6,7 +6,10 @@ statistically efficient) with 95% percentile bootstrap confidence intervals,
 the probability of improvement between two methods, and performance profiles.
 With one task the stratified bootstrap is the plain bootstrap over episodes.
 These are rliable's definitions, computed with `scipy.stats.bootstrap` (seeded:
-the same seed gives the same intervals).
+the same seed gives the same intervals). rliable itself (1.2.0) installs beside
+numpy 2, but its interval module does not import: it needs ``arch``, whose 7.2.0
+fails at import under pandas 3 (a ``deprecate_kwarg`` TypeError), so it is not a
+dependency here.
 
 Example:
     >>> import numpy as np
