@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from scipy.optimize import lsq_linear
 
 from controllers import make_controller
 from controllers.base import Observation
+from vaisdc_mj.bench import exact_plan
 from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants import PaperPlant
@@ -13,21 +13,6 @@ from vaisdc_mj.scenarios import ConstantForce, Scenario
 from vaisdc_mj.simulation import simulate
 
 DT = 0.02
-
-
-def _exact(ctrl) -> np.ndarray:
-    """The box QP in the controller now, solved by bounded least squares (bvls)."""
-    form = ctrl._form
-    n = form.n
-    rows = np.concatenate([np.arange(j + 1) for j in range(n)])
-    cols = np.concatenate([np.full(j + 1, j) for j in range(n)])
-    H = np.zeros((n, n))
-    H[rows, cols] = form._P_data
-    H = H + np.triu(H, 1).T
-    L = np.linalg.cholesky(H)
-    lo, hi = ctrl.settings.u_min / form.D, ctrl.settings.u_max / form.D
-    r = lsq_linear(L.T, -np.linalg.solve(L, form._q), bounds=(lo, hi), method="bvls", tol=1e-14)
-    return form.D * r.x
 
 
 @pytest.mark.parametrize("solver, tol", [("daqp", 1e-6), ("osqp", 0.5)])
@@ -40,7 +25,7 @@ def test_both_backends_reach_the_bvls_optimum_with_active_bounds(solver, tol):
         z = rng.normal(0.0, [0.05, 0.15, 0.1, 0.5])
         ctrl.reset()
         u, info = ctrl(Observation(t=0.0, z=z, f_measured=float(rng.uniform(0.5, 8.0))))
-        exact = _exact(ctrl)
+        exact = exact_plan(ctrl)
         errs.append(np.max(np.abs(info.plan - exact)))
         active += int(np.any(np.abs(exact) >= 10.0 - 1e-9))
     assert active >= 10  # the bounds matter in these states

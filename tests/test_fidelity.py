@@ -74,38 +74,6 @@ def test_tissue_mode_frequency_and_damping_ratio_from_free_vibration():
     assert plant.describe()["chain"]["values"]["tissue_mode_frequency"] == pytest.approx(w0)
 
 
-def _buckling_load(N: int) -> float:
-    """Axial tip load at which the straight chain's stiffness turns singular (MuJoCo's forces)."""
-    from scipy.optimize import brentq
-
-    pl = _plant(segments=N, tissue="ideal")
-    m, d = pl.model, pl.data
-    hq, hv, tip = pl.layout.hinge_q, pl.layout.hinge_v, pl.layout.tip
-
-    def min_eig(f: float) -> float:
-        eps = 1e-6
-        Kmat = np.zeros((N, N))
-        for j in range(N):
-            cols = []
-            for sgn in (1.0, -1.0):
-                mujoco.mj_resetData(m, d)
-                d.qpos[hq[j]] = sgn * eps
-                mujoco.mj_forward(m, d)
-                J = np.zeros((3, m.nv))
-                mujoco.mj_jacBody(m, d, J, None, tip)
-                cols.append((d.qfrc_passive + J.T @ np.array([0.0, 0.0, -f]))[hv])
-            Kmat[:, j] = -(cols[0] - cols[1]) / (2 * eps)
-        return float(np.linalg.eigvalsh(0.5 * (Kmat + Kmat.T)).min())
-
-    return brentq(min_eig, 0.1, 10.0, xtol=1e-6)
-
-
-@pytest.mark.parametrize("segments", [1, 5, 10, 20])
-def test_buckling_load_is_eulers_within_2_percent(segments):
-    EI, l = 0.25, 0.5
-    assert _buckling_load(segments) == pytest.approx(math.pi**2 * EI / (4 * l**2), rel=0.02)
-
-
 def test_the_touch_force_is_that_of_the_current_state():
     plant = _plant(segments=3)
     m, d, lay = plant.model, plant.data, plant.layout

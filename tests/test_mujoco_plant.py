@@ -182,6 +182,12 @@ def test_buckling_load_converges_to_euler():
     assert errs[0] > errs[1] > errs[2]
 
 
+@pytest.mark.parametrize("segments", [1, 5, 10, 20])
+def test_buckling_load_is_eulers_within_2_percent(segments):
+    EI, l = 0.25, 0.5
+    assert _buckling_load(segments) == pytest.approx(math.pi**2 * EI / (4 * l**2), rel=0.02)
+
+
 def test_below_buckling_the_tool_stands_above_it_falls():
     class Zero(Controller):
         def reset(self):

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import mujoco
 import mujoco.batch
@@ -123,17 +122,4 @@ def simulate_batch(
             state = PlantState(t=t1, z=z, f_measured=float(sensordata[i, lay.touch]), f_true=f1,
                                contact=contact_from_xpos(lay, geom_xpos[i]))  # fmt: skip
             loops[i].record(state)
-    return [_result(lp, describe) for lp in loops]
-
-
-class _Described:
-    # What ClosedLoop.result needs of a plant: its description.
-    def __init__(self, d: dict[str, Any]) -> None:
-        self._d = d
-
-    def describe(self) -> dict[str, Any]:
-        return self._d
-
-
-def _result(loop: ClosedLoop, describe: dict[str, Any]) -> Trajectory:
-    return loop.result(_Described(describe))  # type: ignore[arg-type]
+    return [lp.result(describe) for lp in loops]

@@ -55,14 +55,29 @@ def _iterations(ctrl, observations: list[Observation]) -> float:
     return float(np.median([ctrl(o)[1].iterations for o in observations]))
 
 
-def _exactness(params: ModelParams, dt: float, observations: list[Observation]) -> dict[str, float]:
-    """Largest distance (N) of each solver's replayed plans from the exact box-QP optimum.
+def exact_plan(ctrl) -> np.ndarray:
+    """The exact optimum of the box QP now in a condensed-form MPC, by bounded least squares.
 
-    The exact optimum: the condensed QP's data at each step, solved by bounded least
-    squares (scipy's bvls) on its Cholesky factor, an independent method.
+    An independent method (scipy's bvls on the Cholesky factor of the condensed
+    Hessian), against which both solvers' plans are checked.
     """
     from scipy.optimize import lsq_linear
 
+    form = ctrl._form
+    n = form.n
+    rows = np.concatenate([np.arange(j + 1) for j in range(n)])
+    cols = np.concatenate([np.full(j + 1, j) for j in range(n)])
+    H = np.zeros((n, n))
+    H[rows, cols] = form._P_data
+    H = H + np.triu(H, 1).T
+    L = np.linalg.cholesky(H)
+    lo, hi = ctrl.settings.u_min / form.D, ctrl.settings.u_max / form.D
+    r = lsq_linear(L.T, -np.linalg.solve(L, form._q), bounds=(lo, hi), method="bvls", tol=1e-14)
+    return form.D * r.x
+
+
+def _exactness(params: ModelParams, dt: float, observations: list[Observation]) -> dict[str, float]:
+    """Largest distance (N) of each solver's replayed plans from the exact box-QP optimum."""
     out = {}
     for solver in ("osqp", "daqp"):
         c = make_controller("mpc-preview", params, dt, {"solver": solver})
@@ -70,19 +85,7 @@ def _exactness(params: ModelParams, dt: float, observations: list[Observation]) 
         worst = 0.0
         for o in observations:
             _, info = c(o)
-            form = c._form
-            n = form.n
-            rows = np.concatenate([np.arange(j + 1) for j in range(n)])
-            cols = np.concatenate([np.full(j + 1, j) for j in range(n)])
-            H = np.zeros((n, n))
-            H[rows, cols] = form._P_data
-            H = H + np.triu(H, 1).T
-            L = np.linalg.cholesky(H)
-            lo, hi = c.settings.u_min / form.D, c.settings.u_max / form.D
-            r = lsq_linear(
-                L.T, -np.linalg.solve(L, form._q), bounds=(lo, hi), method="bvls", tol=1e-14
-            )
-            worst = max(worst, float(np.max(np.abs(info.plan - form.D * r.x))))
+            worst = max(worst, float(np.max(np.abs(info.plan - exact_plan(c)))))
         out[f"{solver}_max"] = worst
     return out
 

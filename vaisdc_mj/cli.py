@@ -261,21 +261,21 @@ def _bar(total: int, unit: str):
     return _say
 
 
-def _progress(k: int, n: int, status: str) -> None:
-    if sys.stderr.isatty():
-        _progress_bar(n)(status)
-    else:
-        _say(f"[{k}/{n}] {status}")
+def _runs_progress():
+    """A ``(k, n, status)`` callback for sweeps and gap studies: a bar per total ``n``."""
+    bars: dict[int, Any] = {}
 
+    def step(k: int, n: int, status: str) -> None:
+        if not sys.stderr.isatty():
+            _say(f"[{k}/{n}] {status}")
+            return
+        if n not in bars:
+            bars[n] = _bar(n, "runs")
+        bars[n](status)
+        if k >= n:  # finished: a later sweep of the same size gets a bar of its own
+            del bars[n]
 
-_BARS: dict[int, Any] = {}
-
-
-def _progress_bar(n: int):
-    # One bar per total for the (k, n, status) callbacks of sweeps and gap studies.
-    if n not in _BARS:
-        _BARS[n] = _bar(n, "runs")
-    return _BARS[n]
+    return step
 
 
 def _provenance(path: Path, args: argparse.Namespace, config: dict, seed: int | None) -> None:
@@ -327,7 +327,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     _say(f"{len(runs)} runs on {where}")
     _provenance(args.db.with_name(args.db.name + ".json"), args, spec, spec.get("seed"))
     counts = run_sweep(runs, args.db, name=spec["name"], workers=workers, scheduler=args.scheduler,
-                       progress=_progress)  # fmt: skip
+                       progress=_runs_progress())  # fmt: skip
     print(
         f"{args.db}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} already there"
     )
@@ -374,9 +374,11 @@ def _cmd_gap(args: argparse.Namespace) -> int:
     if args.close:
         from vaisdc_mj.gap import close_study
 
-        path, _ = close_study(runs, out, title, workers=workers, progress=_say, step=_progress)
+        path, _ = close_study(
+            runs, out, title, workers=workers, progress=_say, step=_runs_progress()
+        )
     else:
-        path = gap_study(runs, out, title, workers=workers, progress=_progress)
+        path = gap_study(runs, out, title, workers=workers, progress=_runs_progress())
     print(path.read_text(), end="")
     print(f"wrote {path}")
     return 0

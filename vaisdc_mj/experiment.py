@@ -16,7 +16,7 @@ from typing import Any
 
 from controllers import CONTROLLERS, controller_settings, make_controller
 from vaisdc_mj.configtools import from_mapping, to_plain
-from vaisdc_mj.design import DESIGN_MODELS, make_design_model
+from vaisdc_mj.design import DESIGN_MODELS, load_design_model, make_design_model
 from vaisdc_mj.errors import ConfigError, check_choice
 from vaisdc_mj.metrics import MetricSettings, compute_metrics, timings
 from vaisdc_mj.params import ModelParams
@@ -70,14 +70,10 @@ class CompareConfig:
     def __post_init__(self) -> None:
         check_choice("design model", self.design, DESIGN_MODELS)
         if self.design_file is not None:
-            from vaisdc_mj.design import load_design_model
-
             kind = load_design_model(self.design_file).kind  # checked now, before any run
             if self.design not in ("paper", kind):
                 raise ConfigError(f"design = {self.design!r} but {self.design_file!r} is {kind!r}")
             object.__setattr__(self, "design", kind)
-        from vaisdc_mj.design import load_design_model
-
         for name, path in self.designs:
             check_choice("controller", name, CONTROLLERS)
             load_design_model(path)  # checked now
@@ -279,8 +275,6 @@ def run_compare(
         if progress:
             progress(f"{config.scenario.name}: {name}")
         own = dict(config.designs).get(name)
-        from vaisdc_mj.design import load_design_model
-
         dm = design if own is None else load_design_model(own)
         ctrl = make_controller(name, dm, config.scenario.dt, config.override(name))
         tr = simulate(plant, ctrl, config.scenario)

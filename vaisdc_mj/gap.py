@@ -9,6 +9,7 @@ theta on both plants overlaid.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -220,6 +221,15 @@ def close_runs(
     return closed
 
 
+@functools.lru_cache(maxsize=64)
+def _linearized(settings: Any, f: float):
+    # The same variant's linearisation serves every controller and design row of it.
+    from vaisdc_mj.linearize import linearize_plant
+    from vaisdc_mj.plants import make_plant
+
+    return linearize_plant(make_plant("mujoco", settings), f)
+
+
 def _spectral_radius(cfg: dict[str, Any], forces: np.ndarray) -> float | None:
     """Largest closed-loop eigenvalue magnitude on the plant linearised at each force.
 
@@ -227,12 +237,11 @@ def _spectral_radius(cfg: dict[str, Any], forces: np.ndarray) -> float | None:
     """
     from controllers import make_controller
     from vaisdc_mj.design import make_design_model
-    from vaisdc_mj.linearize import controller_gain, linearize_plant
+    from vaisdc_mj.linearize import controller_gain
     from vaisdc_mj.plants import make_plant, plant_settings
 
-    plant = make_plant(
-        "mujoco", plant_settings("mujoco", {k: v for k, v in cfg["plant"].items() if k != "kind"})
-    )
+    settings = plant_settings("mujoco", {k: v for k, v in cfg["plant"].items() if k != "kind"})
+    plant = make_plant("mujoco", settings)
     design = cfg.get("design") or {}
     dm = make_design_model(design.get("kind", "paper"), plant.design_params, design.get("file"))
     ctrl = make_controller(cfg["controller"], dm, 0.02)
@@ -241,7 +250,7 @@ def _spectral_radius(cfg: dict[str, Any], forces: np.ndarray) -> float | None:
         K = controller_gain(ctrl, float(f))
         if K is None:
             return None
-        lin = linearize_plant(plant, float(f))
+        lin = _linearized(settings, float(f))
         worst = max(
             worst, float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
         )

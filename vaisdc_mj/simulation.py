@@ -274,8 +274,12 @@ class ClosedLoop:
         elif self.k == self.n:
             self.done = True
 
-    def result(self, plant: Plant) -> Trajectory:
-        """The trajectory: the completed periods and their samples."""
+    def result(self, plant: dict[str, Any]) -> Trajectory:
+        """The trajectory: the completed periods and their samples.
+
+        Args:
+            plant: The plant's description (`Plant.describe`), recorded with it.
+        """
         m = self.k
         plan_arr = None
         if self.plans[:m] and all(p is not None for p in self.plans[:m]):
@@ -293,7 +297,7 @@ class ClosedLoop:
             step_time=self.step_time[:m],
             termination=self.termination,
             controller=getattr(self.controller, "name", type(self.controller).__name__),
-            plant=plant.describe(),
+            plant=plant,
             scenario=self.scenario.to_dict(),
             plans=plan_arr,
             dt=self.scenario.dt,
@@ -339,4 +343,4 @@ def simulate(
             loop.end(str(e))
             break
         loop.record(state)
-    return loop.result(plant)
+    return loop.result(plant.describe())
