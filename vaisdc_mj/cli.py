@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -115,6 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
     )
     e.add_argument("--scheduler", default=None, help="Dask scheduler address (HOST:PORT)")
+    e.add_argument(
+        "--no-batch",
+        action="store_true",
+        help="one episode at a time through the dm_control environment (same results)",
+    )
     e.add_argument("--out", required=True, type=Path)
 
     v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
@@ -230,6 +236,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _say(msg: str) -> None:
+    if sys.stderr.isatty():  # above any progress bar, which tqdm redraws below
+        from tqdm import tqdm
+
+        tqdm.write(f"[vaisdc-mj] {msg}", file=sys.stderr)
+        return
     print(f"[vaisdc-mj] {msg}", file=sys.stderr, flush=True)
 
 
@@ -245,7 +256,11 @@ def _prepare_out(path: Path) -> Path:
 
 
 def _bar(total: int, unit: str):
-    """A progress callback: a tqdm bar (rate, time left) on a terminal, plain lines otherwise."""
+    """A progress callback: a tqdm bar (rate, time left) on a terminal, plain lines otherwise.
+
+    Off a terminal (CI logs) it prints the first and last step and about every tenth
+    in between, each with the rate and the time left.
+    """
     if sys.stderr.isatty():
         from tqdm import tqdm
 
@@ -258,7 +273,36 @@ def _bar(total: int, unit: str):
                 bar.close()
 
         return step
-    return _say
+    import time
+
+    start, count = time.perf_counter(), [0]
+    every = max(1, total // 10)
+
+    def line(msg: str) -> None:
+        count[0] += 1
+        k = count[0]
+        if k in (1, total) or k % every == 0:
+            el = time.perf_counter() - start
+            rate = k / el if el > 0 else math.inf
+            left = (total - k) / rate if rate > 0 else math.inf
+            tail = f": {msg}" if msg else ""
+            _say(f"{k}/{total} {unit} ({rate:.3g}/s, {left:.0f} s left){tail}")
+
+    return line
+
+
+def _count(unit: str):
+    """A ``(k, n)`` callback (k of n done) that drives a `_bar` of ``n`` ``unit``."""
+    state: dict[str, Any] = {"bar": None, "k": 0}
+
+    def step(k: int, n: int) -> None:
+        if state["bar"] is None:
+            state["bar"] = _bar(n, unit)
+        while state["k"] < k:
+            state["k"] += 1
+            state["bar"]("")
+
+    return step
 
 
 def _runs_progress():
@@ -266,9 +310,6 @@ def _runs_progress():
     bars: dict[int, Any] = {}
 
     def step(k: int, n: int, status: str) -> None:
-        if not sys.stderr.isatty():
-            _say(f"[{k}/{n}] {status}")
-            return
         if n not in bars:
             bars[n] = _bar(n, "runs")
         bars[n](status)
@@ -583,7 +624,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     res, times = evaluate_many(domain, task, names, episodes=args.episodes, seed=args.seed,
                                task_kwargs=kwargs, progress=prog, design_file=args.design_model,
-                               workers=args.workers or os.cpu_count() or 1, scheduler=args.scheduler)  # fmt: skip
+                               workers=args.workers or os.cpu_count() or 1, scheduler=args.scheduler,
+                               batch=not args.no_batch)  # fmt: skip
     res["versions"] = versions()
     write_json(out / "evaluation.json", res)
     write_json(out / "timings.json", times)
@@ -651,7 +693,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, {"out": args.out}, args.seed)
-    path = make_report(out, seed=args.seed, progress=_say)
+    from vaisdc_mj.report import STAGES
+
+    path = make_report(out, seed=args.seed, progress=_say, stage=_bar(len(STAGES), "stages"))
     print(f"wrote {path}")
     return 0
 
@@ -732,7 +776,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     backend, auto = require_backend()
     _say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")
     t0 = time.perf_counter()
-    path, frames = render_video(job, args.out, args.preview, progress=_say)
+    bar = _count("frames")
+    path, frames = render_video(job, args.out, args.preview, progress=_say, frames_done=bar)
     _provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed)
     h, w = frames[0].shape[:2]
     clip = (

@@ -8,6 +8,7 @@ foundation's metrics apply per episode, next to the episode return.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -69,8 +70,12 @@ def run_episode(
 ) -> tuple[float, Trajectory]:
     """Run one episode of ``controller`` on a `SuitePlant`; return its return and trajectory."""
     tr = simulate(plant, controller, plant.begin_episode(name))
-    total = float(np.sum(tr.reward)) if tr.reward is not None else 0.0
-    return total, tr
+    return episode_return(tr), tr
+
+
+def episode_return(tr: Trajectory) -> float:
+    """The sum of the task's rewards over the episode (0 for an episode with no step)."""
+    return float(np.sum(tr.reward)) if tr.reward is not None else 0.0
 
 
 def episode_seed(seed: int, k: int) -> int:
@@ -82,29 +87,52 @@ def episode_seed(seed: int, k: int) -> int:
     return int(np.random.default_rng([seed, k]).integers(2**31 - 1))
 
 
-def _run_episodes(job: dict[str, Any]) -> list[tuple[int, float, dict, dict]]:
-    """Episodes ``job['ks']`` of one evaluation (a worker's share); picklable for pools."""
-    from controllers import make_controller
-    from vaisdc_mj.design import load_design_model
+_PLANTS: dict[str, Any] = {}
+
+
+def _plant(job: dict[str, Any]) -> Any:
+    """The job's task as a `SuitePlant`, loaded once per process (each episode resets it)."""
     from vaisdc_mj.suite.plant import SuitePlant
 
+    key = json.dumps([job["domain"], job["task"], job["task_kwargs"], job["seed"]], sort_keys=True)
+    if key not in _PLANTS:
+        kwargs = {**job["task_kwargs"], "random": job["seed"]}
+        _PLANTS[key] = SuitePlant.load(job["domain"], job["task"], kwargs)
+    return _PLANTS[key]
+
+
+def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict, dict]]]:
+    """Episodes ``job['ks']`` of one controller (a worker's share); picklable for pools."""
+    from controllers import make_controller
+    from vaisdc_mj.design import load_design_model
+
     domain, task, controller = job["domain"], job["task"], job["controller"]
-    plant = SuitePlant.load(domain, task, {**job["task_kwargs"], "random": job["seed"]})
+    plant = _plant(job)
     env = plant.env
-    if controller == "random":
-        ctrl: Controller = RandomController(plant.input_limits, seed=job["seed"])
-    else:
-        dfile = job["design_file"]
-        design = plant.design_params if dfile is None else load_design_model(dfile)
-        ctrl = make_controller(controller, design, float(env.control_timestep()))
-    out = []
-    for k in job["ks"]:
-        env.task.random.seed(episode_seed(job["seed"], k))
+    dfile = job["design_file"]
+    design = plant.design_params if dfile is None else load_design_model(dfile)
+    dt = float(env.control_timestep())
+
+    def make_one(k: int) -> Controller:
         if controller == "random":
-            ctrl.seed = episode_seed(job["seed"] + 1, k)
-        ret, tr = run_episode(plant, ctrl, f"{domain}/{task} episode {k}")
-        out.append((k, ret, compute_metrics(tr), timings(tr)))
-    return out
+            return RandomController(plant.input_limits, seed=episode_seed(job["seed"] + 1, k))
+        return make_controller(controller, design, dt)
+
+    ks = job["ks"]
+    names = [f"{domain}/{task} episode {k}" for k in ks]
+    seeds = [episode_seed(job["seed"], k) for k in ks]
+    if job.get("batch", True):
+        from vaisdc_mj.suite.batch import run_batch
+
+        ctrls = [make_one(k) for k in ks]
+        trs = run_batch(plant, ctrls, seeds, names, nthread=job.get("nthread", 1))
+    else:  # one at a time, through the dm_control environment
+        trs = []
+        for k, s, name in zip(ks, seeds, names, strict=True):
+            env.task.random.seed(s)
+            trs.append(run_episode(plant, make_one(k), name)[1])
+    return controller, [(k, episode_return(tr), compute_metrics(tr), timings(tr))
+                        for k, tr in zip(ks, trs, strict=True)]  # fmt: skip
 
 
 def _map(jobs: list[dict[str, Any]], workers: int, scheduler: str | None):
@@ -125,6 +153,8 @@ def _map(jobs: list[dict[str, Any]], workers: int, scheduler: str | None):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    if ctx is not None:
+        _plant(jobs[0])  # loaded (imports, compiled observer) before the fork: workers inherit it
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         for f in as_completed([pool.submit(_run_episodes, j) for j in jobs]):
             yield f.result()
@@ -142,49 +172,84 @@ def evaluate(
     design_file: str | Path | None = None,
     workers: int = 1,
     scheduler: str | None = None,
+    batch: bool = True,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Evaluate ``controller`` (a name from `controllers.CONTROLLERS`, or ``"random"``).
 
     Episode ``k`` runs on task seed `episode_seed` ``(seed, k)``, so the results do not
     depend on how the episodes are split: serially, over ``workers`` local processes,
-    or on the Dask ``scheduler`` (the sweep engine's two back ends). ``design_file``: a
+    or on the Dask ``scheduler`` (the sweep engine's two back ends). Each share runs
+    batched (`vaisdc_mj.suite.batch.run_batch`: its episodes stepped together through
+    ``mujoco.batch``) unless ``batch`` is False (one at a time through the dm_control
+    environment; the same results bit for bit). ``design_file``: a
     design-model file the controller is designed on (default: the paper model with
     the task's design values).
 
     Returns ``(results, timings)``: the deterministic record (returns with their
     statistics, per-episode metrics) and the wall-clock timings kept apart.
     """
+    cb = (lambda _name, k, r: progress(k, r)) if progress else None
+    per, times = _evaluate_all(domain, task, [controller], episodes=episodes, seed=seed,
+                               task_kwargs=task_kwargs, progress=cb, design_file=design_file,
+                               workers=workers, scheduler=scheduler, batch=batch)  # fmt: skip
+    return per[controller], times[controller]
+
+
+def _evaluate_all(
+    domain: str,
+    task: str,
+    controllers: Sequence[str],
+    *,
+    episodes: int,
+    seed: int,
+    task_kwargs: dict[str, Any] | None,
+    progress: Callable[[str, int, float], None] | None,
+    design_file: str | Path | None,
+    workers: int,
+    scheduler: str | None,
+    batch: bool,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Every controller's record and timings; their episodes share one pool."""
     from controllers import CONTROLLERS
     from vaisdc_mj import suite
 
-    check_choice("controller", controller, ("random", *CONTROLLERS))
+    for name in controllers:
+        check_choice("controller", name, ("random", *CONTROLLERS))
+    if episodes < 1:
+        raise ConfigError(f"episodes must be >= 1, got {episodes}")
     kwargs = dict(task_kwargs or {})
     suite.load(domain, task, task_kwargs={**kwargs, "random": seed})  # checked once, here
-    chunks = max(1, min(episodes, 4 * max(workers, 1) if scheduler is None else 4 * 8))
-    ks = np.array_split(np.arange(episodes), chunks)
+    chunks = max(1, min(episodes, 2 * max(workers, 1) if scheduler is None else 4 * 8))
+    parts = [[int(k) for k in part] for part in np.array_split(np.arange(episodes), chunks)]
     dfile = None if design_file is None else str(design_file)
-    jobs = [{"domain": domain, "task": task, "controller": controller, "seed": seed,
-             "task_kwargs": kwargs, "design_file": dfile,
-             "ks": [int(k) for k in part]} for part in ks if len(part)]  # fmt: skip
-    done: dict[int, tuple[float, dict, dict]] = {}
-    for rows in _map(jobs, workers, scheduler):
+    jobs = [{"domain": domain, "task": task, "controller": name, "seed": seed,
+             "task_kwargs": kwargs, "design_file": None if name == "random" else dfile,
+             "ks": part, "batch": batch,
+             # A single process lets the batch use every CPU; a pool's worker one each.
+             "nthread": 0 if workers <= 1 and scheduler is None else 1}
+            for name in controllers for part in parts if part]  # fmt: skip
+    done: dict[str, dict[int, tuple[float, dict, dict]]] = {name: {} for name in controllers}
+    for name, rows in _map(jobs, workers, scheduler):
         for k, ret, metrics, times in rows:
-            done[k] = (ret, metrics, times)
+            done[name][k] = (ret, metrics, times)
             if progress:
-                progress(len(done), ret)
-    returns = [done[k][0] for k in range(episodes)]
-    results = {
-        "task": f"{domain}/{task}",
-        "controller": controller,
-        "episodes": episodes,
-        "seed": seed,
-        "task_kwargs": kwargs,
-        "design_file": None if design_file is None else str(design_file),
-        # Mean, median and IQM with 95% bootstrap intervals (vaisdc_mj.stats).
-        "return": summary(returns, seed=seed),
-        "per_episode": [{"return": done[k][0], "metrics": done[k][1]} for k in range(episodes)],
-    }
-    return results, {"per_episode": [done[k][2] for k in range(episodes)]}
+                progress(name, len(done[name]), ret)
+    per, timing = {}, {}
+    for name in controllers:
+        ep = [done[name][k] for k in range(episodes)]
+        per[name] = {
+            "task": f"{domain}/{task}",
+            "controller": name,
+            "episodes": episodes,
+            "seed": seed,
+            "task_kwargs": kwargs,
+            "design_file": None if name == "random" else dfile,
+            # Mean, median and IQM with 95% bootstrap intervals (vaisdc_mj.stats).
+            "return": summary([e[0] for e in ep], seed=seed),
+            "per_episode": [{"return": e[0], "metrics": e[1]} for e in ep],
+        }
+        timing[name] = {"per_episode": [e[2] for e in ep]}
+    return per, timing
 
 
 def evaluate_many(
@@ -199,22 +264,19 @@ def evaluate_many(
     design_file: str | Path | None = None,
     workers: int = 1,
     scheduler: str | None = None,
+    batch: bool = True,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Evaluate several controllers on the same episodes (the same episode seeds).
 
-    Returns ``(results, timings)``: per controller its `evaluate` record, and for each
-    ordered pair the probability of improvement ``P(return_a > return_b)``.
+    All their episodes share one pool (or scheduler). Returns ``(results, timings)``:
+    per controller its `evaluate` record, and for each ordered pair the probability
+    of improvement ``P(return_a > return_b)``.
     """
     from vaisdc_mj.stats import probability_of_improvement
 
-    per: dict[str, Any] = {}
-    times: dict[str, Any] = {}
-    for name in controllers:
-        cb = (lambda k, r, name=name: progress(name, k, r)) if progress else None
-        dm = None if name == "random" else design_file
-        kw = {"task_kwargs": task_kwargs, "progress": cb, "design_file": dm, "workers": workers,
-              "scheduler": scheduler}  # fmt: skip
-        per[name], times[name] = evaluate(domain, task, name, episodes=episodes, seed=seed, **kw)
+    per, times = _evaluate_all(domain, task, controllers, episodes=episodes, seed=seed,
+                               task_kwargs=task_kwargs, progress=progress, design_file=design_file,
+                               workers=workers, scheduler=scheduler, batch=batch)  # fmt: skip
     rets = {n: [e["return"] for e in r["per_episode"]] for n, r in per.items()}
     poi = {f"{a} > {b}": probability_of_improvement(rets[a], rets[b], seed=seed)
            for a in controllers for b in controllers if a != b}  # fmt: skip

@@ -207,7 +207,7 @@ def render_frames(
             if C:
                 _chart(draw, recordings, t, end, th_lim, (0, H, W, H + C), small, title)
             frames.append(np.asarray(canvas))
-            if progress and (j % 30 == 0 or j == n_frames - 1):
+            if progress:
                 progress(j + 1, n_frames)
     return frames
 
@@ -348,10 +348,13 @@ def render_video(
     out: Path,
     preview: Path | None = None,
     progress: Callable[[str], None] | None = None,
+    frames_done: Callable[[int, int], None] | None = None,
 ) -> tuple[Path, list[np.ndarray]]:
     """Simulate every controller of ``job`` on the MuJoCo plant and write the mp4 at ``out``.
 
     All inputs are checked (camera, panel size, paths, scenario) before the first run.
+    ``progress`` gets messages; ``frames_done`` gets ``(frames composed, frames in
+    all)`` after every frame (a progress bar; without one, every 30th frame is a message).
     """
     from controllers import make_controller
     from vaisdc_mj.design import load_design_model
@@ -377,7 +380,13 @@ def render_video(
         recs.append(record(plant, ctrl, job.scenario))
     title = f"{job.scenario.name}, N = {plant.layout.segments}, {job.chain.tissue}"
     try:
-        frame_progress = (lambda j, n: progress(f"frame {j}/{n}")) if progress else None
+
+        def frame_progress(j: int, n: int) -> None:
+            if frames_done:
+                frames_done(j, n)
+            elif progress and (j % 30 == 1 or j == n):
+                progress(f"frame {j}/{n}")
+
         frames = render_frames(
             plant.model, recs, job.settings, title=title, progress=frame_progress
         )

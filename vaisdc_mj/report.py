@@ -240,6 +240,19 @@ def ensure_vae(
     return data_path, paths[0], paths[1]
 
 
+#: The report's stages, in order: `make_report` announces each as it starts.
+STAGES = (
+    "paper model, linear force",
+    "paper model, runout force",
+    "paper plant against the MuJoCo plant",
+    "gap study and closure",
+    "video",
+    "VAE dataset and training",
+    "claims audit",
+    "VAE-MPC warm starts on the MuJoCo plant",
+)
+
+
 def make_report(
     out: Path,
     *,
@@ -247,8 +260,20 @@ def make_report(
     progress: Callable[[str], None] | None = None,
     clip: Path | None = Path("renders/report_runout.mp4"),
     vae_dir: Path | None = None,
+    stage: Callable[[str], None] | None = None,
 ) -> Path:
-    """Write ``out/report.md`` (and everything it links to); return its path."""
+    """Write ``out/report.md`` (and everything it links to); return its path.
+
+    ``stage`` is called with each of `STAGES` as it starts (a progress bar over them;
+    a skipped stage is announced with " (skipped)"), ``progress`` with messages.
+    """
+    stages = iter(STAGES)
+
+    def next_stage(skipped: bool = False) -> None:
+        name = next(stages)
+        if stage:
+            stage(f"{name} (skipped)" if skipped else name)
+
     out.mkdir(parents=True, exist_ok=True)
     parts = [
         "# vaisdc-mj report: the paper model\n",
@@ -257,6 +282,7 @@ def make_report(
         "each `metrics.json`. Settling: absolute band 0.01 rad.\n",
     ]
     for name in ("linear", "runout"):
+        next_stage()
         cfg = CompareConfig(scenario=get_scenario(name, seed=seed), controllers=REPORT_CONTROLLERS)
         metrics, _ = run_compare(cfg, out / name, progress=progress)
         parts.append(f"\n## Scenario `{name}`\n\n")
@@ -270,6 +296,7 @@ def make_report(
         "compiled MJCF) on the MuJoCo soft-tool chain with the tissue in contact: N = 1 and "
         "a flexible N = 10 chain, clamped base (`models/soft_tool/README.md`).\n\n"
     )
+    next_stage()
     parts.append(plant_comparison(out / "plants", seed=seed, progress=progress))
     parts.append("\n## Sim-to-model gap and its closure (sweep engine, local pool)\n\n")
     parts.append(
@@ -277,15 +304,19 @@ def make_report(
         "from excited data) and LQR and MPC are redesigned on it with the paper's weights; "
         "`gap closed` is `1 - dIAE_redesigned / dIAE_paper_designed` against the paper plant.\n\n"
     )
+    next_stage()
     parts.append(gap_table(out / "gap", seed=seed, progress=progress))
+    next_stage(skipped=clip is None)
     if clip is not None:
         parts.append("\n## Video\n\n")
         models = sorted((out / "gap" / "runout" / "models").glob("*.json"))
         clamped = next((m for m in models if _is_clamped(m)), None)
         parts.append(render_clip(clip, out, seed=seed, progress=progress, design_file=clamped))
+    next_stage()
     vae_data, vae_ckpt, mlp_ckpt = ensure_vae(
         Path("results/vae") if vae_dir is None else vae_dir, progress
     )
+    next_stage()
     rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data,
                  mlp=mlp_ckpt)  # fmt: skip
     parts.append("\n## Claims audit\n\n")
@@ -293,6 +324,7 @@ def make_report(
     held = sum(r["verdict"] == "holds" for r in rows)
     parts.append(f"\n{held} of {len(rows)} claim checks hold. Details: `claims/claims.json`.\n")
     claims_md = (out / "claims" / "claims.md").read_text()
+    next_stage(skipped="## VAE-MPC against MPC" not in claims_md)
     if "## VAE-MPC against MPC" in claims_md:
         parts.append("\n" + claims_md[claims_md.index("## VAE-MPC against MPC") :])
         parts.append(f"\nVAE loss curves (Fig. 18): `{vae_ckpt.with_suffix('.loss.png')}`.\n")

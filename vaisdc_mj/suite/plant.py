@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.errors import ConfigError, NumericalError
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants.base import Plant, PlantState
 from vaisdc_mj.scenarios import Scenario
 
-__all__ = ["SuitePlant", "observation_to_design"]
+__all__ = ["SuitePlant", "observation_to_design", "step_state"]
 
 
 def observation_to_design(observation: Any) -> tuple[np.ndarray, float]:
@@ -131,25 +131,52 @@ class SuitePlant(Plant):
 
     def step(self, u: float) -> PlantState:
         """One control step of the environment with the base force ``u`` (N)."""
+        from dm_control.rl.control import PhysicsError
+
         sc, u = self._begin_step(u)
-        ts = self.env.step(np.array([u / self._layout.gear]))
-        z, f = observation_to_design(ts.observation)
+        try:
+            ts = self.env.step(np.array([u / self._layout.gear]))
+        except PhysicsError as e:  # a MuJoCo warning: reported and counted, not raised on
+            t = float(self.env.physics.data.time)
+            raise NumericalError(f"suite: {' '.join(str(e).split())} at t={t:.4g}") from e
         t = float(self.env.physics.data.time)
-        terminal = ""
-        contact = self.env.physics.in_contact()
-        if ts.last():
-            ended = ts.discount is not None and ts.discount == 0.0
-            why = "contact lost" if contact is False else "collapsed"
-            terminal = f"{why} at t={t:.4g}" if ended else "completed"
-        reward = float(ts.reward or 0.0)
-        if not math.isfinite(reward):
-            terminal = f"reward {reward!r} is not finite at t={t:.4g}"
-        return PlantState(
-            t=t,
-            z=z,
-            f_measured=f,
-            f_true=float(sc.force(t)),
-            reward=reward,
-            terminal=terminal,
-            contact=contact,
+        return step_state(
+            ts.observation,
+            ts.reward,
+            ts.discount if ts.last() else None,
+            t,
+            self.env.physics.in_contact(),
+            float(sc.force(t)),
         )
+
+
+def step_state(
+    observation: Any,
+    reward: float | None,
+    discount: float | None,
+    t: float,
+    contact: bool | None,
+    f_true: float,
+) -> PlantState:
+    """The state after one environment step.
+
+    Args:
+        observation: The task's observation.
+        reward: The step's reward.
+        discount: The last step's discount (0: the task ended the episode, 1: its
+            time limit), or None while the episode goes on.
+        t: Time after the step (s).
+        contact: Whether the tip touches the tissue (None: ideal tissue).
+        f_true: The prescribed tissue force at ``t`` (N).
+    """
+    z, f = observation_to_design(observation)
+    terminal = ""
+    if discount is not None:
+        why = "contact lost" if contact is False else "collapsed"
+        terminal = f"{why} at t={t:.4g}" if discount == 0.0 else "completed"
+    r = float(reward or 0.0)
+    if not math.isfinite(r):
+        terminal = f"reward {r!r} is not finite at t={t:.4g}"
+    return PlantState(
+        t=t, z=z, f_measured=f, f_true=f_true, reward=r, terminal=terminal, contact=contact
+    )

@@ -25,6 +25,8 @@ from vaisdc_mj.errors import check_choice
 from vaisdc_mj.plants.chain import (
     ChainLayout,
     chord,
+    chord_rows,
+    contact_from_xpos,
     design_values,
     in_contact,
     measured_force,
@@ -35,7 +37,17 @@ from vaisdc_mj.plants.chain import (
 from vaisdc_mj.plants.mujoco_model import ChainSettings, build_model
 from vaisdc_mj.scenarios import ForceProfile, ImpulseTrainForce, LinearForce, RunoutForce
 
-__all__ = ["SUITE", "Physics", "ForceRejection", "linear_force", "runout_force", "impulse_force"]
+__all__ = [
+    "SUITE",
+    "Physics",
+    "ForceRejection",
+    "linear_force",
+    "runout_force",
+    "impulse_force",
+    "observation",
+    "reward",
+    "termination",
+]
 
 #: Episode length (s) when the task factory is given none.
 DEFAULT_TIME_LIMIT = 10.0
@@ -182,8 +194,7 @@ class ForceRejection(base.Task):
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
         """Set the motor (clipped to its ctrlrange); the force is applied per physics step."""
         lay = physics.layout()
-        lo, hi = physics.model.actuator_ctrlrange[lay.motor]
-        physics.data.ctrl[lay.motor] = float(np.clip(np.asarray(action).ravel()[0], lo, hi))
+        physics.data.ctrl[lay.motor] = motor_control(lay, physics.model.actuator_ctrlrange, action)
 
     def after_step(self, physics: Physics) -> None:
         """Remember the force now applied (ideal mode measures it)."""
@@ -192,32 +203,70 @@ class ForceRejection(base.Task):
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
         """Position ``[x, theta]``, velocity ``[xdot, thetadot]`` and the measured tissue force."""
-        th, thd, _, _ = chord(physics.layout(), physics.data.ptr)
-        obs = collections.OrderedDict()
-        obs["position"] = np.array([physics.base_position(), th])
-        obs["velocity"] = np.array([physics.base_velocity(), thd])
-        obs["tissue_force"] = np.array([physics.tissue_force(self._applied)])
-        return obs
+        d = physics.data
+        return observation(physics.layout(), d.qpos, d.qvel, d.sensordata, self._applied)
 
     def get_reward(self, physics: Physics) -> float:
-        """Straight tool, base near the origin, small control; in [0, 1]."""
-        th = physics.deflection_angle()
-        straight = rewards.tolerance(th, bounds=(-0.01, 0.01), margin=0.3, sigmoid="gaussian")
-        centered = (1.0 + rewards.tolerance(physics.base_position(), margin=1.0)) / 2.0
-        small = rewards.tolerance(
-            physics.control()[0], margin=1.0, value_at_margin=0.0, sigmoid="quadratic"
-        )
-        return float(straight * centered * (4.0 + small) / 5.0)
+        """Straight tool, base near the origin, small control; in [0, 1] (`reward`)."""
+        return reward(physics.layout(), physics.data.qpos, physics.data.qvel, physics.data.ctrl)
 
     def get_termination(self, physics: Physics) -> float | None:
-        """End the episode (discount 0) when the tool collapses or loses the tissue.
+        """Discount 0 when the tool collapses or loses the tissue (`termination`)."""
+        d = physics.data
+        return termination(physics.layout(), d.qpos, d.qvel, d.geom_xpos)
 
-        Collapse: ``|theta| >= pi/2``. Contact lost: the tip no longer touches the
-        tissue, so what follows would be a tool in free air, not force rejection.
-        """
-        if abs(physics.deflection_angle()) >= math.pi / 2 or physics.in_contact() is False:
-            return 0.0
-        return None
+
+# The task's signals as functions of one simulation's arrays (an MjData's fields or a
+# batch's rows), so that a batch of episodes (`vaisdc_mj.suite.batch`) computes them with
+# the same arithmetic as the environment.
+
+
+def observation(
+    lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, applied: float
+) -> collections.OrderedDict:
+    """The observation: ``position`` ``[x, theta]``, ``velocity``, ``tissue_force``.
+
+    The tissue force is the touch sensor, or ``applied`` (N) with the ideal tissue.
+    """
+    th, thd = chord_rows(lay, qpos, qvel)
+    obs = collections.OrderedDict()
+    obs["position"] = np.array([float(qpos[lay.slider_q]), th])
+    obs["velocity"] = np.array([float(qvel[lay.slider_v]), thd])
+    f = applied if lay.ideal else float(sensordata[lay.touch])
+    obs["tissue_force"] = np.array([f])
+    return obs
+
+
+def reward(lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> float:
+    """Straight tool, base near the origin, small normalised control; in [0, 1]."""
+    th = chord_rows(lay, qpos, qvel)[0]
+    straight = rewards.tolerance(th, bounds=(-0.01, 0.01), margin=0.3, sigmoid="gaussian")
+    centered = (1.0 + rewards.tolerance(float(qpos[lay.slider_q]), margin=1.0)) / 2.0
+    small = rewards.tolerance(
+        float(ctrl[lay.motor]), margin=1.0, value_at_margin=0.0, sigmoid="quadratic"
+    )
+    return float(straight * centered * (4.0 + small) / 5.0)
+
+
+def termination(
+    lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, geom_xpos: np.ndarray
+) -> float | None:
+    """Discount 0 when the tool collapses or loses the tissue, else None (go on).
+
+    Collapse: ``|theta| >= pi/2``. Contact lost: the tip no longer touches the
+    tissue, so what follows would be a tool in free air, not force rejection.
+    """
+    th = chord_rows(lay, qpos, qvel)[0]
+    lost = not lay.ideal and not contact_from_xpos(lay, geom_xpos)
+    if abs(th) >= math.pi / 2 or lost:
+        return 0.0
+    return None
+
+
+def motor_control(lay: ChainLayout, ctrlrange: np.ndarray, action: np.ndarray) -> float:
+    """The motor's control for a normalised ``action``, clipped to its ctrlrange."""
+    lo, hi = ctrlrange[lay.motor]
+    return min(max(float(np.asarray(action).ravel()[0]), float(lo)), float(hi))
 
 
 def _make(force_kind, time_limit, random, segments, tissue, base, environment_kwargs):

@@ -1,0 +1,77 @@
+"""Suite episodes stepped together through mujoco.batch equal the environment's, bit for bit."""
+
+import json
+
+import numpy as np
+import pytest
+
+from controllers import make_controller
+from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.evaluate import RandomController, episode_return, evaluate_many, run_episode
+from vaisdc_mj.metrics import compute_metrics
+from vaisdc_mj.suite.batch import run_batch
+from vaisdc_mj.suite.plant import SuitePlant
+
+_KEYS = ("t", "z", "f", "f_measured", "u", "u_command", "reward", "contact")
+
+
+def _controllers(plant, names):
+    out = []
+    for k, name in enumerate(names):
+        if name == "random":
+            out.append(RandomController(plant.input_limits, seed=k))
+        else:
+            out.append(make_controller(name, plant.design_params, plant.env.control_timestep()))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("task", "kwargs"),
+    [
+        ("runout_force", {"time_limit": 2.0}),
+        ("impulse_force", {"time_limit": 2.0, "tissue": "ideal"}),
+        ("linear_force", {"time_limit": 1.5, "segments": 3}),
+    ],
+)
+def test_batched_episodes_equal_the_environment_episode_by_episode(task, kwargs):
+    plant = SuitePlant.load("soft_tool", task, kwargs)
+    # Mixed controllers: the random ones end early (the tool collapses), the others run on,
+    # so the batch holds episodes of different lengths and terminations.
+    names = ["lqr", "random", "pid", "mpc", "random", "lqr"]
+    seeds = [11, 12, 13, 14, 15, 16]
+    single = []
+    for c, s in zip(_controllers(plant, names), seeds, strict=True):
+        plant.env.task.random.seed(s)
+        single.append(run_episode(plant, c)[1])
+    ends = {tr.termination == "completed" for tr in single}
+    assert ends == {True, False}, "the case must mix completed and ended episodes"
+    for nthread in (1, 2):
+        batch = run_batch(plant, _controllers(plant, names), seeds, nthread=nthread)
+        for a, b in zip(single, batch, strict=True):
+            assert a.termination == b.termination
+            for key in _KEYS:
+                x, y = getattr(a, key), getattr(b, key)
+                assert (x is None) == (y is None), key
+                if x is not None:
+                    np.testing.assert_array_equal(x, y, err_msg=key)
+            assert episode_return(a) == episode_return(b)
+            ma, mb = compute_metrics(a), compute_metrics(b)
+            assert json.dumps(ma, sort_keys=True) == json.dumps(mb, sort_keys=True)
+
+
+def test_batched_evaluation_equals_one_at_a_time_and_any_split():
+    kw = {"episodes": 6, "seed": 3, "task_kwargs": {"time_limit": 1.0}}
+    names = ["lqr", "random"]
+    seq, _ = evaluate_many("soft_tool", "runout_force", names, batch=False, **kw)
+    for workers in (1, 2):
+        got, _ = evaluate_many("soft_tool", "runout_force", names, workers=workers, **kw)
+        assert json.dumps(got, sort_keys=True) == json.dumps(seq, sort_keys=True)
+
+
+def test_a_batch_refuses_bad_input():
+    plant = SuitePlant.load("soft_tool", "runout_force", {"time_limit": 0.1})
+    c = make_controller("lqr", plant.design_params, 0.02)
+    with pytest.raises(ConfigError, match="own controller"):
+        run_batch(plant, [c, c], [1, 2])
+    with pytest.raises(ConfigError, match="2 names for 1 episodes"):
+        run_batch(plant, [c], [1], names=["a", "b"])
