@@ -58,6 +58,22 @@ def test_local_pool_and_dask_give_identical_metrics(tmp_path):
         assert a[h]["metrics"] == b[h]["metrics"]
 
 
+def test_batched_sweep_equals_one_run_at_a_time(tmp_path):
+    from vaisdc_mj.sweep import batch_key
+
+    text = SMALL + '"plant.tissue" = ["ideal", "contact"]\n'
+    runs = expand(_spec(tmp_path, text))
+    assert len({batch_key(c) for c in runs}) == 4  # segments x tissue: 4 runs share each chain
+    run_sweep(runs, tmp_path / "one.sqlite", batch=False)
+    run_sweep(runs, tmp_path / "batch.sqlite", workers=2)
+    a = {r["hash"]: r for r in read_results(tmp_path / "one.sqlite")}
+    b = {r["hash"]: r for r in read_results(tmp_path / "batch.sqlite")}
+    assert set(a) == set(b) and len(a) == 16
+    for h in a:
+        assert a[h]["status"] == b[h]["status"] == "done"
+        assert a[h]["metrics"] == b[h]["metrics"]
+
+
 def test_killed_sweep_resumes_without_repeats(tmp_path):
     cfg = tmp_path / "s.toml"
     cfg.write_text(SMALL.replace("[1, 3]", "[1, 2, 3]"))

@@ -493,7 +493,8 @@ def bench_sweep(
             "met": met, "versions": versions()}  # fmt: skip
 
 
-EVAL_TARGETS = {"eval_1000_episodes_max_s": 60.0, "batch_over_single_rate_min": 1.8}
+EVAL_TARGETS = {"eval_1000_episodes_max_s": 60.0, "batch_over_single_rate_min": 1.8,
+                "suite_3x200_episodes_max_s": 60.0}  # fmt: skip
 
 
 def _eval_scenarios(n: int, seed: int, duration: float) -> list:
@@ -507,15 +508,54 @@ def _eval_scenarios(n: int, seed: int, duration: float) -> list:
     ]  # fmt: skip
 
 
+def _bench_suite_eval(episodes: int, say: Callable[[str], None]) -> dict[str, Any]:
+    import json
+    import os
+
+    from vaisdc_mj.evaluate import evaluate_many
+
+    names, workers = ("pid", "lqr", "mpc"), os.cpu_count() or 1
+    few = max(1, episodes // 10)
+    say(f"suite: {len(names)} x {few} episodes one at a time, {workers} workers")
+    t0 = time.perf_counter()
+    one, _ = evaluate_many("soft_tool", "runout_force", names, episodes=few, workers=workers,
+                           batch=False)  # fmt: skip
+    t_one = time.perf_counter() - t0
+    say(f"suite: {len(names)} x {episodes} episodes batched, {workers} workers")
+    t0 = time.perf_counter()
+    many, _ = evaluate_many("soft_tool", "runout_force", names, episodes=episodes, workers=workers)
+    t_many = time.perf_counter() - t0
+    same = all(
+        json.dumps(one["controllers"][n]["per_episode"], sort_keys=True)
+        == json.dumps(many["controllers"][n]["per_episode"][:few], sort_keys=True)
+        for n in names
+    )
+    return {
+        "task": "soft_tool/runout_force (N = 1, free base, contact, 10 s)",
+        "controllers": list(names),
+        "workers": workers,
+        "episodes_per_controller": episodes,
+        "batched_wall_s": t_many,
+        "batched_episodes_per_s": len(names) * episodes / t_many,
+        "one_at_a_time_episodes_per_controller": few,
+        "one_at_a_time_episodes_per_s": len(names) * few / t_one,
+        "identical": bool(same),
+        "return_iqm": {n: many["controllers"][n]["return"]["iqm"] for n in names},
+    }
+
+
 def bench_eval(
     *, repeats: int = 1, episodes: int = 1000, single_episodes: int = 40,
-    progress: Callable[[str], None] | None = None,
+    suite_episodes: int = 200, progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
-    """Episodes per second on the N = 10 contact chain: batched against one at a time.
+    """Episodes per second: batched against one at a time, in the same run.
 
-    ``episodes`` randomised 10 s runout episodes run batched (every CPU); the first
-    ``single_episodes`` of them also one at a time, in the same run, for the ratio of
-    rates. LQR (the physics-bound case) and MPC.
+    The N = 10 contact chain: ``episodes`` randomised 10 s runout episodes run batched
+    (every CPU); the first ``single_episodes`` of them also one at a time, for the
+    ratio of rates; LQR (the physics-bound case) and MPC. The suite task: `evaluate`
+    of PID, LQR and MPC on ``soft_tool/runout_force`` with ``suite_episodes`` each,
+    batched on a pool of every CPU, against a tenth of them one at a time through
+    the dm_control environment on the same pool (the issue's evaluation command).
     """
     import os
 
@@ -550,13 +590,20 @@ def bench_eval(
         }
     ratios = {f"{n}_batch_over_single": r["batch_episodes_per_s"] / r["single_episodes_per_s"]
               for n, r in results.items()}  # fmt: skip
+    suite = _bench_suite_eval(suite_episodes, say)
+    ratios["suite_batched_over_one_at_a_time"] = (
+        suite["batched_episodes_per_s"] / suite["one_at_a_time_episodes_per_s"]
+    )
     met = {
         "eval_1000_episodes_max_s": results["lqr"]["batch_wall_s"] * 1000 / episodes
         <= EVAL_TARGETS["eval_1000_episodes_max_s"],
         "batch_over_single_rate_min": min(ratios.values())
         >= EVAL_TARGETS["batch_over_single_rate_min"],
-        "identical": all(r["identical_to_single"] for r in results.values()),
+        "identical": all(r["identical_to_single"] for r in results.values()) and suite["identical"],
+        "suite_3x200_episodes_max_s": suite["batched_wall_s"] * 600 / (3 * suite_episodes)
+        <= EVAL_TARGETS["suite_3x200_episodes_max_s"],
     }
+    results["suite"] = suite
     return {"benchmark": "eval", "results": results, "ratios": ratios, "targets": EVAL_TARGETS,
             "met": met, "setup": {"plant": "mujoco N = 10, contact, RK4 2 ms", "cpus": os.cpu_count(),
                                   "duration_s": 10.0}, "versions": versions()}  # fmt: skip

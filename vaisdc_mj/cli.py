@@ -171,6 +171,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
     )
     sw.add_argument("--scheduler", default=None, help="Dask scheduler address (HOST:PORT)")
+    sw.add_argument(
+        "--no-batch",
+        action="store_true",
+        help="every run alone (default: runs sharing a MuJoCo chain batched, same results)",
+    )
 
     sr = sub.add_parser("sweep-report", help="export a sweep database: CSV, Parquet, figures")
     sr.add_argument("--db", required=True, type=Path)
@@ -368,7 +373,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     _say(f"{len(runs)} runs on {where}")
     _provenance(args.db.with_name(args.db.name + ".json"), args, spec, spec.get("seed"))
     counts = run_sweep(runs, args.db, name=spec["name"], workers=workers, scheduler=args.scheduler,
-                       progress=_runs_progress())  # fmt: skip
+                       progress=_runs_progress(), batch=not args.no_batch)  # fmt: skip
     print(
         f"{args.db}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} already there"
     )

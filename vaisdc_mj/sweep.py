@@ -37,6 +37,8 @@ __all__ = [
     "load_sweep",
     "expand",
     "run_one",
+    "run_batch",
+    "batch_key",
     "run_sweep",
     "config_hash",
     "build_run",
@@ -190,29 +192,113 @@ def run_one(cfg: dict[str, Any]) -> dict[str, Any]:
 
         name = compare.controllers[0]
         metrics, trajs = run_compare(compare, None, figures=False)
-        out: dict[str, Any] = {"plant": metrics["controllers"][name]}
-        gap = cfg.get("gap", compare.plant == "mujoco")
-        if gap and compare.plant == "mujoco":
-            import dataclasses
-
-            from vaisdc_mj.plants import PaperPlantSettings
-
-            # The paper twin holds f over the MuJoCo plant's own physics steps (its compiled
-            # timestep, which a [plant] override may have changed).
-            n = round(compare.scenario.dt / metrics["plant"]["timestep"])
-            paper_cfg = dataclasses.replace(
-                compare,
-                plant="paper",
-                plant_settings=PaperPlantSettings(force_sampling="substep", substeps=n),
-            )
-            pm, ptr = run_compare(paper_cfg, None, figures=False)
-            out["paper"] = pm["controllers"][name]
-            out["gap"] = gap_stats(out["paper"], out["plant"], ptr[name], trajs[name])
+        out = _with_gap(cfg, compare, metrics["controllers"][name], metrics["plant"], trajs[name])
         return {"status": "done", "metrics": out, "error": None, "wall_s": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
-        msg = f"{type(e).__name__}: {' '.join(str(e).split())}"
-        return {"status": "failed", "metrics": None, "error": msg, "trace": traceback.format_exc(limit=3),
-                "wall_s": time.perf_counter() - t0}  # fmt: skip
+        return _failed(e, time.perf_counter() - t0)
+
+
+def _failed(e: Exception, wall: float) -> dict[str, Any]:
+    msg = f"{type(e).__name__}: {' '.join(str(e).split())}"
+    return {"status": "failed", "metrics": None, "error": msg, "trace": traceback.format_exc(limit=3),
+            "wall_s": wall}  # fmt: skip
+
+
+def _with_gap(cfg: Mapping[str, Any], compare: Any, plant_metrics: dict, plant: dict, tr: Any):
+    """A run's metrics, with its paper-plant twin and the gap for a MuJoCo run with ``gap``."""
+    out: dict[str, Any] = {"plant": plant_metrics}
+    gap = cfg.get("gap", compare.plant == "mujoco")
+    if gap and compare.plant == "mujoco":
+        import dataclasses
+
+        from vaisdc_mj.experiment import run_compare
+        from vaisdc_mj.plants import PaperPlantSettings
+
+        # The paper twin holds f over the MuJoCo plant's own physics steps (its compiled
+        # timestep, which a [plant] override may have changed).
+        name = compare.controllers[0]
+        n = round(compare.scenario.dt / plant["timestep"])
+        paper_cfg = dataclasses.replace(
+            compare,
+            plant="paper",
+            plant_settings=PaperPlantSettings(force_sampling="substep", substeps=n),
+        )
+        pm, ptr = run_compare(paper_cfg, None, figures=False)
+        out["paper"] = pm["controllers"][name]
+        out["gap"] = gap_stats(out["paper"], out["plant"], ptr[name], tr)
+    return out
+
+
+def batch_key(cfg: Mapping[str, Any]) -> str | None:
+    """Runs with one key share a MuJoCo chain and control period: `run_batch` runs them together.
+
+    None for a run that cannot join a batch (another plant, or a config that does not
+    parse: `run_one` records its error).
+    """
+    from vaisdc_mj.configtools import to_plain
+
+    try:
+        compare = build_run(cfg)
+    except Exception:  # noqa: BLE001 - run alone, where the error is recorded
+        return None
+    if compare.plant != "mujoco":
+        return None
+    return json.dumps([to_plain(compare.plant_settings), compare.scenario.dt], sort_keys=True)
+
+
+def run_batch(cfgs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Run sweep configs of one `batch_key` together (`vaisdc_mj.batch.simulate_batch`).
+
+    Each result equals `run_one`'s (the batch gives the one-at-a-time trajectories bit
+    for bit); ``wall_s`` is the batch's wall time shared out evenly. A run whose set-up
+    fails is recorded as failed; if the batch itself fails, every run is run alone.
+    """
+    from controllers import make_controller
+    from vaisdc_mj.batch import simulate_batch
+    from vaisdc_mj.design import load_design_model, make_design_model
+    from vaisdc_mj.experiment import make_plant
+    from vaisdc_mj.metrics import compute_metrics
+
+    if len(cfgs) == 1:
+        return [run_one(cfgs[0])]
+    t0 = time.perf_counter()
+    results: list[dict[str, Any] | None] = [None] * len(cfgs)
+    ready = []  # (index, compare, controller)
+    plant = None
+    for i, cfg in enumerate(cfgs):
+        try:
+            compare = build_run(cfg)
+            plant = plant or make_plant(compare)
+            plant.check_scenario(compare.scenario)
+            name = compare.controllers[0]
+            own = dict(compare.designs).get(name)
+            if own is None:
+                dm = make_design_model(compare.design, plant.design_params, compare.design_file)
+            else:
+                dm = load_design_model(own)
+            ctrl = make_controller(name, dm, compare.scenario.dt, compare.override(name))
+            ready.append((i, compare, ctrl))
+        except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
+            results[i] = _failed(e, 0.0)
+    if ready:
+        compares = [c for _, c, _ in ready]
+        try:
+            trs = simulate_batch(compares[0].plant_settings, [c for _, _, c in ready],
+                                 [c.scenario for c in compares], nthread=1)  # fmt: skip
+        except Exception:  # noqa: BLE001 - run each alone, where its error is recorded
+            return [run_one(cfg) for cfg in cfgs]
+        describe = plant.describe()
+        for (i, compare, _), tr in zip(ready, trs, strict=True):
+            try:
+                pm = compute_metrics(tr, compare.metrics)
+                out = _with_gap(cfgs[i], compare, pm, describe, tr)
+                results[i] = {"status": "done", "metrics": out, "error": None, "wall_s": 0.0}
+            except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
+                results[i] = _failed(e, 0.0)
+    wall = (time.perf_counter() - t0) / len(cfgs)
+    for r in results:
+        r["wall_s"] = wall
+    return results
 
 
 GAP_METRICS = ("iae", "energy", "settling_time", "max_abs_theta", "input_tv")
@@ -279,8 +365,14 @@ def run_sweep(
     workers: int = 1,
     scheduler: str | None = None,
     progress: Callable[[int, int, str], None] | None = None,
+    batch: bool = True,
 ) -> dict[str, int]:
-    """Run every config not yet in ``db``; record each as it finishes. Returns counts."""
+    """Run every config not yet in ``db``; record each as it finishes. Returns counts.
+
+    With ``batch``, MuJoCo runs that share a chain and control period run together
+    (`run_batch`, the same results as one at a time); each job's runs are recorded
+    when the job finishes.
+    """
     runs = list(runs)
     if scheduler is not None:
         _check_scheduler(scheduler)
@@ -299,20 +391,29 @@ def run_sweep(
 
     def finished(pairs) -> None:
         # Each (run, result) is stored the moment it arrives: a kill loses nothing.
-        for k, ((h, cfg), res) in enumerate(pairs, start=1):
-            _record(con, name, cfg, h, res)
-            counts[res["status"]] += 1
-            if progress:
-                progress(k, total, res["status"])
+        k = 0
+        for jobs, results in pairs:
+            for (h, cfg), res in zip(jobs, results, strict=True):
+                k += 1
+                _record(con, name, cfg, h, res)
+                counts[res["status"]] += 1
+                if progress:
+                    progress(k, total, res["status"])
+
+    chunks = _chunks(todo, workers if scheduler is None else 8, batch)
+
+    def job(part: list[tuple[str, dict]]) -> list[dict[str, Any]]:
+        return run_batch([cfg for _, cfg in part])
 
     if scheduler is not None:
         from distributed import Client, as_completed
 
         with Client(scheduler) as client:
-            futures = {client.submit(run_one, cfg, pure=False): (h, cfg) for h, cfg in todo}
+            futures = {client.submit(run_batch, [c for _, c in part], pure=False): part
+                       for part in chunks}  # fmt: skip
             finished((futures[f], f.result()) for f in as_completed(futures))
     elif workers <= 1:
-        finished(((h, cfg), run_one(cfg)) for h, cfg in todo)
+        finished((part, job(part)) for part in chunks)
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
@@ -321,10 +422,31 @@ def run_sweep(
         # fork: workers start with the modules already imported (spawn costs ~2 s each).
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {pool.submit(run_one, cfg): (h, cfg) for h, cfg in todo}
+            futures = {pool.submit(run_batch, [c for _, c in part]): part for part in chunks}
             finished((futures[f], f.result()) for f in done_first(futures))
     con.close()
     return counts
+
+
+def _chunks(
+    todo: list[tuple[str, dict]], workers: int, batch: bool
+) -> list[list[tuple[str, dict]]]:
+    """Jobs: runs of one `batch_key` together (at most a worker's share of them), else alone."""
+    if not batch:
+        return [[item] for item in todo]
+    groups: dict[str | None, list[tuple[str, dict]]] = {}
+    alone = []
+    for item in todo:
+        key = batch_key(item[1])
+        if key is None:
+            alone.append([item])
+        else:
+            groups.setdefault(key, []).append(item)
+    out = []
+    for items in groups.values():
+        size = max(1, min(16, -(-len(items) // max(workers, 1))))
+        out.extend(items[i : i + size] for i in range(0, len(items), size))
+    return out + alone
 
 
 def read_results(db: Path) -> list[dict[str, Any]]:
