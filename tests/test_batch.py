@@ -49,3 +49,24 @@ def test_a_batch_refuses_shared_controllers_and_mixed_periods():
     other = Scenario(force=sc.force, initial_state=sc.initial_state, duration=1.0, dt=0.01)
     with pytest.raises(ConfigError, match="control periods"):
         simulate_batch(settings, [c, make_controller("lqr", c.design, 0.01)], [sc, other])
+
+
+def test_batched_runs_that_blow_up_end_as_one_at_a_time():
+    # Forces far beyond what the free-base chain survives: MuJoCo's warnings (a huge qpos or
+    # qacc, the data reset) end these runs; the batch must end them at the same period, alike.
+    # (a = 2: the state turns huge within the last physics step of a period, which only the
+    # check at the period's end sees.)
+    settings = plant_settings("mujoco", {"segments": 5, "base_stiffness": 0.0})
+    plant = make_plant("mujoco", settings)
+    base = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=3.0)
+    scs = [Scenario(initial_state=base.initial_state, duration=d, force=LinearForce(a=a, b=1.0))
+           for a, d in ((2.0, 8.0), (8.0, 3.0), (99.0, 3.0))]  # fmt: skip
+    scs.append(Scenario(initial_state=base.initial_state, duration=3.0,
+                        force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 21.0))))  # fmt: skip
+    single = [simulate(plant, make_controller("lqr", plant.design_params, 0.02), sc) for sc in scs]
+    assert all("MuJoCo warning" in tr.termination for tr in single)
+    ctrls = [make_controller("lqr", plant.design_params, 0.02) for _ in scs]
+    for a, b in zip(single, simulate_batch(settings, ctrls, scs), strict=True):
+        assert a.termination == b.termination
+        np.testing.assert_array_equal(a.z, b.z)
+        np.testing.assert_array_equal(a.u, b.u)

@@ -88,3 +88,17 @@ def test_seeded_envelopes_give_a_median_and_an_interval():
         lo, hi = cell["ci95"]
         assert min(cell["per_seed"]) <= lo <= cell["value"] <= hi <= max(cell["per_seed"])
     assert envelope("lqr", PaperPlant, iterations=3, seeds=3) == res  # seeded
+
+
+def test_batched_envelope_on_mujoco_equals_one_run_at_a_time():
+    from vaisdc_mj.envelope import plant_envelopes
+    from vaisdc_mj.plants import plant_settings
+
+    settings = plant_settings("mujoco", {"segments": 1, "tissue": "ideal", "base_stiffness": 0.0})
+    kw = {"iterations": 1, "seeds": 2}
+    rounds = []
+    _, batched = plant_envelopes(["lqr"], "mujoco", settings, progress=rounds.append, **kw)
+    _, single = plant_envelopes(["lqr"], "mujoco", settings, batch=False, **kw)
+    assert batched == single
+    assert any(": 8 runs" in r for r in rounds)  # 4 columns x 2 seeds in one round
+    assert all(v is not None for v in batched["lqr"]["slope"]["per_seed"])

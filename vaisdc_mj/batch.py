@@ -59,12 +59,14 @@ class ChainBatch:
         self.qpos, self.qvel, self.ctrl = self.rows["qpos"], self.rows["qvel"], self.rows["ctrl"]
         self.time = self.rows["time"]
         self.sensordata, self.geom_xpos = b.bind("sensordata"), b.bind("geom_xpos")
+        self._warnings = np.zeros((n, int(mujoco.mjtWarning.mjNWARNING)), dtype=np.int64)
 
     def load(self, i: int, data: mujoco.MjData) -> None:
         """Give simulation ``i`` the state of ``data`` (a plant set up by its reset)."""
         for name in _STATE:
             self.rows[name][i] = getattr(data, name)
         self.time[i] = data.time
+        self._warnings[i] = self.batch.warning[i, :, 1]  # counts from here on, as MujocoPlant
 
     def advance(
         self, ids: Sequence[int], forces: Sequence[Any], t0: Sequence[float], n: int
@@ -98,6 +100,10 @@ class ChainBatch:
         err = self.batch.error(i)
         if err:
             return err
+        counts = self.batch.warning[i, :, 1]  # (mjNWARNING, [lastinfo, number])
+        if not np.array_equal(counts, self._warnings[i]):
+            k = int(np.flatnonzero(counts != self._warnings[i])[0])
+            return f"MuJoCo warning {mujoco.mjtWarning(k).name}"
         q = self.qpos[i]
         return "" if math.isfinite(float(q @ q)) else "state is not finite"
 

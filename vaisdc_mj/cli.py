@@ -217,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--seeds", type=int, default=0, help="randomised searches per controller (0: one, fixed)"
     )
     ev.add_argument("--design-model", type=Path, default=None, help="design-model file (identify)")
+    ev.add_argument(
+        "--no-batch", action="store_true", help="MuJoCo runs one at a time (same envelopes)"
+    )
     ev.add_argument("--out", required=True, type=Path)
 
     for name, helptext in (
@@ -538,7 +541,7 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     if args.seeds < 0:
         raise ConfigError(f"--seeds {args.seeds}; expected an integer >= 0")
     title, res = plant_envelopes(names, args.plant, settings, args.iterations, progress=_say,
-                                 design_file=dfile, seeds=args.seeds)  # fmt: skip
+                                 design_file=dfile, seeds=args.seeds, batch=not args.no_batch)  # fmt: skip
     write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
     md = envelope_markdown(res, title)
     (out / "envelope.md").write_text(md)

@@ -20,7 +20,7 @@ named. A controller that fails at the bottom gets ``None``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Generator, Sequence
 from typing import Any
 
 import numpy as np
@@ -42,6 +42,41 @@ BOUNDS = {
 }
 
 
+def _largest_search(
+    lo: float, hi: float, iterations: int, bound: tuple[float, str] | None
+) -> Generator[float, bool, tuple[float | None, str]]:
+    # The search of `largest` as a generator: it yields each x to try, is sent ok(x),
+    # and returns (value, note); many searches then advance in lockstep (one batch per round).
+    if not (yield lo):
+        return None, "fails at the bottom of the range"
+    while (yield hi):
+        if bound is None:
+            return hi, "survives the whole range (a lower bound)"
+        if hi >= bound[0]:
+            return hi, f"survives up to the stated bound: {bound[1]} (a lower bound)"
+        lo, hi = hi, min(2.0 * hi, bound[0])
+    a, b = lo, hi
+    for _ in range(iterations):
+        mid = 0.5 * (a + b)
+        a, b = (mid, b) if (yield mid) else (a, mid)
+    return a, ""
+
+
+def _delay_search(lo: int, hi: int) -> Generator[int, bool, tuple[int | None, str]]:
+    # Delays one by one from lo: the largest that is still stable.
+    best, why = None, "fails with no delay"
+    for d in range(lo, hi + 1):
+        if not (yield d):
+            break
+        best = d
+        why = (
+            f"survives up to the stated bound: {BOUNDS['delay'][1]} (a lower bound)"
+            if d == hi
+            else ""
+        )
+    return best, why
+
+
 def largest(
     ok: Callable[[float], bool],
     lo: float,
@@ -53,20 +88,108 @@ def largest(
 
     With ``bound = (limit, reason)`` the range doubles while ``ok(hi)`` holds, up to
     ``limit``; surviving there is reported as a lower bound with its reason.
+
+    Example:
+        >>> largest(lambda x: x <= 1.0, 0.0, 4.0, iterations=10)[0]
+        0.99609375
     """
-    if not ok(lo):
-        return None, "fails at the bottom of the range"
-    while ok(hi):
-        if bound is None:
-            return hi, "survives the whole range (a lower bound)"
-        if hi >= bound[0]:
-            return hi, f"survives up to the stated bound: {bound[1]} (a lower bound)"
-        lo, hi = hi, min(2.0 * hi, bound[0])
-    a, b = lo, hi
-    for _ in range(iterations):
-        mid = 0.5 * (a + b)
-        a, b = (mid, b) if ok(mid) else (a, mid)
-    return a, ""
+    search = _largest_search(lo, hi, iterations, bound)
+    try:
+        x = next(search)
+        while True:
+            x = search.send(ok(x))
+    except StopIteration as done:
+        return done.value
+
+
+@dataclasses.dataclass
+class _Search:
+    controller: str
+    column: str
+    seed: int  # index of the randomised search (0 for the single one)
+    gen: Generator[Any, bool, tuple[Any, str]]
+    scenario: Callable[[Any], Scenario]
+
+
+_UNITS = {"slope": "N/s", "jump": "N", "noise": "rad (theta std)", "delay": "control periods"}
+
+
+def _searches(controller: str, iterations: int, theta0: float, noise_seed: int | None, seed: int):
+    """The four searches of one envelope (one controller, one initial deflection)."""
+    base = Scenario(initial_state=(0.0, theta0, 0.0, 0.0), duration=10.0)
+    jump_sc = dataclasses.replace(base, duration=6.0)
+    runout = get_scenario("runout")
+    if noise_seed is not None:  # a randomised search: its own deflection and noise seed
+        runout = dataclasses.replace(runout, initial_state=(0.0, theta0, 0.0, 0.0), seed=noise_seed)
+    r = dataclasses.replace
+
+    def bisect(col: str) -> Generator[float, bool, tuple[float | None, str]]:
+        return _largest_search(*RANGES[col], iterations, BOUNDS[col])
+
+    return [
+        _Search(controller, "slope", seed, bisect("slope"),
+                lambda a: r(base, force=LinearForce(a=a, b=1.0))),
+        _Search(controller, "jump", seed, bisect("jump"),
+                lambda j: r(jump_sc, force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 1.0 + j)))),
+        _Search(controller, "noise", seed, bisect("noise"),
+                lambda s: r(runout, sensor_noise=(0.0, s, 0.0, 10.0 * s))),
+        _Search(controller, "delay", seed, _delay_search(RANGES["delay"][0], BOUNDS["delay"][0]),
+                lambda d: r(runout, input_delay=d)),
+    ]  # fmt: skip
+
+
+def _drive(
+    searches: list[_Search],
+    stable: Callable[[list[tuple[str, Scenario]]], list[bool]],
+    progress: Callable[[str], None] | None,
+) -> list[tuple[Any, str]]:
+    """Advance every search in lockstep: each round runs all their next trials at once."""
+    results: list[tuple[Any, str] | None] = [None] * len(searches)
+    pending: dict[int, Any] = {}
+    for i, s in enumerate(searches):
+        pending[i] = next(s.gen)
+    rounds = 0
+    while pending:
+        rounds += 1
+        if progress:
+            progress(f"envelope round {rounds}: {len(pending)} runs")
+        trials = [(searches[i].controller, searches[i].scenario(x)) for i, x in pending.items()]
+        oks = stable(trials)
+        after = {}
+        for (i, _x), ok in zip(pending.items(), oks, strict=True):
+            try:
+                after[i] = searches[i].gen.send(bool(ok))
+            except StopIteration as done:
+                results[i] = done.value
+        pending = after
+    return results  # type: ignore[return-value]
+
+
+def _stable_runs(
+    make_plant: Callable[[], Any], design: Any, chain: Any = None
+) -> Callable[[list[tuple[str, Scenario]]], list[bool]]:
+    """``trials -> stable?`` : one at a time on ``make_plant()``, or batched on ``chain``.
+
+    With ``chain`` (the `ChainSettings` that ``make_plant`` builds) the trials of a round
+    run together through `vaisdc_mj.batch.simulate_batch`, which gives the one-at-a-time
+    trajectories bit for bit, so the envelope is the same.
+    """
+    params = make_plant().design_params if design is None else design
+
+    def run(trials: list[tuple[str, Scenario]]) -> list[bool]:
+        if chain is None:
+            out = []
+            for name, sc in trials:
+                ctrl = make_controller(name, params, sc.dt)
+                out.append(bool(compute_metrics(simulate(make_plant(), ctrl, sc))["stable"]))
+            return out
+        from vaisdc_mj.batch import simulate_batch
+
+        ctrls = [make_controller(name, params, sc.dt) for name, sc in trials]
+        trs = simulate_batch(chain, ctrls, [sc for _, sc in trials])
+        return [bool(compute_metrics(tr)["stable"]) for tr in trs]
+
+    return run
 
 
 def envelope(
@@ -83,14 +206,9 @@ def envelope(
     with its own sensor-noise seed; each limit is then the median over the R searches
     with a 95% bootstrap interval (``ci95``) and the R values (``per_seed``).
     """
-    if seeds:
-        rng = np.random.default_rng(seeds)
-        runs = []
-        for r in range(seeds):
-            th0 = float(rng.uniform(0.05, 0.2)) * (1.0 if rng.random() < 0.5 else -1.0)
-            runs.append(_envelope_once(controller, make_plant, iterations, design, th0, r + 1))
-        return {key: _aggregate([run[key] for run in runs], seeds) for key in runs[0]}
-    return _envelope_once(controller, make_plant, iterations, design, 0.1, None)
+    return run_envelopes([controller], make_plant, iterations, design=design, seeds=seeds)[
+        controller
+    ]
 
 
 def _aggregate(cells: list[dict[str, Any]], seed: int) -> dict[str, Any]:
@@ -108,46 +226,6 @@ def _aggregate(cells: list[dict[str, Any]], seed: int) -> dict[str, Any]:
         return out
     st = summary(known, seed=seed)
     out.update(value=st["median"], ci95=st["median_ci95"])
-    return out
-
-
-def _envelope_once(
-    controller: str, make_plant: Callable[[], Any], iterations: int, design: Any,
-    theta0: float, noise_seed: int | None,
-) -> dict[str, Any]:  # fmt: skip
-    def stable(sc: Scenario) -> bool:
-        plant = make_plant()
-        ctrl = make_controller(controller, plant.design_params if design is None else design, sc.dt)
-        return bool(compute_metrics(simulate(plant, ctrl, sc))["stable"])
-
-    base = Scenario(initial_state=(0.0, theta0, 0.0, 0.0), duration=10.0)
-    out: dict[str, Any] = {}
-    a, why = largest(lambda a: stable(dataclasses.replace(base, force=LinearForce(a=a, b=1.0))),
-                     *RANGES["slope"], iterations, BOUNDS["slope"])  # fmt: skip
-    out["slope"] = {"value": a, "unit": "N/s", "note": why}
-    jump_sc = dataclasses.replace(base, duration=6.0)
-    j, why = largest(lambda j: stable(dataclasses.replace(
-        jump_sc, force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 1.0 + j)))), *RANGES["jump"], iterations,
-        BOUNDS["jump"])  # fmt: skip
-    out["jump"] = {"value": j, "unit": "N", "note": why}
-    runout = get_scenario("runout")
-    if noise_seed is not None:  # a randomised search: its own deflection and noise seed
-        runout = dataclasses.replace(runout, initial_state=(0.0, theta0, 0.0, 0.0), seed=noise_seed)
-    s, why = largest(lambda s: stable(dataclasses.replace(runout, sensor_noise=(0.0, s, 0.0, 10.0 * s))),
-                     *RANGES["noise"], iterations, BOUNDS["noise"])  # fmt: skip
-    out["noise"] = {"value": s, "unit": "rad (theta std)", "note": why}
-    lo, hi = RANGES["delay"][0], BOUNDS["delay"][0]
-    best, why = None, "fails with no delay"
-    for d in range(lo, hi + 1):
-        if not stable(dataclasses.replace(runout, input_delay=d)):
-            break
-        best = d
-        why = (
-            f"survives up to the stated bound: {BOUNDS['delay'][1]} (a lower bound)"
-            if d == hi
-            else ""
-        )
-    out["delay"] = {"value": best, "unit": "control periods", "note": why}
     return out
 
 
@@ -174,14 +252,29 @@ def envelope_markdown(results: dict[str, dict[str, Any]], title: str) -> str:
 
 def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], iterations: int = 8,
                   progress: Callable[[str], None] | None = None,
-                  design: Any = None, seeds: int = 0) -> dict[str, dict[str, Any]]:  # fmt: skip
-    """Envelopes of every controller."""
-    out = {}
-    for c in controllers:
-        if progress:
-            progress(f"envelope of {c}")
-        out[c] = envelope(c, make_plant, iterations, design, seeds)
-    return out
+                  design: Any = None, seeds: int = 0, chain: Any = None) -> dict[str, dict[str, Any]]:  # fmt: skip
+    """Envelopes of every controller, all their searches advanced in lockstep.
+
+    ``chain``: the MuJoCo `ChainSettings` that ``make_plant`` builds; each round's runs
+    then go through one batch (the same envelopes as one run at a time).
+    """
+    starts = [(0.1, None)]
+    if seeds:
+        rng = np.random.default_rng(seeds)
+        starts = []
+        for r in range(seeds):
+            th0 = float(rng.uniform(0.05, 0.2)) * (1.0 if rng.random() < 0.5 else -1.0)
+            starts.append((th0, r + 1))
+    searches = [s for c in controllers for k, (th0, ns) in enumerate(starts)
+                for s in _searches(c, iterations, th0, ns, k)]  # fmt: skip
+    found = _drive(searches, _stable_runs(make_plant, design, chain), progress)
+    cells: dict[str, dict[str, list[dict[str, Any]]]] = {c: {} for c in controllers}
+    for s, (value, note) in zip(searches, found, strict=True):
+        cell = {"value": value, "unit": _UNITS[s.column], "note": note}
+        cells[s.controller].setdefault(s.column, []).append(cell)
+    if not seeds:
+        return {c: {col: v[0] for col, v in cols.items()} for c, cols in cells.items()}
+    return {c: {col: _aggregate(v, seeds) for col, v in cols.items()} for c, cols in cells.items()}
 
 
 def plant_envelopes(
@@ -192,11 +285,13 @@ def plant_envelopes(
     progress: Callable[[str], None] | None = None,
     design_file: str | None = None,
     seeds: int = 0,
+    batch: bool = True,
 ) -> tuple[str, dict[str, dict[str, Any]]]:
     """Envelopes on plant ``plant`` (a registry kind) with ``settings``; ``(title, results)``.
 
     The plant is built once first, so that bad settings fail before any run. With
-    ``design_file`` the controllers are designed on that design model.
+    ``design_file`` the controllers are designed on that design model. On the MuJoCo
+    plant each round of the searches runs batched unless ``batch`` is False.
     """
     from vaisdc_mj.design import load_design_model
 
@@ -210,6 +305,7 @@ def plant_envelopes(
     )
     if design is not None:
         title += f", designed on the {design.kind} model"
+    chain = settings if plant == "mujoco" and batch else None
     return title, run_envelopes(
-        controllers, lambda: make_plant(plant, settings), iterations, progress, design, seeds
+        controllers, lambda: make_plant(plant, settings), iterations, progress, design, seeds, chain
     )

@@ -207,6 +207,10 @@ def step_with_force(
     else:
         d.qpos[lay.track_q] = d.qpos[lay.slider_q]
         d.qvel[lay.track_v] = d.qvel[lay.slider_v]
+    # Checked as mj_step and mujoco.batch's forward check a state (a huge or non-finite
+    # qpos or qvel is a MuJoCo warning), so that a plant alone and a batch agree on it.
+    mujoco.mj_checkPos(m, d)
+    mujoco.mj_checkVel(m, d)
     mujoco.mj_forward(m, d)
 
 

@@ -66,7 +66,8 @@ def run_batch(
         raise ConfigError(f"run_batch needs a soft_tool task, not {type(physics).__name__}")
     m, lay = physics.model.ptr, physics.layout()
     ctrlrange = np.array(m.actuator_ctrlrange)
-    nsub = round(env.control_timestep() / physics.timestep())
+    period = env.control_timestep()
+    nsub = round(period / physics.timestep())
     step_limit = plant.time_limit / (physics.timestep() * nsub)  # as Environment computes it
     chain = ChainBatch(m, lay, n, nthread)
     loops: list[ClosedLoop] = []
@@ -89,12 +90,13 @@ def run_batch(
     while (go := commands(loops, chain, lay.motor, to_ctrl)) is not None:
         if not go:
             continue
-        chain.advance(go, [forces[i] for i in go], [float(chain.time[i]) for i in go], nsub)
-        for i in go:
+        t0 = [float(chain.time[i]) for i in go]
+        chain.advance(go, [forces[i] for i in go], t0, nsub)
+        for i, start in zip(go, t0, strict=True):
             t = float(chain.time[i])
             err = chain.failure(i)
-            if err:
-                loops[i].end(f"suite: {err} at t={t:.4g}")
+            if err:  # (MuJoCo reset the data on a warning: t from the step's start)
+                loops[i].end(f"suite: {err} at t={start + period:.4g}")
                 continue
             q, v = chain.qpos[i], chain.qvel[i]
             applied = float(forces[i](t))  # the task's after_step; also the prescribed force

@@ -134,11 +134,17 @@ class SuitePlant(Plant):
         from dm_control.rl.control import PhysicsError
 
         sc, u = self._begin_step(u)
+        counts = np.array(self.env.physics.data.ptr.warning.number)
+        t_end = float(self.env.physics.data.time) + self.env.control_timestep()
         try:
             ts = self.env.step(np.array([u / self._layout.gear]))
-        except PhysicsError as e:  # a MuJoCo warning: reported and counted, not raised on
-            t = float(self.env.physics.data.time)
-            raise NumericalError(f"suite: {' '.join(str(e).split())} at t={t:.4g}") from e
+        except PhysicsError as e:  # a MuJoCo warning: the episode ends with it on record
+            import mujoco
+
+            now = np.array(self.env.physics.data.ptr.warning.number)
+            k = int(np.flatnonzero(now != counts)[0]) if not np.array_equal(now, counts) else 0
+            name = mujoco.mjtWarning(k).name  # MuJoCo reset the data: t from the step's start
+            raise NumericalError(f"suite: MuJoCo warning {name} at t={t_end:.4g}") from e
         t = float(self.env.physics.data.time)
         return step_state(
             ts.observation,
