@@ -62,10 +62,10 @@ def test_missing_config_file(capsys, tmp_path):
     assert "does not exist" in _err(capsys)[0]
 
 
-def test_bad_seed_is_an_argparse_error(capsys, tmp_path):
-    with pytest.raises(SystemExit) as e:
-        main(["compare", "--seed", "-3", "--out", str(tmp_path)])
-    assert e.value.code == 2
+def test_bad_seed_is_a_one_line_argparse_error(capsys, tmp_path):
+    assert main(["compare", "--seed", "-3", "--out", str(tmp_path)]) == 2
+    lines = _err(capsys)
+    assert len(lines) == 1 and "'-3'" in lines[0] and "--seed" in lines[0]
 
 
 def test_unwritable_output(capsys, tmp_path):
@@ -212,9 +212,24 @@ def test_evaluate_writes_returns_and_metrics(tmp_path, capsys):
             ["--task", "soft_tool/runout_force", "--controller", "mpc", "--time-limit", "-1"],
             "time-limit",
         ),
+        (["--task", "soft_tool/runout_force", "--controllers", "lqr,,mpcc"], "'mpcc'"),
+        (["--task", "soft_tool/runout_force", "--controllers", "lqr,lqr"], "distinct"),
+        (["--task", "soft_tool/runout_force", "--controller", "lqr", "--episodes", "0"], "'0'"),
+        (
+            [
+                "--task",
+                "soft_tool/runout_force",
+                "--controller",
+                "lqr",
+                "--scheduler",
+                "127.0.0.1:1",
+            ],
+            "unreachable",
+        ),
     ],
 )
 def test_bad_evaluate_arguments(capsys, tmp_path, args, word):
     assert main(["evaluate", *args, "--out", str(tmp_path / "o")]) == 2
     lines = _err(capsys)
     assert len(lines) == 1 and word in lines[0]
+    assert not (tmp_path / "o" / "evaluation.json").exists()  # refused before any episode

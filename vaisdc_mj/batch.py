@@ -60,6 +60,7 @@ class ChainBatch:
         self.time = self.rows["time"]
         self.sensordata, self.geom_xpos = b.bind("sensordata"), b.bind("geom_xpos")
         self._warnings = np.zeros((n, int(mujoco.mjtWarning.mjNWARNING)), dtype=np.int64)
+        self._counts: np.ndarray | None = None
 
     def load(self, i: int, data: mujoco.MjData) -> None:
         """Give simulation ``i`` the state of ``data`` (a plant set up by its reset)."""
@@ -88,6 +89,7 @@ class ChainBatch:
                 qpos[sel, lay.track_q] = qpos[sel, lay.slider_q]
                 qvel[sel, lay.track_v] = qvel[sel, lay.slider_v]
             self.batch.step(sel, 1, 0)
+        self._counts = None  # warning counters of this period, read once on demand
         if lay.ideal:
             xfrc[sel, lay.tip, 2] = 0.0  # applied per step, never left behind
         else:
@@ -100,7 +102,9 @@ class ChainBatch:
         err = self.batch.error(i)
         if err:
             return err
-        counts = self.batch.warning[i, :, 1]  # (mjNWARNING, [lastinfo, number])
+        if self._counts is None:  # one copy of every simulation's counters per period
+            self._counts = self.batch.warning[:, :, 1]  # (nsim, mjNWARNING, [lastinfo, number])
+        counts = self._counts[i]
         if not np.array_equal(counts, self._warnings[i]):
             k = int(np.flatnonzero(counts != self._warnings[i])[0])
             return f"MuJoCo warning {mujoco.mjtWarning(k).name}"

@@ -12,7 +12,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from vaisdc_mj.errors import ConfigError
 
@@ -43,9 +43,16 @@ def _positive_int(text: str) -> int:
     return v
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit status 2): the bad value and what is allowed."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``vaisdc-mj``."""
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="vaisdc-mj",
         description="Physics-validation testbed for the VAI-SDC deformation controller.",
     )
@@ -613,6 +620,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vaisdc_mj import suite
 
     suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all first
+    if args.scheduler is not None:
+        from vaisdc_mj.sweep import check_scheduler
+
+        check_scheduler(args.scheduler)
     if args.design_model is not None:
         from vaisdc_mj.design import load_design_model
 
@@ -820,7 +831,10 @@ COMMANDS = {
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; return the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # -h, or a bad argument (one line on stderr, status 2)
+        return int(e.code or 0)
     try:
         from vaisdc_mj.gl import check_environment
 

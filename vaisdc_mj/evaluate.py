@@ -219,6 +219,10 @@ def _evaluate_all(
         raise ConfigError(f"episodes must be >= 1, got {episodes}")
     kwargs = dict(task_kwargs or {})
     suite.load(domain, task, task_kwargs={**kwargs, "random": seed})  # checked once, here
+    if scheduler is not None:
+        from vaisdc_mj.sweep import check_scheduler
+
+        check_scheduler(scheduler)
     chunks = max(1, min(episodes, 2 * max(workers, 1) if scheduler is None else 4 * 8))
     parts = [[int(k) for k in part] for part in np.array_split(np.arange(episodes), chunks)]
     dfile = None if design_file is None else str(design_file)

@@ -39,6 +39,7 @@ __all__ = [
     "run_one",
     "run_batch",
     "batch_key",
+    "check_scheduler",
     "run_sweep",
     "config_hash",
     "build_run",
@@ -343,7 +344,8 @@ def _record(con: sqlite3.Connection, sweep: str, cfg: dict, h: str, res: dict) -
     con.commit()
 
 
-def _check_scheduler(address: str) -> None:
+def check_scheduler(address: str) -> None:
+    """A one-line `ConfigError` unless a Dask scheduler answers at ``address``."""
     import socket
     from urllib.parse import urlparse
 
@@ -375,7 +377,7 @@ def run_sweep(
     """
     runs = list(runs)
     if scheduler is not None:
-        _check_scheduler(scheduler)
+        check_scheduler(scheduler)
     con = open_db(db)
     done = {row[0] for row in con.execute("SELECT hash FROM runs")}
     todo = []
