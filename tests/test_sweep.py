@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from vaisdc_mj.cli import main
+from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.sweep import config_hash, expand, load_sweep, read_results, run_one, run_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -83,9 +84,16 @@ def test_killed_sweep_resumes_without_repeats(tmp_path):
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
     )
     deadline = time.time() + 120
+
+    def rows_so_far() -> int:
+        try:
+            return len(read_results(db))
+        except ConfigError:  # the file exists a moment before its table
+            return 0
+
     while time.time() < deadline:
         time.sleep(0.3)
-        if db.exists() and 2 <= len(read_results(db)) < 12:
+        if db.exists() and 2 <= rows_so_far() < 12:
             break
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
