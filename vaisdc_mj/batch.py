@@ -60,7 +60,7 @@ class ChainBatch:
         self.time = self.rows["time"]
         self.sensordata, self.geom_xpos = b.bind("sensordata"), b.bind("geom_xpos")
         self._warnings = np.zeros((n, int(mujoco.mjtWarning.mjNWARNING)), dtype=np.int64)
-        self._counts: np.ndarray | None = None
+        self._counts: tuple[np.ndarray, np.ndarray] | None = None
 
     def load(self, i: int, data: mujoco.MjData) -> None:
         """Give simulation ``i`` the state of ``data`` (a plant set up by its reset)."""
@@ -102,11 +102,12 @@ class ChainBatch:
         err = self.batch.error(i)
         if err:
             return err
-        if self._counts is None:  # one copy of every simulation's counters per period
-            self._counts = self.batch.warning[:, :, 1]  # (nsim, mjNWARNING, [lastinfo, number])
-        counts = self._counts[i]
-        if not np.array_equal(counts, self._warnings[i]):
-            k = int(np.flatnonzero(counts != self._warnings[i])[0])
+        if self._counts is None:  # every simulation's counters, once per period
+            counts = self.batch.warning[:, :, 1]  # (nsim, mjNWARNING, [lastinfo, number])
+            self._counts = (counts, np.any(counts != self._warnings, axis=1))
+        counts, raised = self._counts
+        if raised[i]:
+            k = int(np.flatnonzero(counts[i] != self._warnings[i])[0])
             return f"MuJoCo warning {mujoco.mjtWarning(k).name}"
         q = self.qpos[i]
         return "" if math.isfinite(float(q @ q)) else "state is not finite"

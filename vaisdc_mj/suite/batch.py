@@ -7,8 +7,8 @@ runs one `ClosedLoop` per episode. Each period does what ``Environment.step``
 does for one episode: the motor control clipped to its ctrlrange
 (`soft_tool.motor_control`), the physics steps with the tissue force per step,
 then the task's reward, observation and termination computed by the task's own
-functions (`soft_tool.reward`, `observation`, `termination`) on the
-simulation's rows, and the step limit of the environment. Per-episode results
+functions (`soft_tool.signals`, `rewards_of`, `ends`) on the
+simulations' rows, and the step limit of the environment. Per-episode results
 equal `evaluate.run_episode`'s bit for bit (tested).
 """
 
@@ -23,7 +23,7 @@ from vaisdc_mj.batch import ChainBatch, check_episodes, commands
 from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.simulation import ClosedLoop, Trajectory
 from vaisdc_mj.suite.plant import SuitePlant, step_state
-from vaisdc_mj.suite.soft_tool import Physics, motor_control, observation, reward, termination
+from vaisdc_mj.suite.soft_tool import Physics, ends, motor_control, rewards_of, signals
 
 __all__ = ["run_batch"]
 
@@ -92,21 +92,27 @@ def run_batch(
             continue
         t0 = [float(chain.time[i]) for i in go]
         chain.advance(go, [forces[i] for i in go], t0, nsub)
+        ok, ts, applied, rows = [], [], [], []
         for i, start in zip(go, t0, strict=True):
             t = float(chain.time[i])
             err = chain.failure(i)
             if err:  # (MuJoCo reset the data on a warning: t from the step's start)
                 loops[i].end(f"suite: {err} at t={start + period:.4g}")
                 continue
-            q, v = chain.qpos[i], chain.qvel[i]
-            applied = float(forces[i](t))  # the task's after_step; also the prescribed force
-            r = reward(lay, q, v, chain.ctrl[i])
-            obs = observation(lay, q, v, chain.sensordata[i], applied)
+            a = float(forces[i](t))  # the task's after_step; also the prescribed force
+            ok.append(i)
+            ts.append(t)
+            applied.append(a)
+            rows.append(signals(lay, chain.qpos[i], chain.qvel[i], chain.sensordata[i], a))
+        if not ok:
+            continue
+        sig = np.array(rows)
+        # The task's reward on the batch's arrays: the arithmetic of its one-simulation form.
+        r = rewards_of(sig[:, 1], sig[:, 0], chain.ctrl[ok, lay.motor])
+        for j, i in enumerate(ok):
             steps[i] += 1
-            if steps[i] >= step_limit:
-                discount = 1.0
-            else:
-                discount = termination(lay, q, v, chain.geom_xpos[i])
-            state = step_state(obs, r, discount, t, chain.contact(i), applied)
+            contact = chain.contact(i)
+            discount = 1.0 if steps[i] >= step_limit else ends(float(sig[j, 1]), contact)
+            state = step_state(sig[j], float(r[j]), discount, ts[j], contact, applied[j])
             loops[i].record(state)
     return [lp.result(describe) for lp in loops]

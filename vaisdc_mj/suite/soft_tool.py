@@ -46,7 +46,10 @@ __all__ = [
     "impulse_force",
     "observation",
     "reward",
+    "rewards_of",
+    "signals",
     "termination",
+    "ends",
 ]
 
 #: Episode length (s) when the task factory is given none.
@@ -221,44 +224,66 @@ class ForceRejection(base.Task):
 # the same arithmetic as the environment.
 
 
+def signals(
+    lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, applied: float
+) -> np.ndarray:
+    """``[x, theta, xdot, thetadot, f]``: the observation's values, in its order.
+
+    The tissue force ``f`` is the touch sensor, or ``applied`` (N) with the ideal tissue.
+    """
+    th, thd = chord_rows(lay, qpos, qvel)
+    f = applied if lay.ideal else float(sensordata[lay.touch])
+    return np.array([float(qpos[lay.slider_q]), th, float(qvel[lay.slider_v]), thd, f])
+
+
 def observation(
     lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray, applied: float
 ) -> collections.OrderedDict:
-    """The observation: ``position`` ``[x, theta]``, ``velocity``, ``tissue_force``.
-
-    The tissue force is the touch sensor, or ``applied`` (N) with the ideal tissue.
-    """
-    th, thd = chord_rows(lay, qpos, qvel)
+    """The observation: ``position`` ``[x, theta]``, ``velocity``, ``tissue_force`` (`signals`)."""
+    v = signals(lay, qpos, qvel, sensordata, applied)
     obs = collections.OrderedDict()
-    obs["position"] = np.array([float(qpos[lay.slider_q]), th])
-    obs["velocity"] = np.array([float(qvel[lay.slider_v]), thd])
-    f = applied if lay.ideal else float(sensordata[lay.touch])
-    obs["tissue_force"] = np.array([f])
+    obs["position"] = v[0:2]
+    obs["velocity"] = v[2:4]
+    obs["tissue_force"] = v[4:5]
     return obs
 
 
+def rewards_of(theta: np.ndarray, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The reward for each chord angle, base position and normalised motor control.
+
+    Straight tool, base near the origin, small control; in [0, 1]. Computed on arrays,
+    one simulation's or a batch's: numpy's array arithmetic is the same for one
+    element as for many, while on a Python float it may differ in the last bit.
+    """
+    straight = rewards.tolerance(theta, bounds=(-0.01, 0.01), margin=0.3, sigmoid="gaussian")
+    centered = (1.0 + rewards.tolerance(x, margin=1.0)) / 2.0
+    small = rewards.tolerance(u, margin=1.0, value_at_margin=0.0, sigmoid="quadratic")
+    return straight * centered * (4.0 + small) / 5.0
+
+
 def reward(lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> float:
-    """Straight tool, base near the origin, small normalised control; in [0, 1]."""
+    """One simulation's reward (`rewards_of`)."""
     th = chord_rows(lay, qpos, qvel)[0]
-    straight = rewards.tolerance(th, bounds=(-0.01, 0.01), margin=0.3, sigmoid="gaussian")
-    centered = (1.0 + rewards.tolerance(float(qpos[lay.slider_q]), margin=1.0)) / 2.0
-    small = rewards.tolerance(
-        float(ctrl[lay.motor]), margin=1.0, value_at_margin=0.0, sigmoid="quadratic"
-    )
-    return float(straight * centered * (4.0 + small) / 5.0)
+    x, u = float(qpos[lay.slider_q]), float(ctrl[lay.motor])
+    return float(rewards_of(np.array([th]), np.array([x]), np.array([u]))[0])
 
 
 def termination(
     lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, geom_xpos: np.ndarray
 ) -> float | None:
+    """One simulation's discount 0 (the episode ends) or None (`ends`)."""
+    th = chord_rows(lay, qpos, qvel)[0]
+    return ends(th, None if lay.ideal else contact_from_xpos(lay, geom_xpos))
+
+
+def ends(theta: float, contact: bool | None) -> float | None:
     """Discount 0 when the tool collapses or loses the tissue, else None (go on).
 
-    Collapse: ``|theta| >= pi/2``. Contact lost: the tip no longer touches the
-    tissue, so what follows would be a tool in free air, not force rejection.
+    Collapse: ``|theta| >= pi/2``. Contact lost (``contact`` False; None: ideal
+    tissue): the tip no longer touches the tissue, so what follows would be a tool
+    in free air, not force rejection.
     """
-    th = chord_rows(lay, qpos, qvel)[0]
-    lost = not lay.ideal and not contact_from_xpos(lay, geom_xpos)
-    if abs(th) >= math.pi / 2 or lost:
+    if abs(theta) >= math.pi / 2 or contact is False:
         return 0.0
     return None
 
