@@ -90,8 +90,8 @@ def largest(
     ``limit``; surviving there is reported as a lower bound with its reason.
 
     Example:
-        >>> largest(lambda x: x <= 1.0, 0.0, 4.0, iterations=10)[0]
-        0.99609375
+        >>> largest(lambda x: x <= 1.234, 0.0, 4.0, iterations=10)[0]
+        1.23046875
     """
     search = _largest_search(lo, hi, iterations, bound)
     try:

@@ -14,7 +14,7 @@ dependency here.
 Example:
     >>> import numpy as np
     >>> from vaisdc_mj.stats import iqm
-    >>> iqm(np.arange(8.0))  # the mean of 2, 3, 4, 5
+    >>> float(iqm(np.arange(8.0)))  # the mean of 2, 3, 4, 5
     3.5
 """
 
