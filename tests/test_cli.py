@@ -233,3 +233,15 @@ def test_bad_evaluate_arguments(capsys, tmp_path, args, word):
     lines = _err(capsys)
     assert len(lines) == 1 and word in lines[0]
     assert not (tmp_path / "o" / "evaluation.json").exists()  # refused before any episode
+
+
+def test_progress_off_a_terminal_is_a_few_plain_lines(capsys):
+    from vaisdc_mj.cli import _bar
+
+    step = _bar(100, "episodes")
+    for k in range(100):
+        step(f"episode {k}")
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert 10 <= len(lines) <= 12  # the first, the last and every tenth
+    assert lines[0].endswith("1/100 episodes: episode 0")
+    assert "100/100 episodes (" in lines[-1] and "s left): episode 99" in lines[-1]

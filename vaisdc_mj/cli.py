@@ -290,17 +290,22 @@ def _bar(total: int, unit: str):
         return step
     import time
 
-    start, count = time.perf_counter(), [0]
+    start, count = [0.0], [0]
     every = max(1, total // 10)
 
     def line(msg: str) -> None:
         count[0] += 1
         k = count[0]
+        if k == 1:
+            start[0] = time.perf_counter()  # rates count from the first step
         if k in (1, total) or k % every == 0:
-            el = time.perf_counter() - start
-            rate = k / el if el > 0 else math.inf
-            left = (total - k) / rate if rate > 0 else math.inf
+            el = time.perf_counter() - start[0]
             tail = f": {msg}" if msg else ""
+            if k == 1:  # no rate from one step
+                _say(f"{k}/{total} {unit}{tail}")
+                return
+            rate = (k - 1) / el if el > 0 else math.inf
+            left = (total - k) / rate if rate > 0 else math.inf
             _say(f"{k}/{total} {unit} ({rate:.3g}/s, {left:.0f} s left){tail}")
 
     return line
