@@ -14,8 +14,7 @@ Controllers are called once per episode and period (an MPC solves one QP each).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
 
 import mujoco
 import mujoco.batch
@@ -27,7 +26,7 @@ from vaisdc_mj.plants.base import PlantState
 from vaisdc_mj.plants.chain import ChainLayout, chord_rows, contact_from_xpos
 from vaisdc_mj.plants.mujoco_model import ChainSettings
 from vaisdc_mj.plants.mujoco_plant import MujocoPlant
-from vaisdc_mj.scenarios import Scenario
+from vaisdc_mj.scenarios import ForceProfile, Scenario
 from vaisdc_mj.simulation import ClosedLoop, Trajectory
 
 __all__ = ["ChainBatch", "check_episodes", "commands", "simulate_batch"]
@@ -70,7 +69,7 @@ class ChainBatch:
         self._warnings[i] = self.batch.warning[i, :, 1]  # counts from here on, as MujocoPlant
 
     def advance(
-        self, ids: Sequence[int], forces: Sequence[Any], t0: Sequence[float], n: int
+        self, ids: Sequence[int], forces: Sequence[ForceProfile], t0: Sequence[float], n: int
     ) -> None:
         """``n`` physics steps of simulations ``ids``, from times ``t0``, forces ``f(t)``."""
         lay, ts = self.layout, self.timestep
@@ -197,7 +196,7 @@ def check_episodes(controllers: Sequence[Controller], n: int) -> None:
 
 
 def commands(
-    loops: Sequence[ClosedLoop], chain: ChainBatch, motor: int, to_ctrl: Any
+    loops: Sequence[ClosedLoop], chain: ChainBatch, motor: int, to_ctrl: Callable[[float], float]
 ) -> list[int] | None:
     """Each running loop's command for this period, written to its motor control.
 
