@@ -75,3 +75,17 @@ def test_a_batch_refuses_bad_input():
         run_batch(plant, [c, c], [1, 2])
     with pytest.raises(ConfigError, match="2 names for 1 episodes"):
         run_batch(plant, [c], [1], names=["a", "b"])
+
+
+def test_batched_evaluation_on_dask_equals_one_at_a_time():
+    from distributed import LocalCluster
+
+    kw = {"episodes": 4, "seed": 5, "task_kwargs": {"time_limit": 0.6}}
+    seq, _ = evaluate_many("soft_tool", "impulse_force", ["pid", "mpc"], batch=False, **kw)
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        got, _ = evaluate_many(
+            "soft_tool", "impulse_force", ["pid", "mpc"], scheduler=cluster.scheduler_address, **kw
+        )
+    assert json.dumps(got, sort_keys=True) == json.dumps(seq, sort_keys=True)
