@@ -50,6 +50,15 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
 
 
+def _pool_options(p: argparse.ArgumentParser, no_batch: str) -> None:
+    """``--workers``, ``--scheduler`` and ``--no-batch`` (its help: ``no_batch``)."""
+    p.add_argument(
+        "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
+    )
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (HOST:PORT)")
+    p.add_argument("--no-batch", action="store_true", help=no_batch)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``vaisdc-mj``."""
     p = _Parser(
@@ -119,15 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
     e.add_argument("--design-model", type=Path, default=None, help="design-model file (identify)")
-    e.add_argument(
-        "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
-    )
-    e.add_argument("--scheduler", default=None, help="Dask scheduler address (HOST:PORT)")
-    e.add_argument(
-        "--no-batch",
-        action="store_true",
-        help="one episode at a time through the dm_control environment (same results)",
-    )
+    _pool_options(e, "one episode at a time through the dm_control environment (same results)")
     e.add_argument("--out", required=True, type=Path)
 
     v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
@@ -174,14 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="run a sweep file; results into SQLite (resumable)")
     sw.add_argument("config", type=Path)
     sw.add_argument("--db", required=True, type=Path)
-    sw.add_argument(
-        "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
-    )
-    sw.add_argument("--scheduler", default=None, help="Dask scheduler address (HOST:PORT)")
-    sw.add_argument(
-        "--no-batch",
-        action="store_true",
-        help="every run alone (default: runs sharing a MuJoCo chain batched, same results)",
+    _pool_options(
+        sw, "every run alone (default: runs sharing a MuJoCo chain batched, same results)"
     )
 
     sr = sub.add_parser("sweep-report", help="export a sweep database: CSV, Parquet, figures")
@@ -290,16 +285,16 @@ def _bar(total: int, unit: str):
         return step
     import time
 
-    start, count = [0.0], [0]
+    start, k = 0.0, 0
     every = max(1, total // 10)
 
     def line(msg: str) -> None:
-        count[0] += 1
-        k = count[0]
+        nonlocal start, k
+        k += 1
         if k == 1:
-            start[0] = time.perf_counter()  # rates count from the first step
+            start = time.perf_counter()  # rates count from the first step
         if k in (1, total) or k % every == 0:
-            el = time.perf_counter() - start[0]
+            el = time.perf_counter() - start
             tail = f": {msg}" if msg else ""
             if k == 1:  # no rate from one step
                 _say(f"{k}/{total} {unit}{tail}")

@@ -403,19 +403,17 @@ def run_sweep(
                     progress(k, total, res["status"])
 
     chunks = _chunks(todo, workers if scheduler is None else 8, batch)
-
-    def job(part: list[tuple[str, dict]]) -> list[dict[str, Any]]:
-        return run_batch([cfg for _, cfg in part])
+    jobs = [[cfg for _, cfg in part] for part in chunks]  # what each job runs
 
     if scheduler is not None:
         from distributed import Client, as_completed
 
         with Client(scheduler) as client:
-            futures = {client.submit(run_batch, [c for _, c in part], pure=False): part
-                       for part in chunks}  # fmt: skip
+            futures = {client.submit(run_batch, cfgs, pure=False): part
+                       for part, cfgs in zip(chunks, jobs, strict=True)}  # fmt: skip
             finished((futures[f], f.result()) for f in as_completed(futures))
     elif workers <= 1:
-        finished((part, job(part)) for part in chunks)
+        finished((part, run_batch(cfgs)) for part, cfgs in zip(chunks, jobs, strict=True))
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
@@ -424,7 +422,8 @@ def run_sweep(
         # fork: workers start with the modules already imported (spawn costs ~2 s each).
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {pool.submit(run_batch, [c for _, c in part]): part for part in chunks}
+            futures = {pool.submit(run_batch, cfgs): part
+                       for part, cfgs in zip(chunks, jobs, strict=True)}  # fmt: skip
             finished((futures[f], f.result()) for f in done_first(futures))
     con.close()
     return counts

@@ -85,7 +85,7 @@ def run_batch(
     gear = lay.gear
 
     def to_ctrl(u: float) -> float:
-        return motor_control(lay, ctrlrange, np.array([u / gear]))
+        return motor_control(lay, ctrlrange, u / gear)
 
     while (go := commands(loops, chain, lay.motor, to_ctrl)) is not None:
         if not go:

@@ -10,9 +10,11 @@ it like any plant. Each step passes the base force as the normalised action
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
+from dm_control.rl.control import PhysicsError
 
 from vaisdc_mj.errors import ConfigError, NumericalError
 from vaisdc_mj.params import ModelParams
@@ -131,20 +133,17 @@ class SuitePlant(Plant):
 
     def step(self, u: float) -> PlantState:
         """One control step of the environment with the base force ``u`` (N)."""
-        from dm_control.rl.control import PhysicsError
-
         sc, u = self._begin_step(u)
-        counts = np.array(self.env.physics.data.ptr.warning.number)
-        t_end = float(self.env.physics.data.time) + self.env.control_timestep()
+        t0 = float(self.env.physics.data.time)
         try:
             ts = self.env.step(np.array([u / self._layout.gear]))
         except PhysicsError as e:  # a MuJoCo warning: the episode ends with it on record
-            import mujoco
-
-            now = np.array(self.env.physics.data.ptr.warning.number)
-            k = int(np.flatnonzero(now != counts)[0]) if not np.array_equal(now, counts) else 0
-            name = mujoco.mjtWarning(k).name  # MuJoCo reset the data: t from the step's start
-            raise NumericalError(f"suite: MuJoCo warning {name} at t={t_end:.4g}") from e
+            # dm_control names the raised warnings in index order, as the batch reports the
+            # first; MuJoCo reset the data, so the time is the step's start plus its period.
+            found = re.search(r"mjWARN_\w+", str(e))
+            name = found.group(0) if found else "(unnamed)"
+            t = t0 + self.env.control_timestep()
+            raise NumericalError(f"suite: MuJoCo warning {name} at t={t:.4g}") from e
         t = float(self.env.physics.data.time)
         return step_state(
             ts.observation,

@@ -288,8 +288,8 @@ def ends(theta: float, contact: bool | None) -> float | None:
     return None
 
 
-def motor_control(lay: ChainLayout, ctrlrange: np.ndarray, action: np.ndarray) -> float:
-    """The motor's control for a normalised ``action``, clipped to its ctrlrange."""
+def motor_control(lay: ChainLayout, ctrlrange: np.ndarray, action: np.ndarray | float) -> float:
+    """The motor's control for a normalised ``action`` (an action array or its value), clipped."""
     lo, hi = ctrlrange[lay.motor]
     return min(max(float(np.asarray(action).ravel()[0]), float(lo)), float(hi))
 
