@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from vaisdc_mj.errors import ConfigError, NumericalError, all_finite, check_finite
 
-__all__ = ["Observation", "ControlInfo", "Controller", "check_bounds"]
+__all__ = ["Observation", "ControlInfo", "Controller", "BatchLaw", "check_bounds"]
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,44 @@ class Controller(abc.ABC):
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
         """Return the input ``u`` for ``obs`` and an info record."""
 
+    def batch_key(self) -> Hashable | None:
+        """A key shared by controllers whose laws one `BatchLaw` evaluates together.
+
+        The closed loop groups a batch's controllers by it and calls their
+        `batch_law` once per period for the whole group. None (the default): the
+        controller is called one episode at a time (an MPC solves its own QP).
+        """
+        return None
+
+    def batch_law(self, group: Sequence[Controller]) -> BatchLaw:
+        """The law of ``group`` (controllers with this one's `batch_key`, this one among them).
+
+        Called once per run of the closed loop, after every controller's reset: the
+        law takes over the controllers' state for that run.
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no batch law")
+
     @staticmethod
     def _finite_force(obs: Observation) -> float:
         return check_finite("observation.f_measured", obs.f_measured)
+
+
+class BatchLaw(abc.ABC):
+    """One feedback law evaluated for a group of episodes at once (`Controller.batch_law`).
+
+    Its contract: row ``j``'s input equals what the group's controller ``rows[j]``
+    would return for the same observation, bit for bit, with the controller's state
+    advanced the same way. The closed loop hands it only finite states (and finite
+    forces when ``uses_force``); for any other row it calls the controller itself,
+    whose error then ends the episode.
+    """
+
+    #: Whether the law reads the measured force (then a non-finite one is an error).
+    uses_force: bool = True
+
+    @abc.abstractmethod
+    def __call__(self, rows: np.ndarray, z: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Inputs ``u`` for group members ``rows`` with states ``z`` and forces ``f``.
+
+        Shapes: ``rows`` and ``f`` (m,), ``z`` (m, 4); returns (m,).
+        """

@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
+from controllers.base import (
+    BatchLaw,
+    ControlInfo,
+    Controller,
+    Observation,
+    check_bounds,
+    check_state,
+)
 from controllers.riccati import check_weights, riccati, riccati_table
 from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import check_positive
@@ -85,6 +93,39 @@ class LQR(Controller):
         z = check_state(obs.z, obs.t)
         f = self._finite_force(obs)
         K = self.gain(f)
-        u = -float(K @ z)
+        # The products summed in a fixed order (not BLAS's dot): what `LQRLaw` computes per row.
+        u = -float(K[0] * z[0] + K[1] * z[1] + K[2] * z[2] + K[3] * z[3])
         s = self.settings
         return min(max(u, s.u_min), s.u_max), ControlInfo(status="explicit")
+
+    def batch_key(self) -> Hashable:
+        """LQRs with one gain table (shared by equal designs) and equal settings.
+
+        None for a subclass with its own law: `LQRLaw` computes this class's.
+        """
+        if type(self).__call__ is not LQR.__call__:
+            return None
+        return ("lqr", id(self._table), self.settings)
+
+    def batch_law(self, group: Sequence[Controller]) -> BatchLaw:
+        """The saturated law of the group, evaluated as one product over its rows."""
+        return LQRLaw(self)
+
+
+class LQRLaw(BatchLaw):
+    """`LQR`'s law for a group of episodes: ``sat(-K(f) z)`` row by row (memoryless).
+
+    Args:
+        lqr: One of the group (they share the gain table and the settings).
+    """
+
+    def __init__(self, lqr: LQR) -> None:
+        self.lqr = lqr  # (the force is checked even with a fixed gain, as `LQR.__call__` does)
+
+    def __call__(self, rows: np.ndarray, z: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Inputs for the rows' states ``z`` and measured forces ``f``."""
+        c = self.lqr
+        K = np.broadcast_to(c._fixed, z.shape) if c._fixed is not None else c._table.gains(f)
+        u = -(K[:, 0] * z[:, 0] + K[:, 1] * z[:, 1] + K[:, 2] * z[:, 2] + K[:, 3] * z[:, 3])
+        s = c.settings
+        return np.minimum(np.maximum(u, s.u_min), s.u_max)

@@ -19,15 +19,25 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from importlib import resources
 
-from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
+import numpy as np
+
+from controllers.base import (
+    BatchLaw,
+    ControlInfo,
+    Controller,
+    Observation,
+    check_bounds,
+    check_state,
+)
 from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import ConfigError, check_finite, check_positive
 from vaisdc_mj.params import U_MAX, ModelParams
 
-__all__ = ["PID", "PIDSettings", "fair_tuning", "paper_literal_settings"]
+__all__ = ["PID", "PIDLaw", "PIDSettings", "fair_tuning", "paper_literal_settings"]
 
 
 @dataclass(frozen=True)
@@ -166,3 +176,71 @@ class PID(Controller):
         if not s.anti_windup or u == u_raw or (u_raw - u) * s.ki_theta * eth < 0:
             self._ith += eth * dt
         return u, ControlInfo(status="explicit")
+
+    def batch_key(self) -> Hashable:
+        """PIDs with equal settings and control period.
+
+        None for a subclass with its own law: `PIDLaw` computes this class's.
+        """
+        if type(self).__call__ is not PID.__call__:
+            return None
+        return ("pid", self.settings, self.dt)
+
+    def batch_law(self, group: Sequence[Controller]) -> BatchLaw:
+        """The cascaded law of the group, its integrators and filters held as arrays."""
+        return PIDLaw(group)
+
+
+class PIDLaw(BatchLaw):
+    """`PID`'s law for a group of episodes: the same update as `PID.__call__`, row by row.
+
+    It starts from the controllers' state and holds the group's state as arrays
+    while the loop runs (the controller objects keep the state they had).
+
+    Args:
+        group: The controllers (equal settings and period).
+    """
+
+    uses_force = False
+
+    def __init__(self, group: Sequence[Controller]) -> None:
+        pids = [p for p in group if isinstance(p, PID)]
+        if len(pids) != len(group):
+            raise TypeError("PIDLaw needs PID controllers")
+        first = pids[0]
+        self.settings, self.dt, self.alpha = first.settings, first.dt, first._alpha
+        self.ix = np.array([p._ix for p in pids])
+        self.ith = np.array([p._ith for p in pids])
+        self.dx = np.array([p._dx for p in pids])
+        self.dth = np.array([p._dth for p in pids])
+        self.has_prev = np.array([p._prev is not None for p in pids])
+        self.px = np.array([p._prev[0] if p._prev else 0.0 for p in pids])
+        self.pth = np.array([p._prev[1] if p._prev else 0.0 for p in pids])
+
+    def __call__(self, rows: np.ndarray, z: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Inputs for the rows' states ``z`` (``f`` is not used)."""
+        s, dt, a = self.settings, self.dt, self.alpha
+        x, th = z[:, 0], z[:, 1]
+        dx, dth = self.dx[rows], self.dth[rows]
+        prev = self.has_prev[rows]
+        new_dx = a * dx + (1 - a) * (x - self.px[rows]) / dt
+        new_dth = a * dth + (1 - a) * (th - self.pth[rows]) / dt
+        dx = np.where(prev, new_dx, dx)
+        dth = np.where(prev, new_dth, dth)
+        self.dx[rows], self.dth[rows] = dx, dth
+        self.px[rows], self.pth[rows], self.has_prev[rows] = x, th, True
+
+        ix, ith = self.ix[rows], self.ith[rows]
+        ex = x - s.x_ref
+        ref_raw = s.kp_x * ex + s.ki_x * ix + s.kd_x * dx
+        ref = np.minimum(np.maximum(ref_raw, -s.theta_ref_limit), s.theta_ref_limit)
+        eth = th - ref
+        u_raw = s.kp_theta * eth + s.ki_theta * ith + s.kd_theta * dth
+        u = np.minimum(np.maximum(u_raw, s.u_min), s.u_max)
+        # Conditional integration, as `PID.__call__`.
+        free = not s.anti_windup
+        grow_x = free | (ref == ref_raw) | ((ref_raw - ref) * s.ki_x * ex < 0)
+        grow_th = free | (u == u_raw) | ((u_raw - u) * s.ki_theta * eth < 0)
+        self.ix[rows] = np.where(grow_x, ix + ex * dt, ix)
+        self.ith[rows] = np.where(grow_th, ith + eth * dt, ith)
+        return u

@@ -102,6 +102,16 @@ class RiccatiTable:
         i, w = self._locate(float(f))
         return (1 - w) * self.K[i] + w * self.K[i + 1]
 
+    def gains(self, f: np.ndarray) -> np.ndarray:
+        """Gain rows ``K(f)`` (len(f), 4) for an array of forces: `gain`'s arithmetic per row."""
+        fs = np.asarray(self.forces)
+        f = np.asarray(f, dtype=float)
+        i = np.clip(np.searchsorted(fs, f, side="right") - 1, 0, len(fs) - 2)
+        w = (f - fs[i]) / (fs[i + 1] - fs[i])
+        w[f <= fs[0]] = 0.0
+        w[f >= fs[-1]] = 1.0
+        return (1 - w)[:, None] * self.K[i] + w[:, None] * self.K[i + 1]
+
     def in_range(self, f: float) -> bool:
         """Whether ``f`` lies on the grid (else the nearest end is used)."""
         return self.forces[0] <= f <= self.forces[-1]

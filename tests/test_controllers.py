@@ -236,3 +236,46 @@ def test_nan_state_is_detected(params, name):  # the VAE variants: tests/test_va
     ctrl = make_controller(name, params, DT)
     with pytest.raises(NumericalError, match="not finite"):
         ctrl(Observation(0.0, np.array([0.0, float("nan"), 0.0, 0.0]), 2.0, np.full(10, 2.0)))
+
+
+def _law_cases(params):
+    import dataclasses
+
+    fair = fair_settings()
+    return {
+        "lqr": lambda: make_controller("lqr", params, DT),
+        "lqr-fixed": lambda: LQR(params, DT, LQRSettings(schedule=False)),
+        "lqr-continuous": lambda: make_controller("lqr-continuous", params, DT),
+        "pid": lambda: make_controller("pid", params, DT),
+        "pid-literal": lambda: make_controller("pid-literal", params, DT),
+        # Saturating limits and integral action, so that the anti-windup branches run.
+        "pid-windup": lambda: PID(params, DT, dataclasses.replace(
+            fair, ki_theta=40.0, ki_x=-0.5, theta_ref_limit=0.05, u_min=-3.0, u_max=3.0)),
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize("case", ["lqr", "lqr-fixed", "lqr-continuous", "pid", "pid-literal",
+                                  "pid-windup"])  # fmt: skip
+def test_batch_laws_equal_the_controllers_call_by_call(params, case):
+    """A group's `BatchLaw` gives each row the input its controller gives, bit for bit,
+    with rows dropping out and coming back (episodes of a batch end at different times)."""
+    make = _law_cases(params)[case]
+    n = 6
+    group, alone = [make() for _ in range(n)], [make() for _ in range(n)]
+    for c in group + alone:
+        c.reset()
+    assert len({c.batch_key() for c in group}) == 1 and group[0].batch_key() is not None
+    law = group[0].batch_law(group)
+    rng = np.random.default_rng(3)
+    saturated = 0
+    for k in range(80):
+        rows = np.flatnonzero(rng.random(n) < 0.8)
+        z = rng.normal(0.0, [0.02, 0.3, 0.1, 2.0], (rows.size, 4))
+        f = rng.uniform(0.0, 45.0, rows.size)  # beyond the gain table's ends too
+        u = law(rows, z, f)
+        for j, i in enumerate(rows):
+            ui, _ = alone[i](Observation(k * DT, z[j], float(f[j])))
+            assert u[j] == ui, (case, k, i)
+            saturated += abs(ui) >= 3.0
+    if case == "pid-windup":
+        assert saturated > 20  # the saturated branches were exercised

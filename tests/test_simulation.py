@@ -70,3 +70,56 @@ def test_trajectory_saves(tmp_path, params):
     tr.save(tmp_path / "t.npz")
     d = np.load(tmp_path / "t.npz")
     np.testing.assert_array_equal(d["z"], tr.z)
+
+
+def test_one_loop_over_mixed_groups_equals_each_episode_alone(params):
+    """Several episodes in one `ClosedLoop` on the paper plant, each stepped by its own
+    plant: LQR and PID groups (batch laws), an MPC and a spy called alone, noise and a
+    delay on some, one episode whose state turns NaN (its controller's own error ends
+    it, the rest of its group runs on). Each equals `simulate` of that episode alone."""
+    from controllers import make_controller
+    from vaisdc_mj.simulation import ClosedLoop
+
+    sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.05, 0.0, 0.0),
+                  duration=0.6, dt=0.02)  # fmt: skip
+    noisy = Scenario(name="n", force=ConstantForce(3.0), initial_state=(0.0, -0.04, 0.0, 0.0),
+                     duration=0.4, dt=0.02, sensor_noise=(0.0, 0.01, 0.0, 0.1), seed=5,
+                     input_delay=2)  # fmt: skip
+    names = ["lqr", "pid", "lqr", "mpc", "pid", "lqr"]
+    scens = [sc, sc, noisy, sc, noisy, sc]
+
+    def build():
+        cs = [make_controller(nm, params, 0.02) for nm in names]
+        return cs + [_Spy()], scens + [sc]
+
+    cs, ss = build()
+    plants = [PaperPlant(params) for _ in ss]
+    loop = ClosedLoop(cs, ss, plants[0].input_limits)
+    assert len(loop.laws) == 2  # one LQR group, one PID group
+    for i, (pl, s) in enumerate(zip(plants, ss, strict=True)):
+        loop.start(i, pl.reset(s))
+    period = 0
+    while (cmd := loop.command()) is not None:
+        ids, u = cmd
+        period += 1
+        states = [plants[i].step(float(ui)) for i, ui in zip(ids, u, strict=True)]
+        z = np.array([s.z for s in states])
+        if period == 5:
+            z[list(ids).index(5)] = np.nan  # episode 5's plant "fails" silently
+        loop.record(ids, np.array([s.t for s in states]), z,
+                    np.array([s.f_true for s in states]),
+                    np.array([s.f_measured for s in states]))  # fmt: skip
+    got = loop.results(plants[0].describe())
+    assert got[5].termination.startswith("controller error at t=0.1: state [")
+    assert got[5].n_steps == 5
+    cs2, ss2 = build()
+    for i in range(len(ss2)):
+        if i == 5:
+            continue
+        want = simulate(PaperPlant(params), cs2[i], ss2[i])
+        tr = got[i]
+        assert tr.termination == want.termination == "completed"
+        for field in ("t", "z", "f", "f_measured", "u", "u_command", "iterations"):
+            assert np.array_equal(getattr(tr, field), getattr(want, field)), (i, field)
+        assert list(tr.status) == list(want.status)
+        assert (tr.plans is None) == (want.plans is None)

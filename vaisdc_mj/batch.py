@@ -1,20 +1,20 @@
 """Many episodes of one MuJoCo chain advanced together: the closed loop at scale.
 
-`simulate_batch` runs one `ClosedLoop` per episode (the loop `simulate` runs,
-so preview, noise, delay, clipping and recording are the same code) and steps
+`simulate_batch` runs the episodes through one `ClosedLoop` (the loop `simulate`
+runs, so preview, noise, delay, clipping and recording are the same code) and steps
 all their plants together per control period through ``mujoco.batch.Batch``,
 which advances many simulations of one model on a thread pool, bit-identical at
 any thread count. Each simulation does what `MujocoPlant.step` does: the tissue
 force held per physics step, the tissue track following the base, ``mj_step``,
 and ``mj_forward`` at the end of the period; the observer is the same compiled
 function. Per-episode results equal the one-at-a-time loop's bit for bit (tested).
-Controllers are called once per episode and period (an MPC solves one QP each).
+Controllers with a batch law (LQR, PID) are evaluated once per group and period;
+the others once per episode (an MPC solves one QP each).
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import mujoco
 import mujoco.batch
@@ -22,14 +22,13 @@ import numpy as np
 
 from controllers.base import Controller
 from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.plants.base import PlantState
-from vaisdc_mj.plants.chain import ChainLayout, chord_rows, contact_from_xpos
+from vaisdc_mj.plants.chain import ChainLayout, chord_batch
 from vaisdc_mj.plants.mujoco_model import ChainSettings
 from vaisdc_mj.plants.mujoco_plant import MujocoPlant
 from vaisdc_mj.scenarios import ForceProfile, Scenario
 from vaisdc_mj.simulation import ClosedLoop, Trajectory
 
-__all__ = ["ChainBatch", "check_episodes", "commands", "simulate_batch"]
+__all__ = ["ChainBatch", "check_episodes", "simulate_batch"]
 
 _STATE = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "xfrc_applied", "qfrc_applied")
 
@@ -96,32 +95,46 @@ class ChainBatch:
             qvel[sel, lay.track_v] = qvel[sel, lay.slider_v]
         self.batch.forward(sel)
 
-    def failure(self, i: int) -> str:
-        """Why simulation ``i`` failed in the last call (MuJoCo's error, a NaN), or ''."""
-        err = self.batch.error(i)
-        if err:
-            return err
-        if self._counts is None:  # every simulation's counters, once per period
-            counts = self.batch.warning[:, :, 1]  # (nsim, mjNWARNING, [lastinfo, number])
-            self._counts = (counts, np.any(counts != self._warnings, axis=1))
-        counts, raised = self._counts
-        if raised[i]:
-            k = int(np.flatnonzero(counts[i] != self._warnings[i])[0])
-            return f"MuJoCo warning {mujoco.mjtWarning(k).name}"
-        q = self.qpos[i]
-        return "" if math.isfinite(float(q @ q)) else "state is not finite"
+    def failures(self, ids: np.ndarray) -> dict[int, str]:
+        """Why simulations ``ids`` failed in the last call, for those that did.
 
-    def chord(self, i: int) -> tuple[float, float]:
-        """``(theta, thetadot)`` of simulation ``i``."""
-        return chord_rows(self.layout, self.qpos[i], self.qvel[i])
+        MuJoCo's error first, then a warning raised in the call, then a non-finite state.
+        """
+        out = {}
+        for i in ids.tolist():
+            err = self.batch.error(i)
+            if err:
+                out[i] = err
+        counts = self.batch.warning[ids, :, 1]  # (len(ids), mjNWARNING, [lastinfo, number])
+        new = counts != self._warnings[ids]
+        for j in np.flatnonzero(new.any(axis=1)):
+            k = int(np.flatnonzero(new[j])[0])
+            out.setdefault(int(ids[j]), f"MuJoCo warning {mujoco.mjtWarning(k).name}")
+        q = self.qpos[ids]
+        for j in np.flatnonzero(~np.isfinite((q * q).sum(axis=1))):
+            out.setdefault(int(ids[j]), "state is not finite")
+        return out
 
-    def contact(self, i: int) -> bool | None:
-        """Whether simulation ``i``'s tip touches the tissue (None: ideal tissue)."""
-        return None if self.layout.ideal else contact_from_xpos(self.layout, self.geom_xpos[i])
+    def states(self, ids: np.ndarray) -> np.ndarray:
+        """Design states ``[x, theta, xdot, thetadot]`` (len(ids), 4) of simulations ``ids``."""
+        lay = self.layout
+        th, thd = chord_batch(lay, self.qpos, self.qvel, ids)
+        return np.stack([self.qpos[ids, lay.slider_q], th, self.qvel[ids, lay.slider_v], thd], 1)
 
-    def measured_force(self, i: int, applied: float) -> float:
-        """The touch sensor of simulation ``i``, or ``applied`` with the ideal tissue."""
-        return applied if self.layout.ideal else float(self.sensordata[i, self.layout.touch])
+    def contacts(self, ids: np.ndarray) -> np.ndarray | None:
+        """Whether each tip touches the tissue (`contact_from_xpos` per row; None: ideal)."""
+        lay = self.layout
+        if lay.ideal:
+            return None
+        tip, box = self.geom_xpos[ids, lay.tip_geom], self.geom_xpos[ids, lay.tissue_geom]
+        hx, hz = lay.tissue_half
+        pen = (tip[:, 2] + lay.tip_radius) - (box[:, 2] - hz)
+        return (pen > 0.0) & (np.abs(tip[:, 0] - box[:, 0]) < hx)
+
+    def measured_forces(self, ids: np.ndarray, applied: np.ndarray) -> np.ndarray:
+        """The touch sensors of simulations ``ids``, or ``applied`` with the ideal tissue."""
+        lay = self.layout
+        return applied if lay.ideal else self.sensordata[ids, lay.touch]
 
 
 def simulate_batch(
@@ -153,38 +166,31 @@ def simulate_batch(
     dt = scenarios[0].dt
     nsub = round(dt / plant.timestep)
     chain = ChainBatch(plant.model, lay, n, nthread)
-    pairs = zip(controllers, scenarios, strict=True)
-    loops = [ClosedLoop(c, sc, plant.input_limits) for c, sc in pairs]
-    for i, (loop, sc) in enumerate(zip(loops, scenarios, strict=True)):
-        loop.controller.reset()
+    loop = ClosedLoop(controllers, scenarios, plant.input_limits)
+    for i, sc in enumerate(scenarios):
         state = plant.reset(sc)  # the scratch plant sets the design state ...
         chain.load(i, plant.data)  # ... and the batch takes it over
-        loop.start(state)
+        loop.start(i, state)
     describe = plant.describe()
     k = 0
-    while True:
-        go = commands(loops, chain, lay.motor, lambda u: u / lay.gear)
-        if go is None:
-            break
-        if not go:
+    while (cmd := loop.command()) is not None:
+        ids, u = cmd
+        if ids.size == 0:
             continue
+        chain.ctrl[ids, lay.motor] = u / lay.gear
         t0 = k * dt  # the period's start as MujocoPlant computes it
-        chain.advance(go, [scenarios[i].force for i in go], [t0] * len(go), nsub)
+        chain.advance(ids, [scenarios[i].force for i in ids], [t0] * ids.size, nsub)
         k += 1
         t1 = k * dt
-        for i in go:
-            err = chain.failure(i)
-            if err:
-                loops[i].end(f"mujoco plant: {err} at t={t1:.4g}")
-                continue
-            th, thd = chain.chord(i)
-            q, v = chain.qpos[i], chain.qvel[i]
-            z = np.array([q[lay.slider_q], th, v[lay.slider_v], thd])
-            f1 = float(scenarios[i].force(t1))
-            state = PlantState(t=t1, z=z, f_measured=chain.measured_force(i, f1), f_true=f1,
-                               contact=chain.contact(i))  # fmt: skip
-            loops[i].record(state)
-    return [lp.result(describe) for lp in loops]
+        failed = chain.failures(ids)
+        for i, err in failed.items():
+            loop.end(i, f"mujoco plant: {err} at t={t1:.4g}")
+        if failed:
+            ids = ids[~np.isin(ids, list(failed))]
+        f1 = np.array([float(scenarios[i].force(t1)) for i in ids])
+        loop.record(ids, np.full(ids.size, t1), chain.states(ids), f1,
+                    chain.measured_forces(ids, f1), contact=chain.contacts(ids))  # fmt: skip
+    return loop.results(describe)
 
 
 def check_episodes(controllers: Sequence[Controller], n: int) -> None:
@@ -193,23 +199,3 @@ def check_episodes(controllers: Sequence[Controller], n: int) -> None:
         raise ConfigError(f"{len(controllers)} controllers for {n} episodes; expected as many")
     if len({id(c) for c in controllers}) != n:
         raise ConfigError("every episode needs its own controller object (they keep state)")
-
-
-def commands(
-    loops: Sequence[ClosedLoop], chain: ChainBatch, motor: int, to_ctrl: Callable[[float], float]
-) -> list[int] | None:
-    """Each running loop's command for this period, written to its motor control.
-
-    Returns the simulations to advance (possibly none, when every command ended its
-    loop this period), or None when every loop is done.
-    """
-    active = [i for i, lp in enumerate(loops) if not lp.done]
-    if not active:
-        return None
-    go = []
-    for i in active:
-        u = loops[i].command()
-        if u is not None:
-            chain.ctrl[i, motor] = to_ctrl(u)
-            go.append(i)
-    return go

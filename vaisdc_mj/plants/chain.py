@@ -27,6 +27,7 @@ __all__ = [
     "contact_from_xpos",
     "chord_rows",
     "measured_force",
+    "chord_batch",
     "design_values",
 ]
 
@@ -263,6 +264,31 @@ def chord_rows(lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray) -> tuple[fl
     """``(theta, thetadot)`` from one simulation's ``qpos`` and ``qvel`` (a batch's rows)."""
     out = _chord(qpos, qvel, lay.hinge_q, lay.hinge_v, lay.lengths)
     return out[0], out[1]
+
+
+def chord_batch(
+    lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(theta, thetadot)`` of a batch's simulations ``ids``: `chord_rows` per row."""
+    out = np.empty((len(ids), 2))
+    _chord_many(qpos, qvel, np.asarray(ids, dtype=np.int64), lay.hinge_q, lay.hinge_v,
+                lay.lengths, out)  # fmt: skip
+    return out[:, 0], out[:, 1]
+
+
+@numba.njit(cache=True)
+def _chord_many(
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    ids: np.ndarray,
+    iq: np.ndarray,
+    iv: np.ndarray,
+    L: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    for j in range(ids.shape[0]):
+        r = _chord(qpos[ids[j]], qvel[ids[j]], iq, iv, L)
+        out[j, 0], out[j, 1] = r[0], r[1]
 
 
 @numba.njit(cache=True)

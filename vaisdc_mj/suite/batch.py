@@ -3,7 +3,7 @@
 `run_batch` resets the task once per episode (its random state seeded per
 episode, so each draws its force profile and initial state as the environment
 would), hands each reset state to one simulation of a `ChainBatch`, and then
-runs one `ClosedLoop` per episode. Each period does what ``Environment.step``
+runs all of them through one `ClosedLoop`. Each period does what ``Environment.step``
 does for one episode: the motor control clipped to its ctrlrange
 (`soft_tool.motor_control`), the physics steps with the tissue force per step,
 then the task's reward, observation and termination computed by the task's own
@@ -14,16 +14,17 @@ equal `evaluate.run_episode`'s bit for bit (tested).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from controllers.base import Controller
-from vaisdc_mj.batch import ChainBatch, check_episodes, commands
+from vaisdc_mj.batch import ChainBatch, check_episodes
 from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.simulation import ClosedLoop, Trajectory
-from vaisdc_mj.suite.plant import SuitePlant, step_state
-from vaisdc_mj.suite.soft_tool import Physics, ends, motor_control, rewards_of, signals
+from vaisdc_mj.suite.plant import SuitePlant
+from vaisdc_mj.suite.soft_tool import Physics, rewards_of
 
 __all__ = ["run_batch"]
 
@@ -70,49 +71,68 @@ def run_batch(
     nsub = round(period / physics.timestep())
     step_limit = plant.time_limit / (physics.timestep() * nsub)  # as Environment computes it
     chain = ChainBatch(m, lay, n, nthread)
-    loops: list[ClosedLoop] = []
-    for i, (ctrl, seed) in enumerate(zip(controllers, seeds, strict=True)):
+    scenarios, firsts = [], []
+    for i, seed in enumerate(seeds):
         env.task.random.seed(int(seed))
         sc = plant.begin_episode(names[i])
-        loop = ClosedLoop(ctrl, sc, plant.input_limits)
-        ctrl.reset()
-        loop.start(plant.reset(sc))
+        firsts.append(plant.reset(sc))
         chain.load(i, physics.data.ptr)
-        loops.append(loop)
-    forces = [lp.scenario.force for lp in loops]
-    steps = np.zeros(n, dtype=int)
+        scenarios.append(sc)
+    loop = ClosedLoop(controllers, scenarios, plant.input_limits)
+    for i, state in enumerate(firsts):
+        loop.start(i, state)
+    forces = [sc.force for sc in scenarios]
+    steps = np.zeros(n, dtype=np.int64)
     describe = plant.describe()
-    gear = lay.gear
-
-    def to_ctrl(u: float) -> float:
-        return motor_control(lay, ctrlrange, u / gear)
-
-    while (go := commands(loops, chain, lay.motor, to_ctrl)) is not None:
-        if not go:
+    lo, hi = ctrlrange[lay.motor]
+    while (cmd := loop.command()) is not None:
+        ids, u = cmd
+        if ids.size == 0:
             continue
-        t0 = [float(chain.time[i]) for i in go]
-        chain.advance(go, [forces[i] for i in go], t0, nsub)
-        ok, ts, applied, rows = [], [], [], []
-        for i, start in zip(go, t0, strict=True):
-            t = float(chain.time[i])
-            err = chain.failure(i)
-            if err:  # (MuJoCo reset the data on a warning: t from the step's start)
-                loops[i].end(f"suite: {err} at t={start + period:.4g}")
+        # `motor_control` of the action u / gear, as the environment's step sets it.
+        chain.ctrl[ids, lay.motor] = np.minimum(np.maximum(u / lay.gear, lo), hi)
+        t0 = [float(chain.time[i]) for i in ids]
+        chain.advance(ids, [forces[i] for i in ids], t0, nsub)
+        failed = chain.failures(ids)
+        for i, err in failed.items():  # (MuJoCo reset the data on a warning: t from the start)
+            loop.end(i, f"suite: {err} at t={t0[int(np.searchsorted(ids, i))] + period:.4g}")
+        if failed:
+            ids = ids[~np.isin(ids, list(failed))]
+            if ids.size == 0:
                 continue
-            a = float(forces[i](t))  # the task's after_step; also the prescribed force
-            ok.append(i)
-            ts.append(t)
-            applied.append(a)
-            rows.append(signals(lay, chain.qpos[i], chain.qvel[i], chain.sensordata[i], a))
-        if not ok:
-            continue
-        sig = np.array(rows)
-        # The task's reward on the batch's arrays: the arithmetic of its one-simulation form.
-        r = rewards_of(sig[:, 1], sig[:, 0], chain.ctrl[ok, lay.motor])
-        for j, i in enumerate(ok):
-            steps[i] += 1
-            contact = chain.contact(i)
-            discount = 1.0 if steps[i] >= step_limit else ends(float(sig[j, 1]), contact)
-            state = step_state(sig[j], float(r[j]), discount, ts[j], contact, applied[j])
-            loops[i].record(state)
-    return [lp.result(describe) for lp in loops]
+        t = chain.time[ids].copy()
+        # The task's after_step: the force now applied (also the prescribed force).
+        applied = np.array([float(forces[i](ti)) for i, ti in zip(ids, t.tolist(), strict=True)])
+        z = chain.states(ids)
+        f = chain.measured_forces(ids, applied)
+        r = rewards_of(z[:, 1], z[:, 0], chain.ctrl[ids, lay.motor])
+        contact = chain.contacts(ids)
+        steps[ids] += 1
+        ended = _ended(ids, t, z[:, 1], r, contact, steps[ids] >= step_limit)
+        loop.record(ids, t, z, applied, f, contact=contact, reward=r, ended=ended)
+    return loop.results(describe)
+
+
+def _ended(
+    ids: np.ndarray,
+    t: np.ndarray,
+    theta: np.ndarray,
+    r: np.ndarray,
+    contact: np.ndarray | None,
+    at_limit: np.ndarray,
+) -> dict[int, str]:
+    # The environment's last step, as `step_state` words it: the step limit (discount
+    # 1), the task's termination (`ends`: discount 0), or a reward that is not finite.
+    lost = np.zeros(theta.shape, dtype=bool) if contact is None else ~contact
+    stop = at_limit | (np.abs(theta) >= math.pi / 2) | lost | ~np.isfinite(r)
+    out = {}
+    for j in np.flatnonzero(stop):
+        tj = float(t[j])
+        if not math.isfinite(float(r[j])):
+            why = f"reward {float(r[j])!r} is not finite at t={tj:.4g}"
+        elif at_limit[j]:
+            why = "completed"
+        else:
+            why = f"{'contact lost' if lost[j] else 'collapsed'} at t={tj:.4g}"
+        out[int(ids[j])] = why
+    return out
