@@ -9,7 +9,9 @@ the recording are written once.
 Per control period: observe (with the scenario's seeded sensor noise), call
 the controller (with a preview of ``f`` if it asks), delay the command by the
 scenario's input delay, clip it to the plant's actuator range (counted in
-``Trajectory.input_clipped``), step the plant, record.
+``Trajectory.input_clipped``), step the plant, record. The loop runs ``n``
+episodes in lockstep as array arithmetic (`ClosedLoop`); `simulate` is the case
+n = 1 with one plant, `vaisdc_mj.batch` steps a batch of MuJoCo simulations.
 
 Numerical trouble never passes silently: a non-finite input or state, an
 integrator failure or an exploding state ends the run early with the reason
@@ -19,6 +21,7 @@ recorded in ``Trajectory.termination``; everything computed up to then is kept.
 from __future__ import annotations
 
 import collections
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -56,7 +59,9 @@ class Trajectory:
         status: Optimiser status per step (n,).
         fallback: Fallback used per step, "" for none (n,).
         solve_time: Optimiser time per step (s) (n,); wall clock, not reproducible.
-        step_time: Wall time of each controller call (s) (n,); not reproducible.
+        step_time: Wall time of each controller call (s) (n,); not reproducible. For a
+            controller evaluated in a group (`BatchLaw`), its share: the group's call
+            divided by its rows.
         termination: ``"completed"`` or the reason the run ended early.
         controller: Controller name.
         plant: Plant description.
@@ -148,12 +153,14 @@ class ClosedLoop:
 
     Split into `command` (observe, call the controllers, delay and clip) and `record`
     (store the plants' new states), so that the episodes' plants can be stepped
-    between the two: one plant (`simulate`) or a batch (`vaisdc_mj.batch`). Every
-    step of the loop is array arithmetic over the running episodes, the same for
-    one episode as for many, so an episode's result does not depend on the batch
-    it ran in (tested). Controllers with a `batch_key` are called as groups
-    through their `BatchLaw` (an LQR's product, a PID's update); the others
-    (an MPC) one episode at a time.
+    between the two: one plant (`simulate`) or a batch (`vaisdc_mj.batch`). The
+    running episodes advance in lockstep, one period per `command` and `record`;
+    each step of the loop is array arithmetic over them, the same for one episode
+    as for many, so an episode's result does not depend on the batch it ran in
+    (tested). Controllers that share a `batch_key` (an LQR's product, a PID's
+    update) are called as one group through their `BatchLaw`, which gives each
+    row what its controller's own call would; the others (an MPC, a controller
+    alone in its group) are called one episode at a time.
 
     Args:
         controllers: One controller per episode, distinct objects (reset here).
@@ -172,6 +179,7 @@ class ClosedLoop:
         self.controllers, self.scenarios = list(controllers), list(scenarios)
         self.n = n = len(scenarios)
         self.n_steps = np.array([sc.n_steps for sc in scenarios])
+        self._lengths = {int(v) for v in self.n_steps}
         s = int(self.n_steps.max())
         self.t = np.zeros((n, s + 1))
         self.z = np.full((n, s + 1, 4), np.nan)
@@ -188,15 +196,15 @@ class ClosedLoop:
         self.contact = np.zeros((n, s + 1), dtype=bool)
         self.plans: list[list[np.ndarray | None]] = [[] for _ in range(n)]
         self.u_lo, self.u_hi = input_limits
+        self._bounded = not (self.u_lo == -math.inf and self.u_hi == math.inf)
         self.clipped = np.zeros(n, dtype=np.int64)
         self.rewarded = np.zeros(n, dtype=bool)
         self.touching = np.zeros(n, dtype=bool)
         self.termination = ["completed"] * n
-        self.k = np.zeros(n, dtype=np.int64)  # completed periods
+        self.period = 0  # periods completed by the running episodes
+        self.k = np.zeros(n, dtype=np.int64)  # periods completed by each ended episode
         self.done = np.zeros(n, dtype=bool)
-        # The current sample: what the next command observes.
-        self.now_t, self.now_z, self.now_fm = np.zeros(n), np.zeros((n, 4)), np.zeros(n)
-        self.z_obs = np.zeros((n, 4))
+        self.now_fm = np.zeros(n)  # the measured force of the current sample
         # Sensor noise and input delay (scenario options): seeded, so runs stay reproducible.
         self.noise = np.array([np.asarray(sc.sensor_noise, dtype=float) for sc in scenarios])
         self.rngs: list[np.random.Generator | None] = []
@@ -204,46 +212,49 @@ class ClosedLoop:
             noisy = bool(np.any(noise > 0) or sc.force_noise > 0)
             seed = 0 if sc.seed is None else sc.seed
             self.rngs.append(np.random.default_rng([seed, 7]) if noisy else None)
-        self.noisy = np.flatnonzero([r is not None for r in self.rngs])
         self.pending = [collections.deque([0.0] * sc.input_delay) for sc in scenarios]
-        self.delayed = np.array([sc.input_delay > 0 for sc in scenarios])
         self._infos: dict[int, ControlInfo] = {}
         self._previews: dict[int, np.ndarray] = {}
+        self._seen: tuple[np.ndarray, np.ndarray] | None = None  # (ids, z) of the last command
         for c in self.controllers:
             c.reset()
-        self._group(self.controllers)
+        self.laws, self.group, self.slot = _batch_laws(self.controllers)
+        self._replan()
 
-    def _group(self, controllers: list[Controller]) -> None:
-        # group[i]: the index of episode i's batch law (-1: called alone); slot[i]: its row there.
-        self.group = np.full(self.n, -1)
-        self.slot = np.zeros(self.n, dtype=np.int64)
-        members: dict[Any, list[int]] = {}
-        for i, c in enumerate(controllers):
-            key = None if c.preview_steps else c.batch_key()
-            if key is not None:
-                members.setdefault(key, []).append(i)
-        self.laws: list[BatchLaw] = []
-        for ids in members.values():
-            group = [controllers[i] for i in ids]
-            self.group[ids] = len(self.laws)
-            self.slot[ids] = np.arange(len(ids))
-            self.laws.append(group[0].batch_law(group))
+    def _replan(self) -> None:
+        # Positions (in the running episodes) of each law's members, of the controllers
+        # called alone, of the noisy and of the delayed episodes; redone when one ends.
+        ids = self._running = np.flatnonzero(~self.done)
+        # Every episode running: slices, cheaper than an index array, select them all.
+        self._sel: slice | np.ndarray = slice(None) if ids.size == self.n else ids
+        g = self.group[ids]
+        self._plan = []
+        for j, law in enumerate(self.laws):
+            pos = np.flatnonzero(g == j)
+            if pos.size:
+                self._plan.append((law, pos, self.slot[ids[pos]]))
+        self._alone = np.flatnonzero(g < 0).tolist()
+        self._noisy = [j for j, i in enumerate(ids.tolist()) if self.rngs[i] is not None]
+        self._delayed = [j for j, i in enumerate(ids.tolist()) if self.pending[i]]
 
     @property
     def finished(self) -> bool:
         """Whether every episode has ended."""
-        return bool(self.done.all())
+        return self._running.size == 0
 
     def start(self, i: int, state: PlantState) -> None:
         """Record episode ``i``'s initial state (after the plant's reset)."""
         self.z[i, 0], self.f[i, 0], self.t[i, 0] = state.z, state.f_true, state.t
         self.touching[i] = state.contact is not None
         self.contact[i, 0] = bool(state.contact)
-        self.now_t[i], self.now_z[i], self.now_fm[i] = state.t, state.z, state.f_measured
+        self.now_fm[i] = state.f_measured
 
     def end(self, i: int, termination: str) -> None:
-        """End episode ``i`` early with ``termination`` (its completed part is kept)."""
-        self.termination[i], self.done[i] = termination, True
+        """End episode ``i`` early with ``termination`` (its completed periods are kept)."""
+        self.termination[i] = termination
+        if not self.done[i]:
+            self.done[i], self.k[i] = True, self.period
+            self._replan()
 
     def command(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The running episodes' inputs for this period, delayed and clipped.
@@ -251,61 +262,66 @@ class ClosedLoop:
         Returns:
             ``(ids, u)``: the episodes whose plants step now (possibly none, when
             every command ended its episode) and their inputs; None once every
-            episode has ended.
+            episode has ended. `record` takes these episodes' new states, less
+            those the caller ended (`end`) in between.
         """
-        ids = np.flatnonzero(~self.done)
+        ids, p, sel = self._running, self.period, self._sel
         if ids.size == 0:
             return None
-        k = self.k[ids]
-        z, f = self.now_z[ids], self.now_fm[ids]
-        for i in np.intersect1d(self.noisy, ids, assume_unique=True) if self.noisy.size else ():
-            j = int(np.searchsorted(ids, i))
-            rng, sc = self.rngs[i], self.scenarios[i]
-            z[j] = z[j] + rng.normal(0.0, 1.0, 4) * self.noise[i]
-            f[j] = f[j] + float(rng.normal(0.0, 1.0)) * sc.force_noise
-        self.z_obs[ids], self.fm[ids, k] = z, f
-        u = np.zeros(ids.size)
-        ok = np.ones(ids.size, dtype=bool)
-        alone = self.group[ids] < 0
-        for g, law in enumerate(self.laws):
-            sel = np.flatnonzero(self.group[ids] == g)
-            if sel.size == 0:
-                continue
-            good = np.isfinite(z[sel]).all(axis=1)
-            if law.uses_force:
-                good &= np.isfinite(f[sel])
-            alone[sel[~good]] = True  # the controller itself reports the error
-            sel = sel[good]
-            t0 = time.perf_counter()
-            u[sel] = law(self.slot[ids[sel]], z[sel], f[sel])
-            self.step_time[ids[sel], k[sel]] = (time.perf_counter() - t0) / max(sel.size, 1)
-            for j in sel[~np.isfinite(u[sel])]:
-                self._bad_input(int(ids[j]), float(u[j]))
-                ok[j] = False
-        for j in np.flatnonzero(alone):
+        z, f = self.z[sel, p].copy(), self.now_fm[sel].copy()  # the observations
+        for j in self._noisy:
             i = int(ids[j])
-            uk = self._call(i, int(k[j]), z[j], float(f[j]))
+            z[j] = z[j] + self.rngs[i].normal(0.0, 1.0, 4) * self.noise[i]
+            f[j] = f[j] + float(self.rngs[i].normal(0.0, 1.0)) * self.scenarios[i].force_noise
+        self.fm[sel, p] = f
+        self._seen = (ids, z)
+        u = np.zeros(ids.size)
+        alone = list(self._alone)
+        for law, pos, slots in self._plan:
+            zz, ff = z[pos], f[pos]
+            good = np.isfinite(zz).all(axis=1)
+            if law.uses_force:
+                good &= np.isfinite(ff)
+            if not good.all():  # the controller itself reports the error
+                alone += pos[~good].tolist()
+                pos, slots, zz, ff = pos[good], slots[good], zz[good], ff[good]
+            t0 = time.perf_counter()
+            u[pos] = law(slots, zz, ff)
+            self.step_time[ids[pos], p] = (time.perf_counter() - t0) / max(pos.size, 1)
+        bad = [] if np.isfinite(u).all() else np.flatnonzero(~np.isfinite(u)).tolist()
+        for j in bad:  # (rows called alone have checked their own input)
+            self._bad_input(int(ids[j]), float(u[j]))
+        failed = list(bad)
+        for j in alone:
+            uk = self._call(int(ids[j]), p, z[j], float(f[j]))
             if uk is None:
-                ok[j] = False
+                failed.append(j)
             else:
                 u[j] = uk
-        ids, k, u = ids[ok], k[ok], u[ok]
-        self.u_cmd[ids, k] = u
-        for j in np.flatnonzero(self.delayed[ids]):
+        delayed = self._delayed
+        if failed:
+            keep = np.ones(ids.size, dtype=bool)
+            keep[failed] = False
+            ids, u = ids[keep], u[keep]
+            sel = ids
+            delayed = [j for j, i in enumerate(ids.tolist()) if self.pending[i]]
+        self.u_cmd[sel, p] = u
+        for j in delayed:
             q = self.pending[ids[j]]
             q.append(float(u[j]))
             u[j] = q.popleft()  # the command of input_delay periods ago
-        # The actuator's range, as the plant would clip it.
-        out = ~((self.u_lo <= u) & (u <= self.u_hi))
-        if out.any():
-            u = np.where(out, np.minimum(np.maximum(u, self.u_lo), self.u_hi), u)
-            self.clipped[ids[out]] += 1
-        self.u[ids, k] = u
+        if self._bounded:  # the actuator's range, as the plant would clip it
+            clipped = np.minimum(np.maximum(u, self.u_lo), self.u_hi)
+            out = clipped != u
+            if out.any():
+                self.clipped[ids[out]] += 1
+                u = clipped
+        self.u[sel, p] = u
         return ids, u
 
     def _call(self, i: int, k: int, z: np.ndarray, f: float) -> float | None:
         # One controller called alone: its input, or None when its call ended the episode.
-        sc, c, t = self.scenarios[i], self.controllers[i], float(self.now_t[i])
+        sc, c, t = self.scenarios[i], self.controllers[i], float(self.t[i, k])
         preview = None
         if c.preview_steps:
             preview = sc.force.values(t + sc.dt * np.arange(c.preview_steps))
@@ -332,15 +348,18 @@ class ClosedLoop:
         return uk
 
     def _bad_input(self, i: int, u: float) -> None:
-        self.end(i, f"controller returned u={u!r} at t={float(self.now_t[i]):.4g}")
+        self.end(i, f"controller returned u={u!r} at t={float(self.t[i, self.period]):.4g}")
 
     def observation(self, i: int) -> Observation:
         """What episode ``i``'s controller saw in the last `command`."""
-        k = int(self.k[i])
+        if self._seen is None:
+            raise ValueError("no command yet")
+        ids, z = self._seen
+        p = self.period
         return Observation(
-            t=float(self.now_t[i]),
-            z=self.z_obs[i].copy(),
-            f_measured=float(self.fm[i, k]),
+            t=float(self.t[i, p]),
+            z=z[int(np.searchsorted(ids, i))].copy(),
+            f_measured=float(self.fm[i, p]),
             f_preview=self._previews.get(i),
         )
 
@@ -351,19 +370,19 @@ class ClosedLoop:
     def record(
         self,
         ids: np.ndarray,
-        t: np.ndarray,
+        t: np.ndarray | float,
         z: np.ndarray,
-        f_true: np.ndarray,
-        f_measured: np.ndarray,
+        f_true: np.ndarray | float,
+        f_measured: np.ndarray | float,
         *,
         contact: np.ndarray | None = None,
         reward: np.ndarray | None = None,
         ended: Mapping[int, str] | None = None,
     ) -> None:
-        """Store the states the plants of episodes ``ids`` reached with the last commands.
+        """Store the states the plants of the running episodes reached with the last commands.
 
         Args:
-            ids: The episodes (from `command`, less any that failed in the plant).
+            ids: The running episodes (`command`'s, less any ended since), in order.
             t: Their times (s).
             z: Their design states (len(ids), 4).
             f_true: The prescribed tissue forces at ``t`` (N).
@@ -373,21 +392,27 @@ class ClosedLoop:
             ended: The episodes that end here (the plant's termination, a hook's
                 stop) and why; a diverged state ends its episode regardless.
         """
-        ids = np.asarray(ids, dtype=np.int64)
-        k1 = self.k[ids] + 1
-        self.t[ids, k1], self.z[ids, k1], self.f[ids, k1] = t, z, f_true
-        self.now_t[ids], self.now_z[ids], self.now_fm[ids] = t, z, f_measured
+        if len(ids) != self._running.size:
+            raise ValueError(f"record of {len(ids)} episodes; {self._running.size} are running")
+        p1, sel = self.period + 1, self._sel
+        self.t[sel, p1], self.z[sel, p1], self.f[sel, p1] = t, z, f_true
+        self.now_fm[sel] = f_measured
         if contact is not None:
-            self.contact[ids, k1] = contact
+            self.contact[sel, p1] = contact
         if reward is not None:
-            self.reward[ids, k1 - 1] = reward
-            self.rewarded[ids] = True
-        self.k[ids] = k1
-        self.done[ids[k1 == self.n_steps[ids]]] = True
+            self.reward[sel, p1 - 1] = reward
+            self.rewarded[sel] = True
+        self.period = p1
+        if p1 in self._lengths:  # episodes whose last period this was
+            for i in ids[self.n_steps[ids] == p1].tolist():
+                self.end(i, "completed")
         for i, why in (ended or {}).items():
             self.end(i, why)
-        for j in np.flatnonzero(np.max(np.abs(z), axis=1) > _EXPLODE):
-            self.end(int(ids[j]), f"diverged: |state| > {_EXPLODE:g} at t={float(t[j]):.4g}")
+        big = np.abs(z).max(axis=1) > _EXPLODE  # (a NaN row is not: its controller reports it)
+        if big.any():
+            tj = np.broadcast_to(t, big.shape)
+            for j in np.flatnonzero(big).tolist():
+                self.end(int(ids[j]), f"diverged: |state| > {_EXPLODE:g} at t={float(tj[j]):.4g}")
 
     def result(self, i: int, plant: dict[str, Any]) -> Trajectory:
         """Episode ``i``'s trajectory: its completed periods and their samples.
@@ -396,7 +421,7 @@ class ClosedLoop:
             i: The episode.
             plant: The plant's description (`Plant.describe`), recorded with it.
         """
-        m = int(self.k[i])
+        m = int(self.k[i]) if self.done[i] else self.period
         plans = self.plans[i][:m]
         plan_arr = None
         if m and len(plans) == m and all(p is not None for p in plans):
@@ -428,6 +453,23 @@ class ClosedLoop:
     def results(self, plant: dict[str, Any]) -> list[Trajectory]:
         """Every episode's trajectory, in order (`result`)."""
         return [self.result(i, plant) for i in range(self.n)]
+
+
+def _batch_laws(controllers: list[Controller]) -> tuple[list[BatchLaw], np.ndarray, np.ndarray]:
+    # The laws of the groups of two or more controllers with one batch key; per
+    # controller its group (-1: called alone) and its row in the group's law.
+    group, slot = np.full(len(controllers), -1), np.zeros(len(controllers), dtype=np.int64)
+    members: dict[Any, list[int]] = {}
+    for i, c in enumerate(controllers):
+        key = None if c.preview_steps else c.batch_key()
+        if key is not None:
+            members.setdefault(key, []).append(i)
+    laws: list[BatchLaw] = []
+    for ids in members.values():
+        if len(ids) > 1:
+            group[ids], slot[ids] = len(laws), np.arange(len(ids))
+            laws.append(controllers[ids[0]].batch_law([controllers[i] for i in ids]))
+    return laws, group, slot
 
 
 def simulate(
@@ -467,7 +509,7 @@ def simulate(
         except NumericalError as e:
             loop.end(0, str(e))
             break
-        k = int(loop.k[0])
+        k = loop.period
         if on_sample is not None:
             on_sample(k + 1, state)
         stop = None
@@ -476,10 +518,10 @@ def simulate(
         why = state.terminal or stop
         loop.record(
             ids,
-            np.array([state.t]),
+            state.t,
             state.z[None, :],
-            np.array([state.f_true]),
-            np.array([state.f_measured]),
+            state.f_true,
+            state.f_measured,
             contact=None if state.contact is None else np.array([state.contact]),
             reward=None if state.reward is None else np.array([state.reward]),
             ended={0: str(why)} if why else None,
