@@ -109,3 +109,37 @@ def test_scenario_from_mapping_overrides_and_rejects_unknown():
         scenario_from_mapping({"force": {"slope": 1.0}})
     with pytest.raises(ConfigError, match="wrong type"):
         scenario_from_mapping({"duration": "long"})
+
+
+def test_force_batch_equals_each_profiles_scalar_calls():
+    """`ForceBatch` rows equal the profiles' own calls bit for bit: every kind, mixed in
+    one batch, at random times and exactly at runout switching times and pulse edges."""
+    from vaisdc_mj.scenarios import ConstantForce, ForceBatch
+
+    rng = np.random.default_rng(0)
+    profiles = []
+    for k in range(40):
+        kind = k % 5
+        if kind == 0:
+            profiles.append(ConstantForce(float(rng.uniform(0, 5))))
+        elif kind == 1:
+            profiles.append(LinearForce(a=float(rng.normal()), b=float(rng.uniform(0, 3))))
+        elif kind == 2:
+            profiles.append(RunoutForce.from_seed(int(rng.integers(1 << 30)), 10.0))
+        elif kind == 3:
+            profiles.append(SinusoidalForce(frequency=float(rng.uniform(0.1, 2))))
+        else:
+            profiles.append(ImpulseTrainForce())
+    fb = ForceBatch(profiles)
+    for _ in range(20):
+        ids = np.flatnonzero(rng.random(len(profiles)) < 0.7)
+        t = rng.uniform(0.0, 10.0, (ids.size, 1)) + np.arange(10) * 0.002
+        for j, i in enumerate(ids):  # some rows exactly on a jump
+            p = profiles[i]
+            if isinstance(p, RunoutForce) and len(p.times) > 1:
+                t[j, 3] = p.times[1]
+        got = fb(ids, t)
+        want = np.array(
+            [[profiles[i](float(tk)) for tk in row] for i, row in zip(ids, t, strict=True)]
+        )
+        assert np.array_equal(got, want)

@@ -25,7 +25,7 @@ from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.plants.chain import ChainLayout, chord_batch
 from vaisdc_mj.plants.mujoco_model import ChainSettings
 from vaisdc_mj.plants.mujoco_plant import MujocoPlant
-from vaisdc_mj.scenarios import ForceProfile, Scenario
+from vaisdc_mj.scenarios import ForceBatch, Scenario
 from vaisdc_mj.simulation import ClosedLoop, Trajectory
 
 __all__ = ["ChainBatch", "check_episodes", "simulate_batch"]
@@ -58,7 +58,6 @@ class ChainBatch:
         self.time = self.rows["time"]
         self.sensordata, self.geom_xpos = b.bind("sensordata"), b.bind("geom_xpos")
         self._warnings = np.zeros((n, int(mujoco.mjtWarning.mjNWARNING)), dtype=np.int64)
-        self._counts: tuple[np.ndarray, np.ndarray] | None = None
 
     def load(self, i: int, data: mujoco.MjData) -> None:
         """Give simulation ``i`` the state of ``data`` (a plant set up by its reset)."""
@@ -67,18 +66,19 @@ class ChainBatch:
         self.time[i] = data.time
         self._warnings[i] = self.batch.warning[i, :, 1]  # counts from here on, as MujocoPlant
 
-    def advance(
-        self, ids: Sequence[int], forces: Sequence[ForceProfile], t0: Sequence[float], n: int
-    ) -> None:
-        """``n`` physics steps of simulations ``ids``, from times ``t0``, forces ``f(t)``."""
+    def advance(self, ids: np.ndarray, forces: ForceBatch, t0: np.ndarray, n: int) -> None:
+        """``n`` physics steps of simulations ``ids``, from times ``t0``, forces ``f(t)``.
+
+        ``forces`` holds every simulation's profile (row ``i`` for simulation ``i``).
+        """
         lay, ts = self.layout, self.timestep
         sel = np.asarray(ids)
-        # The scalar calls step_with_force makes at the same times (a profile's
-        # vectorised form may differ in the last bit).
-        f = np.array([[float(fi(t + j * ts)) for j in range(n)]
-                      for fi, t in zip(forces, t0, strict=True)])  # fmt: skip
+        # The profile at each step's start, t0 + j h, as step_with_force evaluates it.
+        f = forces(sel, np.asarray(t0, dtype=float)[:, None] + np.arange(n) * ts)
         qpos, qvel = self.qpos, self.qvel
         xfrc = self.rows["xfrc_applied"]
+        every = sel.size == self.n  # (ids are sorted and unique: then they are all)
+        bid, sel = (None, slice(None)) if every else (sel, sel)
         for j in range(n):
             if lay.ideal:
                 xfrc[sel, lay.tip, 2] = -f[:, j]
@@ -86,14 +86,13 @@ class ChainBatch:
                 self.ctrl[sel, lay.press] = -f[:, j] / lay.press_gear
                 qpos[sel, lay.track_q] = qpos[sel, lay.slider_q]
                 qvel[sel, lay.track_v] = qvel[sel, lay.slider_v]
-            self.batch.step(sel, 1, 0)
-        self._counts = None  # warning counters of this period, read once on demand
+            self.batch.step(bid, 1, 0)
         if lay.ideal:
             xfrc[sel, lay.tip, 2] = 0.0  # applied per step, never left behind
         else:
             qpos[sel, lay.track_q] = qpos[sel, lay.slider_q]
             qvel[sel, lay.track_v] = qvel[sel, lay.slider_v]
-        self.batch.forward(sel)
+        self.batch.forward(bid)
 
     def failures(self, ids: np.ndarray) -> dict[int, str]:
         """Why simulations ``ids`` failed in the last call, for those that did.
@@ -172,6 +171,7 @@ def simulate_batch(
         chain.load(i, plant.data)  # ... and the batch takes it over
         loop.start(i, state)
     describe = plant.describe()
+    forces = ForceBatch([sc.force for sc in scenarios])
     k = 0
     while (cmd := loop.command()) is not None:
         ids, u = cmd
@@ -179,7 +179,7 @@ def simulate_batch(
             continue
         chain.ctrl[ids, lay.motor] = u / lay.gear
         t0 = k * dt  # the period's start as MujocoPlant computes it
-        chain.advance(ids, [scenarios[i].force for i in ids], [t0] * ids.size, nsub)
+        chain.advance(ids, forces, np.full(ids.size, t0), nsub)
         k += 1
         t1 = k * dt
         failed = chain.failures(ids)
@@ -187,7 +187,7 @@ def simulate_batch(
             loop.end(i, f"mujoco plant: {err} at t={t1:.4g}")
         if failed:
             ids = ids[~np.isin(ids, list(failed))]
-        f1 = np.array([float(scenarios[i].force(t1)) for i in ids])
+        f1 = forces(ids, np.full((ids.size, 1), t1))[:, 0]
         loop.record(ids, np.full(ids.size, t1), chain.states(ids), f1,
                     chain.measured_forces(ids, f1), contact=chain.contacts(ids))  # fmt: skip
     return loop.results(describe)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -24,6 +24,7 @@ from vaisdc_mj.errors import ConfigError, check_choice, check_finite, check_posi
 
 __all__ = [
     "ForceProfile",
+    "ForceBatch",
     "ConstantForce",
     "LinearForce",
     "RunoutForce",
@@ -265,6 +266,79 @@ class ImpulseTrainForce(ForceProfile):
                     out.append(edge)
             k += 1
         return out
+
+
+class ForceBatch:
+    """Many force profiles evaluated at once: ``f_i(t)`` for rows of episodes.
+
+    Each row equals its profile's scalar calls bit for bit (tested): profiles of a
+    kind with an exact array form (constant, linear: the same IEEE operations;
+    runout: a table lookup) are evaluated together, the others one call at a time.
+
+    Args:
+        profiles: One profile per episode.
+
+    Example:
+        >>> fb = ForceBatch([ConstantForce(2.0), LinearForce(a=1.0, b=0.5)])
+        >>> fb(np.array([0, 1]), np.array([[0.0, 1.0], [0.0, 1.0]])).tolist()
+        [[2.0, 2.0], [0.5, 1.5]]
+    """
+
+    def __init__(self, profiles: Sequence[ForceProfile]) -> None:
+        self.profiles = list(profiles)
+        n = len(self.profiles)
+        self._kind = np.full(n, -1)  # index into self._forms, -1: scalar calls
+        self._forms: list[Callable[[np.ndarray, np.ndarray], np.ndarray]] = []
+        members: dict[type, list[int]] = {}
+        for i, p in enumerate(self.profiles):
+            if type(p) in (ConstantForce, LinearForce, RunoutForce):
+                members.setdefault(type(p), []).append(i)
+        for cls, ids in members.items():
+            self._kind[ids] = len(self._forms)
+            self._forms.append(_array_form(cls, [self.profiles[i] for i in ids], ids, n))
+
+    def __call__(self, ids: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Forces ``f[j, k] = profiles[ids[j]](t[j, k])``; ``t`` has one row per id."""
+        t = np.asarray(t, dtype=float)
+        out = np.empty(t.shape)
+        kind = self._kind[ids]
+        for g, form in enumerate(self._forms):
+            sel = np.flatnonzero(kind == g)
+            if sel.size:
+                out[sel] = form(ids[sel], t[sel])
+        for j in np.flatnonzero(kind < 0).tolist():
+            p = self.profiles[int(ids[j])]
+            out[j] = [float(p(float(tk))) for tk in t[j].tolist()]
+        return out
+
+
+def _array_form(
+    cls: type, profiles: list[ForceProfile], ids: list[int], n: int
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    # The exact array form of one kind; its tables are indexed by episode (n rows).
+    def table(rows: list[tuple[float, ...]], fill: float) -> np.ndarray:
+        width = max(len(r) for r in rows)
+        out = np.full((n, width), fill)
+        for i, r in zip(ids, rows, strict=True):
+            out[i, : len(r)] = r
+        return out
+
+    if cls is ConstantForce:
+        value = table([(p.value,) for p in profiles], 0.0)[:, 0]
+        return lambda rows, t: np.broadcast_to(value[rows][:, None], t.shape)
+    if cls is LinearForce:
+        a = table([(p.a,) for p in profiles], 0.0)[:, 0]
+        b = table([(p.b,) for p in profiles], 0.0)[:, 0]
+        return lambda rows, t: a[rows][:, None] * t + b[rows][:, None]  # a t + b, as __call__
+    # Runout: the level after the last switching time <= t (bisect_right), as __call__.
+    times = table([p.times for p in profiles], math.inf)
+    levels = table([p.levels for p in profiles], math.nan)
+
+    def runout(rows: np.ndarray, t: np.ndarray) -> np.ndarray:
+        i = (times[rows][:, None, :] <= t[:, :, None]).sum(axis=2) - 1
+        return levels[rows[:, None], np.maximum(i, 0)]
+
+    return runout
 
 
 FORCE_KINDS: dict[str, type[ForceProfile]] = {

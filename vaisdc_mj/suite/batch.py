@@ -22,6 +22,7 @@ import numpy as np
 from controllers.base import Controller
 from vaisdc_mj.batch import ChainBatch, check_episodes
 from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.scenarios import ForceBatch
 from vaisdc_mj.simulation import ClosedLoop, Trajectory
 from vaisdc_mj.suite.plant import SuitePlant
 from vaisdc_mj.suite.soft_tool import Physics, rewards_of
@@ -81,7 +82,7 @@ def run_batch(
     loop = ClosedLoop(controllers, scenarios, plant.input_limits)
     for i, state in enumerate(firsts):
         loop.start(i, state)
-    forces = [sc.force for sc in scenarios]
+    forces = ForceBatch([sc.force for sc in scenarios])
     steps = np.zeros(n, dtype=np.int64)
     describe = plant.describe()
     lo, hi = ctrlrange[lay.motor]
@@ -91,18 +92,18 @@ def run_batch(
             continue
         # `motor_control` of the action u / gear, as the environment's step sets it.
         chain.ctrl[ids, lay.motor] = np.minimum(np.maximum(u / lay.gear, lo), hi)
-        t0 = [float(chain.time[i]) for i in ids]
-        chain.advance(ids, [forces[i] for i in ids], t0, nsub)
+        t0 = chain.time[ids].copy()
+        chain.advance(ids, forces, t0, nsub)
         failed = chain.failures(ids)
         for i, err in failed.items():  # (MuJoCo reset the data on a warning: t from the start)
-            loop.end(i, f"suite: {err} at t={t0[int(np.searchsorted(ids, i))] + period:.4g}")
+            loop.end(i, f"suite: {err} at t={float(t0[np.searchsorted(ids, i)]) + period:.4g}")
         if failed:
             ids = ids[~np.isin(ids, list(failed))]
             if ids.size == 0:
                 continue
         t = chain.time[ids].copy()
         # The task's after_step: the force now applied (also the prescribed force).
-        applied = np.array([float(forces[i](ti)) for i, ti in zip(ids, t.tolist(), strict=True)])
+        applied = forces(ids, t[:, None])[:, 0]
         z = chain.states(ids)
         f = chain.measured_forces(ids, applied)
         r = rewards_of(z[:, 1], z[:, 0], chain.ctrl[ids, lay.motor])
