@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+import numba
 import numpy as np
 
 from vaisdc_mj.configtools import from_mapping, replace_checked
@@ -333,12 +334,38 @@ def _array_form(
     # Runout: the level after the last switching time <= t (bisect_right), as __call__.
     times = table([p.times for p in profiles], math.inf)
     levels = table([p.levels for p in profiles], math.nan)
+    counts = np.zeros(n, dtype=np.int64)
+    counts[ids] = [len(p.times) for p in profiles]
 
     def runout(rows: np.ndarray, t: np.ndarray) -> np.ndarray:
-        i = (times[rows][:, None, :] <= t[:, :, None]).sum(axis=2) - 1
-        return levels[rows[:, None], np.maximum(i, 0)]
+        out = np.empty(t.shape)
+        _runout_levels(times, levels, counts, np.asarray(rows, dtype=np.int64), t, out)
+        return out
 
     return runout
+
+
+@numba.njit(cache=True)
+def _runout_levels(
+    times: np.ndarray,
+    levels: np.ndarray,
+    counts: np.ndarray,
+    rows: np.ndarray,
+    t: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    # bisect_right on each row's switching times (a profile can have hundreds).
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        for k in range(t.shape[1]):
+            lo, hi = 0, counts[r]
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if t[j, k] < times[r, mid]:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            out[j, k] = levels[r, max(lo - 1, 0)]
 
 
 FORCE_KINDS: dict[str, type[ForceProfile]] = {
@@ -428,7 +455,10 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready description of the scenario."""
-        force = {"kind": self.force.kind, **dataclasses.asdict(self.force)}
+        # The profile's fields as they are (floats and tuples of floats): asdict's deep
+        # copy of a long runout profile cost more than the rest of an episode's record.
+        fields = {f.name: getattr(self.force, f.name) for f in dataclasses.fields(self.force)}
+        force = {"kind": self.force.kind, **fields}
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         out["force"] = force
         out["initial_state"] = list(self.initial_state)
