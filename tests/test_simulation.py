@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from controllers.base import ControlInfo, Controller, Observation
 from vaisdc_mj.plants import PaperPlant
@@ -123,3 +124,27 @@ def test_one_loop_over_mixed_groups_equals_each_episode_alone(params):
             assert np.array_equal(getattr(tr, field), getattr(want, field)), (i, field)
         assert list(tr.status) == list(want.status)
         assert (tr.plans is None) == (want.plans is None)
+
+
+def test_the_loop_refuses_a_record_that_skips_a_running_episode(params):
+    from controllers import make_controller
+    from vaisdc_mj.simulation import ClosedLoop
+
+    sc = Scenario(name="s", force=ConstantForce(2.0), duration=0.1, dt=0.02)
+    plants = [PaperPlant(params) for _ in range(3)]
+    loop = ClosedLoop([make_controller("lqr", params, 0.02) for _ in plants], [sc] * 3,
+                      plants[0].input_limits)  # fmt: skip
+    for i, pl in enumerate(plants):
+        loop.start(i, pl.reset(sc))
+    ids, u = loop.command()
+    assert ids.tolist() == [0, 1, 2] and u.shape == (3,)
+    states = [pl.step(float(v)) for pl, v in zip(plants, u, strict=True)]
+    with pytest.raises(ValueError, match="record of 2 episodes; 3 are running"):
+        loop.record(ids[:2], np.array([s.t for s in states[:2]]),
+                    np.array([s.z for s in states[:2]]), 2.0, 2.0)  # fmt: skip
+    loop.end(2, "stopped by the caller")  # ending it first makes the record valid
+    loop.record(ids[:2], np.array([s.t for s in states[:2]]),
+                np.array([s.z for s in states[:2]]), 2.0, 2.0)  # fmt: skip
+    trs = loop.results({})
+    assert [tr.n_steps for tr in trs] == [1, 1, 0]
+    assert trs[2].termination == "stopped by the caller"

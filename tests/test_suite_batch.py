@@ -89,3 +89,33 @@ def test_batched_evaluation_on_dask_equals_one_at_a_time():
             "soft_tool", "impulse_force", ["pid", "mpc"], scheduler=cluster.scheduler_address, **kw
         )
     assert json.dumps(got, sort_keys=True) == json.dumps(seq, sort_keys=True)
+
+
+def test_the_batchs_end_conditions_word_them_as_the_environment_step_does():
+    """`_ended` (the batch's last-step reasons, on arrays) gives the termination
+    `step_state` gives one environment step: the step limit, a collapse, lost
+    contact, a reward that is not finite, and their overlaps."""
+    import itertools
+    import math
+
+    from vaisdc_mj.suite.batch import _ended
+    from vaisdc_mj.suite.plant import step_state
+    from vaisdc_mj.suite.soft_tool import ends
+
+    cases = list(itertools.product([0.1, -1.6, 1.6], [True, False, None], [0.5, math.nan],
+                                   [False, True]))  # fmt: skip
+    for contact_kind in (True, None):  # a contact tissue (bool per row), or the ideal tissue
+        rows = [c for c in cases if (c[1] is None) == (contact_kind is None)]
+        n = len(rows)
+        ids = np.arange(n) + 3
+        t = np.linspace(0.02, 1.0, n)
+        theta = np.array([c[0] for c in rows])
+        r = np.array([c[2] for c in rows])
+        contact = None if contact_kind is None else np.array([c[1] for c in rows])
+        at_limit = np.array([c[3] for c in rows])
+        got = _ended(ids, t, theta, r, contact, at_limit)
+        for j, (th, con, rew, lim) in enumerate(rows):
+            discount = 1.0 if lim else ends(th, con)
+            obs = np.array([0.0, th, 0.0, 0.0, 1.0])
+            want = step_state(obs, rew, discount, float(t[j]), con, 1.0).terminal
+            assert got.get(int(ids[j]), "") == want, (th, con, rew, lim)
