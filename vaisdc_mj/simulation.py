@@ -166,6 +166,26 @@ class ClosedLoop:
         controllers: One controller per episode, distinct objects (reset here).
         scenarios: One scenario per episode.
         input_limits: The plant's actuator range ``(lo, hi)`` (N).
+
+    Example:
+        Two LQR episodes (one group, one law) on two paper plants:
+
+        >>> from controllers import make_controller
+        >>> from vaisdc_mj.params import ModelParams
+        >>> from vaisdc_mj.plants import PaperPlant
+        >>> from vaisdc_mj.scenarios import get_scenario
+        >>> sc, plants = get_scenario("linear"), [PaperPlant(ModelParams()) for _ in range(2)]
+        >>> loop = ClosedLoop([make_controller("lqr", ModelParams(), sc.dt) for _ in plants],
+        ...                   [sc, sc], plants[0].input_limits)
+        >>> for i, pl in enumerate(plants):
+        ...     loop.start(i, pl.reset(sc))
+        >>> while (cmd := loop.command()) is not None:
+        ...     ids, u = cmd
+        ...     st = [plants[i].step(float(ui)) for i, ui in zip(ids, u)]
+        ...     loop.record(ids, np.array([s.t for s in st]), np.array([s.z for s in st]),
+        ...                 np.array([s.f_true for s in st]), np.array([s.f_measured for s in st]))
+        >>> [tr.termination for tr in loop.results({})], len(loop.laws)
+        (['completed', 'completed'], 1)
     """
 
     def __init__(
