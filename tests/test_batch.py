@@ -70,3 +70,18 @@ def test_batched_runs_that_blow_up_end_as_one_at_a_time():
         assert a.termination == b.termination
         np.testing.assert_array_equal(a.z, b.z)
         np.testing.assert_array_equal(a.u, b.u)
+
+
+def test_a_batch_whose_runs_all_fail_in_one_period_ends_them_all():
+    # Two copies of a run that blows up: both fail in the same period, so the loop's
+    # record of that period has no episode left; each still ends as it does alone.
+    settings = plant_settings("mujoco", {"segments": 5, "base_stiffness": 0.0})
+    plant = make_plant("mujoco", settings)
+    sc = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=3.0,
+                  force=LinearForce(a=99.0, b=1.0))  # fmt: skip
+    alone = simulate(plant, make_controller("lqr", plant.design_params, 0.02), sc)
+    assert "MuJoCo warning" in alone.termination
+    ctrls = [make_controller("lqr", plant.design_params, 0.02) for _ in range(2)]
+    for tr in simulate_batch(settings, ctrls, [sc, sc]):
+        assert tr.termination == alone.termination
+        np.testing.assert_array_equal(tr.z, alone.z)

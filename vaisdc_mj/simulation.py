@@ -308,8 +308,10 @@ class ClosedLoop:
             t0 = time.perf_counter()
             u[pos] = law(slots, zz, ff)
             self.step_time[ids[pos], p] = (time.perf_counter() - t0) / max(pos.size, 1)
-        bad = [] if np.isfinite(u).all() else np.flatnonzero(~np.isfinite(u)).tolist()
-        for j in bad:  # (rows called alone have checked their own input)
+        bad = []  # (rows called alone check their own input)
+        if self._plan and not np.isfinite(u).all():
+            bad = np.flatnonzero(~np.isfinite(u)).tolist()
+        for j in bad:
             self._bad_input(int(ids[j]), float(u[j]))
         failed = list(bad)
         for j in alone:
@@ -428,8 +430,9 @@ class ClosedLoop:
                 self.end(i, "completed")
         for i, why in (ended or {}).items():
             self.end(i, why)
-        big = np.abs(z).max(axis=1) > _EXPLODE  # (a NaN row is not: its controller reports it)
-        if big.any():
+        a = np.abs(z)
+        if a.size and not a.max() <= _EXPLODE:  # some row is huge or NaN: which diverged?
+            big = a.max(axis=1) > _EXPLODE  # (a NaN row is not: its controller reports it)
             tj = np.broadcast_to(t, big.shape)
             for j in np.flatnonzero(big).tolist():
                 self.end(int(ids[j]), f"diverged: |state| > {_EXPLODE:g} at t={float(tj[j]):.4g}")

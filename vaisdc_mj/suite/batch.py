@@ -4,12 +4,13 @@
 episode, so each draws its force profile and initial state as the environment
 would), hands each reset state to one simulation of a `ChainBatch`, and then
 runs all of them through one `ClosedLoop`. Each period does what ``Environment.step``
-does for one episode: the motor control clipped to its ctrlrange
-(`soft_tool.motor_control`), the physics steps with the tissue force per step,
-then the task's reward, observation and termination computed by the task's own
-functions (`soft_tool.signals`, `rewards_of`, `ends`) on the
-simulations' rows, and the step limit of the environment. Per-episode results
-equal `evaluate.run_episode`'s bit for bit (tested).
+does for one episode, on all the simulations' rows at once: the motor control
+clipped to its ctrlrange (`soft_tool.motor_control`'s arithmetic), the physics
+steps with the tissue force per step, then the observation (the chord kernel
+`soft_tool.signals` uses, per row), the task's reward (`soft_tool.rewards_of`,
+the function the environment calls), its termination and the environment's step
+limit (`_ended`, worded as `step_state` words them: tested case by case).
+Per-episode results equal `evaluate.run_episode`'s bit for bit (tested).
 """
 
 from __future__ import annotations
