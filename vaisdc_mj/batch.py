@@ -22,7 +22,7 @@ import numpy as np
 
 from controllers.base import Controller
 from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.plants.chain import ChainLayout, chord_batch
+from vaisdc_mj.plants.chain import ChainLayout, chord_batch, contact_from_xpos
 from vaisdc_mj.plants.mujoco_model import ChainSettings
 from vaisdc_mj.plants.mujoco_plant import MujocoPlant
 from vaisdc_mj.scenarios import ForceBatch, Scenario
@@ -121,14 +121,9 @@ class ChainBatch:
         return np.stack([self.qpos[ids, lay.slider_q], th, self.qvel[ids, lay.slider_v], thd], 1)
 
     def contacts(self, ids: np.ndarray) -> np.ndarray | None:
-        """Whether each tip touches the tissue (`contact_from_xpos` per row; None: ideal)."""
+        """Whether each tip touches the tissue (`contact_from_xpos`; None: ideal tissue)."""
         lay = self.layout
-        if lay.ideal:
-            return None
-        tip, box = self.geom_xpos[ids, lay.tip_geom], self.geom_xpos[ids, lay.tissue_geom]
-        hx, hz = lay.tissue_half
-        pen = (tip[:, 2] + lay.tip_radius) - (box[:, 2] - hz)
-        return (pen > 0.0) & (np.abs(tip[:, 0] - box[:, 0]) < hx)
+        return None if lay.ideal else contact_from_xpos(lay, self.geom_xpos[ids])
 
     def measured_forces(self, ids: np.ndarray, applied: np.ndarray) -> np.ndarray:
         """The touch sensors of simulations ``ids``, or ``applied`` with the ideal tissue."""

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers import CONTROLLERS, controller_settings, make_controller
+from controllers.base import Controller
 from vaisdc_mj.configtools import from_mapping, to_plain
 from vaisdc_mj.design import DESIGN_MODELS, load_design_model, make_design_model
 from vaisdc_mj.errors import ConfigError, check_choice
@@ -31,6 +32,7 @@ __all__ = [
     "config_from_mapping",
     "make_plant",
     "run_compare",
+    "config_controller",
     "parse_controllers",
 ]
 
@@ -248,6 +250,16 @@ def make_plant(config: CompareConfig) -> Plant:
     return _build_plant(config.plant, config.plant_settings, config.model)
 
 
+def config_controller(config: CompareConfig, name: str, design: Any) -> Controller:
+    """Controller ``name`` of ``config``, on its own design-model file if it has one.
+
+    Otherwise on ``design``: the config's design model for its plant.
+    """
+    own = dict(config.designs).get(name)
+    dm = design if own is None else load_design_model(own)
+    return make_controller(name, dm, config.scenario.dt, config.override(name))
+
+
 def run_compare(
     config: CompareConfig,
     out: Path | None = None,
@@ -274,9 +286,7 @@ def run_compare(
     for name in config.controllers:
         if progress:
             progress(f"{config.scenario.name}: {name}")
-        own = dict(config.designs).get(name)
-        dm = design if own is None else load_design_model(own)
-        ctrl = make_controller(name, dm, config.scenario.dt, config.override(name))
+        ctrl = config_controller(config, name, design)
         tr = simulate(plant, ctrl, config.scenario)
         trajs[name] = tr
         metrics["controllers"][name] = compute_metrics(tr, config.metrics)

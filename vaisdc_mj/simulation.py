@@ -257,11 +257,6 @@ class ClosedLoop:
         self._noisy = [j for j, i in enumerate(ids.tolist()) if self.rngs[i] is not None]
         self._delayed = [j for j, i in enumerate(ids.tolist()) if self.pending[i]]
 
-    @property
-    def finished(self) -> bool:
-        """Whether every episode has ended."""
-        return self._running.size == 0
-
     def start(self, i: int, state: PlantState) -> None:
         """Record episode ``i``'s initial state (after the plant's reset)."""
         self.z[i, 0], self.f[i, 0], self.t[i, 0] = state.z, state.f_true, state.t

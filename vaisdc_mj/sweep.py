@@ -254,10 +254,9 @@ def run_batch(cfgs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for bit); ``wall_s`` is the batch's wall time shared out evenly. A run whose set-up
     fails is recorded as failed; if the batch itself fails, every run is run alone.
     """
-    from controllers import make_controller
     from vaisdc_mj.batch import simulate_batch
-    from vaisdc_mj.design import load_design_model, make_design_model
-    from vaisdc_mj.experiment import make_plant
+    from vaisdc_mj.design import make_design_model
+    from vaisdc_mj.experiment import config_controller, make_plant
     from vaisdc_mj.metrics import compute_metrics
 
     if len(cfgs) == 1:
@@ -271,14 +270,8 @@ def run_batch(cfgs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             compare = build_run(cfg)
             plant = plant or make_plant(compare)
             plant.check_scenario(compare.scenario)
-            name = compare.controllers[0]
-            own = dict(compare.designs).get(name)
-            if own is None:
-                dm = make_design_model(compare.design, plant.design_params, compare.design_file)
-            else:
-                dm = load_design_model(own)
-            ctrl = make_controller(name, dm, compare.scenario.dt, compare.override(name))
-            ready.append((i, compare, ctrl))
+            dm = make_design_model(compare.design, plant.design_params, compare.design_file)
+            ready.append((i, compare, config_controller(compare, compare.controllers[0], dm)))
         except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
             results[i] = _failed(e, 0.0)
     if ready:

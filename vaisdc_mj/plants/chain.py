@@ -140,6 +140,7 @@ class ChainLayout:
             raise ConfigError("MuJoCo model has no numeric named 'tissue_stiffness'")
         press = _id(m, A, "tissue_press")
         track = _id(m, J, "tissue_track")
+        box = _id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom")
         return cls(
             ideal=False,
             press=press,
@@ -149,11 +150,8 @@ class ChainLayout:
             tissue_v=int(m.jnt_dofadr[slide]),
             track_q=int(m.jnt_qposadr[track]),
             track_v=int(m.jnt_dofadr[track]),
-            tissue_geom=_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom"),
-            tissue_half=(
-                float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom"), 0]),
-                float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom"), 2]),
-            ),
+            tissue_geom=box,
+            tissue_half=(float(m.geom_size[box, 0]), float(m.geom_size[box, 2])),
             touch=int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, "tissue_force")]),
             tissue_z0=float(m.body_pos[_id(m, B, "tissue"), 2]),
             tip_radius=float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"), 0]),
@@ -227,12 +225,17 @@ def in_contact(lay: ChainLayout, d: mujoco.MjData) -> bool | None:
     return contact_from_xpos(lay, d.geom_xpos)
 
 
-def contact_from_xpos(lay: ChainLayout, geom_xpos: np.ndarray) -> bool:
-    """`in_contact` from one simulation's ``geom_xpos`` (ngeom, 3)."""
-    tip, box = geom_xpos[lay.tip_geom], geom_xpos[lay.tissue_geom]
+def contact_from_xpos(lay: ChainLayout, geom_xpos: np.ndarray) -> bool | np.ndarray:
+    """`in_contact` from ``geom_xpos``.
+
+    One simulation's (ngeom, 3) gives a bool; a batch's rows (n, ngeom, 3) give a
+    bool per row, with the same arithmetic.
+    """
+    tip, box = geom_xpos[..., lay.tip_geom, :], geom_xpos[..., lay.tissue_geom, :]
     hx, hz = lay.tissue_half
-    pen = (tip[2] + lay.tip_radius) - (box[2] - hz)
-    return bool(pen > 0.0 and abs(tip[0] - box[0]) < hx)
+    pen = (tip[..., 2] + lay.tip_radius) - (box[..., 2] - hz)
+    touching = (pen > 0.0) & (np.abs(tip[..., 0] - box[..., 0]) < hx)
+    return bool(touching) if touching.ndim == 0 else touching
 
 
 def design_values(m: mujoco.MjModel) -> tuple[float, float, float]:

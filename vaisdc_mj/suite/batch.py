@@ -5,11 +5,12 @@ episode, so each draws its force profile and initial state as the environment
 would), hands each reset state to one simulation of a `ChainBatch`, and then
 runs all of them through one `ClosedLoop`. Each period does what ``Environment.step``
 does for one episode, on all the simulations' rows at once: the motor control
-clipped to its ctrlrange (`soft_tool.motor_control`'s arithmetic), the physics
-steps with the tissue force per step, then the observation (the chord kernel
-`soft_tool.signals` uses, per row), the task's reward (`soft_tool.rewards_of`,
-the function the environment calls), its termination and the environment's step
-limit (`_ended`, worded as `step_state` words them: tested case by case).
+clipped to its ctrlrange (`soft_tool.motor_controls`, which the environment's
+`motor_control` calls), the physics steps with the tissue force per step, then
+the observation (the chord kernel `soft_tool.signals` uses, per row), the task's
+reward (`soft_tool.rewards_of`, the function the environment calls), its
+termination and the environment's step limit (worded by `end_reason`, as
+`step_state` words them).
 Per-episode results equal `evaluate.run_episode`'s bit for bit (tested).
 """
 
@@ -25,8 +26,8 @@ from vaisdc_mj.batch import ChainBatch, check_episodes
 from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.scenarios import ForceBatch
 from vaisdc_mj.simulation import ClosedLoop, Trajectory
-from vaisdc_mj.suite.plant import SuitePlant
-from vaisdc_mj.suite.soft_tool import Physics, rewards_of
+from vaisdc_mj.suite.plant import SuitePlant, end_reason
+from vaisdc_mj.suite.soft_tool import Physics, motor_controls, rewards_of
 
 __all__ = ["run_batch"]
 
@@ -86,13 +87,12 @@ def run_batch(
     forces = ForceBatch([sc.force for sc in scenarios])
     steps = np.zeros(n, dtype=np.int64)
     describe = plant.describe()
-    lo, hi = ctrlrange[lay.motor]
     while (cmd := loop.command()) is not None:
         ids, u = cmd
         if ids.size == 0:
             continue
-        # `motor_control` of the action u / gear, as the environment's step sets it.
-        chain.ctrl[ids, lay.motor] = np.minimum(np.maximum(u / lay.gear, lo), hi)
+        # The motor's control for the action u / gear, as the environment's step sets it.
+        chain.ctrl[ids, lay.motor] = motor_controls(lay, ctrlrange, u / lay.gear)
         t0 = chain.time[ids].copy()
         chain.advance(ids, forces, t0, nsub)
         failed = chain.failures(ids)
@@ -123,18 +123,10 @@ def _ended(
     contact: np.ndarray | None,
     at_limit: np.ndarray,
 ) -> dict[int, str]:
-    # The environment's last step, as `step_state` words it: the step limit (discount
-    # 1), the task's termination (`ends`: discount 0), or a reward that is not finite.
+    # The environment's last step (`end_reason`, as `step_state` words it): the step
+    # limit (discount 1), the task's termination (`ends`: discount 0), or a reward that
+    # is not finite.
     lost = np.zeros(theta.shape, dtype=bool) if contact is None else ~contact
     stop = at_limit | (np.abs(theta) >= math.pi / 2) | lost | ~np.isfinite(r)
-    out = {}
-    for j in np.flatnonzero(stop):
-        tj = float(t[j])
-        if not math.isfinite(float(r[j])):
-            why = f"reward {float(r[j])!r} is not finite at t={tj:.4g}"
-        elif at_limit[j]:
-            why = "completed"
-        else:
-            why = f"{'contact lost' if lost[j] else 'collapsed'} at t={tj:.4g}"
-        out[int(ids[j])] = why
-    return out
+    return {int(ids[j]): end_reason(float(t[j]), float(r[j]), True, not at_limit[j], lost[j])
+            for j in np.flatnonzero(stop)}  # fmt: skip

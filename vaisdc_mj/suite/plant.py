@@ -21,7 +21,7 @@ from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants.base import Plant, PlantState
 from vaisdc_mj.scenarios import Scenario
 
-__all__ = ["SuitePlant", "observation_to_design", "step_state"]
+__all__ = ["SuitePlant", "end_reason", "observation_to_design", "step_state"]
 
 
 def observation_to_design(observation: Any) -> tuple[np.ndarray, float]:
@@ -175,13 +175,27 @@ def step_state(
         f_true: The prescribed tissue force at ``t`` (N).
     """
     z, f = observation_to_design(observation)
-    terminal = ""
-    if discount is not None:
-        why = "contact lost" if contact is False else "collapsed"
-        terminal = f"{why} at t={t:.4g}" if discount == 0.0 else "completed"
     r = float(reward or 0.0)
-    if not math.isfinite(r):
-        terminal = f"reward {r!r} is not finite at t={t:.4g}"
+    terminal = end_reason(t, r, discount is not None, discount == 0.0, contact is False)
     return PlantState(
         t=t, z=z, f_measured=f, f_true=f_true, reward=r, terminal=terminal, contact=contact
     )
+
+
+def end_reason(t: float, reward: float, last: bool, ended: bool, lost: bool) -> str:
+    """How an environment step ends the episode, as its termination ('' if it goes on).
+
+    Args:
+        t: Time after the step (s).
+        reward: The step's reward (a non-finite one ends the episode with that reason).
+        last: Whether the step was the episode's last (the task's end or its time limit).
+        ended: Whether the task ended it (discount 0) rather than the time limit.
+        lost: Whether the tip lost the tissue (else the tool collapsed).
+    """
+    if not math.isfinite(reward):
+        return f"reward {reward!r} is not finite at t={t:.4g}"
+    if not last:
+        return ""
+    if not ended:
+        return "completed"
+    return f"{'contact lost' if lost else 'collapsed'} at t={t:.4g}"

@@ -50,6 +50,8 @@ __all__ = [
     "signals",
     "termination",
     "ends",
+    "motor_control",
+    "motor_controls",
 ]
 
 #: Episode length (s) when the task factory is given none.
@@ -290,8 +292,13 @@ def ends(theta: float, contact: bool | None) -> float | None:
 
 def motor_control(lay: ChainLayout, ctrlrange: np.ndarray, action: np.ndarray | float) -> float:
     """The motor's control for a normalised ``action`` (an action array or its value), clipped."""
+    return float(motor_controls(lay, ctrlrange, np.asarray(action, dtype=float).ravel()[:1])[0])
+
+
+def motor_controls(lay: ChainLayout, ctrlrange: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """`motor_control` of each normalised action of a batch: clipped to the ctrlrange."""
     lo, hi = ctrlrange[lay.motor]
-    return min(max(float(np.asarray(action).ravel()[0]), float(lo)), float(hi))
+    return np.minimum(np.maximum(actions, lo), hi)
 
 
 def _make(force_kind, time_limit, random, segments, tissue, base, environment_kwargs):
