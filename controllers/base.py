@@ -15,7 +15,7 @@ import numpy as np
 
 from vaisdc_mj.errors import ConfigError, NumericalError, all_finite, check_finite
 
-__all__ = ["Observation", "ControlInfo", "Controller", "BatchLaw", "check_bounds"]
+__all__ = ["Observation", "ControlInfo", "Controller", "BatchLaw", "BatchReport", "check_bounds"]
 
 
 @dataclass(frozen=True)
@@ -115,14 +115,29 @@ class Controller(abc.ABC):
         return check_finite("observation.f_measured", obs.f_measured)
 
 
+@dataclass
+class BatchReport:
+    """What an optimising `BatchLaw` reports about its last call, row by row.
+
+    The fields of `ControlInfo`, one entry per row of the call.
+    """
+
+    solve_time: np.ndarray
+    iterations: np.ndarray
+    status: list[str]
+    fallback: list[str]
+    plans: list[np.ndarray | None]
+
+
 class BatchLaw(abc.ABC):
     """One feedback law evaluated for a group of episodes at once (`Controller.batch_law`).
 
     Its contract: row ``j``'s input equals what the group's controller ``rows[j]``
     would return for the same observation, bit for bit, with the controller's state
-    advanced the same way. The closed loop hands it only finite states (and finite
-    forces when ``uses_force``); for any other row it calls the controller itself,
-    whose error then ends the episode.
+    advanced the same way; an optimising law's `report` gives each row the
+    `ControlInfo` the call would (its wall-clock times aside). The closed loop hands
+    it only finite states (and finite forces when ``uses_force``); for any other row
+    it calls the controller itself, whose error then ends the episode.
     """
 
     #: Whether the law reads the measured force (then a non-finite one is an error).
@@ -134,3 +149,7 @@ class BatchLaw(abc.ABC):
 
         Shapes: ``rows`` and ``f`` (m,), ``z`` (m, 4); returns (m,).
         """
+
+    def report(self) -> BatchReport | None:
+        """The rows' reports of the last call; None for an explicit law (the default)."""
+        return None

@@ -30,21 +30,29 @@ shifted previous plan while one lasts, else the saturated discrete LQR.
 from __future__ import annotations
 
 import time
+from collections.abc import Hashable, Sequence
 
 import numba
 import numpy as np
 
-from controllers.base import ControlInfo, Controller, Observation, check_state
+from controllers.base import (
+    BatchLaw,
+    BatchReport,
+    ControlInfo,
+    Controller,
+    Observation,
+    check_state,
+)
 from controllers.horizon_model import HorizonModel
 from controllers.mpc_settings import FORMULATION_NAMES, MPCSettings
-from controllers.qp_condensed import CondensedQP
+from controllers.qp_condensed import CondensedQP, CondensedRows
 from controllers.qp_sparse import SparseQP
 from controllers.riccati import check_weights, riccati_table
 from vaisdc_mj.design import DesignModel, design_model
 from vaisdc_mj.errors import ConfigError, check_positive
 from vaisdc_mj.params import ModelParams
 
-__all__ = ["MPC", "MPCSettings", "PlanFallback", "FORMULATIONS"]
+__all__ = ["MPC", "MPCLaw", "MPCSettings", "PlanFallback", "FORMULATIONS"]
 
 #: The QP formulations, by name (the names `MPCSettings.formulation` accepts).
 FORMULATIONS = {"condensed": CondensedQP, "sparse": SparseQP}
@@ -165,6 +173,21 @@ class MPC(Controller):
         self.qp_failures += 1
         return self._fb.step(z, f0, solve_time, iters, status)
 
+    def batch_key(self) -> Hashable | None:
+        """MPCs whose condensed QPs have one layout: one design, table and settings.
+
+        A group's QPs are written by one compiled call per period (`MPCLaw`); each is
+        still solved by its own solver, with its own warm start and fallback. None
+        for the sparse formulation and for a subclass with its own call.
+        """
+        if type(self).__call__ is not MPC.__call__ or self._nz or self.preview_steps:
+            return None
+        return ("mpc", id(self._lqr_table), self.settings, self.prior_weight)
+
+    def batch_law(self, group: Sequence[Controller]) -> BatchLaw:
+        """The group's law: its QPs written together, each solved on its own (`MPCLaw`)."""
+        return MPCLaw(group)
+
     def last_solution(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The last solved QP's primal and dual solution, unscaled (``record_solution``).
 
@@ -223,6 +246,53 @@ class MPC(Controller):
     def _shifted_dual(self, y: np.ndarray) -> np.ndarray:
         f = self._form  # shifted unscaled: the scale factors differ from row to row
         return _shift(f.E * y / f.c, self._nz) * f.c / f.E
+
+
+class MPCLaw(BatchLaw):
+    """`MPC` for a group of episodes: one compiled call writes every row's QP.
+
+    Per period, `CondensedRows.step` condenses each row's model at its measured
+    force and writes its QP data (the kernel each MPC's own call runs); then each
+    row finishes its step and is solved as its call would solve it: its own solver,
+    warm start, fallback and failure count. The rows' `ControlInfo` is in `report`.
+
+    Args:
+        group: MPCs with one `MPC.batch_key` (they share the QP layout).
+    """
+
+    def __init__(self, group: Sequence[Controller]) -> None:
+        self.mpcs: list[MPC] = list(group)  # type: ignore[arg-type]
+        self._rows = CondensedRows([c._form for c in self.mpcs])
+        self._report: BatchReport | None = None
+
+    def __call__(self, rows: np.ndarray, z: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Inputs for the rows' states ``z`` and measured forces ``f``."""
+        t0 = time.perf_counter()
+        codes = self._rows.step(rows, f, z).tolist()
+        share = (time.perf_counter() - t0) / max(rows.size, 1)  # each row's part of the kernel
+        m = rows.size
+        u, solve_time, iters = np.empty(m), np.empty(m), np.zeros(m, dtype=np.int64)
+        status, fallback, plans = [], [], []
+        for j, r in enumerate(rows.tolist()):
+            c = self.mpcs[r]
+            tj = time.perf_counter() - share
+            f0, zj = float(f[j]), z[j]
+            held = c._held
+            held[0] = f0
+            c._prepared = c._form.finish(codes[j], held, zj)
+            if c.settings.warm_start == "shifted" and c._w is not None:
+                c._qp.warm_start(*c._shifted(*c._w))
+            u[j], info = c._solve(zj, f0, tj)
+            solve_time[j], iters[j] = info.solve_time, info.iterations
+            status.append(info.status)
+            fallback.append(info.fallback)
+            plans.append(info.plan)
+        self._report = BatchReport(solve_time, iters, status, fallback, plans)
+        return u
+
+    def report(self) -> BatchReport | None:
+        """Each row's `ControlInfo` fields of the last call."""
+        return self._report
 
 
 @numba.njit(cache=True)

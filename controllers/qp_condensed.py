@@ -42,7 +42,7 @@ _MU_MAX = MU_MAX
 COND_MAX = 1e10
 ILL_CONDITIONED = "condensed QP ill-conditioned (long horizon: use formulation='sparse')"
 
-__all__ = ["CondensedQP", "condensed_cost", "COND_MAX", "ILL_CONDITIONED"]
+__all__ = ["CondensedQP", "CondensedRows", "condensed_cost", "COND_MAX", "ILL_CONDITIONED"]
 
 
 @numba.njit(cache=True)
@@ -265,6 +265,34 @@ def _step(
     return code
 
 
+@numba.njit(cache=True)
+def _step_rows(
+    rows: np.ndarray,
+    forces: np.ndarray,
+    z: np.ndarray,
+    last_f: np.ndarray,
+    mu_per_f: float,
+    Gc: np.ndarray,
+    ent: np.ndarray,
+    terminal: bool,
+    tf: np.ndarray,
+    tP: np.ndarray,
+    Q: np.ndarray,
+    R: float,
+    D: np.ndarray,
+    Pdata: np.ndarray,
+    Fs: np.ndarray,
+    q_lin: np.ndarray,
+    q: np.ndarray,
+    codes: np.ndarray,
+) -> None:
+    # `_step` of each row's QP (its held force forces[j], its state z[j]): one call per period.
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        codes[j] = _step(forces[j : j + 1], z[j], True, last_f[r], mu_per_f, Gc, ent[r],
+                         terminal, tf, tP, Q, R, D, Pdata[r], Fs[r], q_lin[r], q[r])  # fmt: skip
+
+
 def condensed_cost(
     Ad: np.ndarray, Bd: np.ndarray, nc: int, Q: np.ndarray, QN: np.ndarray, R: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -339,9 +367,12 @@ class CondensedQP(QPFormulation):
         return np.full(self.Np, f[0]) if self._held else f.copy()
 
     def _compute(self, forces: np.ndarray, z: np.ndarray) -> int:
+        return self._closed_form(_step(forces, z, True, *self._kargs), forces, z)
+
+    def _closed_form(self, code: int, forces: np.ndarray, z: np.ndarray) -> int:
+        # After the series kernel's step (its `code`): the closed form where it gave up.
         self._z = z
         self._held = forces.shape[0] == 1
-        code = _step(forces, z, True, *self._kargs)
         if code == 2:  # beyond the series: the closed form (forces of hundreds of N)
             fz = np.full(self.Np, forces[0]) if self._held else forces[: self.Np]
             self._ent[:] = self.model.entries(fz)
@@ -349,7 +380,11 @@ class CondensedQP(QPFormulation):
         return code
 
     def prepare(self, forces: np.ndarray, z: np.ndarray) -> bool:  # noqa: D102
-        code = self._compute(forces, z)
+        return self.finish(_step(forces, z, True, *self._kargs), forces, z)
+
+    def finish(self, code: int, forces: np.ndarray, z: np.ndarray) -> bool:
+        """`prepare` after its compiled step (``code``, from `_step` or `step_rows`)."""
+        code = self._closed_form(code, forces, z)
         if code == 3:
             self.failure = ILL_CONDITIONED
             self.reset()
@@ -365,3 +400,49 @@ class CondensedQP(QPFormulation):
         self._q_lin[:] = q_u * self.c * self.D
         _linear_cost(self._Fs, self._z, self._q_lin, self._q)
         self.qp.update_q(self._q)
+
+
+class CondensedRows:
+    """The condensed QPs of a group of MPCs with one layout, their data stacked by rows.
+
+    Each form's arrays become one row of a stacked array (the form keeps working on
+    its row), so that one compiled call writes every row's QP (`step`); each form
+    then finishes its own step (`CondensedQP.finish`) and solves on its own solver.
+
+    Args:
+        forms: The group's QPs: one model, weights, horizon and scaling.
+    """
+
+    _STACKED = ("_last_f", "_ent", "_P_data", "_Fs", "_q_lin", "_q")
+
+    def __init__(self, forms: list[CondensedQP]) -> None:
+        f0 = forms[0]
+        for f in forms[1:]:  # one kernel call uses the first form's fixed data for all
+            same = (f.Np, f.Nc, f._terminal, f._R) == (f0.Np, f0.Nc, f0._terminal, f0._R)
+            for a, b in ((f.D, f0.D), (f._Q, f0._Q), (f._Gc, f0._Gc), (f._tP, f0._tP)):
+                same = same and np.array_equal(a, b)
+            if not same:
+                raise ValueError("CondensedRows: the forms differ in horizon, weights or model")
+        self.forms = forms
+        stacked = {}
+        for name in self._STACKED:
+            a = np.ascontiguousarray(np.stack([getattr(f, name) for f in forms]))
+            for j, f in enumerate(forms):
+                setattr(f, name, a[j])
+            stacked[name] = a
+        for f in forms:
+            f._set_scaling(f.D)  # the kernel's arguments: now the rows
+        a = stacked
+        fixed = (f0.model.mu_per_f, f0._Gc)
+        shared = (f0._terminal, f0._tf, f0._tP, f0._Q, f0._R, f0.D)
+        self._args = (a["_last_f"], *fixed, a["_ent"], *shared,
+                      a["_P_data"], a["_Fs"], a["_q_lin"], a["_q"])  # fmt: skip
+
+    def step(self, rows: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """`_step` of rows ``rows`` at their held ``forces`` (m,) and states ``z`` (m, 4).
+
+        Returns each row's code, for its form's `CondensedQP.finish`.
+        """
+        codes = np.empty(rows.shape[0], dtype=np.int64)
+        _step_rows(rows, forces, z, *self._args, codes)
+        return codes

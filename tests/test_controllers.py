@@ -251,14 +251,27 @@ def _law_cases(params):
         # Saturating limits and integral action, so that the anti-windup branches run.
         "pid-windup": lambda: PID(params, DT, dataclasses.replace(
             fair, ki_theta=40.0, ki_x=-0.5, theta_ref_limit=0.05, u_min=-3.0, u_max=3.0)),
+        "mpc": lambda: make_controller("mpc", params, DT),
+        "mpc-osqp": lambda: make_controller("mpc-osqp", params, DT),
+        "mpc-literal": lambda: make_controller("mpc-literal", params, DT),
+        "mpc-shifted": lambda: make_controller("mpc", params, DT, {"warm_start": "shifted"}),
+        "mpc-cold": lambda: make_controller("mpc-osqp", params, DT, {"warm_start": "none"}),
+        # Np = 60: the condensed QP is too ill-conditioned to solve at the larger forces,
+        # so the shifted-plan and LQR fallbacks run.
+        "mpc-long": lambda: make_controller("mpc", params, DT, {"horizon": 60}),
     }  # fmt: skip
 
 
-@pytest.mark.parametrize("case", ["lqr", "lqr-fixed", "lqr-continuous", "pid", "pid-literal",
-                                  "pid-windup"])  # fmt: skip
+_LAW_CASES = ["lqr", "lqr-fixed", "lqr-continuous", "pid", "pid-literal", "pid-windup", "mpc",
+              "mpc-osqp", "mpc-literal", "mpc-shifted", "mpc-cold", "mpc-long"]  # fmt: skip
+
+
+@pytest.mark.parametrize("case", _LAW_CASES)
 def test_batch_laws_equal_the_controllers_call_by_call(params, case):
     """A group's `BatchLaw` gives each row the input its controller gives, bit for bit,
-    with rows dropping out and coming back (episodes of a batch end at different times)."""
+    with rows dropping out and coming back (episodes of a batch end at different times);
+    an optimiser's report gives each row its call's iterations, status, fallback and plan,
+    and each row's solver state (warm start, failure count) advances as its call's."""
     make = _law_cases(params)[case]
     n = 6
     group, alone = [make() for _ in range(n)], [make() for _ in range(n)]
@@ -267,15 +280,30 @@ def test_batch_laws_equal_the_controllers_call_by_call(params, case):
     assert len({c.batch_key() for c in group}) == 1 and group[0].batch_key() is not None
     law = group[0].batch_law(group)
     rng = np.random.default_rng(3)
-    saturated = 0
+    saturated, fallbacks = 0, set()
     for k in range(80):
         rows = np.flatnonzero(rng.random(n) < 0.8)
         z = rng.normal(0.0, [0.02, 0.3, 0.1, 2.0], (rows.size, 4))
         f = rng.uniform(0.0, 45.0, rows.size)  # beyond the gain table's ends too
+        if k % 9 == 4:
+            f[0] = 600.0  # beyond the MPC's series: its closed-form model
         u = law(rows, z, f)
+        rep = law.report()
         for j, i in enumerate(rows):
-            ui, _ = alone[i](Observation(k * DT, z[j], float(f[j])))
+            ui, info = alone[i](Observation(k * DT, z[j], float(f[j])))
             assert u[j] == ui, (case, k, i)
             saturated += abs(ui) >= 3.0
+            if rep is None:
+                assert info.status == "explicit"
+                continue
+            assert (rep.iterations[j], rep.status[j], rep.fallback[j]) == (
+                info.iterations, info.status, info.fallback), (case, k, i)  # fmt: skip
+            assert (rep.plans[j] is None) == (info.plan is None)
+            assert info.plan is None or np.array_equal(rep.plans[j], info.plan)
+            fallbacks.add(info.fallback)
     if case == "pid-windup":
         assert saturated > 20  # the saturated branches were exercised
+    if case.startswith("mpc"):
+        assert [c.qp_failures for c in group] == [c.qp_failures for c in alone]
+    if case == "mpc-long":
+        assert fallbacks == {"", "shifted", "lqr"}

@@ -233,7 +233,6 @@ class ClosedLoop:
             seed = 0 if sc.seed is None else sc.seed
             self.rngs.append(np.random.default_rng([seed, 7]) if noisy else None)
         self.pending = [collections.deque([0.0] * sc.input_delay) for sc in scenarios]
-        self._infos: dict[int, ControlInfo] = {}
         self._previews: dict[int, np.ndarray] = {}
         self._seen: tuple[np.ndarray, np.ndarray] | None = None  # (ids, z) of the last command
         for c in self.controllers:
@@ -302,7 +301,14 @@ class ClosedLoop:
                 pos, slots, zz, ff = pos[good], slots[good], zz[good], ff[good]
             t0 = time.perf_counter()
             u[pos] = law(slots, zz, ff)
-            self.step_time[ids[pos], p] = (time.perf_counter() - t0) / max(pos.size, 1)
+            rows = ids[pos]
+            self.step_time[rows, p] = (time.perf_counter() - t0) / max(pos.size, 1)
+            if (rep := law.report()) is not None:  # an optimiser's rows: as `_call` records
+                self.iters[rows, p], self.solve_time[rows, p] = rep.iterations, rep.solve_time
+                rp = zip(rows.tolist(), rep.status, rep.fallback, rep.plans, strict=True)
+                for i, st, fb, plan in rp:
+                    self.status[i, p], self.fallback[i, p] = st, fb
+                    self.plans[i].append(plan)
         bad = []  # (rows called alone check their own input)
         if self._plan and not np.isfinite(u).all():
             bad = np.flatnonzero(~np.isfinite(u)).tolist()
@@ -358,7 +364,6 @@ class ClosedLoop:
         )
         self.solve_time[i, k] = info.solve_time
         self.plans[i].append(info.plan)
-        self._infos[i] = info
         if not np.isfinite(uk):
             self._bad_input(i, uk)
             return None
@@ -381,8 +386,15 @@ class ClosedLoop:
         )
 
     def info(self, i: int) -> ControlInfo:
-        """Episode ``i``'s controller's report of the last `command` (a batch law's: explicit)."""
-        return self._infos.get(i) or ControlInfo(status="explicit")
+        """Episode ``i``'s controller's report of the last `command`, as recorded."""
+        p, plans = self.period, self.plans[i]
+        return ControlInfo(
+            solve_time=float(self.solve_time[i, p]),
+            iterations=int(self.iters[i, p]),
+            status=str(self.status[i, p]),
+            fallback=str(self.fallback[i, p]),
+            plan=plans[p] if len(plans) > p else None,
+        )
 
     def record(
         self,
