@@ -551,11 +551,14 @@ def bench_eval(
     """Episodes per second: batched against one at a time, in the same run.
 
     The N = 10 contact chain: ``episodes`` randomised 10 s runout episodes run batched
-    (every CPU); the first ``single_episodes`` of them also one at a time, for the
-    ratio of rates; LQR (the physics-bound case) and MPC. The suite task: `evaluate`
-    of PID, LQR and MPC on ``soft_tool/runout_force`` with ``suite_episodes`` each,
-    batched on a pool of every CPU, against a tenth of them one at a time through
-    the dm_control environment on the same pool (the issue's evaluation command).
+    (every CPU) and ``single_episodes`` of them one at a time, for the ratio of rates;
+    LQR (the physics-bound case) and MPC. The episodes are split into ``repeats``
+    rounds, each a one-at-a-time share and then its batched share back to back, so
+    that the machine's drift affects both sides of each round's ratio alike; the
+    ratio reported is the median over the rounds. The suite task: `evaluate` of PID,
+    LQR and MPC on ``soft_tool/runout_force`` with ``suite_episodes`` each, batched on
+    a pool of every CPU, against a tenth of them one at a time through the
+    dm_control environment on the same pool (the issue's evaluation command).
     """
     import os
 
@@ -566,29 +569,43 @@ def bench_eval(
     settings = plant_settings("mujoco", {"segments": 10})
     plant = make_plant("mujoco", settings)
     scs = _eval_scenarios(episodes, 0, 10.0)
+    rounds = max(1, min(repeats, single_episodes, episodes))
+    cut_b = np.linspace(0, episodes, rounds + 1).round().astype(int)
+    cut_s = np.linspace(0, single_episodes, rounds + 1).round().astype(int)
     results: dict[str, Any] = {}
     for name in ("lqr", "mpc"):
-        say(f"{name}: {single_episodes} episodes one at a time")
-        t0 = time.perf_counter()
-        single = [simulate(plant, make_controller(name, plant.design_params, 0.02), sc)
-                  for sc in scs[:single_episodes]]  # fmt: skip
-        t_single = time.perf_counter() - t0
-        say(f"{name}: {episodes} episodes batched")
-        t0 = time.perf_counter()
-        ctrls = [make_controller(name, plant.design_params, 0.02) for _ in scs]
-        batch = simulate_batch(settings, ctrls, scs)
-        t_batch = time.perf_counter() - t0
-        same = all(np.array_equal(a.z, b.z) and np.array_equal(a.u, b.u)
-                   for a, b in zip(single, batch, strict=False))  # fmt: skip
+        t_single = t_batch = 0.0
+        same, stable, ratios_r = True, [], []
+        for r in range(rounds):
+            part = scs[cut_b[r] : cut_b[r + 1]]
+            ns = min(int(cut_s[r + 1] - cut_s[r]), len(part))
+            say(f"{name}, round {r + 1}/{rounds}: {ns} episodes one at a time, {len(part)} batched")
+            t0 = time.perf_counter()
+            single = [simulate(plant, make_controller(name, plant.design_params, 0.02), sc)
+                      for sc in part[:ns]]  # fmt: skip
+            ts = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            ctrls = [make_controller(name, plant.design_params, 0.02) for _ in part]
+            batch = simulate_batch(settings, ctrls, part)
+            tb = time.perf_counter() - t0
+            t_single, t_batch = t_single + ts, t_batch + tb
+            ratios_r.append((len(part) / tb) / (ns / ts))
+            same = same and all(np.array_equal(a.z, b.z) and np.array_equal(a.u, b.u)
+                                for a, b in zip(single, batch, strict=False))  # fmt: skip
+            stable += [compute_metrics(tr)["stable"] for tr in batch]
+        n_single = int(sum(min(int(cut_s[r + 1] - cut_s[r]), int(cut_b[r + 1] - cut_b[r]))
+                           for r in range(rounds)))  # fmt: skip
         results[name] = {
-            "single_episodes_per_s": single_episodes / t_single,
+            "single_episodes_per_s": n_single / t_single,
             "batch_episodes_per_s": episodes / t_batch,
             "batch_wall_s": t_batch,
             "episodes": episodes,
+            "rounds": rounds,
+            "round_ratios": ratios_r,
             "identical_to_single": bool(same),
-            "stable_fraction": float(np.mean([compute_metrics(tr)["stable"] for tr in batch])),
+            "stable_fraction": float(np.mean(stable)),
         }
-    ratios = {f"{n}_batch_over_single": r["batch_episodes_per_s"] / r["single_episodes_per_s"]
+    ratios = {f"{n}_batch_over_single": float(np.median(r["round_ratios"]))
               for n, r in results.items()}  # fmt: skip
     suite = _bench_suite_eval(suite_episodes, say)
     ratios["suite_batched_over_one_at_a_time"] = (
