@@ -30,23 +30,14 @@ def test_batched_equals_one_at_a_time(name, segments):
     plant = make_plant("mujoco", settings)
     scs = _scenarios()
     single = [simulate(plant, make_controller(name, plant.design_params, 0.02), sc) for sc in scs]
-    for nthread, chunks in ((1, 1), (2, 1), (2, 2), (1, 3)):  # 2, 3: pipelined chunks
+    for nthread in (1, 2):
         ctrls = [make_controller(name, plant.design_params, 0.02) for _ in scs]
-        batch = simulate_batch(settings, ctrls, scs, nthread=nthread, chunks=chunks)
+        batch = simulate_batch(settings, ctrls, scs, nthread=nthread)
         for a, b in zip(single, batch, strict=True):
             for key in ("t", "z", "f", "f_measured", "u", "u_command", "contact"):
                 np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
             ma, mb = compute_metrics(a), compute_metrics(b)
             assert json.dumps(ma, sort_keys=True) == json.dumps(mb, sort_keys=True)
-
-
-def test_a_batch_refuses_a_bad_chunk_count():
-    settings = plant_settings("mujoco", {"segments": 1})
-    design = make_plant("mujoco", settings).design_params
-    for chunks in (0, 4, 1.5, True):
-        ctrls = [make_controller("lqr", design, 0.02) for _ in range(3)]
-        with pytest.raises(ConfigError, match=r"chunks=.*expected an integer from 1 to 3"):
-            simulate_batch(settings, ctrls, _scenarios(), chunks=chunks)
 
 
 def test_a_batch_refuses_shared_controllers_and_mixed_periods():
@@ -74,12 +65,11 @@ def test_batched_runs_that_blow_up_end_as_one_at_a_time():
                         force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 21.0))))  # fmt: skip
     single = [simulate(plant, make_controller("lqr", plant.design_params, 0.02), sc) for sc in scs]
     assert all("MuJoCo warning" in tr.termination for tr in single)
-    for chunks in (1, 2):  # 2: one pipelined chunk ends while the other runs on
-        ctrls = [make_controller("lqr", plant.design_params, 0.02) for _ in scs]
-        for a, b in zip(single, simulate_batch(settings, ctrls, scs, chunks=chunks), strict=True):
-            assert a.termination == b.termination
-            np.testing.assert_array_equal(a.z, b.z)
-            np.testing.assert_array_equal(a.u, b.u)
+    ctrls = [make_controller("lqr", plant.design_params, 0.02) for _ in scs]
+    for a, b in zip(single, simulate_batch(settings, ctrls, scs), strict=True):
+        assert a.termination == b.termination
+        np.testing.assert_array_equal(a.z, b.z)
+        np.testing.assert_array_equal(a.u, b.u)
 
 
 def test_a_batch_whose_runs_all_fail_in_one_period_ends_them_all():

@@ -8,21 +8,13 @@ any thread count. Each simulation does what `MujocoPlant.step` does: the tissue
 force held per physics step, the tissue track following the base, ``mj_step``,
 and ``mj_forward`` at the end of the period; the observer is the same compiled
 function. Per-episode results equal the one-at-a-time loop's bit for bit (tested).
-Controllers with a batch law (LQR, PID, MPC) are evaluated once per group and
-period (an MPC group's QPs written by one compiled call, each then solved on its
-own); the others once per episode. From 16 episodes on, the episodes run in two
-pipelined chunks, so that one chunk's controllers run while the other's physics
-steps on MuJoCo's threads.
+Controllers with a batch law (LQR, PID) are evaluated once per group and period;
+the others once per episode (an MPC solves one QP each).
 """
 
 from __future__ import annotations
 
-import concurrent.futures
-import contextlib
-import os
-import sys
-import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 
 import mujoco
 import mujoco.batch
@@ -139,75 +131,19 @@ class ChainBatch:
         return applied if lay.ideal else self.sensordata[ids, lay.touch]
 
 
-class _Chunk:
-    """Some episodes of a batch: their loop, their simulations and the period's inputs."""
-
-    def __init__(self, plant: MujocoPlant, controllers, scenarios, nthread: int) -> None:
-        self.lay, self.dt = plant.layout, scenarios[0].dt
-        self.nsub = round(self.dt / plant.timestep)
-        self.chain = ChainBatch(plant.model, self.lay, len(scenarios), nthread)
-        self.loop = ClosedLoop(controllers, scenarios, plant.input_limits)
-        for i, sc in enumerate(scenarios):
-            state = plant.reset(sc)  # the scratch plant sets the design state ...
-            self.chain.load(i, plant.data)  # ... and the batch takes it over
-            self.loop.start(i, state)
-        self.forces = ForceBatch([sc.force for sc in scenarios])
-        self.k = 0
-        self.ids: np.ndarray | None = None
-
-    def command(self) -> bool:
-        """The loop's command for the next period; False once every episode has ended."""
-        while (cmd := self.loop.command()) is not None:
-            ids, u = cmd
-            if ids.size:
-                self.chain.ctrl[ids, self.lay.motor] = u / self.lay.gear
-                self.ids = ids
-                return True
-        return False
-
-    def physics(self) -> None:
-        """The period's physics steps (MuJoCo's threads; the GIL is free in its steps)."""
-        ids = self.ids
-        t0 = self.k * self.dt  # the period's start as MujocoPlant computes it
-        self.chain.advance(ids, self.forces, np.full(ids.size, t0), self.nsub)
-
-    def record(self) -> None:
-        """Record the states the physics reached (and the simulations that failed)."""
-        ids, chain = self.ids, self.chain
-        self.k += 1
-        t1 = self.k * self.dt
-        failed = chain.failures(ids)
-        for i, err in failed.items():
-            self.loop.end(i, f"mujoco plant: {err} at t={t1:.4g}")
-        if failed:
-            ids = ids[~np.isin(ids, list(failed))]
-        f1 = self.forces(ids, np.full((ids.size, 1), t1))[:, 0]
-        self.loop.record(ids, np.full(ids.size, t1), chain.states(ids), f1,
-                         chain.measured_forces(ids, f1), contact=chain.contacts(ids))  # fmt: skip
-
-
 def simulate_batch(
     settings: ChainSettings,
     controllers: Sequence[Controller],
     scenarios: Sequence[Scenario],
     nthread: int = 0,
-    chunks: int | None = None,
 ) -> list[Trajectory]:
     """Run episode ``i`` (``controllers[i]`` on ``scenarios[i]``) for every ``i``, together.
-
-    The episodes run in ``chunks`` groups, each with its own loop and batch of
-    simulations, pipelined: while one chunk's physics steps on MuJoCo's threads, the
-    main thread runs the next chunk's controllers (an MPC's QPs), so that the
-    controllers' serial time overlaps the physics. Results do not depend on it.
 
     Args:
         settings: The MuJoCo chain every episode runs on.
         controllers: One controller per episode (distinct objects: they keep state).
         scenarios: One scenario per episode, all with the same control period.
         nthread: Threads of the batch (0: every CPU).
-        chunks: Pipelined groups (None: 2 from 16 episodes on when the physics has two
-            or more threads, else 1: with one physics thread per process, as in a
-            pool of processes, the CPUs are busy already).
 
     Returns:
         The trajectories, in order, as `simulate` gives them.
@@ -218,67 +154,38 @@ def simulate_batch(
     if len(dts) != 1:
         raise ConfigError(f"scenarios with control periods {sorted(dts)}; a batch needs one")
     plant = MujocoPlant(settings)
+    lay = plant.layout
     for sc in scenarios:
         plant.check_scenario(sc)  # every input checked before any run
-    threads = (os.cpu_count() or 1) if nthread == 0 else nthread
-    k = (2 if n >= 16 and threads >= 2 else 1) if chunks is None else chunks
-    if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= n:
-        raise ConfigError(f"chunks={chunks!r}; expected an integer from 1 to {n} (the episodes)")
-    cuts = np.linspace(0, n, k + 1).round().astype(int)
-    parts = [_Chunk(plant, controllers[a:b], scenarios[a:b], nthread)
-             for a, b in zip(cuts[:-1], cuts[1:], strict=True)]  # fmt: skip
+    dt = scenarios[0].dt
+    nsub = round(dt / plant.timestep)
+    chain = ChainBatch(plant.model, lay, n, nthread)
+    loop = ClosedLoop(controllers, scenarios, plant.input_limits)
+    for i, sc in enumerate(scenarios):
+        state = plant.reset(sc)  # the scratch plant sets the design state ...
+        chain.load(i, plant.data)  # ... and the batch takes it over
+        loop.start(i, state)
     describe = plant.describe()
-    if k == 1:
-        (c,) = parts
-        while c.command():
-            c.physics()
-            c.record()
-    else:
-        _pipeline(parts)
-    return [tr for c in parts for tr in c.loop.results(describe)]
-
-
-_SWITCH = {"depth": 0, "saved": 0.0}
-_SWITCH_LOCK = threading.Lock()
-
-
-@contextlib.contextmanager
-def _short_switch_interval(seconds: float = 1e-4) -> Iterator[None]:
-    # The interpreter's switch interval shortened while any pipeline runs (pipelines in
-    # several threads: the first in sets it, the last out restores it).
-    with _SWITCH_LOCK:
-        if _SWITCH["depth"] == 0:
-            _SWITCH["saved"] = sys.getswitchinterval()
-            sys.setswitchinterval(min(_SWITCH["saved"], seconds))
-        _SWITCH["depth"] += 1
-    try:
-        yield
-    finally:
-        with _SWITCH_LOCK:
-            _SWITCH["depth"] -= 1
-            if _SWITCH["depth"] == 0:
-                sys.setswitchinterval(_SWITCH["saved"])
-
-
-def _pipeline(parts: list[_Chunk]) -> None:
-    # Round robin: record a chunk's physics, command it, hand its physics to the worker
-    # thread, go on to the next chunk. The worker re-takes the GIL between MuJoCo's step
-    # calls: a short switch interval keeps the main thread's Python from stalling it
-    # (with Python's default 5 ms, each of a period's step calls could wait that long).
-    with _short_switch_interval():
-        with concurrent.futures.ThreadPoolExecutor(1) as worker:
-            running: dict[int, concurrent.futures.Future] = {}
-            active = list(range(len(parts)))
-            while active:
-                for j in list(active):
-                    c = parts[j]
-                    if j in running:
-                        running.pop(j).result()
-                        c.record()
-                    if c.command():
-                        running[j] = worker.submit(c.physics)
-                    else:
-                        active.remove(j)
+    forces = ForceBatch([sc.force for sc in scenarios])
+    k = 0
+    while (cmd := loop.command()) is not None:
+        ids, u = cmd
+        if ids.size == 0:
+            continue
+        chain.ctrl[ids, lay.motor] = u / lay.gear
+        t0 = k * dt  # the period's start as MujocoPlant computes it
+        chain.advance(ids, forces, np.full(ids.size, t0), nsub)
+        k += 1
+        t1 = k * dt
+        failed = chain.failures(ids)
+        for i, err in failed.items():
+            loop.end(i, f"mujoco plant: {err} at t={t1:.4g}")
+        if failed:
+            ids = ids[~np.isin(ids, list(failed))]
+        f1 = forces(ids, np.full((ids.size, 1), t1))[:, 0]
+        loop.record(ids, np.full(ids.size, t1), chain.states(ids), f1,
+                    chain.measured_forces(ids, f1), contact=chain.contacts(ids))  # fmt: skip
+    return loop.results(describe)
 
 
 def check_episodes(controllers: Sequence[Controller], n: int) -> None:
