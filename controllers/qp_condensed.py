@@ -267,26 +267,11 @@ def _step(
 
 @numba.njit(cache=True)
 def _step_rows(
-    rows: np.ndarray,
-    forces: np.ndarray,
-    z: np.ndarray,
-    last_f: np.ndarray,
-    mu_per_f: float,
-    Gc: np.ndarray,
-    ent: np.ndarray,
-    terminal: bool,
-    tf: np.ndarray,
-    tP: np.ndarray,
-    Q: np.ndarray,
-    R: float,
-    D: np.ndarray,
-    Pdata: np.ndarray,
-    Fs: np.ndarray,
-    q_lin: np.ndarray,
-    q: np.ndarray,
-    codes: np.ndarray,
+    rows: np.ndarray, forces: np.ndarray, z: np.ndarray, args: tuple, codes: np.ndarray
 ) -> None:
-    # `_step` of each row's QP (its held force forces[j], its state z[j]): one call per period.
+    # `_step` of each row's QP (its held force forces[j], its state z[j]): one call per
+    # period. args: `_step`'s arguments after `series`, the per-row ones stacked by rows.
+    last_f, mu_per_f, Gc, ent, terminal, tf, tP, Q, R, D, Pdata, Fs, q_lin, q = args
     for j in range(rows.shape[0]):
         r = rows[j]
         codes[j] = _step(forces[j : j + 1], z[j], True, last_f[r], mu_per_f, Gc, ent[r],
@@ -444,5 +429,5 @@ class CondensedRows:
         Returns each row's code, for its form's `CondensedQP.finish`.
         """
         codes = np.empty(rows.shape[0], dtype=np.int64)
-        _step_rows(rows, forces, z, *self._args, codes)
+        _step_rows(rows, forces, z, self._args, codes)
         return codes
