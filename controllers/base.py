@@ -112,7 +112,12 @@ class Controller(abc.ABC):
 
     @staticmethod
     def _finite_force(obs: Observation) -> float:
-        return check_finite("observation.f_measured", obs.f_measured)
+        # A NaN or infinite reading is numerical trouble (it ends the episode); a value
+        # that is not a number at all is a caller's error.
+        f = obs.f_measured
+        if isinstance(f, float | int | np.floating | np.integer) and not math.isfinite(f):
+            raise NumericalError(f"measured force {float(f)!r} at t={obs.t:.6g} is not finite")
+        return check_finite("observation.f_measured", f)
 
 
 @dataclass

@@ -126,6 +126,38 @@ def test_one_loop_over_mixed_groups_equals_each_episode_alone(params):
         assert (tr.plans is None) == (want.plans is None)
 
 
+@pytest.mark.parametrize("name", ["lqr", "mpc"])
+def test_a_non_finite_force_ends_its_episode_not_the_batch(params, name):
+    """A NaN force reading in one episode of a group (its law reads the force) ends that
+    episode with its controller's error; the others run on, each as it runs alone."""
+    from controllers import make_controller
+    from vaisdc_mj.simulation import ClosedLoop
+
+    sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.05, 0.0, 0.0),
+                  duration=0.3, dt=0.02)  # fmt: skip
+    plants = [PaperPlant(params) for _ in range(3)]
+    loop = ClosedLoop([make_controller(name, params, 0.02) for _ in plants], [sc] * 3,
+                      plants[0].input_limits)  # fmt: skip
+    assert len(loop.laws) == 1
+    for i, pl in enumerate(plants):
+        loop.start(i, pl.reset(sc))
+    while (cmd := loop.command()) is not None:
+        ids, u = cmd
+        states = [plants[i].step(float(ui)) for i, ui in zip(ids, u, strict=True)]
+        fm = np.array([s.f_measured for s in states])
+        if loop.period == 4:
+            fm[1] = np.nan  # episode 1's touch sensor reads NaN
+        loop.record(ids, np.array([s.t for s in states]), np.array([s.z for s in states]),
+                    np.array([s.f_true for s in states]), fm)  # fmt: skip
+    got = loop.results(plants[0].describe())
+    assert got[1].termination.startswith("controller error at t=0.1: measured force nan")
+    assert got[1].n_steps == 5
+    want = simulate(PaperPlant(params), make_controller(name, params, 0.02), sc)
+    for i in (0, 2):
+        assert got[i].termination == "completed"
+        assert np.array_equal(got[i].z, want.z) and np.array_equal(got[i].u, want.u)
+
+
 def test_the_loop_refuses_a_record_that_skips_a_running_episode(params):
     from controllers import make_controller
     from vaisdc_mj.simulation import ClosedLoop
