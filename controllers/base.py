@@ -98,7 +98,7 @@ class Controller(abc.ABC):
 
         The closed loop groups a batch's controllers by it and calls their
         `batch_law` once per period for the whole group. None (the default): the
-        controller is called one episode at a time (an MPC solves its own QP).
+        controller is called one episode at a time.
         """
         return None
 

@@ -158,6 +158,26 @@ def test_a_non_finite_force_ends_its_episode_not_the_batch(params, name):
         assert np.array_equal(got[i].z, want.z) and np.array_equal(got[i].u, want.u)
 
 
+def test_on_step_sees_this_periods_report(params):
+    """The ``on_step`` hook's `ControlInfo` is the period's own: status, iterations,
+    solve time and the plan the controller returned for that period (the VAE dataset
+    keeps the plans of solved steps)."""
+    from controllers import make_controller
+
+    sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.02, 0.0, 0.0),
+                  duration=0.4, dt=0.02)  # fmt: skip
+    seen = []
+    tr = simulate(PaperPlant(params), make_controller("mpc", params, 0.02), sc,
+                  on_step=lambda st: seen.append((st.k, st.info)))  # fmt: skip
+    assert [k for k, _ in seen] == list(range(tr.n_steps))
+    assert [i.status for _, i in seen] == list(tr.status)
+    assert [i.iterations for _, i in seen] == list(tr.iterations)
+    assert [i.solve_time for _, i in seen] == list(tr.solve_time)
+    for k, info in seen:
+        assert np.array_equal(info.plan, tr.plans[k])
+    assert len({i.plan.tobytes() for _, i in seen}) == len(seen)  # each period its own plan
+
+
 def test_the_loop_refuses_a_record_that_skips_a_running_episode(params):
     from controllers import make_controller
     from vaisdc_mj.simulation import ClosedLoop

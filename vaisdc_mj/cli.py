@@ -107,7 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--out", type=Path, default=None, help="JSON file (default results/bench/WHAT.json)"
     )
-    b.add_argument("--repeats", type=_positive_int, default=3)
+    b.add_argument(
+        "--repeats", type=_positive_int, default=3,
+        help="timing repeats (bench eval: back-to-back rounds, the median ratio reported)",
+    )  # fmt: skip
 
     t = sub.add_parser("tune-pid", help="rerun the fair PID tuning (about a minute)")
     t.add_argument("--out", type=Path, default=None, help="JSON record (default: print only)")

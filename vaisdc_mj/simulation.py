@@ -158,9 +158,11 @@ class ClosedLoop:
     each step of the loop is array arithmetic over them, the same for one episode
     as for many, so an episode's result does not depend on the batch it ran in
     (tested). Controllers that share a `batch_key` (an LQR's product, a PID's
-    update) are called as one group through their `BatchLaw`, which gives each
-    row what its controller's own call would; the others (an MPC, a controller
-    alone in its group) are called one episode at a time.
+    update, the condensing of an MPC's QPs) are called as one group through their
+    `BatchLaw`, which gives each row what its controller's own call would (an
+    optimiser's iterations, status and plan through its `BatchLaw.report`); the
+    others (a controller without a key, or alone in its group) are called one
+    episode at a time.
 
     Args:
         controllers: One controller per episode, distinct objects (reset here).
