@@ -614,7 +614,10 @@ def bench_eval(
     met = {
         "eval_1000_episodes_max_s": results["lqr"]["batch_wall_s"] * 1000 / episodes
         <= EVAL_TARGETS["eval_1000_episodes_max_s"],
-        "batch_over_single_rate_min": min(ratios.values())
+        # The 1.8x is the N = 10 chain's, with LQR and with MPC (not the suite's).
+        "batch_over_single_rate_min": min(
+            ratios["lqr_batch_over_single"], ratios["mpc_batch_over_single"]
+        )
         >= EVAL_TARGETS["batch_over_single_rate_min"],
         "identical": all(r["identical_to_single"] for r in results.values()) and suite["identical"],
         "suite_3x200_episodes_max_s": suite["batched_wall_s"] * 600 / (3 * suite_episodes)
