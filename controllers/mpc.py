@@ -135,6 +135,10 @@ class MPC(Controller):
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
         """Solve the QP for ``obs`` and return its first input."""
         z, f0, t0 = self._prepare(obs)
+        return self._warm_solve(z, f0, t0)
+
+    def _warm_solve(self, z: np.ndarray, f0: float, t0: float) -> tuple[float, ControlInfo]:
+        # A call's tail after its QP is written (`__call__`, `MPCLaw`): warm start, solve.
         if self.settings.warm_start == "shifted" and self._w is not None:
             self._qp.warm_start(*self._shifted(*self._w))
         return self._solve(z, f0, t0)
@@ -280,9 +284,7 @@ class MPCLaw(BatchLaw):
             held = c._held
             held[0] = f0
             c._prepared = c._form.finish(codes[j], held, zj)
-            if c.settings.warm_start == "shifted" and c._w is not None:
-                c._qp.warm_start(*c._shifted(*c._w))
-            u[j], info = c._solve(zj, f0, tj)
+            u[j], info = c._warm_solve(zj, f0, tj)
             solve_time[j], iters[j] = info.solve_time, info.iterations
             status.append(info.status)
             fallback.append(info.fallback)

@@ -404,20 +404,17 @@ class CondensedRows:
         f0 = forms[0]
         for f in forms[1:]:  # one kernel call uses the first form's fixed data for all
             same = (f.Np, f.Nc, f._terminal, f._R) == (f0.Np, f0.Nc, f0._terminal, f0._R)
-            for a, b in ((f.D, f0.D), (f._Q, f0._Q), (f._Gc, f0._Gc), (f._tP, f0._tP)):
-                same = same and np.array_equal(a, b)
+            pairs = ((f.D, f0.D), (f._Q, f0._Q), (f._Gc, f0._Gc), (f._tf, f0._tf), (f._tP, f0._tP))
+            same = same and all(np.array_equal(x, y) for x, y in pairs)
             if not same:
                 raise ValueError("CondensedRows: the forms differ in horizon, weights or model")
-        self.forms = forms
-        stacked = {}
+        a = {}
         for name in self._STACKED:
-            a = np.ascontiguousarray(np.stack([getattr(f, name) for f in forms]))
+            a[name] = np.ascontiguousarray(np.stack([getattr(f, name) for f in forms]))
             for j, f in enumerate(forms):
-                setattr(f, name, a[j])
-            stacked[name] = a
+                setattr(f, name, a[name][j])
         for f in forms:
             f._set_scaling(f.D)  # the kernel's arguments: now the rows
-        a = stacked
         fixed = (f0.model.mu_per_f, f0._Gc)
         shared = (f0._terminal, f0._tf, f0._tP, f0._Q, f0._R, f0.D)
         self._args = (a["_last_f"], *fixed, a["_ent"], *shared,

@@ -575,7 +575,7 @@ def bench_eval(
     results: dict[str, Any] = {}
     for name in ("lqr", "mpc"):
         t_single = t_batch = 0.0
-        same, stable, ratios_r = True, [], []
+        n_single, same, stable, ratios_r = 0, True, [], []
         for r in range(rounds):
             part = scs[cut_b[r] : cut_b[r + 1]]
             ns = min(int(cut_s[r + 1] - cut_s[r]), len(part))
@@ -588,13 +588,11 @@ def bench_eval(
             ctrls = [make_controller(name, plant.design_params, 0.02) for _ in part]
             batch = simulate_batch(settings, ctrls, part)
             tb = time.perf_counter() - t0
-            t_single, t_batch = t_single + ts, t_batch + tb
+            t_single, t_batch, n_single = t_single + ts, t_batch + tb, n_single + ns
             ratios_r.append((len(part) / tb) / (ns / ts))
             same = same and all(np.array_equal(a.z, b.z) and np.array_equal(a.u, b.u)
                                 for a, b in zip(single, batch, strict=False))  # fmt: skip
             stable += [compute_metrics(tr)["stable"] for tr in batch]
-        n_single = int(sum(min(int(cut_s[r + 1] - cut_s[r]), int(cut_b[r + 1] - cut_b[r]))
-                           for r in range(rounds)))  # fmt: skip
         results[name] = {
             "single_episodes_per_s": n_single / t_single,
             "batch_episodes_per_s": episodes / t_batch,

@@ -306,11 +306,9 @@ class ClosedLoop:
             rows = ids[pos]
             self.step_time[rows, p] = (time.perf_counter() - t0) / max(pos.size, 1)
             if (rep := law.report()) is not None:  # an optimiser's rows: as `_call` records
-                self.iters[rows, p], self.solve_time[rows, p] = rep.iterations, rep.solve_time
-                rp = zip(rows.tolist(), rep.status, rep.fallback, rep.plans, strict=True)
-                for i, st, fb, plan in rp:
-                    self.status[i, p], self.fallback[i, p] = st, fb
-                    self.plans[i].append(plan)
+                for j, i in enumerate(rows.tolist()):
+                    self._note(i, p, float(rep.solve_time[j]), int(rep.iterations[j]),
+                               rep.status[j], rep.fallback[j], rep.plans[j])  # fmt: skip
         bad = []  # (rows called alone check their own input)
         if self._plan and not np.isfinite(u).all():
             bad = np.flatnonzero(~np.isfinite(u)).tolist()
@@ -359,17 +357,20 @@ class ClosedLoop:
             self.end(i, f"controller error at t={t:.4g}: {e}")
             return None
         self.step_time[i, k] = time.perf_counter() - t0
-        self.iters[i, k], self.status[i, k], self.fallback[i, k] = (
-            info.iterations,
-            info.status,
-            info.fallback,
-        )
-        self.solve_time[i, k] = info.solve_time
-        self.plans[i].append(info.plan)
+        self._note(i, k, info.solve_time, info.iterations, info.status, info.fallback, info.plan)
         if not np.isfinite(uk):
             self._bad_input(i, uk)
             return None
         return uk
+
+    def _note(
+        self, i: int, k: int, solve_time: float, iterations: int, status: str, fallback: str,
+        plan: np.ndarray | None,
+    ) -> None:  # fmt: skip
+        # Episode i's controller report of period k (`info` reads it back).
+        self.solve_time[i, k], self.iters[i, k] = solve_time, iterations
+        self.status[i, k], self.fallback[i, k] = status, fallback
+        self.plans[i].append(plan)
 
     def _bad_input(self, i: int, u: float) -> None:
         self.end(i, f"controller returned u={u!r} at t={float(self.t[i, self.period]):.4g}")
