@@ -1,20 +1,52 @@
 # Set-up and entry points. `make demo` and `make test` work on a fresh clone:
-# they create .venv, install everything (torch pinned to the CPU build through
-# constraints.txt) and then run.
+# they create .venv and install exactly the environment of requirements.lock
+# (every package pinned, torch the CPU build), then run.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+LOCK := requirements.lock
+# The lock's compiler, pinned itself (make lock).
+PIP_TOOLS := pip-tools==7.7.0
+# Where pip finds the CPU torch wheel on a machine without it on disk: set
+# PIP_EXTRA_INDEX_URL to PyTorch's CPU wheel index before `make`.
 
-.PHONY: venv system-deps demo test test-fast lint format bench bench-sim bench-render ci-render claims clean
+.PHONY: venv lock test-latest system-deps demo test test-fast lint format bench bench-sim bench-render ci-render claims clean
 
-$(STAMP): pyproject.toml constraints.txt
+$(STAMP): pyproject.toml $(LOCK)
+	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
+	$(PY) -m pip install --quiet "$$(grep -E '^pip==' $(LOCK))"
+	$(PY) -m pip install --quiet --no-deps -r $(LOCK)
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m pip check
 	touch $(STAMP)
 
 venv: $(STAMP)
+
+# Regenerate the lock from pyproject.toml's ranges, requirements.in and constraints.txt:
+# the newest releases they allow today, each pinned with ==.
+lock:
+	rm -rf .venv-lock
+	$(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/pip install --quiet $(PIP_TOOLS)
+	CUSTOM_COMPILE_COMMAND="make lock" .venv-lock/bin/pip-compile --quiet --upgrade --extra dev --strip-extras --allow-unsafe \
+	  --no-emit-find-links --no-emit-index-url \
+	  -o $(LOCK) pyproject.toml requirements.in
+	rm -rf .venv-lock
+
+# The early warning for the next release: the newest versions the ranges allow (torch
+# kept at the CPU pin), in their own venv, and the whole test suite. Not part of .ci/run.
+test-latest: system-deps
+	rm -rf .venv-latest
+	$(PYTHON) -m venv .venv-latest
+	.venv-latest/bin/pip install --quiet --upgrade pip
+	.venv-latest/bin/pip install --quiet --upgrade --upgrade-strategy eager -c constraints.txt -e '.[dev]'
+	.venv-latest/bin/pip freeze --exclude-editable > results/latest-freeze.txt 2>/dev/null || \
+	  { mkdir -p results && .venv-latest/bin/pip freeze --exclude-editable > results/latest-freeze.txt; }
+	diff $(LOCK) results/latest-freeze.txt > results/latest-vs-lock.diff || true
+	@echo "newer than the lock: $$(grep -c '^>' results/latest-vs-lock.diff) packages (results/latest-vs-lock.diff)"
+	.venv-latest/bin/python -m pytest -q
 
 # Off-screen GL for the videos and their tests: EGL (Mesa) and OSMesa. Installed with
 # apt-get when missing and we are root (CI); otherwise say what to install.

@@ -2,6 +2,7 @@
 
 import json
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -10,7 +11,14 @@ from vaisdc_mj.batch import simulate_batch
 from vaisdc_mj.errors import ConfigError
 from vaisdc_mj.metrics import compute_metrics
 from vaisdc_mj.plants import make_plant, plant_settings
-from vaisdc_mj.scenarios import LinearForce, RunoutForce, Scenario, SinusoidalForce
+from vaisdc_mj.scenarios import (
+    ConstantForce,
+    ForceBatch,
+    LinearForce,
+    RunoutForce,
+    Scenario,
+    SinusoidalForce,
+)
 from vaisdc_mj.simulation import simulate
 
 
@@ -54,13 +62,15 @@ def test_a_batch_refuses_shared_controllers_and_mixed_periods():
 def test_batched_runs_that_blow_up_end_as_one_at_a_time():
     # Forces far beyond what the free-base chain survives: MuJoCo's warnings (a huge qpos or
     # qacc, the data reset) end these runs; the batch must end them at the same period, alike.
-    # (a = 2: the state turns huge within the last physics step of a period, which only the
-    # check at the period's end sees.)
+    # Each case blows up robustly: the same warning ending when theta0 moves by 1e-9 rad.
+    # (A ramp of 2 N/s over 8 s, once here, was chaotic: 1e-12 rad in theta0 turned its
+    # BADQACC at 7.84 s into a completed run, BADQPOS at 8 s or |state| > 1e6 at 7.56 s, so
+    # MuJoCo 4.1's rounding decided whether a warning ended it.)
     settings = plant_settings("mujoco", {"segments": 5, "base_stiffness": 0.0})
     plant = make_plant("mujoco", settings)
     base = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=3.0)
-    scs = [Scenario(initial_state=base.initial_state, duration=d, force=LinearForce(a=a, b=1.0))
-           for a, d in ((2.0, 8.0), (8.0, 3.0), (99.0, 3.0))]  # fmt: skip
+    scs = [Scenario(initial_state=base.initial_state, duration=3.0, force=LinearForce(a=a, b=1.0))
+           for a in (8.0, 99.0)]  # fmt: skip
     scs.append(Scenario(initial_state=base.initial_state, duration=3.0,
                         force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 21.0))))  # fmt: skip
     single = [simulate(plant, make_controller("lqr", plant.design_params, 0.02), sc) for sc in scs]
@@ -70,6 +80,29 @@ def test_batched_runs_that_blow_up_end_as_one_at_a_time():
         assert a.termination == b.termination
         np.testing.assert_array_equal(a.z, b.z)
         np.testing.assert_array_equal(a.u, b.u)
+
+
+@pytest.mark.parametrize("field", ["qpos", "qvel"])
+def test_a_state_huge_at_a_periods_end_is_a_warning_alone_and_in_a_batch(field):
+    # The check at a period's end (a state that turned huge in the period's last physics
+    # step, which no mj_step of that period checks): set by hand, so no chaos decides it.
+    from vaisdc_mj.batch import ChainBatch
+    from vaisdc_mj.plants.chain import step_with_force
+
+    plant = make_plant("mujoco", plant_settings("mujoco", {"segments": 3}))
+    plant.reset(Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=1.0))
+    m, d, lay = plant.model, plant.data, plant.layout
+    getattr(d, field)[lay.slider_q if field == "qpos" else lay.slider_v] = 1e11
+    batch = ChainBatch(m, lay, 1, 1)
+    batch.load(0, d)
+    before = d.warning.number.copy()
+    step_with_force(m, d, lay, lambda t: 1.0, 0.0, 0)  # no physics step: the end checks only
+    kind = "mjWARN_BADQPOS" if field == "qpos" else "mjWARN_BADQVEL"
+    new = np.flatnonzero(d.warning.number != before)
+    assert [mujoco.mjtWarning(int(k)).name for k in new] == [kind]
+    forces = ForceBatch([ConstantForce(1.0)])
+    batch.advance(np.array([0]), forces, np.array([0.0]), 0)
+    assert batch.failures(np.array([0])) == {0: f"MuJoCo warning {kind}"}
 
 
 def test_a_batch_whose_runs_all_fail_in_one_period_ends_them_all():
