@@ -24,7 +24,7 @@ from controllers.mpc import MPC
 from vaisdc_mj.metrics import compute_metrics
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants import PaperPlant
-from vaisdc_mj.provenance import versions
+from vaisdc_mj.provenance import environment
 from vaisdc_mj.scenarios import get_scenario
 from vaisdc_mj.simulation import simulate
 
@@ -230,7 +230,7 @@ def bench_mpc(
                 "rho": osqp_ctrl.rho,
             },
         },
-        "versions": versions(),
+        **environment(),
     }
 
 
@@ -311,7 +311,7 @@ def bench_sim(
             if rtf is None
             else rtf >= SIM_TARGETS["rtf_mpc_contact_n10_min"]
         },
-        "versions": {**versions(), "mujoco": mujoco.__version__},
+        **environment(),
     }
 
 
@@ -355,7 +355,7 @@ def bench_render(
         "results": results,
         "targets": RENDER_TARGETS,
         "met": met,
-        "versions": versions(),
+        **environment(),
     }
 
 
@@ -436,7 +436,7 @@ def bench_vae(checkpoint: str, *, progress: Callable[[str], None] | None = None)
         <= VAE_TARGETS["warm_iterations_over_cold_max"],
     }
     return {"benchmark": "vae", "results": out, "ratios": ratios, "targets": VAE_TARGETS, "met": met,
-            "checkpoint": checkpoint, "versions": versions()}  # fmt: skip
+            "checkpoint": checkpoint, **environment()}  # fmt: skip
 
 
 SWEEP_TARGETS = {"two_over_one_workers_min": 1.7, "dask_over_local_min": 0.85}
@@ -490,7 +490,7 @@ def bench_sweep(
     met = {"two_over_one_workers_min": ratios["two_over_one_workers"] >= SWEEP_TARGETS["two_over_one_workers_min"],
            "dask_over_local_min": ratios["dask_over_local"] >= SWEEP_TARGETS["dask_over_local_min"]}  # fmt: skip
     return {"benchmark": "sweep", "results": {"runs_per_s": out}, "ratios": ratios, "targets": SWEEP_TARGETS,
-            "met": met, "versions": versions()}  # fmt: skip
+            "met": met, **environment()}  # fmt: skip
 
 
 EVAL_TARGETS = {"eval_1000_episodes_max_s": 60.0, "batch_over_single_rate_min": 1.8,
@@ -624,4 +624,4 @@ def bench_eval(
     results["suite"] = suite
     return {"benchmark": "eval", "results": results, "ratios": ratios, "targets": EVAL_TARGETS,
             "met": met, "setup": {"plant": "mujoco N = 10, contact, RK4 2 ms", "cpus": os.cpu_count(),
-                                  "duration_s": 10.0}, "versions": versions()}  # fmt: skip
+                                  "duration_s": 10.0}, **environment()}  # fmt: skip

@@ -59,6 +59,23 @@ def _pool_options(p: argparse.ArgumentParser, no_batch: str) -> None:
     p.add_argument("--no-batch", action="store_true", help=no_batch)
 
 
+def _env_option(p: argparse.ArgumentParser) -> None:
+    """``--allow-env-change``: resume results made under another environment."""
+    p.add_argument(
+        "--allow-env-change",
+        action="store_true",
+        help="resume results made under other versions (MuJoCo, solvers, Python), mixing them",
+    )
+
+
+def _check_env(db: Path, args: argparse.Namespace) -> None:
+    """Refuse, before any write, to add to ``db`` if another environment made its results."""
+    from vaisdc_mj.provenance import check_environment
+    from vaisdc_mj.sweep import db_environments
+
+    check_environment(f"database {str(db)!r}", db_environments(db), allow=args.allow_env_change)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``vaisdc-mj``."""
     p = _Parser(
@@ -181,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     _pool_options(
         sw, "every run alone (default: runs sharing a MuJoCo chain batched, same results)"
     )
+    _env_option(sw)
 
     sr = sub.add_parser("sweep-report", help="export a sweep database: CSV, Parquet, figures")
     sr.add_argument("--db", required=True, type=Path)
@@ -196,6 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     gp.add_argument("--tissue-stiffness", default=None, help="tissue stiffness values (N/m)")
     gp.add_argument("--friction", default=None, help="tip-tissue friction values")
     gp.add_argument("--tissue", default="contact")
+    _env_option(gp)
     gp.add_argument("--base", default=None, help="base hinges, comma-separated: clamped, free")
     gp.add_argument(
         "--design-model", type=Path, default=None, help="design every controller on this file"
@@ -380,13 +399,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     spec = load_sweep(args.config)
     runs = expand(spec)
+    _check_env(args.db, args)
     _prepare_out(args.db.parent if str(args.db.parent) else Path("."))
     workers = args.workers or os.cpu_count() or 1
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local workers"
     _say(f"{len(runs)} runs on {where}")
     _provenance(args.db.with_name(args.db.name + ".json"), args, spec, spec.get("seed"))
     counts = run_sweep(runs, args.db, name=spec["name"], workers=workers, scheduler=args.scheduler,
-                       progress=_runs_progress(), batch=not args.no_batch)  # fmt: skip
+                       progress=_runs_progress(), batch=not args.no_batch,
+                       allow_env_change=args.allow_env_change)  # fmt: skip
     print(
         f"{args.db}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} already there"
     )
@@ -394,12 +415,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep_report(args: argparse.Namespace) -> int:
-    from vaisdc_mj.sweep import read_results
+    from vaisdc_mj.sweep import db_environments, read_results
     from vaisdc_mj.sweepreport import export
 
-    read_results(args.db)  # a file that is not a sweep database fails here, before any output
+    rows = read_results(
+        args.db
+    )  # a file that is not a sweep database fails here, before any output
     out = _prepare_out(args.out)
     paths = export(args.db, out)
+    for fp, vers in db_environments(args.db).items():
+        n = sum(r["env"] == fp for r in rows)
+        what = ", ".join(f"{k} {v}" for k, v in sorted(vers.items())) or "versions not recorded"
+        print(f"environment {fp}: {n} runs ({what})")
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -426,6 +453,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         tissue_stiffness=parse_values(args.tissue_stiffness, float, "tissue-stiffness"),
         friction=parse_values(args.friction, float, "friction"), tissue=args.tissue, seed=args.seed,
     )  # fmt: skip
+    _check_env(args.out / "gap.sqlite", args)
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, {"runs": runs, "close": args.close}, args.seed)
     workers = args.workers or os.cpu_count() or 1
@@ -434,10 +462,12 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         from vaisdc_mj.gap import close_study
 
         path, _ = close_study(
-            runs, out, title, workers=workers, progress=_say, step=_runs_progress()
-        )
+            runs, out, title, workers=workers, progress=_say, step=_runs_progress(),
+            allow_env_change=args.allow_env_change,
+        )  # fmt: skip
     else:
-        path = gap_study(runs, out, title, workers=workers, progress=_runs_progress())
+        path = gap_study(runs, out, title, workers=workers, progress=_runs_progress(),
+                         allow_env_change=args.allow_env_change)  # fmt: skip
     print(path.read_text(), end="")
     print(f"wrote {path}")
     return 0
@@ -503,7 +533,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from vaisdc_mj.gap import parse_values
     from vaisdc_mj.identify import IdentifySettings, identify
     from vaisdc_mj.plants import make_plant, plant_settings
-    from vaisdc_mj.provenance import config_hash, versions
+    from vaisdc_mj.provenance import code_revision, config_hash, versions
 
     kw = {"seed": args.seed}
     if args.forces:
@@ -517,7 +547,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     out = _prepare_out(args.out)
     plant_cfg = {"kind": args.plant, **chain}
     meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
-            "versions": versions()}  # fmt: skip
+            "versions": versions(), "code": code_revision()}  # fmt: skip
     _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed)
     model = identify(lambda: make_plant(args.plant, settings), s, meta, progress=_say)
     path = save_design_model(model, out / "design_model.json")
@@ -603,7 +633,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from controllers import CONTROLLERS
     from vaisdc_mj.errors import check_choice, check_positive
     from vaisdc_mj.evaluate import evaluate_many, performance_profile_figure, split_task
-    from vaisdc_mj.provenance import versions, write_json
+    from vaisdc_mj.provenance import environment, write_json
 
     domain, task = split_task(args.task)
     if (args.controller is None) == (args.controllers is None):
@@ -648,7 +678,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                task_kwargs=kwargs, progress=prog, design_file=args.design_model,
                                workers=args.workers or os.cpu_count() or 1, scheduler=args.scheduler,
                                batch=not args.no_batch)  # fmt: skip
-    res["versions"] = versions()
+    res.update(environment())
     write_json(out / "evaluation.json", res)
     write_json(out / "timings.json", times)
     fig = performance_profile_figure(res, out / "performance_profile.png")

@@ -23,7 +23,7 @@ from vaisdc_mj.metrics import MetricSettings, compute_metrics, timings
 from vaisdc_mj.params import ModelParams
 from vaisdc_mj.plants import PLANTS, PaperPlantSettings, Plant, plant_settings
 from vaisdc_mj.plants import make_plant as _build_plant
-from vaisdc_mj.provenance import versions, write_json
+from vaisdc_mj.provenance import environment, write_json
 from vaisdc_mj.scenarios import Scenario, get_scenario, scenario_from_mapping
 from vaisdc_mj.simulation import Trajectory, simulate
 
@@ -279,7 +279,7 @@ def run_compare(
         "controllers": {},
         "config": config.to_dict(),
         "plant": plant.describe(),
-        "versions": versions(),
+        **environment(),
     }
     times: dict[str, Any] = {"controllers": {}}
     trajs: dict[str, Trajectory] = {}

@@ -136,11 +136,17 @@ def gap_study(
     *,
     workers: int = 1,
     progress: Callable[[int, int, str], None] | None = None,
+    allow_env_change: bool = False,
 ) -> Path:
-    """Run (or resume) the study into ``out/gap.sqlite``; write ``gap.md`` and figures."""
+    """Run (or resume) the study into ``out/gap.sqlite``; write ``gap.md`` and figures.
+
+    Resuming a database made under another environment raises `EnvironmentChanged`
+    unless ``allow_env_change``.
+    """
     out.mkdir(parents=True, exist_ok=True)
     db = out / "gap.sqlite"
-    run_sweep(runs, db, name="gap", workers=workers, progress=progress)
+    run_sweep(runs, db, name="gap", workers=workers, progress=progress,
+              allow_env_change=allow_env_change)  # fmt: skip
     by_hash = {r["hash"]: r for r in read_results(db)}
     rows = [by_hash[config_hash(c)] for c in runs]
     (out / "gap.md").write_text(gap_markdown(rows, title))
@@ -196,7 +202,7 @@ def close_runs(
     from vaisdc_mj.design import save_design_model
     from vaisdc_mj.identify import IdentifySettings, identify
     from vaisdc_mj.plants import make_plant, plant_settings
-    from vaisdc_mj.provenance import versions
+    from vaisdc_mj.provenance import code_revision, versions
 
     s = identify_settings or IdentifySettings()
     models: dict[str, str] = {}
@@ -209,7 +215,7 @@ def close_runs(
             if progress:
                 progress(f"identifying {_variant(cfg)}, {base_label(plant)}")
             meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
-                    "versions": versions()}  # fmt: skip
+                    "versions": versions(), "code": code_revision()}  # fmt: skip
             model = identify(lambda settings=settings: make_plant("mujoco", settings), s, meta)
             path = out / "models" / f"{key}.json"
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -344,14 +350,17 @@ def close_study(
     identify_settings: Any = None,
     progress: Callable[[str], None] | None = None,
     step: Callable[[int, int, str], None] | None = None,
+    allow_env_change: bool = False,
 ) -> tuple[Path, list[dict[str, Any]]]:
     """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``."""
     from vaisdc_mj.provenance import write_json
 
-    md = gap_study(runs, out, title, workers=workers, progress=step)
+    md = gap_study(runs, out, title, workers=workers, progress=step,
+                   allow_env_change=allow_env_change)  # fmt: skip
     closed = close_runs(runs, out, identify_settings, progress)
     db = out / "gap.sqlite"
-    run_sweep(closed, db, name="gap-closed", workers=workers, progress=step)
+    run_sweep(closed, db, name="gap-closed", workers=workers, progress=step,
+              allow_env_change=allow_env_change)  # fmt: skip
     by_hash = {r["hash"]: r for r in read_results(db)}
     rows = closure_rows(
         [by_hash[config_hash(c)] for c in runs], [by_hash[config_hash(c)] for c in closed]

@@ -194,6 +194,7 @@ def ensure_vae(
     from dataclasses import asdict
 
     from vaisdc_mj.errors import ConfigError
+    from vaisdc_mj.provenance import fingerprint
     from vaisdc_mj.vae.dataset import (
         DatasetConfig,
         controller_settings_record,
@@ -212,7 +213,9 @@ def ensure_vae(
             same_settings = data.config.get("controller_settings") == controller_settings_record(
                 cfg.controller
             )
-            if data.config["config"] != asdict(cfg) or not same_settings:
+            # A cache of this environment only: another torch, numpy or MuJoCo remakes it.
+            same_env = fingerprint(data.config.get("versions", {})) == fingerprint()
+            if data.config["config"] != asdict(cfg) or not same_settings or not same_env:
                 data = None
         except ConfigError:
             data = None
@@ -228,7 +231,8 @@ def ensure_vae(
         if ckpt_path.is_file():
             try:
                 ck = load_checkpoint(ckpt_path, dataset_hash=data.content_hash)
-                if ck["config"] == asdict(vcfg):
+                same_env = fingerprint(ck.get("versions", {})) == fingerprint()
+                if ck["config"] == asdict(vcfg) and same_env:
                     continue
             except ConfigError:
                 pass

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.provenance import config_hash
+from vaisdc_mj.provenance import check_environment, config_hash, environment
 
 __all__ = [
     "load_sweep",
@@ -45,6 +45,7 @@ __all__ = [
     "build_run",
     "open_db",
     "read_results",
+    "db_environments",
 ]
 
 _RUN_KEYS = {
@@ -314,25 +315,72 @@ def gap_stats(paper: dict, plant: dict, tr_paper, tr_plant) -> dict[str, Any]:
 
 
 def open_db(path: Path) -> sqlite3.Connection:
-    """Open (create) the results database."""
+    """Open (create) the results database.
+
+    ``runs`` holds one row per config (its hash, config, status, metrics and the
+    fingerprint of the environment that made it); ``environments`` the versions
+    behind each fingerprint. A database from before fingerprints gains the column,
+    its old rows marked "unknown".
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     con = sqlite3.connect(path, timeout=30)
     con.execute("PRAGMA journal_mode=WAL")
     con.execute(
         "CREATE TABLE IF NOT EXISTS runs (hash TEXT PRIMARY KEY, sweep TEXT, config TEXT NOT NULL, "
-        "status TEXT NOT NULL, metrics TEXT, error TEXT, wall_s REAL)"
+        "status TEXT NOT NULL, metrics TEXT, error TEXT, wall_s REAL, env TEXT)"
     )
+    cols = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
+    if "env" not in cols:
+        con.execute("ALTER TABLE runs ADD COLUMN env TEXT DEFAULT 'unknown'")
+    con.execute("CREATE TABLE IF NOT EXISTS environments (fingerprint TEXT PRIMARY KEY, "
+                "versions TEXT NOT NULL, code TEXT)")  # fmt: skip
     con.commit()
     return con
 
 
-def _record(con: sqlite3.Connection, sweep: str, cfg: dict, h: str, res: dict) -> None:
+def db_environments(db: Path) -> dict[str, dict[str, str]]:
+    """Fingerprint -> versions of the environments whose results ``db`` holds ({} if none).
+
+    Raises:
+        ConfigError: ``db`` is not a file or not a sweep database.
+    """
+    db = Path(db)
+    if not db.exists():
+        return {}
+    if not db.is_file():
+        raise ConfigError(f"database {str(db)!r} is not a file")
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        try:
+            tables = {
+                r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")
+            }
+            if "runs" not in tables:
+                if tables:
+                    raise ConfigError(f"{str(db)!r} is not a sweep database (no runs table)")
+                return {}
+            cols = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
+            used = ({r[0] or "unknown" for r in con.execute("SELECT DISTINCT env FROM runs")}
+                    if "env" in cols else ({"unknown"} if con.execute(
+                        "SELECT 1 FROM runs LIMIT 1").fetchone() else set()))  # fmt: skip
+            known = {}
+            if "environments" in tables:
+                known = {fp: json.loads(v) for fp, v in
+                         con.execute("SELECT fingerprint, versions FROM environments")}  # fmt: skip
+        finally:
+            con.close()
+    except (sqlite3.DatabaseError, ValueError) as e:
+        raise ConfigError(f"{str(db)!r} is not a sweep database ({e})") from None
+    return {fp: known.get(fp, {}) for fp in sorted(used)}
+
+
+def _record(con: sqlite3.Connection, sweep: str, cfg: dict, h: str, res: dict, env: str) -> None:
     con.execute(
-        "INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?)",
+        "INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
         (h, sweep, json.dumps(cfg, sort_keys=True), res["status"],
          None if res["metrics"] is None else json.dumps(res["metrics"], sort_keys=True),
-         res["error"], res["wall_s"]),
+         res["error"], res["wall_s"], env),
     )  # fmt: skip
     con.commit()
 
@@ -361,17 +409,28 @@ def run_sweep(
     scheduler: str | None = None,
     progress: Callable[[int, int, str], None] | None = None,
     batch: bool = True,
+    allow_env_change: bool = False,
 ) -> dict[str, int]:
     """Run every config not yet in ``db``; record each as it finishes. Returns counts.
 
     With ``batch``, MuJoCo runs that share a chain and control period run together
     (`run_batch`, the same results as one at a time); each job's runs are recorded
-    when the job finishes.
+    when the job finishes. Each row records the environment's fingerprint.
+
+    Raises:
+        EnvironmentChanged: ``db`` holds results of another environment (another
+            MuJoCo, solver or Python) and ``allow_env_change`` is false.
     """
     runs = list(runs)
     if scheduler is not None:
         check_scheduler(scheduler)
+    check_environment(f"database {str(db)!r}", db_environments(db), allow=allow_env_change)
     con = open_db(db)
+    env = environment()
+    con.execute("INSERT OR IGNORE INTO environments VALUES (?, ?, ?)",
+                (env["fingerprint"], json.dumps(env["versions"], sort_keys=True),
+                 json.dumps(env["code"], sort_keys=True)))  # fmt: skip
+    con.commit()
     done = {row[0] for row in con.execute("SELECT hash FROM runs")}
     todo = []
     for cfg in runs:
@@ -390,7 +449,7 @@ def run_sweep(
         for jobs, results in pairs:
             for (h, cfg), res in zip(jobs, results, strict=True):
                 k += 1
-                _record(con, name, cfg, h, res)
+                _record(con, name, cfg, h, res, env["fingerprint"])
                 counts[res["status"]] += 1
                 if progress:
                     progress(k, total, res["status"])
@@ -445,16 +504,22 @@ def _chunks(
 
 def read_results(db: Path) -> list[dict[str, Any]]:
     """All rows of ``db`` as dicts (config and metrics parsed)."""
-    if not Path(db).is_file():
+    if not Path(db).exists():
         raise ConfigError(f"database {str(db)!r} does not exist")
+    if not Path(db).is_file():
+        raise ConfigError(f"database {str(db)!r} is not a file")
     con = sqlite3.connect(db)
     rows = []
     try:
-        for h, sweep, cfg, status, metrics, error, wall in con.execute(
-            "SELECT hash, sweep, config, status, metrics, error, wall_s FROM runs ORDER BY hash"
+        cols = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
+        env_col = "env" if "env" in cols else "'unknown'"
+        for h, sweep, cfg, status, metrics, error, wall, env in con.execute(
+            f"SELECT hash, sweep, config, status, metrics, error, wall_s, {env_col} FROM runs "
+            "ORDER BY hash"
         ):
             rows.append({"hash": h, "sweep": sweep, "config": json.loads(cfg), "status": status,
-                         "metrics": json.loads(metrics) if metrics else None, "error": error, "wall_s": wall})  # fmt: skip
+                         "metrics": json.loads(metrics) if metrics else None, "error": error, "wall_s": wall,
+                         "env": env or "unknown"})  # fmt: skip
     except (sqlite3.DatabaseError, ValueError) as e:
         raise ConfigError(f"{str(db)!r} is not a sweep database ({e})") from None
     finally:

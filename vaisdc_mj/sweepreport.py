@@ -14,7 +14,7 @@ def flat_rows(db: Path) -> list[dict]:
     """One flat dict per run: ``cfg.*`` fields, ``m.*`` metrics, status and error."""
     rows = []
     for r in read_results(db):
-        row = {"hash": r["hash"], "sweep": r["sweep"], "status": r["status"], "error": r["error"] or "",
+        row = {"hash": r["hash"], "sweep": r["sweep"], "env": r["env"], "status": r["status"], "error": r["error"] or "",
                "wall_s": r["wall_s"]}  # fmt: skip
         row.update({f"cfg.{k}": v for k, v in flatten(r["config"]).items()})
         if r["metrics"]:

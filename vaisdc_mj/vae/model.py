@@ -178,7 +178,7 @@ def train_vae(dataset, cfg: VAEConfig, progress=None) -> dict[str, Any]:
         "dataset_hash": dataset.content_hash,
         "dataset_config": dataset.config["config"],
         "history": history,
-        "versions": {**versions(), "torch": torch.__version__},
+        "versions": versions(),
     }
 
 
