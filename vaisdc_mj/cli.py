@@ -654,7 +654,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all first
     if args.scheduler is not None:
-        from vaisdc_mj.sweep import check_scheduler
+        from vaisdc_mj.fanout import check_scheduler
 
         check_scheduler(args.scheduler)
     if args.design_model is not None:
@@ -662,6 +662,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
         load_design_model(args.design_model)
     out = _prepare_out(args.out)
+    # Starts clean: no result of an earlier evaluation sits beside this one's provenance.
+    for name in ("evaluation.json", "timings.json", "performance_profile.png"):
+        (out / name).unlink(missing_ok=True)
     config = {
         "task": args.task,
         "controllers": names,
@@ -869,6 +872,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as e:  # -h, or a bad argument (one line on stderr, status 2)
         return int(e.code or 0)
     try:
+        from vaisdc_mj.fanout import WorkerDied
         from vaisdc_mj.gl import check_environment
 
         check_environment()  # a bad MUJOCO_GL is refused before anything imports mujoco
@@ -876,6 +880,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as e:
         print(f"vaisdc-mj: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a full disk, a vanished directory: the machine's trouble, one line
+        where = f" ({e.filename})" if e.filename else ""
+        print(f"vaisdc-mj: error: {e.strerror or e}{where}", file=sys.stderr)
+        return 1
+    except WorkerDied as e:
+        print(f"vaisdc-mj: error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("vaisdc-mj: interrupted", file=sys.stderr)
         return 130

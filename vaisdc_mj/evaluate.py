@@ -137,27 +137,13 @@ def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict
 
 def _map(jobs: list[dict[str, Any]], workers: int, scheduler: str | None):
     """Run ``jobs`` serially, on a local process pool, or on a Dask scheduler; yield results."""
-    if scheduler is not None:
-        from distributed import Client, as_completed
+    from vaisdc_mj.fanout import fan_out
 
-        with Client(scheduler) as client:
-            futures = [client.submit(_run_episodes, j, pure=False) for j in jobs]
-            for f in as_completed(futures):
-                yield f.result()
-        return
-    if workers <= 1 or len(jobs) <= 1:
-        for j in jobs:
-            yield _run_episodes(j)
-        return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    if ctx is not None:
-        _plant(jobs[0])  # loaded (imports, compiled observer) before the fork: workers inherit it
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        for f in as_completed([pool.submit(_run_episodes, j) for j in jobs]):
-            yield f.result()
+    # The task loaded (imports, compiled observer) before the fork: workers inherit it.
+    warm = (lambda: _plant(jobs[0])) if jobs else None
+    for _, res in fan_out(_run_episodes, jobs, workers=workers, scheduler=scheduler,
+                          before_fork=warm):  # fmt: skip
+        yield res
 
 
 def evaluate(
@@ -220,7 +206,7 @@ def _evaluate_all(
     kwargs = dict(task_kwargs or {})
     suite.load(domain, task, task_kwargs={**kwargs, "random": seed})  # checked once, here
     if scheduler is not None:
-        from vaisdc_mj.sweep import check_scheduler
+        from vaisdc_mj.fanout import check_scheduler
 
         check_scheduler(scheduler)
     chunks = max(1, min(episodes, 2 * max(workers, 1) if scheduler is None else 4 * 8))

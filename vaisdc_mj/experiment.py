@@ -275,6 +275,11 @@ def run_compare(
     plant = make_plant(config)
     plant.check_scenario(config.scenario)  # before any run: nothing half-done on a bad scenario
     design = make_design_model(config.design, plant.design_params, config.design_file)
+    if out is not None:  # an earlier run's results never sit beside this one's
+        for stale in ("metrics.json", "timings.json"):
+            (out / stale).unlink(missing_ok=True)
+        for stale in (out / "trajectories").glob("*.npz"):
+            stale.unlink()
     metrics: dict[str, Any] = {
         "controllers": {},
         "config": config.to_dict(),
@@ -294,8 +299,9 @@ def run_compare(
         if out is not None:
             (out / "trajectories").mkdir(parents=True, exist_ok=True)
             tr.save(out / "trajectories" / f"{name}.npz")
-            write_json(out / "metrics.json", metrics)
-            write_json(out / "timings.json", times)
+    if out is not None:  # once, complete: a killed run leaves no metrics.json at all
+        write_json(out / "metrics.json", metrics)
+        write_json(out / "timings.json", times)
     if out is not None and figures:
         from vaisdc_mj.figures import plot_comparison
 

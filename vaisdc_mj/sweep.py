@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.fanout import check_scheduler, fan_out
 from vaisdc_mj.provenance import check_environment, config_hash, environment
 
 __all__ = [
@@ -385,21 +386,6 @@ def _record(con: sqlite3.Connection, sweep: str, cfg: dict, h: str, res: dict, e
     con.commit()
 
 
-def check_scheduler(address: str) -> None:
-    """A one-line `ConfigError` unless a Dask scheduler answers at ``address``."""
-    import socket
-    from urllib.parse import urlparse
-
-    u = urlparse(address if "://" in address else f"tcp://{address}")
-    if not u.hostname or not u.port:
-        raise ConfigError(f"scheduler address {address!r} is not HOST:PORT or tcp://HOST:PORT")
-    try:
-        with socket.create_connection((u.hostname, u.port), timeout=5):
-            pass
-    except OSError as e:
-        raise ConfigError(f"scheduler {address!r} is unreachable: {e.strerror or e}") from None
-
-
 def run_sweep(
     runs: Iterable[dict[str, Any]],
     db: Path,
@@ -456,28 +442,12 @@ def run_sweep(
 
     chunks = _chunks(todo, workers if scheduler is None else 8, batch)
     jobs = [[cfg for _, cfg in part] for part in chunks]  # what each job runs
-
-    if scheduler is not None:
-        from distributed import Client, as_completed
-
-        with Client(scheduler) as client:
-            futures = {client.submit(run_batch, cfgs, pure=False): part
-                       for part, cfgs in zip(chunks, jobs, strict=True)}  # fmt: skip
-            finished((futures[f], f.result()) for f in as_completed(futures))
-    elif workers <= 1:
-        finished((part, run_batch(cfgs)) for part, cfgs in zip(chunks, jobs, strict=True))
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-        from concurrent.futures import as_completed as done_first
-
-        # fork: workers start with the modules already imported (spawn costs ~2 s each).
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {pool.submit(run_batch, cfgs): part
-                       for part, cfgs in zip(chunks, jobs, strict=True)}  # fmt: skip
-            finished((futures[f], f.result()) for f in done_first(futures))
-    con.close()
+    part_of = {id(cfgs): part for part, cfgs in zip(chunks, jobs, strict=True)}
+    try:
+        finished((part_of[id(cfgs)], res) for cfgs, res in
+                 fan_out(run_batch, jobs, workers=workers, scheduler=scheduler))  # fmt: skip
+    finally:
+        con.close()
     return counts
 
 
