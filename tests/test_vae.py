@@ -191,3 +191,21 @@ def test_nan_state_is_detected(small, mode):
     ctrl = make_controller(mode, PaperPlant().params, 0.02, {"checkpoint": str(small[3])})
     with pytest.raises(NumericalError, match="not finite"):
         ctrl(Observation(0.0, np.array([0.0, float("nan"), 0.0, 0.0]), 2.0))
+
+
+def test_early_stopping_keeps_the_best_epoch(small):
+    import torch
+
+    _, data, _, _ = small
+    # A learning rate this large overshoots: the validation loss stops improving early.
+    ck = train_vae(data, VAEConfig(epochs=60, seed=1, lr=0.05, batch=16, patience=3))
+    val = ck["history"]["val"]
+    best = ck["history"]["best_epoch"]
+    assert len(val) < 60 and len(val) - best == 3  # stopped 3 epochs after its best
+    assert val[best - 1] == min(val)
+    # The weights kept are the best epoch's: their validation loss is that epoch's.
+    again = train_vae(data, VAEConfig(epochs=best, seed=1, lr=0.05, batch=16))
+    for k, v in again["state_dict"].items():
+        assert torch.equal(v, ck["state_dict"][k]), k
+    with pytest.raises(ConfigError, match="patience"):
+        VAEConfig(patience=0)

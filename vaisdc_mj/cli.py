@@ -328,6 +328,20 @@ def _bar(total: int, unit: str):
     return line
 
 
+def _stages(total: int):
+    """Stage lines with the time so far; no time left (the stages differ tenfold in length)."""
+    import time
+
+    start, k = time.perf_counter(), 0
+
+    def line(name: str) -> None:
+        nonlocal k
+        k += 1
+        _say(f"stage {k}/{total} at {time.perf_counter() - start:.0f} s: {name}")
+
+    return line
+
+
 def _count(unit: str):
     """A ``(k, n)`` callback (k of n done) that drives a `_bar` of ``n`` ``unit``."""
     state: dict[str, Any] = {"bar": None, "k": 0}
@@ -750,7 +764,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     _provenance(out / "provenance.json", args, {"out": args.out}, args.seed)
     from vaisdc_mj.report import STAGES
 
-    path = make_report(out, seed=args.seed, progress=_say, stage=_bar(len(STAGES), "stages"))
+    path = make_report(out, seed=args.seed, progress=_say, stage=_stages(len(STAGES)))
     print(f"wrote {path}")
     return 0
 

@@ -178,13 +178,35 @@ def _is_clamped(path: Path) -> bool:
     return load_design_model(path).meta.get("plant", {}).get("base_stiffness") is None
 
 
-#: The main job's small VAE: a short dataset, the paper's 200 epochs.
+#: The main job's small VAE: a short dataset.
 #: Ten times the data of the first version: with 40 episodes the validation R^2 of even a
 #: deterministic regressor stayed below 0.9 (docs/findings.md, "A fair VAE").
 REPORT_DATASET = {"episodes": 400, "duration": 4.0, "seed": 0}
 #: beta = 1: with the paper-like 1e-3 the latent carries the sequence, and the decoder at
-#: the prior mean explains 63% of its variance; 100 epochs reach the plateau on this data.
-REPORT_VAE = {"beta": 1.0, "epochs": 100}
+#: the prior mean explains 63% of its variance. Batches of 2048 at lr 1e-2 with early
+#: stopping on the validation loss (the best epoch kept): R^2 at the prior mean 0.968 (VAE)
+#: and 0.986 (MLP) in about a minute each, where the paper's batches of 64 took 8.3 and
+#: 4.3 min for 0.961 and 0.989 (CHANGELOG.md).
+REPORT_VAE = {"beta": 1.0, "epochs": 200, "batch": 2048, "lr": 1e-2, "patience": 20}
+
+
+def _epoch_progress(name: str, progress: Callable[[str], None] | None):
+    """A `train_vae` callback: every 20th epoch, its rate and the time left at most."""
+    import time
+
+    if progress is None:
+        return None
+    start = time.perf_counter()
+
+    def step(e: int, n: int, tr: float, va: float) -> None:
+        if e % 20 and e != n:
+            return
+        el = time.perf_counter() - start
+        left = el / e * (n - e)
+        progress(f"{name} epoch {e}/{n} ({e / el:.2g}/s, at most {left:.0f} s left): "
+                 f"validation loss {va:.4f}")  # fmt: skip
+
+    return step
 
 
 def ensure_vae(
@@ -237,8 +259,8 @@ def ensure_vae(
             except ConfigError:
                 pass
         if progress:
-            progress(f"training the {name.upper()} ({vcfg.epochs} epochs)")
-        ck = train_vae(data, vcfg)
+            progress(f"training the {name.upper()} (at most {vcfg.epochs} epochs)")
+        ck = train_vae(data, vcfg, progress=_epoch_progress(name.upper(), progress))
         save_checkpoint(ck, ckpt_path)
         plot_loss(ck["history"], folder / f"{name}.loss.png")
     return data_path, paths[0], paths[1]

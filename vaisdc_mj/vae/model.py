@@ -40,6 +40,8 @@ class VAEConfig:
         batch: Batch size.
         epochs: Training epochs.
         seed: Seed of initialisation and batching.
+        patience: Early stopping: end when the validation loss has not improved for this
+            many epochs and keep the best epoch's weights (None: every epoch, the paper's).
         model: ``"cvae"`` (the paper's conditional VAE) or ``"mlp"``: its decoder alone,
             a deterministic regressor of the sequence on the condition (do-mpc's
             approximate MPC), the reference that judges "learning the MPC" apart from
@@ -54,8 +56,12 @@ class VAEConfig:
     epochs: int = 200
     seed: int = 0
     model: str = "cvae"
+    patience: int | None = None
 
     def __post_init__(self) -> None:
+        p = self.patience
+        if p is not None and (isinstance(p, bool) or not isinstance(p, int) or p < 1):
+            raise ConfigError(f"vae.patience={p!r}; expected an integer >= 1 or None")
         if self.model not in ("cvae", "mlp"):
             raise ConfigError(f"vae.model={self.model!r}; expected cvae or mlp")
         for name in ("latent", "hidden", "batch", "epochs"):
@@ -140,6 +146,7 @@ def train_vae(dataset, cfg: VAEConfig, progress=None) -> dict[str, Any]:
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     rng = np.random.default_rng(cfg.seed)
     history = {"train": [], "val": [], "val_mse": []}
+    best, best_epoch, best_state = float("inf"), 0, None
     for epoch in range(cfg.epochs):
         model.train()
         perm = rng.permutation(tr_idx)
@@ -167,6 +174,15 @@ def train_vae(dataset, cfg: VAEConfig, progress=None) -> dict[str, Any]:
         history["val_mse"].append(float(vmse))
         if progress:
             progress(epoch + 1, cfg.epochs, history["train"][-1], history["val"][-1])
+        if cfg.patience is not None:
+            if history["val"][-1] < best:
+                best, best_epoch = history["val"][-1], epoch + 1
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            elif epoch + 1 - best_epoch >= cfg.patience:
+                break
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    history["best_epoch"] = best_epoch if cfg.patience is not None else len(history["val"])
     from vaisdc_mj.provenance import versions
 
     return {
