@@ -396,8 +396,10 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_video(args: argparse.Namespace) -> int:
+    from vaisdc_mj.errors import check_positive
     from vaisdc_mj.videocheck import check_video
 
+    check_positive("--fps", args.fps)
     print(
         check_video(
             args.path, frames=args.frames, width=args.width, height=args.height, fps=args.fps
@@ -458,6 +460,8 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         if args.stiffness is not None:
             raise ConfigError("give --base or --stiffness, not both")
         stiffness = tuple(_base_stiffness(b) for b in args.base.split(",") if b.strip())
+        if not stiffness:
+            raise ConfigError(f"--base {args.base!r} names no base; expected clamped, free or both")
     if args.design_model is not None and args.close:
         raise ConfigError("--design-model and --close both set the design model; give one")
     runs = gap_runs(
@@ -490,7 +494,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 def _base_stiffness(text: str) -> float | None:
     from vaisdc_mj.errors import check_choice
 
-    check_choice("base", text.strip(), ("clamped", "free"))
+    check_choice("--base", text.strip(), ("clamped", "free"))
     return None if text.strip() == "clamped" else 0.0
 
 
@@ -501,6 +505,17 @@ def _chain_args(args: argparse.Namespace) -> dict:
     if args.tissue is not None:
         chain["tissue"] = args.tissue
     return {k: v for k, v in chain.items() if v is not None}
+
+
+def _check_press_range(plant: Any, forces: Sequence[float]) -> None:
+    """Refuse a force the tissue press cannot apply (its ctrlrange in the MJCF)."""
+    lo, hi = plant.layout.force_range
+    for f in forces:
+        if not lo <= f <= hi:
+            raise ConfigError(
+                f"force {f:g} N is outside the press actuator's range [{lo:g}, {hi:g}] N "
+                "(tissue_press ctrlrange in the MJCF)"
+            )
 
 
 def _cmd_linearize(args: argparse.Namespace) -> int:
@@ -524,6 +539,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
     settings = plant_settings("mujoco", _chain_args(args))
     plant = make_plant("mujoco", settings)
+    _check_press_range(plant, forces)
     out = _prepare_out(args.out)
     config = {"plant": settings, "forces": forces, "controllers": names}
     _provenance(out / "provenance.json", args, config, None)
@@ -585,6 +601,16 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     chain = {
         k: v for k, v in (("segments", args.segments), ("tissue", args.tissue)) if v is not None
     }
+    if args.base is not None:
+        if args.plant != "mujoco":
+            raise ConfigError(f"--base {args.base!r} applies to --plant mujoco only")
+        chain["base_stiffness"] = _base_stiffness(args.base)
+    if args.seeds < 0:
+        raise ConfigError(f"--seeds {args.seeds}; expected an integer >= 0")
+    if args.design_model is not None:
+        from vaisdc_mj.design import load_design_model
+
+        load_design_model(args.design_model)
     settings = plant_settings(args.plant, chain)
     out = _prepare_out(args.out)
     config = {"controllers": names, "plant": args.plant, "plant_settings": settings,
@@ -592,8 +618,6 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
               "seeds": args.seeds}  # fmt: skip
     _provenance(out / "provenance.json", args, config, None)
     dfile = None if args.design_model is None else str(args.design_model)
-    if args.seeds < 0:
-        raise ConfigError(f"--seeds {args.seeds}; expected an integer >= 0")
     title, res = plant_envelopes(names, args.plant, settings, args.iterations, progress=_say,
                                  design_file=dfile, seeds=args.seeds, batch=not args.no_batch)  # fmt: skip
     write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
@@ -818,7 +842,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from vaisdc_mj.experiment import parse_controllers
     from vaisdc_mj.gl import require_backend
     from vaisdc_mj.plants import plant_settings
-    from vaisdc_mj.render import RenderSettings, VideoJob, render_video
+    from vaisdc_mj.render import RenderSettings, VideoJob, check_job, render_video
     from vaisdc_mj.scenarios import get_scenario
 
     if args.plant != "mujoco":
@@ -842,6 +866,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
         settings=settings,
         design_files=files,
     )
+    check_job(job, args.out, args.preview)  # every input, before any output or message
     backend, auto = require_backend()
     _say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")
     t0 = time.perf_counter()

@@ -182,6 +182,9 @@ def series_coefficients(params: ModelParams, h: float) -> np.ndarray:
 
 #: Format tag and version of a design-model file (`save_design_model`).
 FILE_FORMAT = "vaisdc-mj-design-model"
+#: The largest |entry| of a design model's Ad, Bd or forces accepted from a file: a discrete
+#: model of one control period has entries of order one; beyond this, Riccati solvers fail.
+_MAX_ENTRY = 1e6
 FILE_VERSION = 1
 
 
@@ -213,14 +216,18 @@ class TabulatedDesignModel(DesignModel):
     u_max: float = U_MAX
     meta: dict[str, Any] = field(default_factory=dict)
 
-    def _check_dt(self, dt: float) -> None:
+    def check_period(self, dt: float) -> None:
+        """Raise a one-line `ConfigError` unless ``dt`` is the control period of the maps."""
         if abs(float(dt) - self.dt) > 1e-12 * self.dt:
+            src = self.meta.get("source")
+            where = f" {src!r}" if src else ""
             raise ConfigError(
-                f"the {self.kind} design model was made for dt={self.dt!r} s; asked for dt={dt!r}"
+                f"the {self.kind} design model{where} was made for dt={self.dt!r} s; "
+                f"the scenario's control period is dt={float(dt)!r} s"
             )
 
     def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
-        self._check_dt(dt)
+        self.check_period(dt)
         fs = self.forces
         f = np.clip(np.atleast_1d(np.asarray(forces, dtype=float)), fs[0], fs[-1])
         if len(fs) == 1:
@@ -296,10 +303,24 @@ def load_design_model(path: str | Path) -> TabulatedDesignModel:
     for name, a in (("forces", forces), ("Ad", Ad), ("Bd", Bd)):
         if not np.all(np.isfinite(a)):
             raise ConfigError(f"{where}: {name} holds a value that is not finite")
-    if not (dt > 0 and np.all(forces > 0) and np.all(np.diff(forces) > 0) and lo < hi):
-        raise ConfigError(f"{where}: expected dt > 0, increasing forces > 0 and u_min < u_max")
+        big = float(np.max(np.abs(a)))
+        if big > _MAX_ENTRY:
+            raise ConfigError(
+                f"{where}: {name} holds {big:.3g}; expected entries within +-{_MAX_ENTRY:g} "
+                "(a discrete model of a control period)"
+            )
+    for name, v in (("dt", dt), ("u_min", lo), ("u_max", hi)):
+        if not math.isfinite(v):
+            raise ConfigError(f"{where}: {name}={v!r} is not finite")
+    if not (0 < dt <= 1.0 and np.all(forces > 0) and np.all(np.diff(forces) > 0) and lo < hi):
+        raise ConfigError(
+            f"{where}: expected 0 < dt <= 1 s, increasing forces > 0 and u_min < u_max"
+        )
     check_choice(f"{where} kind", kind, ("identified", "linearized"))
-    meta = dict(doc.get("meta") or {})
+    meta = doc.get("meta") or {}
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{where}: meta is a {type(meta).__name__}; expected a table (object)")
+    meta = dict(meta)
     meta.setdefault("source", str(path))
     return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta)
 

@@ -8,7 +8,9 @@ and what is allowed. The CLI turns it into exit status 2 without a traceback.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable
+from pathlib import Path
 
 import numpy as np
 
@@ -19,6 +21,7 @@ __all__ = [
     "check_finite",
     "check_positive",
     "check_choice",
+    "check_can_create",
 ]
 
 
@@ -53,6 +56,27 @@ def check_positive(name: str, value: float, *, allow_zero: bool = False) -> floa
         bound = ">= 0" if allow_zero else "> 0"
         raise ConfigError(f"{name}={value!r} is out of range; expected a finite value {bound}")
     return v
+
+
+def check_can_create(path: Path, what: str = "output") -> Path:
+    """Raise a one-line `ConfigError` unless a file could be created at ``path``; write nothing.
+
+    ``path`` itself must not be a directory; its nearest existing ancestor must be a
+    writable directory (the folders between are created later, by the writer).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{what} {str(path)!r} is a directory; expected a file path")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{what} {str(path)!r} is not writable: {str(parent)!r} is a file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(
+            f"{what} {str(path)!r} is not writable: no write access to {str(parent)!r}"
+        )
+    return path
 
 
 def check_choice(name: str, value: str, allowed: Iterable[str]) -> str:

@@ -72,13 +72,15 @@ class CompareConfig:
     def __post_init__(self) -> None:
         check_choice("design model", self.design, DESIGN_MODELS)
         if self.design_file is not None:
-            kind = load_design_model(self.design_file).kind  # checked now, before any run
+            model = load_design_model(self.design_file)  # checked now, before any run
+            model.check_period(self.scenario.dt)
+            kind = model.kind
             if self.design not in ("paper", kind):
                 raise ConfigError(f"design = {self.design!r} but {self.design_file!r} is {kind!r}")
             object.__setattr__(self, "design", kind)
         for name, path in self.designs:
             check_choice("controller", name, CONTROLLERS)
-            load_design_model(path)  # checked now
+            load_design_model(path).check_period(self.scenario.dt)  # checked now
         if not self.controllers:
             raise ConfigError(
                 "no controllers given; expected at least one of: " + ", ".join(CONTROLLERS)
@@ -125,6 +127,9 @@ def parse_controllers(text: str) -> tuple[str, ...]:
         raise ConfigError(f"--controllers {text!r} names no controller")
     for n in names:
         check_choice("controller", n, CONTROLLERS)
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise ConfigError(f"--controllers {text!r} names {dup!r} twice; give each once")
     return names
 
 
@@ -180,6 +185,10 @@ def config_from_mapping(
     design_table = _table(data, "design")
     design = design_table.pop("kind", "paper")
     design_file = design_table.pop("file", None)
+    if design_file is not None and not isinstance(design_file, str):
+        raise ConfigError(f"design.file={design_file!r}; expected a path string")
+    if not isinstance(design, str):
+        raise ConfigError(f"design.kind={design!r}; expected one of: {', '.join(DESIGN_MODELS)}")
     if design_table:
         raise ConfigError(f"unknown setting design.{sorted(design_table)[0]}; allowed: file, kind")
     if design_model_file is not None:

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from vaisdc_mj.errors import check_positive
 from vaisdc_mj.params import U_MAX
 from vaisdc_mj.simulation import Trajectory
 
@@ -47,6 +48,10 @@ class MetricSettings:
     stable_band: float = 0.05
     stable_window: float = 1.0
     u_limit: float = U_MAX
+
+    def __post_init__(self) -> None:
+        for name in ("settling_band", "stable_band", "stable_window", "u_limit"):
+            check_positive(f"metrics.{name}", getattr(self, name))
 
 
 def settling_time(t: np.ndarray, theta: np.ndarray, band: float) -> float | None:

@@ -78,6 +78,8 @@ class RenderSettings:
         if isinstance(self.fps, bool) or not isinstance(self.fps, int | float) or not self.fps > 0:
             raise ConfigError(f"fps={self.fps!r}; expected a number > 0")
         check_positive("fps", self.fps)
+        if not 1.0 <= self.fps <= 240.0:
+            raise ConfigError(f"fps={self.fps!r}; expected 1 to 240 frames per second")
         if self.chart_height < 0:
             raise ConfigError(f"chart_height={self.chart_height!r}; expected >= 0")
         if self.duration is not None:
@@ -343,6 +345,38 @@ class VideoJob:
         }
 
 
+def check_job(job: VideoJob, out: Path, preview: Path | None = None) -> tuple[Any, list[Any]]:
+    """Check every input of a video (paths, panel size, camera, scenario, design models).
+
+    Writes nothing: an output directory that does not exist yet is not created here.
+    Returns the plant and the controllers' design models.
+    """
+    from vaisdc_mj.design import load_design_model
+    from vaisdc_mj.errors import check_can_create
+    from vaisdc_mj.plants import make_plant
+
+    if Path(out).suffix.lower() != ".mp4":
+        raise ConfigError(f"--out {str(out)!r} must end in .mp4")
+    check_can_create(Path(out), "--out")
+    if preview is not None:
+        if Path(preview).suffix.lower() != ".png":
+            raise ConfigError(f"--preview {str(preview)!r} must end in .png")
+        check_can_create(Path(preview), "--preview")
+    plant = make_plant("mujoco", job.chain)
+    check_size(plant.model, job.settings)
+    plant.check_scenario(job.scenario)
+    files = job.design_files or (None,) * len(job.controllers)
+    designs = []
+    for f in files:
+        if f is None:
+            designs.append(plant.design_params)
+        else:
+            model = load_design_model(f)
+            model.check_period(job.scenario.dt)
+            designs.append(model)
+    return plant, designs
+
+
 def render_video(
     job: VideoJob,
     out: Path,
@@ -357,19 +391,9 @@ def render_video(
     all)`` after every frame (a progress bar; without one, every 30th frame is a message).
     """
     from controllers import make_controller
-    from vaisdc_mj.design import load_design_model
-    from vaisdc_mj.plants import make_plant
 
-    if Path(out).suffix.lower() != ".mp4":
-        raise ConfigError(f"--out {str(out)!r} must end in .mp4")
-    check_writable(Path(out))
-    if preview is not None:
-        check_writable(Path(preview))
-    plant = make_plant("mujoco", job.chain)
-    check_size(plant.model, job.settings)
-    plant.check_scenario(job.scenario)
+    plant, designs = check_job(job, out, preview)
     files = job.design_files or (None,) * len(job.controllers)
-    designs = [plant.design_params if f is None else load_design_model(f) for f in files]
     recs = []
     for name, design, f in zip(job.controllers, designs, files, strict=True):
         if progress:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import itertools
 import json
+import math
 import sqlite3
 import time
 import traceback
@@ -101,6 +102,9 @@ def load_sweep(path: Path) -> dict[str, Any]:
         if isinstance(v, bool) or not isinstance(v, kind) or v < 0:
             raise ConfigError(f"sweep.{key}={v!r}; expected an integer >= 0")
     space = doc.get("grid" if mode == "grid" else "random", {})
+    if not isinstance(space, dict):
+        table = "grid" if mode == "grid" else "random"
+        raise ConfigError(f"{table} = {space!r}: expected a table [{table}] of fields")
     if not space and mode == "grid" and "random" in doc:
         raise ConfigError("sweep.mode is 'grid' but the file has [random]; set mode = \"random\"")
     return {"name": name, "mode": mode, "samples": samples, "seed": seed,
@@ -147,7 +151,12 @@ def expand(spec: dict[str, Any]) -> list[dict[str, Any]]:
                     and len(dom) == 2
                     and all(isinstance(x, float) for x in dom)
                 ):
-                    _set(cfg, path, float(rng.uniform(dom[0], dom[1])))
+                    lo, hi = dom
+                    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                        raise ConfigError(
+                            f"random field {path!r} = {dom!r}: expected finite [lo, hi], lo < hi"
+                        )
+                    _set(cfg, path, float(rng.uniform(lo, hi)))
                 elif isinstance(dom, list) and dom:
                     _set(cfg, path, dom[int(rng.integers(len(dom)))])
                 else:

@@ -1,0 +1,190 @@
+"""Bad input, as a class: one line, exit status 2, and the output location left as it was.
+
+Each case runs in an empty working directory; ``OUT`` stands for an output path that
+does not exist yet and must still not exist after the refusal (no provenance, no
+directory), ``DM`` for a valid design-model file, ``BAD_DM`` for one written from the
+case's ``dm`` edit, ``FILE`` for a file written from the case's ``text``.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vaisdc_mj.cli import main
+from vaisdc_mj.design import PaperDesignModel, TabulatedDesignModel, save_design_model
+
+SWEEP_OK = '[sweep]\nmode = "grid"\n[base]\ncontroller = "lqr"\nscenario.duration = 0.2\n'
+
+
+def _design_model(path, dt=0.02):
+    forces = np.array([1.0, 2.0, 3.0])
+    Ad, Bd = PaperDesignModel().discrete_batch(forces, dt)
+    return save_design_model(TabulatedDesignModel(forces, Ad, Bd, dt, "identified"), path)
+
+
+def _edit(doc, key, value):
+    if key.startswith("meta"):
+        doc["meta"] = value
+    elif key == "Ad_huge":
+        doc["Ad"][0][0][0] = 1e300
+    else:
+        doc[key] = value
+    return doc
+
+
+# (id, argv with placeholders, what the message must name, extra: text / dm edit)
+CASES = [
+    ("render-out-is-dir", ["render", "--segments", "1", "--out", "DIR"], "DIR", {}),
+    ("render-fps-tiny", ["render", "--fps", "1e-9", "--out", "OUT/v.mp4"], "fps", {}),
+    ("render-fps-nan", ["render", "--fps", "nan", "--out", "OUT/v.mp4"], "fps", {}),
+    ("render-width", ["render", "--width", "-3", "--out", "OUT/v.mp4"], "width", {}),
+    ("render-camera", ["render", "--camera", "nowhere", "--out", "OUT/v.mp4"], "nowhere", {}),
+    ("render-out-suffix", ["render", "--out", "OUT/v.avi"], "v.avi", {}),
+    (
+        "check-video-fps0",
+        ["check-video", "FILE", "--frames", "3", "--width", "8", "--height", "8", "--fps", "0"],
+        "fps",
+        {"text": "x"},
+    ),  # fmt: skip
+    (
+        "check-video-fps-nan",
+        ["check-video", "FILE", "--frames", "3", "--width", "8", "--height", "8", "--fps", "nan"],
+        "fps",
+        {"text": "x"},
+    ),  # fmt: skip
+    (
+        "linearize-huge-force",
+        ["linearize", "--segments", "2", "--forces", "1e9", "--out", "OUT"],
+        "press actuator",
+        {},
+    ),  # fmt: skip
+    (
+        "linearize-nan-force",
+        ["linearize", "--segments", "2", "--forces", "nan", "--out", "OUT"],
+        "nan",
+        {},
+    ),  # fmt: skip
+    (
+        "toml-not-utf8",
+        ["compare", "--config", "FILE", "--out", "OUT"],
+        "UTF-8",
+        {"bytes": b'[scenario]\npreset = "lin\xff\xfe"\n'},
+    ),  # fmt: skip
+    (
+        "design-file-int",
+        ["compare", "--config", "FILE", "--out", "OUT"],
+        "design",
+        {"text": "[design]\nfile = 5\n"},
+    ),  # fmt: skip
+    (
+        "sweep-grid-scalar",
+        ["sweep", "FILE", "--db", "OUT/s.sqlite"],
+        "grid",
+        {"text": '[sweep]\nmode = "grid"\ngrid = 5\n'},
+    ),  # fmt: skip
+    (
+        "sweep-grid-not-a-table",
+        ["sweep", "FILE", "--db", "OUT/s.sqlite"],
+        "grid",
+        {"text": 'grid = 5\n[sweep]\nmode = "grid"\n'},
+    ),  # fmt: skip
+    ("render-out-dir-named-mp4", ["render", "--out", "DIR.mp4"], "directory", {"dir": "DIR.mp4"}),
+    (
+        "sweep-random-nan",
+        ["sweep", "FILE", "--db", "OUT/s.sqlite"],
+        "nan",
+        {
+            "text": '[sweep]\nmode = "random"\nsamples = 2\n[random]\n"scenario.duration" = [nan, 1.0]\n'
+        },
+    ),  # fmt: skip
+    (
+        "sweep-random-reversed",
+        ["sweep", "FILE", "--db", "OUT/s.sqlite"],
+        "duration",
+        {
+            "text": '[sweep]\nmode = "random"\nsamples = 2\n[random]\n"scenario.duration" = [2.0, 1.0]\n'
+        },
+    ),  # fmt: skip
+    ("gap-base-empty", ["gap", "--base", "", "--segments", "1", "--out", "OUT"], "base", {}),
+    (
+        "envelope-base",
+        ["envelope", "--plant", "mujoco", "--base", "wobbly", "--out", "OUT"],
+        "wobbly",
+        {},
+    ),  # fmt: skip
+    (
+        "gap-duplicate",
+        ["gap", "--controllers", "lqr,lqr", "--segments", "1", "--out", "OUT"],
+        "lqr",
+        {},
+    ),  # fmt: skip
+    ("compare-duplicate", ["compare", "--controllers", "lqr,lqr", "--out", "OUT"], "lqr", {}),
+    (
+        "metric-negative",
+        ["compare", "--config", "FILE", "--out", "OUT"],
+        "settling",
+        {"text": "[metrics]\nsettling_band = -0.01\n"},
+    ),  # fmt: skip
+    (
+        "dm-meta-list",
+        ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
+        "meta",
+        {"dm": ("meta", [1, 2])},
+    ),  # fmt: skip
+    (
+        "dm-huge",
+        ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
+        "Ad",
+        {"dm": ("Ad_huge", None)},
+    ),  # fmt: skip
+    (
+        "dm-dt-inf",
+        ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
+        "dt",
+        {"dm": ("dt", math.inf)},
+    ),  # fmt: skip
+    (
+        "dm-umax-inf",
+        ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
+        "u_max",
+        {"dm": ("u_max", math.inf)},
+    ),  # fmt: skip
+    (
+        "dm-other-period",
+        ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
+        "dt",
+        {"dm": ("dt", 0.01)},
+    ),  # fmt: skip
+    ("db-is-dir", ["sweep-report", "--db", "DIR", "--out", "OUT"], "DIR", {}),
+    ("db-is-text", ["sweep-report", "--db", "FILE", "--out", "OUT"], "FILE", {"text": "hello\n"}),
+]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(case, tmp_path, monkeypatch, capsys):
+    name, argv, named, extra = case
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "DIR").mkdir()
+    if "dir" in extra:
+        (tmp_path / extra["dir"]).mkdir()
+    if "text" in extra:
+        (tmp_path / "FILE").write_text(extra["text"])
+    if "bytes" in extra:
+        (tmp_path / "FILE").write_bytes(extra["bytes"])
+    if "dm" in extra:
+        _design_model(tmp_path / "DM.json")
+        doc = json.loads((tmp_path / "DM.json").read_text())
+        key, value = extra["dm"]
+        (tmp_path / "BAD_DM").write_text(json.dumps(_edit(doc, key, value)))
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vaisdc-mj: error:"), err
+    assert "Traceback" not in err
+    assert named.lower() in err.lower(), err
+    after = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    assert after == before, f"wrote {sorted(set(after) - set(before))}"
