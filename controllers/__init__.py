@@ -17,10 +17,10 @@ from controllers.mpc import MPC, MPCSettings
 from controllers.mpc_scipy import ScipyMPC, ScipyMPCSettings
 from controllers.pid import PID, PIDSettings, fair_settings, paper_literal_settings
 from controllers.vae_mpc import VAEMPC, VAEMPCSettings
-from vaisdc_mj.configtools import replace_checked
-from vaisdc_mj.design import DesignModel
-from vaisdc_mj.errors import check_choice
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.model.configtools import replace_checked
+from vaisdc_mj.model.design import DesignModel
+from vaisdc_mj.model.errors import check_choice
+from vaisdc_mj.model.params import ModelParams
 
 __all__ = [
     "Controller",
@@ -114,7 +114,7 @@ def make_controller(
 
     Example:
         >>> from controllers import make_controller
-        >>> from vaisdc_mj.design import PaperDesignModel
+        >>> from vaisdc_mj.model.design import PaperDesignModel
         >>> ctrl = make_controller("lqr", PaperDesignModel(), 0.02)
         >>> ctrl.name
         'lqr'

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vaisdc_mj.errors import ConfigError, NumericalError, all_finite, check_finite
+from vaisdc_mj.model.errors import ConfigError, NumericalError, all_finite, check_finite
 
 __all__ = ["Observation", "ControlInfo", "Controller", "BatchLaw", "BatchReport", "check_bounds"]
 

@@ -1,6 +1,6 @@
 """The trained VAE's decoder as the controller uses it: read a checkpoint, evaluate in numpy.
 
-Training lives in `vaisdc_mj.vae.model` (torch); a controller needs only the
+Training lives in `vaisdc_mj.studies.vae.model` (torch); a controller needs only the
 decoder's weights and the standardisation, so reading a checkpoint sits here,
 below the training code, and the controller never reaches up to it.
 """
@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.model.errors import ConfigError
 
 __all__ = ["CHECKPOINT_FORMAT", "read_checkpoint", "NumpyDecoder", "load_decoder"]
 
-#: Format tag written into every checkpoint by `vaisdc_mj.vae.model.train_vae`.
+#: Format tag written into every checkpoint by `vaisdc_mj.studies.vae.model.train_vae`.
 CHECKPOINT_FORMAT = "vaisdc-mj-cvae-1"
 
 

@@ -13,9 +13,9 @@ import math
 
 import numpy as np
 
-from vaisdc_mj.design import SERIES_TERMS, DesignModel, design_model, series_coefficients
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.model.design import SERIES_TERMS, DesignModel, design_model, series_coefficients
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.params import ModelParams
 
 __all__ = ["AD_PATTERN", "MU_MAX", "N_ENTRIES", "HorizonModel", "series_coefficients"]
 

@@ -16,9 +16,9 @@ from controllers.base import (
     check_state,
 )
 from controllers.riccati import check_weights, riccati, riccati_table
-from vaisdc_mj.design import DesignModel, design_model
-from vaisdc_mj.errors import check_positive
-from vaisdc_mj.params import U_MAX, ModelParams
+from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.errors import check_positive
+from vaisdc_mj.model.params import U_MAX, ModelParams
 
 __all__ = ["LQR", "LQRSettings", "PAPER_Q", "PAPER_R"]
 

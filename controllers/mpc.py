@@ -48,9 +48,9 @@ from controllers.mpc_settings import FORMULATION_NAMES, MPCSettings
 from controllers.qp_condensed import CondensedQP, CondensedRows
 from controllers.qp_sparse import SparseQP
 from controllers.riccati import check_weights, riccati_table
-from vaisdc_mj.design import DesignModel, design_model
-from vaisdc_mj.errors import ConfigError, check_positive
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.errors import ConfigError, check_positive
+from vaisdc_mj.model.params import ModelParams
 
 __all__ = ["MPC", "MPCLaw", "MPCSettings", "PlanFallback", "FORMULATIONS"]
 

@@ -21,9 +21,9 @@ from controllers.base import ControlInfo, Controller, Observation, check_bounds,
 from controllers.lqr import PAPER_Q, PAPER_R
 from controllers.mpc import PlanFallback
 from controllers.riccati import check_weights, riccati_table
-from vaisdc_mj.design import DesignModel, design_model
-from vaisdc_mj.errors import ConfigError, check_choice, check_positive
-from vaisdc_mj.params import U_MAX, ModelParams
+from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
+from vaisdc_mj.model.params import U_MAX, ModelParams
 
 __all__ = ["ScipyMPC", "ScipyMPCSettings", "condense"]
 

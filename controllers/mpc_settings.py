@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from controllers.base import check_bounds
 from controllers.lqr import PAPER_Q, PAPER_R
 from controllers.riccati import check_weights
-from vaisdc_mj.errors import ConfigError, check_choice, check_positive
-from vaisdc_mj.params import U_MAX
+from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
+from vaisdc_mj.model.params import U_MAX
 
 __all__ = ["MPCSettings", "FORMULATION_NAMES", "SOLVERS"]
 

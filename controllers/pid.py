@@ -33,9 +33,9 @@ from controllers.base import (
     check_bounds,
     check_state,
 )
-from vaisdc_mj.design import DesignModel, design_model
-from vaisdc_mj.errors import ConfigError, check_finite, check_positive
-from vaisdc_mj.params import U_MAX, ModelParams
+from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.errors import ConfigError, check_finite, check_positive
+from vaisdc_mj.model.params import U_MAX, ModelParams
 
 __all__ = ["PID", "PIDLaw", "PIDSettings", "fair_tuning", "paper_literal_settings"]
 
@@ -89,7 +89,7 @@ def _load_tuning(name: str) -> dict:
 def fair_tuning() -> dict:
     """Return the committed record of the fair tuning (gains, objective, provenance).
 
-    Produced by ``vaisdc-mj tune-pid`` (``vaisdc_mj.tuning``).
+    Produced by ``vaisdc-mj tune-pid`` (``vaisdc_mj.studies.tuning``).
     """
     return _load_tuning("pid_fair.json")
 

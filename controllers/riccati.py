@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_continuous_are, solve_discrete_are
 
-from vaisdc_mj.design import DesignModel, design_model
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.params import ModelParams
 
 __all__ = ["RiccatiTable", "riccati_table", "check_weights", "riccati"]
 

@@ -25,9 +25,9 @@ import numpy as np
 from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
 from controllers.decoder import load_decoder
 from controllers.mpc import MPC, MPCSettings
-from vaisdc_mj.design import DesignModel, design_model
-from vaisdc_mj.errors import ConfigError, check_choice, check_positive
-from vaisdc_mj.params import U_MAX, ModelParams
+from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
+from vaisdc_mj.model.params import U_MAX, ModelParams
 
 __all__ = ["VAEMPC", "VAEMPCSettings", "DEFAULT_CHECKPOINT"]
 

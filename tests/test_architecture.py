@@ -93,18 +93,69 @@ def test_no_private_name_is_imported_across_modules():
     assert not bad, bad
 
 
+#: The layers, bottom first: a module imports only from its own layer and those below.
+LAYERS = (
+    ("model", ("vaisdc_mj", "vaisdc_mj.model")),
+    ("controllers", ("controllers",)),
+    ("sim", ("vaisdc_mj.sim",)),
+    ("media", ("vaisdc_mj.media",)),
+    ("studies", ("vaisdc_mj.studies",)),
+    ("bench", ("vaisdc_mj.bench",)),
+    ("cli", ("vaisdc_mj.cli", "vaisdc_mj.__main__")),
+)
+
+
+def _layer(module: str) -> int:
+    best = None
+    for i, (_, prefixes) in enumerate(LAYERS):
+        for pre in prefixes:
+            if module == pre or module.startswith(pre + "."):
+                if best is None or len(pre) > best[1]:
+                    best = (i, len(pre))
+    assert best is not None, f"{module} is in no layer"
+    return best[0]
+
+
+def test_every_module_is_in_a_layer_folder():
+    flat = [m for m in MODULES if m.count(".") == 1 and m.startswith("vaisdc_mj.")]
+    assert sorted(flat) == ["vaisdc_mj.__main__", "vaisdc_mj.bench", "vaisdc_mj.cli",
+                            "vaisdc_mj.media", "vaisdc_mj.model", "vaisdc_mj.sim",
+                            "vaisdc_mj.studies"]  # fmt: skip
+    for m in MODULES:
+        _layer(m)
+
+
+def test_a_layer_imports_only_from_the_layers_below():
+    bad = []
+    for name, path in MODULES.items():
+        for dep in _project_edges(name, path):
+            if _layer(dep) > _layer(name):
+                bad.append(f"{name} ({LAYERS[_layer(name)][0]}) imports {dep} "
+                           f"({LAYERS[_layer(dep)][0]})")  # fmt: skip
+    assert not bad, bad
+
+
 def test_controllers_depend_only_on_the_model_layer():
-    allowed = {"vaisdc_mj", "vaisdc_mj.errors", "vaisdc_mj.params", "vaisdc_mj.dynamics",
-               "vaisdc_mj.discretize", "vaisdc_mj.design", "vaisdc_mj.configtools",
-               "vaisdc_mj.gl", "vaisdc_mj.provenance"}  # fmt: skip
     for name, path in MODULES.items():
         if name.split(".")[0] != "controllers":
             continue
         for dep in _project_edges(name, path):
-            assert dep.startswith("controllers") or dep in allowed, f"{name} imports {dep}"
-    for name in allowed:  # the model layer stays below the controllers
-        for dep in _project_edges(name, MODULES[name]):
-            assert dep in allowed, f"model-layer module {name} imports {dep}"
+            assert dep.startswith("controllers") or _layer(dep) == 0, f"{name} imports {dep}"
+
+
+def test_importing_the_model_layer_and_the_controllers_has_no_side_effects():
+    # No MuJoCo, no dm_control, no GL probing (MUJOCO_GL left as it was), no torch.
+    names = [m for m in MODULES if _layer(m) <= 1]
+    code = (
+        "import importlib, os, sys\n"
+        "os.environ.pop('MUJOCO_GL', None)\n"
+        f"for m in {names!r}: importlib.import_module(m)\n"
+        "bad = sorted(k for k in sys.modules if k.split('.')[0] in ('mujoco', 'dm_control', 'torch'))\n"
+        "print(','.join(bad) + '|' + os.environ.get('MUJOCO_GL', ''))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "|"
 
 
 def test_importing_every_controller_module_loads_no_mujoco():

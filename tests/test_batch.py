@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from controllers import make_controller
-from vaisdc_mj.batch import simulate_batch
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.metrics import compute_metrics
-from vaisdc_mj.plants import make_plant, plant_settings
-from vaisdc_mj.scenarios import (
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.batch import simulate_batch
+from vaisdc_mj.sim.metrics import compute_metrics
+from vaisdc_mj.sim.plants import make_plant, plant_settings
+from vaisdc_mj.sim.scenarios import (
     ConstantForce,
     ForceBatch,
     LinearForce,
@@ -19,7 +19,7 @@ from vaisdc_mj.scenarios import (
     Scenario,
     SinusoidalForce,
 )
-from vaisdc_mj.simulation import simulate
+from vaisdc_mj.sim.simulation import simulate
 
 
 def _scenarios():
@@ -86,8 +86,8 @@ def test_batched_runs_that_blow_up_end_as_one_at_a_time():
 def test_a_state_huge_at_a_periods_end_is_a_warning_alone_and_in_a_batch(field):
     # The check at a period's end (a state that turned huge in the period's last physics
     # step, which no mj_step of that period checks): set by hand, so no chaos decides it.
-    from vaisdc_mj.batch import ChainBatch
-    from vaisdc_mj.plants.chain import step_with_force
+    from vaisdc_mj.sim.batch import ChainBatch
+    from vaisdc_mj.sim.plants.chain import step_with_force
 
     plant = make_plant("mujoco", plant_settings("mujoco", {"segments": 3}))
     plant.reset(Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=1.0))

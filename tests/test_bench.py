@@ -2,7 +2,7 @@
 
 import json
 
-from vaisdc_mj.bench import TARGETS
+from vaisdc_mj.bench.benchmarks import TARGETS
 from vaisdc_mj.cli import main
 
 

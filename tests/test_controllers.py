@@ -9,11 +9,11 @@ from controllers.lqr import LQR, LQRSettings
 from controllers.mpc import MPC, MPCSettings
 from controllers.pid import PID, fair_settings, fair_tuning, paper_literal_settings
 from controllers.riccati import riccati, riccati_table
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.metrics import compute_metrics
-from vaisdc_mj.plants import PaperPlant
-from vaisdc_mj.scenarios import ConstantForce, Scenario, get_scenario
-from vaisdc_mj.simulation import simulate
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.metrics import compute_metrics
+from vaisdc_mj.sim.plants import PaperPlant
+from vaisdc_mj.sim.scenarios import ConstantForce, Scenario, get_scenario
+from vaisdc_mj.sim.simulation import simulate
 
 DT = 0.02
 Q = np.diag([100.0, 1.0, 1000.0, 1.0])
@@ -176,7 +176,7 @@ def test_pid_anti_windup_limits_the_integrator(params):
 
 
 def test_fair_tuning_record_is_reproducible(params):
-    from vaisdc_mj.tuning import lqr_matched_pid, objective, training_scenarios
+    from vaisdc_mj.studies.tuning import lqr_matched_pid, objective, training_scenarios
 
     rec = fair_tuning()
     scs = training_scenarios()
@@ -231,7 +231,7 @@ def test_bad_control_period(params, dt):
 
 @pytest.mark.parametrize("name", sorted(n for n in CONTROLLERS if not n.startswith("vae")))
 def test_nan_state_is_detected(params, name):  # the VAE variants: tests/test_vae.py
-    from vaisdc_mj.errors import NumericalError
+    from vaisdc_mj.model.errors import NumericalError
 
     ctrl = make_controller(name, params, DT)
     with pytest.raises(NumericalError, match="not finite"):

@@ -5,12 +5,12 @@ import pytest
 
 from controllers import make_controller
 from controllers.base import Observation
-from vaisdc_mj.bench import exact_plan
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.params import ModelParams
-from vaisdc_mj.plants import PaperPlant
-from vaisdc_mj.scenarios import ConstantForce, Scenario
-from vaisdc_mj.simulation import simulate
+from vaisdc_mj.bench.benchmarks import exact_plan
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.params import ModelParams
+from vaisdc_mj.sim.plants import PaperPlant
+from vaisdc_mj.sim.scenarios import ConstantForce, Scenario
+from vaisdc_mj.sim.simulation import simulate
 
 DT = 0.02
 

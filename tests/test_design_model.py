@@ -8,9 +8,9 @@ import pytest
 from controllers import make_controller
 from controllers.base import Observation
 from controllers.horizon_model import HorizonModel
-from vaisdc_mj.design import DESIGN_MODELS, DesignModel, PaperDesignModel, design_model
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.params import ModelParams
+from vaisdc_mj.model.design import DESIGN_MODELS, DesignModel, PaperDesignModel, design_model
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.params import ModelParams
 
 
 @dataclass(frozen=True)

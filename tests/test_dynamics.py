@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 
-from vaisdc_mj.discretize import zoh, zoh_batch
-from vaisdc_mj.dynamics import accelerations, energy, input_matrix, linearize, rhs
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.params import ModelParams
-from vaisdc_mj.plants import PaperPlant, PaperPlantSettings
-from vaisdc_mj.scenarios import ConstantForce, Scenario
+from vaisdc_mj.model.discretize import zoh, zoh_batch
+from vaisdc_mj.model.dynamics import accelerations, energy, input_matrix, linearize, rhs
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.params import ModelParams
+from vaisdc_mj.sim.plants import PaperPlant, PaperPlantSettings
+from vaisdc_mj.sim.scenarios import ConstantForce, Scenario
 
 
 @pytest.mark.parametrize("integrator", ["dop853", "solve_ivp-DOP853"])
@@ -123,7 +123,7 @@ def test_integrators_agree(params):
 
 
 def test_substep_force_sampling_is_piecewise_constant(params):
-    from vaisdc_mj.scenarios import LinearForce
+    from vaisdc_mj.sim.scenarios import LinearForce
 
     sc = Scenario(force=LinearForce(a=50.0, b=1.0), initial_state=(0, 0.1, 0, 0), duration=0.02)
     cont = PaperPlant(params, PaperPlantSettings(force_sampling="continuous"))

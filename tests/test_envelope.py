@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from controllers import make_controller
-from vaisdc_mj.envelope import envelope, largest
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.metrics import compute_metrics
-from vaisdc_mj.plants import PaperPlant
-from vaisdc_mj.scenarios import Scenario, get_scenario
-from vaisdc_mj.simulation import simulate
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.metrics import compute_metrics
+from vaisdc_mj.sim.plants import PaperPlant
+from vaisdc_mj.sim.scenarios import Scenario, get_scenario
+from vaisdc_mj.sim.simulation import simulate
+from vaisdc_mj.studies.envelope import envelope, largest
 
 
 def _run(name, **kw):
@@ -56,7 +56,7 @@ def test_envelope_survives_below_and_fails_above():
     a = env["slope"]["value"]
     assert a is not None and 0 < a < 4.0
     p = PaperPlant().params
-    from vaisdc_mj.scenarios import LinearForce
+    from vaisdc_mj.sim.scenarios import LinearForce
 
     def stable(slope):
         sc = Scenario(
@@ -71,7 +71,7 @@ def test_envelope_survives_below_and_fails_above():
 
 
 def test_the_range_grows_until_failure_or_the_stated_bound():
-    from vaisdc_mj.envelope import largest
+    from vaisdc_mj.studies.envelope import largest
 
     v, why = largest(lambda x: x <= 37.0, 0.0, 4.0, iterations=30, bound=(100.0, "a bound"))
     assert v == pytest.approx(37.0, abs=1e-6) and why == ""
@@ -91,8 +91,8 @@ def test_seeded_envelopes_give_a_median_and_an_interval():
 
 
 def test_batched_envelope_on_mujoco_equals_one_run_at_a_time():
-    from vaisdc_mj.envelope import plant_envelopes
-    from vaisdc_mj.plants import plant_settings
+    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.studies.envelope import plant_envelopes
 
     settings = plant_settings("mujoco", {"segments": 1, "tissue": "ideal", "base_stiffness": 0.0})
     kw = {"iterations": 1, "seeds": 2}

@@ -9,11 +9,11 @@ import pytest
 from scipy.optimize import curve_fit
 
 from controllers.base import ControlInfo, Controller
-from vaisdc_mj import suite
-from vaisdc_mj.metrics import compute_metrics
-from vaisdc_mj.plants import make_plant, plant_settings
-from vaisdc_mj.scenarios import ConstantForce, RunoutForce, Scenario
-from vaisdc_mj.simulation import simulate
+from vaisdc_mj.sim import suite
+from vaisdc_mj.sim.metrics import compute_metrics
+from vaisdc_mj.sim.plants import make_plant, plant_settings
+from vaisdc_mj.sim.scenarios import ConstantForce, RunoutForce, Scenario
+from vaisdc_mj.sim.simulation import simulate
 
 
 class Constant(Controller):
@@ -90,7 +90,7 @@ def test_the_touch_force_is_that_of_the_current_state():
 def test_contact_is_kept_by_a_stable_run_and_lost_only_by_the_tools_motion():
     free = _plant(segments=10, base_stiffness=0.0)
     from controllers import make_controller
-    from vaisdc_mj.scenarios import get_scenario
+    from vaisdc_mj.sim.scenarios import get_scenario
 
     sc = get_scenario("runout")
     m = compute_metrics(simulate(free, make_controller("lqr", free.design_params, sc.dt), sc))

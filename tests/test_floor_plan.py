@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from vaisdc_mj.cli import main
-from vaisdc_mj.errors import ConfigError, NumericalError
-from vaisdc_mj.plants import PLANTS, PlantEntry, PlantState, make_plant
-from vaisdc_mj.scenarios import ConstantForce, LinearForce, Scenario, get_scenario
+from vaisdc_mj.model.errors import ConfigError, NumericalError
+from vaisdc_mj.sim.plants import PLANTS, PlantEntry, PlantState, make_plant
+from vaisdc_mj.sim.scenarios import ConstantForce, LinearForce, Scenario, get_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
@@ -63,8 +63,8 @@ def test_plant_contract(kind):
 
 def test_force_is_applied_once_per_physics_step_on_both_mujoco_paths():
     """MujocoPlant and the suite's Physics see f(t) at every physics step, not once a period."""
-    from vaisdc_mj import suite
-    from vaisdc_mj.plants.chain import ChainLayout
+    from vaisdc_mj.sim import suite
+    from vaisdc_mj.sim.plants.chain import ChainLayout
 
     plant = make_plant("mujoco")
     ts, dt = plant.timestep, SHORT.dt
@@ -87,8 +87,8 @@ def test_force_is_applied_once_per_physics_step_on_both_mujoco_paths():
 
 def test_actuator_range_comes_from_the_mjcf_and_clipping_is_counted():
     from controllers import make_controller
-    from vaisdc_mj.metrics import compute_metrics
-    from vaisdc_mj.simulation import simulate
+    from vaisdc_mj.sim.metrics import compute_metrics
+    from vaisdc_mj.sim.simulation import simulate
 
     plant = make_plant("mujoco", PLANTS["mujoco"].settings(segments=1))
     m, lay = plant.model, plant.layout
@@ -108,7 +108,7 @@ def test_actuator_range_comes_from_the_mjcf_and_clipping_is_counted():
 
 
 def test_a_toy_plant_needs_one_module_and_one_entry(toy, capsys, tmp_path):
-    from vaisdc_mj.experiment import config_from_mapping, run_compare
+    from vaisdc_mj.studies.experiment import config_from_mapping, run_compare
 
     cfg = config_from_mapping({"plant": {"kind": "toy", "gain": 1.0}}, scenario="linear",
                               controllers=("lqr", "mpc"))  # fmt: skip
@@ -131,8 +131,8 @@ def test_a_toy_plant_needs_one_module_and_one_entry(toy, capsys, tmp_path):
 
 def test_render_runs_mpc_preview_on_the_trajectory_of_compare():
     from controllers import make_controller
-    from vaisdc_mj.experiment import config_from_mapping, run_compare
-    from vaisdc_mj.render import record
+    from vaisdc_mj.media.render import record
+    from vaisdc_mj.studies.experiment import config_from_mapping, run_compare
 
     sc = get_scenario("runout", seed=3)
     sc = Scenario(name="runout", force=sc.force, initial_state=sc.initial_state, duration=2.0)
@@ -152,9 +152,9 @@ def test_render_runs_mpc_preview_on_the_trajectory_of_compare():
 
 def test_evaluate_records_the_prescribed_and_the_measured_force_apart():
     from controllers import make_controller
-    from vaisdc_mj import suite
-    from vaisdc_mj.evaluate import run_episode
-    from vaisdc_mj.suite.plant import SuitePlant
+    from vaisdc_mj.sim import suite
+    from vaisdc_mj.sim.suite.plant import SuitePlant
+    from vaisdc_mj.studies.evaluate import run_episode
 
     env = suite.load("soft_tool", "runout_force", task_kwargs={"random": 2, "time_limit": 1.0})
     plant = SuitePlant(env, 1.0)
@@ -254,8 +254,8 @@ def test_every_command_writes_its_provenance(tmp_path):
 
 
 def test_a_collapsed_run_does_not_set_the_angle_scale(tmp_path):
-    from vaisdc_mj.experiment import config_from_mapping, run_compare
-    from vaisdc_mj.figures import plot_comparison, theta_scale
+    from vaisdc_mj.media.figures import plot_comparison, theta_scale
+    from vaisdc_mj.studies.experiment import config_from_mapping, run_compare
 
     cfg = config_from_mapping({}, scenario="linear", controllers=("lqr", "mpc", "mpc-literal"))
     _, trajs = run_compare(cfg, None, figures=False)

@@ -9,16 +9,16 @@ import pytest
 from controllers import make_controller
 from controllers.base import Observation
 from vaisdc_mj.cli import main
-from vaisdc_mj.design import (
+from vaisdc_mj.model.design import (
     PaperDesignModel,
     TabulatedDesignModel,
     load_design_model,
     save_design_model,
 )
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.identify import IdentifySettings, identify
-from vaisdc_mj.linearize import analyse, buckling_onset, linearize_plant
-from vaisdc_mj.plants import make_plant, plant_settings
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.plants import make_plant, plant_settings
+from vaisdc_mj.studies.identify import IdentifySettings, identify
+from vaisdc_mj.studies.linearize import analyse, buckling_onset, linearize_plant
 
 
 def _chain(**kw):

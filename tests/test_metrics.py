@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from vaisdc_mj.metrics import compute_metrics, cumulative_integral, settling_time
-from vaisdc_mj.simulation import Trajectory
+from vaisdc_mj.sim.metrics import compute_metrics, cumulative_integral, settling_time
+from vaisdc_mj.sim.simulation import Trajectory
 
 
 def _traj(theta, u=None, x=None, dt=0.1, termination="completed"):

@@ -10,10 +10,10 @@ from controllers.mpc import MPC, MPCSettings
 from controllers.mpc_scipy import condense as numpy_condense
 from controllers.qp_condensed import ILL_CONDITIONED, condensed_cost
 from controllers.riccati import riccati_table
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.plants import PaperPlant
-from vaisdc_mj.scenarios import ConstantForce, Scenario, get_scenario
-from vaisdc_mj.simulation import simulate
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.plants import PaperPlant
+from vaisdc_mj.sim.scenarios import ConstantForce, Scenario, get_scenario
+from vaisdc_mj.sim.simulation import simulate
 
 DT = 0.02
 TIGHT = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 400000}

@@ -6,13 +6,13 @@ import pytest
 
 from controllers import make_controller
 from controllers.base import ControlInfo, Controller
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.metrics import compute_metrics
-from vaisdc_mj.plants import PaperPlant, PaperPlantSettings
-from vaisdc_mj.plants.mujoco_model import ChainSettings, build_model
-from vaisdc_mj.plants.mujoco_plant import MujocoPlant
-from vaisdc_mj.scenarios import ConstantForce, Scenario, get_scenario
-from vaisdc_mj.simulation import simulate
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.metrics import compute_metrics
+from vaisdc_mj.sim.plants import PaperPlant, PaperPlantSettings
+from vaisdc_mj.sim.plants.mujoco_model import ChainSettings, build_model
+from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
+from vaisdc_mj.sim.scenarios import ConstantForce, Scenario, get_scenario
+from vaisdc_mj.sim.simulation import simulate
 
 PAPER_LIKE = ChainSettings(segments=1, tissue="ideal", base_stiffness=0.0, tool_mass=1e-7)
 
@@ -257,7 +257,7 @@ def test_bad_chain_settings(kwargs, word):
 def test_missing_and_malformed_mjcf(tmp_path):
     with pytest.raises(ConfigError, match="soft_tool.xml.*does not exist"):
         build_model(ChainSettings(model_dir=str(tmp_path)))
-    from vaisdc_mj.plants.mujoco_model import model_dir
+    from vaisdc_mj.sim.plants.mujoco_model import model_dir
 
     (tmp_path / "scene.xml").write_text((model_dir() / "scene.xml").read_text())
     (tmp_path / "soft_tool.xml").write_text("<mujoco><worldbody>")

@@ -10,8 +10,8 @@ import mujoco
 import pytest
 
 from vaisdc_mj.cli import main
-from vaisdc_mj.provenance import PACKAGES, code_revision, environment, fingerprint, versions
-from vaisdc_mj.sweep import db_environments, read_results
+from vaisdc_mj.model.provenance import PACKAGES, code_revision, environment, fingerprint, versions
+from vaisdc_mj.studies.sweep import db_environments, read_results
 
 ROOT = Path(__file__).resolve().parents[1]
 

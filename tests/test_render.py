@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vaisdc_mj import gl
 from vaisdc_mj.cli import main
+from vaisdc_mj.sim import gl
 
 DATA = Path(__file__).parent / "data"
 RMS_TOLERANCE = 3.0  # on the 0-255 scale
@@ -31,7 +31,7 @@ def test_golden_frame(backend, tmp_path):
     from PIL import Image
 
     out = tmp_path / f"golden_{backend}.png"
-    r = _run(["-m", "vaisdc_mj.golden", str(out)], backend)
+    r = _run(["-m", "vaisdc_mj.media.golden", str(out)], backend)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == backend
     got = np.asarray(Image.open(out)).astype(float)
@@ -44,10 +44,10 @@ def test_golden_frame(backend, tmp_path):
 @pytest.mark.gl
 def test_same_seed_same_frames(tmp_path):
     from controllers import make_controller
-    from vaisdc_mj.plants.mujoco_model import ChainSettings
-    from vaisdc_mj.plants.mujoco_plant import MujocoPlant
-    from vaisdc_mj.render import RenderSettings, record, render_frames
-    from vaisdc_mj.scenarios import Scenario, get_scenario
+    from vaisdc_mj.media.render import RenderSettings, record, render_frames
+    from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
+    from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
+    from vaisdc_mj.sim.scenarios import Scenario, get_scenario
 
     sc = get_scenario("runout", seed=4)
     sc = Scenario(force=sc.force, initial_state=sc.initial_state, duration=1.0)

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.scenarios import (
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.scenarios import (
     SCENARIOS,
     ImpulseTrainForce,
     LinearForce,
@@ -114,7 +114,7 @@ def test_scenario_from_mapping_overrides_and_rejects_unknown():
 def test_force_batch_equals_each_profiles_scalar_calls():
     """`ForceBatch` rows equal the profiles' own calls bit for bit: every kind, mixed in
     one batch, at random times and exactly at runout switching times and pulse edges."""
-    from vaisdc_mj.scenarios import ConstantForce, ForceBatch
+    from vaisdc_mj.sim.scenarios import ConstantForce, ForceBatch
 
     rng = np.random.default_rng(0)
     profiles = []

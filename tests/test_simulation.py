@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from controllers.base import ControlInfo, Controller, Observation
-from vaisdc_mj.plants import PaperPlant
-from vaisdc_mj.scenarios import ConstantForce, Scenario
-from vaisdc_mj.simulation import simulate
+from vaisdc_mj.sim.plants import PaperPlant
+from vaisdc_mj.sim.scenarios import ConstantForce, Scenario
+from vaisdc_mj.sim.simulation import simulate
 
 
 class _NaNAfter(Controller):
@@ -79,7 +79,7 @@ def test_one_loop_over_mixed_groups_equals_each_episode_alone(params):
     delay on some, one episode whose state turns NaN (its controller's own error ends
     it, the rest of its group runs on). Each equals `simulate` of that episode alone."""
     from controllers import make_controller
-    from vaisdc_mj.simulation import ClosedLoop
+    from vaisdc_mj.sim.simulation import ClosedLoop
 
     sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.05, 0.0, 0.0),
                   duration=0.6, dt=0.02)  # fmt: skip
@@ -131,7 +131,7 @@ def test_a_non_finite_force_ends_its_episode_not_the_batch(params, name):
     """A NaN force reading in one episode of a group (its law reads the force) ends that
     episode with its controller's error; the others run on, each as it runs alone."""
     from controllers import make_controller
-    from vaisdc_mj.simulation import ClosedLoop
+    from vaisdc_mj.sim.simulation import ClosedLoop
 
     sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.05, 0.0, 0.0),
                   duration=0.3, dt=0.02)  # fmt: skip
@@ -180,7 +180,7 @@ def test_on_step_sees_this_periods_report(params):
 
 def test_the_loop_refuses_a_record_that_skips_a_running_episode(params):
     from controllers import make_controller
-    from vaisdc_mj.simulation import ClosedLoop
+    from vaisdc_mj.sim.simulation import ClosedLoop
 
     sc = Scenario(name="s", force=ConstantForce(2.0), duration=0.1, dt=0.02)
     plants = [PaperPlant(params) for _ in range(3)]

@@ -7,7 +7,7 @@ import pytest
 from scipy import stats as sps
 
 from vaisdc_mj.cli import main
-from vaisdc_mj.stats import iqm, performance_profile, probability_of_improvement, summary
+from vaisdc_mj.sim.stats import iqm, performance_profile, probability_of_improvement, summary
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -62,7 +62,7 @@ def test_evaluate_needs_exactly_one_of_controller_and_controllers(capsys, tmp_pa
 
 
 def test_evaluation_does_not_depend_on_how_the_episodes_are_split():
-    from vaisdc_mj.evaluate import evaluate
+    from vaisdc_mj.studies.evaluate import evaluate
 
     kw = {"time_limit": 0.6}
     serial, _ = evaluate("soft_tool", "impulse_force", "lqr", episodes=5, seed=4, task_kwargs=kw)

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from vaisdc_mj import suite
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.evaluate import evaluate
-from vaisdc_mj.policies import ControllerPolicy, RandomPolicy
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim import suite
+from vaisdc_mj.sim.policies import ControllerPolicy, RandomPolicy
+from vaisdc_mj.studies.evaluate import evaluate
 
 TASKS = suite.ALL_TASKS
 SHORT = {"time_limit": 2.0}

@@ -10,8 +10,15 @@ from pathlib import Path
 import pytest
 
 from vaisdc_mj.cli import main
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.sweep import config_hash, expand, load_sweep, read_results, run_one, run_sweep
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.studies.sweep import (
+    config_hash,
+    expand,
+    load_sweep,
+    read_results,
+    run_one,
+    run_sweep,
+)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -60,7 +67,7 @@ def test_local_pool_and_dask_give_identical_metrics(tmp_path):
 
 
 def test_batched_sweep_equals_one_run_at_a_time(tmp_path):
-    from vaisdc_mj.sweep import batch_key
+    from vaisdc_mj.studies.sweep import batch_key
 
     text = SMALL + '"plant.tissue" = ["ideal", "contact"]\n'
     runs = expand(_spec(tmp_path, text))

@@ -11,13 +11,19 @@ import pytest
 
 from controllers import make_controller
 from controllers.base import Observation
-from vaisdc_mj.errors import ConfigError
-from vaisdc_mj.metrics import compute_metrics
-from vaisdc_mj.plants import PaperPlant
-from vaisdc_mj.scenarios import get_scenario
-from vaisdc_mj.simulation import simulate
-from vaisdc_mj.vae.dataset import DatasetConfig, load_dataset, make_dataset
-from vaisdc_mj.vae.model import NumpyDecoder, VAEConfig, load_checkpoint, save_checkpoint, train_vae
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.metrics import compute_metrics
+from vaisdc_mj.sim.plants import PaperPlant
+from vaisdc_mj.sim.scenarios import get_scenario
+from vaisdc_mj.sim.simulation import simulate
+from vaisdc_mj.studies.vae.dataset import DatasetConfig, load_dataset, make_dataset
+from vaisdc_mj.studies.vae.model import (
+    NumpyDecoder,
+    VAEConfig,
+    load_checkpoint,
+    save_checkpoint,
+    train_vae,
+)
 
 EPOCHS = 8
 
@@ -186,7 +192,7 @@ def test_cli_make_dataset_train_and_claims(tmp_path, capsys):
 
 @pytest.mark.parametrize("mode", ["vae-mpc", "vae-mpc-prior", "vae-mpc-amortized"])
 def test_nan_state_is_detected(small, mode):
-    from vaisdc_mj.errors import NumericalError
+    from vaisdc_mj.model.errors import NumericalError
 
     ctrl = make_controller(mode, PaperPlant().params, 0.02, {"checkpoint": str(small[3])})
     with pytest.raises(NumericalError, match="not finite"):

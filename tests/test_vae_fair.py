@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from controllers.decoder import NumpyDecoder
-from vaisdc_mj.vae.dataset import DatasetConfig, load_dataset, make_dataset
-from vaisdc_mj.vae.model import VAEConfig, train_vae
+from vaisdc_mj.studies.vae.dataset import DatasetConfig, load_dataset, make_dataset
+from vaisdc_mj.studies.vae.model import VAEConfig, train_vae
 
 
 @pytest.fixture(scope="module")

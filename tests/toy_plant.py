@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from vaisdc_mj.discretize import zoh
-from vaisdc_mj.params import ModelParams
-from vaisdc_mj.plants.base import Plant, PlantState
-from vaisdc_mj.scenarios import Scenario
+from vaisdc_mj.model.discretize import zoh
+from vaisdc_mj.model.params import ModelParams
+from vaisdc_mj.sim.plants.base import Plant, PlantState
+from vaisdc_mj.sim.scenarios import Scenario
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from vaisdc_mj.errors import ConfigError
+from vaisdc_mj.model.errors import ConfigError
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -70,8 +70,8 @@ def _env_option(p: argparse.ArgumentParser) -> None:
 
 def _check_env(db: Path, args: argparse.Namespace) -> None:
     """Refuse, before any write, to add to ``db`` if another environment made its results."""
-    from vaisdc_mj.provenance import check_environment
-    from vaisdc_mj.sweep import db_environments
+    from vaisdc_mj.model.provenance import check_environment
+    from vaisdc_mj.studies.sweep import db_environments
 
     check_environment(f"database {str(db)!r}", db_environments(db), allow=args.allow_env_change)
 
@@ -371,17 +371,17 @@ def _runs_progress():
 
 
 def _provenance(path: Path, args: argparse.Namespace, config: dict, seed: int | None) -> None:
-    from vaisdc_mj.provenance import write_provenance
+    from vaisdc_mj.model.provenance import write_provenance
 
     write_provenance(path, args.command, config, seed)
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
     from controllers import CONTROLLERS
-    from vaisdc_mj.design import DESIGN_MODELS
-    from vaisdc_mj.plants import PLANTS
-    from vaisdc_mj.scenarios import SCENARIOS
-    from vaisdc_mj.suite import ALL_TASKS
+    from vaisdc_mj.model.design import DESIGN_MODELS
+    from vaisdc_mj.sim.plants import PLANTS
+    from vaisdc_mj.sim.scenarios import SCENARIOS
+    from vaisdc_mj.sim.suite import ALL_TASKS
 
     print("controllers:")
     for n, v in CONTROLLERS.items():
@@ -396,8 +396,8 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _cmd_check_video(args: argparse.Namespace) -> int:
-    from vaisdc_mj.errors import check_positive
-    from vaisdc_mj.videocheck import check_video
+    from vaisdc_mj.media.videocheck import check_video
+    from vaisdc_mj.model.errors import check_positive
 
     check_positive("--fps", args.fps)
     print(
@@ -411,7 +411,7 @@ def _cmd_check_video(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.sweep import expand, load_sweep, run_sweep
+    from vaisdc_mj.studies.sweep import expand, load_sweep, run_sweep
 
     spec = load_sweep(args.config)
     runs = expand(spec)
@@ -431,8 +431,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep_report(args: argparse.Namespace) -> int:
-    from vaisdc_mj.sweep import db_environments, read_results
-    from vaisdc_mj.sweepreport import export
+    from vaisdc_mj.studies.sweep import db_environments, read_results
+    from vaisdc_mj.studies.sweepreport import export
 
     rows = read_results(
         args.db
@@ -450,9 +450,9 @@ def _cmd_sweep_report(args: argparse.Namespace) -> int:
 def _cmd_gap(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.experiment import parse_controllers
-    from vaisdc_mj.gap import gap_runs, gap_study, parse_values
-    from vaisdc_mj.scenarios import get_scenario
+    from vaisdc_mj.sim.scenarios import get_scenario
+    from vaisdc_mj.studies.experiment import parse_controllers
+    from vaisdc_mj.studies.gap import gap_runs, gap_study, parse_values
 
     get_scenario(args.scenario)
     stiffness = parse_values(args.stiffness, float, "stiffness")
@@ -477,7 +477,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
     workers = args.workers or os.cpu_count() or 1
     title = f"{args.scenario}, {args.tissue}"
     if args.close:
-        from vaisdc_mj.gap import close_study
+        from vaisdc_mj.studies.gap import close_study
 
         path, _ = close_study(
             runs, out, title, workers=workers, progress=_say, step=_runs_progress(),
@@ -492,7 +492,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 
 
 def _base_stiffness(text: str) -> float | None:
-    from vaisdc_mj.errors import check_choice
+    from vaisdc_mj.model.errors import check_choice
 
     check_choice("--base", text.strip(), ("clamped", "free"))
     return None if text.strip() == "clamped" else 0.0
@@ -520,18 +520,18 @@ def _check_press_range(plant: Any, forces: Sequence[float]) -> None:
 
 def _cmd_linearize(args: argparse.Namespace) -> int:
     from controllers import make_controller
-    from vaisdc_mj.design import PaperDesignModel
-    from vaisdc_mj.experiment import parse_controllers
-    from vaisdc_mj.gap import parse_values
-    from vaisdc_mj.linearize import (
+    from vaisdc_mj.model.design import PaperDesignModel
+    from vaisdc_mj.model.provenance import write_json
+    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.studies.experiment import parse_controllers
+    from vaisdc_mj.studies.gap import parse_values
+    from vaisdc_mj.studies.linearize import (
         analyse,
         buckling_onset,
         check_forces,
         linearize_markdown,
         linearize_plant,
     )
-    from vaisdc_mj.plants import make_plant, plant_settings
-    from vaisdc_mj.provenance import write_json
 
     if args.plant != "mujoco":
         raise ConfigError(f"--plant {args.plant!r}: linearize works on the mujoco plant")
@@ -559,11 +559,11 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
-    from vaisdc_mj.design import save_design_model
-    from vaisdc_mj.gap import parse_values
-    from vaisdc_mj.identify import IdentifySettings, identify
-    from vaisdc_mj.plants import make_plant, plant_settings
-    from vaisdc_mj.provenance import code_revision, config_hash, versions
+    from vaisdc_mj.model.design import save_design_model
+    from vaisdc_mj.model.provenance import code_revision, config_hash, versions
+    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.studies.gap import parse_values
+    from vaisdc_mj.studies.identify import IdentifySettings, identify
 
     kw = {"seed": args.seed}
     if args.forces:
@@ -573,7 +573,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     if args.plant == "paper" and (args.segments or args.tissue):
         raise ConfigError("--segments and --tissue apply to --plant mujoco only")
     settings = plant_settings(args.plant, chain)
-    make_plant(args.plant, settings)  # bad settings fail before any run
+    plant = make_plant(args.plant, settings)  # bad settings fail before any run
+    if args.plant == "mujoco":
+        _check_press_range(plant, s.forces)
     out = _prepare_out(args.out)
     plant_cfg = {"kind": args.plant, **chain}
     meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
@@ -592,10 +594,10 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
-    from vaisdc_mj.envelope import envelope_markdown, plant_envelopes
-    from vaisdc_mj.experiment import parse_controllers
-    from vaisdc_mj.plants import plant_settings
-    from vaisdc_mj.provenance import write_json
+    from vaisdc_mj.model.provenance import write_json
+    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.studies.envelope import envelope_markdown, plant_envelopes
+    from vaisdc_mj.studies.experiment import parse_controllers
 
     names = parse_controllers(args.controllers)
     chain = {
@@ -608,7 +610,7 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     if args.seeds < 0:
         raise ConfigError(f"--seeds {args.seeds}; expected an integer >= 0")
     if args.design_model is not None:
-        from vaisdc_mj.design import load_design_model
+        from vaisdc_mj.model.design import load_design_model
 
         load_design_model(args.design_model)
     settings = plant_settings(args.plant, chain)
@@ -628,7 +630,7 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
 
 
 def _cmd_make_dataset(args: argparse.Namespace) -> int:
-    from vaisdc_mj.vae.dataset import DatasetConfig, make_dataset
+    from vaisdc_mj.studies.vae.dataset import DatasetConfig, make_dataset
 
     cfg = DatasetConfig(episodes=args.episodes, seed=args.seed, duration=args.duration,
                         plant=args.plant, segments=args.segments)  # fmt: skip
@@ -640,9 +642,9 @@ def _cmd_make_dataset(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_vae(args: argparse.Namespace) -> int:
-    from vaisdc_mj.vae.dataset import load_dataset
-    from vaisdc_mj.vae.figures import plot_loss
-    from vaisdc_mj.vae.model import VAEConfig, save_checkpoint, train_vae
+    from vaisdc_mj.studies.vae.dataset import load_dataset
+    from vaisdc_mj.studies.vae.figures import plot_loss
+    from vaisdc_mj.studies.vae.model import VAEConfig, save_checkpoint, train_vae
 
     data = load_dataset(args.data)
     cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta, model=args.model)
@@ -669,9 +671,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     import os
 
     from controllers import CONTROLLERS
-    from vaisdc_mj.errors import check_choice, check_positive
-    from vaisdc_mj.evaluate import evaluate_many, performance_profile_figure, split_task
-    from vaisdc_mj.provenance import environment, write_json
+    from vaisdc_mj.model.errors import check_choice, check_positive
+    from vaisdc_mj.model.provenance import environment, write_json
+    from vaisdc_mj.studies.evaluate import evaluate_many, performance_profile_figure, split_task
 
     domain, task = split_task(args.task)
     if (args.controller is None) == (args.controllers is None):
@@ -688,15 +690,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             kwargs[key] = getattr(args, key)
     if args.time_limit is not None:
         kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
-    from vaisdc_mj import suite
+    from vaisdc_mj.sim import suite
 
     suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all first
     if args.scheduler is not None:
-        from vaisdc_mj.fanout import check_scheduler
+        from vaisdc_mj.studies.fanout import check_scheduler
 
         check_scheduler(args.scheduler)
     if args.design_model is not None:
-        from vaisdc_mj.design import load_design_model
+        from vaisdc_mj.model.design import load_design_model
 
         load_design_model(args.design_model)
     out = _prepare_out(args.out)
@@ -739,8 +741,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from vaisdc_mj.configtools import load_toml
-    from vaisdc_mj.experiment import config_from_mapping, parse_controllers, run_compare
+    from vaisdc_mj.model.configtools import load_toml
+    from vaisdc_mj.studies.experiment import config_from_mapping, parse_controllers, run_compare
 
     data = load_toml(args.config) if args.config else {}
     ctrls = parse_controllers(args.controllers) if args.controllers else None
@@ -771,7 +773,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_claims(args: argparse.Namespace) -> int:
-    from vaisdc_mj.claims import audit, claims_markdown
+    from vaisdc_mj.studies.claims import audit, claims_markdown
 
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, {"vae": args.vae, "data": args.data}, args.seed)
@@ -782,11 +784,11 @@ def _cmd_claims(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from vaisdc_mj.report import make_report
+    from vaisdc_mj.studies.report import make_report
 
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, {"out": args.out}, args.seed)
-    from vaisdc_mj.report import STAGES
+    from vaisdc_mj.studies.report import STAGES
 
     path = make_report(out, seed=args.seed, progress=_say, stage=_stages(len(STAGES)))
     print(f"wrote {path}")
@@ -794,17 +796,25 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from vaisdc_mj import bench
-    from vaisdc_mj.provenance import write_json
+    from vaisdc_mj.bench import benchmarks as bench
+    from vaisdc_mj.model.errors import check_can_create
+    from vaisdc_mj.model.provenance import write_json
 
     out = args.out or Path("results/bench") / f"{args.what}.json"
-    _prepare_out(out.parent)
+    if out.suffix != ".json":
+        raise ConfigError(f"--out {str(out)!r} must end in .json")
+    check_can_create(out, "--out")
+    if args.vae is not None and args.what != "vae":
+        raise ConfigError(f"--vae applies to `bench vae`, not `bench {args.what}`")
+    checkpoint = None
     if args.what == "vae":
         from controllers.decoder import load_decoder
         from controllers.vae_mpc import DEFAULT_CHECKPOINT
 
         checkpoint = str(args.vae or DEFAULT_CHECKPOINT)
         load_decoder(checkpoint)  # a missing or broken checkpoint fails before the bench
+    _prepare_out(out.parent)
+    if checkpoint is not None:
         rec = bench.bench_vae(checkpoint, progress=_say)
     else:
         run = {"mpc": bench.bench_mpc, "sim": bench.bench_sim, "render": bench.bench_render,
@@ -819,8 +829,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune_pid(args: argparse.Namespace) -> int:
-    from vaisdc_mj.provenance import write_json
-    from vaisdc_mj.tuning import tune_pid
+    from vaisdc_mj.model.provenance import write_json
+    from vaisdc_mj.studies.tuning import tune_pid
 
     def prog(i: int, v: float) -> None:
         if i % 25 == 0:
@@ -839,11 +849,11 @@ def _cmd_tune_pid(args: argparse.Namespace) -> int:
 def _cmd_render(args: argparse.Namespace) -> int:
     import time
 
-    from vaisdc_mj.experiment import parse_controllers
-    from vaisdc_mj.gl import require_backend
-    from vaisdc_mj.plants import plant_settings
-    from vaisdc_mj.render import RenderSettings, VideoJob, check_job, render_video
-    from vaisdc_mj.scenarios import get_scenario
+    from vaisdc_mj.media.render import RenderSettings, VideoJob, check_job, render_video
+    from vaisdc_mj.sim.gl import require_backend
+    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.sim.scenarios import get_scenario
+    from vaisdc_mj.studies.experiment import parse_controllers
 
     if args.plant != "mujoco":
         raise ConfigError(
@@ -855,7 +865,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
     files: tuple[str | None, ...] = ()
     if args.design_model is not None:
-        from vaisdc_mj.design import load_design_model
+        from vaisdc_mj.model.design import load_design_model
 
         load_design_model(args.design_model)  # checked before any run
         files = (str(args.design_model),) * len(names)
@@ -911,8 +921,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as e:  # -h, or a bad argument (one line on stderr, status 2)
         return int(e.code or 0)
     try:
-        from vaisdc_mj.fanout import WorkerDied
-        from vaisdc_mj.gl import check_environment
+        from vaisdc_mj.sim.gl import check_environment
+        from vaisdc_mj.studies.fanout import WorkerDied
 
         check_environment()  # a bad MUJOCO_GL is refused before anything imports mujoco
         return COMMANDS[args.command](args)

@@ -1,0 +1,1 @@
+"""Benchmarks (``vaisdc-mj bench ...``), written as JSON: speed targets live here."""

@@ -1,0 +1,1 @@
+"""The media layer: figures (matplotlib) and headless videos of the MuJoCo plant."""

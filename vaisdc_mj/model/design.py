@@ -1,0 +1,363 @@
+"""Design models: what a controller is designed on, as data.
+
+A controller never sees the plant; it sees a `DesignModel`: the linear(ised)
+dynamics ``z' = A(f) z + B(f) u`` scheduled on the measured tissue force ``f``,
+their zero-order hold at the control period, and the input bound. LQR, both
+MPC formulations, the Riccati tables and the scipy baseline take one. The
+paper's linearised model (`PaperDesignModel`) is the default entry of
+``DESIGN_MODELS``; identified or linearised models are further entries, and
+nothing in the controllers changes for them.
+
+A design model may offer its ZOH entries as polynomials in ``mu = mu_per_f * f``
+(`DesignModel.horizon_series`): the MPC's compiled kernels evaluate those by
+Horner's rule. One that does not is evaluated through `discrete_batch` at every
+new force (correct, slower).
+
+Example:
+    >>> from vaisdc_mj.model.design import PaperDesignModel, design_model
+    >>> model = design_model(None)  # the paper's, default parameters
+    >>> Ad, Bd = model.discrete(2.0, 0.02)
+    >>> Ad.shape, Bd.shape
+    ((4, 4), (4, 1))
+"""
+
+from __future__ import annotations
+
+import abc
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.linalg import expm
+
+from vaisdc_mj.model.discretize import PhiEvaluator, zoh_batch
+from vaisdc_mj.model.dynamics import input_matrix, linearize
+from vaisdc_mj.model.errors import ConfigError, check_choice
+from vaisdc_mj.model.params import U_MAX, ModelParams
+
+__all__ = [
+    "DesignModel",
+    "PaperDesignModel",
+    "DESIGN_MODELS",
+    "design_model",
+    "make_design_model",
+    "TabulatedDesignModel",
+    "save_design_model",
+    "load_design_model",
+    "series_coefficients",
+    "SERIES_TERMS",
+]
+
+#: Terms of the polynomial-in-mu series of the ZOH entries.
+SERIES_TERMS = 10
+
+
+class DesignModel(abc.ABC):
+    """The linear design model ``z' = A(f) z + B(f) u`` with ``u_min <= u <= u_max``.
+
+    Subclasses are frozen dataclasses (hashable: Riccati tables are cached per model).
+    """
+
+    #: Registry name of the kind of model.
+    kind: str = ""
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+
+    @abc.abstractmethod
+    def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(A (4, 4), B (4, 1))`` of the continuous-time model at force ``f``."""
+
+    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Ad (4, 4), Bd (4, 1))``: the exact zero-order hold at period ``dt``."""
+        A, B = self.continuous(f)
+        aug = np.zeros((5, 5))
+        aug[:4, :4], aug[:4, 4:] = A * dt, B * dt
+        E = expm(aug)
+        return E[:4, :4], E[:4, 4:]
+
+    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Ad (N, 4, 4), Bd (N, 4))`` at each force."""
+        mats = [self.discrete(float(f), dt) for f in np.atleast_1d(forces)]
+        return np.array([a for a, _ in mats]), np.array([b[:, 0] for _, b in mats])
+
+    def horizon_series(self, dt: float) -> tuple[float, np.ndarray] | None:
+        """``(mu_per_f, G)``: ZOH entries as polynomials in ``mu = mu_per_f f`` (None: none).
+
+        ``G`` is (SERIES_TERMS + 1, 15): the 11 structural entries of ``Ad`` (see
+        `controllers.horizon_model.AD_PATTERN`) then the 4 of ``Bd``, valid for
+        ``|mu| <= 2``.
+        """
+        return None
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-ready description (kind and parameters)."""
+        return {"kind": self.kind, "u_min": self.u_min, "u_max": self.u_max}
+
+
+@dataclass(frozen=True)
+class PaperDesignModel(DesignModel):
+    """The paper's model linearised about the upright (corrected eq. 13), ``|u| <= U_MAX``.
+
+    ``A(f)`` is affine in ``f``; every ZOH entry is an entire function of
+    ``mu = f (M+m)/(M m l) dt^2``, evaluated by its series or closed form.
+
+    Attributes:
+        params: Masses and length.
+        u_min: Lower input bound (N).
+        u_max: Upper input bound (N).
+    """
+
+    params: ModelParams = field(default_factory=ModelParams)
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+    kind = "paper"
+
+    def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        return linearize(self.params, f), input_matrix(self.params)
+
+    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        return zoh_batch(self.params, forces, dt, _phi(float(dt)))
+
+    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        Ad, Bd = self.discrete_batch(np.array([f]), dt)
+        return Ad[0], Bd[0][:, None]
+
+    def horizon_series(self, dt: float) -> tuple[float, np.ndarray]:  # noqa: D102
+        return self.params.theta_gain * dt * dt, series_coefficients(self.params, dt)
+
+    def describe(self) -> dict[str, Any]:  # noqa: D102
+        p = self.params
+        return {**super().describe(), "params": {"M": p.M, "m": p.m, "l": p.l}}
+
+
+@functools.lru_cache(maxsize=16)
+def _phi(dt: float) -> PhiEvaluator:
+    return PhiEvaluator(dt)
+
+
+def series_coefficients(params: ModelParams, h: float) -> np.ndarray:
+    """Coefficients (K+1, 15): the 11 ``Ad`` and 4 ``Bd`` entries as polynomials in mu."""
+    a, M, b = params.theta_gain, params.M, params.input_gain
+    K = SERIES_TERMS
+    deg = K + 1
+
+    def phi(j: int) -> np.ndarray:
+        c = np.zeros(deg)
+        c[:K] = [h**j / math.factorial(2 * k + j) for k in range(K)]
+        return c
+
+    def shift(c: np.ndarray) -> np.ndarray:  # multiply by mu
+        return np.concatenate([[0.0], c[:-1]])
+
+    def const(v: float) -> np.ndarray:
+        c = np.zeros(deg)
+        c[0] = v
+        return c
+
+    cf = 1.0 / (a * h * h * M)  # c = f / M = cf * mu
+    p0, p1, p2, p3, p4 = (phi(j) for j in range(5))
+    cols = [
+        const(1.0),  # (0,0)
+        -cf * shift(p2),  # (0,1)
+        const(h),  # (0,2)
+        -cf * shift(p3),  # (0,3)
+        p0,  # (1,1)
+        p1,  # (1,3)
+        -cf * shift(p1),  # (2,1)
+        const(1.0),  # (2,2)
+        -cf * shift(p2),  # (2,3)
+        shift(p1) / (h * h),  # (3,1): lam phi1
+        p0,  # (3,3)
+        const(h * h / (2 * M)) + cf * b * shift(p4),  # Bd0
+        -b * p2,  # Bd1
+        const(h / M) + cf * b * shift(p3),  # Bd2
+        -b * p1,  # Bd3
+    ]
+    return np.stack(cols, axis=1)
+
+
+#: Format tag and version of a design-model file (`save_design_model`).
+FILE_FORMAT = "vaisdc-mj-design-model"
+#: The largest |entry| of a design model's Ad, Bd or forces accepted from a file: a discrete
+#: model of one control period has entries of order one; beyond this, Riccati solvers fail.
+_MAX_ENTRY = 1e6
+FILE_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class TabulatedDesignModel(DesignModel):
+    """A design model given as data: ``Ad(f)``, ``Bd(f)`` at force nodes, for one period.
+
+    Between nodes the entries are interpolated linearly; beyond the ends the end
+    node is used (as the Riccati tables do). Identified and linearised models are
+    of this kind; they exist only at the control period they were made for.
+
+    Attributes:
+        forces: Force nodes (N), increasing.
+        Ad: State maps at the nodes (n, 4, 4).
+        Bd: Input maps at the nodes (n, 4).
+        dt: The control period of the maps (s).
+        kind: ``"identified"`` or ``"linearized"``.
+        u_min: Lower input bound (N).
+        u_max: Upper input bound (N).
+        meta: Where it came from (plant config and hash, seed, versions, fit quality).
+    """
+
+    forces: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    dt: float
+    kind: str = "identified"
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def check_period(self, dt: float) -> None:
+        """Raise a one-line `ConfigError` unless ``dt`` is the control period of the maps."""
+        if abs(float(dt) - self.dt) > 1e-12 * self.dt:
+            src = self.meta.get("source")
+            where = f" {src!r}" if src else ""
+            raise ConfigError(
+                f"the {self.kind} design model{where} was made for dt={self.dt!r} s; "
+                f"the scenario's control period is dt={float(dt)!r} s"
+            )
+
+    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        self.check_period(dt)
+        fs = self.forces
+        f = np.clip(np.atleast_1d(np.asarray(forces, dtype=float)), fs[0], fs[-1])
+        if len(fs) == 1:
+            return np.repeat(self.Ad, len(f), 0), np.repeat(self.Bd, len(f), 0)
+        i = np.clip(np.searchsorted(fs, f, side="right") - 1, 0, len(fs) - 2)
+        w = (f - fs[i]) / (fs[i + 1] - fs[i])
+        Ad = (1 - w)[:, None, None] * self.Ad[i] + w[:, None, None] * self.Ad[i + 1]
+        Bd = (1 - w)[:, None] * self.Bd[i] + w[:, None] * self.Bd[i + 1]
+        return Ad, Bd
+
+    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        Ad, Bd = self.discrete_batch(np.array([f]), dt)
+        return Ad[0], Bd[0][:, None]
+
+    def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:
+        """The continuous model whose ZOH is the table's (matrix logarithm)."""
+        from scipy.linalg import logm
+
+        Ad, Bd = self.discrete(f, self.dt)
+        aug = np.eye(5)
+        aug[:4, :4], aug[:4, 4:] = Ad, Bd
+        L = np.real(logm(aug)) / self.dt
+        return L[:4, :4], L[:4, 4:]
+
+    def describe(self) -> dict[str, Any]:  # noqa: D102
+        return {**super().describe(), "dt": self.dt, "forces": self.forces.tolist(),
+                "source": self.meta.get("source")}  # fmt: skip
+
+
+def save_design_model(model: TabulatedDesignModel, path: str | Path) -> Path:
+    """Write ``model`` as a versioned JSON file (atomically)."""
+    from vaisdc_mj.model.provenance import write_json
+
+    path = Path(path)
+    write_json(path, {
+        "format": FILE_FORMAT, "version": FILE_VERSION, "kind": model.kind, "dt": model.dt,
+        "forces": model.forces.tolist(), "Ad": model.Ad.tolist(), "Bd": model.Bd.tolist(),
+        "u_min": model.u_min, "u_max": model.u_max, "meta": model.meta,
+    })  # fmt: skip
+    return path
+
+
+def load_design_model(path: str | Path) -> TabulatedDesignModel:
+    """Read a design-model file; a wrong format, version, shape or a NaN is a one-line error."""
+    import json
+
+    path = Path(path)
+    where = f"design model {str(path)!r}"
+    if not path.is_file():
+        raise ConfigError(f"{where} does not exist")
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ConfigError(f"{where} is not JSON: {e}") from None
+    if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
+        raise ConfigError(f"{where} is not a {FILE_FORMAT} file")
+    if doc.get("version") != FILE_VERSION:
+        raise ConfigError(f"{where} has version {doc.get('version')!r}; expected {FILE_VERSION}")
+    try:
+        forces = np.asarray(doc["forces"], dtype=float)
+        Ad, Bd = np.asarray(doc["Ad"], dtype=float), np.asarray(doc["Bd"], dtype=float)
+        dt = float(doc["dt"])
+        kind = str(doc["kind"])
+        lo, hi = float(doc.get("u_min", -U_MAX)), float(doc.get("u_max", U_MAX))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError(f"{where} is malformed: {e}") from None
+    n = forces.shape[0] if forces.ndim == 1 else -1
+    if n < 1 or Ad.shape != (n, 4, 4) or Bd.shape != (n, 4):
+        raise ConfigError(
+            f"{where}: shapes forces {forces.shape}, Ad {Ad.shape}, Bd {Bd.shape}; "
+            "expected (n,), (n, 4, 4), (n, 4)"
+        )
+    for name, a in (("forces", forces), ("Ad", Ad), ("Bd", Bd)):
+        if not np.all(np.isfinite(a)):
+            raise ConfigError(f"{where}: {name} holds a value that is not finite")
+        big = float(np.max(np.abs(a)))
+        if big > _MAX_ENTRY:
+            raise ConfigError(
+                f"{where}: {name} holds {big:.3g}; expected entries within +-{_MAX_ENTRY:g} "
+                "(a discrete model of a control period)"
+            )
+    for name, v in (("dt", dt), ("u_min", lo), ("u_max", hi)):
+        if not math.isfinite(v):
+            raise ConfigError(f"{where}: {name}={v!r} is not finite")
+    if not (0 < dt <= 1.0 and np.all(forces > 0) and np.all(np.diff(forces) > 0) and lo < hi):
+        raise ConfigError(
+            f"{where}: expected 0 < dt <= 1 s, increasing forces > 0 and u_min < u_max"
+        )
+    check_choice(f"{where} kind", kind, ("identified", "linearized"))
+    meta = doc.get("meta") or {}
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{where}: meta is a {type(meta).__name__}; expected a table (object)")
+    meta = dict(meta)
+    meta.setdefault("source", str(path))
+    return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta)
+
+
+def _from_file(path: str | None, kind: str) -> TabulatedDesignModel:
+    if path is None:
+        raise ConfigError(f"a {kind!r} design model needs its file (--design-model FILE)")
+    model = load_design_model(path)
+    if model.kind != kind:
+        raise ConfigError(f"design model {str(path)!r} is {model.kind!r}, not {kind!r}")
+    return model
+
+
+#: The design models, by kind: ``kind -> builder(params, path)``. ``paper`` (the default) is
+#: built from the plant's design values; the others are read from a design-model file.
+DESIGN_MODELS: dict[str, Callable[[ModelParams, str | None], DesignModel]] = {
+    "paper": lambda params, path: PaperDesignModel(params),
+    "identified": lambda params, path: _from_file(path, "identified"),
+    "linearized": lambda params, path: _from_file(path, "linearized"),
+}
+
+
+def make_design_model(
+    kind: str, params: ModelParams | None = None, path: str | None = None
+) -> DesignModel:
+    """Build the design model of ``kind`` (a `DESIGN_MODELS` key)."""
+    check_choice("design model", kind, DESIGN_MODELS)
+    return DESIGN_MODELS[kind](params or ModelParams(), path)
+
+
+def design_model(model: DesignModel | ModelParams | None) -> DesignModel:
+    """A `DesignModel` from a design model (returned as is), ``ModelParams`` or None.
+
+    Parameters (or None: the defaults) are turned into the paper's design model.
+    """
+    if isinstance(model, DesignModel):
+        return model
+    if model is not None and not isinstance(model, ModelParams):
+        raise ConfigError(f"design model {model!r} is neither a DesignModel nor ModelParams")
+    return PaperDesignModel(model or ModelParams())

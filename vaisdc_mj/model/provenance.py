@@ -1,0 +1,165 @@
+"""Provenance of results: versions, the code's commit, config hashes, atomic JSON.
+
+The bottom layer: it imports nothing of the project but `configtools` and `errors`,
+so any module (controllers, the VAE, the drivers) can record what produced a result.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import platform
+import subprocess
+from collections.abc import Mapping
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from vaisdc_mj.model.configtools import to_plain
+from vaisdc_mj.model.errors import ConfigError
+
+__all__ = [
+    "PACKAGES",
+    "versions",
+    "code_revision",
+    "fingerprint",
+    "environment",
+    "EnvironmentChanged",
+    "check_environment",
+    "write_json",
+    "config_hash",
+    "write_provenance",
+]
+
+#: The distributions whose versions shape a number (physics, solvers, compiled kernels,
+#: the VAE) or a frame; each is recorded with every result.
+PACKAGES = ("mujoco", "dm-control", "numpy", "scipy", "osqp", "daqp", "numba", "torch")
+
+
+@functools.lru_cache(maxsize=1)
+def versions() -> dict[str, str]:
+    """Versions of the interpreter, the package and every distribution of `PACKAGES`.
+
+    Read from the installed metadata (importing torch or mujoco is not needed); a
+    distribution that is not installed is recorded as "absent".
+
+    Example:
+        >>> sorted(versions())[:4]
+        ['daqp', 'dm-control', 'mujoco', 'numba']
+    """
+    from vaisdc_mj import __version__
+
+    out = {"vaisdc_mj": __version__, "python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def code_revision() -> dict[str, Any]:
+    """The code's git commit and whether the checkout has uncommitted changes.
+
+    ``{"commit": None, "dirty": None}`` when the package does not run from a git
+    checkout (an installed wheel) or git is missing.
+    """
+    root = Path(__file__).resolve().parents[2]
+    none = {"commit": None, "dirty": None}
+    if not (root / ".git").exists():
+        return none
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()  # fmt: skip
+        status = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True, text=True, timeout=10, check=True,
+        ).stdout  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return none
+    return {"commit": head, "dirty": bool(status.strip())}
+
+
+def fingerprint(vers: Mapping[str, str] | None = None) -> str:
+    """A short hash of `versions` (the environment): 12 hex digits.
+
+    The commit is not part of it: code changes are what a resumed sweep is for, an
+    engine or solver release is not.
+    """
+    vers = versions() if vers is None else vers
+    text = json.dumps(dict(vers), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def environment() -> dict[str, Any]:
+    """``{"versions", "fingerprint", "code"}``: what produced a result."""
+    return {"versions": versions(), "fingerprint": fingerprint(), "code": code_revision()}
+
+
+class EnvironmentChanged(ConfigError):
+    """Results made under another environment would be mixed with this one's."""
+
+
+def check_environment(
+    where: str, found: Mapping[str, Mapping[str, str]], *, allow: bool = False
+) -> None:
+    """Refuse to add to results made under other environments (unless ``allow``).
+
+    Args:
+        where: What holds the results (named in the message).
+        found: Fingerprint -> versions of the results already there.
+        allow: Mix them anyway (``--allow-env-change``).
+
+    Raises:
+        EnvironmentChanged: One line naming the versions that differ.
+    """
+    mine = fingerprint()
+    others = {fp: v for fp, v in found.items() if fp != mine}
+    if not others or allow:
+        return
+    fp, theirs = sorted(others.items())[0]
+    now = versions()
+    diff = [f"{k} {theirs.get(k, '?')} -> {now.get(k, '?')}" for k in sorted(set(now) | set(theirs))
+            if theirs.get(k) != now.get(k)]  # fmt: skip
+    what = ", ".join(diff) if diff else "versions not recorded"
+    raise EnvironmentChanged(
+        f"{where} holds results made under environment {fp} and this one is {mine} ({what}): "
+        "use a new output, or pass --allow-env-change to mix them"
+    )
+
+
+def config_hash(cfg: Mapping[str, Any]) -> str:
+    """SHA-256 of a config's canonical JSON (sorted keys, no whitespace)."""
+    text = json.dumps(to_plain(cfg), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as sorted, indented JSON, atomically (no partial file is left)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(to_plain(obj), indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def write_provenance(path: Path, command: str, config: Mapping[str, Any], seed: int | None) -> Path:
+    """Write ``{command, config, config_hash, seed, versions, fingerprint, code}`` (JSON).
+
+    Every command saves one next to its output, so a result can be re-made from it.
+    """
+    cfg = to_plain(dict(config))
+    write_json(
+        path,
+        {
+            "command": command,
+            "config": cfg,
+            "config_hash": config_hash(cfg),
+            "seed": seed,
+            **environment(),
+        },
+    )
+    return Path(path)

@@ -1,0 +1,196 @@
+"""Many episodes of one MuJoCo chain advanced together: the closed loop at scale.
+
+`simulate_batch` runs the episodes through one `ClosedLoop` (the loop `simulate`
+runs, so preview, noise, delay, clipping and recording are the same code) and steps
+all their plants together per control period through ``mujoco.batch.Batch``,
+which advances many simulations of one model on a thread pool, bit-identical at
+any thread count. Each simulation does what `MujocoPlant.step` does: the tissue
+force held per physics step, the tissue track following the base, ``mj_step``,
+and ``mj_forward`` at the end of the period; the observer is the same compiled
+function. Per-episode results equal the one-at-a-time loop's bit for bit (tested).
+Controllers with a batch law (LQR, PID) are evaluated once per group and period;
+the others once per episode (an MPC solves one QP each).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from controllers.base import Controller
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.plants.chain import ChainLayout, chord_batch, contact_from_xpos
+from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
+from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
+from vaisdc_mj.sim.scenarios import ForceBatch, Scenario
+from vaisdc_mj.sim.simulation import ClosedLoop, Trajectory
+
+__all__ = ["ChainBatch", "check_episodes", "simulate_batch"]
+
+_STATE = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "xfrc_applied", "qfrc_applied")
+
+
+class ChainBatch:
+    """``n`` simulations of one chain model in a persistent ``mujoco.batch.Batch``.
+
+    Each simulation is advanced as `chain.step_with_force` advances one MjData: the
+    tissue force set before every physics step (the press control, or the ideal
+    force at the tip), the tissue track following the base, and ``mj_forward`` at
+    the end of the period, so that sensors and contacts are those of the new state.
+
+    Args:
+        model: The compiled chain.
+        layout: Its indices (`ChainLayout.from_model`).
+        n: Number of simulations.
+        nthread: Threads of the batch (0: every CPU).
+    """
+
+    def __init__(self, model: mujoco.MjModel, layout: ChainLayout, n: int, nthread: int) -> None:
+        self.layout, self.n = layout, n
+        self.timestep = float(model.opt.timestep)
+        self.batch = mujoco.batch.Batch(model, n, nthread, persistent=True)
+        b = self.batch
+        self.rows = {name: b.bind(name) for name in (*_STATE, "time")}
+        self.qpos, self.qvel, self.ctrl = self.rows["qpos"], self.rows["qvel"], self.rows["ctrl"]
+        self.time = self.rows["time"]
+        self.sensordata, self.geom_xpos = b.bind("sensordata"), b.bind("geom_xpos")
+        self._warnings = np.zeros((n, int(mujoco.mjtWarning.mjNWARNING)), dtype=np.int64)
+
+    def load(self, i: int, data: mujoco.MjData) -> None:
+        """Give simulation ``i`` the state of ``data`` (a plant set up by its reset)."""
+        for name in _STATE:
+            self.rows[name][i] = getattr(data, name)
+        self.time[i] = data.time
+        self._warnings[i] = self.batch.warning[i, :, 1]  # counts from here on, as MujocoPlant
+
+    def advance(self, ids: np.ndarray, forces: ForceBatch, t0: np.ndarray, n: int) -> None:
+        """``n`` physics steps of simulations ``ids``, from times ``t0``, forces ``f(t)``.
+
+        ``forces`` holds every simulation's profile (row ``i`` for simulation ``i``).
+        """
+        lay, ts = self.layout, self.timestep
+        sel = np.asarray(ids)
+        # The profile at each step's start, t0 + j h, as step_with_force evaluates it.
+        f = forces(sel, np.asarray(t0, dtype=float)[:, None] + np.arange(n) * ts)
+        qpos, qvel = self.qpos, self.qvel
+        xfrc = self.rows["xfrc_applied"]
+        every = sel.size == self.n  # (ids are sorted and unique: then they are all)
+        bid, sel = (None, slice(None)) if every else (sel, sel)
+        for j in range(n):
+            if lay.ideal:
+                xfrc[sel, lay.tip, 2] = -f[:, j]
+            else:
+                self.ctrl[sel, lay.press] = -f[:, j] / lay.press_gear
+                qpos[sel, lay.track_q] = qpos[sel, lay.slider_q]
+                qvel[sel, lay.track_v] = qvel[sel, lay.slider_v]
+            self.batch.step(bid, 1, 0)
+        if lay.ideal:
+            xfrc[sel, lay.tip, 2] = 0.0  # applied per step, never left behind
+        else:
+            qpos[sel, lay.track_q] = qpos[sel, lay.slider_q]
+            qvel[sel, lay.track_v] = qvel[sel, lay.slider_v]
+        self.batch.forward(bid)
+
+    def failures(self, ids: np.ndarray) -> dict[int, str]:
+        """Why simulations ``ids`` failed in the last call, for those that did.
+
+        MuJoCo's error first, then a warning raised in the call, then a non-finite state.
+        """
+        out = {}
+        for i in ids.tolist():
+            err = self.batch.error(i)
+            if err:
+                out[i] = err
+        counts = self.batch.warning[ids, :, 1]  # (len(ids), mjNWARNING, [lastinfo, number])
+        new = counts != self._warnings[ids]
+        for j in np.flatnonzero(new.any(axis=1)):
+            k = int(np.flatnonzero(new[j])[0])
+            out.setdefault(int(ids[j]), f"MuJoCo warning {mujoco.mjtWarning(k).name}")
+        q = self.qpos[ids]
+        for j in np.flatnonzero(~np.isfinite((q * q).sum(axis=1))):
+            out.setdefault(int(ids[j]), "state is not finite")
+        return out
+
+    def states(self, ids: np.ndarray) -> np.ndarray:
+        """Design states ``[x, theta, xdot, thetadot]`` (len(ids), 4) of simulations ``ids``."""
+        lay = self.layout
+        th, thd = chord_batch(lay, self.qpos, self.qvel, ids)
+        return np.stack([self.qpos[ids, lay.slider_q], th, self.qvel[ids, lay.slider_v], thd], 1)
+
+    def contacts(self, ids: np.ndarray) -> np.ndarray | None:
+        """Whether each tip touches the tissue (`contact_from_xpos`; None: ideal tissue)."""
+        lay = self.layout
+        return None if lay.ideal else contact_from_xpos(lay, self.geom_xpos[ids])
+
+    def measured_forces(self, ids: np.ndarray, applied: np.ndarray) -> np.ndarray:
+        """The touch sensors of simulations ``ids``, or ``applied`` with the ideal tissue."""
+        lay = self.layout
+        return applied if lay.ideal else self.sensordata[ids, lay.touch]
+
+
+def simulate_batch(
+    settings: ChainSettings,
+    controllers: Sequence[Controller],
+    scenarios: Sequence[Scenario],
+    nthread: int = 0,
+) -> list[Trajectory]:
+    """Run episode ``i`` (``controllers[i]`` on ``scenarios[i]``) for every ``i``, together.
+
+    Args:
+        settings: The MuJoCo chain every episode runs on.
+        controllers: One controller per episode (distinct objects: they keep state).
+        scenarios: One scenario per episode, all with the same control period.
+        nthread: Threads of the batch (0: every CPU).
+
+    Returns:
+        The trajectories, in order, as `simulate` gives them.
+    """
+    n = len(scenarios)
+    check_episodes(controllers, n)
+    dts = {sc.dt for sc in scenarios}
+    if len(dts) != 1:
+        raise ConfigError(f"scenarios with control periods {sorted(dts)}; a batch needs one")
+    plant = MujocoPlant(settings)
+    lay = plant.layout
+    for sc in scenarios:
+        plant.check_scenario(sc)  # every input checked before any run
+    dt = scenarios[0].dt
+    nsub = round(dt / plant.timestep)
+    chain = ChainBatch(plant.model, lay, n, nthread)
+    loop = ClosedLoop(controllers, scenarios, plant.input_limits)
+    for i, sc in enumerate(scenarios):
+        state = plant.reset(sc)  # the scratch plant sets the design state ...
+        chain.load(i, plant.data)  # ... and the batch takes it over
+        loop.start(i, state)
+    describe = plant.describe()
+    forces = ForceBatch([sc.force for sc in scenarios])
+    k = 0
+    while (cmd := loop.command()) is not None:
+        ids, u = cmd
+        if ids.size == 0:
+            continue
+        chain.ctrl[ids, lay.motor] = u / lay.gear
+        t0 = k * dt  # the period's start as MujocoPlant computes it
+        chain.advance(ids, forces, np.full(ids.size, t0), nsub)
+        k += 1
+        t1 = k * dt
+        failed = chain.failures(ids)
+        for i, err in failed.items():
+            loop.end(i, f"mujoco plant: {err} at t={t1:.4g}")
+        if failed:
+            ids = ids[~np.isin(ids, list(failed))]
+        f1 = forces(ids, np.full((ids.size, 1), t1))[:, 0]
+        loop.record(ids, np.full(ids.size, t1), chain.states(ids), f1,
+                    chain.measured_forces(ids, f1), contact=chain.contacts(ids))  # fmt: skip
+    return loop.results(describe)
+
+
+def check_episodes(controllers: Sequence[Controller], n: int) -> None:
+    """One distinct controller object per episode (they keep state), at least one episode."""
+    if n < 1 or len(controllers) != n:
+        raise ConfigError(f"{len(controllers)} controllers for {n} episodes; expected as many")
+    if len({id(c) for c in controllers}) != n:
+        raise ConfigError("every episode needs its own controller object (they keep state)")

@@ -1,0 +1,93 @@
+"""Plants behind one interface, and the registry that is their door.
+
+``PLANTS`` maps a kind to its settings type and builder; `make_plant` is the
+one way the drivers (``compare``, ``gap``, ``envelope``, sweeps, the dataset,
+``render``) build a plant. A new plant is one module with a `Plant` subclass
+and one entry here; nothing else needs an edit.
+
+Example:
+    >>> from vaisdc_mj.sim.plants import make_plant, plant_settings
+    >>> plant = make_plant("mujoco", plant_settings("mujoco", {"segments": 5}))
+    >>> plant.kind
+    'mujoco'
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from vaisdc_mj.model.configtools import from_mapping
+from vaisdc_mj.model.errors import ConfigError, check_choice
+from vaisdc_mj.model.params import ModelParams
+from vaisdc_mj.sim.plants.base import Plant, PlantState
+from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
+from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
+from vaisdc_mj.sim.plants.paper import PaperPlant, PaperPlantSettings
+
+__all__ = [
+    "Plant",
+    "PlantState",
+    "PaperPlant",
+    "PaperPlantSettings",
+    "MujocoPlant",
+    "ChainSettings",
+    "PlantEntry",
+    "PLANTS",
+    "make_plant",
+    "plant_settings",
+]
+
+
+@dataclass(frozen=True)
+class PlantEntry:
+    """One registered plant kind.
+
+    Attributes:
+        settings: Its frozen settings dataclass (fields are the ``[plant]`` table's keys).
+        build: ``build(settings, model)``: the plant; ``model`` is the ``[model]``
+            table's `ModelParams`, which a plant that reads its constants from its
+            own files (MJCF) ignores.
+        description: One line for ``vaisdc-mj list``.
+        uses_model: Whether the plant takes its masses and length from ``[model]``.
+    """
+
+    settings: type
+    build: Callable[[Any, ModelParams], Plant]
+    description: str
+    uses_model: bool = False
+
+
+PLANTS: dict[str, PlantEntry] = {
+    "paper": PlantEntry(
+        PaperPlantSettings,
+        lambda s, model: PaperPlant(model, s),
+        "the paper's nonlinear ODE (the design model itself), integrated between samples",
+        uses_model=True,
+    ),
+    "mujoco": PlantEntry(
+        ChainSettings,
+        lambda s, model: MujocoPlant(s),
+        "the soft-tool chain of N hinge segments pressed by compliant tissue (models/soft_tool)",
+    ),
+}
+
+
+def plant_settings(kind: str, values: Mapping[str, Any] | None = None) -> Any:
+    """The settings of plant ``kind`` built from ``values`` (checked: unknown keys refused)."""
+    check_choice("plant", kind, PLANTS)
+    return from_mapping(PLANTS[kind].settings, dict(values or {}), "plant")
+
+
+def make_plant(kind: str, settings: Any = None, model: ModelParams | None = None) -> Plant:
+    """Build a plant of ``kind`` (its default settings when ``settings`` is None)."""
+    check_choice("plant", kind, PLANTS)
+    entry = PLANTS[kind]
+    if settings is None:
+        settings = entry.settings()
+    if not isinstance(settings, entry.settings):
+        raise ConfigError(
+            f"plant {kind!r} needs {entry.settings.__name__}, not {type(settings).__name__}"
+        )
+    return entry.build(settings, model or ModelParams())

@@ -1,0 +1,96 @@
+"""The plant interface shared by the paper ODE and the MuJoCo chain."""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from vaisdc_mj.model.errors import NumericalError
+from vaisdc_mj.model.params import ModelParams
+from vaisdc_mj.sim.scenarios import Scenario
+
+__all__ = ["Plant", "PlantState"]
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """What the plant reports after a reset or a step.
+
+    Attributes:
+        t: Time (s).
+        z: Design state ``[x, theta, xdot, thetadot]``.
+        f_measured: The tissue force the controller may measure (N).
+        f_true: The tissue force the scenario prescribes at ``t`` (N).
+        reward: The task's reward for the step that led here (suite plants), else None.
+        terminal: Non-empty when the plant ended the episode (a suite task's
+            termination); the reason, recorded as the run's termination.
+        contact: Whether the tool touches the tissue (None: the plant has no tissue body).
+    """
+
+    t: float
+    z: np.ndarray
+    f_measured: float
+    f_true: float
+    reward: float | None = None
+    terminal: str = ""
+    contact: bool | None = None
+
+
+class Plant(abc.ABC):
+    """A simulated plant stepped once per control period with a held input."""
+
+    kind: str = ""
+
+    @property
+    def input_limits(self) -> tuple[float, float]:
+        """The actuator's range of the base force ``(lo, hi)`` (N); the closed loop clips to it.
+
+        The paper plant has none (its PID reproduces the paper's unbounded input);
+        a MuJoCo plant reads it from the motor's ``ctrlrange`` and ``gear``.
+        """
+        return (-math.inf, math.inf)
+
+    @property
+    def timestep(self) -> float | None:
+        """The physics timestep (s) of a plant stepped in fixed substeps, else None."""
+        return None
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """Raise `ConfigError` if this plant cannot run ``scenario`` as stated.
+
+        Called before any run starts (e.g. a force outside an actuator's range,
+        or a control period that is not a multiple of the physics timestep).
+        The base class accepts every scenario.
+        """
+        return None
+
+    @property
+    @abc.abstractmethod
+    def design_params(self) -> ModelParams:
+        """The design-model parameters (``M``, ``m``, ``l``) that describe this plant."""
+
+    @abc.abstractmethod
+    def reset(self, scenario: Scenario) -> PlantState:
+        """Start a run of ``scenario`` from its initial state."""
+
+    @abc.abstractmethod
+    def step(self, u: float) -> PlantState:
+        """Advance one control period with input ``u`` (N) held."""
+
+    @abc.abstractmethod
+    def describe(self) -> dict[str, Any]:
+        """Return a JSON-ready description (plant kind, parameters, integrator)."""
+
+    def _begin_step(self, u: float) -> tuple[Scenario, float]:
+        """The running scenario and ``u`` as a float; raises before a reset or on a NaN input."""
+        sc = getattr(self, "_scenario", None)
+        if sc is None:
+            raise RuntimeError(f"{type(self).__name__}.step called before reset")
+        u = float(u)
+        if not math.isfinite(u):
+            raise NumericalError(f"{self.kind} plant: input u={u!r} is not finite")
+        return sc, u

@@ -1,0 +1,388 @@
+"""State mapping of the soft-tool chain, shared by the MuJoCo plant and the dm_control suite.
+
+Everything here is derived from a compiled model (names, body offsets, joint
+stiffness, the tissue numerics), so it works on any model the generator built,
+whether it is driven through `MujocoPlant` or a ``dm_control`` ``Physics``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numba
+import numpy as np
+from scipy.optimize import brentq
+
+from vaisdc_mj.model.errors import ConfigError
+
+__all__ = [
+    "ChainLayout",
+    "chord",
+    "set_design_state",
+    "set_tissue_force",
+    "step_with_force",
+    "in_contact",
+    "contact_from_xpos",
+    "chord_rows",
+    "measured_force",
+    "chord_batch",
+    "design_values",
+]
+
+
+def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    i = mujoco.mj_name2id(model, kind, name)
+    if i < 0:
+        raise ConfigError(f"MuJoCo model has no {kind.name[6:].lower()} named {name!r}")
+    return i
+
+
+@dataclass(frozen=True)
+class ChainLayout:
+    """Indices and geometry of a compiled soft-tool model.
+
+    Attributes:
+        segments: N.
+        slider_q: qpos address of the slider.
+        slider_v: dof address of the slider.
+        hinge_q: qpos addresses of the hinges, base first.
+        hinge_v: dof addresses of the hinges.
+        lengths: Rigid piece lengths (m).
+        hinge_positions: Hinge positions along the tool (m).
+        stiffness: Hinge stiffness (N m/rad).
+        tip: Tip body id.
+        motor: Base motor actuator id.
+        gear: Motor gear (N per unit control).
+        ideal: True when the model has no tissue (ideal force mode).
+        press: Tissue press actuator id (-1 when ideal).
+        press_gear: The press's gear (negative: it pushes towards the base).
+        tissue_q: qpos address of the tissue slide (-1 when ideal).
+        tissue_v: dof address of the tissue slide (-1 when ideal).
+        track_q: qpos address of the tissue's lateral track (-1 when ideal).
+        track_v: dof address of the tissue's lateral track (-1 when ideal).
+        tip_geom: Geom id of the tip sphere.
+        tissue_geom: Geom id of the tissue block (-1 when ideal).
+        tissue_half: The block's half-width and half-height (m).
+        touch: sensordata address of the tissue force (-1 when ideal).
+        tissue_z0: Tissue body height in the model (m).
+        tip_radius: Tip sphere radius (m).
+        tissue_stiffness: Tissue contact stiffness K (N/m).
+        u_range: The base force the motor can apply ``(lo, hi)`` (N): its
+            ``ctrlrange`` times its gear (infinite when not ``ctrllimited``).
+        force_range: The tissue force the press can apply ``(lo, hi)`` (N); in
+            ideal mode any force.
+    """
+
+    segments: int
+    slider_q: int
+    slider_v: int
+    hinge_q: np.ndarray
+    hinge_v: np.ndarray
+    lengths: np.ndarray
+    hinge_positions: np.ndarray
+    stiffness: np.ndarray
+    tip: int
+    motor: int
+    gear: float
+    ideal: bool
+    press: int = -1
+    press_gear: float = -1.0
+    tissue_q: int = -1
+    tissue_v: int = -1
+    track_q: int = -1
+    track_v: int = -1
+    tip_geom: int = -1
+    tissue_geom: int = -1
+    tissue_half: tuple[float, float] = (0.0, 0.0)
+    touch: int = -1
+    tissue_z0: float = 0.0
+    tip_radius: float = 0.0
+    tissue_stiffness: float = 0.0
+    u_range: tuple[float, float] = (-math.inf, math.inf)
+    force_range: tuple[float, float] = (-math.inf, math.inf)
+
+    @classmethod
+    def from_model(cls, m: mujoco.MjModel) -> ChainLayout:
+        """Read the layout from a compiled soft-tool model."""
+        J, B, A = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_ACTUATOR
+        N = 0
+        while mujoco.mj_name2id(m, J, f"hinge_{N + 1}") >= 0:
+            N += 1
+        if N == 0:
+            raise ConfigError("MuJoCo model has no joint named 'hinge_1'")
+        hinges = [_id(m, J, f"hinge_{i}") for i in range(1, N + 1)]
+        bodies = [_id(m, B, f"segment_{i}") for i in range(2, N + 1)] + [_id(m, B, "tip")]
+        lengths = np.array([float(m.body_pos[b, 2]) for b in bodies])
+        motor = _id(m, A, "motor")
+        slider = _id(m, J, "slider")
+        common = dict(
+            segments=N,
+            slider_q=int(m.jnt_qposadr[slider]),
+            slider_v=int(m.jnt_dofadr[slider]),
+            hinge_q=np.array([m.jnt_qposadr[j] for j in hinges]),
+            hinge_v=np.array([m.jnt_dofadr[j] for j in hinges]),
+            lengths=lengths,
+            hinge_positions=np.concatenate([[0.0], np.cumsum(lengths)[:-1]]),
+            stiffness=np.array([float(m.jnt_stiffness[j]) for j in hinges]),
+            tip=_id(m, B, "tip"),
+            motor=motor,
+            gear=float(m.actuator_gear[motor, 0]),
+            u_range=_force_range(m, motor),
+            tip_geom=_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"),
+        )
+        if mujoco.mj_name2id(m, B, "tissue") < 0:
+            return cls(ideal=True, **common)
+        slide = _id(m, J, "tissue_slide")
+        k_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "tissue_stiffness")
+        if k_id < 0:
+            raise ConfigError("MuJoCo model has no numeric named 'tissue_stiffness'")
+        press = _id(m, A, "tissue_press")
+        track = _id(m, J, "tissue_track")
+        box = _id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom")
+        return cls(
+            ideal=False,
+            press=press,
+            press_gear=float(m.actuator_gear[press, 0]),
+            force_range=_force_range(m, press, sign=-1.0),  # f = -gear * ctrl
+            tissue_q=int(m.jnt_qposadr[slide]),
+            tissue_v=int(m.jnt_dofadr[slide]),
+            track_q=int(m.jnt_qposadr[track]),
+            track_v=int(m.jnt_dofadr[track]),
+            tissue_geom=box,
+            tissue_half=(float(m.geom_size[box, 0]), float(m.geom_size[box, 2])),
+            touch=int(m.sensor_adr[_id(m, mujoco.mjtObj.mjOBJ_SENSOR, "tissue_force")]),
+            tissue_z0=float(m.body_pos[_id(m, B, "tissue"), 2]),
+            tip_radius=float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"), 0]),
+            tissue_stiffness=float(m.numeric_data[m.numeric_adr[k_id]]),
+            **common,
+        )
+
+    def shape(self) -> np.ndarray:
+        """Relative hinge rotations of the static lateral-tip-load shape (summing to 1).
+
+        With a free base hinge (or N = 1) all of it goes to the base hinge.
+        """
+        k = self.stiffness
+        w = np.zeros(self.segments)
+        if k[0] == 0 or self.segments == 1:
+            w[0] = 1.0
+            return w
+        l = float(self.lengths.sum())
+        w = (l - self.hinge_positions) / k
+        return w / w.sum()
+
+
+def _force_range(m: mujoco.MjModel, act: int, sign: float = 1.0) -> tuple[float, float]:
+    """The force ``sign * gear * ctrl`` actuator ``act`` can exert over its ctrlrange."""
+    if not m.actuator_ctrllimited[act]:
+        return (-math.inf, math.inf)
+    g = sign * float(m.actuator_gear[act, 0])
+    a, b = (g * float(v) for v in m.actuator_ctrlrange[act])
+    return (min(a, b), max(a, b))
+
+
+def step_with_force(
+    m: mujoco.MjModel, d: mujoco.MjData, lay: ChainLayout, force, t0: float, n: int
+) -> None:
+    """Advance ``n`` physics steps from time ``t0``, the tissue force held per physics step.
+
+    The one place that applies ``f(t)``: `MujocoPlant` and the suite's `Physics`
+    both step through it, so both plants see the force at the same rate. The
+    tissue's lateral track follows the base at every step (a prescribed motion).
+    Ends with ``mj_forward``, so that sensors (the touch force) and contacts are
+    those of the new state, not of the state one physics step before.
+    """
+    ts = float(m.opt.timestep)
+    for j in range(n):
+        set_tissue_force(lay, d, float(force(t0 + j * ts)))
+        if not lay.ideal:
+            d.qpos[lay.track_q] = d.qpos[lay.slider_q]
+            d.qvel[lay.track_v] = d.qvel[lay.slider_v]
+        mujoco.mj_step(m, d)
+    if lay.ideal:
+        d.xfrc_applied[lay.tip, 2] = 0.0  # applied per step, never left behind
+    else:
+        d.qpos[lay.track_q] = d.qpos[lay.slider_q]
+        d.qvel[lay.track_v] = d.qvel[lay.slider_v]
+    # Checked as mj_step and mujoco.batch's forward check a state (a huge or non-finite
+    # qpos or qvel is a MuJoCo warning), so that a plant alone and a batch agree on it.
+    mujoco.mj_checkPos(m, d)
+    mujoco.mj_checkVel(m, d)
+    mujoco.mj_forward(m, d)
+
+
+def in_contact(lay: ChainLayout, d: mujoco.MjData) -> bool | None:
+    """Whether the tip touches the tissue; None in ideal mode.
+
+    The tip sphere penetrates the block's lower face (and lies under it): the
+    contact MuJoCo computes between them, read from the geometry so that a batch
+    of simulations decides it with the same arithmetic (`contact_from_xpos`).
+    """
+    if lay.ideal:
+        return None
+    return contact_from_xpos(lay, d.geom_xpos)
+
+
+def contact_from_xpos(lay: ChainLayout, geom_xpos: np.ndarray) -> bool | np.ndarray:
+    """`in_contact` from ``geom_xpos``.
+
+    One simulation's (ngeom, 3) gives a bool; a batch's rows (n, ngeom, 3) give a
+    bool per row, with the same arithmetic.
+    """
+    tip, box = geom_xpos[..., lay.tip_geom, :], geom_xpos[..., lay.tissue_geom, :]
+    hx, hz = lay.tissue_half
+    pen = (tip[..., 2] + lay.tip_radius) - (box[..., 2] - hz)
+    touching = (pen > 0.0) & (np.abs(tip[..., 0] - box[..., 0]) < hx)
+    return bool(touching) if touching.ndim == 0 else touching
+
+
+def design_values(m: mujoco.MjModel) -> tuple[float, float, float]:
+    """``(M, m, l)``: base body mass, tip body mass, pivot-to-tip distance at qpos0."""
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    B, S = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_SITE
+    pivot = d.site_xpos[_id(m, S, "base_pivot")]
+    tip = d.site_xpos[_id(m, S, "tip_site")]
+    return (
+        float(m.body_mass[_id(m, B, "base")]),
+        float(m.body_mass[_id(m, B, "tip")]),
+        float(np.linalg.norm(tip - pivot)),
+    )
+
+
+def chord(lay: ChainLayout, d: mujoco.MjData) -> tuple[float, float, float, float]:
+    """``(theta, thetadot, px, pz)``: chord angle, its rate and the tip offset from the pivot.
+
+    Planar chain: link angles are running sums of the hinge angles. atan2 wraps at
+    pi; the length-weighted mean link angle is unwrapped and close, and picks the
+    branch. Compiled (numba): the observer runs every control step of every sweep
+    run, and as numpy calls it cost about 35 us.
+    """
+    return _chord(d.qpos, d.qvel, lay.hinge_q, lay.hinge_v, lay.lengths)[:4]
+
+
+def chord_rows(lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray) -> tuple[float, float]:
+    """``(theta, thetadot)`` from one simulation's ``qpos`` and ``qvel`` (a batch's rows)."""
+    out = _chord(qpos, qvel, lay.hinge_q, lay.hinge_v, lay.lengths)
+    return out[0], out[1]
+
+
+def chord_batch(
+    lay: ChainLayout, qpos: np.ndarray, qvel: np.ndarray, ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(theta, thetadot)`` of a batch's simulations ``ids``: `chord_rows` per row."""
+    out = np.empty((len(ids), 2))
+    _chord_many(qpos, qvel, np.asarray(ids, dtype=np.int64), lay.hinge_q, lay.hinge_v,
+                lay.lengths, out)  # fmt: skip
+    return out[:, 0], out[:, 1]
+
+
+@numba.njit(cache=True)
+def _chord_many(
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    ids: np.ndarray,
+    iq: np.ndarray,
+    iv: np.ndarray,
+    L: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    for j in range(ids.shape[0]):
+        r = _chord(qpos[ids[j]], qvel[ids[j]], iq, iv, L)
+        out[j, 0], out[j, 1] = r[0], r[1]
+
+
+@numba.njit(cache=True)
+def _chord(
+    qpos: np.ndarray, qvel: np.ndarray, iq: np.ndarray, iv: np.ndarray, L: np.ndarray
+) -> tuple[float, float, float, float, float, float]:
+    # (theta, thetadot, px, pz, vx, vz): chord, tip offset and tip velocity.
+    ang = rate = px = pz = vx = vz = ref = total = 0.0
+    for k in range(iq.shape[0]):
+        ang += qpos[iq[k]]
+        rate += qvel[iv[k]]
+        s, c = math.sin(ang), math.cos(ang)
+        px += L[k] * s
+        pz += L[k] * c
+        vx += L[k] * c * rate
+        vz -= L[k] * s * rate
+        ref += L[k] * ang
+        total += L[k]
+    th = math.atan2(px, pz)
+    th += 2.0 * math.pi * np.rint((ref / total - th) / (2.0 * math.pi))
+    return th, (pz * vx - px * vz) / (px * px + pz * pz), px, pz, vx, vz
+
+
+def _tip_axial_velocity(lay: ChainLayout, d: mujoco.MjData) -> float:
+    return _chord(d.qpos, d.qvel, lay.hinge_q, lay.hinge_v, lay.lengths)[5]
+
+
+def set_design_state(
+    lay: ChainLayout, m: mujoco.MjModel, d: mujoco.MjData, z0: tuple[float, ...], f0: float
+) -> None:
+    """Put the chain in design state ``z0`` with the tissue preloaded by ``f0``; mj_forward.
+
+    The chord angle is reached by bending the chain in its static lateral-load
+    shape (exactly, by root finding); the chord rate likewise.
+    """
+    x0, th0, xd0, thd0 = (float(v) for v in z0)
+    d.qpos[lay.slider_q] = x0
+    d.qvel[lay.slider_v] = xd0
+    if not lay.ideal:
+        d.qpos[lay.track_q], d.qvel[lay.track_v] = x0, xd0
+    w = lay.shape()
+    d.qpos[lay.hinge_q] = 0.0
+    if th0 != 0.0:
+
+        def err(a: float) -> float:
+            d.qpos[lay.hinge_q] = a * w
+            return chord(lay, d)[0] - th0
+
+        span = 4.0 * abs(th0) + 0.5
+        d.qpos[lay.hinge_q] = brentq(err, -span, span, xtol=1e-14) * w
+    d.qvel[lay.hinge_v] = w
+    unit = chord(lay, d)[1]
+    d.qvel[lay.hinge_v] = w * (thd0 / unit if unit != 0 else 0.0)
+    if not lay.ideal:
+        mujoco.mj_kinematics(m, d)
+        touch_q = float(d.xpos[lay.tip, 2]) + lay.tip_radius - lay.tissue_z0
+        d.qvel[lay.tissue_v] = _tip_axial_velocity(lay, d)
+        set_tissue_force(lay, d, f0)
+        if f0 > 0:
+            # The penetration whose contact force is f0: f0 / K for a straight tool,
+            # found exactly for a bent one (its tip then moves along the axis too).
+            def excess(pen: float) -> float:
+                d.qpos[lay.tissue_q] = touch_q - pen
+                mujoco.mj_forward(m, d)
+                return float(d.sensordata[lay.touch]) - f0
+
+            static = f0 / lay.tissue_stiffness
+            hi = 2.0 * static
+            while excess(hi) < 0 and hi < 0.05:
+                hi *= 2.0
+            lo = 1e-12
+            if excess(lo) < 0 < excess(hi):
+                d.qpos[lay.tissue_q] = touch_q - brentq(excess, lo, hi, xtol=1e-12)
+            else:
+                # A bent chain far from equilibrium (above its buckling load) pushes the tip
+                # along the axis by itself: no penetration gives f0 at this instant, so
+                # start from the static one and let the contact settle.
+                d.qpos[lay.tissue_q] = touch_q - static
+        else:
+            d.qpos[lay.tissue_q] = touch_q
+    mujoco.mj_forward(m, d)
+
+
+def set_tissue_force(lay: ChainLayout, d: mujoco.MjData, f: float) -> None:
+    """Apply the tissue force ``f``: the press control, or the ideal force at the tip."""
+    if lay.ideal:
+        d.xfrc_applied[lay.tip, 2] = -f
+    else:
+        d.ctrl[lay.press] = -f / lay.press_gear  # a negative gear pushes towards the base
+
+
+def measured_force(lay: ChainLayout, d: mujoco.MjData, f_applied: float) -> float:
+    """The force the controller measures: the touch sensor, or the applied ``f`` if ideal."""
+    return f_applied if lay.ideal else float(d.sensordata[lay.touch])

@@ -1,0 +1,426 @@
+"""Generate the soft-tool MJCF for N segments from the one-segment template.
+
+The template (``models/soft_tool/soft_tool.xml``) and the scene (``scene.xml``)
+hold the physical constants: masses in the bodies, the tool length, bending
+stiffness, damping ratio and tissue compliance as ``<custom><numeric>``
+values. This module replicates the template segment N times, like dm_control
+cartpole's ``_make_model(n_poles)``, and derives each hinge's values:
+
+* hinge 1 sits at the base pivot, hinge ``i >= 2`` at ``s_i = (i - 1) h`` with
+  ``h = l / (N - 1/2)``; the last piece is a half piece of length ``h/2``. Each
+  inner hinge stands for one beam element of length ``h`` centred on it
+  (stiffness ``EI / h``); the base hinge for the half element ``[0, h/2]``
+  (``2 EI / h`` when clamped, or ``base_stiffness`` when set; 0 is the paper's
+  free deflection). Static tip deflection and Euler load converge to the beam's
+  at second order: ratios 1.025 and 0.990 at N = 5, 1.0013 and 0.9995 at N = 20.
+* armature ``k (armature_time)^2`` keeps the chain's internal modes (light
+  segments between stiff hinges) below ``1 / armature_time`` rad/s, so that the
+  template's timestep stays stable up to N = 20; the fundamental mode's inertia
+  grows by ``J_a / N`` only (far below ``m l^2``).
+* damping ``2 zeta sqrt(k (m (l - s_i)^2 + J_a))``: each hinge damped at ratio
+  ``zeta`` against the tip mass pivoting about it.
+
+Overrides (for variants and sweeps) are written back into the numerics, so the
+compiled model always carries the values it was built with.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
+
+__all__ = ["ChainSettings", "ChainModel", "build_model", "model_dir", "TISSUE_MODES"]
+
+TISSUE_MODES = ("contact", "ideal")
+INTEGRATORS = ("RK4", "implicitfast", "implicit", "Euler")
+_MAX_SEGMENTS = 50
+
+
+def model_dir() -> Path:
+    """The soft-tool model folder (``$VAISDC_MODELS/soft_tool`` or the repository's)."""
+    root = os.environ.get("VAISDC_MODELS")
+    base = Path(root) if root else Path(__file__).resolve().parents[3] / "models"
+    return base / "soft_tool"
+
+
+@dataclass(frozen=True)
+class ChainSettings:
+    """Which chain to build; None keeps the MJCF's value.
+
+    Attributes:
+        segments: Number of hinge segments N (1 to 50).
+        tissue: ``"contact"`` (the tissue block presses the tip) or ``"ideal"``
+            (``f`` applied at the tip along the undeflected axis, no tissue body).
+        bending_stiffness: ``EI`` (N m^2), > 0.
+        base_stiffness: Base hinge stiffness (N m/rad), >= 0; None: the MJCF's
+            (whose negative value means the clamped ``2 EI / h``).
+        inner_stiffness_scale: Factor on every inner hinge's ``EI / h`` (for
+            studies: large values make the chain behave as one rigid link).
+        damping_ratio: Hinge damping ratio, >= 0.
+        tool_mass: Mass of the flexible part (kg), > 0.
+        tissue_stiffness: Contact stiffness (N/m), > 0.
+        tissue_damping: Contact damping (N s/m), >= 0.
+        tissue_friction: Sliding friction coefficient, >= 0 (0: frictionless).
+        timestep: Physics timestep (s); None: the MJCF's.
+        integrator: MuJoCo integrator (``"RK4"``, ``"implicitfast"``, ``"implicit"``,
+            ``"Euler"``); None: the MJCF's (RK4, which the N = 1 validation needs).
+            ``"implicitfast"`` at 0.005 s is about 4x faster per simulated second.
+        model_dir: Folder holding ``soft_tool.xml`` and ``scene.xml``; None: `model_dir()`.
+    """
+
+    segments: int | None = None
+    tissue: str = "contact"
+    bending_stiffness: float | None = None
+    base_stiffness: float | None = None
+    inner_stiffness_scale: float = 1.0
+    damping_ratio: float | None = None
+    tool_mass: float | None = None
+    tissue_stiffness: float | None = None
+    tissue_damping: float | None = None
+    tissue_friction: float | None = None
+    timestep: float | None = None
+    integrator: str | None = None
+    model_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        n = self.segments
+        if n is not None and (
+            isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= _MAX_SEGMENTS
+        ):
+            raise ConfigError(
+                f"plant.segments={n!r}; expected an integer from 1 to {_MAX_SEGMENTS}"
+            )
+        check_choice("plant.tissue", self.tissue, TISSUE_MODES)
+        for name, zero_ok in (
+            ("bending_stiffness", False),
+            ("base_stiffness", True),
+            ("damping_ratio", True),
+            ("tool_mass", False),
+            ("tissue_stiffness", False),
+            ("tissue_damping", True),
+            ("tissue_friction", True),
+            ("timestep", False),
+        ):
+            v = getattr(self, name)
+            if v is not None:
+                check_positive(f"plant.{name}", v, allow_zero=zero_ok)
+        check_positive("plant.inner_stiffness_scale", self.inner_stiffness_scale)
+        if self.integrator is not None:
+            check_choice("plant.integrator", self.integrator, INTEGRATORS)
+
+
+@dataclass(frozen=True)
+class ChainModel:
+    """A compiled chain and the derived values used to build it.
+
+    Attributes:
+        model: The compiled MuJoCo model.
+        segments: N.
+        hinge_positions: ``s_i`` along the tool (m).
+        link_lengths: Length of each rigid piece (m).
+        stiffness: Hinge stiffness (N m/rad).
+        damping: Hinge damping (N m s/rad).
+        armature: Hinge armature (kg m^2).
+        values: The constants the chain was built from (after overrides).
+        scene_xml: The generated scene MJCF (for inspection).
+        tool_xml: The generated tool MJCF.
+    """
+
+    model: mujoco.MjModel
+    segments: int
+    hinge_positions: np.ndarray
+    link_lengths: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    armature: np.ndarray
+    values: dict[str, float] = field(default_factory=dict)
+    scene_xml: str = ""
+    tool_xml: str = ""
+
+
+def _parse(path: Path) -> ET.ElementTree:
+    try:
+        return ET.parse(path)
+    except FileNotFoundError:
+        raise ConfigError(f"MJCF file {str(path)!r} does not exist") from None
+    except ET.ParseError as e:
+        raise ConfigError(f"MJCF file {str(path)!r} is malformed: {e}") from None
+
+
+def _numerics(root: ET.Element) -> dict[str, ET.Element]:
+    return {el.get("name"): el for el in root.iter("numeric")}
+
+
+def _num(nums: dict[str, ET.Element], name: str, where: Path) -> float:
+    if name not in nums:
+        raise ConfigError(f"MJCF file {str(where)!r} has no <numeric name={name!r}>")
+    try:
+        return float(nums[name].get("data", "").split()[0])
+    except (ValueError, IndexError):
+        raise ConfigError(f"MJCF file {str(where)!r}: numeric {name!r} is not a number") from None
+
+
+def _find(root: ET.Element, tag: str, name: str, where: Path) -> ET.Element:
+    for el in root.iter(tag):
+        if el.get("name") == name:
+            return el
+    raise ConfigError(f"MJCF file {str(where)!r} has no <{tag} name={name!r}>")
+
+
+def _fmt(v: float) -> str:
+    return repr(float(v))
+
+
+def _attr(root: ET.Element, el: ET.Element, attr: str, where: Path) -> str:
+    """``attr`` of ``el``, else from its default class (one level, as the templates use)."""
+    if el.get(attr) is not None:
+        return el.get(attr, "")
+    cls = el.get("class")
+    for d in root.iter("default"):
+        if d.get("class") == cls:
+            child = d.find(el.tag)
+            if child is not None and child.get(attr) is not None:
+                return child.get(attr, "")
+    raise ConfigError(f"MJCF file {str(where)!r}: {el.tag} {el.get('name')!r} has no {attr!r}")
+
+
+def _compile(sroot: ET.Element, tool_xml: str, folder: Path) -> mujoco.MjModel:
+    scene_xml = ET.tostring(sroot, encoding="unicode")
+    try:
+        return mujoco.MjModel.from_xml_string(scene_xml, {"soft_tool.xml": tool_xml.encode()})
+    except ValueError as e:
+        msg = " ".join(str(e).split())
+        raise ConfigError(f"MJCF in {str(folder)!r} does not compile: {msg}") from None
+
+
+def _tissue_friction(sroot: ET.Element, path: Path) -> list[str]:
+    """The ``friction`` triple of the scene's ``tissue`` default class."""
+    for d in sroot.iter("default"):
+        g = d.find("geom")
+        if d.get("class") == "tissue" and g is not None and g.get("friction"):
+            parts = g.get("friction", "").split()
+            if len(parts) == 3:
+                return parts
+    raise ConfigError(f"{str(path)!r}: the 'tissue' default class needs friction=\"s t r\"")
+
+
+def _tissue_impedance(root: ET.Element, where: Path) -> float:
+    """The tissue class's constant impedance ``d`` (its solimp must have dmin = dmax)."""
+    for el in root.iter("default"):
+        if el.get("class") == "tissue":
+            geom = el.find("geom")
+            if geom is not None and geom.get("solimp"):
+                vals = [float(v) for v in geom.get("solimp", "").split()]
+                if len(vals) >= 2 and vals[0] == vals[1] and 0 < vals[0] < 1:
+                    return vals[0]
+                raise ConfigError(
+                    f"tissue solimp in {str(where)!r} must have dmin = dmax in (0, 1) "
+                    "(a constant impedance), got " + geom.get("solimp", "")
+                )
+    raise ConfigError(f"MJCF file {str(where)!r} has no tissue default class with a solimp")
+
+
+def build_model(settings: ChainSettings | None = None) -> ChainModel:
+    """Generate and compile the scene for ``settings`` (see the module docstring)."""
+    s = settings or ChainSettings()
+    folder = Path(s.model_dir) if s.model_dir else model_dir()
+    tool_path, scene_path = folder / "soft_tool.xml", folder / "scene.xml"
+    tool, scene = _parse(tool_path), _parse(scene_path)
+    troot, sroot = tool.getroot(), scene.getroot()
+    tn, sn = _numerics(troot), _numerics(sroot)
+
+    over = {
+        "segments": s.segments,
+        "bending_stiffness": s.bending_stiffness,
+        "base_stiffness": s.base_stiffness,
+        "damping_ratio": s.damping_ratio,
+        "tool_mass": s.tool_mass,
+    }
+    for k, v in over.items():
+        if v is not None:
+            _num(tn, k, tool_path)
+            tn[k].set("data", _fmt(v))
+    for k, v in (
+        ("tissue_stiffness", s.tissue_stiffness),
+        ("tissue_damping", s.tissue_damping),
+        ("tissue_friction", s.tissue_friction),
+    ):
+        if v is not None:
+            _num(sn, k, scene_path)
+            sn[k].set("data", _fmt(v))
+
+    n_raw = _num(tn, "segments", tool_path)
+    N = int(round(n_raw))
+    if N != n_raw or not 1 <= N <= _MAX_SEGMENTS:
+        raise ConfigError(f"segments={n_raw!r}; expected an integer from 1 to {_MAX_SEGMENTS}")
+    l = _num(tn, "tool_length", tool_path)
+    EI = _num(tn, "bending_stiffness", tool_path)
+    zeta = _num(tn, "damping_ratio", tool_path)
+    k_base = _num(tn, "base_stiffness", tool_path)
+    tool_mass = _num(tn, "tool_mass", tool_path)
+    t_arm = _num(tn, "armature_time", tool_path)
+    for name, v in (("tool_length", l), ("bending_stiffness", EI), ("tool_mass", tool_mass)):
+        if not v > 0:
+            raise ConfigError(f"{name}={v!r} in {str(tool_path)!r}; expected > 0")
+
+    seg = _find(troot, "body", "segment_1", tool_path)
+    tip = _find(seg, "body", "tip", tool_path)
+    tip_geom = _find(tip, "geom", "tip_geom", tool_path)
+    m_tip = float(tip_geom.get("mass", "0"))
+    if not m_tip > 0:
+        raise ConfigError(f"tip_geom mass in {str(tool_path)!r} must be > 0")
+
+    h = l / (N - 0.5) if N > 1 else 2.0 * l
+    s_pos = np.array([0.0] + [(i - 1) * h for i in range(2, N + 1)])
+    lengths = np.diff(np.append(s_pos, l))
+    k = np.full(N, EI / h * s.inner_stiffness_scale)
+    # Clamped base: the half element [0, h/2], 2 EI / h. For N = 1 the single hinge is a
+    # pseudo-rigid-body model of the whole beam: k = pi^2 EI / (4 l) makes its buckling
+    # load k / l Euler's pi^2 EI / (4 l^2) (EI / l would buckle at 0.41 of it).
+    clamped = 2.0 * EI / h if N > 1 else math.pi**2 * EI / (4.0 * l)
+    k[0] = clamped if k_base < 0 else k_base
+    arm = k * t_arm**2
+    damp = 2.0 * zeta * np.sqrt(k * (m_tip * (l - s_pos) ** 2 + arm))
+
+    # Replicate the template: segment_i nests segment_{i+1}; the tip ends the chain.
+    seg.remove(tip)
+    template = copy.deepcopy(seg)
+    parent = seg
+    bodies = [seg]
+    for i in range(2, N + 1):
+        child = copy.deepcopy(template)
+        child.set("name", f"segment_{i}")
+        for el in child.iter():
+            name = el.get("name")
+            if name in ("segment_1_geom", "hinge_1"):
+                el.set(
+                    "name",
+                    name.replace("segment_1", f"segment_{i}").replace("hinge_1", f"hinge_{i}"),
+                )
+        parent.append(child)
+        bodies.append(child)
+        parent = child
+    for i, body in enumerate(bodies):
+        body.set("pos", "0 0 0" if i == 0 else f"0 0 {_fmt(lengths[i - 1])}")
+        joint = body.find("joint")
+        geom = body.find("geom")
+        if joint is None or geom is None:
+            raise ConfigError(f"template segment in {str(tool_path)!r} needs a joint and a geom")
+        joint.set("stiffness", _fmt(k[i]))
+        joint.set("damping", _fmt(damp[i]))
+        joint.set("armature", _fmt(arm[i]))
+        geom.set("fromto", f"0 0 0 0 0 {_fmt(lengths[i])}")
+        geom.set("mass", _fmt(tool_mass / N))
+    tip.set("pos", f"0 0 {_fmt(lengths[-1])}")
+    bodies[-1].append(tip)
+    if s.timestep is not None or s.integrator is not None:
+        opt = troot.find("option")
+        if opt is None:
+            opt = ET.SubElement(troot, "option")
+        if s.timestep is not None:
+            opt.set("timestep", _fmt(s.timestep))
+        if s.integrator is not None:
+            opt.set("integrator", s.integrator)
+
+    values = {
+        "segments": float(N),
+        "tool_length": l,
+        "bending_stiffness": EI,
+        "damping_ratio": zeta,
+        "base_stiffness": float(k[0]),
+        "inner_stiffness_scale": s.inner_stiffness_scale,
+        "tool_mass": tool_mass,
+        "armature_time": t_arm,
+        "euler_load": math.pi**2 * EI / (4 * l**2),
+    }
+
+    # Tissue: contact compliance from the numerics, or no tissue at all (ideal force).
+    tissue_body = _find(sroot, "body", "tissue", scene_path)
+    if s.tissue == "ideal":
+        for parent_el in sroot.iter():
+            for child in list(parent_el):
+                if child is tissue_body or child.get("name") in ("tissue_press", "tissue_force"):
+                    parent_el.remove(child)
+    else:
+        K = _num(sn, "tissue_stiffness", scene_path)
+        B = _num(sn, "tissue_damping", scene_path)
+        mu = _num(sn, "tissue_friction", scene_path)
+        tg = _find(tissue_body, "geom", "tissue_geom", scene_path)
+        m_t = float(tg.get("mass", "0"))
+        d_imp = _tissue_impedance(sroot, scene_path)
+        if not m_t > 0:
+            raise ConfigError(f"tissue_geom mass in {str(scene_path)!r} must be > 0")
+        # Written after a first compile, from the contact's inverse weight (below).
+        tissue_solref = (tg, K, B, d_imp)
+        tg.set("condim", "1" if mu == 0 else "3")
+        # Sliding friction from the numeric; torsional and rolling from the tissue class.
+        tg.set("friction", " ".join([_fmt(mu), *_tissue_friction(sroot, scene_path)[1:]]))
+        r_tip = float(_attr(troot, tip_geom, "size", tool_path).split()[0])
+        tissue_body.set("pos", f"0 0 {_fmt(l + r_tip)}")
+        values.update(tissue_stiffness=K, tissue_damping=B, tissue_friction=mu)
+
+    # The home keyframe: straight tool at the origin, the tissue face on the tip (every
+    # coordinate at its reference). Its length follows the generated chain.
+    for key in sroot.iter("key"):
+        if key.get("name") == "home":
+            nq = 1 + N + (0 if s.tissue == "ideal" else 2)
+            key.set("qpos", " ".join(["0"] * nq))
+    tool_xml = ET.tostring(troot, encoding="unicode")
+    model = _compile(sroot, tool_xml, folder)
+    if s.tissue != "ideal":
+        # MuJoCo's negative solref (-k', -b') sets the reference acceleration
+        # -b'/d v - k'/d r (at a constant impedance d), acting through the regularisation
+        # R = (1 - d) / d * A, with A the sum of the two bodies' invweight0 (the diagonal
+        # approximation of the contact's inverse inertia): the force is (k' r + b' v) /
+        # ((1 - d) A). So k' = K (1 - d) A and b' = B (1 - d) A give the stated K and B in
+        # SI; with d small, R far exceeds the true inverse inertia and the contact is that
+        # spring-damper dynamically too (the model README derives it).
+        tg, K, B, d_imp = tissue_solref
+        B_ = mujoco.mjtObj.mjOBJ_BODY
+        A = float(model.body_invweight0[mujoco.mj_name2id(model, B_, "tip"), 0]) + float(
+            model.body_invweight0[mujoco.mj_name2id(model, B_, "tissue"), 0]
+        )
+        k_ref, b_ref = K * (1.0 - d_imp) * A, B * (1.0 - d_imp) * A
+        tg.set("solref", f"{_fmt(-k_ref)} {_fmt(-b_ref)}")
+        model = _compile(sroot, tool_xml, folder)
+        m_t = float(model.body_mass[mujoco.mj_name2id(model, B_, "tissue")])
+        values.update(
+            tissue_mode_frequency=math.sqrt(K / m_t),
+            tissue_mode_damping_ratio=B / (2.0 * math.sqrt(K * m_t)),
+        )
+    scene_xml = ET.tostring(sroot, encoding="unicode")
+    return ChainModel(
+        model=model,
+        segments=N,
+        hinge_positions=s_pos,
+        link_lengths=lengths,
+        stiffness=k,
+        damping=damp,
+        armature=arm,
+        values=values,
+        scene_xml=scene_xml,
+        tool_xml=tool_xml,
+    )
+
+
+def describe_chain(chain: ChainModel) -> dict[str, Any]:
+    """JSON-ready description of the derived chain values."""
+    return {
+        "segments": chain.segments,
+        "values": chain.values,
+        "hinge_positions": chain.hinge_positions.tolist(),
+        "stiffness": chain.stiffness.tolist(),
+        "damping": chain.damping.tolist(),
+        "armature": chain.armature.tolist(),
+        "timestep": float(chain.model.opt.timestep),
+    }

@@ -1,0 +1,159 @@
+"""The MuJoCo plant: the soft-tool chain behind the same interface as the paper plant.
+
+One control period is several physics steps with the input held; the tissue
+force is held over each physics step (``f`` at the step's start), the same
+discretisation the paper plant uses with ``force_sampling="substep"``
+(docs/physics.md). The observer maps MuJoCo's state to the design state
+``[x, theta, xdot, thetadot]`` with theta the base-to-tip chord angle, and the
+measured force is the tip-tissue contact's normal force (the ``tissue_force``
+touch sensor); in ``ideal`` mode it is the applied ``f``. Design values
+(``M``, ``m``, ``l``) are read from the compiled model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from vaisdc_mj.model.errors import ConfigError, NumericalError, all_finite
+from vaisdc_mj.model.params import ModelParams
+from vaisdc_mj.sim.plants.base import Plant, PlantState
+from vaisdc_mj.sim.plants.chain import (
+    ChainLayout,
+    chord,
+    design_values,
+    in_contact,
+    measured_force,
+    set_design_state,
+    step_with_force,
+)
+from vaisdc_mj.sim.plants.mujoco_model import ChainModel, ChainSettings, build_model, describe_chain
+from vaisdc_mj.sim.scenarios import Scenario
+
+__all__ = ["MujocoPlant"]
+
+
+class MujocoPlant(Plant):
+    """The soft-tool chain in MuJoCo (see the module docstring).
+
+    Args:
+        settings: Which chain to build (segments, tissue mode, overrides).
+    """
+
+    kind = "mujoco"
+
+    def __init__(self, settings: ChainSettings | None = None) -> None:
+        self.settings = settings or ChainSettings()
+        self.chain: ChainModel = build_model(self.settings)
+        self.model = self.chain.model
+        self.data = mujoco.MjData(self.model)
+        self.layout = ChainLayout.from_model(self.model)
+        self.ideal = self.layout.ideal
+        M, m, l = design_values(self.model)
+        self._params = ModelParams(M=M, m=m, l=l)
+        self._scenario: Scenario | None = None
+        self._k = 0
+        self._substeps = 0
+
+    @property
+    def design_params(self) -> ModelParams:
+        """``M`` (base body), ``m`` (tip body) and ``l`` (pivot to tip) from the model."""
+        return self._params
+
+    def describe(self) -> dict[str, Any]:
+        """Plant kind, settings, derived chain values and design parameters."""
+        p = self._params
+        return {
+            "kind": self.kind,
+            "tissue": self.settings.tissue,
+            "settings": {k: v for k, v in asdict(self.settings).items() if k != "model_dir"},
+            "chain": describe_chain(self.chain),
+            "integrator": mujoco.mjtIntegrator(self.model.opt.integrator).name,
+            "timestep": self.timestep,
+            "params": {"M": p.M, "m": p.m, "l": p.l},
+        }
+
+    def chord(self) -> tuple[float, float, float, float]:
+        """``(theta, thetadot, px, pz)`` of the current state (see `chain.chord`)."""
+        return chord(self.layout, self.data)
+
+    def _observe(self, t: float, f_applied: float, f_true: float) -> PlantState:
+        d, lay = self.data, self.layout
+        th, thd, _, _ = chord(lay, d)
+        z = np.array([d.qpos[lay.slider_q], th, d.qvel[lay.slider_v], thd])
+        return PlantState(
+            t=t,
+            z=z,
+            f_measured=measured_force(lay, d, f_applied),
+            f_true=f_true,
+            contact=in_contact(lay, d),
+        )
+
+    @property
+    def input_limits(self) -> tuple[float, float]:
+        """The motor's force range (N), from its ``ctrlrange`` and ``gear`` in the MJCF."""
+        return self.layout.u_range
+
+    @property
+    def timestep(self) -> float:
+        """The compiled model's physics timestep (s)."""
+        return float(self.model.opt.timestep)
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """Refuse a control period off the timestep grid, or a force the press cannot apply."""
+        ts = self.timestep
+        n = round(scenario.dt / ts)
+        if n < 1 or abs(n * ts - scenario.dt) > 1e-9 * scenario.dt:
+            raise ConfigError(
+                f"control period {scenario.dt!r} s is not an integer multiple of the MuJoCo "
+                f"timestep {ts!r} s"
+            )
+        lo, hi = self.layout.force_range
+        if math.isinf(lo) and math.isinf(hi):
+            return
+        times = np.add.outer(np.arange(scenario.n_steps) * scenario.dt, np.arange(n) * ts)
+        f = np.asarray(scenario.force.values(np.append(times.ravel(), 0.0)), dtype=float)
+        bad = np.flatnonzero(~((f >= lo) & (f <= hi)))
+        if bad.size:
+            k = int(bad[0])
+            t_bad = 0.0 if k == f.size - 1 else float(times.ravel()[k])
+            raise ConfigError(
+                f"scenario {scenario.name!r}: tissue force {float(f[k])!r} N at t={t_bad:.4g} s "
+                f"is outside the press actuator's range [{lo:g}, {hi:g}] N "
+                "(tissue_press ctrlrange in the MJCF)"
+            )
+
+    def reset(self, scenario: Scenario) -> PlantState:
+        """Start ``scenario``: the chain bent to the initial chord angle, tissue preloaded."""
+        self.check_scenario(scenario)
+        m, d = self.model, self.data
+        self._substeps = round(scenario.dt / self.timestep)
+        self._scenario = scenario
+        self._k = 0
+        mujoco.mj_resetData(m, d)
+        f0 = float(scenario.force(0.0))
+        set_design_state(self.layout, m, d, scenario.initial_state, f0)
+        self._warn0 = d.warning.number.copy()
+        return self._observe(0.0, f0, f0)
+
+    def step(self, u: float) -> PlantState:
+        """Advance one control period with ``u`` (N) held; ``f`` held per physics step."""
+        sc, u = self._begin_step(u)
+        m, d, lay = self.model, self.data, self.layout
+        d.ctrl[lay.motor] = u / lay.gear
+        force = sc.force
+        step_with_force(m, d, lay, force, self._k * sc.dt, self._substeps)
+        self._k += 1
+        t1 = self._k * sc.dt
+        counts = d.warning.number
+        if not np.array_equal(counts, self._warn0):
+            name = mujoco.mjtWarning(int(np.flatnonzero(counts != self._warn0)[0])).name
+            raise NumericalError(f"mujoco plant: MuJoCo warning {name} at t={t1:.4g}")
+        if not all_finite(d.qpos):
+            raise NumericalError(f"mujoco plant: state is not finite at t={t1:.4g}")
+        f1 = float(force(t1))
+        return self._observe(t1, f1, f1)

@@ -1,0 +1,132 @@
+"""Many episodes of one suite task advanced together through ``mujoco.batch``.
+
+`run_batch` resets the task once per episode (its random state seeded per
+episode, so each draws its force profile and initial state as the environment
+would), hands each reset state to one simulation of a `ChainBatch`, and then
+runs all of them through one `ClosedLoop`. Each period does what ``Environment.step``
+does for one episode, on all the simulations' rows at once: the motor control
+clipped to its ctrlrange (`soft_tool.motor_controls`, which the environment's
+`motor_control` calls), the physics steps with the tissue force per step, then
+the observation (the chord kernel `soft_tool.signals` uses, per row), the task's
+reward (`soft_tool.rewards_of`, the function the environment calls), its
+termination and the environment's step limit (worded by `end_reason`, as
+`step_state` words them).
+Per-episode results equal `evaluate.run_episode`'s bit for bit (tested).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from controllers.base import Controller
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.batch import ChainBatch, check_episodes
+from vaisdc_mj.sim.scenarios import ForceBatch
+from vaisdc_mj.sim.simulation import ClosedLoop, Trajectory
+from vaisdc_mj.sim.suite.plant import SuitePlant, end_reason
+from vaisdc_mj.sim.suite.soft_tool import Physics, motor_controls, rewards_of
+
+__all__ = ["run_batch"]
+
+
+def run_batch(
+    plant: SuitePlant,
+    controllers: Sequence[Controller],
+    seeds: Sequence[int],
+    names: Sequence[str] | None = None,
+    nthread: int = 1,
+) -> list[Trajectory]:
+    """Episode ``i``: ``controllers[i]`` on the task reset with random seed ``seeds[i]``.
+
+    Args:
+        plant: The task (a soft_tool environment behind `SuitePlant`); its
+            environment is used to reset each episode and left as the last reset left it.
+        controllers: One controller per episode (distinct objects: they keep state).
+        seeds: The task's random seed for each episode.
+        names: Episode names (default ``"episode i"``).
+        nthread: Threads of the batch (0: every CPU).
+
+    Returns:
+        The trajectories, in order, as `simulate` gives them (the task's reward per step).
+
+    Example:
+        >>> from controllers import make_controller
+        >>> plant = SuitePlant.load("soft_tool", "runout_force", {"time_limit": 0.1})
+        >>> c = [make_controller("lqr", plant.design_params, 0.02) for _ in range(2)]
+        >>> [tr.termination for tr in run_batch(plant, c, [1, 2])]
+        ['completed', 'completed']
+    """
+    n = len(seeds)
+    check_episodes(controllers, n)
+    names = [f"episode {i}" for i in range(n)] if names is None else list(names)
+    if len(names) != n:
+        raise ConfigError(f"{len(names)} names for {n} episodes; expected as many")
+    env = plant.env
+    physics = env.physics
+    if not isinstance(physics, Physics):
+        raise ConfigError(f"run_batch needs a soft_tool task, not {type(physics).__name__}")
+    m, lay = physics.model.ptr, physics.layout()
+    ctrlrange = np.array(m.actuator_ctrlrange)
+    period = env.control_timestep()
+    nsub = round(period / physics.timestep())
+    step_limit = plant.time_limit / (physics.timestep() * nsub)  # as Environment computes it
+    chain = ChainBatch(m, lay, n, nthread)
+    scenarios, firsts = [], []
+    for i, seed in enumerate(seeds):
+        env.task.random.seed(int(seed))
+        sc = plant.begin_episode(names[i])
+        firsts.append(plant.reset(sc))
+        chain.load(i, physics.data.ptr)
+        scenarios.append(sc)
+    loop = ClosedLoop(controllers, scenarios, plant.input_limits)
+    for i, state in enumerate(firsts):
+        loop.start(i, state)
+    forces = ForceBatch([sc.force for sc in scenarios])
+    steps = np.zeros(n, dtype=np.int64)
+    describe = plant.describe()
+    while (cmd := loop.command()) is not None:
+        ids, u = cmd
+        if ids.size == 0:
+            continue
+        # The motor's control for the action u / gear, as the environment's step sets it.
+        chain.ctrl[ids, lay.motor] = motor_controls(lay, ctrlrange, u / lay.gear)
+        t0 = chain.time[ids].copy()
+        chain.advance(ids, forces, t0, nsub)
+        failed = chain.failures(ids)
+        for i, err in failed.items():  # (MuJoCo reset the data on a warning: t from the start)
+            loop.end(i, f"suite: {err} at t={float(t0[np.searchsorted(ids, i)]) + period:.4g}")
+        if failed:
+            ids = ids[~np.isin(ids, list(failed))]
+            if ids.size == 0:
+                continue
+        t = chain.time[ids].copy()
+        # The task's after_step: the force now applied (also the prescribed force).
+        applied = forces(ids, t[:, None])[:, 0]
+        z = chain.states(ids)
+        f = chain.measured_forces(ids, applied)
+        r = rewards_of(z[:, 1], z[:, 0], chain.ctrl[ids, lay.motor])
+        contact = chain.contacts(ids)
+        steps[ids] += 1
+        ended = _ended(ids, t, z[:, 1], r, contact, steps[ids] >= step_limit)
+        loop.record(ids, t, z, applied, f, contact=contact, reward=r, ended=ended)
+    return loop.results(describe)
+
+
+def _ended(
+    ids: np.ndarray,
+    t: np.ndarray,
+    theta: np.ndarray,
+    r: np.ndarray,
+    contact: np.ndarray | None,
+    at_limit: np.ndarray,
+) -> dict[int, str]:
+    # The environment's last step (`end_reason`, as `step_state` words it): the step
+    # limit (discount 1), the task's termination (`ends`: discount 0), or a reward that
+    # is not finite.
+    lost = np.zeros(theta.shape, dtype=bool) if contact is None else ~contact
+    stop = at_limit | (np.abs(theta) >= math.pi / 2) | lost | ~np.isfinite(r)
+    return {int(ids[j]): end_reason(float(t[j]), float(r[j]), True, not at_limit[j], lost[j])
+            for j in np.flatnonzero(stop)}  # fmt: skip

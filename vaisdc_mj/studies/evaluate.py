@@ -1,0 +1,303 @@
+"""Evaluating a controller (or the random floor) on a suite task.
+
+Each episode runs through the one closed loop (`simulate`) on a `SuitePlant`,
+so it is recorded like any closed-loop run (`Trajectory`): the prescribed and
+the measured force apart, the applied input, the task's reward per step. The
+foundation's metrics apply per episode, next to the episode return.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.base import ControlInfo, Controller, Observation
+from vaisdc_mj.model.errors import ConfigError, check_choice
+from vaisdc_mj.sim.metrics import compute_metrics, timings
+from vaisdc_mj.sim.simulation import Trajectory, simulate
+from vaisdc_mj.sim.stats import summary
+
+__all__ = [
+    "evaluate",
+    "evaluate_many",
+    "performance_profile_figure",
+    "run_episode",
+    "split_task",
+    "RandomController",
+]
+
+
+def split_task(text: str) -> tuple[str, str]:
+    """``"domain/task"`` to ``(domain, task)``."""
+    parts = text.split("/")
+    if len(parts) != 2 or not all(parts):
+        raise ConfigError(f"--task {text!r} is not DOMAIN/TASK, e.g. soft_tool/runout_force")
+    return parts[0], parts[1]
+
+
+class RandomController(Controller):
+    """Uniform random base force over the actuator's range, seeded: the floor.
+
+    Args:
+        u_range: The actuator's force range ``(lo, hi)`` (N).
+        seed: Seed of the generator (restarted by `reset`).
+    """
+
+    name = "random"
+
+    def __init__(self, u_range: tuple[float, float], seed: int = 0) -> None:
+        self.lo, self.hi = (float(v) for v in u_range)
+        if not (np.isfinite(self.lo) and np.isfinite(self.hi)):
+            raise ConfigError("the random policy needs a plant with a finite input range")
+        self.seed = seed
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the generator."""
+        self._rng = np.random.default_rng(self.seed)
+
+    def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
+        """A uniform draw in the input range."""
+        return float(self._rng.uniform(self.lo, self.hi)), ControlInfo(status="random")
+
+
+def run_episode(
+    plant: Any, controller: Controller, name: str = "episode"
+) -> tuple[float, Trajectory]:
+    """Run one episode of ``controller`` on a `SuitePlant`; return its return and trajectory."""
+    tr = simulate(plant, controller, plant.begin_episode(name))
+    return episode_return(tr), tr
+
+
+def episode_return(tr: Trajectory) -> float:
+    """The sum of the task's rewards over the episode (0 for an episode with no step)."""
+    return float(np.sum(tr.reward)) if tr.reward is not None else 0.0
+
+
+def episode_seed(seed: int, k: int) -> int:
+    """The task seed of episode ``k`` of an evaluation seeded ``seed``.
+
+    Each episode has its own, so that any subset of the episodes, on any worker,
+    draws what it would draw in a serial run.
+    """
+    return int(np.random.default_rng([seed, k]).integers(2**31 - 1))
+
+
+_PLANTS: dict[str, Any] = {}
+
+
+def _plant(job: dict[str, Any]) -> Any:
+    """The job's task as a `SuitePlant`, loaded once per process (each episode resets it)."""
+    from vaisdc_mj.sim.suite.plant import SuitePlant
+
+    key = json.dumps([job["domain"], job["task"], job["task_kwargs"], job["seed"]], sort_keys=True)
+    if key not in _PLANTS:
+        kwargs = {**job["task_kwargs"], "random": job["seed"]}
+        _PLANTS[key] = SuitePlant.load(job["domain"], job["task"], kwargs)
+    return _PLANTS[key]
+
+
+def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict, dict]]]:
+    """Episodes ``job['ks']`` of one controller (a worker's share); picklable for pools."""
+    from controllers import make_controller
+    from vaisdc_mj.model.design import load_design_model
+
+    domain, task, controller = job["domain"], job["task"], job["controller"]
+    plant = _plant(job)
+    env = plant.env
+    dfile = job["design_file"]
+    design = plant.design_params if dfile is None else load_design_model(dfile)
+    dt = float(env.control_timestep())
+
+    def make_one(k: int) -> Controller:
+        if controller == "random":
+            return RandomController(plant.input_limits, seed=episode_seed(job["seed"] + 1, k))
+        return make_controller(controller, design, dt)
+
+    ks = job["ks"]
+    names = [f"{domain}/{task} episode {k}" for k in ks]
+    seeds = [episode_seed(job["seed"], k) for k in ks]
+    if job.get("batch", True):
+        from vaisdc_mj.sim.suite.batch import run_batch
+
+        ctrls = [make_one(k) for k in ks]
+        trs = run_batch(plant, ctrls, seeds, names, nthread=job.get("nthread", 1))
+    else:  # one at a time, through the dm_control environment
+        trs = []
+        for k, s, name in zip(ks, seeds, names, strict=True):
+            env.task.random.seed(s)
+            trs.append(run_episode(plant, make_one(k), name)[1])
+    return controller, [(k, episode_return(tr), compute_metrics(tr), timings(tr))
+                        for k, tr in zip(ks, trs, strict=True)]  # fmt: skip
+
+
+def _map(jobs: list[dict[str, Any]], workers: int, scheduler: str | None):
+    """Run ``jobs`` serially, on a local process pool, or on a Dask scheduler; yield results."""
+    from vaisdc_mj.studies.fanout import fan_out
+
+    # The task loaded (imports, compiled observer) before the fork: workers inherit it.
+    warm = (lambda: _plant(jobs[0])) if jobs else None
+    for _, res in fan_out(_run_episodes, jobs, workers=workers, scheduler=scheduler,
+                          before_fork=warm):  # fmt: skip
+        yield res
+
+
+def evaluate(
+    domain: str,
+    task: str,
+    controller: str,
+    *,
+    episodes: int = 100,
+    seed: int = 0,
+    task_kwargs: dict[str, Any] | None = None,
+    progress: Callable[[int, float], None] | None = None,
+    design_file: str | Path | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
+    batch: bool = True,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Evaluate ``controller`` (a name from `controllers.CONTROLLERS`, or ``"random"``).
+
+    Episode ``k`` runs on task seed `episode_seed` ``(seed, k)``, so the results do not
+    depend on how the episodes are split: serially, over ``workers`` local processes,
+    or on the Dask ``scheduler`` (the sweep engine's two back ends). Each share runs
+    batched (`vaisdc_mj.sim.suite.batch.run_batch`: its episodes stepped together through
+    ``mujoco.batch``) unless ``batch`` is False (one at a time through the dm_control
+    environment; the same results bit for bit). ``design_file``: a
+    design-model file the controller is designed on (default: the paper model with
+    the task's design values).
+
+    Returns ``(results, timings)``: the deterministic record (returns with their
+    statistics, per-episode metrics) and the wall-clock timings kept apart.
+    """
+    cb = (lambda _name, k, r: progress(k, r)) if progress else None
+    per, times = _evaluate_all(domain, task, [controller], episodes=episodes, seed=seed,
+                               task_kwargs=task_kwargs, progress=cb, design_file=design_file,
+                               workers=workers, scheduler=scheduler, batch=batch)  # fmt: skip
+    return per[controller], times[controller]
+
+
+def _evaluate_all(
+    domain: str,
+    task: str,
+    controllers: Sequence[str],
+    *,
+    episodes: int,
+    seed: int,
+    task_kwargs: dict[str, Any] | None,
+    progress: Callable[[str, int, float], None] | None,
+    design_file: str | Path | None,
+    workers: int,
+    scheduler: str | None,
+    batch: bool,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Every controller's record and timings; their episodes share one pool."""
+    from controllers import CONTROLLERS
+    from vaisdc_mj.sim import suite
+
+    for name in controllers:
+        check_choice("controller", name, ("random", *CONTROLLERS))
+    if episodes < 1:
+        raise ConfigError(f"episodes must be >= 1, got {episodes}")
+    kwargs = dict(task_kwargs or {})
+    suite.load(domain, task, task_kwargs={**kwargs, "random": seed})  # checked once, here
+    if scheduler is not None:
+        from vaisdc_mj.studies.fanout import check_scheduler
+
+        check_scheduler(scheduler)
+    chunks = max(1, min(episodes, 2 * max(workers, 1) if scheduler is None else 4 * 8))
+    parts = [[int(k) for k in part] for part in np.array_split(np.arange(episodes), chunks)]
+    dfile = None if design_file is None else str(design_file)
+    jobs = [{"domain": domain, "task": task, "controller": name, "seed": seed,
+             "task_kwargs": kwargs, "design_file": None if name == "random" else dfile,
+             "ks": part, "batch": batch,
+             # A single process lets the batch use every CPU; a pool's worker one each.
+             "nthread": 0 if workers <= 1 and scheduler is None else 1}
+            for name in controllers for part in parts if part]  # fmt: skip
+    done: dict[str, dict[int, tuple[float, dict, dict]]] = {name: {} for name in controllers}
+    for name, rows in _map(jobs, workers, scheduler):
+        for k, ret, metrics, times in rows:
+            done[name][k] = (ret, metrics, times)
+            if progress:
+                progress(name, len(done[name]), ret)
+    per, timing = {}, {}
+    for name in controllers:
+        ep = [done[name][k] for k in range(episodes)]
+        per[name] = {
+            "task": f"{domain}/{task}",
+            "controller": name,
+            "episodes": episodes,
+            "seed": seed,
+            "task_kwargs": kwargs,
+            "design_file": None if name == "random" else dfile,
+            # Mean, median and IQM with 95% bootstrap intervals (vaisdc_mj.sim.stats).
+            "return": summary([e[0] for e in ep], seed=seed),
+            "per_episode": [{"return": e[0], "metrics": e[1]} for e in ep],
+        }
+        timing[name] = {"per_episode": [e[2] for e in ep]}
+    return per, timing
+
+
+def evaluate_many(
+    domain: str,
+    task: str,
+    controllers: Sequence[str],
+    *,
+    episodes: int = 100,
+    seed: int = 0,
+    task_kwargs: dict[str, Any] | None = None,
+    progress: Callable[[str, int, float], None] | None = None,
+    design_file: str | Path | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
+    batch: bool = True,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Evaluate several controllers on the same episodes (the same episode seeds).
+
+    All their episodes share one pool (or scheduler). Returns ``(results, timings)``:
+    per controller its `evaluate` record, and for each ordered pair the probability
+    of improvement ``P(return_a > return_b)``.
+    """
+    from vaisdc_mj.sim.stats import probability_of_improvement
+
+    per, times = _evaluate_all(domain, task, controllers, episodes=episodes, seed=seed,
+                               task_kwargs=task_kwargs, progress=progress, design_file=design_file,
+                               workers=workers, scheduler=scheduler, batch=batch)  # fmt: skip
+    rets = {n: [e["return"] for e in r["per_episode"]] for n, r in per.items()}
+    poi = {f"{a} > {b}": probability_of_improvement(rets[a], rets[b], seed=seed)
+           for a in controllers for b in controllers if a != b}  # fmt: skip
+    results = {"task": f"{domain}/{task}", "episodes": episodes, "seed": seed,
+               "controllers": per, "probability_of_improvement": poi}  # fmt: skip
+    return results, times
+
+
+def performance_profile_figure(results: dict[str, Any], path: Path) -> Path:
+    """Fraction of episodes whose return exceeds each threshold, per controller (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vaisdc_mj.sim.stats import performance_profile
+
+    rets = {n: [e["return"] for e in r["per_episode"]] for n, r in results["controllers"].items()}
+    hi = max(max(v) for v in rets.values())
+    taus = np.linspace(0.0, hi, 200)
+    prof = performance_profile(rets, taus)
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for name, frac in prof.items():
+        ax.plot(taus, frac, label=name)
+    title = f"Performance profile: {results['task']}, {results['episodes']} episodes"
+    ax.set(
+        xlabel="episode return tau", ylabel="fraction of episodes with return > tau", title=title
+    )
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return path

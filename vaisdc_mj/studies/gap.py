@@ -1,0 +1,371 @@
+"""Sim-to-model gap studies: each controller on the paper plant and on MuJoCo variants.
+
+Runs go through the sweep engine (`vaisdc_mj.studies.sweep`), locally. The report gives,
+per controller and variant, the metrics on both plants and their difference,
+the RMS and max difference of theta, and whether the controller still
+stabilises; figures show a metric against the swept value per controller, and
+theta on both plants overlaid.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.studies.sweep import build_run, config_hash, read_results, run_sweep
+
+__all__ = [
+    "parse_values",
+    "gap_runs",
+    "gap_study",
+    "gap_markdown",
+    "close_runs",
+    "closure_rows",
+    "closure_markdown",
+    "close_study",
+    "base_label",
+]
+
+
+def parse_values(text: str | None, cast: Callable[[str], Any], name: str) -> tuple[Any, ...]:
+    """Comma-separated values of option ``--name`` (None: the default, one ``None``)."""
+    if text is None:
+        return (None,)
+    try:
+        vals = tuple(cast(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ConfigError(f"--{name} {text!r}: expected comma-separated numbers") from None
+    if not vals:
+        raise ConfigError(f"--{name} {text!r} gives no value")
+    return vals
+
+
+def gap_runs(
+    scenario: str,
+    controllers: Sequence[str],
+    segments: Sequence[int],
+    *,
+    base_stiffness: Sequence[float | None] = (None,),
+    tissue_stiffness: Sequence[float | None] = (None,),
+    friction: Sequence[float | None] = (None,),
+    tissue: str = "contact",
+    seed: int | None = None,
+    design_file: str | None = None,
+) -> list[dict[str, Any]]:
+    """The run configs of a gap study (one per controller and plant variant), each checked.
+
+    With ``design_file`` every controller is designed on that design model (on both
+    plants: a model identified on one plant may control another, a robustness study).
+    """
+    runs = []
+    for c, n, kb, kt, mu in itertools.product(
+        controllers, segments, base_stiffness, tissue_stiffness, friction
+    ):
+        plant: dict[str, Any] = {"kind": "mujoco", "segments": int(n), "tissue": tissue}
+        if kb is not None:
+            plant["base_stiffness"] = float(kb)
+        if kt is not None:
+            plant["tissue_stiffness"] = float(kt)
+        if mu is not None:
+            plant["tissue_friction"] = float(mu)
+        cfg: dict[str, Any] = {
+            "controller": c,
+            "plant": plant,
+            "scenario": {"preset": scenario},
+            "gap": True,
+        }
+        if seed is not None:
+            cfg["seed"] = int(seed)
+        if design_file is not None:
+            from vaisdc_mj.model.design import load_design_model
+
+            cfg["design"] = {"kind": load_design_model(design_file).kind, "file": design_file}
+        build_run(cfg)  # every variant is checked before any run starts
+        runs.append(cfg)
+    return runs
+
+
+def _variant(cfg: dict[str, Any]) -> str:
+    p = cfg["plant"]
+    parts = [f"N={p['segments']}"]
+    for key, label in (
+        ("base_stiffness", "kb"),
+        ("tissue_stiffness", "K"),
+        ("tissue_friction", "mu"),
+    ):
+        if key in p:
+            parts.append(f"{label}={p[key]:g}")
+    return " ".join(parts)
+
+
+def gap_markdown(rows: list[dict[str, Any]], title: str) -> str:
+    """The gap report table (paste-ready Markdown)."""
+    lines = [
+        f"### Sim-to-model gap: {title}",
+        "",
+        "| controller | MuJoCo variant | IAE paper | IAE MuJoCo | d IAE | energy paper | energy MuJoCo | "
+        "theta RMS diff (rad) | theta max diff (rad) | stable paper / MuJoCo |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if r["status"] != "done":
+            lines.append(
+                f"| {r['config']['controller']} | {_variant(r['config'])} | failed: {r['error']} |||||||"
+            )
+            continue
+        m, p, g = r["metrics"]["plant"], r["metrics"]["paper"], r["metrics"]["gap"]
+        stab = f"{'yes' if g['stable_paper'] else 'no'} / {'yes' if g['stable_plant'] else 'no'}"
+        lines.append(
+            f"| {r['config']['controller']} | {_variant(r['config'])} | {p['iae']:.4g} | {m['iae']:.4g} | "
+            f"{g['d_iae']:+.3g} | {p['energy']:.4g} | {m['energy']:.4g} | {g['theta_rms']:.3g} | "
+            f"{g['theta_max']:.3g} | {stab} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def gap_study(
+    runs: list[dict[str, Any]],
+    out: Path,
+    title: str,
+    *,
+    workers: int = 1,
+    progress: Callable[[int, int, str], None] | None = None,
+    allow_env_change: bool = False,
+) -> Path:
+    """Run (or resume) the study into ``out/gap.sqlite``; write ``gap.md`` and figures.
+
+    Resuming a database made under another environment raises `EnvironmentChanged`
+    unless ``allow_env_change``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    db = out / "gap.sqlite"
+    run_sweep(runs, db, name="gap", workers=workers, progress=progress,
+              allow_env_change=allow_env_change)  # fmt: skip
+    by_hash = {r["hash"]: r for r in read_results(db)}
+    rows = [by_hash[config_hash(c)] for c in runs]
+    (out / "gap.md").write_text(gap_markdown(rows, title))
+    _figures(rows, out, title)
+    return out / "gap.md"
+
+
+def _figures(rows: list[dict[str, Any]], out: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    done = [r for r in rows if r["status"] == "done"]
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for c in sorted({r["config"]["controller"] for r in done}):
+        pts = sorted((r["config"]["plant"]["segments"], r["metrics"]["gap"]["theta_rms"]) for r in done
+                     if r["config"]["controller"] == c)  # fmt: skip
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=c)
+    ax.set(
+        xlabel="segments N",
+        ylabel="theta RMS difference to the paper plant (rad)",
+        title=title,
+        xscale="log",
+    )
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "gap_vs_segments.png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+
+
+def base_label(plant: dict[str, Any]) -> str:
+    """``clamped`` (the MJCF's base hinge), ``free`` (0) or ``k=<value>``."""
+    kb = plant.get("base_stiffness")
+    return "clamped" if kb is None else ("free" if kb == 0 else f"k={kb:g}")
+
+
+def _variant_key(plant: dict[str, Any]) -> str:
+    return config_hash({k: v for k, v in plant.items()})[:12]
+
+
+def close_runs(
+    runs: list[dict[str, Any]],
+    out: Path,
+    identify_settings: Any = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Identify a design model per MuJoCo variant of ``runs``; the redesigned runs.
+
+    Each model is written to ``out/models/<variant>.json`` (its plant config inside);
+    each redesigned run is its paper-designed run with ``design = identified``.
+    """
+    from vaisdc_mj.model.design import save_design_model
+    from vaisdc_mj.model.provenance import code_revision, versions
+    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.studies.identify import IdentifySettings, identify
+
+    s = identify_settings or IdentifySettings()
+    models: dict[str, str] = {}
+    closed = []
+    for cfg in runs:
+        plant = dict(cfg["plant"])
+        key = _variant_key(plant)
+        if key not in models:
+            settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
+            if progress:
+                progress(f"identifying {_variant(cfg)}, {base_label(plant)}")
+            meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
+                    "versions": versions(), "code": code_revision()}  # fmt: skip
+            model = identify(lambda settings=settings: make_plant("mujoco", settings), s, meta)
+            path = out / "models" / f"{key}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_design_model(model, path)
+            models[key] = str(path)
+        new = {**cfg, "design": {"kind": "identified", "file": models[key]}, "gap": False}
+        build_run(new)
+        closed.append(new)
+    return closed
+
+
+@functools.lru_cache(maxsize=64)
+def _linearized(settings: Any, f: float):
+    # The same variant's linearisation serves every controller and design row of it.
+    from vaisdc_mj.sim.plants import make_plant
+    from vaisdc_mj.studies.linearize import linearize_plant
+
+    return linearize_plant(make_plant("mujoco", settings), f)
+
+
+def _spectral_radius(cfg: dict[str, Any], forces: np.ndarray) -> float | None:
+    """Largest closed-loop eigenvalue magnitude on the plant linearised at each force.
+
+    ``forces`` span the scenario's range; above 1 somewhere, the loop is unstable there.
+    """
+    from controllers import make_controller
+    from vaisdc_mj.model.design import make_design_model
+    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.studies.linearize import controller_gain
+
+    settings = plant_settings("mujoco", {k: v for k, v in cfg["plant"].items() if k != "kind"})
+    plant = make_plant("mujoco", settings)
+    design = cfg.get("design") or {}
+    dm = make_design_model(design.get("kind", "paper"), plant.design_params, design.get("file"))
+    ctrl = make_controller(cfg["controller"], dm, 0.02)
+    worst = 0.0
+    for f in forces:
+        K = controller_gain(ctrl, float(f))
+        if K is None:
+            return None
+        lin = _linearized(settings, float(f))
+        worst = max(
+            worst, float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
+        )
+    return worst
+
+
+def closure_rows(
+    paper_rows: list[dict[str, Any]], closed_rows: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """``gap.json`` rows: per controller and variant, paper-designed and redesigned.
+
+    ``gap_closed = 1 - dIAE_redesigned / dIAE_paper_designed``, with ``dIAE`` the
+    MuJoCo IAE minus the paper-designed controller's IAE on the paper plant (the
+    performance the design model promises), same scenario and seed; None where the
+    paper-designed gap is within 5% of that IAE (nothing to close).
+    """
+    from vaisdc_mj.sim.scenarios import scenario_from_mapping
+
+    out = []
+    for pr, cr in zip(paper_rows, closed_rows, strict=True):
+        cfg = pr["config"]
+        sc = scenario_from_mapping(cfg["scenario"], seed=cfg.get("seed"))
+        fv = sc.force.values(np.arange(sc.n_steps) * sc.dt)
+        forces = np.linspace(max(float(np.min(fv)), 0.05), float(np.max(fv)), 5)
+        variant = {"segments": cfg["plant"]["segments"], "base": base_label(cfg["plant"]),
+                   "tissue": cfg["plant"].get("tissue", "contact")}  # fmt: skip
+        if pr["status"] != "done" or cr["status"] != "done":
+            out.append(
+                {
+                    "controller": cfg["controller"],
+                    "variant": variant,
+                    "error": pr["error"] or cr["error"],
+                }
+            )
+            continue
+        ref = pr["metrics"]["paper"]["iae"]
+        d_pd = pr["metrics"]["plant"]["iae"] - ref
+        for design, row in (("paper", pr), ("identified", cr)):
+            m = row["metrics"]["plant"]
+            d = m["iae"] - ref
+            out.append({
+                "controller": cfg["controller"], "variant": variant, "design": design,
+                "iae_paper_plant": ref, "iae_mujoco": m["iae"], "energy_mujoco": m["energy"],
+                "contact_fraction": m.get("contact_fraction"), "contact_kept": m.get("contact_kept"),
+                "stable": m["stable"],
+                # No gap to close (within 5% of the promised IAE): no fraction either.
+                "gap_closed": None if design == "paper" or abs(d_pd) <= 0.05 * ref else 1.0 - d / d_pd,
+                "closed_loop_spectral_radius": _spectral_radius(row["config"], forces),
+                "at_forces": forces.tolist(),
+            })  # fmt: skip
+    return out
+
+
+def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
+    """The closure table: paper-designed against redesigned, per controller and variant."""
+
+    def num(v, fmt):
+        return "n/a" if v is None else format(v, fmt)
+
+    lines = [f"### Closing the gap: {title}", "",
+             "| controller | N | base | design | IAE paper plant | IAE MuJoCo | gap closed | contact | stable | max closed-loop |eig| over f |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        v = r["variant"]
+        if "error" in r:
+            lines.append(
+                f"| {r['controller']} | {v['segments']} | {v['base']} | failed: {r['error']} ||||||"
+            )
+            continue
+        contact = (
+            "n/a"
+            if r["contact_kept"] is None
+            else ("kept" if r["contact_kept"] else f"{r['contact_fraction']:.0%}")
+        )
+        closed = (f"{r['gap_closed']:.1%}" if r["gap_closed"] is not None
+                  else ("" if r["design"] == "paper" else "no gap"))  # fmt: skip
+        lines.append(
+            f"| {r['controller']} | {v['segments']} | {v['base']} | {r['design']} | {r['iae_paper_plant']:.4g} | "
+            f"{r['iae_mujoco']:.4g} | {closed} | {contact} | {'yes' if r['stable'] else 'no'} | "
+            f"{num(r['closed_loop_spectral_radius'], '.4f')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def close_study(
+    runs: list[dict[str, Any]],
+    out: Path,
+    title: str,
+    *,
+    workers: int = 1,
+    identify_settings: Any = None,
+    progress: Callable[[str], None] | None = None,
+    step: Callable[[int, int, str], None] | None = None,
+    allow_env_change: bool = False,
+) -> tuple[Path, list[dict[str, Any]]]:
+    """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``."""
+    from vaisdc_mj.model.provenance import write_json
+
+    md = gap_study(runs, out, title, workers=workers, progress=step,
+                   allow_env_change=allow_env_change)  # fmt: skip
+    closed = close_runs(runs, out, identify_settings, progress)
+    db = out / "gap.sqlite"
+    run_sweep(closed, db, name="gap-closed", workers=workers, progress=step,
+              allow_env_change=allow_env_change)  # fmt: skip
+    by_hash = {r["hash"]: r for r in read_results(db)}
+    rows = closure_rows(
+        [by_hash[config_hash(c)] for c in runs], [by_hash[config_hash(c)] for c in closed]
+    )
+    write_json(out / "gap.json", rows)
+    with md.open("a") as fh:
+        fh.write("\n" + closure_markdown(rows, title))
+    return md, rows

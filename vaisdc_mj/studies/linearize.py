@@ -1,0 +1,311 @@
+"""Linearising the MuJoCo plant about its straight, preloaded equilibrium.
+
+Per tissue force ``f``, by central finite differences of MuJoCo's own dynamics
+(RK4 as the plant runs it; no ``mjd_transitionFD``, which refuses RK4):
+
+* the continuous model ``x' = Ac x + Bc u`` of the full state
+  ``x = [q, v]`` (slider, every hinge, the tissue slide; the tissue's lateral
+  track is prescribed by the base and is not a state), from ``qacc``;
+* the discrete map over one control period ``x+ = A x + B u`` (input held, the
+  force held per physics step: exactly what `MujocoPlant.step` does);
+* ``C``: the design state ``z = [x, theta, xdot, thetadot] = C x`` (theta the
+  chord angle, linearised).
+
+From them `analyse` gives the dominant poles, the static lean per base force
+``d theta / d F``, the zeros of ``F -> x``, and the closed-loop eigenvalues of
+each memoryless controller's linear law (probed at the force) on the plant,
+beside the paper model's values at the same force.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+import scipy.linalg
+
+from vaisdc_mj.model.design import PaperDesignModel
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.plants.chain import chord, set_design_state, step_with_force
+from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
+from vaisdc_mj.sim.scenarios import ConstantForce
+
+__all__ = ["Linearization", "linearize_plant", "analyse", "linearize_markdown", "controller_gain"]
+
+#: Central-difference step: 1e-6 showed spurious fast modes in MuJoCo probes, 1e-5 did not.
+EPS = 1e-5
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """The plant linearised at one force.
+
+    Attributes:
+        force: Tissue force (N).
+        dt: Control period of the discrete map (s).
+        A: Discrete state map over one control period (nx, nx).
+        B: Discrete input map (nx, 1), per newton of base force.
+        Ac: Continuous state matrix (nx, nx).
+        Bc: Continuous input matrix (nx, 1).
+        C: Design-state map (4, nx).
+        states: Names of the entries of ``x``.
+    """
+
+    force: float
+    dt: float
+    A: np.ndarray
+    B: np.ndarray
+    Ac: np.ndarray
+    Bc: np.ndarray
+    C: np.ndarray
+    states: tuple[str, ...]
+
+
+def _indices(plant: MujocoPlant) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    m, lay = plant.model, plant.layout
+    skip_q = {lay.track_q} if not lay.ideal else set()
+    qi = np.array([i for i in range(m.nq) if i not in skip_q])
+    vi = np.array([i for i in range(m.nv) if i != lay.track_v or lay.ideal])
+    names = []
+    for j in range(m.njnt):
+        if not lay.ideal and m.jnt_qposadr[j] == lay.track_q:
+            continue
+        names.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j))
+    return qi, vi, [*names, *(f"{n}_dot" for n in names)]
+
+
+def linearize_plant(plant: MujocoPlant, f: float, dt: float = 0.02) -> Linearization:
+    """Linearise ``plant`` at the straight tool preloaded by tissue force ``f`` (N)."""
+    m, d, lay = plant.model, plant.data, plant.layout
+    ts = float(m.opt.timestep)
+    nsub = round(dt / ts)
+    if nsub < 1 or abs(nsub * ts - dt) > 1e-9 * dt:
+        raise ConfigError(f"dt={dt!r} is not a multiple of the MuJoCo timestep {ts!r}")
+    qi, vi, names = _indices(plant)
+    n = len(qi)
+    force = ConstantForce(value=float(f))
+    mujoco.mj_resetData(m, d)
+    set_design_state(lay, m, d, (0.0, 0.0, 0.0, 0.0), float(f))
+    q0, v0 = d.qpos.copy(), d.qvel.copy()
+    x0 = np.concatenate([q0[qi], v0[vi]])
+
+    def load(x: np.ndarray, u: float) -> None:
+        d.qpos[:], d.qvel[:] = q0, v0
+        d.qpos[qi], d.qvel[vi] = x[:n], x[n:]
+        if not lay.ideal:
+            d.qpos[lay.track_q], d.qvel[lay.track_v] = d.qpos[lay.slider_q], d.qvel[lay.slider_v]
+        d.act[:] = 0.0
+        d.ctrl[lay.motor] = u / lay.gear
+        d.time = 0.0
+
+    def advance(x: np.ndarray, u: float) -> np.ndarray:
+        load(x, u)
+        step_with_force(m, d, lay, force, 0.0, nsub)
+        return np.concatenate([d.qpos[qi], d.qvel[vi]])
+
+    def rate(x: np.ndarray, u: float) -> np.ndarray:
+        load(x, u)
+        if lay.ideal:
+            d.xfrc_applied[lay.tip, 2] = -float(f)
+        else:
+            d.ctrl[lay.press] = -float(f) / lay.press_gear
+        mujoco.mj_forward(m, d)
+        out = np.concatenate([d.qvel[qi], d.qacc[vi]])
+        d.xfrc_applied[lay.tip, 2] = 0.0
+        return out
+
+    def jac(fun, at_u: float) -> tuple[np.ndarray, np.ndarray]:
+        J = np.zeros((2 * n, 2 * n))
+        for i in range(2 * n):
+            e = np.zeros(2 * n)
+            e[i] = EPS
+            J[:, i] = (fun(x0 + e, at_u) - fun(x0 - e, at_u)) / (2 * EPS)
+        du = 1e-3  # newtons: the map is affine in u to rounding
+        Bj = ((fun(x0, du) - fun(x0, -du)) / (2 * du))[:, None]
+        return J, Bj
+
+    A, B = jac(advance, 0.0)
+    Ac, Bc = jac(rate, 0.0)
+    # C: x and xdot are entries of the state; theta and thetadot from the chord.
+    C = np.zeros((4, 2 * n))
+    s_q = int(np.flatnonzero(qi == lay.slider_q)[0])
+    s_v = n + int(np.flatnonzero(vi == lay.slider_v)[0])
+    C[0, s_q], C[2, s_v] = 1.0, 1.0
+    for i in range(n):
+        e = np.zeros(2 * n)
+        e[i] = EPS
+        load(x0 + e, 0.0)
+        mujoco.mj_kinematics(m, d)
+        tp = chord(lay, d)[0]
+        load(x0 - e, 0.0)
+        mujoco.mj_kinematics(m, d)
+        tm = chord(lay, d)[0]
+        C[1, i] = C[3, n + i] = (tp - tm) / (2 * EPS)
+    load(x0, 0.0)
+    mujoco.mj_forward(m, d)
+    return Linearization(float(f), float(dt), A, B, Ac, Bc, C, tuple(names))
+
+
+def controller_gain(controller: Any, f: float, delta: float = 1e-3) -> np.ndarray | None:
+    """The linear law ``u = -K z`` of a memoryless controller near ``z = 0`` at force ``f``.
+
+    Probed by central differences on unit states (bounds inactive); None for a
+    controller whose output depends on its history (PID), whose gain is not static.
+    """
+    from controllers.base import Observation
+
+    K = np.zeros(4)
+    for i in range(4):
+        vals = []
+        for s in (1.0, -1.0):
+            z = np.zeros(4)
+            z[i] = s * delta
+            controller.reset()
+            u, _ = controller(Observation(t=0.0, z=z, f_measured=float(f)))
+            vals.append(u)
+        K[i] = -(vals[0] - vals[1]) / (2 * delta)
+    controller.reset()
+    u1, _ = controller(Observation(t=0.0, z=np.array([delta, 0, 0, 0]), f_measured=float(f)))
+    u2, _ = controller(Observation(t=0.0, z=np.array([delta, 0, 0, 0]), f_measured=float(f)))
+    controller.reset()
+    # A solver's warm start moves the answer by its tolerance; a PID's memory by far more.
+    return None if abs(u1 - u2) > 1e-3 * max(abs(u1), 1e-6) else K
+
+
+def _dominant(poles: np.ndarray, k: int = 4) -> list[list[float]]:
+    p = poles[np.abs(poles) > 1e-6]  # the base's free double integrator sits at 0
+    p = p[np.argsort(-p.real)][:k]
+    return [[float(v.real), float(v.imag)] for v in p]
+
+
+def _zeros(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Transmission zeros of ``(A, B, C, 0)``: finite eigenvalues of Rosenbrock's pencil."""
+    n = A.shape[0]
+    M = np.block([[A, B], [C, np.zeros((1, 1))]])
+    N = np.zeros_like(M)
+    N[:n, :n] = np.eye(n)
+    w = scipy.linalg.eigvals(M, N)
+    return w[np.isfinite(w) & (np.abs(w) < 1e8)]
+
+
+def _static_gain(Ac: np.ndarray, Bc: np.ndarray, C: np.ndarray, keep: np.ndarray) -> float | None:
+    """``d theta / d F`` at rest: the chain's subsystem without the free base x, xdot."""
+    As, Bs, Cs = Ac[np.ix_(keep, keep)], Bc[keep], C[1, keep]
+    try:
+        return float(-Cs @ np.linalg.solve(As, Bs)[:, 0])
+    except np.linalg.LinAlgError:
+        return None
+
+
+def analyse(
+    lin: Linearization, design: PaperDesignModel, controllers: dict[str, Any]
+) -> dict[str, Any]:
+    """Poles, static gain, zeros and closed-loop eigenvalues at the force, beside the paper's."""
+    f, dt = lin.force, lin.dt
+    n2 = lin.A.shape[0]
+    base = [i for i, s in enumerate(lin.states) if s in ("slider", "slider_dot")]
+    keep = np.array([i for i in range(n2) if i not in base])
+    poles = np.linalg.eigvals(lin.Ac)
+    zeros = _zeros(lin.Ac, lin.Bc, lin.C[0:1])
+    Ap, Bp = design.continuous(f)
+    pz = _zeros(Ap, Bp, np.array([[1.0, 0, 0, 0]]))
+    paper_gain = float(-(Ap[3, 1] ** -1) * Bp[3, 0]) if Ap[3, 1] != 0 else None
+    Ad, Bd = design.discrete(f, dt)
+    closed: dict[str, Any] = {}
+    for name, ctrl in controllers.items():
+        K = controller_gain(ctrl, f)
+        if K is None:
+            closed[name] = None
+            continue
+        lam = np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C)
+        lam_p = np.linalg.eigvals(Ad - Bd @ K[None, :])
+        closed[name] = {
+            "K": K.tolist(),
+            "mujoco_spectral_radius": float(np.max(np.abs(lam))),
+            "paper_spectral_radius": float(np.max(np.abs(lam_p))),
+            "mujoco_dominant": [float(abs(v)) for v in lam[np.argsort(-np.abs(lam))][:3]],
+        }
+    real_max = max((p[0] for p in _dominant(poles, 50)), default=0.0)
+    return {
+        "force": f,
+        "dominant_poles": _dominant(poles),
+        "unstable": bool(real_max > 1e-6),
+        "static_gain_theta_per_F": _static_gain(lin.Ac, lin.Bc, lin.C, keep),
+        "zeros_F_to_x": sorted(
+            ([float(z.real), float(z.imag)] for z in zeros), key=lambda v: abs(complex(*v))
+        )[:4],
+        "paper": {
+            "dominant_poles": _dominant(np.linalg.eigvals(Ap)),
+            "static_gain_theta_per_F": paper_gain,
+            "zeros_F_to_x": sorted(
+                ([float(z.real), float(z.imag)] for z in pz[np.isfinite(pz)]),
+                key=lambda v: abs(complex(*v)),
+            ),  # fmt: skip
+        },
+        "closed_loop": closed,
+    }
+
+
+def buckling_onset(plant: MujocoPlant, lo: float, hi: float, iterations: int = 30) -> float | None:
+    """The force in ``[lo, hi]`` at which the straight tool turns unstable (bisection), or None."""
+
+    def unstable(f: float) -> bool:
+        lin = linearize_plant(plant, f)
+        p = np.linalg.eigvals(lin.Ac)
+        p = p[np.abs(p) > 1e-6]
+        return bool(p.real.max() > 1e-6)
+
+    if unstable(lo) or not unstable(hi):
+        return None
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
+    return 0.5 * (lo + hi)
+
+
+def linearize_markdown(rows: Sequence[dict[str, Any]], title: str, onset: float | None) -> str:
+    """The analysis as Markdown (one row per force, then the closed loops)."""
+
+    def poles(ps):
+        return ", ".join(f"{a:+.3g}{b:+.3g}j" if abs(b) > 1e-9 else f"{a:+.3g}" for a, b in ps[:2])
+
+    def num(v):
+        return "n/a" if v is None else f"{v:+.4g}"
+
+    lines = [f"### Linearisation: {title}", "",
+             f"Instability onset (the straight tool's buckling load): "
+             f"{'none in the range' if onset is None else f'{onset:.4g} N'}", "",
+             "| f (N) | dominant poles MuJoCo (1/s) | paper | d theta / d F MuJoCo (rad/N) | paper | slowest zeros F -> x MuJoCo | paper |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        p = r["paper"]
+        lines.append(
+            f"| {r['force']:g} | {poles(r['dominant_poles'])} | {poles(p['dominant_poles'])} | "
+            f"{num(r['static_gain_theta_per_F'])} | {num(p['static_gain_theta_per_F'])} | "
+            f"{poles(r['zeros_F_to_x'])} | {poles(p['zeros_F_to_x'])} |"
+        )
+    names = sorted({n for r in rows for n in r["closed_loop"]})
+    if names:
+        lines += ["", "Closed-loop spectral radius at the control period (> 1: unstable):", "",
+                  "| f (N) | " + " | ".join(f"{n} MuJoCo | {n} paper" for n in names) + " |",
+                  "|---|" + "---|---|" * len(names)]  # fmt: skip
+        for r in rows:
+            cells = []
+            for n in names:
+                c = r["closed_loop"].get(n)
+                cells += (["dynamic", "dynamic"] if c is None else
+                          [f"{c['mujoco_spectral_radius']:.4f}", f"{c['paper_spectral_radius']:.4f}"])  # fmt: skip
+            lines.append(f"| {r['force']:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def check_forces(forces: Sequence[float]) -> tuple[float, ...]:
+    """Forces for a linearisation: finite and > 0, at least one."""
+    out = tuple(float(v) for v in forces)
+    if not out or not all(math.isfinite(v) and v > 0 for v in out):
+        raise ConfigError(f"forces {list(forces)!r}; expected one or more numbers > 0 (N)")
+    return out

@@ -1,0 +1,373 @@
+"""The main job on defaults.
+
+Compares the controllers on both paper scenarios, audits the claims, and writes a
+short Markdown report with tables and figures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from vaisdc_mj.media.figures import FIGURES
+from vaisdc_mj.sim.scenarios import get_scenario
+from vaisdc_mj.studies.claims import audit, claims_markdown
+from vaisdc_mj.studies.experiment import CompareConfig, run_compare
+
+__all__ = ["REPORT_CONTROLLERS", "make_report", "plant_comparison"]
+
+PLANT_CONTROLLERS = ("pid", "lqr", "mpc")
+#: The controllers the gap study redesigns (PID's law does not use a design model).
+CLOSE_CONTROLLERS = ("lqr", "mpc")
+#: (label, segments) of the MuJoCo variants in the report: N = 1 and a flexible chain.
+MUJOCO_VARIANTS = (("mujoco N=1", 1), ("mujoco N=10", 10))
+
+REPORT_CONTROLLERS = ("pid-literal", "pid", "lqr", "lqr-continuous", "mpc", "mpc-literal")
+_COLUMNS = (
+    ("settling_time", "settling (s)"),
+    ("iae", "IAE"),
+    ("max_abs_theta", "max abs theta"),
+    ("energy", "energy (N^2 s)"),
+    ("input_tv", "input TV (N)"),
+    ("peak_u", "peak abs u (N)"),
+    ("saturated_fraction", "saturated"),
+    ("stable", "stable"),
+)
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "never"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def metrics_table(metrics: dict[str, Any]) -> str:
+    """The per-controller metrics of one scenario as Markdown."""
+    head = "| controller | " + " | ".join(c for _, c in _COLUMNS) + " |"
+    sep = "|---" * (len(_COLUMNS) + 1) + "|"
+    rows = [head, sep]
+    for name, m in metrics["controllers"].items():
+        rows.append(f"| {name} | " + " | ".join(_cell(m.get(k)) for k, _ in _COLUMNS) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def plant_comparison(
+    out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
+) -> str:
+    """Run the controllers on the paper plant and the MuJoCo variants; a Markdown table."""
+    from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
+
+    rows = [
+        "| scenario | controller | plant | settling (s) | IAE | max abs theta | energy | stable "
+        "| contact kept |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in ("linear", "runout"):
+        sc = get_scenario(name, seed=seed)
+        variants = [("paper", CompareConfig(scenario=sc, controllers=PLANT_CONTROLLERS))]
+        for label, n in MUJOCO_VARIANTS:
+            cfg = CompareConfig(
+                scenario=sc,
+                controllers=PLANT_CONTROLLERS,
+                plant="mujoco",
+                plant_settings=ChainSettings(segments=n),
+            )
+            variants.append((label, cfg))
+        results = {}
+        for label, cfg in variants:
+            sub = out / name / label.replace(" ", "_").replace("=", "")
+            results[label], _ = run_compare(cfg, sub, figures=False, progress=progress)
+        for ctrl in PLANT_CONTROLLERS:
+            for label, _ in variants:
+                m = results[label]["controllers"][ctrl]
+                keys = ("settling_time", "iae", "max_abs_theta", "energy", "stable", "contact_kept")
+                cells = " | ".join(
+                    "n/a" if k == "contact_kept" and m[k] is None else _cell(m[k]) for k in keys
+                )
+                rows.append(f"| {name} | {ctrl} | {label} | {cells} |")
+    return "\n".join(rows) + "\n"
+
+
+def gap_table(
+    out: Path, *, seed: int | None = None, progress: Callable[[str], None] | None = None
+) -> str:
+    """The gap at N = 10 (clamped and free base) and its closure, both scenarios.
+
+    Through the sweep engine; each variant identified, LQR and MPC redesigned on it.
+    """
+    import os
+
+    from vaisdc_mj.studies.gap import close_study, gap_runs
+
+    parts = []
+    for name in ("linear", "runout"):
+        runs = gap_runs(name, CLOSE_CONTROLLERS, (10,), base_stiffness=(None, 0.0), seed=seed)
+        sub = out / name
+        # A fresh store: a sweep resumes by config hash, but the report must reflect this code.
+        (sub / "gap.sqlite").unlink(missing_ok=True)
+        md, _ = close_study(runs, sub, f"{name}, tissue in contact",
+                            workers=min(2, os.cpu_count() or 1), progress=progress)  # fmt: skip
+        parts.append(md.read_text())
+        if progress:
+            progress(f"gap table {name}")
+    return "\n".join(parts) + "\n(kb=0: free base hinge; otherwise clamped.)\n"
+
+
+def render_clip(
+    path: Path,
+    report_dir: Path,
+    *,
+    seed: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    design_file: Path | None = None,
+) -> str:
+    """Render the report's clip: paper-designed against redesigned MPC on the N = 10 chain.
+
+    Runout force, clamped base; without ``design_file`` (an identified model of that
+    chain), PID, LQR and MPC designed on the paper model. Markdown that links or explains.
+    """
+    import os
+
+    from vaisdc_mj.media.render import RenderSettings, VideoJob, render_video, write_preview
+    from vaisdc_mj.model.errors import ConfigError
+    from vaisdc_mj.model.provenance import write_provenance
+    from vaisdc_mj.sim.gl import require_backend
+    from vaisdc_mj.sim.plants import plant_settings
+
+    try:
+        backend, _ = require_backend()
+        if design_file is not None:
+            ctrls, files = ("mpc", "mpc"), (None, str(design_file))
+        else:
+            ctrls, files = tuple(PLANT_CONTROLLERS), ()
+        job = VideoJob(
+            scenario=get_scenario("runout", seed=seed),
+            controllers=ctrls,
+            chain=plant_settings("mujoco", {"segments": 10}),
+            settings=RenderSettings(width=400, height=300, fps=30.0, duration=6.0),
+            design_files=files,
+        )
+        if progress:
+            progress(f"rendering {path} ({backend})")
+        _, frames = render_video(job, path)
+        write_preview(frames, path.with_suffix(".png"), width=720)
+        write_provenance(
+            path.with_suffix(".json"), "report", {**job.to_dict(), "backend": backend}, seed
+        )
+    except ConfigError as e:
+        return f"No clip: {e}.\n"
+    rel = Path(os.path.relpath(path.resolve(), report_dir.resolve()))
+    preview = rel.with_suffix(".png").as_posix()
+    what = "PID, LQR, MPC designed on the paper model"
+    if design_file is not None:
+        what = "MPC designed on the paper model against MPC designed on the identified model"
+    return (
+        f"Side-by-side clip ({what}; MuJoCo N = 10, clamped base, runout, 6 s, {backend}): "
+        f"[{path}]({rel.as_posix()}); preview:\n\n![clip preview]({preview})\n"
+    )
+
+
+def _is_clamped(path: Path) -> bool:
+    from vaisdc_mj.model.design import load_design_model
+
+    return load_design_model(path).meta.get("plant", {}).get("base_stiffness") is None
+
+
+#: The main job's small VAE: a short dataset.
+#: Ten times the data of the first version: with 40 episodes the validation R^2 of even a
+#: deterministic regressor stayed below 0.9 (docs/findings.md, "A fair VAE").
+REPORT_DATASET = {"episodes": 400, "duration": 4.0, "seed": 0}
+#: beta = 1: with the paper-like 1e-3 the latent carries the sequence, and the decoder at
+#: the prior mean explains 63% of its variance. Batches of 2048 at lr 1e-2 with early
+#: stopping on the validation loss (the best epoch kept): R^2 at the prior mean 0.955 (VAE,
+#: best epoch 91) and 0.988 (MLP, 111) in about a minute each, where the paper's batches of
+#: 64 took 8.3 and 4.3 min for 0.961 and 0.989 (CHANGELOG.md).
+REPORT_VAE = {"beta": 1.0, "epochs": 200, "batch": 2048, "lr": 1e-2, "patience": 20}
+
+
+def _epoch_progress(name: str, progress: Callable[[str], None] | None):
+    """A `train_vae` callback: every 20th epoch, its rate and the time left at most."""
+    import time
+
+    if progress is None:
+        return None
+    start = time.perf_counter()
+
+    def step(e: int, n: int, tr: float, va: float) -> None:
+        if e % 20 and e != n:
+            return
+        el = time.perf_counter() - start
+        left = el / e * (n - e)
+        progress(f"{name} epoch {e}/{n} ({e / el:.2g}/s, at most {left:.0f} s left): "
+                 f"validation loss {va:.4f}")  # fmt: skip
+
+    return step
+
+
+def ensure_vae(
+    folder: Path, progress: Callable[[str], None] | None = None
+) -> tuple[Path, Path, Path]:
+    """The report's dataset, VAE and MLP checkpoints in ``folder``: reused when they match."""
+    from dataclasses import asdict
+
+    from vaisdc_mj.model.errors import ConfigError
+    from vaisdc_mj.model.provenance import fingerprint
+    from vaisdc_mj.studies.vae.dataset import (
+        DatasetConfig,
+        controller_settings_record,
+        load_dataset,
+        make_dataset,
+    )
+    from vaisdc_mj.studies.vae.figures import plot_loss
+    from vaisdc_mj.studies.vae.model import VAEConfig, load_checkpoint, save_checkpoint, train_vae
+
+    cfg = DatasetConfig(**REPORT_DATASET)
+    data_path = folder / "dataset.npz"
+    data = None
+    if data_path.is_file():
+        try:
+            data = load_dataset(data_path)
+            same_settings = data.config.get("controller_settings") == controller_settings_record(
+                cfg.controller
+            )
+            # A cache of this environment only: another torch, numpy or MuJoCo remakes it.
+            same_env = fingerprint(data.config.get("versions", {})) == fingerprint()
+            if data.config["config"] != asdict(cfg) or not same_settings or not same_env:
+                data = None
+        except ConfigError:
+            data = None
+    if data is None:
+        if progress:
+            progress("making the VAE dataset")
+        data = load_dataset(make_dataset(cfg, folder))
+    paths = []
+    for name, vcfg in (("vae", VAEConfig(**REPORT_VAE)),
+                       ("mlp", VAEConfig(**REPORT_VAE, model="mlp"))):  # fmt: skip
+        ckpt_path = folder / f"{name}.ckpt"
+        paths.append(ckpt_path)
+        if ckpt_path.is_file():
+            try:
+                ck = load_checkpoint(ckpt_path, dataset_hash=data.content_hash)
+                same_env = fingerprint(ck.get("versions", {})) == fingerprint()
+                if ck["config"] == asdict(vcfg) and same_env:
+                    continue
+            except ConfigError:
+                pass
+        if progress:
+            progress(f"training the {name.upper()} (at most {vcfg.epochs} epochs)")
+        ck = train_vae(data, vcfg, progress=_epoch_progress(name.upper(), progress))
+        save_checkpoint(ck, ckpt_path)
+        plot_loss(ck["history"], folder / f"{name}.loss.png")
+    return data_path, paths[0], paths[1]
+
+
+#: The report's stages, in order: `make_report` announces each as it starts.
+STAGES = (
+    "paper model, linear force",
+    "paper model, runout force",
+    "paper plant against the MuJoCo plant",
+    "gap study and closure",
+    "video",
+    "VAE dataset and training",
+    "claims audit",
+    "VAE-MPC warm starts on the MuJoCo plant",
+)
+
+
+def make_report(
+    out: Path,
+    *,
+    seed: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    clip: Path | None = Path("renders/report_runout.mp4"),
+    vae_dir: Path | None = None,
+    stage: Callable[[str], None] | None = None,
+) -> Path:
+    """Write ``out/report.md`` (and everything it links to); return its path.
+
+    ``stage`` is called with each of `STAGES` as it starts (a progress bar over them;
+    a skipped stage is announced with " (skipped)"), ``progress`` with messages.
+    """
+    stages = iter(STAGES)
+
+    def next_stage(skipped: bool = False) -> None:
+        name = next(stages)
+        if stage:
+            stage(f"{name} (skipped)" if skipped else name)
+
+    out.mkdir(parents=True, exist_ok=True)
+    parts = [
+        "# vaisdc-mj report: the paper model\n",
+        "Controllers designed on the linearised model, run on the nonlinear paper model "
+        "(corrected eq. 9). Scenario presets, model values and controller settings are in "
+        "each `metrics.json`. Settling: absolute band 0.01 rad.\n",
+    ]
+    for name in ("linear", "runout"):
+        next_stage()
+        cfg = CompareConfig(scenario=get_scenario(name, seed=seed), controllers=REPORT_CONTROLLERS)
+        metrics, _ = run_compare(cfg, out / name, progress=progress)
+        parts.append(f"\n## Scenario `{name}`\n\n")
+        parts.append(metrics_table(metrics))
+        parts.append("\n")
+        for fig in FIGURES:
+            parts.append(f"![{fig}]({name}/figures/{fig}.png)\n")
+    parts.append("\n## Paper plant against the MuJoCo plant\n\n")
+    parts.append(
+        "The same controllers (designed on the paper model, design values read from the "
+        "compiled MJCF) on the MuJoCo soft-tool chain with the tissue in contact: N = 1 and "
+        "a flexible N = 10 chain, clamped base (`models/soft_tool/README.md`).\n\n"
+    )
+    next_stage()
+    parts.append(plant_comparison(out / "plants", seed=seed, progress=progress))
+    parts.append("\n## Sim-to-model gap and its closure (sweep engine, local pool)\n\n")
+    parts.append(
+        "Each MuJoCo variant is identified (`vaisdc-mj identify`: a 4-state model per force "
+        "from excited data) and LQR and MPC are redesigned on it with the paper's weights; "
+        "`gap closed` is `1 - dIAE_redesigned / dIAE_paper_designed` against the paper plant.\n\n"
+    )
+    next_stage()
+    parts.append(gap_table(out / "gap", seed=seed, progress=progress))
+    next_stage(skipped=clip is None)
+    if clip is not None:
+        parts.append("\n## Video\n\n")
+        models = sorted((out / "gap" / "runout" / "models").glob("*.json"))
+        clamped = next((m for m in models if _is_clamped(m)), None)
+        parts.append(render_clip(clip, out, seed=seed, progress=progress, design_file=clamped))
+    next_stage()
+    vae_data, vae_ckpt, mlp_ckpt = ensure_vae(
+        Path("results/vae") if vae_dir is None else vae_dir, progress
+    )
+    next_stage()
+    rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data,
+                 mlp=mlp_ckpt)  # fmt: skip
+    parts.append("\n## Claims audit\n\n")
+    parts.append(claims_markdown(rows))
+    held = sum(r["verdict"] == "holds" for r in rows)
+    parts.append(f"\n{held} of {len(rows)} claim checks hold. Details: `claims/claims.json`.\n")
+    claims_md = (out / "claims" / "claims.md").read_text()
+    next_stage(skipped="## VAE-MPC against MPC" not in claims_md)
+    if "## VAE-MPC against MPC" in claims_md:
+        parts.append("\n" + claims_md[claims_md.index("## VAE-MPC against MPC") :])
+        parts.append(f"\nVAE loss curves (Fig. 18): `{vae_ckpt.with_suffix('.loss.png')}`.\n")
+        from vaisdc_mj.sim.plants import plant_settings
+        from vaisdc_mj.studies.vae.evaluation import compare_vae, solver_markdown
+
+        if progress:
+            progress("VAE-MPC warm starts on the MuJoCo plant")
+        chain = plant_settings("mujoco", {"segments": 1, "base_stiffness": 0.0})
+        res = compare_vae(str(vae_ckpt), seed=seed, mlp=str(mlp_ckpt), plant="mujoco",
+                          plant_settings=chain)  # fmt: skip
+        parts.append(
+            "\n"
+            + solver_markdown(
+                res, "Warm starts on the MuJoCo plant (N = 1, free base, tissue in contact)"
+            )
+        )
+    path = out / "report.md"
+    path.write_text("".join(parts))
+    return path
