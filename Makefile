@@ -42,10 +42,10 @@ test-latest: system-deps
 	$(PYTHON) -m venv .venv-latest
 	.venv-latest/bin/pip install --quiet --upgrade pip
 	.venv-latest/bin/pip install --quiet --upgrade --upgrade-strategy eager -c constraints.txt -e '.[dev]'
-	.venv-latest/bin/pip freeze --exclude-editable > results/latest-freeze.txt 2>/dev/null || \
-	  { mkdir -p results && .venv-latest/bin/pip freeze --exclude-editable > results/latest-freeze.txt; }
-	diff $(LOCK) results/latest-freeze.txt > results/latest-vs-lock.diff || true
-	@echo "newer than the lock: $$(grep -c '^>' results/latest-vs-lock.diff) packages (results/latest-vs-lock.diff)"
+	mkdir -p results
+	.venv-latest/bin/pip freeze --exclude-editable | tr 'A-Z_' 'a-z-' | sort > results/latest-freeze.txt
+	grep -E '^[a-z0-9]' $(LOCK) | tr 'A-Z_' 'a-z-' | sort > results/lock-pins.txt
+	@echo "releases newer than the lock:"; comm -13 results/lock-pins.txt results/latest-freeze.txt || true
 	.venv-latest/bin/python -m pytest -q
 
 # Off-screen GL for the videos and their tests: EGL (Mesa) and OSMesa. Installed with

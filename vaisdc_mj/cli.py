@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sqlite3
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -935,6 +936,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except WorkerDied as e:
         print(f"vaisdc-mj: error: {e}", file=sys.stderr)
+        return 1
+    except sqlite3.OperationalError as e:  # "database or disk is full", a locked database
+        print(f"vaisdc-mj: error: database: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("vaisdc-mj: interrupted", file=sys.stderr)

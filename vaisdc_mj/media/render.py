@@ -282,6 +282,10 @@ def write_video(frames: Sequence[np.ndarray], path: Path, fps: float) -> Path:
     try:
         mediapy.write_video(tmp, list(frames), fps=fps, codec="h264", crf=20)
         os.replace(tmp, path)
+    except RuntimeError as e:  # ffmpeg's failure (a full disk, among others): one line
+        raise OSError(
+            f"ffmpeg could not write {str(path)!r}: {' '.join(str(e).split())[-200:]}"
+        ) from None
     finally:
         if tmp.exists():
             tmp.unlink()
