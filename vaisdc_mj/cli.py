@@ -435,9 +435,8 @@ def _cmd_sweep_report(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.sweep import db_environments, read_results
     from vaisdc_mj.studies.sweepreport import export
 
-    rows = read_results(
-        args.db
-    )  # a file that is not a sweep database fails here, before any output
+    # A file that is not a sweep database fails here, before any output.
+    rows = read_results(args.db)
     out = _prepare_out(args.out)
     paths = export(args.db, out)
     for fp, vers in db_environments(args.db).items():
@@ -508,17 +507,6 @@ def _chain_args(args: argparse.Namespace) -> dict:
     return {k: v for k, v in chain.items() if v is not None}
 
 
-def _check_press_range(plant: Any, forces: Sequence[float]) -> None:
-    """Refuse a force the tissue press cannot apply (its ctrlrange in the MJCF)."""
-    lo, hi = plant.layout.force_range
-    for f in forces:
-        if not lo <= f <= hi:
-            raise ConfigError(
-                f"force {f:g} N is outside the press actuator's range [{lo:g}, {hi:g}] N "
-                "(tissue_press ctrlrange in the MJCF)"
-            )
-
-
 def _cmd_linearize(args: argparse.Namespace) -> int:
     from controllers import make_controller
     from vaisdc_mj.model.design import PaperDesignModel
@@ -540,7 +528,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
     settings = plant_settings("mujoco", _chain_args(args))
     plant = make_plant("mujoco", settings)
-    _check_press_range(plant, forces)
+    plant.check_forces(forces)
     out = _prepare_out(args.out)
     config = {"plant": settings, "forces": forces, "controllers": names}
     _provenance(out / "provenance.json", args, config, None)
@@ -576,7 +564,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     settings = plant_settings(args.plant, chain)
     plant = make_plant(args.plant, settings)  # bad settings fail before any run
     if args.plant == "mujoco":
-        _check_press_range(plant, s.forces)
+        plant.check_forces(s.forces)
     out = _prepare_out(args.out)
     plant_cfg = {"kind": args.plant, **chain}
     meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
@@ -877,12 +865,13 @@ def _cmd_render(args: argparse.Namespace) -> int:
         settings=settings,
         design_files=files,
     )
-    check_job(job, args.out, args.preview)  # every input, before any output or message
+    checked = check_job(job, args.out, args.preview)  # every input, before any output
     backend, auto = require_backend()
     _say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")
     t0 = time.perf_counter()
     bar = _count("frames")
-    path, frames = render_video(job, args.out, args.preview, progress=_say, frames_done=bar)
+    path, frames = render_video(job, args.out, args.preview, progress=_say, frames_done=bar,
+                                checked=checked)  # fmt: skip
     _provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed)
     h, w = frames[0].shape[:2]
     clip = (
@@ -934,11 +923,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f" ({e.filename})" if e.filename else ""
         print(f"vaisdc-mj: error: {e.strerror or e}{where}", file=sys.stderr)
         return 1
-    except WorkerDied as e:
+    except (WorkerDied, sqlite3.OperationalError) as e:  # sqlite: "database or disk is full"
         print(f"vaisdc-mj: error: {e}", file=sys.stderr)
-        return 1
-    except sqlite3.OperationalError as e:  # "database or disk is full", a locked database
-        print(f"vaisdc-mj: error: database: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("vaisdc-mj: interrupted", file=sys.stderr)

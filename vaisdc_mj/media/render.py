@@ -387,16 +387,18 @@ def render_video(
     preview: Path | None = None,
     progress: Callable[[str], None] | None = None,
     frames_done: Callable[[int, int], None] | None = None,
+    checked: tuple[Any, list[Any]] | None = None,
 ) -> tuple[Path, list[np.ndarray]]:
     """Simulate every controller of ``job`` on the MuJoCo plant and write the mp4 at ``out``.
 
-    All inputs are checked (camera, panel size, paths, scenario) before the first run.
+    All inputs are checked (camera, panel size, paths, scenario) before the first run,
+    by `check_job`, or already were: ``checked`` is its result for these arguments.
     ``progress`` gets messages; ``frames_done`` gets ``(frames composed, frames in
     all)`` after every frame (a progress bar; without one, every 30th frame is a message).
     """
     from controllers import make_controller
 
-    plant, designs = check_job(job, out, preview)
+    plant, designs = checked if checked is not None else check_job(job, out, preview)
     files = job.design_files or (None,) * len(job.controllers)
     recs = []
     for name, design, f in zip(job.controllers, designs, files, strict=True):

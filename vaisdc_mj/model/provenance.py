@@ -38,17 +38,31 @@ __all__ = [
 PACKAGES = ("mujoco", "dm-control", "numpy", "scipy", "osqp", "daqp", "numba", "torch")
 
 
-@functools.lru_cache(maxsize=1)
 def versions() -> dict[str, str]:
     """Versions of the interpreter, the package and every distribution of `PACKAGES`.
 
-    Read from the installed metadata (importing torch or mujoco is not needed); a
+    Read from the installed metadata (importing torch or mujoco is not needed), once
+    per process; each call returns its own copy, so a caller may edit it. A
     distribution that is not installed is recorded as "absent".
 
     Example:
         >>> sorted(versions())[:4]
         ['daqp', 'dm-control', 'mujoco', 'numba']
     """
+    return dict(_versions())
+
+
+def code_revision() -> dict[str, Any]:
+    """The code's git commit and whether the checkout has uncommitted changes.
+
+    ``{"commit": None, "dirty": None}`` when the package does not run from a git
+    checkout (an installed wheel) or git is missing. Asked of git once per process.
+    """
+    return dict(_code_revision())
+
+
+@functools.lru_cache(maxsize=1)
+def _versions() -> dict[str, str]:
     from vaisdc_mj import __version__
 
     out = {"vaisdc_mj": __version__, "python": platform.python_version()}
@@ -61,12 +75,7 @@ def versions() -> dict[str, str]:
 
 
 @functools.lru_cache(maxsize=1)
-def code_revision() -> dict[str, Any]:
-    """The code's git commit and whether the checkout has uncommitted changes.
-
-    ``{"commit": None, "dirty": None}`` when the package does not run from a git
-    checkout (an installed wheel) or git is missing.
-    """
+def _code_revision() -> dict[str, Any]:
     root = Path(__file__).resolve().parents[2]
     none = {"commit": None, "dirty": None}
     if not (root / ".git").exists():

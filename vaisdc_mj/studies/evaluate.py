@@ -20,6 +20,7 @@ from vaisdc_mj.model.errors import ConfigError, check_choice
 from vaisdc_mj.sim.metrics import compute_metrics, timings
 from vaisdc_mj.sim.simulation import Trajectory, simulate
 from vaisdc_mj.sim.stats import summary
+from vaisdc_mj.studies.fanout import fan_out
 
 __all__ = [
     "evaluate",
@@ -135,17 +136,6 @@ def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict
                         for k, tr in zip(ks, trs, strict=True)]  # fmt: skip
 
 
-def _map(jobs: list[dict[str, Any]], workers: int, scheduler: str | None):
-    """Run ``jobs`` serially, on a local process pool, or on a Dask scheduler; yield results."""
-    from vaisdc_mj.studies.fanout import fan_out
-
-    # The task loaded (imports, compiled observer) before the fork: workers inherit it.
-    warm = (lambda: _plant(jobs[0])) if jobs else None
-    for _, res in fan_out(_run_episodes, jobs, workers=workers, scheduler=scheduler,
-                          before_fork=warm):  # fmt: skip
-        yield res
-
-
 def evaluate(
     domain: str,
     task: str,
@@ -219,7 +209,10 @@ def _evaluate_all(
              "nthread": 0 if workers <= 1 and scheduler is None else 1}
             for name in controllers for part in parts if part]  # fmt: skip
     done: dict[str, dict[int, tuple[float, dict, dict]]] = {name: {} for name in controllers}
-    for name, rows in _map(jobs, workers, scheduler):
+    # The task loaded (imports, compiled observer) before a pool forks: workers inherit it.
+    warm = (lambda: _plant(jobs[0])) if jobs else None
+    for _, (name, rows) in fan_out(_run_episodes, jobs, workers=workers, scheduler=scheduler,
+                                   before_fork=warm):  # fmt: skip
         for k, ret, metrics, times in rows:
             done[name][k] = (ret, metrics, times)
             if progress:

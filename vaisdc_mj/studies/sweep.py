@@ -371,9 +371,8 @@ def db_environments(db: Path) -> dict[str, dict[str, str]]:
                     raise ConfigError(f"{str(db)!r} is not a sweep database (no runs table)")
                 return {}
             cols = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
-            used = ({r[0] or "unknown" for r in con.execute("SELECT DISTINCT env FROM runs")}
-                    if "env" in cols else ({"unknown"} if con.execute(
-                        "SELECT 1 FROM runs LIMIT 1").fetchone() else set()))  # fmt: skip
+            env = "env" if "env" in cols else "NULL"  # a database from before fingerprints
+            used = {r[0] or "unknown" for r in con.execute(f"SELECT DISTINCT {env} FROM runs")}
             known = {}
             if "environments" in tables:
                 known = {fp: json.loads(v) for fp, v in
@@ -450,14 +449,16 @@ def run_sweep(
                     progress(k, total, res["status"])
 
     chunks = _chunks(todo, workers if scheduler is None else 8, batch)
-    jobs = [[cfg for _, cfg in part] for part in chunks]  # what each job runs
-    part_of = {id(cfgs): part for part, cfgs in zip(chunks, jobs, strict=True)}
     try:
-        finished((part_of[id(cfgs)], res) for cfgs, res in
-                 fan_out(run_batch, jobs, workers=workers, scheduler=scheduler))  # fmt: skip
+        finished(fan_out(_run_part, chunks, workers=workers, scheduler=scheduler))
     finally:
         con.close()
     return counts
+
+
+def _run_part(part: list[tuple[str, dict[str, Any]]]) -> list[dict[str, Any]]:
+    """One job of `run_sweep`: its ``(hash, config)`` pairs run by `run_batch`."""
+    return run_batch([cfg for _, cfg in part])
 
 
 def _chunks(

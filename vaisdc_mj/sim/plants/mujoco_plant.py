@@ -13,6 +13,7 @@ touch sensor); in ``ideal`` mode it is the applied ``f``. Design values
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from typing import Any
 
@@ -115,15 +116,30 @@ class MujocoPlant(Plant):
         lo, hi = self.layout.force_range
         if math.isinf(lo) and math.isinf(hi):
             return
-        times = np.add.outer(np.arange(scenario.n_steps) * scenario.dt, np.arange(n) * ts)
-        f = np.asarray(scenario.force.values(np.append(times.ravel(), 0.0)), dtype=float)
+        times = np.add.outer(np.arange(scenario.n_steps) * scenario.dt, np.arange(n) * ts).ravel()
+        f = scenario.force.values(np.append(times, 0.0))
+
+        def at(k: int, v: float) -> str:
+            t = 0.0 if k == times.size else float(times[k])
+            return f"scenario {scenario.name!r}: tissue force {v!r} N at t={t:.4g} s"
+
+        self.check_forces(f, at)
+
+    def check_forces(
+        self, forces: Sequence[float], what: Callable[[int, float], str] | None = None
+    ) -> None:
+        """Refuse a tissue force the press cannot apply (its ctrlrange in the MJCF).
+
+        ``what(k, f)`` words the ``k``-th force ``f`` in the message (default "force f N").
+        """
+        lo, hi = self.layout.force_range
+        f = np.asarray(forces, dtype=float)
         bad = np.flatnonzero(~((f >= lo) & (f <= hi)))
         if bad.size:
             k = int(bad[0])
-            t_bad = 0.0 if k == f.size - 1 else float(times.ravel()[k])
+            name = what(k, float(f[k])) if what else f"force {float(f[k]):g} N"
             raise ConfigError(
-                f"scenario {scenario.name!r}: tissue force {float(f[k])!r} N at t={t_bad:.4g} s "
-                f"is outside the press actuator's range [{lo:g}, {hi:g}] N "
+                f"{name} is outside the press actuator's range [{lo:g}, {hi:g}] N "
                 "(tissue_press ctrlrange in the MJCF)"
             )
 
