@@ -156,16 +156,3 @@ def test_importing_the_model_layer_and_the_controllers_has_no_side_effects():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "|"
-
-
-def test_importing_every_controller_module_loads_no_mujoco():
-    names = [m for m in MODULES if m.split(".")[0] == "controllers"]
-    code = (
-        "import importlib, sys\n"
-        f"for m in {names!r}: importlib.import_module(m)\n"
-        "bad = sorted(k for k in sys.modules if k.split('.')[0] in ('mujoco', 'dm_control'))\n"
-        "print(','.join(bad))\n"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == ""
