@@ -3,7 +3,8 @@
 ``A(f)`` changes with the force, so LQR gains and the MPC's terminal cost are
 scheduled on it. Solving a Riccati equation costs about a millisecond here, so
 the solutions are computed once on a geometric force grid and interpolated
-linearly (tested against the exact solution between nodes). Near ``f = 0`` the
+linearly (tested against the exact solution between nodes), with the grid refined
+where a gain flips sign (a loss of controllability: `_refine_flips`). Near ``f = 0`` the
 tip position ``x + l theta`` is uncontrollable (it obeys ``p'' = f theta / m``),
 so forces below the grid's floor use the floor's solution.
 """
@@ -117,6 +118,39 @@ class RiccatiTable:
         return self.forces[0] <= f <= self.forces[-1]
 
 
+#: A gain entry that changes sign between two nodes and is at least this fraction of
+#: its largest magnitude over the table marks a loss of controllability between them.
+FLIP_SHARE = 0.1
+#: The interval around such a flip is halved until it is this narrow (N, relative to f).
+FLIP_WIDTH = 1e-4
+
+
+def _refine_flips(nodes: dict[float, tuple[np.ndarray, np.ndarray]], solve) -> None:
+    """Bisect every node interval across which a gain entry flips sign, in place.
+
+    Where the design model loses controllability (one base force cannot steer the base
+    and the chord together, as at a chain's buckling load), the optimal gain passes
+    through a pole and changes sign: interpolating across it would blend a gain with
+    its opposite into a near-zero one. The interval is halved (keeping the half that
+    holds the flip) until it is ``FLIP_WIDTH`` wide, so that the table interpolates
+    across the flip over that width only; elsewhere the table is the geometric grid.
+    """
+    K = np.array([nodes[f][1][0] for f in sorted(nodes)])
+    big = FLIP_SHARE * np.abs(K).max(axis=0)
+    fs = sorted(nodes)
+    for a, b in zip(fs[:-1], fs[1:], strict=True):
+        lo, hi = a, b
+        while hi - lo > FLIP_WIDTH * hi:
+            ka, kb = nodes[lo][1][0], nodes[hi][1][0]
+            if not np.any((np.sign(ka) != np.sign(kb)) & (np.maximum(abs(ka), abs(kb)) >= big)):
+                break
+            mid = 0.5 * (lo + hi)
+            nodes[mid] = solve(mid)
+            km = nodes[mid][1][0]
+            flips_left = np.any((np.sign(ka) != np.sign(km)) & (np.maximum(abs(ka), abs(km)) >= big))
+            lo, hi = (lo, mid) if flips_left else (mid, hi)
+
+
 @functools.lru_cache(maxsize=64)
 def _table(
     model: DesignModel,
@@ -128,16 +162,16 @@ def _table(
     n: int,
 ) -> RiccatiTable:
     Q = np.asarray(q).reshape(4, 4)
-    forces = np.geomspace(f_lo, f_hi, n)
-    Ps, Ks = [], []
-    for f in forces:
-        P, K = riccati(model, float(f), Q, R, dt)
-        Ps.append(P)
-        Ks.append(K[0])
-    P_arr, K_arr = np.array(Ps), np.array(Ks)
+    nodes = {}
+    for f in np.geomspace(f_lo, f_hi, n):
+        nodes[float(f)] = riccati(model, float(f), Q, R, dt)
+    _refine_flips(nodes, lambda f: riccati(model, f, Q, R, dt))
+    forces = sorted(nodes)
+    P_arr = np.array([nodes[f][0] for f in forces])
+    K_arr = np.array([nodes[f][1][0] for f in forces])
     P_arr.setflags(write=False)
     K_arr.setflags(write=False)
-    return RiccatiTable(tuple(float(v) for v in forces), P_arr, K_arr)
+    return RiccatiTable(tuple(forces), P_arr, K_arr)
 
 
 def riccati_table(

@@ -44,6 +44,16 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"invalid value {text!r}; expected an integer >= 0")
+    return v
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit status 2): the bad value and what is allowed."""
 
@@ -152,7 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
     b.add_argument(
-        "what", choices=["mpc", "sim", "render", "vae", "sweep", "eval"], help="which benchmark"
+        "what",
+        choices=["mpc", "sim", "render", "vae", "sweep", "eval", "flex"],
+        help="which benchmark",
     )
     b.add_argument("--episodes", type=_positive_int, default=1000, help="bench eval: episodes")
     b.add_argument("--vae", type=Path, default=None, help="checkpoint for `bench vae`")
@@ -287,8 +299,15 @@ def build_parser() -> argparse.ArgumentParser:
         li.add_argument("--forces", default=None, help="force levels (N), comma-separated")
         li.add_argument("--seed", type=_seed, default=0)
         li.add_argument("--out", required=True, type=Path)
+        li.add_argument(
+            "--grid", type=_nonnegative_int, default=200,
+            help="forces of the fine grid over the forces' range (controllability margin"
+            + (", closed loops" if name == "linearize" else "") + "; 0: none)",
+        )  # fmt: skip
         if name == "linearize":
             li.add_argument("--controllers", default="lqr,mpc")
+            li.add_argument("--design-model", default=None,
+                            help="design the controllers on this file's model (default: the paper's)")  # fmt: skip
 
     sub.add_parser(
         "list", help="list the registries: controllers, plants, design models, scenarios, tasks"
@@ -530,6 +549,8 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.gap import parse_values
     from vaisdc_mj.studies.linearize import (
         analyse,
+        band,
+        band_markdown,
         buckling_onset,
         check_forces,
         linearize_markdown,
@@ -542,19 +563,28 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     settings = plant_options(args.plant, None, _chain_table(args))
     plant = make_plant(args.plant, settings)
     plant.check_forces(forces)
+    given = _design_arg(args)
+    paper = PaperDesignModel(plant.design_params)
+    ctrls = {n: make_controller(n, given or paper, 0.02) for n in names}
     out = _prepare_out(args.out)
-    config = {"plant": settings, "forces": forces, "controllers": names}
+    config = {"plant": settings, "forces": forces, "controllers": names, "grid": args.grid,
+              "design_model": args.design_model}  # fmt: skip
     _provenance(out / "provenance.json", args, config, None)
-    design = PaperDesignModel(plant.design_params)
-    ctrls = {n: make_controller(n, design, 0.02) for n in names}
     rows = []
     for f in forces:
         _say(f"linearising at f = {f:g} N")
-        rows.append(analyse(linearize_plant(plant, f), design, ctrls))
+        rows.append(analyse(linearize_plant(plant, f), paper, ctrls))
     onset = buckling_onset(plant, 0.05, 2.0 * max(forces))
     title = f"MuJoCo N = {plant.layout.segments}, {settings.base} base, {settings.tissue}"
-    write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows})
+    fine = None
+    if args.grid and max(forces) > min(forces):
+        _say(f"the fine grid: {args.grid} forces from {min(forces):g} to {max(forces):g} N")
+        fine = band(plant, min(forces), max(forces), n=args.grid, gains=ctrls)
+    write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows,
+                                        "band": fine})  # fmt: skip
     md = linearize_markdown(rows, title, onset)
+    if fine is not None:
+        md += "\n" + band_markdown(fine, title)
     (out / "linearize.md").write_text(md)
     print(md, end="")
     return 0
@@ -583,7 +613,17 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed)
     model = identify(lambda: make_plant(args.plant, settings), s, meta, progress=_say)
     path = save_design_model(model, out / "design_model.json")
-    for fit in model.meta["fit"]:
+    if args.grid and len(model.forces) > 1:
+        from vaisdc_mj.model.provenance import write_json
+        from vaisdc_mj.studies.linearize import model_band
+
+        fine = model_band(model, args.grid)
+        write_json(out / "band.json", fine)
+        least = fine["least"]
+        print(f"controllability margin (PBH) over {len(fine['forces'])} forces: least "
+              f"{least['margin']:.3g} at {least['force']:.4g} N, "
+              f"{least['below_largest']:.3g}x below the largest")  # fmt: skip
+    for fit in model.meta.get("fit", []):
         res = max(fit["holdout_normalised_residual"].values())
         poles = ", ".join(f"{a:+.3g}{b:+.3g}j" for a, b in fit["poles"][:2])
         print(
@@ -801,7 +841,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         rec = bench.bench_vae(checkpoint, progress=_say)
     else:
         run = {"mpc": bench.bench_mpc, "sim": bench.bench_sim, "render": bench.bench_render,
-               "sweep": bench.bench_sweep, "eval": bench.bench_eval}[args.what]  # fmt: skip
+               "sweep": bench.bench_sweep, "eval": bench.bench_eval,
+               "flex": bench.bench_flex}[args.what]  # fmt: skip
         kw = {"episodes": args.episodes} if args.what == "eval" else {}
         rec = run(repeats=args.repeats, progress=_say, **kw)
     write_json(out, rec)

@@ -29,6 +29,19 @@
     <!-- The fixed rung's ratio of frictional to normal impedance (elliptic cone): with 1 a
          stuck tip creeps under a lateral load (docs/physics.md). -->
     <numeric name="fixed_impratio" data="100"/>
+    <!-- A deformable block (MuJoCo flexcomp), measured by `vaisdc-mj bench flex`; not yet a
+         rung (docs/physics.md). Young's modulus: soft tissues measured by indentation
+         mostly lie between about 1 and 100 kPa (review: McKee et al., Tissue Eng. Part B
+         17:155-164, 2011); Poisson's ratio: nearly incompressible, as soft tissue is
+         usually modelled; density: water's. -->
+    <numeric name="flex_young" data="50000"/>
+    <numeric name="flex_poisson" data="0.45"/>
+    <numeric name="flex_density" data="1000"/>
+    <!-- Half-widths along x and y, and the thickness (m). -->
+    <numeric name="flex_size" data="0.03 0.02 0.025"/>
+    <!-- Mesh: edge length at the contact point (m), and the growth of edges away from it. -->
+    <numeric name="flex_finest" data="0.003"/>
+    <numeric name="flex_growth" data="1.6"/>
 
   </custom>
 

@@ -19,7 +19,7 @@ from typing import TypeVar
 
 from vaisdc_mj.model.errors import ConfigError
 
-__all__ = ["WorkerDied", "check_scheduler", "fan_out"]
+__all__ = ["WorkerDied", "check_scheduler", "die_with_parent", "fan_out"]
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -65,7 +65,7 @@ def check_scheduler(address: str, timeout: float = 10.0) -> None:
         )
 
 
-def _die_with_parent(parent: int) -> None:
+def die_with_parent(parent: int) -> None:
     """Pool initializer: end this worker when ``parent`` is gone."""
     if sys.platform.startswith("linux"):
         import ctypes
@@ -145,7 +145,7 @@ def _pool(fn, jobs, workers, retries, before_fork):
         try:
             with ProcessPoolExecutor(
                 max_workers=min(workers, len(pending)), mp_context=ctx,
-                initializer=_die_with_parent, initargs=(os.getpid(),),
+                initializer=die_with_parent, initargs=(os.getpid(),),
             ) as pool:  # fmt: skip
                 futures = {pool.submit(fn, j): (i, j) for i, j in pending}
                 try:

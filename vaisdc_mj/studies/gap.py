@@ -233,19 +233,38 @@ def close_runs(
     return closed
 
 
-@functools.lru_cache(maxsize=64)
+#: Forces of the stability grid over a scenario's range (plus the buckling load in it).
+STABILITY_GRID = 200
+
+
+@functools.lru_cache(maxsize=4096)
 def _linearized(settings: Any, f: float):
-    # The same variant's linearisation serves every controller and design row of it.
+    # The same variant's linearisation serves every controller and design row of it (the
+    # continuous model's hold: a 200-force grid per variant costs seconds, not minutes).
     from vaisdc_mj.sim.plants import make_plant
     from vaisdc_mj.studies.linearize import linearize_plant
 
-    return linearize_plant(make_plant("mujoco", settings), f)
+    return linearize_plant(make_plant("mujoco", settings), f, stepped=False)
 
 
-def _spectral_radius(cfg: dict[str, Any], forces: np.ndarray) -> float | None:
-    """Largest closed-loop eigenvalue magnitude on the plant linearised at each force.
+@functools.lru_cache(maxsize=64)
+def _grid(settings: Any, lo: float, hi: float) -> tuple[float, ...]:
+    from vaisdc_mj.sim.plants import make_plant
+    from vaisdc_mj.studies.linearize import buckling_onset
 
-    ``forces`` span the scenario's range; above 1 somewhere, the loop is unstable there.
+    forces = np.linspace(lo, hi, STABILITY_GRID)
+    onset = buckling_onset(make_plant("mujoco", settings), lo, hi) if hi > lo else None
+    return tuple(np.sort(np.append(forces, onset)) if onset is not None else forces)
+
+
+def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
+    """The closed loop on the plant linearised over the scenario's force range.
+
+    `STABILITY_GRID` forces evenly over ``[lo, hi]`` plus the plant's buckling load
+    when it lies there (bisection), so a band of instability narrower than the grid's
+    spacing around that load is not stepped over. Returns the largest closed-loop
+    eigenvalue magnitude, the forces where it is >= 1 (their range and count), and
+    the grid; the radius is None for a controller whose law has memory (PID).
     """
     from vaisdc_mj.sim.plants import make_plant, plant_settings
     from vaisdc_mj.studies.experiment import config_controller
@@ -256,16 +275,25 @@ def _spectral_radius(cfg: dict[str, Any], forces: np.ndarray) -> float | None:
     plant = make_plant("mujoco", settings)
     compare = build_run(cfg)
     ctrl = config_controller(compare, cfg["controller"], plant)
-    worst = 0.0
+    forces = _grid(settings, lo, hi)
+    radius = []
     for f in forces:
         K = controller_gain(ctrl, float(f))
         if K is None:
-            return None
+            radius = None
+            break
         lin = _linearized(settings, float(f))
-        worst = max(
-            worst, float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
-        )
-    return worst
+        radius.append(float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C)))))
+    bad = [] if radius is None else [f for f, r in zip(forces, radius, strict=True) if r >= 1.0]
+    return {
+        "closed_loop_spectral_radius": None if radius is None else max(radius),
+        "unstable_forces": {
+            "count": len(bad),
+            "lo": min(bad, default=None),
+            "hi": max(bad, default=None),
+        },  # fmt: skip
+        "stability_grid": {"lo": lo, "hi": hi, "forces": len(forces)},
+    }
 
 
 def closure_rows(
@@ -285,7 +313,7 @@ def closure_rows(
         cfg = pr["config"]
         sc = scenario_from_mapping(cfg["scenario"], seed=cfg.get("seed"))
         fv = sc.force.values(np.arange(sc.n_steps) * sc.dt)
-        forces = np.linspace(max(float(np.min(fv)), 0.05), float(np.max(fv)), 5)
+        lo, hi = max(float(np.min(fv)), 0.05), float(np.max(fv))
         variant = {"segments": cfg["plant"]["segments"], "base": base_label(cfg["plant"]),
                    "tissue": cfg["plant"].get("tissue", ChainSettings().tissue)}  # fmt: skip
         if pr["status"] != "done" or cr["status"] != "done":
@@ -309,10 +337,18 @@ def closure_rows(
                 "stable": m["stable"],
                 # No gap to close (within 5% of the promised IAE): no fraction either.
                 "gap_closed": None if design == "paper" or abs(d_pd) <= 0.05 * ref else 1.0 - d / d_pd,
-                "closed_loop_spectral_radius": _spectral_radius(row["config"], forces),
-                "at_forces": forces.tolist(),
+                **_stability(row["config"], lo, hi),
             })  # fmt: skip
     return out
+
+
+def _unstable_cell(r: dict[str, Any]) -> str:
+    u, g = r["unstable_forces"], r["stability_grid"]
+    if r["closed_loop_spectral_radius"] is None:
+        return "n/a"
+    if not u["count"]:
+        return f"none of {g['forces']}"
+    return f"{u['lo']:.4g}-{u['hi']:.4g} ({u['count']} of {g['forces']})"
 
 
 def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
@@ -322,14 +358,14 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
         return "n/a" if v is None else format(v, fmt)
 
     lines = [f"### Closing the gap: {title}", "",
-             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | gap closed | contact | stable | max closed-loop |eig| over f |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | gap closed | contact | stable | max closed-loop |eig| over f | unstable at (N) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         v = r["variant"]
         if "error" in r:
             lines.append(
                 f"| {r['controller']} | {v['segments']} | {v['base']} | {v['tissue']} | "
-                f"failed: {r['error']} ||||||"
+                f"failed: {r['error']} |||||||"
             )
             continue
         contact = (
@@ -343,7 +379,7 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
             f"| {r['controller']} | {v['segments']} | {v['base']} | {v['tissue']} | {r['design']} | "
             f"{r['iae_paper_plant']:.4g} | "
             f"{r['iae_mujoco']:.4g} | {closed} | {contact} | {'yes' if r['stable'] else 'no'} | "
-            f"{num(r['closed_loop_spectral_radius'], '.4f')} |"
+            f"{num(r['closed_loop_spectral_radius'], '.4f')} | {_unstable_cell(r)} |"
         )
     return "\n".join(lines) + "\n"
 

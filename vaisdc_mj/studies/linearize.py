@@ -34,7 +34,17 @@ from vaisdc_mj.sim.plants.chain import OneChain, chord, set_design_state
 from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
 from vaisdc_mj.sim.scenarios import ConstantForce, ForceBatch
 
-__all__ = ["Linearization", "linearize_plant", "analyse", "linearize_markdown", "controller_gain"]
+__all__ = [
+    "Linearization",
+    "linearize_plant",
+    "analyse",
+    "linearize_markdown",
+    "controller_gain",
+    "controllability_margin",
+    "band",
+    "band_markdown",
+    "model_band",
+]
 
 #: Central-difference step: 1e-6 showed spurious fast modes in MuJoCo probes, 1e-5 did not.
 EPS = 1e-5
@@ -79,8 +89,15 @@ def _indices(plant: MujocoPlant) -> tuple[np.ndarray, np.ndarray, list[str]]:
     return qi, vi, [*names, *(f"{n}_dot" for n in names)]
 
 
-def linearize_plant(plant: MujocoPlant, f: float, dt: float = 0.02) -> Linearization:
-    """Linearise ``plant`` at the straight tool preloaded by tissue force ``f`` (N)."""
+def linearize_plant(
+    plant: MujocoPlant, f: float, dt: float = 0.02, *, stepped: bool = True
+) -> Linearization:
+    """Linearise ``plant`` at the straight tool preloaded by tissue force ``f`` (N).
+
+    ``stepped``: the discrete map from differences of the plant's own stepping (the
+    default, exact to the integrator); False: the zero-order hold of the continuous
+    model over ``dt`` (about 25x cheaper, for fine force grids: `band`).
+    """
     m, d, lay = plant.model, plant.data, plant.layout
     ts = float(m.opt.timestep)
     nsub = round(dt / ts)
@@ -130,8 +147,14 @@ def linearize_plant(plant: MujocoPlant, f: float, dt: float = 0.02) -> Lineariza
         Bj = ((fun(x0, du) - fun(x0, -du)) / (2 * du))[:, None]
         return J, Bj
 
-    A, B = jac(advance, 0.0)
     Ac, Bc = jac(rate, 0.0)
+    if stepped:
+        A, B = jac(advance, 0.0)
+    else:
+        aug = np.zeros((2 * n + 1, 2 * n + 1))
+        aug[: 2 * n, : 2 * n], aug[: 2 * n, 2 * n :] = Ac * dt, Bc * dt
+        E = scipy.linalg.expm(aug)
+        A, B = E[: 2 * n, : 2 * n], E[: 2 * n, 2 * n :]
     # C: x and xdot are entries of the state; theta and thetadot from the chord.
     C = np.zeros((4, 2 * n))
     s_q = int(np.flatnonzero(qi == lay.slider_q)[0])
@@ -252,11 +275,111 @@ def analyse(
     }
 
 
+def controllability_margin(A: np.ndarray, B: np.ndarray, k: int = 4) -> float:
+    """The Popov-Belevitch-Hautus margin of ``(A, B)`` at its ``k`` slowest modes.
+
+    ``min over those eigenvalues lam of sigma_min([lam I - A, B])`` for a discrete map
+    (the slowest: nearest 1): zero exactly when one of those modes cannot be moved by
+    the input, as at the buckling load, where the base's drift and the buckling mode
+    coincide at 1 and one base force cannot steer both. In the state's own units (SI,
+    ``B`` per newton); compare it across forces, not across models.
+
+    Example:
+        >>> import numpy as np
+        >>> A = np.diag([1.0, 1.0]); B = np.array([[1.0], [1.0]])  # two equal modes
+        >>> controllability_margin(A, B, k=2) < 1e-12
+        True
+    """
+    lam = np.linalg.eigvals(A)
+    slow = lam[np.argsort(np.abs(lam - 1.0))][: min(k, len(lam))]
+    n = A.shape[0]
+    return float(min(np.linalg.svd(np.hstack([v * np.eye(n) - A, B.astype(complex)]),
+                                   compute_uv=False)[-1] for v in slow))  # fmt: skip
+
+
+def band(
+    plant: MujocoPlant,
+    lo: float,
+    hi: float,
+    *,
+    n: int = 200,
+    gains: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The plant per force on a fine grid: controllability margin and closed-loop radii.
+
+    ``n`` forces evenly over ``[lo, hi]``, plus the buckling load there (bisection:
+    `buckling_onset`), each linearised (the continuous model's hold over the period:
+    ``stepped=False``); per force the margin of the full model
+    (`controllability_margin`) and, for each memoryless controller of ``gains`` (name:
+    controller), the spectral radius of its linear law on the plant.
+
+    Returns:
+        ``{"forces", "margin", "spectral_radius": {name: [...]}, "buckling_onset",
+        "unstable_forces": {name: [forces with radius >= 1]}}``.
+    """
+    onset = buckling_onset(plant, lo, hi)
+    forces = np.linspace(lo, hi, n)
+    if onset is not None:
+        forces = np.sort(np.append(forces, onset))
+    margin: list[float] = []
+    radius: dict[str, list[float | None]] = {k: [] for k in (gains or {})}
+    for f in forces:
+        lin = linearize_plant(plant, float(f), stepped=False)
+        margin.append(controllability_margin(lin.A, lin.B))
+        for name, ctrl in (gains or {}).items():
+            K = controller_gain(ctrl, float(f))
+            radius[name].append(None if K is None else float(np.max(np.abs(
+                np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C)))))  # fmt: skip
+    return {
+        "forces": forces.tolist(),
+        "margin": margin,
+        "buckling_onset": onset,
+        "spectral_radius": radius,
+        "unstable_forces": {k: [float(f) for f, r in zip(forces, v, strict=True)
+                                if r is not None and r >= 1.0] for k, v in radius.items()},
+    }  # fmt: skip
+
+
+def model_band(model: Any, n: int = 200) -> dict[str, Any]:
+    """A tabulated design model's controllability margin on a fine grid over its nodes.
+
+    ``n`` forces evenly from the first node to the last, the nodes among them: the
+    model as a controller sees it, interpolated between the nodes.
+    """
+    fs = np.asarray(model.forces, dtype=float)
+    forces = np.unique(np.concatenate([np.linspace(fs[0], fs[-1], n), fs]))
+    Ad, Bd = model.discrete_batch(forces, model.dt)
+    margin = [controllability_margin(a, b[:, None]) for a, b in zip(Ad, Bd, strict=True)]
+    i = int(np.argmin(margin))
+    return {"forces": forces.tolist(), "margin": margin, "least": {"force": float(forces[i]),
+            "margin": float(margin[i]), "below_largest": float(max(margin) / margin[i])}}  # fmt: skip
+
+
+def band_markdown(b: dict[str, Any], title: str) -> str:
+    """The fine grid in a few lines: the margin's dip and each controller's unstable forces."""
+    f, mg = np.asarray(b["forces"]), np.asarray(b["margin"])
+    i = int(np.argmin(mg))
+    onset = b["buckling_onset"]
+    lines = [f"### The buckling band: {title}", "",
+             f"{len(f)} forces from {f[0]:g} to {f[-1]:g} N"
+             + (f", the buckling load {onset:.4g} N among them" if onset is not None else "")
+             + f". Controllability margin (PBH, slowest 4 modes): {mg.max():.3g} at most, "
+             f"{mg[i]:.3g} at its least, at {f[i]:.4g} N "
+             f"({mg.max() / mg[i]:.3g}x below the largest).", ""]  # fmt: skip
+    for name, bad in b["unstable_forces"].items():
+        if not bad:
+            lines.append(f"- {name}: closed-loop spectral radius below 1 at every force.")
+        else:
+            lines.append(f"- {name}: unstable (radius >= 1) at {len(bad)} of {len(f)} forces, "
+                         f"{min(bad):.4g} to {max(bad):.4g} N.")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def buckling_onset(plant: MujocoPlant, lo: float, hi: float, iterations: int = 30) -> float | None:
     """The force in ``[lo, hi]`` at which the straight tool turns unstable (bisection), or None."""
 
     def unstable(f: float) -> bool:
-        lin = linearize_plant(plant, f)
+        lin = linearize_plant(plant, f, stepped=False)  # (Ac alone decides)
         p = np.linalg.eigvals(lin.Ac)
         p = p[np.abs(p) > 1e-6]
         return bool(p.real.max() > 1e-6)

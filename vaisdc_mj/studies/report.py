@@ -285,6 +285,38 @@ def ensure_vae(
     return data_path, paths[0], paths[1]
 
 
+def _background_say(msg: str) -> None:
+    import sys
+
+    print(f"[vaisdc-mj] (in the background) {msg}", file=sys.stderr, flush=True)
+
+
+def _ensure_vae_quietly(folder: Path) -> tuple[Path, Path, Path]:
+    return ensure_vae(folder, _background_say)
+
+
+def start_vae(folder: Path):
+    """`ensure_vae` in a worker process of its own, started now; ``.result()`` waits for it.
+
+    The VAE's dataset and training are two thirds of the main job's time and need none
+    of its other stages, so they run on the second core while those run. Training is
+    seeded and single-threaded, so the checkpoints are the same bytes as in this process.
+    The worker dies with this process (`vaisdc_mj.studies.fanout`).
+    """
+    import multiprocessing as mp
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from vaisdc_mj.studies.fanout import die_with_parent
+
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=die_with_parent,
+                               initargs=(os.getpid(),))  # fmt: skip
+    job = pool.submit(_ensure_vae_quietly, folder)
+    pool.shutdown(wait=False)  # the worker ends with its one job
+    return job
+
+
 #: The report's stages, in order: `make_report` announces each as it starts.
 STAGES = (
     "paper model, linear force",
@@ -320,6 +352,7 @@ def make_report(
             stage(f"{name} (skipped)" if skipped else name)
 
     out.mkdir(parents=True, exist_ok=True)
+    vae_job = start_vae(Path("results/vae") if vae_dir is None else vae_dir)
     parts = [
         "# vaisdc-mj report: the paper model\n",
         "Controllers designed on the linearised model, run on the nonlinear paper model "
@@ -358,9 +391,9 @@ def make_report(
         clamped = _clamped_model(models)
         parts.append(render_clip(clip, out, seed=seed, progress=progress, design=clamped))
     next_stage()
-    vae_data, vae_ckpt, mlp_ckpt = ensure_vae(
-        Path("results/vae") if vae_dir is None else vae_dir, progress
-    )
+    if progress:
+        progress("waiting for the VAE's dataset and training (started in the background)")
+    vae_data, vae_ckpt, mlp_ckpt = vae_job.result()
     next_stage()
     rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data,
                  mlp=mlp_ckpt)  # fmt: skip
