@@ -96,10 +96,33 @@ def test_batched_envelope_on_mujoco_equals_one_run_at_a_time():
     from vaisdc_mj.studies.envelope import plant_envelopes
 
     settings = plant_settings("mujoco", {"segments": 1, "tissue": "ideal", "base": "free"})
-    kw = {"iterations": 1, "seeds": 2}
+    kw = {"iterations": 1, "seeds": 2, "constant_forces": (1.0, 3.0)}
     rounds = []
     _, batched = plant_envelopes(["lqr"], "mujoco", settings, progress=rounds.append, **kw)
     _, single = plant_envelopes(["lqr"], "mujoco", settings, batch=False, **kw)
     assert batched == single
     assert any(": 8 runs" in r for r in rounds)  # 4 columns x 2 seeds in one round
     assert all(v is not None for v in batched["lqr"]["slope"]["per_seed"])
+
+
+def test_the_constant_force_scan_agrees_with_the_linearised_closed_loop():
+    # Paper-designed LQR on the clamped N = 10 chain: its closed loop on the plant's own
+    # linearisation is unstable at 1 N (radius 1.061) and stable at 4 N (0.993); the
+    # scan's simulated runs must say the same.
+    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.studies.envelope import constant_force_scan, stable_runs
+    from vaisdc_mj.studies.linearize import controller_gain, linearize_plant
+
+    settings = plant_settings("mujoco", {"segments": 10})
+    plant = make_plant("mujoco", settings)
+    lqr = make_controller("lqr", plant.design_model, 0.02)
+    radius = {}
+    for f in (1.0, 4.0):
+        lin = linearize_plant(plant, f)
+        K = controller_gain(lqr, f)
+        radius[f] = float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
+    assert radius[1.0] > 1.0 > radius[4.0]
+    batched = constant_force_scan(
+        ["lqr"], stable_runs(lambda: make_plant("mujoco", settings), None, settings), (1.0, 4.0)
+    )
+    assert batched["lqr"]["unstable"] == [1.0]

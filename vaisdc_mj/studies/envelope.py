@@ -8,7 +8,11 @@ stable" (`compute_metrics`'s ``stable``: completed, no collapse, ``|theta| <=
 * the largest jump ``J`` of a runout ``1 N -> 1 + J N`` at 2 s (6 s);
 * the largest sensor noise on theta (std, rad; the rate gets ten times it) on
   the runout preset;
-* the largest input delay (control periods, 0 to 6) on the runout preset.
+* the largest input delay (control periods, 0 to 6) on the runout preset;
+* and, not a bisection, the constant forces at which it fails: a 10 s run from
+  ``theta0 = 0.2`` rad at each force of `CONSTANT_FORCES` (0.5 to 5 N, finer over
+  2.3-2.6 N, where the chain's buckling load lies), so that a narrow band of
+  forces a gain schedule cannot hold shows up however the searches above fare.
 
 The search range grows (doubling) until the controller fails, so that every
 value is a limit, not a censored range; it stops at a stated physical bound
@@ -28,12 +32,25 @@ import numpy as np
 from controllers import make_controller
 from vaisdc_mj.model.design import DesignModel
 from vaisdc_mj.sim.metrics import compute_metrics
-from vaisdc_mj.sim.scenarios import LinearForce, RunoutForce, Scenario, get_scenario
+from vaisdc_mj.sim.scenarios import ConstantForce, LinearForce, RunoutForce, Scenario, get_scenario
 from vaisdc_mj.sim.simulation import simulate
 
-__all__ = ["largest", "envelope", "envelope_markdown", "run_envelopes", "plant_envelopes", "RANGES"]
+__all__ = [
+    "largest",
+    "envelope",
+    "envelope_markdown",
+    "run_envelopes",
+    "plant_envelopes",
+    "RANGES",
+    "CONSTANT_FORCES",
+    "constant_force_scan",
+    "stable_runs",
+]
 
 RANGES = {"slope": (0.0, 4.0), "jump": (0.0, 20.0), "noise": (0.0, 0.05), "delay": (0, 6)}
+#: The constant-force scan: every 0.25 N from 0.5 to 5 N, and every 0.02 N over 2.3-2.6 N.
+CONSTANT_FORCES = tuple(sorted({float(round(v, 4)) for v in
+                                [*np.arange(0.5, 5.0001, 0.25), *np.arange(2.3, 2.6001, 0.02)]}))  # fmt: skip
 #: How far each range may grow, and why there: (bound, reason).
 BOUNDS = {
     "slope": (99.9, "f = 1 + 10 a reaches the press actuator's 1000 N"),
@@ -166,7 +183,7 @@ def _drive(
     return results  # type: ignore[return-value]
 
 
-def _stable_runs(
+def stable_runs(
     make_plant: Callable[[], Any], design: Any, chain: Any = None
 ) -> Callable[[list[tuple[str, Scenario]]], list[bool]]:
     """``trials -> stable?`` : one at a time on ``make_plant()``, or batched on ``chain``.
@@ -241,23 +258,59 @@ def envelope_markdown(results: dict[str, dict[str, Any]], title: str) -> str:
         ci = e.get("ci95")
         return v if not ci else f"{v} [{ci[0]:.3g}, {ci[1]:.3g}]"
 
+    def const(e):
+        if e is None:
+            return "not scanned"
+        bad = e["unstable"]
+        if not bad:
+            return f"none of {len(e['forces'])}"
+        return f"{len(bad)} of {len(e['forces'])}: " + ", ".join(f"{f:g}" for f in bad)
+
     lines = [f"### Stability envelopes: {title}", "",
-             "| controller | force slope (N/s) | runout jump (N) | theta noise std (rad) | input delay (periods) |",
-             "|---|---|---|---|---|"]  # fmt: skip
+             "| controller | force slope (N/s) | runout jump (N) | theta noise std (rad) | input delay (periods) | unstable at constant f (N) |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
     for name, env in results.items():
         lines.append(
-            f"| {name} | {cell(env['slope'])} | {cell(env['jump'])} | {cell(env['noise'])} | {cell(env['delay'])} |"
+            f"| {name} | {cell(env['slope'])} | {cell(env['jump'])} | {cell(env['noise'])} | "
+            f"{cell(env['delay'])} | {const(env.get('constant'))} |"
         )
     return "\n".join(lines) + "\n"
 
 
+def constant_force_scan(
+    controllers: Sequence[str],
+    runs: Callable[[list[tuple[str, Scenario]]], list[bool]],
+    forces: Sequence[float] = CONSTANT_FORCES,
+) -> dict[str, dict[str, Any]]:
+    """Per controller, the constant forces at which a 10 s run from 0.2 rad is not stable.
+
+    ``runs``: ``trials -> stable?`` (`stable_runs`: one at a time or one batch);
+    stable is `compute_metrics`'s (``|theta| <= 0.05`` rad over the last second).
+    """
+    base = get_scenario("linear")
+    scan = [(c, dataclasses.replace(base, name="constant", duration=10.0,
+                                    initial_state=(0.0, 0.2, 0.0, 0.0),
+                                    force=ConstantForce(value=float(f))))
+            for c in controllers for f in forces]  # fmt: skip
+    oks = runs(scan)
+    out = {}
+    for c in controllers:
+        bad = [float(sc.force.value) for (name, sc), ok in zip(scan, oks, strict=True)
+               if name == c and not ok]  # fmt: skip
+        out[c] = {"unstable": bad, "forces": [float(f) for f in forces], "unit": "N",
+                  "theta0": 0.2, "duration": 10.0}  # fmt: skip
+    return out
+
+
 def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], iterations: int = 8,
                   progress: Callable[[str], None] | None = None,
-                  design: Any = None, seeds: int = 0, chain: Any = None) -> dict[str, dict[str, Any]]:  # fmt: skip
+                  design: Any = None, seeds: int = 0, chain: Any = None,
+                  constant_forces: Sequence[float] = CONSTANT_FORCES) -> dict[str, dict[str, Any]]:  # fmt: skip
     """Envelopes of every controller, all their searches advanced in lockstep.
 
     ``chain``: the MuJoCo `ChainSettings` that ``make_plant`` builds; each round's runs
     then go through one batch (the same envelopes as one run at a time).
+    ``constant_forces``: the forces of the constant-force scan (empty: none).
     """
     starts = [(0.1, None)]
     if seeds:
@@ -268,14 +321,24 @@ def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], ite
             starts.append((th0, r + 1))
     searches = [s for c in controllers for k, (th0, ns) in enumerate(starts)
                 for s in _searches(c, iterations, th0, ns, k)]  # fmt: skip
-    found = _drive(searches, _stable_runs(make_plant, design, chain), progress)
+    runs = stable_runs(make_plant, design, chain)
+    found = _drive(searches, runs, progress)
     cells: dict[str, dict[str, list[dict[str, Any]]]] = {c: {} for c in controllers}
     for s, (value, note) in zip(searches, found, strict=True):
         cell = {"value": value, "unit": _UNITS[s.column], "note": note}
         cells[s.controller].setdefault(s.column, []).append(cell)
     if not seeds:
-        return {c: {col: v[0] for col, v in cols.items()} for c, cols in cells.items()}
-    return {c: {col: _aggregate(v, seeds) for col, v in cols.items()} for c, cols in cells.items()}
+        out = {c: {col: v[0] for col, v in cols.items()} for c, cols in cells.items()}
+    else:
+        out = {c: {col: _aggregate(v, seeds) for col, v in cols.items()}
+               for c, cols in cells.items()}  # fmt: skip
+    if constant_forces:
+        if progress:
+            progress(f"constant forces: {len(constant_forces)} per controller")
+        scan = constant_force_scan(controllers, runs, constant_forces)
+        for c in controllers:
+            out[c]["constant"] = scan[c]
+    return out
 
 
 def plant_envelopes(
@@ -287,6 +350,7 @@ def plant_envelopes(
     design: DesignModel | None = None,
     seeds: int = 0,
     batch: bool = True,
+    constant_forces: Sequence[float] = CONSTANT_FORCES,
 ) -> tuple[str, dict[str, dict[str, Any]]]:
     """Envelopes on plant ``plant`` (a registry kind) with ``settings``; ``(title, results)``.
 
@@ -305,5 +369,6 @@ def plant_envelopes(
         title += f", designed on the {design.kind} model"
     chain = settings if plant == "mujoco" and batch else None
     return title, run_envelopes(
-        controllers, lambda: make_plant(plant, settings), iterations, progress, design, seeds, chain
-    )
+        controllers, lambda: make_plant(plant, settings), iterations, progress, design, seeds,
+        chain, constant_forces,
+    )  # fmt: skip

@@ -228,10 +228,8 @@ def _epoch_progress(name: str, progress: Callable[[str], None] | None):
     return step
 
 
-def ensure_vae(
-    folder: Path, progress: Callable[[str], None] | None = None
-) -> tuple[Path, Path, Path]:
-    """The report's dataset, VAE and MLP checkpoints in ``folder``: reused when they match."""
+def ensure_dataset(folder: Path, progress: Callable[[str], None] | None = None):
+    """The report's VAE dataset in ``folder`` (a `Dataset`): reused when it matches."""
     from dataclasses import asdict
 
     from vaisdc_mj.model.errors import ConfigError
@@ -242,12 +240,9 @@ def ensure_vae(
         load_dataset,
         make_dataset,
     )
-    from vaisdc_mj.studies.vae.figures import plot_loss
-    from vaisdc_mj.studies.vae.model import VAEConfig, load_checkpoint, save_checkpoint, train_vae
 
     cfg = DatasetConfig(**REPORT_DATASET)
     data_path = folder / "dataset.npz"
-    data = None
     if data_path.is_file():
         try:
             data = load_dataset(data_path)
@@ -256,33 +251,58 @@ def ensure_vae(
             )
             # A cache of this environment only: another torch, numpy or MuJoCo remakes it.
             same_env = fingerprint(data.config.get("versions", {})) == fingerprint()
-            if data.config["config"] != asdict(cfg) or not same_settings or not same_env:
-                data = None
+            if data.config["config"] == asdict(cfg) and same_settings and same_env:
+                return data
         except ConfigError:
-            data = None
-    if data is None:
-        if progress:
-            progress("making the VAE dataset")
-        data = load_dataset(make_dataset(cfg, folder))
-    paths = []
-    for name, vcfg in (("vae", VAEConfig(**REPORT_VAE)),
-                       ("mlp", VAEConfig(**REPORT_VAE, model="mlp"))):  # fmt: skip
-        ckpt_path = folder / f"{name}.ckpt"
-        paths.append(ckpt_path)
-        if ckpt_path.is_file():
-            try:
-                ck = load_checkpoint(ckpt_path, dataset_hash=data.content_hash)
-                same_env = fingerprint(ck.get("versions", {})) == fingerprint()
-                if ck["config"] == asdict(vcfg) and same_env:
-                    continue
-            except ConfigError:
-                pass
-        if progress:
-            progress(f"training the {name.upper()} (at most {vcfg.epochs} epochs)")
-        ck = train_vae(data, vcfg, progress=_epoch_progress(name.upper(), progress))
-        save_checkpoint(ck, ckpt_path)
-        plot_loss(ck["history"], folder / f"{name}.loss.png")
-    return data_path, paths[0], paths[1]
+            pass
+    if progress:
+        progress("making the VAE dataset")
+    return load_dataset(make_dataset(cfg, folder))
+
+
+def ensure_checkpoint(
+    folder: Path, name: str, progress: Callable[[str], None] | None = None
+) -> Path:
+    """The report's ``name`` ("vae" or "mlp") checkpoint in ``folder``, trained if needed.
+
+    Reused when it matches the dataset (`ensure_dataset`, which must exist), the
+    settings and this environment.
+    """
+    from dataclasses import asdict
+
+    from vaisdc_mj.model.errors import ConfigError
+    from vaisdc_mj.model.provenance import fingerprint
+    from vaisdc_mj.studies.vae.figures import plot_loss
+    from vaisdc_mj.studies.vae.model import VAEConfig, load_checkpoint, save_checkpoint, train_vae
+
+    data = ensure_dataset(folder)
+    vcfg = VAEConfig(**REPORT_VAE, **({"model": "mlp"} if name == "mlp" else {}))
+    ckpt_path = folder / f"{name}.ckpt"
+    if ckpt_path.is_file():
+        try:
+            ck = load_checkpoint(ckpt_path, dataset_hash=data.content_hash)
+            if (
+                ck["config"] == asdict(vcfg)
+                and fingerprint(ck.get("versions", {})) == fingerprint()
+            ):
+                return ckpt_path
+        except ConfigError:
+            pass
+    if progress:
+        progress(f"training the {name.upper()} (at most {vcfg.epochs} epochs)")
+    ck = train_vae(data, vcfg, progress=_epoch_progress(name.upper(), progress))
+    save_checkpoint(ck, ckpt_path)
+    plot_loss(ck["history"], folder / f"{name}.loss.png")
+    return ckpt_path
+
+
+def ensure_vae(
+    folder: Path, progress: Callable[[str], None] | None = None
+) -> tuple[Path, Path, Path]:
+    """The report's dataset, VAE and MLP checkpoints in ``folder``: reused when they match."""
+    ensure_dataset(folder, progress)
+    return (folder / "dataset.npz", ensure_checkpoint(folder, "vae", progress),
+            ensure_checkpoint(folder, "mlp", progress))  # fmt: skip
 
 
 def _background_say(msg: str) -> None:
@@ -291,17 +311,24 @@ def _background_say(msg: str) -> None:
     print(f"[vaisdc-mj] (in the background) {msg}", file=sys.stderr, flush=True)
 
 
-def _ensure_vae_quietly(folder: Path) -> tuple[Path, Path, Path]:
-    return ensure_vae(folder, _background_say)
+def _dataset_quietly(folder: Path) -> Path:
+    ensure_dataset(folder, _background_say)
+    return folder / "dataset.npz"
+
+
+def _vae_quietly(folder: Path) -> Path:
+    return ensure_checkpoint(folder, "vae", _background_say)
 
 
 def start_vae(folder: Path):
-    """`ensure_vae` in a worker process of its own, started now; ``.result()`` waits for it.
+    """The VAE's dataset, then its training, in a worker process of their own, started now.
 
-    The VAE's dataset and training are two thirds of the main job's time and need none
-    of its other stages, so they run on the second core while those run. Training is
-    seeded and single-threaded, so the checkpoints are the same bytes as in this process.
-    The worker dies with this process (`vaisdc_mj.studies.fanout`).
+    Returns ``(dataset, vae)`` futures (``.result()`` waits). They are most of the main
+    job's time and need none of its other stages, so they run on the second core while
+    those run; the MLP, which needs the dataset only, trains in this process at the VAE
+    stage, beside the VAE's last epochs. Training is seeded and single-threaded, so the
+    checkpoints are the same bytes as in one process. The worker dies with this process
+    (`vaisdc_mj.studies.fanout.die_with_parent`).
     """
     import multiprocessing as mp
     import os
@@ -312,9 +339,9 @@ def start_vae(folder: Path):
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=die_with_parent,
                                initargs=(os.getpid(),))  # fmt: skip
-    job = pool.submit(_ensure_vae_quietly, folder)
-    pool.shutdown(wait=False)  # the worker ends with its one job
-    return job
+    jobs = (pool.submit(_dataset_quietly, folder), pool.submit(_vae_quietly, folder))
+    pool.shutdown(wait=False)  # the worker ends with its two jobs
+    return jobs
 
 
 #: The report's stages, in order: `make_report` announces each as it starts.
@@ -352,7 +379,8 @@ def make_report(
             stage(f"{name} (skipped)" if skipped else name)
 
     out.mkdir(parents=True, exist_ok=True)
-    vae_job = start_vae(Path("results/vae") if vae_dir is None else vae_dir)
+    vae_folder = Path("results/vae") if vae_dir is None else vae_dir
+    data_job, vae_job = start_vae(vae_folder)
     parts = [
         "# vaisdc-mj report: the paper model\n",
         "Controllers designed on the linearised model, run on the nonlinear paper model "
@@ -391,9 +419,11 @@ def make_report(
         clamped = _clamped_model(models)
         parts.append(render_clip(clip, out, seed=seed, progress=progress, design=clamped))
     next_stage()
-    if progress:
-        progress("waiting for the VAE's dataset and training (started in the background)")
-    vae_data, vae_ckpt, mlp_ckpt = vae_job.result()
+    vae_data = data_job.result()
+    mlp_ckpt = ensure_checkpoint(vae_folder, "mlp", progress)  # beside the VAE's training
+    if progress and not vae_job.done():
+        progress("waiting for the VAE's training (in the background)")
+    vae_ckpt = vae_job.result()
     next_stage()
     rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data,
                  mlp=mlp_ckpt)  # fmt: skip
