@@ -263,12 +263,13 @@ def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
     `STABILITY_GRID` forces evenly over ``[lo, hi]`` plus the plant's buckling load
     when it lies there (bisection), so a band of instability narrower than the grid's
     spacing around that load is not stepped over. Returns the largest closed-loop
-    eigenvalue magnitude, the forces where it is >= 1 (their range and count), and
+    eigenvalue magnitude, the forces where it exceeds 1 by more than
+    `vaisdc_mj.studies.linearize.NEUTRAL` (their range and count), and
     the grid; the radius is None for a controller whose law has memory (PID).
     """
     from vaisdc_mj.sim.plants import make_plant, plant_settings
     from vaisdc_mj.studies.experiment import config_controller
-    from vaisdc_mj.studies.linearize import controller_gain
+    from vaisdc_mj.studies.linearize import NEUTRAL, controller_gain
     from vaisdc_mj.studies.sweep import build_run
 
     settings = plant_settings("mujoco", {k: v for k, v in cfg["plant"].items() if k != "kind"})
@@ -284,7 +285,8 @@ def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
             break
         lin = _linearized(settings, float(f))
         radius.append(float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C)))))
-    bad = [] if radius is None else [f for f, r in zip(forces, radius, strict=True) if r >= 1.0]
+    bad = [] if radius is None else [f for f, r in zip(forces, radius, strict=True)
+                                     if r > 1.0 + NEUTRAL]  # fmt: skip
     return {
         "closed_loop_spectral_radius": None if radius is None else max(radius),
         "unstable_forces": {

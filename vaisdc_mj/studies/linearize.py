@@ -44,6 +44,7 @@ __all__ = [
     "band",
     "band_markdown",
     "model_band",
+    "NEUTRAL",
 ]
 
 #: Central-difference step: 1e-6 showed spurious fast modes in MuJoCo probes, 1e-5 did not.
@@ -297,6 +298,12 @@ def controllability_margin(A: np.ndarray, B: np.ndarray, k: int = 4) -> float:
                                    compute_uv=False)[-1] for v in slow))  # fmt: skip
 
 
+#: A closed-loop radius within this of 1 is neutral, not unstable: a stuck tip's lateral
+#: position has an eigenvalue at 1 (friction keeps no position), which the finite
+#: differences place within about 1e-6 of it.
+NEUTRAL = 1e-5
+
+
 def band(
     plant: MujocoPlant,
     lo: float,
@@ -315,7 +322,7 @@ def band(
 
     Returns:
         ``{"forces", "margin", "spectral_radius": {name: [...]}, "buckling_onset",
-        "unstable_forces": {name: [forces with radius >= 1]}}``.
+        "unstable_forces": {name: [forces with radius > 1 + NEUTRAL]}}``.
     """
     onset = buckling_onset(plant, lo, hi)
     forces = np.linspace(lo, hi, n)
@@ -336,7 +343,7 @@ def band(
         "buckling_onset": onset,
         "spectral_radius": radius,
         "unstable_forces": {k: [float(f) for f, r in zip(forces, v, strict=True)
-                                if r is not None and r >= 1.0] for k, v in radius.items()},
+                                if r is not None and r > 1.0 + NEUTRAL] for k, v in radius.items()},
     }  # fmt: skip
 
 
@@ -368,9 +375,11 @@ def band_markdown(b: dict[str, Any], title: str) -> str:
              f"({mg.max() / mg[i]:.3g}x below the largest).", ""]  # fmt: skip
     for name, bad in b["unstable_forces"].items():
         if not bad:
-            lines.append(f"- {name}: closed-loop spectral radius below 1 at every force.")
+            lines.append(
+                f"- {name}: closed-loop spectral radius at most 1 (+{NEUTRAL:g}) at every force."
+            )
         else:
-            lines.append(f"- {name}: unstable (radius >= 1) at {len(bad)} of {len(f)} forces, "
+            lines.append(f"- {name}: unstable (radius > 1 + {NEUTRAL:g}) at {len(bad)} of {len(f)} forces, "
                          f"{min(bad):.4g} to {max(bad):.4g} N.")  # fmt: skip
     return "\n".join(lines) + "\n"
 
