@@ -137,18 +137,17 @@ def _refine_flips(nodes: dict[float, tuple[np.ndarray, np.ndarray]], solve) -> N
     """
     K = np.array([nodes[f][1][0] for f in sorted(nodes)])
     big = FLIP_SHARE * np.abs(K).max(axis=0)
+
+    def flips(a: float, b: float) -> bool:
+        ka, kb = nodes[a][1][0], nodes[b][1][0]
+        return bool(np.any((np.sign(ka) != np.sign(kb)) & (np.maximum(abs(ka), abs(kb)) >= big)))
+
     fs = sorted(nodes)
-    for a, b in zip(fs[:-1], fs[1:], strict=True):
-        lo, hi = a, b
-        while hi - lo > FLIP_WIDTH * hi:
-            ka, kb = nodes[lo][1][0], nodes[hi][1][0]
-            if not np.any((np.sign(ka) != np.sign(kb)) & (np.maximum(abs(ka), abs(kb)) >= big)):
-                break
+    for lo, hi in zip(fs[:-1], fs[1:], strict=True):
+        while hi - lo > FLIP_WIDTH * hi and flips(lo, hi):
             mid = 0.5 * (lo + hi)
             nodes[mid] = solve(mid)
-            km = nodes[mid][1][0]
-            flips_left = np.any((np.sign(ka) != np.sign(km)) & (np.maximum(abs(ka), abs(km)) >= big))
-            lo, hi = (lo, mid) if flips_left else (mid, hi)
+            lo, hi = (lo, mid) if flips(lo, mid) else (mid, hi)
 
 
 @functools.lru_cache(maxsize=64)
