@@ -324,3 +324,29 @@ def test_batch_laws_equal_the_controllers_call_by_call(params, case):
         assert [c.qp_failures for c in group] == [c.qp_failures for c in alone]
     if case == "mpc-long":
         assert fallbacks == {"", "shifted", "lqr"}
+
+
+def test_a_gain_table_does_not_blend_a_sign_flip_across_a_grid_interval():
+    # A gain that flips sign at 2 N over 1e-3 N (as at a loss of controllability): the
+    # table bisects the interval around it, so one grid interval no longer blends +10
+    # and -10 into ~0 over a whole geometric step; a smooth gain is left alone.
+    from controllers.riccati import FLIP_WIDTH, RiccatiTable, _refine_flips
+
+    def solve(f):
+        k = np.array([[10.0 * np.tanh((f - 2.0) / 1e-3), 1.0, 1.0, 1.0]])
+        return np.eye(4), k
+
+    grid = np.geomspace(0.25, 40.0, 160)
+    nodes = {float(f): solve(float(f)) for f in grid}
+    _refine_flips(nodes, solve)
+    fs = sorted(nodes)
+    table = RiccatiTable(tuple(fs), np.array([nodes[f][0] for f in fs]),
+                         np.array([nodes[f][1][0] for f in fs]))  # fmt: skip
+    i = int(np.searchsorted(fs, 2.0))
+    assert fs[i] - fs[i - 1] <= FLIP_WIDTH * fs[i] * 1.0001
+    for f in (1.99, 2.01):  # within the old interval, away from the flip itself
+        assert table.gain(f)[0] == pytest.approx(solve(f)[1][0, 0], rel=1e-3)
+    smooth = {float(f): (np.eye(4), np.array([[f, 1.0, 1.0, 1.0]])) for f in grid}
+    before = dict(smooth)
+    _refine_flips(smooth, lambda f: (np.eye(4), np.array([[f, 1.0, 1.0, 1.0]])))
+    assert smooth.keys() == before.keys()
