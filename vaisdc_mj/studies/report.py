@@ -296,15 +296,6 @@ def ensure_checkpoint(
     return ckpt_path
 
 
-def ensure_vae(
-    folder: Path, progress: Callable[[str], None] | None = None
-) -> tuple[Path, Path, Path]:
-    """The report's dataset, VAE and MLP checkpoints in ``folder``: reused when they match."""
-    ensure_dataset(folder, progress)
-    return (folder / "dataset.npz", ensure_checkpoint(folder, "vae", progress),
-            ensure_checkpoint(folder, "mlp", progress))  # fmt: skip
-
-
 def _background_say(msg: str) -> None:
     import sys
 
