@@ -509,7 +509,31 @@ def bench_sweep(
 
 
 EVAL_TARGETS = {"eval_1000_episodes_max_s": 60.0, "batch_over_single_rate_min": 1.8,
-                "suite_3x200_episodes_max_s": 60.0}  # fmt: skip
+                "suite_3x200_episodes_max_s": 60.0, "batch_over_floor_max": 1.2}  # fmt: skip
+
+
+def _physics_floor(plant: Any, scenarios: list) -> float:
+    """Wall time of the physics alone for ``scenarios``: the same rows, steps and threads.
+
+    A fresh ``mujoco.batch.Batch`` over every CPU, each row in its episode's initial
+    state with the press at 1 N, stepped all its physics steps in one call: no
+    controller, force profile, observer or recording. The batched evaluation's wall time
+    over this is its cost above the engine's own.
+    """
+    import mujoco
+
+    m, lay = plant.model, plant.layout
+    b = mujoco.batch.Batch(m, len(scenarios), 0, persistent=True)
+    rows = {name: b.bind(name) for name in ("qpos", "qvel", "ctrl")}
+    for i, sc in enumerate(scenarios):
+        plant.reset(sc)
+        for name, arr in rows.items():
+            arr[i] = getattr(plant.data, name)
+    rows["ctrl"][:, lay.press] = -1.0 / lay.press_gear
+    steps = round(scenarios[0].duration / plant.timestep)
+    t0 = time.perf_counter()
+    b.step(None, steps, 0)
+    return time.perf_counter() - t0
 
 
 def _eval_scenarios(n: int, seed: int, duration: float) -> list:
@@ -573,7 +597,8 @@ def bench_eval(
     ratio reported is the median over the rounds. The suite task: `evaluate` of PID,
     LQR and MPC on ``soft_tool/runout_force`` with ``suite_episodes`` each, batched on
     a pool of every CPU, against a tenth of them one at a time through the
-    dm_control environment on the same pool (the issue's evaluation command).
+    dm_control environment on the same pool (the issue's evaluation command). Each
+    round's batch is also timed against its physics floor (`_physics_floor`).
     """
     import os
 
@@ -589,8 +614,8 @@ def bench_eval(
     cut_s = np.linspace(0, single_episodes, rounds + 1).round().astype(int)
     results: dict[str, Any] = {}
     for name in ("lqr", "mpc"):
-        t_single = t_batch = 0.0
-        n_single, same, stable, ratios_r = 0, True, [], []
+        t_single = t_batch = t_floor = 0.0
+        n_single, same, stable, ratios_r, floor_r = 0, True, [], [], []
         for r in range(rounds):
             part = scs[cut_b[r] : cut_b[r + 1]]
             ns = min(int(cut_s[r + 1] - cut_s[r]), len(part))
@@ -605,6 +630,9 @@ def bench_eval(
             tb = time.perf_counter() - t0
             t_single, t_batch, n_single = t_single + ts, t_batch + tb, n_single + ns
             ratios_r.append((len(part) / tb) / (ns / ts))
+            tf = _physics_floor(plant, part)
+            t_floor += tf
+            floor_r.append(tb / tf)
             same = same and all(np.array_equal(a.z, b.z) and np.array_equal(a.u, b.u)
                                 for a, b in zip(single, batch, strict=False))  # fmt: skip
             stable += [compute_metrics(tr)["stable"] for tr in batch]
@@ -615,11 +643,15 @@ def bench_eval(
             "episodes": episodes,
             "rounds": rounds,
             "round_ratios": ratios_r,
+            "physics_floor_s": t_floor,
+            "round_batch_over_floor": floor_r,
             "identical_to_single": bool(same),
             "stable_fraction": float(np.mean(stable)),
         }
     ratios = {f"{n}_batch_over_single": float(np.median(r["round_ratios"]))
               for n, r in results.items()}  # fmt: skip
+    for n, r in list(results.items()):
+        ratios[f"{n}_batch_over_physics_floor"] = float(np.median(r["round_batch_over_floor"]))
     suite = _bench_suite_eval(suite_episodes, say)
     ratios["suite_batched_over_one_at_a_time"] = (
         suite["batched_episodes_per_s"] / suite["one_at_a_time_episodes_per_s"]
@@ -633,6 +665,9 @@ def bench_eval(
         )
         >= EVAL_TARGETS["batch_over_single_rate_min"],
         "identical": all(r["identical_to_single"] for r in results.values()) and suite["identical"],
+        # The LQR's: the physics-bound case (an MPC step costs more than the physics).
+        "batch_over_floor_max": ratios["lqr_batch_over_physics_floor"]
+        <= EVAL_TARGETS["batch_over_floor_max"],
         "suite_3x200_episodes_max_s": suite["batched_wall_s"] * 600 / (3 * suite_episodes)
         <= EVAL_TARGETS["suite_3x200_episodes_max_s"],
     }
