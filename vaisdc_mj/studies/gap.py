@@ -194,6 +194,12 @@ def _variant_key(plant: dict[str, Any]) -> str:
     return config_hash({k: v for k, v in plant.items()})[:12]
 
 
+#: Identified models of this process, by (plant config hash, identify settings): the
+#: identification is seeded and does not depend on the scenario, so the main job's two
+#: scenarios identify each plant variant once.
+_IDENTIFIED: dict[tuple[str, Any], Any] = {}
+
+
 def close_runs(
     runs: list[dict[str, Any]],
     out: Path,
@@ -218,11 +224,16 @@ def close_runs(
         key = _variant_key(plant)
         if key not in models:
             settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
-            if progress:
-                progress(f"identifying {_variant(cfg)}")  # (it names a base other than clamped)
-            meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
-                    "versions": versions(), "code": code_revision()}  # fmt: skip
-            model = identify(lambda settings=settings: make_plant("mujoco", settings), s, meta)
+            memo = (config_hash(plant), s)
+            if memo not in _IDENTIFIED:
+                if progress:
+                    progress(f"identifying {_variant(cfg)}")  # (it names a base other than clamped)
+                meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
+                        "versions": versions(), "code": code_revision()}  # fmt: skip
+                _IDENTIFIED[memo] = identify(
+                    lambda settings=settings: make_plant("mujoco", settings), s, meta
+                )
+            model = _IDENTIFIED[memo]
             path = out / "models" / f"{key}.json"
             path.parent.mkdir(parents=True, exist_ok=True)
             save_design_model(model, path)
