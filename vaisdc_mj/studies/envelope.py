@@ -51,6 +51,7 @@ RANGES = {"slope": (0.0, 4.0), "jump": (0.0, 20.0), "noise": (0.0, 0.05), "delay
 #: The constant-force scan: every 0.25 N from 0.5 to 5 N, and every 0.02 N over 2.3-2.6 N.
 CONSTANT_FORCES = tuple(sorted({float(round(v, 4)) for v in
                                 [*np.arange(0.5, 5.0001, 0.25), *np.arange(2.3, 2.6001, 0.02)]}))  # fmt: skip
+_SCAN_THETA0, _SCAN_T = 0.2, 10.0  # the scan's initial chord angle (rad) and run length (s)
 #: How far each range may grow, and why there: (bound, reason).
 BOUNDS = {
     "slope": (99.9, "f = 1 + 10 a reaches the press actuator's 1000 N"),
@@ -287,10 +288,9 @@ def constant_force_scan(
     ``runs``: ``trials -> stable?`` (`stable_runs`: one at a time or one batch);
     stable is `compute_metrics`'s (``|theta| <= 0.05`` rad over the last second).
     """
-    base = get_scenario("linear")
-    scan = [(c, dataclasses.replace(base, name="constant", duration=10.0,
-                                    initial_state=(0.0, 0.2, 0.0, 0.0),
-                                    force=ConstantForce(value=float(f))))
+    base = dataclasses.replace(get_scenario("linear"), name="constant", duration=_SCAN_T,
+                               initial_state=(0.0, _SCAN_THETA0, 0.0, 0.0))  # fmt: skip
+    scan = [(c, dataclasses.replace(base, force=ConstantForce(value=float(f))))
             for c in controllers for f in forces]  # fmt: skip
     oks = runs(scan)
     out = {}
@@ -298,7 +298,7 @@ def constant_force_scan(
         bad = [float(sc.force.value) for (name, sc), ok in zip(scan, oks, strict=True)
                if name == c and not ok]  # fmt: skip
         out[c] = {"unstable": bad, "forces": [float(f) for f in forces], "unit": "N",
-                  "theta0": 0.2, "duration": 10.0}  # fmt: skip
+                  "theta0": _SCAN_THETA0, "duration": _SCAN_T}  # fmt: skip
     return out
 
 

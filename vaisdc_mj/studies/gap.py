@@ -260,12 +260,11 @@ def _linearized(settings: Any, f: float):
 
 @functools.lru_cache(maxsize=64)
 def _grid(settings: Any, lo: float, hi: float) -> tuple[float, ...]:
+    # Per variant and range (its bisection for the buckling load serves every row of it).
     from vaisdc_mj.sim.plants import make_plant
-    from vaisdc_mj.studies.linearize import buckling_onset
+    from vaisdc_mj.studies.linearize import force_grid
 
-    forces = np.linspace(lo, hi, STABILITY_GRID)
-    onset = buckling_onset(make_plant("mujoco", settings), lo, hi) if hi > lo else None
-    return tuple(np.sort(np.append(forces, onset)) if onset is not None else forces)
+    return tuple(force_grid(make_plant("mujoco", settings), lo, hi, STABILITY_GRID)[0])
 
 
 def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
@@ -280,7 +279,7 @@ def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
     """
     from vaisdc_mj.sim.plants import make_plant, plant_settings
     from vaisdc_mj.studies.experiment import config_controller
-    from vaisdc_mj.studies.linearize import NEUTRAL, controller_gain
+    from vaisdc_mj.studies.linearize import NEUTRAL, closed_loop_radius, controller_gain
     from vaisdc_mj.studies.sweep import build_run
 
     settings = plant_settings("mujoco", {k: v for k, v in cfg["plant"].items() if k != "kind"})
@@ -294,8 +293,7 @@ def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
         if K is None:
             radius = None
             break
-        lin = _linearized(settings, float(f))
-        radius.append(float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C)))))
+        radius.append(closed_loop_radius(_linearized(settings, float(f)), K))
     bad = [] if radius is None else [f for f, r in zip(forces, radius, strict=True)
                                      if r > 1.0 + NEUTRAL]  # fmt: skip
     return {

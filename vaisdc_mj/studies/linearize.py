@@ -43,6 +43,8 @@ __all__ = [
     "controllability_margin",
     "band",
     "band_markdown",
+    "closed_loop_radius",
+    "force_grid",
     "model_band",
     "NEUTRAL",
 ]
@@ -304,6 +306,22 @@ def controllability_margin(A: np.ndarray, B: np.ndarray, k: int = 4) -> float:
 NEUTRAL = 1e-5
 
 
+def closed_loop_radius(lin: Linearization, K: np.ndarray) -> float:
+    """Spectral radius of the law ``u = -K z`` (``z = C x``) on the linearised plant."""
+    return float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
+
+
+def force_grid(plant: MujocoPlant, lo: float, hi: float, n: int) -> tuple[np.ndarray, float | None]:
+    """``n`` forces evenly over ``[lo, hi]`` plus the buckling load there, and that load.
+
+    The load (`buckling_onset`, None when the straight tool does not turn unstable in the
+    range) joins the grid so that a band narrower than its spacing is not stepped over.
+    """
+    forces = np.linspace(lo, hi, n)
+    onset = buckling_onset(plant, lo, hi) if hi > lo else None
+    return (np.sort(np.append(forces, onset)) if onset is not None else forces), onset
+
+
 def band(
     plant: MujocoPlant,
     lo: float,
@@ -324,10 +342,7 @@ def band(
         ``{"forces", "margin", "spectral_radius": {name: [...]}, "buckling_onset",
         "unstable_forces": {name: [forces with radius > 1 + NEUTRAL]}}``.
     """
-    onset = buckling_onset(plant, lo, hi)
-    forces = np.linspace(lo, hi, n)
-    if onset is not None:
-        forces = np.sort(np.append(forces, onset))
+    forces, onset = force_grid(plant, lo, hi, n)
     margin: list[float] = []
     radius: dict[str, list[float | None]] = {k: [] for k in (gains or {})}
     for f in forces:
@@ -335,8 +350,7 @@ def band(
         margin.append(controllability_margin(lin.A, lin.B))
         for name, ctrl in (gains or {}).items():
             K = controller_gain(ctrl, float(f))
-            radius[name].append(None if K is None else float(np.max(np.abs(
-                np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C)))))  # fmt: skip
+            radius[name].append(None if K is None else closed_loop_radius(lin, K))
     return {
         "forces": forces.tolist(),
         "margin": margin,

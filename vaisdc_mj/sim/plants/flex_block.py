@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import time
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -70,30 +69,33 @@ class FlexBlock:
 
 
 def flex_block(model_dir: Path | None = None, **over: float) -> FlexBlock:
-    """The scene's flex block (``flex_*`` numerics of ``scene.xml``), with overrides."""
-    from vaisdc_mj.sim.plants.mujoco_model import model_dir as default_dir
+    """The scene's flex block (its ``flex_*`` numerics), with overrides.
 
-    folder = Path(model_dir) if model_dir else default_dir()
-    scene, tool = ET.parse(folder / "scene.xml").getroot(), ET.parse(folder / "soft_tool.xml")
-    nums = {el.get("name"): [float(v) for v in el.get("data", "").split()]
-            for el in scene.iter("numeric")}  # fmt: skip
-    r_tip = None
-    for d in tool.getroot().iter("default"):
-        g = d.find("geom")
-        if d.get("class") == "tip" and g is not None:
-            r_tip = float(g.get("size", "nan").split()[0])
-    try:
-        block = FlexBlock(
-            young=nums["flex_young"][0],
-            poisson=nums["flex_poisson"][0],
-            density=nums["flex_density"][0],
-            size=tuple(nums["flex_size"][:3]),  # type: ignore[arg-type]
-            finest=nums["flex_finest"][0],
-            growth=nums["flex_growth"][0],
-            tip_radius=float("nan") if r_tip is None else r_tip,
-        )
-    except (KeyError, IndexError):
-        raise ConfigError(f"{str(folder / 'scene.xml')!r} lacks a flex_* numeric") from None
+    Read from the compiled soft-tool model (the tip sphere's radius too), as every
+    other constant is.
+    """
+    from vaisdc_mj.sim.plants.mujoco_model import ChainSettings, build_model
+
+    dirname = None if model_dir is None else str(model_dir)
+    m = build_model(ChainSettings(segments=1, tissue="ideal", model_dir=dirname)).model
+
+    def num(name: str, k: int = 1) -> list[float]:
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+        if i < 0 or m.numeric_size[i] < k:
+            raise ConfigError(f"the soft-tool scene lacks the numeric {name!r} ({k} values)")
+        a = m.numeric_adr[i]
+        return [float(v) for v in m.numeric_data[a : a + k]]
+
+    tip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom")
+    block = FlexBlock(
+        young=num("flex_young")[0],
+        poisson=num("flex_poisson")[0],
+        density=num("flex_density")[0],
+        size=tuple(num("flex_size", 3)),  # type: ignore[arg-type]
+        finest=num("flex_finest")[0],
+        growth=num("flex_growth")[0],
+        tip_radius=float(m.geom_size[tip, 0]),
+    )
     return replace(block, **over) if over else block
 
 
