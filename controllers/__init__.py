@@ -129,6 +129,12 @@ def make_controller(
             "expected a DesignModel (for parameters: PaperDesignModel(params))"
         )
     settings = controller_settings(name, overrides)
-    ctrl = CONTROLLERS[name].cls(model, dt, settings)
+    cls = CONTROLLERS[name].cls
+    if model.n_states != 4 and not issubclass(cls, LQR):
+        raise ConfigError(
+            f"{name} needs a 4-state design model; {model.kind!r} "
+            f"{model.source or ''!s} has {model.n_states} states (only lqr takes it)"
+        )
+    ctrl = cls(model, dt, settings)
     ctrl.name = name
     return ctrl

@@ -28,12 +28,16 @@ class Observation:
         f_measured: The measured tissue force (N).
         f_preview: Forces at ``t, t + dt, ...`` for controllers that ask for a preview
             (``preview_steps > 0``); None otherwise.
+        x: The plant's full state (the coordinates of a full-state design model), for
+            controllers with ``full_state`` (the oracle), noise-free; None otherwise or
+            when the plant offers none.
     """
 
     t: float
     z: np.ndarray
     f_measured: float
     f_preview: np.ndarray | None = None
+    x: np.ndarray | None = None
 
 
 @dataclass
@@ -84,6 +88,8 @@ class Controller(abc.ABC):
     name: str = ""
     #: Number of future force samples the controller wants in ``Observation.f_preview``.
     preview_steps: int = 0
+    #: Whether the controller reads the plant's full state (``Observation.x``).
+    full_state: bool = False
 
     @abc.abstractmethod
     def reset(self) -> None:

@@ -17,7 +17,7 @@ from controllers.base import (
 )
 from controllers.riccati import check_weights, riccati, riccati_table
 from vaisdc_mj.model.design import DesignModel, design_model
-from vaisdc_mj.model.errors import check_positive
+from vaisdc_mj.model.errors import ConfigError, NumericalError, all_finite, check_positive
 from vaisdc_mj.model.params import U_MAX, ModelParams
 
 __all__ = ["LQR", "LQRSettings", "PAPER_Q", "PAPER_R"]
@@ -61,6 +61,10 @@ class LQRSettings:
 class LQR(Controller):
     """``u = sat(-K(f) z)``, with ``K`` from the Riccati equation at the measured force.
 
+    On a full-state design model (`FullStateDesignModel`, the oracle) the law is
+    ``u = sat(-K(f) (x - x0(f)))`` on the plant's full state ``x`` (``Observation.x``),
+    with the state weight ``C' Q C``: the same weights on ``z = C (x - x0)``.
+
     Args:
         model: The design model (`DesignModel`; `ModelParams` are taken as the paper's).
         dt: Control period (s).
@@ -74,7 +78,20 @@ class LQR(Controller):
         self.dt = check_positive("dt", dt)
         self.settings = s = settings or LQRSettings()
         Q, R = check_weights(s.Q, s.R, "lqr")
-        self._table = riccati_table(design, Q, R, dt if s.discrete else None)
+        self.full_state = design.n_states != 4
+        if self.full_state:
+            if not s.discrete:
+                raise ConfigError(
+                    f"lqr.discrete=False needs a 4-state design model; {design.kind!r} is "
+                    "a full-state model of one control period"
+                )
+            Q = design.C.T @ Q @ design.C  # the weights on z, through z = C (x - x0)
+        if self.full_state:  # tabulated over the model's own force range (it holds nothing beyond)
+            fs = design.forces
+            span = (float(fs[0]), float(fs[-1]) if fs[-1] > fs[0] else 2.0 * float(fs[0]))
+            self._table = riccati_table(design, Q, R, dt, span, n=64)
+        else:
+            self._table = riccati_table(design, Q, R, dt if s.discrete else None)
         self._fixed = (
             None
             if s.schedule
@@ -85,11 +102,13 @@ class LQR(Controller):
         """LQR is memoryless."""
 
     def gain(self, f: float) -> np.ndarray:
-        """Return the gain row ``K`` (4,) used at force ``f``."""
+        """Return the gain row ``K`` (4,), or (nx,) on a full-state model, used at force ``f``."""
         return self._fixed if self._fixed is not None else self._table.gain(f)
 
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
         """Return the saturated LQR input."""
+        if self.full_state:
+            return self._full(obs)
         z = check_state(obs.z, obs.t)
         f = self._finite_force(obs)
         K = self.gain(f)
@@ -98,12 +117,33 @@ class LQR(Controller):
         s = self.settings
         return min(max(u, s.u_min), s.u_max), ControlInfo(status="explicit")
 
+    def _full(self, obs: Observation) -> tuple[float, ControlInfo]:
+        # The oracle's law on the plant's full state, about the equilibrium at the force.
+        f = self._finite_force(obs)
+        if obs.x is None:
+            raise ConfigError(
+                "lqr on a full-state design model needs the plant's full state; "
+                "this plant offers none"
+            )
+        x = np.asarray(obs.x, dtype=float)
+        if x.shape != (self.design.n_states,):
+            raise ConfigError(
+                f"full state has shape {x.shape}; the design model "
+                f"{self.design.source or ''!s} has {self.design.n_states} states"
+            )
+        if not all_finite(x):
+            raise NumericalError(f"full state at t={obs.t:.6g} is not finite")
+        u = -float(self.gain(f) @ (x - self.design.equilibrium(f)))
+        s = self.settings
+        return min(max(u, s.u_min), s.u_max), ControlInfo(status="explicit")
+
     def batch_key(self) -> Hashable:
         """LQRs with one gain table (shared by equal designs) and equal settings.
 
-        None for a subclass with its own law: `LQRLaw` computes this class's.
+        None for a subclass with its own law (`LQRLaw` computes this class's) and
+        on a full-state model (called one episode at a time).
         """
-        if type(self).__call__ is not LQR.__call__:
+        if type(self).__call__ is not LQR.__call__ or self.full_state:
             return None
         return ("lqr", id(self._table), self.settings)
 

@@ -19,10 +19,10 @@ import numpy as np
 from scipy.linalg import solve_continuous_are, solve_discrete_are
 
 from vaisdc_mj.model.design import DesignModel, design_model
-from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.errors import ConfigError, NumericalError
 from vaisdc_mj.model.params import ModelParams
 
-__all__ = ["RiccatiTable", "riccati_table", "check_weights", "riccati"]
+__all__ = ["RiccatiTable", "riccati_table", "check_weights", "riccati", "dare_doubling"]
 
 
 def check_weights(Q: tuple[float, ...], R: float, where: str) -> tuple[np.ndarray, float]:
@@ -63,9 +63,57 @@ def riccati(
         K = np.linalg.solve(Rm, B.T @ P)
     else:
         A, B = model.discrete(f, dt)
-        P = solve_discrete_are(A, B, Q, Rm)
+        try:
+            P = solve_discrete_are(A, B, Q, Rm)
+        except (ValueError, np.linalg.LinAlgError):
+            # A full-state chain's fast modes leave A nearly singular and the symplectic
+            # pencil too ill-conditioned for the Schur method (N = 20: 44 states); the
+            # doubling iteration needs no inverse of A.
+            P = dare_doubling(A, B, Q, Rm)
         K = np.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A)
     return 0.5 * (P + P.T), K
+
+
+def dare_doubling(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, tol: float = 1e-12, iters: int = 100
+) -> np.ndarray:
+    """The stabilising solution of the discrete ARE by the structure-preserving doubling algorithm.
+
+    ``P = Q + A' P A - A' P B (R + B' P B)^-1 B' P A``: ``H_k`` converges to ``P``
+    quadratically when ``(A, B)`` is stabilisable and ``(A, Q)`` detectable, without
+    inverting ``A`` (Chu, Fan, Lin, Wang 2004). Raises `NumericalError` if it does not
+    converge or its residual is not small.
+
+    Example:
+        >>> A, B = np.array([[1.0, 0.02], [0.0, 1.0]]), np.array([[0.0], [0.02]])
+        >>> P = dare_doubling(A, B, np.eye(2), np.array([[0.1]]))
+        >>> bool(np.allclose(P, solve_discrete_are(A, B, np.eye(2), np.array([[0.1]]))))
+        True
+    """
+    n = A.shape[0]
+    Ak, Gk, Hk = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
+    eye = np.eye(n)
+    for _ in range(iters):
+        W = eye + Gk @ Hk
+        V1 = np.linalg.solve(W, Ak)  # (I + G H)^-1 A
+        V2 = np.linalg.solve(W, Gk)  # (I + G H)^-1 G
+        H_next = Hk + V1.T @ Hk @ Ak
+        Gk = Gk + Ak @ V2 @ Ak.T
+        Ak = Ak @ V1
+        done = np.linalg.norm(H_next - Hk) <= tol * max(1.0, np.linalg.norm(H_next))
+        Hk = 0.5 * (H_next + H_next.T)
+        if done:
+            break
+    else:
+        raise NumericalError(
+            f"the doubling iteration for the DARE did not converge in {iters} steps"
+        )
+    P = Hk
+    S = R + B.T @ P @ B
+    res = Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(S, B.T @ P @ A) - P
+    if not np.linalg.norm(res) <= 1e-8 * max(1.0, np.linalg.norm(P)):
+        raise NumericalError(f"the DARE's doubling solution has residual {np.linalg.norm(res):.3g}")
+    return P
 
 
 @dataclass(frozen=True)
@@ -74,8 +122,8 @@ class RiccatiTable:
 
     Attributes:
         forces: Grid nodes (N), increasing.
-        P: Cost-to-go matrices, shape (n, 4, 4).
-        K: Gains, shape (n, 4).
+        P: Cost-to-go matrices, shape (n, nz, nz) (nz = 4, or a full-state model's).
+        K: Gains, shape (n, nz).
     """
 
     forces: tuple[float, ...]
@@ -160,7 +208,8 @@ def _table(
     f_hi: float,
     n: int,
 ) -> RiccatiTable:
-    Q = np.asarray(q).reshape(4, 4)
+    nz = round(len(q) ** 0.5)  # 4, or a full-state model's dimension
+    Q = np.asarray(q).reshape(nz, nz)
     nodes = {}
     for f in np.geomspace(f_lo, f_hi, n):
         nodes[float(f)] = riccati(model, float(f), Q, R, dt)

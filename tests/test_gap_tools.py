@@ -145,8 +145,18 @@ def test_gap_close_redesigns_and_closes_most_of_the_gap(tmp_path):
     assert ident["design"] == "identified" and ident["stable"] and ident["contact_fraction"] == 1.0
     assert ident["gap_closed"] >= 0.9
     assert ident["variant"] == {"segments": 5, "base": "clamped", "tissue": "axial"}
-    model = load_design_model(next((out / "models").glob("*.json")))
+    model = load_design_model(next((out / "models").glob("*[0-9a-f].json")))
     assert model.meta["plant"]["segments"] == 5 and "versions" in model.meta
+    # The oracle (LQR on the chain's full linearisation) is as good as the redesign or
+    # better, far better than the paper design, and the redesign leaves little of it.
+    oracle = ident["oracle"]
+    assert oracle == paper["oracle"] and oracle["stable"] and oracle["closed_loop_spectral_radius"]
+    assert oracle["iae"] <= 1.05 * ident["iae_mujoco"] and oracle["iae"] < 0.5 * paper["iae_mujoco"]
+    assert (
+        abs(ident["remaining_against_oracle"]) < 0.05 and paper["remaining_against_oracle"] is None
+    )
+    assert load_design_model(oracle["design_file"]).kind == "full-state"
+    assert "is the design model's and" in (out / "gap.md").read_text()
 
 
 def test_the_design_model_is_selectable_everywhere(tmp_path, capsys):

@@ -303,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
         )  # fmt: skip
         if name == "linearize":
             li.add_argument("--controllers", default="lqr,mpc")
+            li.add_argument("--save-model", action="store_true",
+                            help="write OUT/full_state_model.json: the plant's full "
+                            "linearisation over the fine grid, the oracle's design model")  # fmt: skip
             li.add_argument("--design-model", default=None,
                             help="design the controllers on this file's model (default: the paper's)")  # fmt: skip
 
@@ -565,7 +568,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     ctrls = {n: make_controller(n, given or paper, 0.02) for n in names}
     out = _prepare_out(args.out)
     config = {"plant": settings, "forces": forces, "controllers": names, "grid": args.grid,
-              "design_model": args.design_model}  # fmt: skip
+              "design_model": args.design_model, "save_model": args.save_model}  # fmt: skip
     _provenance(out / "provenance.json", args, config, None)
     rows = []
     for f in forces:
@@ -577,6 +580,17 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     if args.grid and max(forces) > min(forces):
         _say(f"the fine grid: {args.grid} forces from {min(forces):g} to {max(forces):g} N")
         fine = band(plant, min(forces), max(forces), n=args.grid, gains=ctrls)
+    if args.save_model:
+        from vaisdc_mj.model.design import save_design_model
+        from vaisdc_mj.model.provenance import code_revision, config_hash, versions
+        from vaisdc_mj.studies.linearize import force_grid, full_state_model
+
+        plant_cfg = {"kind": args.plant, **_chain_table(args)}
+        nodes = force_grid(plant, min(forces), max(forces), max(args.grid, 2))[0]
+        _say(f"the full-state model: {len(nodes)} forces from {min(forces):g} to {max(forces):g} N")
+        meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "versions": versions(),
+                "code": code_revision()}  # fmt: skip
+        save_design_model(full_state_model(plant, nodes, 0.02, meta), out / "full_state_model.json")
     write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows,
                                         "band": fine})  # fmt: skip
     md = linearize_markdown(rows, title, onset)

@@ -46,6 +46,7 @@ __all__ = [
     "design_model",
     "DesignEntry",
     "TabulatedDesignModel",
+    "FullStateDesignModel",
     "save_design_model",
     "load_design_model",
     "series_coefficients",
@@ -64,6 +65,9 @@ class DesignModel(abc.ABC):
 
     #: Registry name of the kind of model.
     kind: str = ""
+    #: Dimension of the state the model acts on: 4 (the design state z), or a plant's
+    #: full state (`FullStateDesignModel`).
+    n_states: int = 4
     u_min: float = -U_MAX
     u_max: float = U_MAX
 
@@ -238,14 +242,7 @@ class TabulatedDesignModel(DesignModel):
 
     def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
         self.check_period(dt)
-        fs = self.forces
-        f = np.clip(np.atleast_1d(np.asarray(forces, dtype=float)), fs[0], fs[-1])
-        if len(fs) == 1:
-            return np.repeat(self.Ad, len(f), 0), np.repeat(self.Bd, len(f), 0)
-        i = np.clip(np.searchsorted(fs, f, side="right") - 1, 0, len(fs) - 2)
-        w = (f - fs[i]) / (fs[i + 1] - fs[i])
-        Ad = (1 - w)[:, None, None] * self.Ad[i] + w[:, None, None] * self.Ad[i + 1]
-        Bd = (1 - w)[:, None] * self.Bd[i] + w[:, None] * self.Bd[i + 1]
+        Ad, Bd = _interpolate(self.forces, forces, self.Ad, self.Bd)
         return Ad, Bd
 
     def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
@@ -267,16 +264,112 @@ class TabulatedDesignModel(DesignModel):
                 "source": self.meta.get("source")}  # fmt: skip
 
 
-def save_design_model(model: TabulatedDesignModel, path: str | Path) -> Path:
+def _interpolate(forces: np.ndarray, f: np.ndarray, *tables: np.ndarray) -> list[np.ndarray]:
+    # Each table's entries linear in f between nodes, the end node's beyond the ends.
+    f = np.clip(np.atleast_1d(np.asarray(f, dtype=float)), forces[0], forces[-1])
+    if len(forces) == 1:
+        return [np.repeat(a, len(f), 0) for a in tables]
+    i = np.clip(np.searchsorted(forces, f, side="right") - 1, 0, len(forces) - 2)
+    w = (f - forces[i]) / (forces[i + 1] - forces[i])
+    out = []
+    for a in tables:
+        ww = w.reshape((-1,) + (1,) * (a.ndim - 1))
+        out.append((1 - ww) * a[i] + ww * a[i + 1])
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class FullStateDesignModel(DesignModel):
+    """A plant's full linearisation per force: the oracle's design model, as data.
+
+    ``x+ - x0(f) = Ad(f) (x - x0(f)) + Bd(f) u`` over one control period, with ``x``
+    the plant's full state (every joint's position and velocity: `states`), ``x0(f)``
+    the straight tool preloaded by ``f``, and ``z = C (x - x0(f))`` the design state.
+    Entries are linear in ``f`` between nodes, the end node's beyond the ends. A
+    controller designed on it reads the plant's full state (``Observation.x``); LQR
+    does (its weights act on ``z`` through ``C``), the 4-state controllers refuse it.
+
+    Attributes:
+        forces: Force nodes (N), increasing.
+        Ad: State maps (n, nx, nx).
+        Bd: Input maps (n, nx).
+        x0: Equilibria (n, nx).
+        C: Design-state map (4, nx).
+        dt: The control period of the maps (s).
+        states: Names of the entries of ``x``.
+        u_min: Lower input bound (N).
+        u_max: Upper input bound (N).
+        meta: Where it came from (plant config and hash, versions).
+
+    Example:
+        >>> import numpy as np
+        >>> m = FullStateDesignModel(np.array([1.0]), np.eye(2)[None], np.ones((1, 2)),
+        ...                          np.zeros((1, 2)), np.zeros((4, 2)), 0.02, ("a", "b"))
+        >>> m.n_states, m.discrete(1.0, 0.02)[1].shape
+        (2, (2, 1))
+    """
+
+    forces: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    x0: np.ndarray
+    C: np.ndarray
+    dt: float
+    states: tuple[str, ...]
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+    meta: dict[str, Any] = field(default_factory=dict)
+    kind = "full-state"
+
+    @property
+    def n_states(self) -> int:  # type: ignore[override]  # noqa: D102
+        return int(self.Ad.shape[1])
+
+    @property
+    def source(self) -> str | None:  # noqa: D102
+        src = self.meta.get("source")
+        return None if src is None else str(src)
+
+    check_period = TabulatedDesignModel.check_period
+
+    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        self.check_period(dt)
+        Ad, Bd = _interpolate(self.forces, forces, self.Ad, self.Bd)
+        return Ad, Bd
+
+    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
+        Ad, Bd = self.discrete_batch(np.array([f]), dt)
+        return Ad[0], Bd[0][:, None]
+
+    def equilibrium(self, f: float) -> np.ndarray:
+        """``x0(f)``: the full state of the straight tool preloaded by ``f``."""
+        return _interpolate(self.forces, np.array([f]), self.x0)[0][0]
+
+    def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:
+        """Not offered: the model exists only at its control period (one-line error)."""
+        raise ConfigError(
+            f"the full-state design model {self.source or ''!s} is discrete only "
+            f"(dt={self.dt!r} s); use a discrete design (lqr, not lqr-continuous)"
+        )
+
+    def describe(self) -> dict[str, Any]:  # noqa: D102
+        return {**super().describe(), "dt": self.dt, "forces": self.forces.tolist(),
+                "states": list(self.states), "source": self.meta.get("source")}  # fmt: skip
+
+
+def save_design_model(model: TabulatedDesignModel | FullStateDesignModel, path: str | Path) -> Path:
     """Write ``model`` as a versioned JSON file (atomically)."""
     from vaisdc_mj.model.provenance import write_json
 
     path = Path(path)
-    write_json(path, {
+    doc = {
         "format": FILE_FORMAT, "version": FILE_VERSION, "kind": model.kind, "dt": model.dt,
         "forces": model.forces.tolist(), "Ad": model.Ad.tolist(), "Bd": model.Bd.tolist(),
         "u_min": model.u_min, "u_max": model.u_max, "meta": model.meta,
-    })  # fmt: skip
+    }  # fmt: skip
+    if isinstance(model, FullStateDesignModel):
+        doc |= {"x0": model.x0.tolist(), "C": model.C.tolist(), "states": list(model.states)}
+    write_json(path, doc)
     return path
 
 
@@ -332,7 +425,42 @@ def _read_tabulated(doc: dict[str, Any], path: str) -> TabulatedDesignModel:
             f"{where}: shapes forces {forces.shape}, Ad {Ad.shape}, Bd {Bd.shape}; "
             "expected (n,), (n, 4, 4), (n, 4)"
         )
-    for name, a in (("forces", forces), ("Ad", Ad), ("Bd", Bd)):
+    _check_entries(where, (("forces", forces), ("Ad", Ad), ("Bd", Bd)))
+    meta = _check_scalars(where, path, dt, lo, hi, forces, doc)
+    for a in (forces, Ad, Bd):
+        a.setflags(write=False)  # shared by every run of the process (the loader's cache)
+    return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta)
+
+
+def _read_full_state(doc: dict[str, Any], path: str) -> FullStateDesignModel:
+    # `save_design_model`'s layout plus x0, C and the state names, every entry checked.
+    where = f"design model {path!r}"
+    try:
+        forces = np.asarray(doc["forces"], dtype=float)
+        Ad, Bd = np.asarray(doc["Ad"], dtype=float), np.asarray(doc["Bd"], dtype=float)
+        x0, C = np.asarray(doc["x0"], dtype=float), np.asarray(doc["C"], dtype=float)
+        states = tuple(str(v) for v in doc["states"])
+        dt = float(doc["dt"])
+        lo, hi = float(doc.get("u_min", -U_MAX)), float(doc.get("u_max", U_MAX))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ConfigError(f"{where} is malformed: {e}") from None
+    n = forces.shape[0] if forces.ndim == 1 else -1
+    nx = len(states)
+    if n < 1 or nx < 1 or Ad.shape != (n, nx, nx) or Bd.shape != (n, nx) or x0.shape != (n, nx) \
+            or C.shape != (4, nx):  # fmt: skip
+        raise ConfigError(
+            f"{where}: shapes forces {forces.shape}, Ad {Ad.shape}, Bd {Bd.shape}, x0 {x0.shape}, "
+            f"C {C.shape} for {nx} states; expected (n,), (n, nx, nx), (n, nx), (n, nx), (4, nx)"
+        )
+    _check_entries(where, (("forces", forces), ("Ad", Ad), ("Bd", Bd), ("x0", x0), ("C", C)))
+    meta = _check_scalars(where, path, dt, lo, hi, forces, doc)
+    for a in (forces, Ad, Bd, x0, C):
+        a.setflags(write=False)
+    return FullStateDesignModel(forces, Ad, Bd, x0, C, dt, states, lo, hi, meta)
+
+
+def _check_entries(where: str, arrays: tuple[tuple[str, np.ndarray], ...]) -> None:
+    for name, a in arrays:
         if not np.all(np.isfinite(a)):
             raise ConfigError(f"{where}: {name} holds a value that is not finite")
         big = float(np.max(np.abs(a)))
@@ -341,6 +469,12 @@ def _read_tabulated(doc: dict[str, Any], path: str) -> TabulatedDesignModel:
                 f"{where}: {name} holds {big:.3g}; expected entries within +-{_MAX_ENTRY:g} "
                 "(a discrete model of a control period)"
             )
+
+
+def _check_scalars(
+    where: str, path: str, dt: float, lo: float, hi: float, forces: np.ndarray, doc: dict[str, Any]
+) -> dict[str, Any]:
+    # The period, bounds and force nodes; returns the meta table with its source.
     for name, v in (("dt", dt), ("u_min", lo), ("u_max", hi)):
         if not math.isfinite(v):
             raise ConfigError(f"{where}: {name}={v!r} is not finite")
@@ -353,9 +487,7 @@ def _read_tabulated(doc: dict[str, Any], path: str) -> TabulatedDesignModel:
         raise ConfigError(f"{where}: meta is a {type(meta).__name__}; expected a table (object)")
     meta = dict(meta)
     meta.setdefault("source", path)
-    for a in (forces, Ad, Bd):
-        a.setflags(write=False)  # shared by every run of the process (the loader's cache)
-    return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta)
+    return meta
 
 
 @dataclass(frozen=True)
@@ -384,6 +516,11 @@ DESIGN_MODELS: dict[str, DesignEntry] = {
     ),
     "linearized": DesignEntry(
         "ZOH pairs per force of a plant's linearisation, from a file", read=_read_tabulated
+    ),
+    "full-state": DesignEntry(
+        "a plant's full linearisation per force, for full-state controllers "
+        "(the oracle: vaisdc-mj linearize --save-model)",
+        read=_read_full_state,
     ),
 }
 

@@ -24,7 +24,7 @@ from controllers.base import Controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants.chain import ChainLayout, ChainRows, chord_batch, contact_from_xpos
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
-from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
+from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant, state_indices
 from vaisdc_mj.sim.scenarios import ForceBatch, Scenario
 from vaisdc_mj.sim.simulation import ClosedLoop, Trajectory
 
@@ -104,6 +104,10 @@ class ChainBatch(ChainRows):
         th, thd = chord_batch(lay, self.qpos, self.qvel, ids)
         return np.stack([self.qpos[ids, lay.slider_q], th, self.qvel[ids, lay.slider_v], thd], 1)
 
+    def full_states(self, ids: np.ndarray, qi: np.ndarray, vi: np.ndarray) -> np.ndarray:
+        """Full states ``[qpos[qi], qvel[vi]]`` (len(ids), nx) (`MujocoPlant.full_state`)."""
+        return np.concatenate([self.qpos[ids][:, qi], self.qvel[ids][:, vi]], axis=1)
+
     def contacts(self, ids: np.ndarray) -> np.ndarray | None:
         """Whether each tip touches the tissue (`contact_from_xpos`; None: ideal tissue)."""
         lay = self.layout
@@ -150,6 +154,7 @@ def simulate_batch(
         chain.load(i, plant.data)  # ... and the batch takes it over
         loop.start(i, state)
     describe = plant.describe()
+    qi, vi, _ = state_indices(plant.model, lay)
     forces = ForceBatch([sc.force for sc in scenarios])
     while (cmd := loop.command()) is not None:
         ids, u = cmd
@@ -164,8 +169,9 @@ def simulate_batch(
             keep = ~np.isin(ids, list(failed))
             ids, t1 = ids[keep], t1[keep]
         f1 = forces(ids, t1[:, None])[:, 0]
-        loop.record(ids, t1, chain.states(ids), f1,
-                    chain.measured_forces(ids, f1), contact=chain.contacts(ids))  # fmt: skip
+        x = chain.full_states(ids, qi, vi) if loop.wants_full_state else None
+        loop.record(ids, t1, chain.states(ids), f1, chain.measured_forces(ids, f1),
+                    contact=chain.contacts(ids), x=x)  # fmt: skip
     return loop.results(describe)
 
 

@@ -237,6 +237,9 @@ class ClosedLoop:
         self.pending = [collections.deque([0.0] * sc.input_delay) for sc in scenarios]
         self._previews: dict[int, np.ndarray] = {}
         self._seen: tuple[np.ndarray, np.ndarray] | None = None  # (ids, z) of the last command
+        # The plants' full states, kept only when some controller reads them (the oracle).
+        self.wants_full_state = any(c.full_state for c in self.controllers)
+        self.now_x: list[np.ndarray | None] = [None] * n
         for c in self.controllers:
             c.reset()
         self.laws, self.group, self.slot = _batch_laws(self.controllers)
@@ -264,6 +267,7 @@ class ClosedLoop:
         self.touching[i] = state.contact is not None
         self.contact[i, 0] = bool(state.contact)
         self.now_fm[i] = state.f_measured
+        self.now_x[i] = state.x
 
     def end(self, i: int, termination: str) -> None:
         """End episode ``i`` early with ``termination`` (its completed periods are kept)."""
@@ -349,7 +353,7 @@ class ClosedLoop:
         if c.preview_steps:
             preview = sc.force.values(t + sc.dt * np.arange(c.preview_steps))
             self._previews[i] = preview
-        obs = Observation(t=t, z=z, f_measured=f, f_preview=preview)
+        obs = Observation(t=t, z=z, f_measured=f, f_preview=preview, x=self.now_x[i])
         t0 = time.perf_counter()
         try:
             uk, info = c(obs)
@@ -386,6 +390,7 @@ class ClosedLoop:
             z=z[int(np.searchsorted(ids, i))].copy(),
             f_measured=float(self.fm[i, p]),
             f_preview=self._previews.get(i),
+            x=self.now_x[i],
         )
 
     def info(self, i: int) -> ControlInfo:
@@ -410,6 +415,7 @@ class ClosedLoop:
         contact: np.ndarray | None = None,
         reward: np.ndarray | None = None,
         ended: Mapping[int, str] | None = None,
+        x: np.ndarray | None = None,
     ) -> None:
         """Store the states the plants of the running episodes reached with the last commands.
 
@@ -423,12 +429,16 @@ class ClosedLoop:
             reward: The task's reward for each step (suite plants).
             ended: The episodes that end here (the plant's termination, a hook's
                 stop) and why; a diverged state ends its episode regardless.
+            x: Their full states (len(ids), nx), kept when a controller reads them.
         """
         if len(ids) != self._running.size:
             raise ValueError(f"record of {len(ids)} episodes; {self._running.size} are running")
         p1, sel = self.period + 1, self._sel
         self.t[sel, p1], self.z[sel, p1], self.f[sel, p1] = t, z, f_true
         self.now_fm[sel] = f_measured
+        if x is not None and self.wants_full_state:
+            for j, i in enumerate(np.asarray(ids).tolist()):
+                self.now_x[i] = x[j]
         if contact is not None:
             self.contact[sel, p1] = contact
         if reward is not None:
@@ -558,5 +568,6 @@ def simulate(
             contact=None if state.contact is None else np.array([state.contact]),
             reward=None if state.reward is None else np.array([state.reward]),
             ended={0: str(why)} if why else None,
+            x=None if state.x is None else state.x[None, :],
         )
     return loop.result(0, plant.describe())

@@ -30,6 +30,7 @@ __all__ = [
     "closure_rows",
     "closure_markdown",
     "close_study",
+    "oracle_runs",
     "base_label",
 ]
 
@@ -244,6 +245,59 @@ def close_runs(
     return closed
 
 
+#: Force nodes of an oracle's full-state model over a scenario's range (plus the buckling
+#: load in it): the plant's linearisation is smooth in f, the gains' flip is refined by
+#: the Riccati table (`controllers.riccati`).
+ORACLE_NODES = 41
+
+
+def _force_range(cfg: dict[str, Any]) -> tuple[float, float]:
+    # The scenario's tissue force over its samples (from 0.05 N: the straight tool's tip
+    # position is uncontrollable at f = 0).
+    from vaisdc_mj.sim.scenarios import scenario_from_mapping
+
+    sc = scenario_from_mapping(cfg["scenario"], seed=cfg.get("seed"))
+    fv = sc.force.values(np.arange(sc.n_steps) * sc.dt)
+    return max(float(np.min(fv)), 0.05), float(np.max(fv))
+
+
+def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
+    """The oracle of each run: LQR on the MuJoCo variant's own full linearisation.
+
+    The best a linear design on a perfect model does: the plant's full state seen
+    noise-free, the LQR's weights on ``z = C x`` (`FullStateDesignModel`), the gains
+    scheduled on the measured force over the scenario's range. One per variant and
+    scenario (the same for every controller of it), in ``runs``' order; its model is
+    written to ``out/models/<variant>-oracle-<range>.json``.
+    """
+    from vaisdc_mj.model.design import save_design_model
+    from vaisdc_mj.model.provenance import code_revision, versions
+    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.studies.linearize import force_grid, full_state_model
+
+    files: dict[tuple[str, float, float], str] = {}
+    oracles = []
+    for cfg in runs:
+        plant = dict(cfg["plant"])
+        lo, hi = _force_range(cfg)
+        key = (_variant_key(plant), lo, hi)
+        if key not in files:
+            settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
+            chain = make_plant("mujoco", settings)
+            meta = {"plant": plant, "plant_hash": config_hash(plant), "force_range": [lo, hi],
+                    "versions": versions(), "code": code_revision()}  # fmt: skip
+            model = full_state_model(chain, force_grid(chain, lo, hi, ORACLE_NODES)[0], 0.02, meta)
+            path = out / "models" / f"{key[0]}-oracle-{config_hash([lo, hi])[:8]}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_design_model(model, path)
+            files[key] = str(path)
+        new = {**cfg, "controller": "lqr", "design": {"kind": "full-state", "file": files[key]},
+               "gap": False}  # fmt: skip
+        build_run(new)
+        oracles.append(new)
+    return oracles
+
+
 #: Forces of the stability grid over a scenario's range (plus the buckling load in it).
 STABILITY_GRID = 200
 
@@ -307,24 +361,35 @@ def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
     }
 
 
+def _remaining(iae: float, iae_oracle: float | None, iae_paper_designed: float) -> float | None:
+    # (IAE_redesigned - IAE_oracle) / (IAE_paper-designed - IAE_oracle); None when the
+    # paper-designed run is within 5% of the oracle (no remainder to share out).
+    if iae_oracle is None or iae_paper_designed - iae_oracle <= 0.05 * iae_oracle:
+        return None
+    return (iae - iae_oracle) / (iae_paper_designed - iae_oracle)
+
+
 def closure_rows(
-    paper_rows: list[dict[str, Any]], closed_rows: list[dict[str, Any]]
+    paper_rows: list[dict[str, Any]],
+    closed_rows: list[dict[str, Any]],
+    oracle_rows: list[dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """``gap.json`` rows: per controller and variant, paper-designed and redesigned.
 
     ``gap_closed = 1 - dIAE_redesigned / dIAE_paper_designed``, with ``dIAE`` the
     MuJoCo IAE minus the paper-designed controller's IAE on the paper plant (the
     performance the design model promises), same scenario and seed; None where the
-    paper-designed gap is within 5% of that IAE (nothing to close).
+    paper-designed gap is within 5% of that IAE (nothing to close). With
+    ``oracle_rows`` (`oracle_runs`, one per row) each row carries the oracle's IAE,
+    settling time and closed loop, and the redesigned row ``remaining_against_oracle
+    = (IAE_redesigned - IAE_oracle) / (IAE_paper-designed - IAE_oracle)``: the share of
+    what a perfect model removes that the identified model leaves.
     """
-    from vaisdc_mj.sim.scenarios import scenario_from_mapping
-
     out = []
-    for pr, cr in zip(paper_rows, closed_rows, strict=True):
+    oracle_rows = oracle_rows or [None] * len(paper_rows)
+    for pr, cr, orow in zip(paper_rows, closed_rows, oracle_rows, strict=True):
         cfg = pr["config"]
-        sc = scenario_from_mapping(cfg["scenario"], seed=cfg.get("seed"))
-        fv = sc.force.values(np.arange(sc.n_steps) * sc.dt)
-        lo, hi = max(float(np.min(fv)), 0.05), float(np.max(fv))
+        lo, hi = _force_range(cfg)
         variant = {"segments": cfg["plant"]["segments"], "base": base_label(cfg["plant"]),
                    "tissue": cfg["plant"].get("tissue", ChainSettings().tissue)}  # fmt: skip
         if pr["status"] != "done" or cr["status"] != "done":
@@ -338,19 +403,39 @@ def closure_rows(
             continue
         ref = pr["metrics"]["paper"]["iae"]
         d_pd = pr["metrics"]["plant"]["iae"] - ref
+        oracle = _oracle(orow, lo, hi)
+        iae_or = None if oracle is None else oracle["iae"]
         for design, row in (("paper", pr), ("identified", cr)):
             m = row["metrics"]["plant"]
             d = m["iae"] - ref
             out.append({
                 "controller": cfg["controller"], "variant": variant, "design": design,
                 "iae_paper_plant": ref, "iae_mujoco": m["iae"], "energy_mujoco": m["energy"],
+                "settling_paper_plant": pr["metrics"]["paper"]["settling_time"],
+                "settling_mujoco": m["settling_time"],
                 "contact_fraction": m.get("contact_fraction"), "contact_kept": m.get("contact_kept"),
                 "stable": m["stable"],
                 # No gap to close (within 5% of the promised IAE): no fraction either.
                 "gap_closed": None if design == "paper" or abs(d_pd) <= 0.05 * ref else 1.0 - d / d_pd,
+                "oracle": oracle,
+                "remaining_against_oracle": None if design == "paper" else
+                    _remaining(m["iae"], iae_or, pr["metrics"]["plant"]["iae"]),
                 **_stability(row["config"], lo, hi),
             })  # fmt: skip
     return out
+
+
+def _oracle(row: dict[str, Any] | None, lo: float, hi: float) -> dict[str, Any] | None:
+    # The oracle's run (`oracle_runs`): its metrics and its closed loop over the grid.
+    if row is None:
+        return None
+    if row["status"] != "done":
+        return {"error": row["error"], "iae": None}
+    m = row["metrics"]["plant"]
+    return {"iae": m["iae"], "settling_time": m["settling_time"], "stable": m["stable"],
+            "energy": m["energy"], "contact_kept": m.get("contact_kept"),
+            "design_file": row["config"]["design"]["file"],
+            **_stability(row["config"], lo, hi)}  # fmt: skip
 
 
 def _unstable_cell(r: dict[str, Any]) -> str:
@@ -369,8 +454,8 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
         return "n/a" if v is None else format(v, fmt)
 
     lines = [f"### Closing the gap: {title}", "",
-             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | gap closed | contact | stable | max closed-loop |eig| over f | unstable at (N) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | contact | stable | max closed-loop |eig| over f | unstable at (N) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         v = r["variant"]
         if "error" in r:
@@ -386,13 +471,53 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
         )
         closed = (f"{r['gap_closed']:.1%}" if r["gap_closed"] is not None
                   else ("" if r["design"] == "paper" else "no gap"))  # fmt: skip
+        o = r.get("oracle") or {}
+        rem = r.get("remaining_against_oracle")
+        rem_cell = "" if r["design"] == "paper" else num(rem, ".1%")
+        settle = (
+            f"{num(r.get('settling_paper_plant'), '.3g')} / {num(r.get('settling_mujoco'), '.3g')}"
+        )
         lines.append(
             f"| {r['controller']} | {v['segments']} | {v['base']} | {v['tissue']} | {r['design']} | "
             f"{r['iae_paper_plant']:.4g} | "
-            f"{r['iae_mujoco']:.4g} | {closed} | {contact} | {'yes' if r['stable'] else 'no'} | "
+            f"{r['iae_mujoco']:.4g} | {settle} | {closed} | {num(o.get('iae'), '.4g')} | {rem_cell} | "
+            f"{contact} | {'yes' if r['stable'] else 'no'} | "
             f"{num(r['closed_loop_spectral_radius'], '.4f')} | {_unstable_cell(r)} |"
         )
+    lines += _shares(rows)
     return "\n".join(lines) + "\n"
+
+
+def _shares(rows: list[dict[str, Any]]) -> list[str]:
+    # Per redesigned row: how much of what is left against the paper plant is the model
+    # (redesigned minus oracle) and how much the plant (oracle minus paper plant).
+    out = []
+    for r in rows:
+        o = r.get("oracle") or {}
+        if "error" in r or r["design"] != "identified" or o.get("iae") is None:
+            continue
+        ref, iae, iae_or = r["iae_paper_plant"], r["iae_mujoco"], o["iae"]
+        v = r["variant"]
+        what = f"{r['controller']}, N = {v['segments']} {v['base']} {v['tissue']}"
+        left = iae - ref
+        if left <= 0:
+            out.append(f"- {what}: the redesigned IAE {iae:.4g} is at or below the paper "
+                       f"plant's {ref:.4g}; the oracle's is {iae_or:.4g}.")  # fmt: skip
+            continue
+        model, plant = iae - iae_or, iae_or - ref
+        out.append(
+            f"- {what}: the redesigned IAE {iae:.4g} is {left:.4g} above the paper plant's "
+            f"{ref:.4g}; the oracle reaches {iae_or:.4g} (settling "
+            f"{'n/a' if o.get('settling_time') is None else format(o['settling_time'], '.3g')} s), "
+            f"so {model:+.4g} ({model / left:.0%}) is the design model's and {plant:+.4g} "
+            f"({plant / left:.0%}) the plant's."
+        )
+    if not out:
+        return []
+    return ["", "The oracle: LQR with the same weights on the plant's own full linearisation "
+            "(every joint's position and velocity, seen noise-free), scheduled on the measured "
+            "force: the best a linear design on a perfect model does. What is left of each "
+            "redesigned row against the paper plant:", "", *out]  # fmt: skip
 
 
 def close_study(
@@ -412,12 +537,18 @@ def close_study(
     md = gap_study(runs, out, title, workers=workers, progress=step,
                    allow_env_change=allow_env_change)  # fmt: skip
     closed = close_runs(runs, out, identify_settings, progress)
+    if progress:
+        progress("the oracles: LQR on each variant's full linearisation")
+    oracles = oracle_runs(runs, out)
+    unique = list({config_hash(c): c for c in oracles}.values())  # (one per variant and scenario)
     db = out / "gap.sqlite"
-    run_sweep(closed, db, name="gap-closed", workers=workers, progress=step,
+    run_sweep(closed + unique, db, name="gap-closed", workers=workers, progress=step,
               allow_env_change=allow_env_change)  # fmt: skip
     by_hash = {r["hash"]: r for r in read_results(db)}
     rows = closure_rows(
-        [by_hash[config_hash(c)] for c in runs], [by_hash[config_hash(c)] for c in closed]
+        [by_hash[config_hash(c)] for c in runs],
+        [by_hash[config_hash(c)] for c in closed],
+        [by_hash[config_hash(c)] for c in oracles],
     )
     write_json(out / "gap.json", rows)
     with md.open("a") as fh:

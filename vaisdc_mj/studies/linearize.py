@@ -28,10 +28,10 @@ import mujoco
 import numpy as np
 import scipy.linalg
 
-from vaisdc_mj.model.design import PaperDesignModel
+from vaisdc_mj.model.design import FullStateDesignModel, PaperDesignModel
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants.chain import OneChain, chord, set_design_state
-from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
+from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant, state_indices
 from vaisdc_mj.sim.scenarios import ConstantForce, ForceBatch
 
 __all__ = [
@@ -47,6 +47,7 @@ __all__ = [
     "force_grid",
     "model_band",
     "NEUTRAL",
+    "full_state_model",
 ]
 
 #: Central-difference step: 1e-6 showed spurious fast modes in MuJoCo probes, 1e-5 did not.
@@ -66,6 +67,8 @@ class Linearization:
         Bc: Continuous input matrix (nx, 1).
         C: Design-state map (4, nx).
         states: Names of the entries of ``x``.
+        x0: The equilibrium ``x`` (straight tool, tissue preloaded by ``force``) about
+            which the maps hold: they act on ``x - x0``.
     """
 
     force: float
@@ -76,20 +79,7 @@ class Linearization:
     Bc: np.ndarray
     C: np.ndarray
     states: tuple[str, ...]
-
-
-def _indices(plant: MujocoPlant) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    m, lay = plant.model, plant.layout
-    # The track (axial rung) is prescribed, not a state; a world-fixed block has none.
-    tracked = lay.track_q >= 0
-    qi = np.array([i for i in range(m.nq) if not (tracked and i == lay.track_q)])
-    vi = np.array([i for i in range(m.nv) if not (tracked and i == lay.track_v)])
-    names = []
-    for j in range(m.njnt):
-        if tracked and m.jnt_qposadr[j] == lay.track_q:
-            continue
-        names.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j))
-    return qi, vi, [*names, *(f"{n}_dot" for n in names)]
+    x0: np.ndarray
 
 
 def linearize_plant(
@@ -106,7 +96,7 @@ def linearize_plant(
     nsub = round(dt / ts)
     if nsub < 1 or abs(nsub * ts - dt) > 1e-9 * dt:
         raise ConfigError(f"dt={dt!r} is not a multiple of the MuJoCo timestep {ts!r}")
-    qi, vi, names = _indices(plant)
+    qi, vi, names = state_indices(plant.model, lay)
     n = len(qi)
     forces = ForceBatch([ConstantForce(value=float(f))])
     rows = OneChain(m, d, lay)
@@ -175,7 +165,45 @@ def linearize_plant(
         C[1, i] = C[3, n + i] = (tp - tm) / (2 * EPS)
     load(x0, 0.0)
     mujoco.mj_forward(m, d)
-    return Linearization(float(f), float(dt), A, B, Ac, Bc, C, tuple(names))
+    return Linearization(float(f), float(dt), A, B, Ac, Bc, C, tuple(names), x0)
+
+
+def full_state_model(
+    plant: MujocoPlant,
+    forces: Sequence[float],
+    dt: float = 0.02,
+    meta: dict[str, Any] | None = None,
+) -> FullStateDesignModel:
+    """The plant's full linearisation at each force as a design model: the oracle's.
+
+    Each node is `linearize_plant` with ``stepped=False`` (the zero-order hold of the
+    continuous model: its closed-loop radii are within about 1e-5 of the stepped
+    map's, at 1/25 of the cost); between nodes the model interpolates linearly, so
+    give a grid that holds the buckling load (`force_grid`).
+
+    Example:
+        >>> from vaisdc_mj.sim.plants import make_plant
+        >>> m = full_state_model(make_plant("mujoco"), [1.0, 2.0])
+        >>> m.n_states == len(m.states), m.C.shape[0]
+        (True, 4)
+    """
+    fs = np.unique(np.asarray(forces, dtype=float))
+    if fs.size < 1 or not np.all(fs > 0):
+        raise ConfigError(f"forces {list(forces)!r}: expected forces > 0 N")
+    lins = [linearize_plant(plant, float(f), dt, stepped=False) for f in fs]
+    lo, hi = plant.input_limits
+    return FullStateDesignModel(
+        forces=fs,
+        Ad=np.array([L.A for L in lins]),
+        Bd=np.array([L.B[:, 0] for L in lins]),
+        x0=np.array([L.x0 for L in lins]),
+        C=lins[0].C,  # (the chord's gradient at the straight tool: the same at every force)
+        dt=float(dt),
+        states=lins[0].states,
+        u_min=float(lo),
+        u_max=float(hi),
+        meta=dict(meta or {}),
+    )
 
 
 def controller_gain(controller: Any, f: float, delta: float = 1e-3) -> np.ndarray | None:
@@ -183,7 +211,10 @@ def controller_gain(controller: Any, f: float, delta: float = 1e-3) -> np.ndarra
 
     Probed by central differences on unit states (bounds inactive); None for a
     controller whose output depends on its history (PID), whose gain is not static.
+    A full-state controller (the oracle) gives its gain on the full state.
     """
+    if getattr(controller, "full_state", False):
+        return np.asarray(controller.gain(float(f)), dtype=float)
     from controllers.base import Observation
 
     K = np.zeros(4)
@@ -249,12 +280,12 @@ def analyse(
         if K is None:
             closed[name] = None
             continue
-        lam = np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C)
-        lam_p = np.linalg.eigvals(Ad - Bd @ K[None, :])
+        lam = np.linalg.eigvals(_closed_map(lin, K))
+        lam_p = None if K.size != 4 else np.linalg.eigvals(Ad - Bd @ K[None, :])  # (full state)
         closed[name] = {
             "K": K.tolist(),
             "mujoco_spectral_radius": float(np.max(np.abs(lam))),
-            "paper_spectral_radius": float(np.max(np.abs(lam_p))),
+            "paper_spectral_radius": None if lam_p is None else float(np.max(np.abs(lam_p))),
             "mujoco_dominant": [float(abs(v)) for v in lam[np.argsort(-np.abs(lam))][:3]],
         }
     real_max = max((p[0] for p in _dominant(poles, 50)), default=0.0)
@@ -306,9 +337,19 @@ def controllability_margin(A: np.ndarray, B: np.ndarray, k: int = 4) -> float:
 NEUTRAL = 1e-5
 
 
+def _closed_map(lin: Linearization, K: np.ndarray) -> np.ndarray:
+    # u = -K z (z = C x), or u = -K x for a full-state gain (the oracle's).
+    if K.size == lin.A.shape[0]:
+        return lin.A - lin.B @ K[None, :]
+    return lin.A - lin.B @ K[None, :] @ lin.C
+
+
 def closed_loop_radius(lin: Linearization, K: np.ndarray) -> float:
-    """Spectral radius of the law ``u = -K z`` (``z = C x``) on the linearised plant."""
-    return float(np.max(np.abs(np.linalg.eigvals(lin.A - lin.B @ K[None, :] @ lin.C))))
+    """Spectral radius of the law ``u = -K z`` (``z = C x``) on the linearised plant.
+
+    A gain with one entry per state of ``lin`` is a full-state law ``u = -K x``.
+    """
+    return float(np.max(np.abs(np.linalg.eigvals(_closed_map(lin, K)))))
 
 
 def force_grid(plant: MujocoPlant, lo: float, hi: float, n: int) -> tuple[np.ndarray, float | None]:

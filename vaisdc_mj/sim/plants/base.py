@@ -30,6 +30,9 @@ class PlantState:
         terminal: Non-empty when the plant ended the episode (a suite task's
             termination); the reason, recorded as the run's termination.
         contact: Whether the tool touches the tissue (None: the plant has no tissue body).
+        x: The plant's full state in the coordinates of its linearisation
+            (`vaisdc_mj.studies.linearize`), for full-state controllers such as the
+            oracle; None for a plant that offers none.
     """
 
     t: float
@@ -39,6 +42,7 @@ class PlantState:
     reward: float | None = None
     terminal: str = ""
     contact: bool | None = None
+    x: np.ndarray | None = None
 
 
 class Plant(abc.ABC):

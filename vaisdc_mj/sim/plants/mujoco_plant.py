@@ -36,7 +36,26 @@ from vaisdc_mj.sim.plants.chain import (
 from vaisdc_mj.sim.plants.mujoco_model import ChainModel, ChainSettings, build_model, describe_chain
 from vaisdc_mj.sim.scenarios import ForceBatch, Scenario
 
-__all__ = ["MujocoPlant"]
+__all__ = ["MujocoPlant", "state_indices"]
+
+
+def state_indices(
+    m: mujoco.MjModel, lay: ChainLayout
+) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    """The ``qpos`` and ``qvel`` indices of the chain's state and the state's names.
+
+    Every joint's position and velocity but the tissue track's (the axial rung's lateral
+    track is prescribed by the base, not a state; a world-fixed block has none).
+    """
+    tracked = lay.track_q >= 0
+    qi = np.array([i for i in range(m.nq) if not (tracked and i == lay.track_q)])
+    vi = np.array([i for i in range(m.nv) if not (tracked and i == lay.track_v)])
+    names = []
+    for j in range(m.njnt):
+        if tracked and m.jnt_qposadr[j] == lay.track_q:
+            continue
+        names.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j))
+    return qi, vi, (*names, *(f"{n}_dot" for n in names))
 
 
 class MujocoPlant(Plant):
@@ -61,6 +80,7 @@ class MujocoPlant(Plant):
         self._params = ModelParams(M=M, m=m, l=l)
         self._scenario: Scenario | None = None
         self._substeps = 0
+        self._qi, self._vi, self.state_names = state_indices(self.model, self.layout)
 
     @property
     def design_params(self) -> ModelParams:
@@ -84,6 +104,11 @@ class MujocoPlant(Plant):
         """``(theta, thetadot, px, pz)`` of the current state (see `chain.chord`)."""
         return chord(self.layout, self.data)
 
+    def full_state(self) -> np.ndarray:
+        """The state ``[q, v]`` named by ``state_names`` (the linearisation's coordinates)."""
+        d = self.data
+        return np.concatenate([d.qpos[self._qi], d.qvel[self._vi]])
+
     def _observe(self, t: float, f_applied: float, f_true: float) -> PlantState:
         d, lay = self.data, self.layout
         th, thd, _, _ = chord(lay, d)
@@ -94,6 +119,7 @@ class MujocoPlant(Plant):
             f_measured=measured_force(lay, d, f_applied),
             f_true=f_true,
             contact=in_contact(lay, d),
+            x=self.full_state(),
         )
 
     @property
