@@ -272,7 +272,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
     """
     from vaisdc_mj.model.design import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
-    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.sim.plants import plant_settings
     from vaisdc_mj.studies.linearize import force_grid, full_state_model
 
     files: dict[tuple[str, float, float], str] = {}
@@ -283,7 +283,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
         key = (_variant_key(plant), lo, hi)
         if key not in files:
             settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
-            chain = make_plant("mujoco", settings)
+            chain = _chain(settings)
             meta = {"plant": plant, "plant_hash": config_hash(plant), "force_range": [lo, hi],
                     "versions": versions(), "code": code_revision()}  # fmt: skip
             model = full_state_model(chain, force_grid(chain, lo, hi, ORACLE_NODES)[0], 0.02, meta)
@@ -302,23 +302,30 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
 STABILITY_GRID = 200
 
 
+@functools.lru_cache(maxsize=16)
+def _chain(settings: Any):
+    # One compiled chain per variant for its grid's linearisations (compiling the MJCF
+    # costs about 4x one linearisation).
+    from vaisdc_mj.sim.plants import make_plant
+
+    return make_plant("mujoco", settings)
+
+
 @functools.lru_cache(maxsize=4096)
 def _linearized(settings: Any, f: float):
     # The same variant's linearisation serves every controller and design row of it (the
     # continuous model's hold: a 200-force grid per variant costs seconds, not minutes).
-    from vaisdc_mj.sim.plants import make_plant
     from vaisdc_mj.studies.linearize import linearize_plant
 
-    return linearize_plant(make_plant("mujoco", settings), f, stepped=False)
+    return linearize_plant(_chain(settings), f, stepped=False)
 
 
 @functools.lru_cache(maxsize=64)
 def _grid(settings: Any, lo: float, hi: float) -> tuple[float, ...]:
     # Per variant and range (its bisection for the buckling load serves every row of it).
-    from vaisdc_mj.sim.plants import make_plant
     from vaisdc_mj.studies.linearize import force_grid
 
-    return tuple(force_grid(make_plant("mujoco", settings), lo, hi, STABILITY_GRID)[0])
+    return tuple(force_grid(_chain(settings), lo, hi, STABILITY_GRID)[0])
 
 
 def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
@@ -331,13 +338,13 @@ def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
     `vaisdc_mj.studies.linearize.NEUTRAL` (their range and count), and
     the grid; the radius is None for a controller whose law has memory (PID).
     """
-    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.sim.plants import plant_settings
     from vaisdc_mj.studies.experiment import config_controller
     from vaisdc_mj.studies.linearize import NEUTRAL, closed_loop_radius, controller_gain
     from vaisdc_mj.studies.sweep import build_run
 
     settings = plant_settings("mujoco", {k: v for k, v in cfg["plant"].items() if k != "kind"})
-    plant = make_plant("mujoco", settings)
+    plant = _chain(settings)
     compare = build_run(cfg)
     ctrl = config_controller(compare, cfg["controller"], plant)
     forces = _grid(settings, lo, hi)
