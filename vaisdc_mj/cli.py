@@ -187,6 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=_seed, default=0)
     _chain_options(e)
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
+    e.add_argument("--randomize", default=None,
+                   help="domain randomisation: name=kind:lo:hi,... (kinds uniform, loguniform; "
+                   "names bending_stiffness, damping_ratio, tissue_stiffness, tissue_damping, "
+                   "tissue_friction, force_scale), drawn per episode")  # fmt: skip
     e.add_argument("--design-model", type=Path, default=None, help="design-model file (identify)")
     _pool_options(e, "one episode at a time through the dm_control environment (same results)")
     e.add_argument("--out", required=True, type=Path)
@@ -727,6 +731,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     kwargs = _chain_table(args)
     if args.time_limit is not None:
         kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
+    if args.randomize is not None:
+        from vaisdc_mj.sim.randomize import parse_randomization
+
+        kwargs["randomize"] = parse_randomization(args.randomize)
     from vaisdc_mj.sim import suite
 
     suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all first
@@ -763,8 +771,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         st = r["return"]
         ci = st["iqm_ci95"]
         band = "" if ci is None else f" [{ci[0]:.2f}, {ci[1]:.2f}]"
+        iae, ci = r["iae"], r["iae"]["iqm_ci95"]
+        iae_band = "" if ci is None else f" [{ci[0]:.3g}, {ci[1]:.3g}]"
         print(f"{args.task} {name}: return IQM {st['iqm']:.2f}{band}, mean {st['mean']:.2f}, "
-              f"median {st['median']:.2f}, min {st['min']:.2f} ({st['n']} episodes)")  # fmt: skip
+              f"median {st['median']:.2f}, min {st['min']:.2f}; IAE IQM {iae['iqm']:.3g}"
+              f"{iae_band}; {r['ended_early']} of {st['n']} episodes ended early")  # fmt: skip
     for pair, v in res["probability_of_improvement"].items():
         ci = v["ci95"]
         print(

@@ -31,6 +31,7 @@ __all__ = [
     "RunoutForce",
     "SinusoidalForce",
     "ImpulseTrainForce",
+    "ScaledForce",
     "Scenario",
     "SCENARIOS",
     "get_scenario",
@@ -269,6 +270,43 @@ class ImpulseTrainForce(ForceProfile):
         return out
 
 
+@dataclass(frozen=True)
+class ScaledForce(ForceProfile):
+    """Another profile times a factor: a randomised episode's force levels.
+
+    Attributes:
+        profile: The profile scaled.
+        scale: The factor, > 0.
+    """
+
+    kind: ClassVar[str] = "scaled"
+    profile: ForceProfile = field(default_factory=lambda: ConstantForce())
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "scale", check_positive("force.scale", self.scale))
+
+    def __call__(self, t: float) -> float:
+        """Return ``scale * profile(t)``."""
+        return self.scale * self.profile(t)
+
+    def values(self, t: np.ndarray) -> np.ndarray:
+        """Return ``scale * profile(t)`` for each time of ``t``."""
+        return self.scale * self.profile.values(t)
+
+    def breakpoints(self, t0: float, t1: float) -> list[float]:
+        """The profile's jumps."""
+        return self.profile.breakpoints(t0, t1)
+
+
+def _force_dict(force: ForceProfile) -> dict[str, Any]:
+    # The profile's fields as they are (floats and tuples of floats): asdict's deep
+    # copy of a long runout profile cost more than the rest of an episode's record.
+    fields = {f.name: getattr(force, f.name) for f in dataclasses.fields(force)}
+    fields = {k: _force_dict(v) if isinstance(v, ForceProfile) else v for k, v in fields.items()}
+    return {"kind": force.kind, **fields}
+
+
 class ForceBatch:
     """Many force profiles evaluated at once: ``f_i(t)`` for rows of episodes.
 
@@ -459,12 +497,8 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready description of the scenario."""
-        # The profile's fields as they are (floats and tuples of floats): asdict's deep
-        # copy of a long runout profile cost more than the rest of an episode's record.
-        fields = {f.name: getattr(self.force, f.name) for f in dataclasses.fields(self.force)}
-        force = {"kind": self.force.kind, **fields}
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        out["force"] = force
+        out["force"] = _force_dict(self.force)
         out["initial_state"] = list(self.initial_state)
         out["sensor_noise"] = list(self.sensor_noise)
         return out

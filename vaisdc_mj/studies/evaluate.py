@@ -72,6 +72,9 @@ def run_episode(
 ) -> tuple[float, Trajectory]:
     """Run one episode of ``controller`` on a `SuitePlant`; return its return and trajectory."""
     tr = simulate(plant, controller, plant.begin_episode(name))
+    params = getattr(plant.env.task, "parameters", {})
+    if params:  # a randomised episode's drawn parameters (`vaisdc_mj.sim.randomize`)
+        tr.plant = {**tr.plant, "parameters": dict(params)}
     return episode_return(tr), tr
 
 
@@ -131,7 +134,8 @@ def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict
         for k, s, name in zip(ks, seeds, names, strict=True):
             env.task.random.seed(s)
             trs.append(run_episode(plant, make_one(k), name)[1])
-    return controller, [(k, episode_return(tr), compute_metrics(tr), timings(tr))
+    return controller, [(k, episode_return(tr), compute_metrics(tr), timings(tr),
+                         tr.plant.get("parameters"))
                         for k, tr in zip(ks, trs, strict=True)]  # fmt: skip
 
 
@@ -212,8 +216,8 @@ def _evaluate_all(
     warm = (lambda: _plant(jobs[0])) if jobs else None
     for _, (name, rows) in fan_out(_run_episodes, jobs, workers=workers, scheduler=scheduler,
                                    before_fork=warm):  # fmt: skip
-        for k, ret, metrics, times in rows:
-            done[name][k] = (ret, metrics, times)
+        for k, ret, metrics, times, params in rows:
+            done[name][k] = (ret, metrics, times, params)
             if progress:
                 progress(name, len(done[name]), ret)
     per, timing = {}, {}
@@ -228,8 +232,13 @@ def _evaluate_all(
             "design_file": None if name == "random" else dfile,
             # Mean, median and IQM with 95% bootstrap intervals (vaisdc_mj.sim.stats).
             "return": summary([e[0] for e in ep], seed=seed),
-            "per_episode": [{"return": e[0], "metrics": e[1]} for e in ep],
-        }
+            # The IAE of theta over each episode's completed part (an episode the task
+            # ended early, by collapse or lost contact, is counted in "ended_early").
+            "iae": summary([e[1]["iae"] for e in ep], seed=seed),
+            "ended_early": sum(not e[1]["completed"] for e in ep),
+            "per_episode": [{"return": e[0], "metrics": e[1],
+                             **({"parameters": e[3]} if e[3] else {})} for e in ep],
+        }  # fmt: skip
         timing[name] = {"per_episode": [e[2] for e in ep]}
     return per, timing
 

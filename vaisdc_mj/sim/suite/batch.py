@@ -72,13 +72,16 @@ def run_batch(
     nsub = round(env.control_timestep() / physics.timestep())
     step_limit = plant.time_limit / (physics.timestep() * nsub)  # as Environment computes it
     chain = ChainBatch(m, lay, n, nthread)
-    scenarios, firsts = [], []
+    scenarios, firsts, fields, drawn = [], [], [], []
     for i, seed in enumerate(seeds):
         env.task.random.seed(int(seed))
         sc = plant.begin_episode(names[i])
         firsts.append(plant.reset(sc))
         chain.load(i, physics.data.ptr)
         scenarios.append(sc)
+        fields.append(dict(getattr(env.task, "fields", {})))
+        drawn.append(dict(getattr(env.task, "parameters", {})))
+    _randomized_rows(chain, env.task, fields)
     loop = ClosedLoop(controllers, scenarios, plant.input_limits)
     for i, state in enumerate(firsts):
         loop.start(i, state)
@@ -109,7 +112,21 @@ def run_batch(
         steps[ids] += 1
         ended = _ended(ids, t, z[:, 1], r, contact, steps[ids] >= step_limit)
         loop.record(ids, t, z, applied, f, contact=contact, reward=r, ended=ended)
-    return loop.results(describe)
+    trs = loop.results(describe)
+    for tr, params in zip(trs, drawn, strict=True):
+        if params:  # a randomised episode's drawn parameters, as `run_episode` records them
+            tr.plant = {**tr.plant, "parameters": params}
+    return trs
+
+
+def _randomized_rows(chain: ChainBatch, task: object, fields: list[dict[str, np.ndarray]]) -> None:
+    # A randomised task's episodes (`vaisdc_mj.sim.randomize`): each row of the batch gets
+    # its episode's model fields, the rows whose episode kept a field its nominal value.
+    nominal = getattr(task, "_nominal", {})
+    for name in sorted(set(nominal).union(*fields)):
+        rows = chain.batch.expand(name)
+        for i, own in enumerate(fields):
+            rows[i] = own[name] if name in own else nominal[name]
 
 
 def _ended(

@@ -36,12 +36,14 @@ from vaisdc_mj.sim.plants.chain import (
     set_tissue_force,
 )
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings, build_model
+from vaisdc_mj.sim.randomize import check_randomization, draw_parameters, episode_fields
 from vaisdc_mj.sim.scenarios import (
     ForceBatch,
     ForceProfile,
     ImpulseTrainForce,
     LinearForce,
     RunoutForce,
+    ScaledForce,
 )
 
 __all__ = [
@@ -167,12 +169,39 @@ class ForceRejection(base.Task):
     `initialize_episode`.
     """
 
-    def __init__(self, force_kind: str, random=None) -> None:
+    def __init__(
+        self,
+        force_kind: str,
+        random=None,
+        randomize: dict | None = None,
+        settings: ChainSettings | None = None,
+    ) -> None:
         check_choice("force kind", force_kind, FORCE_KINDS)
         self._kind = force_kind
         self.force: ForceProfile = LinearForce()
         self._applied = 0.0
+        self._randomize = check_randomization(randomize)
+        self._settings = settings or ChainSettings(segments=_DEFAULT_SEGMENTS)
+        #: The episode's drawn parameters (`vaisdc_mj.sim.randomize`; empty: none).
+        self.parameters: dict[str, float] = {}
+        #: The model fields the episode's parameters changed, with their values.
+        self.fields: dict[str, np.ndarray] = {}
+        self._nominal: dict[str, np.ndarray] = {}
         super().__init__(random=random)
+
+    def _randomize_chain(self, physics: Physics) -> None:
+        # Restore the nominal chain, then give the model the episode's drawn one.
+        m = physics.model.ptr
+        for name, value in self._nominal.items():
+            getattr(m, name)[...] = value
+        self.parameters = draw_parameters(self._randomize, self.random)
+        scale = self.parameters.get("force_scale")
+        if scale is not None:
+            self.force = ScaledForce(self.force, scale)
+        self.fields = episode_fields(m, self._settings, self.parameters)
+        for name, value in self.fields.items():
+            self._nominal.setdefault(name, np.array(getattr(m, name)))
+            getattr(m, name)[...] = value
 
     def _draw_force(self) -> ForceProfile:
         r = self.random
@@ -193,6 +222,8 @@ class ForceRejection(base.Task):
         self.force = self._draw_force()
         x0 = float(self.random.uniform(-0.05, 0.05))
         th0 = float(self.random.uniform(0.03, 0.15)) * (1 if self.random.rand() < 0.5 else -1)
+        if self._randomize:  # drawn after the rest: an unrandomised task draws as it did
+            self._randomize_chain(physics)
         set_design_state(
             physics.layout(),
             physics.model.ptr,
@@ -322,9 +353,11 @@ def motor_controls(lay: ChainLayout, ctrlrange: np.ndarray, actions: np.ndarray)
     return np.minimum(np.maximum(actions, lo), hi)
 
 
-def _make(force_kind, time_limit, random, segments, tissue, base, environment_kwargs):
+def _make(force_kind, time_limit, random, segments, tissue, base, environment_kwargs,
+          randomize=None):  # fmt: skip
     physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue, base))
-    task = ForceRejection(force_kind, random=random)
+    settings = ChainSettings(segments=segments, tissue=tissue, base=base)
+    task = ForceRejection(force_kind, random=random, randomize=randomize, settings=settings)
     kwargs = {"control_timestep": _CONTROL_TIMESTEP, **(environment_kwargs or {})}
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
 
@@ -337,9 +370,12 @@ def linear_force(
     tissue: str = _DEFAULT_TISSUE,
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
+    randomize: dict | None = None,
 ) -> control.Environment:
     """The paper's linearly varying tissue force ``f = a t + b`` (random a, b)."""
-    return _make("linear", time_limit, random, segments, tissue, base, environment_kwargs)
+    return _make(
+        "linear", time_limit, random, segments, tissue, base, environment_kwargs, randomize
+    )
 
 
 @SUITE.add("benchmarking", "paper")
@@ -350,9 +386,12 @@ def runout_force(
     tissue: str = _DEFAULT_TISSUE,
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
+    randomize: dict | None = None,
 ) -> control.Environment:
     """The paper's discrete "runout" force (levels and switching times drawn)."""
-    return _make("runout", time_limit, random, segments, tissue, base, environment_kwargs)
+    return _make(
+        "runout", time_limit, random, segments, tissue, base, environment_kwargs, randomize
+    )
 
 
 @SUITE.add("benchmarking")
@@ -363,6 +402,9 @@ def impulse_force(
     tissue: str = _DEFAULT_TISSUE,
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
+    randomize: dict | None = None,
 ) -> control.Environment:
     """A base force with periodic pulses (random base, amplitude, period)."""
-    return _make("impulse", time_limit, random, segments, tissue, base, environment_kwargs)
+    return _make(
+        "impulse", time_limit, random, segments, tissue, base, environment_kwargs, randomize
+    )
