@@ -145,7 +145,7 @@ def test_gap_close_redesigns_and_closes_most_of_the_gap(tmp_path):
     assert ident["design"] == "identified" and ident["stable"] and ident["contact_fraction"] == 1.0
     assert ident["gap_closed"] >= 0.9
     assert ident["variant"] == {"segments": 5, "base": "clamped", "tissue": "axial"}
-    model = load_design_model(next((out / "models").glob("*[0-9a-f].json")))
+    model = load_design_model(next((out / "models").glob("*.json")))
     assert model.meta["plant"]["segments"] == 5 and "versions" in model.meta
     # The oracle (LQR on the chain's full linearisation) is as good as the redesign or
     # better, far better than the paper design, and the redesign leaves little of it.

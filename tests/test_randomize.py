@@ -99,6 +99,16 @@ def test_a_bad_distribution_is_a_one_line_error(spec, word):
         check_randomization(spec)
 
 
+def test_friction_on_the_frictionless_axial_rung_is_refused():
+    # Measured: any friction on the axial rung loses contact in the first period.
+    with pytest.raises(ConfigError, match="tissue_friction=0.2 on the axial rung"):
+        _plant(spec={"tissue_friction": ["uniform", 0.0, 0.2]})
+    fixed = SuitePlant.load("soft_tool", "runout_force", {"segments": 3, "tissue": "fixed",
+        "time_limit": 0.2, "randomize": {"tissue_friction": ["uniform", 0.05, 0.5]}})  # fmt: skip
+    fixed.begin_episode()
+    assert 0.05 <= fixed.env.task.parameters["tissue_friction"] <= 0.5
+
+
 def test_evaluate_randomized_reports_iqm_with_intervals_and_refuses_bad_input(tmp_path, capsys):
     assert parse_randomization("force_scale=uniform:0.9:1.1") == {
         "force_scale": ["uniform", 0.9, 1.1]

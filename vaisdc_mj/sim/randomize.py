@@ -81,8 +81,26 @@ class Distribution:
         return [self.kind, self.lo, self.hi]
 
 
-def check_randomization(spec: Mapping[str, Any] | None) -> dict[str, Distribution]:
-    """The distributions of ``spec`` (``{name: [kind, lo, hi]}``), or a one-line `ConfigError`."""
+def check_randomization(
+    spec: Mapping[str, Any] | None, settings: Any = None
+) -> dict[str, Distribution]:
+    """The distributions of ``spec`` (``{name: [kind, lo, hi]}``), or a one-line `ConfigError`.
+
+    With ``settings`` (the task's `ChainSettings`), both bounds of every chain parameter
+    are checked as that chain's values (a rung that refuses one is refused here).
+    """
+    out = _check(spec)
+    for name, d in out.items():
+        if settings is not None and name != "force_scale":
+            for v in (d.lo, d.hi):
+                try:
+                    dataclasses.replace(settings, **{name: v})
+                except ConfigError as e:
+                    raise ConfigError(f"randomize.{name}: {e}") from None
+    return out
+
+
+def _check(spec: Mapping[str, Any] | None) -> dict[str, Distribution]:
     if spec is None:
         return {}
     if not isinstance(spec, Mapping):

@@ -268,7 +268,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
     noise-free, the LQR's weights on ``z = C x`` (`FullStateDesignModel`), the gains
     scheduled on the measured force over the scenario's range. One per variant and
     scenario (the same for every controller of it), in ``runs``' order; its model is
-    written to ``out/models/<variant>-oracle-<range>.json``.
+    written to ``out/oracles/<variant>-<range>.json``.
     """
     from vaisdc_mj.model.design import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
@@ -287,7 +287,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
             meta = {"plant": plant, "plant_hash": config_hash(plant), "force_range": [lo, hi],
                     "versions": versions(), "code": code_revision()}  # fmt: skip
             model = full_state_model(chain, force_grid(chain, lo, hi, ORACLE_NODES)[0], 0.02, meta)
-            path = out / "models" / f"{key[0]}-oracle-{config_hash([lo, hi])[:8]}.json"
+            path = out / "oracles" / f"{key[0]}-{config_hash([lo, hi])[:8]}.json"
             path.parent.mkdir(parents=True, exist_ok=True)
             save_design_model(model, path)
             files[key] = str(path)

@@ -125,6 +125,80 @@ def gap_table(
     )
 
 
+#: The main job's randomised task: the clamped N = 10 chain of the gap stage, its stiffness,
+#: damping and tissue and the force levels drawn per episode around the MJCF's values (EI
+#: 0.25 N m^2, damping ratio 0.05, tissue 2000 N/m and 20 N s/m). Friction is left out:
+#: on the axial rung a tip with friction loses contact at once (docs/findings.md).
+REPORT_RANDOMIZE = {
+    "bending_stiffness": ["uniform", 0.2, 0.3],
+    "damping_ratio": ["uniform", 0.025, 0.1],
+    "tissue_stiffness": ["loguniform", 1000.0, 4000.0],
+    "tissue_damping": ["uniform", 10.0, 30.0],
+    "force_scale": ["uniform", 0.8, 1.2],
+}
+#: Episodes per design of the randomised task.
+REPORT_RANDOM_EPISODES = 40
+
+
+def randomized_table(
+    design: DesignModel | None,
+    *,
+    seed: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    episodes: int = REPORT_RANDOM_EPISODES,
+) -> tuple[str, dict[str, Any]]:
+    """LQR paper-designed and redesigned (``design``) on the randomised runout task.
+
+    Returns the Markdown table (return and IAE as IQM with 95% bootstrap intervals, the
+    episodes the task ended early, the probability of improvement) and the record.
+    """
+    from vaisdc_mj.sim.stats import probability_of_improvement
+    from vaisdc_mj.studies.evaluate import evaluate
+
+    kwargs = {"segments": 10, "randomize": REPORT_RANDOMIZE}
+    s = 0 if seed is None else int(seed)
+    rows = {}
+    for label, model in (("paper-designed", None), ("redesigned", design)):
+        if label == "redesigned" and model is None:
+            continue
+        if progress:
+            progress(f"randomised task: LQR {label}, {episodes} episodes")
+        rows[label], _ = evaluate("soft_tool", "runout_force", "lqr", episodes=episodes, seed=s,
+                                  task_kwargs=kwargs, design=model)  # fmt: skip
+    spec = ", ".join(f"{k} {d[0]} [{d[1]:g}, {d[2]:g}]" for k, d in REPORT_RANDOMIZE.items())
+    lines = [
+        f"`soft_tool/runout_force`, N = 10, clamped base, axial tissue, {episodes} episodes "
+        f"(seed {s}); drawn per episode: {spec}.",
+        "",
+        "| LQR | return IQM [95% CI] | IAE IQM [95% CI] | IAE median | ended early |",
+        "|---|---|---|---|---|",
+    ]
+
+    def ci(st: dict[str, Any], fmt: str) -> str:
+        c = st["iqm_ci95"]
+        return format(st["iqm"], fmt) + ("" if c is None else f" [{c[0]:{fmt}}, {c[1]:{fmt}}]")
+
+    for label, r in rows.items():
+        lines.append(f"| {label} | {ci(r['return'], '.1f')} | {ci(r['iae'], '.3g')} | "
+                     f"{r['iae']['median']:.3g} | {r['ended_early']} of {episodes} |")  # fmt: skip
+    record: dict[str, Any] = {"task": "soft_tool/runout_force", "task_kwargs": kwargs,
+                              "episodes": episodes, "seed": s, "designs": rows}  # fmt: skip
+    if len(rows) == 2:
+        ret = {k: [e["return"] for e in r["per_episode"]] for k, r in rows.items()}
+        poi = probability_of_improvement(ret["redesigned"], ret["paper-designed"], seed=s)
+        record["probability_of_improvement"] = poi
+        c = poi["ci95"]
+        lines += ["", f"P(redesigned return > paper-designed) = {poi['value']:.3f}"
+                  + ("" if c is None else f" [{c[0]:.3f}, {c[1]:.3f}]") + "."]  # fmt: skip
+    lines += [
+        "",
+        "(IAE of theta over each episode's completed part: an episode the task ends early, "
+        "by collapse or lost contact, keeps the IAE up to its end; the return counts what "
+        "it lost. Per-episode draws and metrics: `randomized.json`.)",
+    ]
+    return "\n".join(lines) + "\n", record
+
+
 def render_clip(
     path: Path,
     report_dir: Path,
@@ -185,6 +259,8 @@ def _clamped_model(models: Sequence[Path]) -> DesignModel | None:
 
     for path in models:
         model = load_design_model(path)
+        if model.kind != "identified":
+            continue
         plant = model.meta.get("plant", {})
         axial = plant.get("tissue", "axial") in ("axial", "contact")  # (the clip's rung)
         if (
@@ -341,6 +417,7 @@ STAGES = (
     "paper model, runout force",
     "paper plant against the MuJoCo plant",
     "gap study and closure",
+    "randomised task",
     "video",
     "VAE dataset and training",
     "claims audit",
@@ -403,11 +480,20 @@ def make_report(
     )
     next_stage()
     parts.append(gap_table(out / "gap", seed=seed, progress=progress))
+    models = sorted((out / "gap" / "runout" / "models").glob("*.json"))
+    clamped = _clamped_model(models)
+    next_stage()
+    from vaisdc_mj.model.provenance import write_json
+
+    parts.append(
+        "\n## Robustness: a randomised task (domain randomisation, IQM with intervals)\n\n"
+    )
+    table, record = randomized_table(clamped, seed=seed, progress=progress)
+    write_json(out / "randomized.json", record)
+    parts.append(table)
     next_stage(skipped=clip is None)
     if clip is not None:
         parts.append("\n## Video\n\n")
-        models = sorted((out / "gap" / "runout" / "models").glob("*.json"))
-        clamped = _clamped_model(models)
         parts.append(render_clip(clip, out, seed=seed, progress=progress, design=clamped))
     next_stage()
     vae_data = data_job.result()

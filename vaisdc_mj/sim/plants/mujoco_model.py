@@ -138,6 +138,14 @@ class ChainSettings:
             v = getattr(self, name)
             if v is not None:
                 check_positive(f"plant.{name}", v, allow_zero=zero_ok)
+        if self.tissue == "axial" and self.tissue_friction:
+            # Measured: at mu = 0.01-0.3 the tip loses contact in the first period and the
+            # run ends in a MuJoCo warning (the axial contact is calibrated frictionless).
+            raise ConfigError(
+                f"plant.tissue_friction={self.tissue_friction!r} on the axial rung, which is "
+                "frictionless (a tip with friction on it loses contact at once); use "
+                "tissue='fixed' for a tip held by friction"
+            )
         check_positive("plant.inner_stiffness_scale", self.inner_stiffness_scale)
         if self.integrator is not None:
             check_choice("plant.integrator", self.integrator, INTEGRATORS)

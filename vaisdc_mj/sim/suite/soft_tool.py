@@ -180,8 +180,8 @@ class ForceRejection(base.Task):
         self._kind = force_kind
         self.force: ForceProfile = LinearForce()
         self._applied = 0.0
-        self._randomize = check_randomization(randomize)
         self._settings = settings or ChainSettings(segments=_DEFAULT_SEGMENTS)
+        self._randomize = check_randomization(randomize, self._settings)
         #: The episode's drawn parameters (`vaisdc_mj.sim.randomize`; empty: none).
         self.parameters: dict[str, float] = {}
         #: The model fields the episode's parameters changed, with their values.
