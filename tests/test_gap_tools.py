@@ -203,3 +203,43 @@ def test_gap_takes_the_tissue_rung_as_a_variant_axis(tmp_path, capsys):
     assert main(bad) == 2
     err = [x for x in capsys.readouterr().err.splitlines() if not x.startswith("[")]
     assert len(err) == 1 and "'jelly'" in err[0] and not (tmp_path / "b").exists()
+
+
+def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, capsys):
+    from vaisdc_mj.studies.gap import gap_runs
+    from vaisdc_mj.studies.transfer import transfer_markdown, transfer_runs
+
+    # A transfer over a single MuJoCo variant is refused in one line, before any output.
+    out = tmp_path / "t"
+    args = ["gap", "--segments", "3", "--controllers", "lqr", "--close", "--transfer",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) == 2 and not out.exists()
+    assert "--transfer needs at least two MuJoCo variants" in capsys.readouterr().err
+    assert main(["gap", "--segments", "3", "--transfer", "--out", str(out)]) == 2
+    # The matrix: every (design, plant, seed), each design file on every plant.
+    runs = gap_runs("runout", ("lqr",), (3,), bases=("clamped", "free"))
+    model = save_design_model(
+        identify(lambda: make_plant("paper"), IdentifySettings(forces=(1.0, 2.0), bursts=5)),
+        tmp_path / "m.json",
+    )
+    closed = [{**c, "design": {"kind": "identified", "file": str(model)}, "gap": False}
+              for c in runs]  # fmt: skip
+    closed[1]["design"] = {"kind": "identified", "file": str(model)}
+    matrix = transfer_runs(closed, (0, 1))
+    assert len(matrix) == 3 * 3 * 2  # designs (paper, clamped, free) x plants x seeds
+    kinds = {json.dumps(c["plant"], sort_keys=True) for c in matrix}
+    assert len(kinds) == 3 and any('"kind": "paper"' in k for k in kinds)
+    assert sum("design" not in c for c in matrix) == 3 * 2  # the paper model on each plant
+    cell = {
+        "controller": "lqr",
+        "designed_on": "a",
+        "plant": "a",
+        "runs": 2,
+        "failed": 0,
+        "unstable": 1,
+        "iae": {"iqm": 0.5, "iqm_ci95": [0.4, 0.6]},
+        "iae_per_seed": [0.4, 0.6],
+    }
+    md = transfer_markdown({"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"},
+                            "cells": [cell]})  # fmt: skip
+    assert "| a | 0.5 [0.4, 0.6]; 1 of 2 unstable |" in md

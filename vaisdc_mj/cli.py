@@ -270,6 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also identify, redesign and rerun: gap.json, gap closed",
     )
+    gp.add_argument(
+        "--transfer",
+        action="store_true",
+        help="with --close: each plant's redesign on every plant (the paper plant and each "
+        "variant) over 8 seeds, IAE IQM with 95%% intervals: transfer.json",
+    )
     gp.add_argument("--seed", type=_seed, default=None)
     gp.add_argument("--workers", type=_positive_int, default=None)
     gp.add_argument("--out", required=True, type=Path)
@@ -517,6 +523,8 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         raise ConfigError("--stiffness springs a clamped base; give it without --base free")
     if args.design_model is not None and args.close:
         raise ConfigError("--design-model and --close both set the design model; give one")
+    if args.transfer and not args.close:
+        raise ConfigError("--transfer tests the closure's redesigns on every plant; add --close")
     runs = gap_runs(
         args.scenario, parse_controllers(args.controllers), parse_values(args.segments, int, "segments"),
         design_file=None if args.design_model is None else str(args.design_model),
@@ -524,9 +532,14 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         tissue_stiffness=parse_values(args.tissue_stiffness, float, "tissue-stiffness"),
         friction=parse_values(args.friction, float, "friction"), tissues=tissues, seed=args.seed,
     )  # fmt: skip
+    if args.transfer:
+        from vaisdc_mj.studies.transfer import check_transfer
+
+        check_transfer(runs)
     _check_env(args.out / "gap.sqlite", args)
     out = _prepare_out(args.out)
-    _provenance(out / "provenance.json", args, {"runs": runs, "close": args.close}, args.seed)
+    _provenance(out / "provenance.json", args,
+                {"runs": runs, "close": args.close, "transfer": args.transfer}, args.seed)  # fmt: skip
     workers = args.workers or os.cpu_count() or 1
     title = f"{args.scenario}, {', '.join(tissues)}"
     if args.close:
@@ -534,7 +547,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 
         path, _ = close_study(
             runs, out, title, workers=workers, progress=_say, step=_runs_progress(),
-            allow_env_change=args.allow_env_change,
+            allow_env_change=args.allow_env_change, transfer=args.transfer,
         )  # fmt: skip
     else:
         path = gap_study(runs, out, title, workers=workers, progress=_runs_progress(),

@@ -537,8 +537,17 @@ def close_study(
     progress: Callable[[str], None] | None = None,
     step: Callable[[int, int, str], None] | None = None,
     allow_env_change: bool = False,
+    transfer: bool = False,
 ) -> tuple[Path, list[dict[str, Any]]]:
-    """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``."""
+    """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``.
+
+    With ``transfer`` also the transfer matrix (`vaisdc_mj.studies.transfer`): every
+    plant's redesign on every plant over seeded scenarios (``transfer.json``).
+    """
+    if transfer:  # refused before any run: it needs two variants or more
+        from vaisdc_mj.studies.transfer import check_transfer
+
+        check_transfer(runs)
     from vaisdc_mj.model.provenance import write_json
 
     md = gap_study(runs, out, title, workers=workers, progress=step,
@@ -560,4 +569,13 @@ def close_study(
     write_json(out / "gap.json", rows)
     with md.open("a") as fh:
         fh.write("\n" + closure_markdown(rows, title))
+    if transfer:
+        from vaisdc_mj.studies.transfer import transfer_study
+
+        if progress:
+            progress("the transfer matrix: each plant's redesign on every plant")
+        tmd, _ = transfer_study(closed, out, workers=workers, step=step,
+                                allow_env_change=allow_env_change)  # fmt: skip
+        with md.open("a") as fh:
+            fh.write("\n" + tmd.read_text())
     return md, rows
