@@ -103,6 +103,7 @@ def gap_table(
     one. Through the sweep engine; each variant identified, LQR and MPC redesigned on it.
     """
     import os
+    import shutil
 
     from vaisdc_mj.studies.gap import close_study, gap_runs
 
@@ -111,8 +112,11 @@ def gap_table(
         runs = gap_runs(name, CLOSE_CONTROLLERS, (10,), bases=("clamped", "free"), seed=seed)
         runs += gap_runs(name, CLOSE_CONTROLLERS, (10,), tissues=("fixed",), seed=seed)
         sub = out / name
-        # A fresh store: a sweep resumes by config hash, but the report must reflect this code.
+        # A fresh store: a sweep resumes by config hash, but the report must reflect this code
+        # (and no model of an earlier run may be picked up beside this one's).
         (sub / "gap.sqlite").unlink(missing_ok=True)
+        for stale in ("models", "oracles"):
+            shutil.rmtree(sub / stale, ignore_errors=True)
         md, _ = close_study(runs, sub, f"{name}, N = 10, tissue rungs axial and fixed",
                             workers=min(2, os.cpu_count() or 1), progress=progress)  # fmt: skip
         parts.append(md.read_text())
