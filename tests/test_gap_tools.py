@@ -206,7 +206,7 @@ def test_gap_takes_the_tissue_rung_as_a_variant_axis(tmp_path, capsys):
 
 
 def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, capsys):
-    from vaisdc_mj.studies.gap import gap_runs
+    from vaisdc_mj.studies.gap import gap_runs, variant_label
     from vaisdc_mj.studies.transfer import transfer_markdown, transfer_runs
 
     # A transfer over a single MuJoCo variant is refused in one line, before any output.
@@ -225,7 +225,7 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
     closed = [{**c, "design": {"kind": "identified", "file": str(model)}, "gap": False}
               for c in runs]  # fmt: skip
     closed[1]["design"] = {"kind": "identified", "file": str(model)}
-    matrix = transfer_runs(closed, (0, 1))
+    matrix = transfer_runs(closed, (0, 1), variant_label)
     assert len(matrix) == 3 * 3 * 2  # designs (paper, clamped, free) x plants x seeds
     kinds = {json.dumps(c["plant"], sort_keys=True) for c in matrix}
     assert len(kinds) == 3 and any('"kind": "paper"' in k for k in kinds)

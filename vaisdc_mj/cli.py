@@ -533,9 +533,10 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         friction=parse_values(args.friction, float, "friction"), tissues=tissues, seed=args.seed,
     )  # fmt: skip
     if args.transfer:
+        from vaisdc_mj.studies.gap import variant_label
         from vaisdc_mj.studies.transfer import check_transfer
 
-        check_transfer(runs)
+        check_transfer(runs, variant_label)
     _check_env(args.out / "gap.sqlite", args)
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args,

@@ -32,6 +32,7 @@ __all__ = [
     "close_study",
     "oracle_runs",
     "base_label",
+    "variant_label",
 ]
 
 
@@ -94,7 +95,8 @@ def gap_runs(
     return runs
 
 
-def _variant(cfg: dict[str, Any]) -> str:
+def variant_label(cfg: dict[str, Any]) -> str:
+    """A run's MuJoCo variant in words: ``N=10``, its rung and base when not the defaults."""
     p = cfg["plant"]
     parts = [f"N={p['segments']}"]
     default = ChainSettings()
@@ -123,13 +125,13 @@ def gap_markdown(rows: list[dict[str, Any]], title: str) -> str:
     for r in rows:
         if r["status"] != "done":
             lines.append(
-                f"| {r['config']['controller']} | {_variant(r['config'])} | failed: {r['error']} |||||||"
+                f"| {r['config']['controller']} | {variant_label(r['config'])} | failed: {r['error']} |||||||"
             )
             continue
         m, p, g = r["metrics"]["plant"], r["metrics"]["paper"], r["metrics"]["gap"]
         stab = f"{'yes' if g['stable_paper'] else 'no'} / {'yes' if g['stable_plant'] else 'no'}"
         lines.append(
-            f"| {r['config']['controller']} | {_variant(r['config'])} | {p['iae']:.4g} | {m['iae']:.4g} | "
+            f"| {r['config']['controller']} | {variant_label(r['config'])} | {p['iae']:.4g} | {m['iae']:.4g} | "
             f"{g['d_iae']:+.3g} | {p['energy']:.4g} | {m['energy']:.4g} | {g['theta_rms']:.3g} | "
             f"{g['theta_max']:.3g} | {stab} |"
         )
@@ -228,7 +230,9 @@ def close_runs(
             memo = (config_hash(plant), s)
             if memo not in _IDENTIFIED:
                 if progress:
-                    progress(f"identifying {_variant(cfg)}")  # (it names a base other than clamped)
+                    progress(
+                        f"identifying {variant_label(cfg)}"
+                    )  # (it names a base other than clamped)
                 meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
                         "versions": versions(), "code": code_revision()}  # fmt: skip
                 _IDENTIFIED[memo] = identify(
@@ -547,7 +551,7 @@ def close_study(
     if transfer:  # refused before any run: it needs two variants or more
         from vaisdc_mj.studies.transfer import check_transfer
 
-        check_transfer(runs)
+        check_transfer(runs, variant_label)
     from vaisdc_mj.model.provenance import write_json
 
     md = gap_study(runs, out, title, workers=workers, progress=step,
@@ -574,7 +578,7 @@ def close_study(
 
         if progress:
             progress("the transfer matrix: each plant's redesign on every plant")
-        tmd, _ = transfer_study(closed, out, workers=workers, step=step,
+        tmd, _ = transfer_study(closed, out, variant_label, workers=workers, step=step,
                                 allow_env_change=allow_env_change)  # fmt: skip
         with md.open("a") as fh:
             fh.write("\n" + tmd.read_text())

@@ -30,21 +30,25 @@ TRANSFER_SEEDS = 8
 _PAPER = "paper plant"
 
 
-def _plants(closed: Sequence[dict[str, Any]]) -> dict[str, tuple[dict[str, Any], str | None]]:
-    # Label -> (plant table, the file of its own design model; None: the paper model).
-    from vaisdc_mj.studies.gap import _variant
+Label = Callable[[dict[str, Any]], str]
 
+
+def _plants(
+    closed: Sequence[dict[str, Any]], label: Label
+) -> dict[str, tuple[dict[str, Any], str | None]]:
+    # Label -> (plant table, the file of its own design model; None: the paper model).
     plants: dict[str, tuple[dict[str, Any], str | None]] = {_PAPER: ({"kind": "paper"}, None)}
     for cfg in closed:
-        plants.setdefault(f"MuJoCo {_variant(cfg)}", (dict(cfg["plant"]), cfg["design"]["file"]))
+        plants.setdefault(f"MuJoCo {label(cfg)}", (dict(cfg["plant"]), cfg["design"]["file"]))
     return plants
 
 
-def check_transfer(runs: Sequence[dict[str, Any]]) -> None:
-    """Refuse (one line) a transfer over fewer than two MuJoCo variants of ``runs``."""
-    from vaisdc_mj.studies.gap import _variant
+def check_transfer(runs: Sequence[dict[str, Any]], label: Label) -> None:
+    """Refuse (one line) a transfer over fewer than two MuJoCo variants of ``runs``.
 
-    n = len({_variant(c) for c in runs})
+    ``label(cfg)`` names a run's variant (`vaisdc_mj.studies.gap`'s labels).
+    """
+    n = len({label(c) for c in runs})
     if n < 2:
         raise ConfigError(
             f"--transfer needs at least two MuJoCo variants beside the paper plant (got {n}); "
@@ -52,13 +56,16 @@ def check_transfer(runs: Sequence[dict[str, Any]]) -> None:
         )
 
 
-def transfer_runs(closed: Sequence[dict[str, Any]], seeds: Sequence[int]) -> list[dict[str, Any]]:
+def transfer_runs(
+    closed: Sequence[dict[str, Any]], seeds: Sequence[int], label: Label
+) -> list[dict[str, Any]]:
     """Every (controller, design, plant, seed) run of the matrix, each checked.
 
-    ``closed``: the closure's redesigned runs (`vaisdc_mj.studies.gap.close_runs`).
+    ``closed``: the closure's redesigned runs (`vaisdc_mj.studies.gap.close_runs`);
+    ``label(cfg)`` names a run's variant.
     """
-    check_transfer(closed)
-    plants = _plants(closed)
+    check_transfer(closed, label)
+    plants = _plants(closed, label)
     controllers = sorted({c["controller"] for c in closed})
     scenario = closed[0]["scenario"]
     runs = []
@@ -80,6 +87,7 @@ def transfer_runs(closed: Sequence[dict[str, Any]], seeds: Sequence[int]) -> lis
 def transfer_study(
     closed: Sequence[dict[str, Any]],
     out: Path,
+    label: Label,
     *,
     seeds: Sequence[int] = tuple(range(TRANSFER_SEEDS)),
     workers: int = 1,
@@ -90,12 +98,12 @@ def transfer_study(
     from vaisdc_mj.model.provenance import write_json
     from vaisdc_mj.sim.stats import summary
 
-    runs = transfer_runs(closed, seeds)
+    runs = transfer_runs(closed, seeds, label)
     db = out / "gap.sqlite"
     run_sweep(runs, db, name="gap-transfer", workers=workers, progress=step,
               allow_env_change=allow_env_change)  # fmt: skip
     by_hash = {r["hash"]: r for r in read_results(db)}
-    plants = _plants(closed)
+    plants = _plants(closed, label)
     labels = list(plants)
     cells = []
     for name in sorted({c["controller"] for c in closed}):
