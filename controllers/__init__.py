@@ -12,6 +12,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from controllers.base import ControlInfo, Controller, Observation
+from controllers.kalman import KalmanSettings
+from controllers.lqg import LQG, LQGSettings
 from controllers.lqr import LQR, LQRSettings
 from controllers.mpc import MPC, MPCSettings
 from controllers.mpc_scipy import ScipyMPC, ScipyMPCSettings
@@ -32,6 +34,8 @@ __all__ = [
     "PIDSettings",
     "LQR",
     "LQRSettings",
+    "LQG",
+    "LQGSettings",
     "MPCSettings",
     "ScipyMPCSettings",
     "MPC",
@@ -58,6 +62,14 @@ CONTROLLERS: dict[str, _Variant] = {
         LQR,
         lambda: LQRSettings(discrete=False),
         "saturated LQR from the continuous ARE (the paper's solve_continuous_are)",
+    ),
+    "lqg": _Variant(
+        LQG, LQGSettings, "LQR on a Kalman filter's estimate from the base encoder and the chord"
+    ),
+    "lqg-encoder": _Variant(
+        LQG,
+        lambda: LQGSettings(kalman=KalmanSettings(sensors=("encoder",), measurement_std=(1e-4,))),
+        "LQR on a Kalman filter's estimate from the base encoder alone",
     ),
     "mpc": _Variant(MPC, MPCSettings, "LTV-MPC on DAQP, paper weights, Riccati terminal cost"),
     "mpc-osqp": _Variant(

@@ -1,0 +1,207 @@
+"""A Kalman filter on the design model, scheduled on the measured force.
+
+The design model's ZOH ``z+ = Ad(f) z + Bd(f) u + w`` with ``y = H z + v``: ``H`` picks
+the design-state entries a sensor set measures (`SENSORS`), ``w`` and ``v`` are white
+with covariances ``Qn`` (per control period) and ``Rn``. The filter is the current
+(posterior) form: at each sample it predicts from the last estimate and the last input
+at the force of the last sample, then corrects with the new measurement,
+
+    z_prior = Ad(f_prev) z_prev + Bd(f_prev) u_prev
+    z       = z_prior + L (y - H z_prior)
+
+with ``L`` either the steady-state gain of the force (tabulated over a geometric force
+grid, interpolated like the LQR's gains) or the time-varying gain of the covariance
+recursion. A sensor set that leaves the model unobservable at some force is refused in
+one line, naming the unobservable direction.
+
+Example:
+    >>> import numpy as np
+    >>> from vaisdc_mj.model.design import PaperDesignModel
+    >>> kf = KalmanFilter(PaperDesignModel(), 0.02, KalmanSettings(sensors=("encoder", "chord")))
+    >>> kf.reset(np.array([0.0, 0.1]), 2.0).round(3).tolist()
+    [0.0, 0.1, 0.0, 0.0]
+"""
+
+from __future__ import annotations
+
+import bisect
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.errors import ConfigError, check_choice
+
+__all__ = ["SENSORS", "KalmanSettings", "KalmanFilter", "observability", "steady_gain"]
+
+#: Sensors the design model can express: the entry of ``z = [x, theta, xdot, thetadot]``
+#: each measures. ``encoder``: the base position; ``chord``: the chord angle (curvature
+#: integrated along the tool, as fibre Bragg gratings give it).
+SENSORS: dict[str, int] = {"encoder": 0, "chord": 1}
+_STATE = ("x", "theta", "xdot", "thetadot")
+
+
+@dataclass(frozen=True)
+class KalmanSettings:
+    """Sensors and noise of the filter.
+
+    Attributes:
+        sensors: Sensor names (`SENSORS`), distinct.
+        measurement_std: Standard deviation of each sensor's noise (its units: m, rad),
+            > 0; one per sensor.
+        process_std: Standard deviation of the process noise per control period on
+            ``[x, theta, xdot, thetadot]``, >= 0 (what the design model misses).
+        steady: Use the steady-state gain of the measured force (tabulated); False:
+            the time-varying gain of the covariance recursion.
+    """
+
+    sensors: tuple[str, ...] = ("encoder", "chord")
+    measurement_std: tuple[float, ...] = (1e-4, 2e-3)
+    process_std: tuple[float, float, float, float] = (1e-5, 1e-4, 1e-3, 1e-2)
+    steady: bool = True
+
+    def __post_init__(self) -> None:
+        sensors = tuple(self.sensors)
+        if not sensors or len(set(sensors)) != len(sensors):
+            raise ConfigError(f"kalman.sensors={list(sensors)!r}; expected distinct names")
+        for s in sensors:
+            check_choice("kalman sensor", s, SENSORS)
+        if len(self.measurement_std) != len(sensors):
+            raise ConfigError(
+                f"kalman.measurement_std has {len(self.measurement_std)} entries for "
+                f"{len(sensors)} sensors; expected one per sensor"
+            )
+        for name, vals, zero_ok in (("measurement_std", self.measurement_std, False),
+                                    ("process_std", self.process_std, True)):  # fmt: skip
+            for v in vals:
+                if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) \
+                        or v < 0 or (v == 0 and not zero_ok):  # fmt: skip
+                    need = ">= 0" if zero_ok else "> 0"
+                    raise ConfigError(f"kalman.{name} holds {v!r}; expected finite values {need}")
+        if len(self.process_std) != 4:
+            raise ConfigError(f"kalman.process_std has {len(self.process_std)} entries; expected 4")
+        object.__setattr__(self, "sensors", sensors)
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(H, Qn, Rn)``."""
+        H = np.zeros((len(self.sensors), 4))
+        for i, s in enumerate(self.sensors):
+            H[i, SENSORS[s]] = 1.0
+        Qn = np.diag(np.square(np.asarray(self.process_std, dtype=float)))
+        Rn = np.diag(np.square(np.asarray(self.measurement_std, dtype=float)))
+        return H, Qn, Rn
+
+
+def observability(A: np.ndarray, H: np.ndarray) -> tuple[float, np.ndarray]:
+    """The observability of ``(A, H)``: ``(sigma, v)``.
+
+    ``sigma``: the observability matrix's smallest singular value over its largest;
+    ``v``: its right singular vector, the least observable direction of ``z``.
+    """
+    n = A.shape[0]
+    O = np.vstack([H @ np.linalg.matrix_power(A, k) for k in range(n)])
+    _, s, vt = np.linalg.svd(O)
+    return float(s[-1] / s[0]), vt[-1]
+
+
+def steady_gain(
+    A: np.ndarray, H: np.ndarray, Qn: np.ndarray, Rn: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(L, P)``: the steady-state filter gain and the prior covariance (the dual DARE)."""
+    P = solve_discrete_are(A.T, H.T, Qn, Rn)
+    P = 0.5 * (P + P.T)
+    L = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rn)
+    return L, P
+
+
+#: Below this relative singular value of the observability matrix a direction counts as
+#: unobservable (the paper model's x from the chord alone is exactly 0).
+UNOBSERVABLE = 1e-9
+
+
+@functools.lru_cache(maxsize=32)
+def _table(
+    model: DesignModel, dt: float, s: KalmanSettings
+) -> tuple[tuple[float, ...], np.ndarray]:
+    H, Qn, Rn = s.matrices()
+    forces = tuple(float(f) for f in np.geomspace(0.25, 40.0, 64))
+    gains = []
+    for f in forces:
+        A, _ = model.discrete(f, dt)
+        sigma, v = observability(A, H)
+        if sigma < UNOBSERVABLE:
+            k = int(np.argmax(np.abs(v)))
+            raise ConfigError(
+                f"sensors {', '.join(s.sensors)} leave the design model unobservable at "
+                f"f = {f:.3g} N: direction {np.round(v, 3).tolist()} (mostly {_STATE[k]}) "
+                f"is never seen; add a sensor of {_STATE[k]}"
+            )
+        gains.append(steady_gain(A, H, Qn, Rn)[0])
+    arr = np.array(gains)
+    arr.setflags(write=False)
+    return forces, arr
+
+
+class KalmanFilter:
+    """The force-scheduled Kalman filter of the design state (see the module docstring).
+
+    Args:
+        model: The design model (4 states).
+        dt: The control period (s).
+        settings: Sensors and noise.
+    """
+
+    def __init__(
+        self, model: DesignModel, dt: float, settings: KalmanSettings | None = None
+    ) -> None:
+        self.model = design_model(model)
+        if self.model.n_states != 4:
+            raise ConfigError("the Kalman filter needs a 4-state design model")
+        self.dt = float(dt)
+        self.settings = s = settings or KalmanSettings()
+        self.H, self.Qn, self.Rn = s.matrices()
+        self.forces, self.gains = _table(self.model, self.dt, s)
+        self.z = np.zeros(4)
+        self.P = np.zeros((4, 4))
+        self.f = 0.0
+
+    def gain(self, f: float) -> np.ndarray:
+        """The steady-state gain ``L`` (4, m) at force ``f`` (interpolated, clamped to the grid)."""
+        fs = self.forces
+        if f <= fs[0]:
+            return self.gains[0]
+        if f >= fs[-1]:
+            return self.gains[-1]
+        i = bisect.bisect_right(fs, f) - 1
+        w = (f - fs[i]) / (fs[i + 1] - fs[i])
+        return (1 - w) * self.gains[i] + w * self.gains[i + 1]
+
+    def reset(self, y: np.ndarray, f: float) -> np.ndarray:
+        """Start from the first measurement: measured entries as read, the others 0."""
+        y = np.asarray(y, dtype=float)
+        self.z = self.H.T @ y  # (H picks entries: H' y puts each reading in its place)
+        self.P = self.H.T @ self.Rn @ self.H + np.diag(
+            [0.0 if self.H[:, i].any() else 1.0 for i in range(4)]
+        )
+        self.f = float(f)
+        return self.z.copy()
+
+    def update(self, y: np.ndarray, f: float, u: float) -> np.ndarray:
+        """The estimate at a new sample: predict with the last input ``u``, correct with ``y``."""
+        A, B = self.model.discrete(self.f, self.dt)
+        prior = A @ self.z + B[:, 0] * float(u)
+        y = np.asarray(y, dtype=float)
+        if self.settings.steady:
+            L = self.gain(float(f))
+        else:
+            Pp = A @ self.P @ A.T + self.Qn
+            S = self.H @ Pp @ self.H.T + self.Rn
+            L = Pp @ self.H.T @ np.linalg.inv(S)
+            I_LH = np.eye(4) - L @ self.H
+            self.P = I_LH @ Pp @ I_LH.T + L @ self.Rn @ L.T  # (Joseph form)
+        self.innovation = y - self.H @ prior
+        self.z = prior + L @ self.innovation
+        self.f = float(f)
+        return self.z.copy()

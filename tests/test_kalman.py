@@ -1,0 +1,99 @@
+"""The Kalman filter against an independent filter, the DARE, and what sensors can see."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from controllers import make_controller
+from controllers.kalman import KalmanFilter, KalmanSettings
+from vaisdc_mj.model.design import PaperDesignModel
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.plants import make_plant
+from vaisdc_mj.sim.scenarios import get_scenario
+from vaisdc_mj.sim.simulation import simulate
+
+DT = 0.02
+
+
+def _textbook(A, B, H, Q, R, z0, P0, ys, us):
+    # The predict-correct recursion written out, as a textbook states it.
+    z, P, out, gains = z0.copy(), P0.copy(), [], []
+    for y, u in zip(ys, us, strict=True):
+        zp = A @ z + B[:, 0] * u
+        Pp = A @ P @ A.T + Q
+        K = Pp @ H.T @ np.linalg.inv(H @ Pp @ H.T + R)
+        z = zp + K @ (y - H @ zp)
+        P = (np.eye(len(z)) - K @ H) @ Pp
+        out.append(z)
+        gains.append(K)
+    return np.array(out), gains
+
+
+@pytest.mark.parametrize(
+    "sensors, std", [(("encoder", "chord"), (1e-4, 2e-3)), (("encoder",), (1e-4,))]
+)
+def test_the_filter_equals_a_textbook_filter_and_converges_to_the_dare_gain(sensors, std):
+    model, f = PaperDesignModel(), 2.5
+    s = KalmanSettings(sensors=sensors, measurement_std=std, steady=False)
+    kf = KalmanFilter(model, DT, s)
+    H, Q, R = s.matrices()
+    A, B = model.discrete(f, DT)
+    rng = np.random.default_rng(0)
+    n = 600
+    ys = rng.normal(0.0, 1.0, (n, len(sensors))) * np.asarray(std) + rng.normal(0, 0.01, (n, 1))
+    us = rng.uniform(-1.0, 1.0, n)
+    z0 = kf.reset(ys[0], f)
+    P0 = kf.P.copy()
+    ours = np.array([kf.update(y, f, u) for y, u in zip(ys[1:], us[:-1], strict=True)])
+    ref, gains = _textbook(A, B, H, Q, R, z0, P0, ys[1:], us[:-1])
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+    # The time-varying gain converges to the steady-state gain of the dual DARE.
+    P = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)
+    L = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    np.testing.assert_allclose(gains[-1], L, rtol=0, atol=1e-9 * np.abs(L).max())
+    steady = KalmanFilter(model, DT, KalmanSettings(sensors=sensors, measurement_std=std))
+    np.testing.assert_allclose(
+        steady.gain(steady.forces[10]), _dare_gain(model, steady.forces[10], H, Q, R), rtol=1e-12
+    )
+
+
+def _dare_gain(model, f, H, Q, R):
+    A, _ = model.discrete(f, DT)
+    P = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)
+    return P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+
+
+def test_a_sensor_set_that_cannot_see_the_state_is_a_one_line_error():
+    # The chord alone never sees the base position: x enters nothing the chord obeys.
+    with pytest.raises(ConfigError, match=r"unobservable at f = .* \(mostly x\) is never seen"):
+        KalmanFilter(
+            PaperDesignModel(), DT, KalmanSettings(sensors=("chord",), measurement_std=(1e-3,))
+        )
+    for bad, word in [({"sensors": ("encoder", "encoder")}, "distinct"),
+                      ({"sensors": ("gyro",)}, "gyro"),
+                      ({"measurement_std": (1e-4,)}, "one per sensor"),
+                      ({"process_std": (1e-5, -1.0, 0.0, 0.0)}, "process_std holds -1.0")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=word):
+            KalmanSettings(**bad)
+
+
+def test_lqg_on_noisy_sensors_tracks_the_true_state_and_stabilises():
+    plant = make_plant("paper")
+    sc = get_scenario("runout")
+    noisy = type(sc)(**{**sc.__dict__, "sensor_noise": (1e-4, 2e-3, 0.0, 0.0), "seed": 3})
+    c = make_controller("lqg", plant.design_model, DT)
+    ests = []
+
+    def on_step(step):
+        ests.append(c.estimate.copy())  # the estimate of z at the step's sample
+
+    tr = simulate(plant, c, noisy, on_step=on_step)
+    assert tr.completed and np.max(np.abs(tr.z[-50:, 1])) < 0.01
+    err = np.array(ests)[50:] - tr.z[50 : len(ests)]  # (after the first second)
+    # Filtered, theta is known better than the chord sensor reads it (std 2e-3 rad;
+    # measured 1.13e-3), and x better than the encoder (1e-4 m; measured 5.9e-5).
+    assert np.sqrt(np.mean(err[:, 1] ** 2)) < 0.75 * 2e-3
+    assert np.sqrt(np.mean(err[:, 0] ** 2)) < 0.75 * 1e-4
+    lqr = simulate(plant, make_controller("lqr", plant.design_model, DT), noisy)
+    # Through the filter the input is quieter than the LQR's on the raw noisy state.
+    assert np.sum(np.abs(np.diff(tr.u))) < np.sum(np.abs(np.diff(lqr.u)))
