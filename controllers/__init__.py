@@ -12,8 +12,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from controllers.base import ControlInfo, Controller, Observation
+from controllers.estimated import Estimated, EstimatedSettings
 from controllers.kalman import KalmanSettings
-from controllers.lqg import LQG, LQGSettings
 from controllers.lqr import LQR, LQRSettings
 from controllers.mpc import MPC, MPCSettings
 from controllers.mpc_scipy import ScipyMPC, ScipyMPCSettings
@@ -34,8 +34,8 @@ __all__ = [
     "PIDSettings",
     "LQR",
     "LQRSettings",
-    "LQG",
-    "LQGSettings",
+    "Estimated",
+    "EstimatedSettings",
     "MPCSettings",
     "ScipyMPCSettings",
     "MPC",
@@ -64,12 +64,21 @@ CONTROLLERS: dict[str, _Variant] = {
         "saturated LQR from the continuous ARE (the paper's solve_continuous_are)",
     ),
     "lqg": _Variant(
-        LQG, LQGSettings, "LQR on a Kalman filter's estimate from the base encoder and the chord"
+        Estimated,
+        EstimatedSettings,
+        "LQG: the LQR on a Kalman filter's estimate from the base encoder and the chord",
     ),
     "lqg-encoder": _Variant(
-        LQG,
-        lambda: LQGSettings(kalman=KalmanSettings(sensors=("encoder",), measurement_std=(1e-4,))),
-        "LQR on a Kalman filter's estimate from the base encoder alone",
+        Estimated,
+        lambda: EstimatedSettings(
+            kalman=KalmanSettings(sensors=("encoder",), measurement_std=(1e-4,))
+        ),
+        "LQG from the base encoder alone",
+    ),
+    "mpc-kf": _Variant(
+        Estimated,
+        lambda: EstimatedSettings(inner=MPCSettings()),
+        "the MPC on a Kalman filter's estimate from the base encoder and the chord",
     ),
     "mpc": _Variant(MPC, MPCSettings, "LTV-MPC on DAQP, paper weights, Riccati terminal cost"),
     "mpc-osqp": _Variant(

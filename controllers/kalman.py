@@ -28,10 +28,11 @@ import bisect
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.design import SERIES_TERMS, DesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice
 
 __all__ = ["SENSORS", "KalmanSettings", "KalmanFilter", "observability", "steady_gain"]
@@ -41,6 +42,9 @@ __all__ = ["SENSORS", "KalmanSettings", "KalmanFilter", "observability", "steady
 #: integrated along the tool, as fibre Bragg gratings give it).
 SENSORS: dict[str, int] = {"encoder": 0, "chord": 1}
 _STATE = ("x", "theta", "xdot", "thetadot")
+# The structural entries of Ad in the series' order (controllers.horizon_model.AD_PATTERN).
+_II = (0, 0, 0, 0, 1, 1, 2, 2, 2, 3, 3)
+_JJ = (0, 1, 2, 3, 1, 3, 1, 2, 3, 1, 3)
 
 
 @dataclass(frozen=True)
@@ -163,6 +167,18 @@ class KalmanFilter:
         self.settings = s = settings or KalmanSettings()
         self.H, self.Qn, self.Rn = s.matrices()
         self.forces, self.gains = _table(self.model, self.dt, s)
+        # The ZOH at a force: the design model's series (the MPC's kernels' Horner sums,
+        # exact to 1e-16 where it converges), else its own evaluation; the last one kept.
+        series = self.model.horizon_series(self.dt)
+        self._series = None if series is None else (series[0], series[1])
+        self._powers = np.arange(SERIES_TERMS + 1, dtype=float)
+        self._last: tuple[float, np.ndarray, np.ndarray] | None = None
+        #: The entries of z the sensors read, in ``sensors``' order (``y = z[reads]``).
+        self.reads = np.array([SENSORS[n] for n in s.sensors], dtype=np.int64)
+        self._forces = np.array(self.forces)
+        self._fast = s.steady and self._series is not None
+        self._mu_per_f, self._G = self._series if self._series is not None else (0.0, None)
+        self._m = len(s.sensors)
         self.z = np.zeros(4)
         self.P = np.zeros((4, 4))
         self.f = 0.0
@@ -188,11 +204,38 @@ class KalmanFilter:
         self.f = float(f)
         return self.z.copy()
 
+    def zoh(self, f: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Ad (4, 4), Bd (4,))`` of the design model at force ``f``."""
+        if self._last is not None and self._last[0] == f:
+            return self._last[1], self._last[2]
+        A = B = None
+        if self._series is not None:
+            mu_per_f, G = self._series
+            mu = mu_per_f * f
+            if abs(mu) <= 2.0:  # (the series' range: controllers.horizon_model.MU_MAX)
+                e = (mu**self._powers) @ G
+                A = np.zeros((4, 4))
+                A[_II, _JJ] = e[:11]
+                B = e[11:]
+        if A is None:
+            A, Bm = self.model.discrete(f, self.dt)
+            B = Bm[:, 0]
+        self._last = (f, A, B)
+        return A, B
+
     def update(self, y: np.ndarray, f: float, u: float) -> np.ndarray:
         """The estimate at a new sample: predict with the last input ``u``, correct with ``y``."""
-        A, B = self.model.discrete(self.f, self.dt)
-        prior = A @ self.z + B[:, 0] * float(u)
+        if self._fast:  # one compiled step: the series, the gain, the correction
+            mu = self._mu_per_f * self.f
+            if -2.0 <= mu <= 2.0:
+                z, inn = np.empty(4), np.empty(self._m)
+                _steady_step(self.z, u, mu, f, y, self.reads, self._G, self._forces,
+                             self.gains, z, inn)  # fmt: skip
+                self.z, self.f, self.innovation = z, f, inn
+                return z  # (a new array each step)
         y = np.asarray(y, dtype=float)
+        A, B = self.zoh(self.f)
+        prior = A @ self.z + B * float(u)
         if self.settings.steady:
             L = self.gain(float(f))
         else:
@@ -205,3 +248,43 @@ class KalmanFilter:
         self.z = prior + L @ self.innovation
         self.f = float(f)
         return self.z.copy()
+
+
+@numba.njit(cache=True)
+def _steady_step(z, u, mu, f, y, idx, G, forces, gains, out, innovation):  # pragma: no cover
+    # KalmanFilter.update's steady-state path in one compiled call (the same arithmetic
+    # as its numpy path, to rounding): the ZOH entries at the last force by their series
+    # (Horner), the prior, the gain interpolated at the new force, the correction.
+    e = np.zeros(G.shape[1])
+    for j in range(G.shape[1]):
+        acc = 0.0
+        for k in range(G.shape[0] - 1, -1, -1):
+            acc = acc * mu + G[k, j]
+        e[j] = acc
+    # Ad's structural entries (AD_PATTERN) then Bd.
+    p0 = e[0] * z[0] + e[1] * z[1] + e[2] * z[2] + e[3] * z[3] + e[11] * u
+    p1 = e[4] * z[1] + e[5] * z[3] + e[12] * u
+    p2 = e[6] * z[1] + e[7] * z[2] + e[8] * z[3] + e[13] * u
+    p3 = e[9] * z[1] + e[10] * z[3] + e[14] * u
+    prior = np.array([p0, p1, p2, p3])
+    n = forces.shape[0]
+    if f <= forces[0]:
+        i, w = 0, 0.0
+    elif f >= forces[n - 1]:
+        i, w = n - 2, 1.0
+    else:
+        lo, hi = 0, n - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if forces[mid] <= f:
+                lo = mid
+            else:
+                hi = mid
+        i, w = lo, (f - forces[lo]) / (forces[lo + 1] - forces[lo])
+    for m in range(idx.shape[0]):
+        innovation[m] = y[m] - prior[idx[m]]
+    for r in range(4):
+        acc = prior[r]
+        for m in range(idx.shape[0]):
+            acc += ((1.0 - w) * gains[i, r, m] + w * gains[i + 1, r, m]) * innovation[m]
+        out[r] = acc

@@ -77,11 +77,12 @@ def test_a_sensor_set_that_cannot_see_the_state_is_a_one_line_error():
             KalmanSettings(**bad)
 
 
-def test_lqg_on_noisy_sensors_tracks_the_true_state_and_stabilises():
+@pytest.mark.parametrize("name, plain", [("lqg", "lqr"), ("mpc-kf", "mpc")])
+def test_output_feedback_on_noisy_sensors_tracks_the_true_state_and_stabilises(name, plain):
     plant = make_plant("paper")
     sc = get_scenario("runout")
     noisy = type(sc)(**{**sc.__dict__, "sensor_noise": (1e-4, 2e-3, 0.0, 0.0), "seed": 3})
-    c = make_controller("lqg", plant.design_model, DT)
+    c = make_controller(name, plant.design_model, DT)
     ests = []
 
     def on_step(step):
@@ -94,6 +95,6 @@ def test_lqg_on_noisy_sensors_tracks_the_true_state_and_stabilises():
     # measured 1.13e-3), and x better than the encoder (1e-4 m; measured 5.9e-5).
     assert np.sqrt(np.mean(err[:, 1] ** 2)) < 0.75 * 2e-3
     assert np.sqrt(np.mean(err[:, 0] ** 2)) < 0.75 * 1e-4
-    lqr = simulate(plant, make_controller("lqr", plant.design_model, DT), noisy)
+    lqr = simulate(plant, make_controller(plain, plant.design_model, DT), noisy)
     # Through the filter the input is quieter than the LQR's on the raw noisy state.
     assert np.sum(np.abs(np.diff(tr.u))) < np.sum(np.abs(np.diff(lqr.u)))

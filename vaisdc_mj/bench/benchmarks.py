@@ -40,6 +40,8 @@ TARGETS = {
     "daqp_exact_error_max_n": 1e-6,
     "speedup_vs_scipy_min": 30.0,
     "closed_loop_10s_max_s": 0.2,
+    # The Kalman filter in front of the MPC (mpc-kf) adds at most this to its step, same run.
+    "kf_over_mpc_max": 1.3,
 }
 
 
@@ -174,6 +176,21 @@ def bench_mpc(
         _replay(make_controller("lqr", PaperDesignModel(params), dt), obs, repeats)
     )
 
+    say("the observer: mpc-kf against mpc, measured force, interleaved rounds")
+    measured = [Observation(t=o.t, z=o.z, f_measured=o.f_measured) for o in obs]
+    plain = make_controller("mpc", PaperDesignModel(params), dt)
+    kf = make_controller("mpc-kf", PaperDesignModel(params), dt)
+    rounds: dict[str, list[float]] = {"mpc_measured": [], "mpc_kf": []}
+    ratio_rounds = []
+    for _ in range(repeats):
+        a, b = _replay(plain, measured, 1), _replay(kf, measured, 1)
+        rounds["mpc_measured"] += a
+        rounds["mpc_kf"] += b
+        ratio_rounds.append(float(np.median(b) / np.median(a)))
+    for key, samples in rounds.items():
+        results[key] = _stats(samples)
+    results["kf_over_mpc_rounds"] = ratio_rounds
+
     step = max(1, len(obs) // scipy_steps)
     sub = obs[::step]
     for grad in ("finite-difference", "exact"):
@@ -202,6 +219,7 @@ def bench_mpc(
         "daqp_over_osqp": results["daqp_mpc"]["median_us"] / med,
         "daqp_p99_over_osqp_p99": results["daqp_mpc"]["p99_us"] / results["osqp_mpc"]["p99_us"],
         "daqp_over_floor": results["daqp_mpc"]["median_us"] / results["daqp_floor"]["median_us"],
+        "kf_over_mpc": results["mpc_kf"]["median_us"] / results["mpc_measured"]["median_us"],
     }
     checks = {
         "osqp_step_median_us_max": med <= TARGETS["osqp_step_median_us_max"],
@@ -213,6 +231,7 @@ def bench_mpc(
         "daqp_over_osqp_max": ratios["daqp_over_osqp"] <= TARGETS["daqp_over_osqp_max"],
         "daqp_exact_error_max_n": results["exact_error_n"]["daqp_max"]
         <= TARGETS["daqp_exact_error_max_n"],
+        "kf_over_mpc_max": ratios["kf_over_mpc"] <= TARGETS["kf_over_mpc_max"],
     }
     return {
         "benchmark": "mpc",

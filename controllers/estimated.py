@@ -1,0 +1,105 @@
+"""Output feedback: a state-feedback controller on the Kalman filter's estimate.
+
+The controller reads only what its sensors measure, ``y = H z`` (plus the scenario's
+sensor noise, which the closed loop adds to ``z``), and the measured force; the
+filter (`controllers.kalman`) estimates ``z`` from them and the inputs it gave; the
+inner controller (the LQR: LQG; or the MPC) acts on the estimate as if it were the
+state. All are designed on the same design model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controllers.base import ControlInfo, Controller, Observation, check_state
+from controllers.kalman import KalmanFilter, KalmanSettings
+from controllers.lqr import LQR, LQRSettings
+from controllers.mpc import MPC, MPCSettings
+from vaisdc_mj.model.design import DesignModel
+from vaisdc_mj.model.errors import ConfigError, check_positive
+from vaisdc_mj.model.params import ModelParams
+
+__all__ = ["Estimated", "EstimatedSettings"]
+
+#: The inner controllers, by their settings' type.
+_INNER: dict[type, type[Controller]] = {LQRSettings: LQR, MPCSettings: MPC}
+
+
+@dataclass(frozen=True)
+class EstimatedSettings:
+    """The inner controller's and the filter's settings.
+
+    Attributes:
+        inner: The state-feedback law's settings: `LQRSettings` (LQG) or `MPCSettings`.
+        kalman: Sensors and noise of the filter.
+    """
+
+    inner: Any = field(default_factory=LQRSettings)
+    kalman: KalmanSettings = field(default_factory=KalmanSettings)
+
+    def __post_init__(self) -> None:
+        if type(self.inner) not in _INNER or not isinstance(self.kalman, KalmanSettings):
+            raise ConfigError(
+                "estimated settings: inner must be LQRSettings or MPCSettings, kalman "
+                "KalmanSettings"
+            )
+
+
+class Estimated(Controller):
+    """The inner controller on the Kalman filter's estimate ``z_hat`` of the design state.
+
+    Args:
+        model: The design model (`DesignModel`; `ModelParams` are taken as the paper's).
+        dt: Control period (s).
+        settings: The inner controller's and the filter's settings.
+
+    Example:
+        >>> import numpy as np
+        >>> from vaisdc_mj.model.design import PaperDesignModel
+        >>> c = Estimated(PaperDesignModel(), 0.02)
+        >>> u, info = c(Observation(t=0.0, z=np.array([0.0, 0.1, 0.0, 0.0]), f_measured=2.0))
+        >>> c.estimate.round(3).tolist()
+        [0.0, 0.1, 0.0, 0.0]
+    """
+
+    def __init__(
+        self, model: DesignModel | ModelParams, dt: float, settings: EstimatedSettings | None = None
+    ) -> None:
+        self.settings = s = settings or EstimatedSettings()
+        self.inner = _INNER[type(s.inner)](model, dt, s.inner)
+        if getattr(self.inner, "full_state", False):
+            raise ConfigError("an estimated controller needs a 4-state design model")
+        self.design = self.inner.design
+        self.dt = check_positive("dt", dt)
+        self.preview_steps = self.inner.preview_steps
+        self.filter = KalmanFilter(self.design, dt, s.kalman)
+        self._u = 0.0
+        self._started = False
+        self.estimate = np.zeros(4)
+
+    def reset(self) -> None:
+        """Forget the estimate, the last input and the inner controller's memory."""
+        self._u, self._started = 0.0, False
+        self.inner.reset()
+
+    def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
+        """Estimate from the sensors' readings, then the inner controller on the estimate."""
+        z = obs.z
+        if not (isinstance(z, np.ndarray) and z.shape == (4,)):
+            z = check_state(z, obs.t)  # (a NaN in z reaches the inner controller's check)
+        try:
+            f = float(obs.f_measured)  # (a NaN: the inner controller's check ends the episode)
+        except (TypeError, ValueError):
+            f = self._finite_force(obs)  # (its one-line error)
+        y = z[self.filter.reads]  # what the sensors read (the closed loop's noise is in z)
+        if self._started:
+            zh = self.filter.update(y, f, self._u)
+        else:
+            zh, self._started = self.filter.reset(y, f), True
+        self.estimate = zh
+        u, info = self.inner(Observation(t=obs.t, z=zh, f_measured=f, f_preview=obs.f_preview))
+        self._u = float(u)  # (the filter predicts with the input given, as the plant gets it)
+        return u, info
