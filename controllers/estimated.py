@@ -9,6 +9,7 @@ state. All are designed on the same design model.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -88,8 +89,9 @@ class Estimated(Controller):
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
         """Estimate from the sensors' readings, then the inner controller on the estimate."""
         z = obs.z
-        if not (isinstance(z, np.ndarray) and z.shape == (4,)):
-            z = check_state(z, obs.t)  # (a NaN in z reaches the inner controller's check)
+        # (a dot product is the cheap finiteness test: a NaN or an inf makes it so)
+        if not (isinstance(z, np.ndarray) and z.shape == (4,) and math.isfinite(z @ z)):
+            z = check_state(z, obs.t)  # its one-line error, also for an entry no sensor reads
         try:
             f = float(obs.f_measured)  # (a NaN: the inner controller's check ends the episode)
         except (TypeError, ValueError):
