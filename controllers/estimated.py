@@ -80,11 +80,35 @@ class Estimated(Controller):
         self._u = 0.0
         self._started = False
         self.estimate = np.zeros(4)
+        self.estimates = []
 
     def reset(self) -> None:
         """Forget the estimate, the last input and the inner controller's memory."""
         self._u, self._started = 0.0, False
+        self.estimates: list[np.ndarray] = []
         self.inner.reset()
+
+    def run_statistics(self, true_states: np.ndarray) -> dict[str, Any]:
+        """The run's estimation: the error against ``true_states`` and the innovations.
+
+        Args:
+            true_states: The plant's design states at the samples (a trajectory's ``z``).
+
+        Returns:
+            The RMS estimation error per entry of ``z`` (over the samples it estimated)
+            and the filter's `KalmanFilter.innovation_statistics`.
+        """
+        est = np.array(self.estimates)
+        n = min(len(est), len(true_states))
+        err = est[:n] - np.asarray(true_states)[:n] if n else np.zeros((0, 4))
+        rms = np.sqrt(np.mean(err**2, axis=0)) if n else np.full(4, np.nan)
+        return {
+            "sensors": list(self.settings.kalman.sensors),
+            "estimation_rms": dict(
+                zip(("x", "theta", "xdot", "thetadot"), (float(v) for v in rms), strict=True)
+            ),  # fmt: skip
+            "innovation": self.filter.innovation_statistics(),
+        }
 
     def __call__(self, obs: Observation) -> tuple[float, ControlInfo]:
         """Estimate from the sensors' readings, then the inner controller on the estimate."""
@@ -102,6 +126,7 @@ class Estimated(Controller):
         else:
             zh, self._started = self.filter.reset(y, f), True
         self.estimate = zh
+        self.estimates.append(zh)
         u, info = self.inner(Observation(t=obs.t, z=zh, f_measured=f, f_preview=obs.f_preview))
         self._u = float(u)  # (the filter predicts with the input given, as the plant gets it)
         return u, info

@@ -27,6 +27,7 @@ from __future__ import annotations
 import bisect
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
@@ -128,10 +129,11 @@ UNOBSERVABLE = 1e-9
 @functools.lru_cache(maxsize=32)
 def _table(
     model: DesignModel, dt: float, s: KalmanSettings
-) -> tuple[tuple[float, ...], np.ndarray]:
+) -> tuple[tuple[float, ...], np.ndarray, np.ndarray]:
+    # Per force node: the steady-state gain and the innovation covariance H P H' + R.
     H, Qn, Rn = s.matrices()
     forces = tuple(float(f) for f in np.geomspace(0.25, 40.0, 64))
-    gains = []
+    gains, covs = [], []
     for f in forces:
         A, _ = model.discrete(f, dt)
         sigma, v = observability(A, H)
@@ -142,10 +144,13 @@ def _table(
                 f"f = {f:.3g} N: direction {np.round(v, 3).tolist()} (mostly {_STATE[k]}) "
                 f"is never seen; add a sensor of {_STATE[k]}"
             )
-        gains.append(steady_gain(A, H, Qn, Rn)[0])
-    arr = np.array(gains)
+        L, P = steady_gain(A, H, Qn, Rn)
+        gains.append(L)
+        covs.append(H @ P @ H.T + Rn)
+    arr, cov = np.array(gains), np.array(covs)
     arr.setflags(write=False)
-    return forces, arr
+    cov.setflags(write=False)
+    return forces, arr, cov
 
 
 class KalmanFilter:
@@ -166,7 +171,7 @@ class KalmanFilter:
         self.dt = float(dt)
         self.settings = s = settings or KalmanSettings()
         self.H, self.Qn, self.Rn = s.matrices()
-        self.forces, self.gains = _table(self.model, self.dt, s)
+        self.forces, self.gains, self.innovation_cov = _table(self.model, self.dt, s)
         # The ZOH at a force: the design model's series (the MPC's kernels' Horner sums,
         # exact to 1e-16 where it converges), else its own evaluation; the last one kept.
         series = self.model.horizon_series(self.dt)
@@ -182,6 +187,7 @@ class KalmanFilter:
         self.z = np.zeros(4)
         self.P = np.zeros((4, 4))
         self.f = 0.0
+        self.log = []
 
     def gain(self, f: float) -> np.ndarray:
         """The steady-state gain ``L`` (4, m) at force ``f`` (interpolated, clamped to the grid)."""
@@ -202,7 +208,48 @@ class KalmanFilter:
             [0.0 if self.H[:, i].any() else 1.0 for i in range(4)]
         )
         self.f = float(f)
+        self.log: list[tuple[float, np.ndarray]] = []  # (force, innovation) per update
         return self.z.copy()
+
+    def innovation_statistics(self) -> dict[str, Any] | None:
+        """How the innovations of the run since `reset` fit the filter's noise model.
+
+        The normalised innovation squared ``nu' S(f)^-1 nu`` (``S`` the steady-state
+        innovation covariance at the force) has mean ``m`` (the sensors) when the model
+        and its noise are right; its mean over ``n`` samples lies in the band with 95%
+        probability (chi-square with ``n m`` degrees of freedom, over ``n``). Whiteness:
+        each sensor's normalised innovations' lag-1 autocorrelation, within
+        ``+-1.96 / sqrt(n)`` for white noise. None before two updates.
+        """
+        from scipy.stats import chi2
+
+        n, m = len(self.log), len(self.settings.sensors)
+        if n < 2:
+            return None
+        fs = np.array([f for f, _ in self.log])
+        nu = np.array([v for _, v in self.log])
+        i = np.clip(np.searchsorted(self._forces, fs, side="right") - 1, 0, len(self._forces) - 2)
+        w = np.clip((fs - self._forces[i]) / (self._forces[i + 1] - self._forces[i]), 0.0, 1.0)
+        S = (1 - w)[:, None, None] * self.innovation_cov[i] + w[
+            :, None, None
+        ] * self.innovation_cov[i + 1]
+        nis = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S), nu)
+        e = nu / np.sqrt(np.einsum("kii->ki", S))
+        e = e - e.mean(axis=0)
+        den = np.maximum((e * e).sum(axis=0), 1e-300)
+        lag1 = (e[1:] * e[:-1]).sum(axis=0) / den
+        return {
+            "samples": n,
+            "sensors": list(self.settings.sensors),
+            "nis_mean": float(nis.mean()),
+            "nis_expected": m,
+            "nis_mean_band95": [
+                float(chi2.ppf(0.025, n * m) / n),
+                float(chi2.ppf(0.975, n * m) / n),
+            ],
+            "lag1_autocorrelation": [float(v) for v in lag1],
+            "whiteness_band95": float(1.96 / np.sqrt(n)),
+        }
 
     def zoh(self, f: float) -> tuple[np.ndarray, np.ndarray]:
         """``(Ad (4, 4), Bd (4,))`` of the design model at force ``f``."""
@@ -232,6 +279,7 @@ class KalmanFilter:
                 _steady_step(self.z, u, mu, f, y, self.reads, self._G, self._forces,
                              self.gains, z, inn)  # fmt: skip
                 self.z, self.f, self.innovation = z, f, inn
+                self.log.append((f, inn))
                 return z  # (a new array each step)
         y = np.asarray(y, dtype=float)
         A, B = self.zoh(self.f)
@@ -245,6 +293,7 @@ class KalmanFilter:
             I_LH = np.eye(4) - L @ self.H
             self.P = I_LH @ Pp @ I_LH.T + L @ self.Rn @ L.T  # (Joseph form)
         self.innovation = y - self.H @ prior
+        self.log.append((float(f), self.innovation))
         self.z = prior + L @ self.innovation
         self.f = float(f)
         return self.z.copy()

@@ -98,3 +98,35 @@ def test_output_feedback_on_noisy_sensors_tracks_the_true_state_and_stabilises(n
     lqr = simulate(plant, make_controller(plain, plant.design_model, DT), noisy)
     # Through the filter the input is quieter than the LQR's on the raw noisy state.
     assert np.sum(np.abs(np.diff(tr.u))) < np.sum(np.abs(np.diff(lqr.u)))
+
+
+def test_innovation_statistics_hold_on_data_the_filter_models_exactly():
+    # Data from the design model itself with exactly the filter's noise: the NIS mean and
+    # the innovations' lag-1 autocorrelation must fall in their 95% bands; with the
+    # measurement noise understated 3x the NIS mean must fall far above its band.
+    model, f = PaperDesignModel(), 2.0
+    A, B = model.discrete(f, DT)
+    s = KalmanSettings()
+    H, Q, R = s.matrices()
+    rng = np.random.default_rng(7)
+    n = 3000
+    K_stab = np.array([-11.5, -283.0, -40.0, -44.5])  # (a stabilising gain keeps x bounded)
+    x, ys, us = np.zeros(4), [], []
+    for _ in range(n):
+        ys.append(H @ x + rng.multivariate_normal(np.zeros(2), R))
+        us.append(float(-K_stab @ x + rng.uniform(-0.05, 0.05)))
+        x = A @ x + B[:, 0] * us[-1] + rng.multivariate_normal(np.zeros(4), Q)
+
+    def run(settings):
+        kf = KalmanFilter(model, DT, settings)
+        kf.reset(ys[0], f)
+        for k in range(1, n):
+            kf.update(ys[k], f, us[k - 1])
+        return kf.innovation_statistics()
+
+    st = run(s)
+    lo, hi = st["nis_mean_band95"]
+    assert st["samples"] == n - 1 and lo <= st["nis_mean"] <= hi
+    assert all(abs(v) <= st["whiteness_band95"] for v in st["lag1_autocorrelation"])
+    wrong = run(KalmanSettings(measurement_std=tuple(v / 3 for v in s.measurement_std)))
+    assert wrong["nis_mean"] > 2 * wrong["nis_mean_band95"][1]

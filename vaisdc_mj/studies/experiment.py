@@ -306,6 +306,8 @@ def run_compare(
         tr = simulate(plant, ctrl, config.scenario)
         trajs[name] = tr
         metrics["controllers"][name] = compute_metrics(tr, config.metrics)
+        if hasattr(ctrl, "run_statistics"):  # an observer's: estimation error, innovations
+            metrics["controllers"][name]["estimation"] = ctrl.run_statistics(tr.z)
         times["controllers"][name] = timings(tr)
         if out is not None:
             (out / "trajectories").mkdir(parents=True, exist_ok=True)
