@@ -33,6 +33,7 @@ import numba
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
+from controllers.riccati import locate
 from vaisdc_mj.model.design import SERIES_TERMS, DesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice
 
@@ -316,20 +317,7 @@ def _steady_step(z, u, mu, f, y, idx, G, forces, gains, out, innovation):  # pra
     p2 = e[6] * z[1] + e[7] * z[2] + e[8] * z[3] + e[13] * u
     p3 = e[9] * z[1] + e[10] * z[3] + e[14] * u
     prior = np.array([p0, p1, p2, p3])
-    n = forces.shape[0]
-    if f <= forces[0]:
-        i, w = 0, 0.0
-    elif f >= forces[n - 1]:
-        i, w = n - 2, 1.0
-    else:
-        lo, hi = 0, n - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if forces[mid] <= f:
-                lo = mid
-            else:
-                hi = mid
-        i, w = lo, (f - forces[lo]) / (forces[lo + 1] - forces[lo])
+    i, w = locate(forces, f)
     for m in range(idx.shape[0]):
         innovation[m] = y[m] - prior[idx[m]]
     for r in range(4):

@@ -29,6 +29,7 @@ import scipy.sparse as sp
 
 from controllers.horizon_model import AD_PATTERN, MU_MAX, N_ENTRIES
 from controllers.qp_base import UPDATE_FAILED, QPFormulation
+from controllers.riccati import locate
 
 if TYPE_CHECKING:
     from controllers.mpc_settings import MPCSettings
@@ -68,14 +69,7 @@ def _series(mu_per_f: float, forces: np.ndarray, G: np.ndarray, ent: np.ndarray)
 @numba.njit(cache=True)
 def _terminal(tf: np.ndarray, tP: np.ndarray, fN: float, out: np.ndarray) -> None:
     # The same clamped linear interpolation as RiccatiTable.at.
-    n = tf.shape[0]
-    if fN <= tf[0]:
-        i, w = 0, 0.0
-    elif fN >= tf[n - 1]:
-        i, w = n - 2, 1.0
-    else:
-        i = np.searchsorted(tf, fN, side="right") - 1
-        w = (fN - tf[i]) / (tf[i + 1] - tf[i])
+    i, w = locate(tf, fN)
     for a in range(4):
         for b in range(4):
             out[a, b] = (1.0 - w) * tP[i, a, b] + w * tP[i + 1, a, b]

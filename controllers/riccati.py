@@ -15,6 +15,7 @@ import bisect
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.linalg import solve_continuous_are, solve_discrete_are
 
@@ -22,7 +23,31 @@ from vaisdc_mj.model.design import DesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, NumericalError
 from vaisdc_mj.model.params import ModelParams
 
-__all__ = ["RiccatiTable", "riccati_table", "check_weights", "riccati", "dare_doubling"]
+__all__ = [
+    "RiccatiTable",
+    "riccati_table",
+    "check_weights",
+    "riccati",
+    "dare_doubling",
+    "locate",
+]
+
+
+@numba.njit(cache=True)
+def locate(fs: np.ndarray, f: float) -> tuple[int, float]:  # pragma: no cover
+    """The node ``i`` and weight ``w`` of ``f`` between ``fs[i]`` and ``fs[i + 1]``.
+
+    Clamped to the ends (``w`` 0 below the first node, 1 above the last): the rule of
+    `RiccatiTable.at`, for the compiled kernels that interpolate tables (the MPC's
+    terminal weight, the Kalman filter's gain).
+    """
+    n = fs.shape[0]
+    if f <= fs[0]:
+        return 0, 0.0
+    if f >= fs[n - 1]:
+        return n - 2, 1.0
+    i = np.searchsorted(fs, f, side="right") - 1
+    return i, (f - fs[i]) / (fs[i + 1] - fs[i])
 
 
 def check_weights(Q: tuple[float, ...], R: float, where: str) -> tuple[np.ndarray, float]:

@@ -197,8 +197,46 @@ _MAX_ENTRY = 1e6
 FILE_VERSION = 1
 
 
+class _Tables:
+    # The maps of a model given as tables over force nodes, for one control period
+    # (`TabulatedDesignModel`, `FullStateDesignModel`): interpolated between nodes.
+    forces: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    dt: float
+    kind: str
+    meta: dict[str, Any]
+
+    def check_period(self, dt: float) -> None:
+        """Raise a one-line `ConfigError` unless ``dt`` is the control period of the maps."""
+        if abs(float(dt) - self.dt) > 1e-12 * self.dt:
+            src = self.meta.get("source")
+            where = f" {src!r}" if src else ""
+            raise ConfigError(
+                f"the {self.kind} design model{where} was made for dt={self.dt!r} s; "
+                f"the scenario's control period is dt={float(dt)!r} s"
+            )
+
+    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Ad (N, n, n), Bd (N, n))`` at each force, interpolated between the nodes."""
+        self.check_period(dt)
+        Ad, Bd = _interpolate(self.forces, forces, self.Ad, self.Bd)
+        return Ad, Bd
+
+    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Ad (n, n), Bd (n, 1))`` at force ``f``."""
+        Ad, Bd = self.discrete_batch(np.array([f]), dt)
+        return Ad[0], Bd[0][:, None]
+
+    @property
+    def source(self) -> str | None:
+        """The file the model was read from (None: built in memory)."""
+        src = self.meta.get("source")
+        return None if src is None else str(src)
+
+
 @dataclass(frozen=True, eq=False)
-class TabulatedDesignModel(DesignModel):
+class TabulatedDesignModel(_Tables, DesignModel):
     """A design model given as data: ``Ad(f)``, ``Bd(f)`` at force nodes, for one period.
 
     Between nodes the entries are interpolated linearly; beyond the ends the end
@@ -224,30 +262,6 @@ class TabulatedDesignModel(DesignModel):
     u_min: float = -U_MAX
     u_max: float = U_MAX
     meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def source(self) -> str | None:  # noqa: D102
-        src = self.meta.get("source")
-        return None if src is None else str(src)
-
-    def check_period(self, dt: float) -> None:
-        """Raise a one-line `ConfigError` unless ``dt`` is the control period of the maps."""
-        if abs(float(dt) - self.dt) > 1e-12 * self.dt:
-            src = self.meta.get("source")
-            where = f" {src!r}" if src else ""
-            raise ConfigError(
-                f"the {self.kind} design model{where} was made for dt={self.dt!r} s; "
-                f"the scenario's control period is dt={float(dt)!r} s"
-            )
-
-    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
-        self.check_period(dt)
-        Ad, Bd = _interpolate(self.forces, forces, self.Ad, self.Bd)
-        return Ad, Bd
-
-    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
-        Ad, Bd = self.discrete_batch(np.array([f]), dt)
-        return Ad[0], Bd[0][:, None]
 
     def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:
         """The continuous model whose ZOH is the table's (matrix logarithm)."""
@@ -279,7 +293,7 @@ def _interpolate(forces: np.ndarray, f: np.ndarray, *tables: np.ndarray) -> list
 
 
 @dataclass(frozen=True, eq=False)
-class FullStateDesignModel(DesignModel):
+class FullStateDesignModel(_Tables, DesignModel):
     """A plant's full linearisation per force: the oracle's design model, as data.
 
     ``x+ - x0(f) = Ad(f) (x - x0(f)) + Bd(f) u`` over one control period, with ``x``
@@ -324,22 +338,6 @@ class FullStateDesignModel(DesignModel):
     @property
     def n_states(self) -> int:  # type: ignore[override]  # noqa: D102
         return int(self.Ad.shape[1])
-
-    @property
-    def source(self) -> str | None:  # noqa: D102
-        src = self.meta.get("source")
-        return None if src is None else str(src)
-
-    check_period = TabulatedDesignModel.check_period
-
-    def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
-        self.check_period(dt)
-        Ad, Bd = _interpolate(self.forces, forces, self.Ad, self.Bd)
-        return Ad, Bd
-
-    def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: D102
-        Ad, Bd = self.discrete_batch(np.array([f]), dt)
-        return Ad[0], Bd[0][:, None]
 
     def equilibrium(self, f: float) -> np.ndarray:
         """``x0(f)``: the full state of the straight tool preloaded by ``f``."""
