@@ -70,9 +70,7 @@ CONTROLLERS: dict[str, _Variant] = {
     ),
     "lqg-encoder": _Variant(
         Estimated,
-        lambda: EstimatedSettings(
-            kalman=KalmanSettings(sensors=("encoder",), measurement_std=(1e-4,))
-        ),
+        lambda: EstimatedSettings(kalman=KalmanSettings(sensors=("encoder",))),
         "LQG from the base encoder alone",
     ),
     "mpc-kf": _Variant(

@@ -9,7 +9,9 @@ state. All are designed on the same design model.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,6 +44,16 @@ class EstimatedSettings:
     kalman: KalmanSettings = field(default_factory=KalmanSettings)
 
     def __post_init__(self) -> None:
+        if isinstance(self.kalman, Mapping | tuple):  # a config's table ({setting: value})
+            table = dict(self.kalman)
+            fields = {f.name for f in dataclasses.fields(KalmanSettings)}
+            unknown = sorted(set(table) - fields)
+            if unknown:
+                raise ConfigError(
+                    f"unknown setting kalman.{unknown[0]}; allowed: {', '.join(sorted(fields))}"
+                )
+            vals = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+            object.__setattr__(self, "kalman", KalmanSettings(**vals))
         if type(self.inner) not in _INNER or not isinstance(self.kalman, KalmanSettings):
             raise ConfigError(
                 "estimated settings: inner must be LQRSettings or MPCSettings, kalman "

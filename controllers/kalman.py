@@ -37,12 +37,22 @@ from controllers.riccati import locate
 from vaisdc_mj.model.design import SERIES_TERMS, DesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice
 
-__all__ = ["SENSORS", "KalmanSettings", "KalmanFilter", "observability", "steady_gain"]
+__all__ = [
+    "SENSORS",
+    "SENSOR_STD",
+    "KalmanSettings",
+    "KalmanFilter",
+    "observability",
+    "steady_gain",
+]
 
 #: Sensors the design model can express: the entry of ``z = [x, theta, xdot, thetadot]``
 #: each measures. ``encoder``: the base position; ``chord``: the chord angle (curvature
 #: integrated along the tool, as fibre Bragg gratings give it).
 SENSORS: dict[str, int] = {"encoder": 0, "chord": 1}
+#: Each sensor's default noise standard deviation: an encoder's 0.1 mm, and 2 mrad for
+#: a chord angle integrated from fibre Bragg gratings' curvature.
+SENSOR_STD: dict[str, float] = {"encoder": 1e-4, "chord": 2e-3}
 _STATE = ("x", "theta", "xdot", "thetadot")
 # The structural entries of Ad in the series' order (controllers.horizon_model.AD_PATTERN).
 _II = (0, 0, 0, 0, 1, 1, 2, 2, 2, 3, 3)
@@ -56,7 +66,7 @@ class KalmanSettings:
     Attributes:
         sensors: Sensor names (`SENSORS`), distinct.
         measurement_std: Standard deviation of each sensor's noise (its units: m, rad),
-            > 0; one per sensor.
+            > 0; one per sensor; None: each sensor's `SENSOR_STD`.
         process_std: Standard deviation of the process noise per control period on
             ``[x, theta, xdot, thetadot]``, >= 0 (what the design model misses).
         steady: Use the steady-state gain of the measured force (tabulated); False:
@@ -64,7 +74,7 @@ class KalmanSettings:
     """
 
     sensors: tuple[str, ...] = ("encoder", "chord")
-    measurement_std: tuple[float, ...] = (1e-4, 2e-3)
+    measurement_std: tuple[float, ...] | None = None
     process_std: tuple[float, float, float, float] = (1e-5, 1e-4, 1e-3, 1e-2)
     steady: bool = True
 
@@ -74,6 +84,10 @@ class KalmanSettings:
             raise ConfigError(f"kalman.sensors={list(sensors)!r}; expected distinct names")
         for s in sensors:
             check_choice("kalman sensor", s, SENSORS)
+        if self.measurement_std is None:
+            object.__setattr__(self, "measurement_std", tuple(SENSOR_STD[s] for s in sensors))
+        object.__setattr__(self, "measurement_std", tuple(self.measurement_std))
+        object.__setattr__(self, "process_std", tuple(self.process_std))
         if len(self.measurement_std) != len(sensors):
             raise ConfigError(
                 f"kalman.measurement_std has {len(self.measurement_std)} entries for "

@@ -130,3 +130,23 @@ def test_innovation_statistics_hold_on_data_the_filter_models_exactly():
     assert all(abs(v) <= st["whiteness_band95"] for v in st["lag1_autocorrelation"])
     wrong = run(KalmanSettings(measurement_std=tuple(v / 3 for v in s.measurement_std)))
     assert wrong["nis_mean"] > 2 * wrong["nis_mean_band95"][1]
+
+
+def test_compare_sensors_sets_what_the_estimating_controllers_read(tmp_path, capsys):
+    import json
+
+    from vaisdc_mj.cli import main
+
+    bad = tmp_path / "bad"
+    assert (
+        main(["compare", "--controllers", "lqr,lqg", "--sensors", "chord", "--out", str(bad)]) == 2
+    )
+    assert "unobservable" in capsys.readouterr().err and not bad.exists()
+    assert main(["compare", "--controllers", "lqr", "--sensors", "encoder", "--out", str(bad)]) == 2
+    out = tmp_path / "ok"
+    args = ["compare", "--scenario", "runout", "--controllers", "lqr,lqg,mpc-kf", "--sensors",
+            "encoder", "--no-figures", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    m = json.loads((out / "metrics.json").read_text())["controllers"]
+    assert m["lqg"]["estimation"]["sensors"] == ["encoder"] == m["mpc-kf"]["estimation"]["sensors"]
+    assert "estimation" not in m["lqr"] and m["lqg"]["stable"]

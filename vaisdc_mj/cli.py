@@ -141,6 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--design-model", type=Path, default=None, help="design-model file (vaisdc-mj identify)"
     )
+    c.add_argument(
+        "--sensors", default=None,
+        help="what the estimating controllers (lqg, lqg-encoder, mpc-kf) read: encoder, chord",
+    )  # fmt: skip
 
     a = sub.add_parser("claims", help="audit the paper's headline claims on the paper model")
     a.add_argument("--out", required=True, type=Path)
@@ -813,6 +817,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         plant_overrides=_chain_table(args),
         design_model_file=args.design_model,
     )  # fmt: skip
+    if args.sensors is not None:
+        cfg = _with_sensors(cfg, data, args, scenario)
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed)
     metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=_say)
@@ -829,6 +835,36 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         )
     print(f"wrote {out / 'metrics.json'}")
     return 0
+
+
+def _with_sensors(
+    cfg: Any, data: dict[str, Any], args: argparse.Namespace, scenario: str | None
+) -> Any:
+    # --sensors for every estimating controller of the run, each built once here: a bad
+    # or unobservable sensor set is a one-line error before anything is written.
+    from controllers import CONTROLLERS, Estimated
+    from vaisdc_mj.studies.experiment import config_controller, config_from_mapping, make_plant
+
+    sensors = [x.strip() for x in args.sensors.split(",") if x.strip()]
+    est = [n for n in cfg.controllers if CONTROLLERS[n].cls is Estimated]
+    if not est:
+        raise ConfigError(
+            f"--sensors {args.sensors!r} is for the estimating controllers "
+            f"({', '.join(n for n, v in CONTROLLERS.items() if v.cls is Estimated)}); none is run"
+        )
+    table = data.get("controllers", {})
+    table = {} if isinstance(table, list) else dict(table)
+    for n in est:
+        table[n] = {**dict(table.get(n, {})), "kalman": {"sensors": sensors}}
+    cfg = config_from_mapping(
+        {**data, "controllers": table}, scenario=scenario, controllers=tuple(cfg.controllers),
+        seed=args.seed, plant=args.plant, plant_overrides=_chain_table(args),
+        design_model_file=args.design_model,
+    )  # fmt: skip
+    plant = make_plant(cfg)
+    for n in est:
+        config_controller(cfg, n, plant)
+    return cfg
 
 
 def _cmd_claims(args: argparse.Namespace) -> int:
