@@ -150,3 +150,23 @@ def test_compare_sensors_sets_what_the_estimating_controllers_read(tmp_path, cap
     m = json.loads((out / "metrics.json").read_text())["controllers"]
     assert m["lqg"]["estimation"]["sensors"] == ["encoder"] == m["mpc-kf"]["estimation"]["sensors"]
     assert "estimation" not in m["lqr"] and m["lqg"]["stable"]
+
+
+def test_the_sensing_study_tables_the_estimation_gap_and_selects_sensors(tmp_path, capsys):
+    import json
+
+    from vaisdc_mj.cli import main
+
+    assert main(["sensing", "--segments", "2", "--seeds", "1", "--out", str(tmp_path / "b")]) == 2
+    assert "--seeds" in capsys.readouterr().err and not (tmp_path / "b").exists()
+    out = tmp_path / "s"
+    args = ["sensing", "--segments", "2", "--base", "free", "--scenario", "linear", "--seeds", "2",
+            "--workers", "1",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    rec = json.loads((out / "sensing.json").read_text())
+    rows = {r["sensing"]: r for r in rec["rows"]}
+    assert set(rows) == {"full state", "encoder", "encoder, chord"}
+    assert rows["full state"]["unstable"] == 0 and rows["encoder, chord"]["over_full_state"] < 1.5
+    sel = rec["smallest_enough"]["paper-designed"]
+    assert sel["full_state_unstable"] == 0 and sel["sensors"] in ("encoder", "encoder, chord", None)

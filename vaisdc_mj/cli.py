@@ -284,6 +284,18 @@ def build_parser() -> argparse.ArgumentParser:
     gp.add_argument("--workers", type=_positive_int, default=None)
     gp.add_argument("--out", required=True, type=Path)
 
+    se = sub.add_parser(
+        "sensing", help="estimation gap and sensor selection: LQR on full state against LQG"
+    )
+    _chain_options(se)
+    se.add_argument("--scenario", default="runout")
+    se.add_argument("--seeds", type=_int_at_least(2), default=8, help="seeded scenarios")
+    se.add_argument("--design-model", type=Path, default=None,
+                    help="also the redesigned controllers, on this file's model")  # fmt: skip
+    se.add_argument("--workers", type=_positive_int, default=None)
+    _env_option(se)
+    se.add_argument("--out", required=True, type=Path)
+
     ev = sub.add_parser(
         "envelope", help="stability envelopes: force slope, runout jump, noise, delay"
     )
@@ -867,6 +879,30 @@ def _with_sensors(
     return cfg
 
 
+def _cmd_sensing(args: argparse.Namespace) -> int:
+    import os
+
+    from vaisdc_mj.sim.scenarios import get_scenario
+    from vaisdc_mj.studies.sensing import sensing_runs, sensing_study
+
+    get_scenario(args.scenario)
+    plant = {"kind": "mujoco", **_chain_table(args)}
+    design = None if args.design_model is None else str(args.design_model)
+    seeds = tuple(range(args.seeds))
+    sensing_runs(plant, args.scenario, seeds, design)  # every run checked before any write
+    _check_env(args.out / "sensing.sqlite", args)
+    out = _prepare_out(args.out)
+    _provenance(out / "provenance.json", args, {"plant": plant, "scenario": args.scenario,
+                                                "seeds": args.seeds, "design_model": design},
+                None)  # fmt: skip
+    path, _ = sensing_study(plant, out, scenario=args.scenario, seeds=seeds, design_file=design,
+                            workers=args.workers or os.cpu_count() or 1, step=_runs_progress(),
+                            allow_env_change=args.allow_env_change)  # fmt: skip
+    print(path.read_text(), end="")
+    print(f"wrote {path}")
+    return 0
+
+
 def _cmd_claims(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.claims import audit, claims_markdown
 
@@ -983,6 +1019,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 COMMANDS = {
     "compare": _cmd_compare,
     "claims": _cmd_claims,
+    "sensing": _cmd_sensing,
     "report": _cmd_report,
     "bench": _cmd_bench,
     "tune-pid": _cmd_tune_pid,

@@ -1,0 +1,154 @@
+"""The estimation gap and sensor selection: what a controller loses when it reads only sensors.
+
+`sensing_study` runs, on seeded scenarios with noisy sensors, each design (the paper's
+and, given a design-model file, the redesigned one) with the full design state (the
+LQR, its rates noise-free) and behind the Kalman filter on each sensor set (`lqg`
+with those sensors). Per design and sensor set: the IAE's interquartile mean with a
+95% bootstrap interval over the seeds, its ratio to the full-state IAE, and the
+smallest sensor set within `WITHIN` of full state (the sensor-selection table).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.studies.sweep import build_run, config_hash, read_results, run_sweep
+
+__all__ = ["SENSOR_SETS", "NOISE", "WITHIN", "sensing_runs", "sensing_study", "sensing_markdown"]
+
+#: The sensor sets tried, smallest first (the chord alone cannot see x: refused).
+SENSOR_SETS: tuple[tuple[str, ...], ...] = (("encoder",), ("encoder", "chord"))
+#: The sensors' noise in the scenario (x, theta; the rates are not measured).
+NOISE = (1e-4, 2e-3, 0.0, 0.0)
+#: A sensor set is enough when its IAE IQM is within this fraction of the full state's.
+WITHIN = 0.10
+
+
+def sensing_runs(
+    plant: dict[str, Any], scenario: str, seeds: Sequence[int], design_file: str | None
+) -> list[dict[str, Any]]:
+    """Every (design, sensing, seed) run, each checked before any runs."""
+    designs: list[tuple[str, str | None]] = [("paper-designed", None)]
+    if design_file is not None:
+        designs.append(("redesigned", design_file))
+    runs = []
+    for _, file in designs:
+        for sensors in (None, *SENSOR_SETS):
+            for s in seeds:
+                cfg: dict[str, Any] = {
+                    "controller": "lqr" if sensors is None else "lqg",
+                    "plant": plant,
+                    "scenario": {"preset": scenario, "sensor_noise": list(NOISE)},
+                    "seed": int(s),
+                    "gap": False,
+                }
+                if sensors is not None:
+                    cfg["controllers"] = {"lqg": {"kalman": {"sensors": list(sensors)}}}
+                if file is not None:
+                    cfg["design"] = {"file": file}
+                build_run(cfg)
+                runs.append(cfg)
+    return runs
+
+
+def sensing_study(
+    plant: dict[str, Any],
+    out: Path,
+    *,
+    scenario: str = "runout",
+    seeds: Sequence[int] = tuple(range(8)),
+    design_file: str | None = None,
+    workers: int = 1,
+    step: Callable[[int, int, str], None] | None = None,
+    allow_env_change: bool = False,
+) -> tuple[Path, dict[str, Any]]:
+    """Run the study into ``out/sensing.sqlite``; write ``sensing.json`` and ``sensing.md``."""
+    from vaisdc_mj.model.provenance import write_json
+    from vaisdc_mj.sim.stats import summary
+
+    if len(seeds) < 2:
+        raise ConfigError(f"--seeds {len(seeds)}: the intervals need at least 2 seeds")
+    runs = sensing_runs(plant, scenario, seeds, design_file)
+    db = out / "sensing.sqlite"
+    run_sweep(runs, db, name="sensing", workers=workers, progress=step,
+              allow_env_change=allow_env_change)  # fmt: skip
+    by_hash = {r["hash"]: r for r in read_results(db)}
+    rows = []
+    for design in ("paper-designed", "redesigned"):
+        file = None if design == "paper-designed" else design_file
+        if design == "redesigned" and file is None:
+            continue
+        full, full_row = None, {}
+        for sensors in (None, *SENSOR_SETS):
+            group = [by_hash[config_hash(c)] for c in runs
+                     if c.get("design", {}).get("file") == file
+                     and (c["controller"] == "lqr") == (sensors is None)
+                     and (sensors is None or c["controllers"]["lqg"]["kalman"]["sensors"]
+                          == list(sensors))]  # fmt: skip
+            done = [r for r in group if r["status"] == "done"]
+            iae = [r["metrics"]["plant"]["iae"] for r in done]
+            st = summary(iae, seed=0) if len(iae) >= 2 else None
+            row = {
+                "design": design,
+                "sensing": "full state" if sensors is None else ", ".join(sensors),
+                "runs": len(group),
+                "failed": len(group) - len(done),
+                "unstable": sum(not r["metrics"]["plant"]["stable"] for r in done),
+                "iae": st,
+            }
+            if sensors is None:
+                full, full_row = st, row
+            elif st is not None and full is not None:
+                row["over_full_state"] = st["iqm"] / full["iqm"]
+                # Enough: within WITHIN of a full-state reference that is itself stable on
+                # every seed, and stable on every seed too.
+                row["enough"] = (row["over_full_state"] <= 1.0 + WITHIN and not row["unstable"]
+                                 and not row["failed"] and not full_row["unstable"])  # fmt: skip
+            rows.append(row)
+    selection = {}
+    for design in {r["design"] for r in rows}:
+        ref = next(r for r in rows if r["design"] == design and r["sensing"] == "full state")
+        ok = [r for r in rows if r["design"] == design and r.get("enough")]
+        selection[design] = {  # (SENSOR_SETS: smallest first)
+            "sensors": ok[0]["sensing"] if ok else None,
+            "full_state_unstable": ref["unstable"],
+        }
+    record = {"plant": plant, "scenario": scenario, "seeds": list(seeds), "noise": list(NOISE),
+              "within": WITHIN, "rows": rows, "smallest_enough": selection}  # fmt: skip
+    write_json(out / "sensing.json", record)
+    path = out / "sensing.md"
+    path.write_text(sensing_markdown(record))
+    return path, record
+
+
+def sensing_markdown(record: dict[str, Any]) -> str:
+    """The estimation gap per design and sensor set, and the smallest set that is enough."""
+    n = len(record["seeds"])
+    lines = [f"### Estimation gap and sensor selection: {record['scenario']}, {n} seeds, sensor "
+             f"noise {record['noise'][0]:g} m (encoder), {record['noise'][1]:g} rad (chord)", "",
+             "| design | sensing | IAE IQM [95% CI] | over full state | unstable |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for r in record["rows"]:
+        st = r["iae"]
+        if st is None:
+            cell = f"failed ({r['failed']})"
+        else:
+            ci = st["iqm_ci95"]
+            cell = f"{st['iqm']:.3g}" + ("" if ci is None else f" [{ci[0]:.3g}, {ci[1]:.3g}]")
+        over = r.get("over_full_state")
+        ratio = "" if over is None else f"{over:.3f}"
+        lines.append(f"| {r['design']} | {r['sensing']} | {cell} | {ratio} | "
+                     f"{r['unstable']} of {r['runs']} |")  # fmt: skip
+    lines.append("")
+    for design, sel in sorted(record["smallest_enough"].items()):
+        if sel["full_state_unstable"]:
+            what = (f"no selection: the full-state reference is unstable in "
+                    f"{sel['full_state_unstable']} of {n} seeds")  # fmt: skip
+        else:
+            what = sel["sensors"] or "none of the sets tried"
+        lines.append(f"- {design}: the smallest sensor set within {record['within']:.0%} of the "
+                     f"full state's IAE, stable on every seed: {what}.")  # fmt: skip
+    return "\n".join(lines) + "\n"
