@@ -24,7 +24,6 @@ Example:
 
 from __future__ import annotations
 
-import bisect
 import functools
 from dataclasses import dataclass
 from typing import Any
@@ -34,7 +33,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from controllers.riccati import locate
-from vaisdc_mj.model.design import SERIES_TERMS, DesignModel, design_model
+from vaisdc_mj.model.design import SERIES_TERMS, DesignModel, design_model, interpolate_tables
 from vaisdc_mj.model.errors import ConfigError, check_choice
 
 __all__ = [
@@ -186,18 +185,18 @@ class KalmanFilter:
         self.dt = float(dt)
         self.settings = s = settings or KalmanSettings()
         self.H, self.Qn, self.Rn = s.matrices()
-        self.forces, self.gains, self.innovation_cov = _table(self.model, self.dt, s)
+        forces, self.gains, self.innovation_cov = _table(self.model, self.dt, s)
+        #: The force nodes (N) of the gain and innovation-covariance tables.
+        self.forces = np.array(forces)
         # The ZOH at a force: the design model's series (the MPC's kernels' Horner sums,
         # exact to 1e-16 where it converges), else its own evaluation; the last one kept.
         series = self.model.horizon_series(self.dt)
-        self._series = None if series is None else (series[0], series[1])
+        self._mu_per_f, self._G = (0.0, None) if series is None else series
         self._powers = np.arange(SERIES_TERMS + 1, dtype=float)
         self._last: tuple[float, np.ndarray, np.ndarray] | None = None
         #: The entries of z the sensors read, in ``sensors``' order (``y = z[reads]``).
         self.reads = np.array([SENSORS[n] for n in s.sensors], dtype=np.int64)
-        self._forces = np.array(self.forces)
-        self._fast = s.steady and self._series is not None
-        self._mu_per_f, self._G = self._series if self._series is not None else (0.0, None)
+        self._fast = s.steady and self._G is not None
         self._m = len(s.sensors)
         self.z = np.zeros(4)
         self.P = np.zeros((4, 4))
@@ -206,13 +205,7 @@ class KalmanFilter:
 
     def gain(self, f: float) -> np.ndarray:
         """The steady-state gain ``L`` (4, m) at force ``f`` (interpolated, clamped to the grid)."""
-        fs = self.forces
-        if f <= fs[0]:
-            return self.gains[0]
-        if f >= fs[-1]:
-            return self.gains[-1]
-        i = bisect.bisect_right(fs, f) - 1
-        w = (f - fs[i]) / (fs[i + 1] - fs[i])
+        i, w = locate(self.forces, float(f))
         return (1 - w) * self.gains[i] + w * self.gains[i + 1]
 
     def reset(self, y: np.ndarray, f: float) -> np.ndarray:
@@ -243,11 +236,7 @@ class KalmanFilter:
             return None
         fs = np.array([f for f, _ in self.log])
         nu = np.array([v for _, v in self.log])
-        i = np.clip(np.searchsorted(self._forces, fs, side="right") - 1, 0, len(self._forces) - 2)
-        w = np.clip((fs - self._forces[i]) / (self._forces[i + 1] - self._forces[i]), 0.0, 1.0)
-        S = (1 - w)[:, None, None] * self.innovation_cov[i] + w[
-            :, None, None
-        ] * self.innovation_cov[i + 1]
+        S = interpolate_tables(self.forces, fs, self.innovation_cov)[0]
         nis = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S), nu)
         e = nu / np.sqrt(np.einsum("kii->ki", S))
         e = e - e.mean(axis=0)
@@ -271,9 +260,8 @@ class KalmanFilter:
         if self._last is not None and self._last[0] == f:
             return self._last[1], self._last[2]
         A = B = None
-        if self._series is not None:
-            mu_per_f, G = self._series
-            mu = mu_per_f * f
+        if self._G is not None:
+            G, mu = self._G, self._mu_per_f * f
             if abs(mu) <= 2.0:  # (the series' range: controllers.horizon_model.MU_MAX)
                 e = (mu**self._powers) @ G
                 A = np.zeros((4, 4))
@@ -291,7 +279,7 @@ class KalmanFilter:
             mu = self._mu_per_f * self.f
             if -2.0 <= mu <= 2.0:
                 z, inn = np.empty(4), np.empty(self._m)
-                _steady_step(self.z, u, mu, f, y, self.reads, self._G, self._forces,
+                _steady_step(self.z, u, mu, f, y, self.reads, self._G, self.forces,
                              self.gains, z, inn)  # fmt: skip
                 self.z, self.f, self.innovation = z, f, inn
                 self.log.append((f, inn))

@@ -86,7 +86,7 @@ class LQR(Controller):
                     "a full-state model of one control period"
                 )
             Q = design.C.T @ Q @ design.C  # the weights on z, through z = C (x - x0)
-        if self.full_state:  # tabulated over the model's own force range (it holds nothing beyond)
+            # Tabulated over the model's own force range (it holds nothing beyond).
             fs = design.forces
             span = (float(fs[0]), float(fs[-1]) if fs[-1] > fs[0] else 2.0 * float(fs[0]))
             self._table = riccati_table(design, Q, R, dt, span, n=64)

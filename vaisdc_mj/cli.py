@@ -797,15 +797,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     write_json(out / "evaluation.json", res)
     write_json(out / "timings.json", times)
     fig = performance_profile_figure(res, out / "performance_profile.png")
+    from vaisdc_mj.sim.stats import iqm_text
+
     for name, r in res["controllers"].items():
         st = r["return"]
-        ci = st["iqm_ci95"]
-        band = "" if ci is None else f" [{ci[0]:.2f}, {ci[1]:.2f}]"
-        iae, ci = r["iae"], r["iae"]["iqm_ci95"]
-        iae_band = "" if ci is None else f" [{ci[0]:.3g}, {ci[1]:.3g}]"
-        print(f"{args.task} {name}: return IQM {st['iqm']:.2f}{band}, mean {st['mean']:.2f}, "
-              f"median {st['median']:.2f}, min {st['min']:.2f}; IAE IQM {iae['iqm']:.3g}"
-              f"{iae_band}; {r['ended_early']} of {st['n']} episodes ended early")  # fmt: skip
+        print(f"{args.task} {name}: return IQM {iqm_text(st, '.2f')}, mean {st['mean']:.2f}, "
+              f"median {st['median']:.2f}, min {st['min']:.2f}; IAE IQM {iqm_text(r['iae'])}; "
+              f"{r['ended_early']} of {st['n']} episodes ended early")  # fmt: skip
     for pair, v in res["probability_of_improvement"].items():
         ci = v["ci95"]
         print(

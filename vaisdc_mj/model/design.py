@@ -50,6 +50,7 @@ __all__ = [
     "save_design_model",
     "load_design_model",
     "series_coefficients",
+    "interpolate_tables",
     "SERIES_TERMS",
 ]
 
@@ -220,7 +221,7 @@ class _Tables:
     def discrete_batch(self, forces: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``(Ad (N, n, n), Bd (N, n))`` at each force, interpolated between the nodes."""
         self.check_period(dt)
-        Ad, Bd = _interpolate(self.forces, forces, self.Ad, self.Bd)
+        Ad, Bd = interpolate_tables(self.forces, forces, self.Ad, self.Bd)
         return Ad, Bd
 
     def discrete(self, f: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -278,8 +279,8 @@ class TabulatedDesignModel(_Tables, DesignModel):
                 "source": self.meta.get("source")}  # fmt: skip
 
 
-def _interpolate(forces: np.ndarray, f: np.ndarray, *tables: np.ndarray) -> list[np.ndarray]:
-    # Each table's entries linear in f between nodes, the end node's beyond the ends.
+def interpolate_tables(forces: np.ndarray, f: np.ndarray, *tables: np.ndarray) -> list[np.ndarray]:
+    """Each table (nodes first) at forces ``f``: linear between nodes, the end node's beyond."""
     f = np.clip(np.atleast_1d(np.asarray(f, dtype=float)), forces[0], forces[-1])
     if len(forces) == 1:
         return [np.repeat(a, len(f), 0) for a in tables]
@@ -341,7 +342,7 @@ class FullStateDesignModel(_Tables, DesignModel):
 
     def equilibrium(self, f: float) -> np.ndarray:
         """``x0(f)``: the full state of the straight tool preloaded by ``f``."""
-        return _interpolate(self.forces, np.array([f]), self.x0)[0][0]
+        return interpolate_tables(self.forces, np.array([f]), self.x0)[0][0]
 
     def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:
         """Not offered: the model exists only at its control period (one-line error)."""

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-__all__ = ["iqm", "summary", "probability_of_improvement", "performance_profile"]
+__all__ = ["iqm", "summary", "iqm_text", "probability_of_improvement", "performance_profile"]
 
 #: Bootstrap resamples for every interval.
 N_BOOT = 2000
@@ -56,6 +56,17 @@ def summary(x: Sequence[float], seed: int = 0) -> dict[str, Any]:
         out[name] = float(fn(a))
         out[f"{name}_ci95"] = _ci(lambda s, axis=-1, fn=fn: fn(s, axis=axis), (a,), seed)
     return out
+
+
+def iqm_text(st: dict[str, Any], fmt: str = ".3g") -> str:
+    """A `summary`'s IQM with its interval, ``"iqm [lo, hi]"`` (no interval: the IQM alone).
+
+    Example:
+        >>> iqm_text({"iqm": 0.5, "iqm_ci95": [0.4, 0.6]})
+        '0.5 [0.4, 0.6]'
+    """
+    c = st["iqm_ci95"]
+    return format(st["iqm"], fmt) + ("" if c is None else f" [{c[0]:{fmt}}, {c[1]:{fmt}}]")
 
 
 def _poi(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:

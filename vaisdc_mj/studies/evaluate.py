@@ -72,9 +72,9 @@ def run_episode(
 ) -> tuple[float, Trajectory]:
     """Run one episode of ``controller`` on a `SuitePlant`; return its return and trajectory."""
     tr = simulate(plant, controller, plant.begin_episode(name))
-    params = getattr(plant.env.task, "parameters", {})
-    if params:  # a randomised episode's drawn parameters (`vaisdc_mj.sim.randomize`)
-        tr.plant = {**tr.plant, "parameters": dict(params)}
+    from vaisdc_mj.sim.suite.plant import record_parameters
+
+    record_parameters(tr, getattr(plant.env.task, "parameters", {}))  # (randomised tasks)
     return episode_return(tr), tr
 
 

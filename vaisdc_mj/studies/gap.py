@@ -229,10 +229,8 @@ def close_runs(
             settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
             memo = (config_hash(plant), s)
             if memo not in _IDENTIFIED:
-                if progress:
-                    progress(
-                        f"identifying {variant_label(cfg)}"
-                    )  # (it names a base other than clamped)
+                if progress:  # (the label names a base other than clamped)
+                    progress(f"identifying {variant_label(cfg)}")
                 meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
                         "versions": versions(), "code": code_revision()}  # fmt: skip
                 _IDENTIFIED[memo] = identify(
@@ -398,6 +396,7 @@ def closure_rows(
     """
     out = []
     oracle_rows = oracle_rows or [None] * len(paper_rows)
+    oracles: dict[str, dict[str, Any] | None] = {}  # (one oracle serves every controller's row)
     for pr, cr, orow in zip(paper_rows, closed_rows, oracle_rows, strict=True):
         cfg = pr["config"]
         lo, hi = _force_range(cfg)
@@ -414,7 +413,10 @@ def closure_rows(
             continue
         ref = pr["metrics"]["paper"]["iae"]
         d_pd = pr["metrics"]["plant"]["iae"] - ref
-        oracle = _oracle(orow, lo, hi)
+        key = "" if orow is None else orow["hash"]
+        if key not in oracles:
+            oracles[key] = _oracle(orow, lo, hi)
+        oracle = oracles[key]
         iae_or = None if oracle is None else oracle["iae"]
         for design, row in (("paper", pr), ("identified", cr)):
             m = row["metrics"]["plant"]

@@ -156,7 +156,7 @@ def randomized_table(
     Returns the Markdown table (return and IAE as IQM with 95% bootstrap intervals, the
     episodes the task ended early, the probability of improvement) and the record.
     """
-    from vaisdc_mj.sim.stats import probability_of_improvement
+    from vaisdc_mj.sim.stats import iqm_text, probability_of_improvement
     from vaisdc_mj.studies.evaluate import evaluate
 
     kwargs = {"segments": 10, "randomize": REPORT_RANDOMIZE}
@@ -178,12 +178,8 @@ def randomized_table(
         "|---|---|---|---|---|",
     ]
 
-    def ci(st: dict[str, Any], fmt: str) -> str:
-        c = st["iqm_ci95"]
-        return format(st["iqm"], fmt) + ("" if c is None else f" [{c[0]:{fmt}}, {c[1]:{fmt}}]")
-
     for label, r in rows.items():
-        lines.append(f"| {label} | {ci(r['return'], '.1f')} | {ci(r['iae'], '.3g')} | "
+        lines.append(f"| {label} | {iqm_text(r['return'], '.1f')} | {iqm_text(r['iae'])} | "
                      f"{r['iae']['median']:.3g} | {r['ended_early']} of {episodes} |")  # fmt: skip
     record: dict[str, Any] = {"task": "soft_tool/runout_force", "task_kwargs": kwargs,
                               "episodes": episodes, "seed": s, "designs": rows}  # fmt: skip

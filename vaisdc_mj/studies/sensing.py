@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.studies.sweep import build_run, config_hash, read_results, run_sweep
+from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_results, run_sweep
 
 __all__ = ["SENSOR_SETS", "NOISE", "WITHIN", "sensing_runs", "sensing_study", "sensing_markdown"]
 
@@ -67,7 +67,6 @@ def sensing_study(
 ) -> tuple[Path, dict[str, Any]]:
     """Run the study into ``out/sensing.sqlite``; write ``sensing.json`` and ``sensing.md``."""
     from vaisdc_mj.model.provenance import write_json
-    from vaisdc_mj.sim.stats import summary
 
     if len(seeds) < 2:
         raise ConfigError(f"--seeds {len(seeds)}: the intervals need at least 2 seeds")
@@ -88,17 +87,10 @@ def sensing_study(
                      and (c["controller"] == "lqr") == (sensors is None)
                      and (sensors is None or c["controllers"]["lqg"]["kalman"]["sensors"]
                           == list(sensors))]  # fmt: skip
-            done = [r for r in group if r["status"] == "done"]
-            iae = [r["metrics"]["plant"]["iae"] for r in done]
-            st = summary(iae, seed=0) if len(iae) >= 2 else None
-            row = {
-                "design": design,
-                "sensing": "full state" if sensors is None else ", ".join(sensors),
-                "runs": len(group),
-                "failed": len(group) - len(done),
-                "unstable": sum(not r["metrics"]["plant"]["stable"] for r in done),
-                "iae": st,
-            }
+            row = {"design": design,
+                   "sensing": "full state" if sensors is None else ", ".join(sensors),
+                   **iae_over_runs(group)}  # fmt: skip
+            st = row["iae"]
             if sensors is None:
                 full, full_row = st, row
             elif st is not None and full is not None:
@@ -126,18 +118,15 @@ def sensing_study(
 
 def sensing_markdown(record: dict[str, Any]) -> str:
     """The estimation gap per design and sensor set, and the smallest set that is enough."""
+    from vaisdc_mj.sim.stats import iqm_text
+
     n = len(record["seeds"])
     lines = [f"### Estimation gap and sensor selection: {record['scenario']}, {n} seeds, sensor "
              f"noise {record['noise'][0]:g} m (encoder), {record['noise'][1]:g} rad (chord)", "",
              "| design | sensing | IAE IQM [95% CI] | over full state | unstable |",
              "|---|---|---|---|---|"]  # fmt: skip
     for r in record["rows"]:
-        st = r["iae"]
-        if st is None:
-            cell = f"failed ({r['failed']})"
-        else:
-            ci = st["iqm_ci95"]
-            cell = f"{st['iqm']:.3g}" + ("" if ci is None else f" [{ci[0]:.3g}, {ci[1]:.3g}]")
+        cell = f"failed ({r['failed']})" if r["iae"] is None else iqm_text(r["iae"])
         over = r.get("over_full_state")
         ratio = "" if over is None else f"{over:.3f}"
         lines.append(f"| {r['design']} | {r['sensing']} | {cell} | {ratio} | "

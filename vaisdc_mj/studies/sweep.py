@@ -47,6 +47,7 @@ __all__ = [
     "build_run",
     "open_db",
     "read_results",
+    "iae_over_runs",
     "db_environments",
 ]
 
@@ -478,6 +479,25 @@ def _chunks(
         size = max(1, min(16, -(-len(items) // max(workers, 1))))
         out.extend(items[i : i + size] for i in range(0, len(items), size))
     return out + alone
+
+
+def iae_over_runs(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The plant IAE over sweep results ``rows`` (a matrix cell, a table row).
+
+    Returns the counts of runs, failed and unstable ones, the IAE of each finished run
+    and their `vaisdc_mj.sim.stats.summary` (None when none finished).
+    """
+    from vaisdc_mj.sim.stats import summary
+
+    done = [r for r in rows if r["status"] == "done"]
+    iae = [r["metrics"]["plant"]["iae"] for r in done]
+    return {
+        "runs": len(rows),
+        "failed": len(rows) - len(done),
+        "unstable": sum(not r["metrics"]["plant"]["stable"] for r in done),
+        "iae": summary(iae, seed=0) if iae else None,
+        "iae_per_seed": iae,
+    }
 
 
 def read_results(db: Path) -> list[dict[str, Any]]:

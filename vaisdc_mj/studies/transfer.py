@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.studies.sweep import build_run, config_hash, read_results, run_sweep
+from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_results, run_sweep
 
 __all__ = [
     "TRANSFER_SEEDS",
@@ -96,7 +96,6 @@ def transfer_study(
 ) -> tuple[Path, dict[str, Any]]:
     """Run the matrix into ``out/gap.sqlite``; write ``transfer.json`` and ``transfer.md``."""
     from vaisdc_mj.model.provenance import write_json
-    from vaisdc_mj.sim.stats import summary
 
     runs = transfer_runs(closed, seeds, label)
     db = out / "gap.sqlite"
@@ -112,15 +111,8 @@ def transfer_study(
                 rows = [by_hash[config_hash(c)] for c in runs
                         if c["controller"] == name and c["plant"] == plants[plant][0]
                         and c.get("design", {}).get("file") == plants[design][1]]  # fmt: skip
-                done = [r for r in rows if r["status"] == "done"]
-                iae = [r["metrics"]["plant"]["iae"] for r in done]
-                cells.append({
-                    "controller": name, "designed_on": design, "plant": plant,
-                    "runs": len(rows), "failed": len(rows) - len(done),
-                    "unstable": sum(not r["metrics"]["plant"]["stable"] for r in done),
-                    "iae": summary(iae, seed=0) if iae else None,
-                    "iae_per_seed": iae,
-                })  # fmt: skip
+                cells.append({"controller": name, "designed_on": design, "plant": plant,
+                              **iae_over_runs(rows)})  # fmt: skip
     record = {"seeds": list(seeds), "scenario": closed[0]["scenario"], "plants": labels,
               "cells": cells}  # fmt: skip
     write_json(out / "transfer.json", record)
@@ -131,6 +123,8 @@ def transfer_study(
 
 def transfer_markdown(record: dict[str, Any]) -> str:
     """The matrix per controller: designed on (rows) against run on (columns)."""
+    from vaisdc_mj.sim.stats import iqm_text
+
     labels = record["plants"]
     n = len(record["seeds"])
     lines = []
@@ -147,10 +141,8 @@ def transfer_markdown(record: dict[str, Any]) -> str:
                 if c["iae"] is None:
                     cells.append(f"failed ({c['failed']})")
                     continue
-                st, ci = c["iae"], c["iae"]["iqm_ci95"]
-                band = "" if ci is None else f" [{ci[0]:.3g}, {ci[1]:.3g}]"
                 bad = f"; {c['unstable']} of {c['runs']} unstable" if c["unstable"] else ""
-                cells.append(f"{st['iqm']:.3g}{band}{bad}")
+                cells.append(f"{iqm_text(c['iae'])}{bad}")
             lines.append(f"| {design} | " + " | ".join(cells) + " |")
         lines.append("")
     lines.append(

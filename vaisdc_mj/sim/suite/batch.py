@@ -25,7 +25,7 @@ from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.batch import ChainBatch, check_episodes
 from vaisdc_mj.sim.scenarios import ForceBatch
 from vaisdc_mj.sim.simulation import ClosedLoop, Trajectory
-from vaisdc_mj.sim.suite.plant import SuitePlant, end_reason
+from vaisdc_mj.sim.suite.plant import SuitePlant, end_reason, record_parameters
 from vaisdc_mj.sim.suite.soft_tool import Physics, ends_rows, motor_controls, rewards_of
 
 __all__ = ["run_batch"]
@@ -114,15 +114,14 @@ def run_batch(
         loop.record(ids, t, z, applied, f, contact=contact, reward=r, ended=ended)
     trs = loop.results(describe)
     for tr, params in zip(trs, drawn, strict=True):
-        if params:  # a randomised episode's drawn parameters, as `run_episode` records them
-            tr.plant = {**tr.plant, "parameters": params}
+        record_parameters(tr, params)
     return trs
 
 
 def _randomized_rows(chain: ChainBatch, task: object, fields: list[dict[str, np.ndarray]]) -> None:
     # A randomised task's episodes (`vaisdc_mj.sim.randomize`): each row of the batch gets
     # its episode's model fields, the rows whose episode kept a field its nominal value.
-    nominal = getattr(task, "_nominal", {})
+    nominal = getattr(task, "nominal", {})
     for name in sorted(set(nominal).union(*fields)):
         rows = chain.batch.expand(name)
         for i, own in enumerate(fields):

@@ -21,7 +21,13 @@ from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.sim.plants.base import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
 
-__all__ = ["SuitePlant", "end_reason", "observation_to_design", "step_state"]
+__all__ = ["SuitePlant", "end_reason", "observation_to_design", "record_parameters", "step_state"]
+
+
+def record_parameters(tr: Any, params: dict[str, float]) -> None:
+    """Record a randomised episode's drawn parameters with its trajectory's plant (none: no-op)."""
+    if params:
+        tr.plant = {**tr.plant, "parameters": dict(params)}
 
 
 def observation_to_design(observation: Any) -> tuple[np.ndarray, float]:

@@ -186,13 +186,14 @@ class ForceRejection(base.Task):
         self.parameters: dict[str, float] = {}
         #: The model fields the episode's parameters changed, with their values.
         self.fields: dict[str, np.ndarray] = {}
-        self._nominal: dict[str, np.ndarray] = {}
+        #: The nominal values of every model field an episode's draws have changed.
+        self.nominal: dict[str, np.ndarray] = {}
         super().__init__(random=random)
 
     def _randomize_chain(self, physics: Physics) -> None:
         # Restore the nominal chain, then give the model the episode's drawn one.
         m = physics.model.ptr
-        for name, value in self._nominal.items():
+        for name, value in self.nominal.items():
             getattr(m, name)[...] = value
         self.parameters = draw_parameters(self._randomize, self.random)
         scale = self.parameters.get("force_scale")
@@ -200,7 +201,7 @@ class ForceRejection(base.Task):
             self.force = ScaledForce(self.force, scale)
         self.fields = episode_fields(m, self._settings, self.parameters)
         for name, value in self.fields.items():
-            self._nominal.setdefault(name, np.array(getattr(m, name)))
+            self.nominal.setdefault(name, np.array(getattr(m, name)))
             getattr(m, name)[...] = value
 
     def _draw_force(self) -> ForceProfile:
