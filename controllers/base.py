@@ -31,6 +31,11 @@ class Observation:
         x: The plant's full state (the coordinates of a full-state design model), for
             controllers with ``full_state`` (the oracle), noise-free; None otherwise or
             when the plant offers none.
+        y: What the sensor channels read (``vaisdc_mj.sim.sensors.CHANNELS`` order:
+            encoder, chord, base-moment, touch), for controllers with ``sensors``; None
+            otherwise.
+        y_fresh: Which channels took a new sample at this instant (the others hold
+            their last one); None with ``y``.
     """
 
     t: float
@@ -38,6 +43,8 @@ class Observation:
     f_measured: float
     f_preview: np.ndarray | None = None
     x: np.ndarray | None = None
+    y: np.ndarray | None = None
+    y_fresh: np.ndarray | None = None
 
 
 @dataclass
@@ -90,6 +97,8 @@ class Controller(abc.ABC):
     preview_steps: int = 0
     #: Whether the controller reads the plant's full state (``Observation.x``).
     full_state: bool = False
+    #: The sensor channels the controller reads (``Observation.y``); () for none.
+    sensors: tuple[str, ...] = ()
 
     @abc.abstractmethod
     def reset(self) -> None:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import ControlInfo, Controller, Observation, check_state
-from controllers.kalman import KalmanFilter, KalmanSettings
+from controllers.kalman import FORCE_SENSOR, KalmanFilter, KalmanSettings
 from controllers.lqr import LQR, LQRSettings
 from controllers.mpc import MPC, MPCSettings
 from vaisdc_mj.model.design import DesignModel
@@ -89,6 +89,8 @@ class Estimated(Controller):
         self.dt = check_positive("dt", dt)
         self.preview_steps = self.inner.preview_steps
         self.filter = KalmanFilter(self.design, dt, s.kalman)
+        self.sensors = (*s.kalman.sensors, FORCE_SENSOR)  # (the closed loop reads these)
+        self._from_z = bool((self.filter.reads < 2).all())  # (encoder, chord: entries of z)
         self._u = 0.0
         self._started = False
         self.estimate = np.zeros(4)
@@ -132,9 +134,21 @@ class Estimated(Controller):
             f = float(obs.f_measured)  # (a NaN: the inner controller's check ends the episode)
         except (TypeError, ValueError):
             f = self._finite_force(obs)  # (its one-line error)
-        y = z[self.filter.reads]  # what the sensors read (the closed loop's noise is in z)
+        fresh = None
+        if obs.y is not None:  # the sensor channels, through their models
+            y = obs.y[self.filter.reads]
+            if obs.y_fresh is not None and not obs.y_fresh.all():
+                fresh = obs.y_fresh[self.filter.reads]
+        elif self._from_z:
+            y = z[self.filter.reads]  # (no channels given: the entries of z they read)
+        else:
+            raise ConfigError(
+                f"{self.name or 'the estimating controller'} reads "
+                f"{', '.join(self.settings.kalman.sensors)}: it needs the sensor channels "
+                "(Observation.y), which the closed loop gives"
+            )
         if self._started:
-            zh = self.filter.update(y, f, self._u)
+            zh = self.filter.update(y, f, self._u, fresh)
         else:
             zh, self._started = self.filter.reset(y, f), True
         self.estimate = zh

@@ -1,8 +1,11 @@
 """A Kalman filter on the design model, scheduled on the measured force.
 
-The design model's ZOH ``z+ = Ad(f) z + Bd(f) u + w`` with ``y = H z + v``: ``H`` picks
-the design-state entries a sensor set measures (`SENSORS`), ``w`` and ``v`` are white
-with covariances ``Qn`` (per control period) and ``Rn``. The filter is the current
+The design model's ZOH ``z+ = Ad(f) z + Bd(f) u + w`` with ``y = H(f) z + v``: ``H``'s
+rows are the design model's output rows of the sensors (`SENSORS`; `DesignModel.output_row`:
+the encoder and the chord read entries of ``z``, the base moment a row an identified
+model carries), ``w`` and ``v`` are white with covariances ``Qn`` (per control period)
+and ``Rn``. The ``touch`` sensor is the force the schedule reads, not an output of ``z``.
+The filter is the current
 (posterior) form: at each sample it predicts from the last estimate and the last input
 at the force of the last sample, then corrects with the new measurement,
 
@@ -33,7 +36,13 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from controllers.riccati import locate
-from vaisdc_mj.model.design import SERIES_TERMS, DesignModel, design_model, interpolate_tables
+from vaisdc_mj.model.design import (
+    SERIES_TERMS,
+    STATE_SENSORS,
+    DesignModel,
+    design_model,
+    interpolate_tables,
+)
 from vaisdc_mj.model.errors import ConfigError, check_choice
 
 __all__ = [
@@ -45,13 +54,17 @@ __all__ = [
     "steady_gain",
 ]
 
-#: Sensors the design model can express: the entry of ``z = [x, theta, xdot, thetadot]``
-#: each measures. ``encoder``: the base position; ``chord``: the chord angle (curvature
-#: integrated along the tool, as fibre Bragg gratings give it).
-SENSORS: dict[str, int] = {"encoder": 0, "chord": 1}
-#: Each sensor's default noise standard deviation: an encoder's 0.1 mm, and 2 mrad for
-#: a chord angle integrated from fibre Bragg gratings' curvature.
-SENSOR_STD: dict[str, float] = {"encoder": 1e-4, "chord": 2e-3}
+#: Sensors of the state the filter can use: ``encoder``, the base position; ``chord``, the
+#: chord angle (curvature integrated along the tool, as fibre Bragg gratings give it);
+#: ``base-moment``, the bending moment at the base (a strain gauge). Each is its channel's
+#: index in a reading ``y`` (`vaisdc_mj.sim.sensors.CHANNELS`, the same order).
+SENSORS: dict[str, int] = {"encoder": 0, "chord": 1, "base-moment": 2}
+#: The tip's contact force: what the schedule reads (``f_measured``), not an output of z.
+FORCE_SENSOR = "touch"
+#: Each sensor's default noise standard deviation: an encoder's 0.1 mm; 2 mrad for a chord
+#: angle integrated from fibre Bragg gratings' curvature; 1 mN m for a strain gauge at the
+#: base (about 0.7 mrad of chord angle at the N = 10 chain's 1.4 N m/rad).
+SENSOR_STD: dict[str, float] = {"encoder": 1e-4, "chord": 2e-3, "base-moment": 1e-3}
 _STATE = ("x", "theta", "xdot", "thetadot")
 # The structural entries of Ad in the series' order (controllers.horizon_model.AD_PATTERN).
 _II = (0, 0, 0, 0, 1, 1, 2, 2, 2, 3, 3)
@@ -63,7 +76,8 @@ class KalmanSettings:
     """Sensors and noise of the filter.
 
     Attributes:
-        sensors: Sensor names (`SENSORS`), distinct.
+        sensors: Sensor names (`SENSORS`), distinct; ``touch`` may be listed (the
+            schedule always reads it) and is dropped.
         measurement_std: Standard deviation of each sensor's noise (its units: m, rad),
             > 0; one per sensor; None: each sensor's `SENSOR_STD`.
         process_std: Standard deviation of the process noise per control period on
@@ -82,7 +96,13 @@ class KalmanSettings:
         if not sensors or len(set(sensors)) != len(sensors):
             raise ConfigError(f"kalman.sensors={list(sensors)!r}; expected distinct names")
         for s in sensors:
-            check_choice("kalman sensor", s, SENSORS)
+            check_choice("kalman sensor", s, (*SENSORS, FORCE_SENSOR))
+        sensors = tuple(s for s in sensors if s != FORCE_SENSOR)  # (the schedule's)
+        if not sensors:
+            raise ConfigError(
+                f"kalman.sensors={list(self.sensors)!r}: touch measures the force the schedule "
+                f"reads, not the state; add one of {', '.join(SENSORS)}"
+            )
         if self.measurement_std is None:
             object.__setattr__(self, "measurement_std", tuple(SENSOR_STD[s] for s in sensors))
         object.__setattr__(self, "measurement_std", tuple(self.measurement_std))
@@ -103,11 +123,28 @@ class KalmanSettings:
             raise ConfigError(f"kalman.process_std has {len(self.process_std)} entries; expected 4")
         object.__setattr__(self, "sensors", sensors)
 
-    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(H, Qn, Rn)``."""
+    def matrices(
+        self, model: DesignModel | None = None, f: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(H, Qn, Rn)``: ``H`` the sensors' output rows of ``model`` at force ``f``.
+
+        ``model`` None: the paper's (the encoder's and the chord's rows are every
+        model's). A sensor the model cannot express is a one-line `ConfigError`.
+        """
+        from vaisdc_mj.model.design import PaperDesignModel
+
+        model = model or PaperDesignModel()
         H = np.zeros((len(self.sensors), 4))
         for i, s in enumerate(self.sensors):
-            H[i, SENSORS[s]] = 1.0
+            row = model.output_row(s, f)
+            if row is None:
+                raise ConfigError(
+                    f"the {model.kind} design model has no output row for the {s} sensor "
+                    f"(the paper's model is a pinned rigid link: no moment at its base); "
+                    f"use a design model identified from the plant (vaisdc-mj identify), or "
+                    f"the sensors {', '.join(STATE_SENSORS)}"
+                )
+            H[i] = row
         Qn = np.diag(np.square(np.asarray(self.process_std, dtype=float)))
         Rn = np.diag(np.square(np.asarray(self.measurement_std, dtype=float)))
         return H, Qn, Rn
@@ -143,12 +180,13 @@ UNOBSERVABLE = 1e-9
 @functools.lru_cache(maxsize=32)
 def _table(
     model: DesignModel, dt: float, s: KalmanSettings
-) -> tuple[tuple[float, ...], np.ndarray, np.ndarray]:
-    # Per force node: the steady-state gain and the innovation covariance H P H' + R.
-    H, Qn, Rn = s.matrices()
+) -> tuple[tuple[float, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    # Per force node: the steady-state gain, the innovation covariance H P H' + R, the
+    # output rows H and the prior covariance P.
     forces = tuple(float(f) for f in np.geomspace(0.25, 40.0, 64))
-    gains, covs = [], []
+    gains, covs, Hs, Ps = [], [], [], []
     for f in forces:
+        H, Qn, Rn = s.matrices(model, f)
         A, _ = model.discrete(f, dt)
         sigma, v = observability(A, H)
         if sigma < UNOBSERVABLE:
@@ -161,10 +199,12 @@ def _table(
         L, P = steady_gain(A, H, Qn, Rn)
         gains.append(L)
         covs.append(H @ P @ H.T + Rn)
-    arr, cov = np.array(gains), np.array(covs)
-    arr.setflags(write=False)
-    cov.setflags(write=False)
-    return forces, arr, cov
+        Hs.append(H)
+        Ps.append(P)
+    out = tuple(np.array(a) for a in (gains, covs, Hs, Ps))
+    for a in out:
+        a.setflags(write=False)
+    return (forces, *out)
 
 
 class KalmanFilter:
@@ -184,8 +224,14 @@ class KalmanFilter:
             raise ConfigError("the Kalman filter needs a 4-state design model")
         self.dt = float(dt)
         self.settings = s = settings or KalmanSettings()
-        self.H, self.Qn, self.Rn = s.matrices()
-        forces, self.gains, self.innovation_cov = _table(self.model, self.dt, s)
+        self.H, self.Qn, self.Rn = s.matrices(self.model)
+        forces, self.gains, self.innovation_cov, self.Hs, self.priors = _table(
+            self.model, self.dt, s
+        )
+        # Rows that change with the force (an identified base-moment row) are interpolated;
+        # the others (an entry of z) are used as they are.
+        self.varying = np.array([bool(np.ptp(self.Hs[:, i], axis=0).any())
+                                 for i in range(len(s.sensors))])  # fmt: skip
         #: The force nodes (N) of the gain and innovation-covariance tables.
         self.forces = np.array(forces)
         # The ZOH at a force: the design model's series (the MPC's kernels' Horner sums,
@@ -194,7 +240,7 @@ class KalmanFilter:
         self._mu_per_f, self._G = (0.0, None) if series is None else series
         self._powers = np.arange(SERIES_TERMS + 1, dtype=float)
         self._last: tuple[float, np.ndarray, np.ndarray] | None = None
-        #: The entries of z the sensors read, in ``sensors``' order (``y = z[reads]``).
+        #: The channels of a reading ``y`` the sensors are, in ``sensors``' order.
         self.reads = np.array([SENSORS[n] for n in s.sensors], dtype=np.int64)
         self._fast = s.steady and self._G is not None
         self._m = len(s.sensors)
@@ -208,13 +254,23 @@ class KalmanFilter:
         i, w = locate(self.forces, float(f))
         return (1 - w) * self.gains[i] + w * self.gains[i + 1]
 
+    def output_matrix(self, f: float) -> np.ndarray:
+        """``H(f)`` (m, 4): the sensors' output rows at force ``f``."""
+        if not self.varying.any():
+            return self.H
+        return interpolate_tables(self.forces, np.array([f]), self.Hs)[0][0]
+
     def reset(self, y: np.ndarray, f: float) -> np.ndarray:
-        """Start from the first measurement: measured entries as read, the others 0."""
+        """Start from the first measurement: the least-squares state it gives, the rest 0."""
         y = np.asarray(y, dtype=float)
-        self.z = self.H.T @ y  # (H picks entries: H' y puts each reading in its place)
-        self.P = self.H.T @ self.Rn @ self.H + np.diag(
-            [0.0 if self.H[:, i].any() else 1.0 for i in range(4)]
-        )
+        H = self.output_matrix(f)
+        if not self.varying.any() and set(np.unique(H)) <= {0.0, 1.0}:
+            self.z = H.T @ y  # (H picks entries: H' y puts each reading in its place)
+            self.P = H.T @ self.Rn @ H + np.diag([0.0 if H[:, i].any() else 1.0 for i in range(4)])
+        else:
+            Hp = np.linalg.pinv(H)
+            self.z = Hp @ y
+            self.P = Hp @ self.Rn @ Hp.T + (np.eye(4) - Hp @ H)
         self.f = float(f)
         self.log: list[tuple[float, np.ndarray]] = []  # (force, innovation) per update
         return self.z.copy()
@@ -273,13 +329,23 @@ class KalmanFilter:
         self._last = (f, A, B)
         return A, B
 
-    def update(self, y: np.ndarray, f: float, u: float) -> np.ndarray:
-        """The estimate at a new sample: predict with the last input ``u``, correct with ``y``."""
+    def update(
+        self, y: np.ndarray, f: float, u: float, fresh: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The estimate at a new sample: predict with the last input ``u``, correct with ``y``.
+
+        ``fresh``: which sensors took a new sample now (None: all). A sensor that holds
+        its last sample (a slower rate) is not used again: the correction uses the
+        fresh ones, with the gain of the prior covariance (the steady one of the force
+        in steady mode); with none fresh the estimate is the prediction.
+        """
+        if fresh is not None and not np.all(fresh):
+            return self._partial(np.asarray(y, dtype=float), float(f), float(u), fresh)
         if self._fast:  # one compiled step: the series, the gain, the correction
             mu = self._mu_per_f * self.f
             if -2.0 <= mu <= 2.0:
                 z, inn = np.empty(4), np.empty(self._m)
-                _steady_step(self.z, u, mu, f, y, self.reads, self._G, self.forces,
+                _steady_step(self.z, u, mu, f, y, self.Hs, self.varying, self._G, self.forces,
                              self.gains, z, inn)  # fmt: skip
                 self.z, self.f, self.innovation = z, f, inn
                 self.log.append((f, inn))
@@ -295,15 +361,34 @@ class KalmanFilter:
             L = Pp @ self.H.T @ np.linalg.inv(S)
             I_LH = np.eye(4) - L @ self.H
             self.P = I_LH @ Pp @ I_LH.T + L @ self.Rn @ L.T  # (Joseph form)
-        self.innovation = y - self.H @ prior
+        self.innovation = y - self.output_matrix(f) @ prior
         self.log.append((float(f), self.innovation))
         self.z = prior + L @ self.innovation
         self.f = float(f)
         return self.z.copy()
 
+    def _partial(self, y: np.ndarray, f: float, u: float, fresh: np.ndarray) -> np.ndarray:
+        # The correction with the fresh sensors only (see `update`); no innovation logged.
+        A, B = self.zoh(self.f)
+        prior = A @ self.z + B * u
+        if self.settings.steady:
+            Pp = interpolate_tables(self.forces, np.array([f]), self.priors)[0][0]
+        else:
+            Pp = A @ self.P @ A.T + self.Qn
+        idx = np.flatnonzero(fresh)
+        self.z, self.f = prior, f
+        if idx.size:
+            H, R = self.output_matrix(f)[idx], self.Rn[np.ix_(idx, idx)]
+            L = Pp @ H.T @ np.linalg.inv(H @ Pp @ H.T + R)
+            self.z = prior + L @ (y[idx] - H @ prior)
+            Pp = (np.eye(4) - L @ H) @ Pp
+        if not self.settings.steady:
+            self.P = Pp
+        return self.z.copy()
+
 
 @numba.njit(cache=True)
-def _steady_step(z, u, mu, f, y, idx, G, forces, gains, out, innovation):  # pragma: no cover
+def _steady_step(z, u, mu, f, y, Hs, varying, G, forces, gains, out, inn):  # pragma: no cover
     # KalmanFilter.update's steady-state path in one compiled call (the same arithmetic
     # as its numpy path, to rounding): the ZOH entries at the last force by their series
     # (Horner), the prior, the gain interpolated at the new force, the correction.
@@ -320,10 +405,14 @@ def _steady_step(z, u, mu, f, y, idx, G, forces, gains, out, innovation):  # pra
     p3 = e[9] * z[1] + e[10] * z[3] + e[14] * u
     prior = np.array([p0, p1, p2, p3])
     i, w = locate(forces, f)
-    for m in range(idx.shape[0]):
-        innovation[m] = y[m] - prior[idx[m]]
+    for m in range(Hs.shape[1]):
+        acc = 0.0
+        for c in range(4):  # (a constant row as it is: an entry of z is read exactly)
+            h = (1.0 - w) * Hs[i, m, c] + w * Hs[i + 1, m, c] if varying[m] else Hs[0, m, c]
+            acc += h * prior[c]
+        inn[m] = y[m] - acc
     for r in range(4):
         acc = prior[r]
-        for m in range(idx.shape[0]):
-            acc += ((1.0 - w) * gains[i, r, m] + w * gains[i + 1, r, m]) * innovation[m]
+        for m in range(Hs.shape[1]):
+            acc += ((1.0 - w) * gains[i, r, m] + w * gains[i + 1, r, m]) * inn[m]
         out[r] = acc

@@ -56,6 +56,9 @@
       <!-- Template segment: position, length and joint values are set by the generator. -->
       <body name="segment_1" pos="0 0 0" childclass="tool">
         <joint name="hinge_1"/>
+        <!-- At the base hinge: the base-moment sensor (a strain gauge's bending moment). Only
+             the first segment keeps it; the generator drops it from the copies. -->
+        <site name="base_moment_site" size="0.003"/>
         <geom name="segment_1_geom" class="segment" fromto="0 0 0 0 0 0.5"/>
         <body name="tip" pos="0 0 0.5">
           <geom name="tip_geom" class="tip" mass="0.1"/>
@@ -74,5 +77,7 @@
     <jointpos name="slider_pos" joint="slider"/>
     <jointvel name="slider_vel" joint="slider"/>
     <framepos name="tip_pos" objtype="site" objname="tip_site"/>
+    <!-- Moment the base exerts on the tool about the hinge axis (site frame: its y entry). -->
+    <torque name="base_moment" site="base_moment_site"/>
   </sensor>
 </mujoco>

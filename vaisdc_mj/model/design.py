@@ -52,7 +52,11 @@ __all__ = [
     "series_coefficients",
     "interpolate_tables",
     "SERIES_TERMS",
+    "STATE_SENSORS",
 ]
+
+#: The sensors that read an entry of the design state ``z = [x, theta, xdot, thetadot]``.
+STATE_SENSORS: dict[str, int] = {"encoder": 0, "chord": 1}
 
 #: Terms of the polynomial-in-mu series of the ZOH entries.
 SERIES_TERMS = 10
@@ -106,6 +110,20 @@ class DesignModel(abc.ABC):
     def describe(self) -> dict[str, Any]:
         """A JSON-ready description (kind and parameters)."""
         return {"kind": self.kind, "u_min": self.u_min, "u_max": self.u_max}
+
+    def output_row(self, sensor: str, f: float) -> np.ndarray | None:
+        """The row ``c`` (4,) with which sensor ``sensor`` reads ``c z`` at force ``f``.
+
+        ``encoder`` and ``chord`` read entries of ``z`` on every 4-state model; other
+        sensors (``base-moment``) only on a model that carries their rows (an
+        identified one, `TabulatedDesignModel.outputs`). None: the model cannot
+        express the sensor.
+        """
+        if self.n_states != 4 or sensor not in STATE_SENSORS:
+            return None
+        row = np.zeros(4)
+        row[STATE_SENSORS[sensor]] = 1.0
+        return row
 
 
 @dataclass(frozen=True)
@@ -253,6 +271,9 @@ class TabulatedDesignModel(_Tables, DesignModel):
         u_min: Lower input bound (N).
         u_max: Upper input bound (N).
         meta: Where it came from (plant config and hash, seed, versions, fit quality).
+        outputs: Output rows of sensors that read no single entry of ``z`` (the plant's
+            ``base-moment``): ``{sensor: (n, 4)}``, one row per force node; the reading
+            is ``row(f) z`` (`output_row`).
     """
 
     forces: np.ndarray
@@ -263,6 +284,12 @@ class TabulatedDesignModel(_Tables, DesignModel):
     u_min: float = -U_MAX
     u_max: float = U_MAX
     meta: dict[str, Any] = field(default_factory=dict)
+    outputs: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def output_row(self, sensor: str, f: float) -> np.ndarray | None:  # noqa: D102
+        if sensor in self.outputs:
+            return interpolate_tables(self.forces, np.array([f]), self.outputs[sensor])[0][0]
+        return super().output_row(sensor, f)
 
     def continuous(self, f: float) -> tuple[np.ndarray, np.ndarray]:
         """The continuous model whose ZOH is the table's (matrix logarithm)."""
@@ -368,6 +395,8 @@ def save_design_model(model: TabulatedDesignModel | FullStateDesignModel, path: 
     }  # fmt: skip
     if isinstance(model, FullStateDesignModel):
         doc |= {"x0": model.x0.tolist(), "C": model.C.tolist(), "states": list(model.states)}
+    elif model.outputs:
+        doc["outputs"] = {k: v.tolist() for k, v in model.outputs.items()}
     write_json(path, doc)
     return path
 
@@ -425,10 +454,30 @@ def _read_tabulated(doc: dict[str, Any], path: str) -> TabulatedDesignModel:
             "expected (n,), (n, 4, 4), (n, 4)"
         )
     _check_entries(where, (("forces", forces), ("Ad", Ad), ("Bd", Bd)))
+    outputs = _read_outputs(where, doc.get("outputs", {}), n)
     meta = _check_scalars(where, path, dt, lo, hi, forces, doc)
-    for a in (forces, Ad, Bd):
+    for a in (forces, Ad, Bd, *outputs.values()):
         a.setflags(write=False)  # shared by every run of the process (the loader's cache)
-    return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta)
+    return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta, outputs)
+
+
+def _read_outputs(where: str, table: Any, n: int) -> dict[str, np.ndarray]:
+    # A tabulated model's output rows: {sensor: (n, 4)}, for sensors beyond z's entries.
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: outputs={table!r}; expected {{sensor: rows}}")
+    out = {}
+    for name, rows in table.items():
+        if name in STATE_SENSORS or not isinstance(name, str):
+            raise ConfigError(f"{where}: outputs.{name}: {name!r} reads z itself; remove it")
+        try:
+            a = np.asarray(rows, dtype=float)
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"{where}: outputs.{name} is malformed: {e}") from None
+        if a.shape != (n, 4):
+            raise ConfigError(f"{where}: outputs.{name} has shape {a.shape}; expected ({n}, 4)")
+        _check_entries(where, ((f"outputs.{name}", a),))
+        out[name] = a
+    return out
 
 
 def _read_full_state(doc: dict[str, Any], path: str) -> FullStateDesignModel:

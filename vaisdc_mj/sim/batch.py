@@ -22,7 +22,13 @@ import numpy as np
 
 from controllers.base import Controller
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.sim.plants.chain import ChainLayout, ChainRows, chord_batch, contact_from_xpos
+from vaisdc_mj.sim.plants.chain import (
+    ChainLayout,
+    ChainRows,
+    base_moment,
+    chord_batch,
+    contact_from_xpos,
+)
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
 from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant, state_indices
 from vaisdc_mj.sim.scenarios import ForceBatch, Scenario
@@ -171,7 +177,8 @@ def simulate_batch(
         f1 = forces(ids, t1[:, None])[:, 0]
         x = chain.full_states(ids, qi, vi) if loop.wants_full_state else None
         loop.record(ids, t1, chain.states(ids), f1, chain.measured_forces(ids, f1),
-                    contact=chain.contacts(ids), x=x)  # fmt: skip
+                    contact=chain.contacts(ids), x=x,
+                    base_moment=base_moment(lay, chain.sensordata[ids]))  # fmt: skip
     return loop.results(describe)
 
 

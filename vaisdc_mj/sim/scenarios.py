@@ -22,6 +22,7 @@ import numpy as np
 
 from vaisdc_mj.model.configtools import from_mapping, replace_checked
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_finite, check_positive
+from vaisdc_mj.sim.sensors import sensor_models
 
 __all__ = [
     "ForceProfile",
@@ -432,6 +433,9 @@ class Scenario:
             component ``[x, theta, xdot, thetadot]`` (m, rad, m/s, rad/s).
         force_noise: Standard deviation of Gaussian noise on the measured force (N).
         input_delay: Control periods between a command and its application (>= 0).
+        sensors: A sensor model per channel (`vaisdc_mj.sim.sensors`): ``{channel:
+            {std, bias, quantum, delay, rate_hz}}`` on top of the noise above; stored
+            as ``((channel, SensorModel), ...)``. Empty: every channel reads as observed.
     """
 
     name: str = "linear"
@@ -444,6 +448,7 @@ class Scenario:
     sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     force_noise: float = 0.0
     input_delay: int = 0
+    sensors: Any = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.force, ForceProfile):
@@ -483,6 +488,7 @@ class Scenario:
             raise ConfigError(
                 f"scenario.input_delay={d!r}; expected an integer >= 0 (control periods)"
             )
+        object.__setattr__(self, "sensors", sensor_models(self.sensors, dt))
         fail = check_positive("scenario.theta_fail", self.theta_fail)
         object.__setattr__(self, "theta_fail", fail)
         if abs(z0[1]) >= fail:
@@ -501,6 +507,10 @@ class Scenario:
         out["force"] = _force_dict(self.force)
         out["initial_state"] = list(self.initial_state)
         out["sensor_noise"] = list(self.sensor_noise)
+        if self.sensors:  # (left out when empty: descriptions and run hashes as before)
+            out["sensors"] = {n: dataclasses.asdict(m) for n, m in self.sensors}
+        else:
+            del out["sensors"]
         return out
 
 

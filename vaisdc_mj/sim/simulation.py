@@ -31,9 +31,10 @@ from typing import Any
 import numpy as np
 
 from controllers.base import BatchLaw, ControlInfo, Controller, Observation
-from vaisdc_mj.model.errors import NumericalError
+from vaisdc_mj.model.errors import ConfigError, NumericalError
 from vaisdc_mj.sim.plants.base import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
+from vaisdc_mj.sim.sensors import CHANNELS, SensorBank
 
 __all__ = ["Trajectory", "Step", "ClosedLoop", "simulate"]
 
@@ -73,6 +74,9 @@ class Trajectory:
         reward: Per-step reward (n,) when the plant is a suite task, else None.
         contact: Whether the tool touched the tissue at each sample (n+1,); None for a
             plant without a tissue body.
+        readings: What the sensor channels read per step (n, 4), in
+            `vaisdc_mj.sim.sensors.CHANNELS` order, through their sensor models; None
+            when neither the scenario's sensors nor the controller asked for them.
     """
 
     t: np.ndarray
@@ -95,6 +99,7 @@ class Trajectory:
     input_clipped: int = 0
     reward: np.ndarray | None = None
     contact: np.ndarray | None = None
+    readings: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -126,6 +131,8 @@ class Trajectory:
             arrays["reward"] = self.reward
         if self.contact is not None:
             arrays["contact"] = self.contact
+        if self.readings is not None:
+            arrays["readings"] = self.readings
         np.savez_compressed(path, **arrays)
 
 
@@ -240,6 +247,16 @@ class ClosedLoop:
         # The plants' full states, kept only when some controller reads them (the oracle).
         self.wants_full_state = any(c.full_state for c in self.controllers)
         self.now_x: list[np.ndarray | None] = [None] * n
+        # The sensor channels (`vaisdc_mj.sim.sensors`), read for an episode whose scenario
+        # gives them models or whose controller reads them (an estimating controller).
+        self.banks = [
+            SensorBank(dict(sc.sensors), sc.dt, 0 if sc.seed is None else sc.seed)
+            if sc.sensors or c.sensors else None
+            for sc, c in zip(scenarios, self.controllers, strict=True)
+        ]
+        self.moment = np.full(n, np.nan)  # the base moment of the current sample
+        self.readings = np.full((n, s, len(CHANNELS)), np.nan)
+        self.fresh = np.ones((n, len(CHANNELS)), dtype=bool)
         for c in self.controllers:
             c.reset()
         self.laws, self.group, self.slot = _batch_laws(self.controllers)
@@ -259,6 +276,7 @@ class ClosedLoop:
                 self._plan.append((law, pos, self.slot[ids[pos]]))
         self._alone = np.flatnonzero(g < 0).tolist()
         self._noisy = [j for j, i in enumerate(ids.tolist()) if self.rngs[i] is not None]
+        self._sensed = [j for j, i in enumerate(ids.tolist()) if self.banks[i] is not None]
         self._delayed = [j for j, i in enumerate(ids.tolist()) if self.pending[i]]
 
     def start(self, i: int, state: PlantState) -> None:
@@ -268,6 +286,13 @@ class ClosedLoop:
         self.contact[i, 0] = bool(state.contact)
         self.now_fm[i] = state.f_measured
         self.now_x[i] = state.x
+        if state.base_moment is not None:
+            self.moment[i] = state.base_moment
+        elif "base-moment" in self.controllers[i].sensors:
+            raise ConfigError(
+                f"{self.controllers[i].name or 'the controller'} reads the base-moment sensor; "
+                "this plant has none"
+            )
 
     def end(self, i: int, termination: str) -> None:
         """End episode ``i`` early with ``termination`` (its completed periods are kept)."""
@@ -293,6 +318,11 @@ class ClosedLoop:
             i = int(ids[j])
             z[j] = z[j] + self.rngs[i].normal(0.0, 1.0, 4) * self.noise[i]
             f[j] = f[j] + float(self.rngs[i].normal(0.0, 1.0)) * self.scenarios[i].force_noise
+        for j in self._sensed:  # the channels through their models (touch: the force read)
+            i = int(ids[j])
+            y, self.fresh[i] = self.banks[i].read((z[j, 0], z[j, 1], self.moment[i], f[j]))
+            self.readings[i, p] = y
+            f[j] = y[3]
         self.fm[sel, p] = f
         self._seen = (ids, z)
         u = np.zeros(ids.size)
@@ -353,7 +383,8 @@ class ClosedLoop:
         if c.preview_steps:
             preview = sc.force.values(t + sc.dt * np.arange(c.preview_steps))
             self._previews[i] = preview
-        obs = Observation(t=t, z=z, f_measured=f, f_preview=preview, x=self.now_x[i])
+        obs = Observation(t=t, z=z, f_measured=f, f_preview=preview, x=self.now_x[i],
+                          **self._sensor_fields(i, k))  # fmt: skip
         t0 = time.perf_counter()
         try:
             uk, info = c(obs)
@@ -366,6 +397,12 @@ class ClosedLoop:
             self._bad_input(i, uk)
             return None
         return uk
+
+    def _sensor_fields(self, i: int, k: int) -> dict[str, Any]:
+        # Episode i's readings of period k for its Observation (none without a bank).
+        if self.banks[i] is None:
+            return {}
+        return {"y": self.readings[i, k].copy(), "y_fresh": self.fresh[i].copy()}
 
     def _note(
         self, i: int, k: int, solve_time: float, iterations: int, status: str, fallback: str,
@@ -391,6 +428,7 @@ class ClosedLoop:
             f_measured=float(self.fm[i, p]),
             f_preview=self._previews.get(i),
             x=self.now_x[i],
+            **self._sensor_fields(i, p),
         )
 
     def info(self, i: int) -> ControlInfo:
@@ -416,6 +454,7 @@ class ClosedLoop:
         reward: np.ndarray | None = None,
         ended: Mapping[int, str] | None = None,
         x: np.ndarray | None = None,
+        base_moment: np.ndarray | None = None,
     ) -> None:
         """Store the states the plants of the running episodes reached with the last commands.
 
@@ -430,12 +469,16 @@ class ClosedLoop:
             ended: The episodes that end here (the plant's termination, a hook's
                 stop) and why; a diverged state ends its episode regardless.
             x: Their full states (len(ids), nx), kept when a controller reads them.
+            base_moment: Their tools' bending moments at the base (N m), the
+                base-moment channel's signal (None: the plant has no such sensor).
         """
         if len(ids) != self._running.size:
             raise ValueError(f"record of {len(ids)} episodes; {self._running.size} are running")
         p1, sel = self.period + 1, self._sel
         self.t[sel, p1], self.z[sel, p1], self.f[sel, p1] = t, z, f_true
         self.now_fm[sel] = f_measured
+        if base_moment is not None:
+            self.moment[sel] = base_moment
         if x is not None and self.wants_full_state:
             for j, i in enumerate(np.asarray(ids).tolist()):
                 self.now_x[i] = x[j]
@@ -491,6 +534,7 @@ class ClosedLoop:
             input_clipped=int(self.clipped[i]),
             reward=self.reward[i, :m].copy() if self.rewarded[i] else None,
             contact=self.contact[i, : m + 1].copy() if self.touching[i] else None,
+            readings=None if self.banks[i] is None else self.readings[i, :m].copy(),
         )
 
     def results(self, plant: dict[str, Any]) -> list[Trajectory]:
@@ -569,5 +613,6 @@ def simulate(
             reward=None if state.reward is None else np.array([state.reward]),
             ended={0: str(why)} if why else None,
             x=None if state.x is None else state.x[None, :],
+            base_moment=None if state.base_moment is None else np.array([state.base_moment]),
         )
     return loop.result(0, plant.describe())

@@ -24,6 +24,7 @@ The effective-force form of the paper model is reported too: the force
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -35,7 +36,7 @@ from vaisdc_mj.model.errors import ConfigError, check_positive
 from vaisdc_mj.sim.plants.base import Plant
 from vaisdc_mj.sim.scenarios import ConstantForce, Scenario
 
-__all__ = ["IdentifySettings", "identify", "fit_structured"]
+__all__ = ["IdentifySettings", "identify", "fit_structured", "fit_output"]
 
 #: Regressors of every row: theta, thetadot, u (x and xdot enter only kinematically).
 _ROWS = ("x", "theta", "xdot", "thetadot")
@@ -90,7 +91,7 @@ def _bursts(plant: Plant, f: float, s: IdentifySettings, rng: np.random.Generato
         sc = Scenario(name="identify", force=ConstantForce(value=f), initial_state=(0.0, th0, 0.0, 0.0),
                       duration=s.burst_steps * s.dt, dt=s.dt)  # fmt: skip
         state = plant.reset(sc)
-        Z, U = [state.z], []
+        Z, U, M = [state.z], [], [_moment(state)]
         u = float(rng.choice((-1.0, 1.0))) * s.amplitude
         for _ in range(s.burst_steps):
             if rng.random() < 0.5:
@@ -98,7 +99,27 @@ def _bursts(plant: Plant, f: float, s: IdentifySettings, rng: np.random.Generato
             state = plant.step(u)
             U.append(u)
             Z.append(state.z)
-        yield np.array(Z), np.array(U)
+            M.append(_moment(state))
+        yield np.array(Z), np.array(U), np.array(M)
+
+
+def _moment(state: Any) -> float:
+    return math.nan if state.base_moment is None else float(state.base_moment)
+
+
+def fit_output(Z: np.ndarray, y: np.ndarray, Zt: np.ndarray, yt: np.ndarray) -> dict[str, Any]:
+    """Least squares of a sensor's reading ``y = c1 theta + c3 thetadot`` (no x, xdot).
+
+    The bending moment at the base depends on the tool's shape, not on where the base
+    is or how fast it moves (translation and Galilean invariance, as `fit_structured`'s
+    rows). Returns the row ``c`` (4,) and the holdout's normalised residual
+    ``||yt - Zt c|| / ||yt - mean||`` on ``(Zt, yt)``.
+    """
+    X = Z[:, [1, 3]]
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    row = np.array([0.0, coef[0], 0.0, coef[1]])
+    res = np.linalg.norm(yt - Zt @ row) / max(np.linalg.norm(yt - yt.mean()), 1e-300)
+    return {"row": row, "holdout_normalised_residual": float(res)}
 
 
 def fit_structured(Z0: np.ndarray, U: np.ndarray, Z1: np.ndarray, dt: float) -> dict[str, Any]:
@@ -135,7 +156,7 @@ def identify(
     rng = np.random.default_rng(s.seed)
     plant = make_plant()
     paper = PaperDesignModel(plant.design_params)
-    Ads, Bds, fits = [], [], []
+    Ads, Bds, fits, rows = [], [], [], []
     for f in s.forces:
         if progress:
             progress(f"identify: f = {f:g} N")
@@ -145,9 +166,9 @@ def identify(
         test = [b for i, b in enumerate(data) if i in held]
 
         def stack(bursts):
-            Z0 = np.concatenate([Z[:-1] for Z, _ in bursts])
-            Z1 = np.concatenate([Z[1:] for Z, _ in bursts])
-            return Z0, np.concatenate([U for _, U in bursts]), Z1
+            Z0 = np.concatenate([Z[:-1] for Z, _, _ in bursts])
+            Z1 = np.concatenate([Z[1:] for Z, _, _ in bursts])
+            return Z0, np.concatenate([U for _, U, _ in bursts]), Z1
 
         Z0, U, Z1 = stack(train)
         fit = fit_structured(Z0, U, Z1, s.dt)
@@ -172,10 +193,20 @@ def identify(
         })  # fmt: skip
         Ads.append(fit["Ad"])
         Bds.append(fit["Bd"])
+        # The base-moment sensor's output row, where the plant has the sensor.
+        Zs = [np.concatenate([Z for Z, _, _ in b]) for b in (train, test)]
+        Ms = [np.concatenate([M for _, _, M in b]) for b in (train, test)]
+        if np.isfinite(Ms[0]).all() and np.isfinite(Ms[1]).all() and np.abs(Ms[0]).max() > 0:
+            out = fit_output(Zs[0], Ms[0], Zs[1], Ms[1])
+            rows.append(out["row"])
+            fits[-1]["outputs"] = {"base-moment": {
+                "row": out["row"].tolist(),
+                "holdout_normalised_residual": out["holdout_normalised_residual"]}}  # fmt: skip
     info = {**(meta or {}), "settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
             "fit": fits, "method": "structured least squares, one step ahead"}  # fmt: skip
+    outputs = {"base-moment": np.array(rows)} if len(rows) == len(s.forces) else {}
     return TabulatedDesignModel(np.array(s.forces), np.array(Ads), np.array(Bds), s.dt,
-                                "identified", meta=info)  # fmt: skip
+                                "identified", meta=info, outputs=outputs)  # fmt: skip
 
 
 def check_forces(values: Sequence[float]) -> tuple[float, ...]:

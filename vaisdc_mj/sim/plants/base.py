@@ -33,6 +33,8 @@ class PlantState:
         x: The plant's full state in the coordinates of its linearisation
             (`vaisdc_mj.studies.linearize`), for full-state controllers such as the
             oracle; None for a plant that offers none.
+        base_moment: The tool's bending moment at its base (N m, positive when it bends
+            towards +x): what a strain gauge there reads; None for a plant without one.
     """
 
     t: float
@@ -43,6 +45,7 @@ class PlantState:
     terminal: str = ""
     contact: bool | None = None
     x: np.ndarray | None = None
+    base_moment: float | None = None
 
 
 class Plant(abc.ABC):

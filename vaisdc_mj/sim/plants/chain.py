@@ -72,6 +72,9 @@ class ChainLayout:
         tissue_geom: Geom id of the tissue block (-1 when ideal).
         tissue_half: The block's half-width and half-height (m).
         touch: sensordata address of the tissue force (-1 when ideal).
+        base_moment: sensordata address of the base-moment sensor's hinge-axis entry (the
+            moment the base exerts on the tool about the base hinge; -1: the model has
+            none).
         tissue_z0: Tissue body height in the model (m).
         tip_radius: Tip sphere radius (m).
         tissue_stiffness: Tissue contact stiffness K (N/m).
@@ -105,6 +108,7 @@ class ChainLayout:
     tissue_geom: int = -1
     tissue_half: tuple[float, float] = (0.0, 0.0)
     touch: int = -1
+    base_moment: int = -1
     tissue_z0: float = 0.0
     tip_radius: float = 0.0
     tissue_stiffness: float = 0.0
@@ -138,6 +142,7 @@ class ChainLayout:
             motor=motor,
             gear=float(m.actuator_gear[motor, 0]),
             u_range=_force_range(m, motor),
+            base_moment=_base_moment_address(m),
             tip_geom=_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"),
         )
         if mujoco.mj_name2id(m, B, "tissue") < 0:
@@ -480,6 +485,26 @@ def set_tissue_force(lay: ChainLayout, d: mujoco.MjData, f: float) -> None:
         d.xfrc_applied[lay.tip, 2] = -f
     else:
         d.ctrl[lay.press] = -f / lay.press_gear  # a negative gear pushes towards the base
+
+
+def _base_moment_address(m: mujoco.MjModel) -> int:
+    # The torque sensor's entry about the hinge axis (y in the site's frame).
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "base_moment")
+    return -1 if sid < 0 else int(m.sensor_adr[sid]) + 1
+
+
+def base_moment(lay: ChainLayout, sensordata: np.ndarray) -> np.ndarray | float:
+    """The tool's bending moment at its base (N m), positive when it bends towards +x.
+
+    The base-moment sensor (MJCF ``torque``) gives the moment the base exerts on the tool
+    about the base hinge: the hinge's spring and damping less its armature's inertia.
+    Its negative is the bending moment the tool carries there, ``EI kappa(0)``; in a
+    static state with an axial tip force ``f`` it is ``f (x_tip - x_base)`` (tested).
+    NaN for a model without the sensor. ``sensordata``: one row or a batch's rows.
+    """
+    if lay.base_moment < 0:
+        return np.full(sensordata.shape[:-1], np.nan) if sensordata.ndim > 1 else math.nan
+    return -sensordata[..., lay.base_moment]
 
 
 def measured_force(lay: ChainLayout, d: mujoco.MjData, f_applied: float) -> float:

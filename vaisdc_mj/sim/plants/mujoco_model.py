@@ -375,6 +375,9 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     for i in range(2, N + 1):
         child = copy.deepcopy(template)
         child.set("name", f"segment_{i}")
+        for site in child.findall("site"):  # (the base-moment site belongs to segment 1)
+            if site.get("name") == "base_moment_site":
+                child.remove(site)
         for el in child.iter():
             name = el.get("name")
             if name in ("segment_1_geom", "hinge_1"):

@@ -26,6 +26,7 @@ from vaisdc_mj.sim.plants.base import Plant, PlantState
 from vaisdc_mj.sim.plants.chain import (
     ChainLayout,
     OneChain,
+    base_moment,
     chord,
     design_values,
     in_contact,
@@ -120,6 +121,7 @@ class MujocoPlant(Plant):
             f_true=f_true,
             contact=in_contact(lay, d),
             x=self.full_state(),
+            base_moment=float(base_moment(lay, d.sensordata)),
         )
 
     @property

@@ -131,7 +131,8 @@ class PaperPlant(Plant):
     def _state(self) -> PlantState:
         assert self._scenario is not None
         f = float(self._scenario.force(self._t))
-        return PlantState(t=self._t, z=self._z.copy(), f_measured=f, f_true=f)
+        # (a pinned rigid link: its pivot carries no moment)
+        return PlantState(t=self._t, z=self._z.copy(), f_measured=f, f_true=f, base_moment=0.0)
 
     def reset(self, scenario: Scenario) -> PlantState:
         """Start ``scenario`` from its initial state at ``t = 0``."""
