@@ -224,7 +224,7 @@ class KalmanFilter:
             raise ConfigError("the Kalman filter needs a 4-state design model")
         self.dt = float(dt)
         self.settings = s = settings or KalmanSettings()
-        self.H, self.Qn, self.Rn = s.matrices(self.model)
+        self.H, self.Qn, self.Rn = s.matrices(self.model)  # (H at 1 N; `output_matrix`)
         forces, self.gains, self.innovation_cov, self.Hs, self.priors = _table(
             self.model, self.dt, s
         )
@@ -357,9 +357,10 @@ class KalmanFilter:
             L = self.gain(float(f))
         else:
             Pp = A @ self.P @ A.T + self.Qn
-            S = self.H @ Pp @ self.H.T + self.Rn
-            L = Pp @ self.H.T @ np.linalg.inv(S)
-            I_LH = np.eye(4) - L @ self.H
+            H = self.output_matrix(float(f))
+            S = H @ Pp @ H.T + self.Rn
+            L = Pp @ H.T @ np.linalg.inv(S)
+            I_LH = np.eye(4) - L @ H
             self.P = I_LH @ Pp @ I_LH.T + L @ self.Rn @ L.T  # (Joseph form)
         self.innovation = y - self.output_matrix(f) @ prior
         self.log.append((float(f), self.innovation))

@@ -19,10 +19,18 @@ from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_
 
 __all__ = ["SENSOR_SETS", "NOISE", "WITHIN", "sensing_runs", "sensing_study", "sensing_markdown"]
 
-#: The sensor sets tried, smallest first (the chord alone cannot see x: refused).
-SENSOR_SETS: tuple[tuple[str, ...], ...] = (("encoder",), ("encoder", "chord"))
+#: The sensor sets tried, smallest first and, among sets of one size, the simpler
+#: instrument first (a strain gauge before fibre Bragg gratings). The chord alone cannot
+#: see x (refused); the base moment needs a design model that carries its output row
+#: (an identified one), so the paper design runs without it.
+SENSOR_SETS: tuple[tuple[str, ...], ...] = (
+    ("encoder",), ("encoder", "base-moment"), ("encoder", "chord"),
+    ("encoder", "chord", "base-moment"),
+)  # fmt: skip
 #: The sensors' noise in the scenario (x, theta; the rates are not measured).
 NOISE = (1e-4, 2e-3, 0.0, 0.0)
+#: The base-moment channel's noise (N m): the filter's default (`SENSOR_STD`).
+MOMENT_STD = 1e-3
 #: A sensor set is enough when its IAE IQM is within this fraction of the full state's.
 WITHIN = 0.10
 
@@ -36,12 +44,16 @@ def sensing_runs(
         designs.append(("redesigned", design_file))
     runs = []
     for _, file in designs:
-        for sensors in (None, *SENSOR_SETS):
+        for sensors in _sets(file):
             for s in seeds:
                 cfg: dict[str, Any] = {
                     "controller": "lqr" if sensors is None else "lqg",
                     "plant": plant,
-                    "scenario": {"preset": scenario, "sensor_noise": list(NOISE)},
+                    "scenario": {
+                        "preset": scenario,
+                        "sensor_noise": list(NOISE),
+                        "sensors": {"base-moment": {"std": MOMENT_STD}},
+                    },  # fmt: skip
                     "seed": int(s),
                     "gap": False,
                 }
@@ -52,6 +64,12 @@ def sensing_runs(
                 build_run(cfg)
                 runs.append(cfg)
     return runs
+
+
+def _sets(design_file: str | None) -> tuple[tuple[str, ...] | None, ...]:
+    # The full state (None), then the sensor sets the design can express.
+    ok = [s for s in SENSOR_SETS if design_file is not None or "base-moment" not in s]
+    return (None, *ok)
 
 
 def sensing_study(
@@ -81,7 +99,7 @@ def sensing_study(
         if design == "redesigned" and file is None:
             continue
         full, full_row = None, {}
-        for sensors in (None, *SENSOR_SETS):
+        for sensors in _sets(file):
             group = [by_hash[config_hash(c)] for c in runs
                      if c.get("design", {}).get("file") == file
                      and (c["controller"] == "lqr") == (sensors is None)
@@ -109,7 +127,8 @@ def sensing_study(
             "full_state_unstable": ref["unstable"],
         }
     record = {"plant": plant, "scenario": scenario, "seeds": list(seeds), "noise": list(NOISE),
-              "within": WITHIN, "rows": rows, "smallest_enough": selection}  # fmt: skip
+              "moment_noise": MOMENT_STD, "within": WITHIN, "rows": rows,
+              "smallest_enough": selection}  # fmt: skip
     write_json(out / "sensing.json", record)
     path = out / "sensing.md"
     path.write_text(sensing_markdown(record))
@@ -122,7 +141,8 @@ def sensing_markdown(record: dict[str, Any]) -> str:
 
     n = len(record["seeds"])
     lines = [f"### Estimation gap and sensor selection: {record['scenario']}, {n} seeds, sensor "
-             f"noise {record['noise'][0]:g} m (encoder), {record['noise'][1]:g} rad (chord)", "",
+             f"noise {record['noise'][0]:g} m (encoder), {record['noise'][1]:g} rad (chord), "
+             f"{record['moment_noise']:g} N m (base moment)", "",
              "| design | sensing | IAE IQM [95% CI] | over full state | unstable |",
              "|---|---|---|---|---|"]  # fmt: skip
     for r in record["rows"]:
@@ -132,6 +152,11 @@ def sensing_markdown(record: dict[str, Any]) -> str:
         lines.append(f"| {r['design']} | {r['sensing']} | {cell} | {ratio} | "
                      f"{r['unstable']} of {r['runs']} |")  # fmt: skip
     lines.append("")
+    if not any(
+        "base-moment" in r["sensing"] for r in record["rows"] if r["design"] == "paper-designed"
+    ):
+        lines.append("- The paper design has no base-moment row: its model is a pinned rigid link, "
+                     "which carries no moment at its base.")  # fmt: skip
     for design, sel in sorted(record["smallest_enough"].items()):
         if sel["full_state_unstable"]:
             what = (f"no selection: the full-state reference is unstable in "

@@ -1,0 +1,191 @@
+"""Sensor channels: the base-moment sensor against beam theory, the per-channel sensor
+models, and the Kalman filter reading an identified model's base-moment row."""
+
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from controllers import make_controller
+from controllers.kalman import KalmanFilter, KalmanSettings
+from vaisdc_mj.model.design import (
+    PaperDesignModel,
+    TabulatedDesignModel,
+    load_design_model,
+    save_design_model,
+)
+from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.batch import simulate_batch
+from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
+from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
+from vaisdc_mj.sim.scenarios import ConstantForce, Scenario, get_scenario, scenario_from_mapping
+from vaisdc_mj.sim.sensors import CHANNELS, SensorBank, SensorModel
+from vaisdc_mj.sim.simulation import simulate
+from vaisdc_mj.studies.identify import IdentifySettings, identify
+
+DT = 0.02
+EI, L = 0.25, 0.5  # the MJCF's bending stiffness and tool length (models/soft_tool)
+
+
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory):
+    settings = ChainSettings(segments=10)
+    model = identify(lambda: MujocoPlant(settings), IdentifySettings())
+    path = save_design_model(model, tmp_path_factory.mktemp("idf") / "model.json")
+    return load_design_model(path)
+
+
+def test_the_base_moment_balances_the_tissue_force_in_a_static_buckled_state():
+    # Above the buckling load (2.46 N) the clamped chain settles into a bent static shape
+    # under the axial tissue force f. The tool's moment balance about its base hinge then
+    # gives the bending moment there as f times the tip's lateral offset from the base,
+    # computed here from the tip's position sensor, independent of the torque sensor.
+    for f in (2.8, 3.5):
+        plant = MujocoPlant(ChainSettings(segments=10))
+        m, d = plant.model, plant.data
+        tip = m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "tip_pos")]
+        sc = Scenario(force=ConstantForce(value=f), initial_state=(0.0, 0.05, 0.0, 0.0),
+                      duration=60.0)  # fmt: skip
+        state = plant.reset(sc)
+        for _ in range(2500):
+            state = plant.step(0.0)
+        offset = float(d.sensordata[tip] - d.qpos[plant.layout.slider_q])
+        assert abs(state.z[1]) > 0.5  # (really bent)
+        assert state.base_moment == pytest.approx(state.f_measured * offset, rel=0.01)
+
+
+def test_the_identified_base_moment_row_is_the_beam_columns_stiffness(identified):
+    # A cantilever under an axial compression f and a lateral tip load P (the beam-column
+    # solution) has tip deflection delta = P (tan kL - kL) / (f k), k = sqrt(f / EI), and
+    # base moment M = P L + f delta; with the chord angle theta = delta / L,
+    # M / theta = L^2 f k / (tan kL - kL) + f L (3 EI / L at f -> 0). The identified row's
+    # theta entry, fitted from dynamic bursts, must match it below the buckling load.
+    for f in (0.5, 1.0, 2.0):
+        k = math.sqrt(f / EI)
+        beam = L**2 * f * k / (math.tan(k * L) - k * L) + f * L
+        row = identified.output_row("base-moment", f)
+        assert row[0] == row[2] == 0.0
+        assert row[1] == pytest.approx(beam, rel=0.02)
+    fits = identified.meta["fit"]
+    assert all(fit["outputs"]["base-moment"]["holdout_normalised_residual"] < 0.05 for fit in fits)
+    # The paper plant's pinned link carries no moment: its model has no such row.
+    assert PaperDesignModel().output_row("base-moment", 1.0) is None
+
+
+def test_sensor_models_bias_quantise_delay_and_hold_their_channel():
+    bank = SensorBank(
+        {"encoder": SensorModel(bias=1e-3, quantum=1e-3), "chord": SensorModel(delay=2),
+         "base-moment": SensorModel(rate_hz=12.5), "touch": SensorModel(std=0.1)},
+        dt=DT, seed=4,
+    )  # fmt: skip
+    signals = np.column_stack([np.linspace(0, 0.01, 40), np.arange(40.0), np.arange(40.0),
+                               np.full(40, 2.0)])  # fmt: skip
+    out = [bank.read(s) for s in signals]
+    y = np.array([o[0] for o in out])
+    fresh = np.array([o[1] for o in out])
+    q = np.floor((signals[:, 0] + 1e-3) / 1e-3 + 0.5) * 1e-3
+    np.testing.assert_allclose(y[:, 0], q, atol=1e-15)
+    assert y[2:, 1].tolist() == signals[:-2, 1].tolist() and y[:2, 1].tolist() == [0.0, 0.0]
+    # 12.5 Hz at 50 Hz: a sample every 4th period, held in between, flagged as not fresh.
+    assert y[:, 2].tolist() == [4.0 * (k // 4) for k in range(40)]
+    assert fresh[:, 2].tolist() == [k % 4 == 0 for k in range(40)] and fresh[:, [0, 1, 3]].all()
+    assert (
+        np.std(y[:, 3] - 2.0) == pytest.approx(0.1, rel=0.35) and abs(np.mean(y[:, 3]) - 2) < 0.06
+    )
+    for bad, word in [({"gyro": {}}, "unknown channel"), ({"touch": {"std": -1.0}}, "std=-1.0"),
+                      ({"chord": {"delay": 0.5}}, "delay=0.5"), ({"chord": {"bias": math.nan}}, "bias"),
+                      ({"encoder": {"rate_hz": 30.0}}, "rate_hz=30.0"),
+                      ({"encoder": {"quantum": "x"}}, "quantum")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=word):
+            scenario_from_mapping({"preset": "runout", "sensors": bad})
+
+
+def test_the_closed_loop_reads_channels_through_their_models_single_and_batched(identified):
+    # Readings recorded per step obey their models; a batch's episodes equal one-at-a-time
+    # runs bit for bit; the LQG on encoder and base moment holds the clamped chain.
+    sc = get_scenario("runout", seed=2)
+    sc = type(sc)(**{**sc.__dict__, "sensors": (("encoder", SensorModel(delay=3)),
+                                                ("base-moment", SensorModel(std=1e-3)))})  # fmt: skip
+    settings = ChainSettings(segments=10)
+    ctrl = [make_controller("lqg", identified, DT, {"kalman": {"sensors": ["encoder", "base-moment"]}})
+            for _ in range(2)]  # fmt: skip
+    one = simulate(MujocoPlant(settings), ctrl[0], sc)
+    assert one.completed and one.readings.shape == (one.n_steps, len(CHANNELS))
+    assert one.readings[3:, 0].tolist() == one.z[:-4, 0].tolist()  # the encoder, 3 periods late
+    assert np.max(np.abs(one.z[-50:, 1])) < 0.05
+    batch = simulate_batch(settings, [ctrl[1], make_controller("lqr", identified, DT)], [sc, sc])
+    assert batch[0].z.tobytes() == one.z.tobytes()
+    assert batch[0].readings.tobytes() == one.readings.tobytes()
+    # The full-state LQR reads no channel but its scenario's models are still recorded.
+    assert batch[1].readings is not None
+
+
+def test_the_filter_reads_a_force_dependent_output_row_as_a_textbook_filter_does(identified):
+    # At a constant force the steady filter's gain is the dual DARE's with H = the rows at
+    # that force, and the filter's estimates equal the textbook recursion's with that gain.
+    import scipy.linalg
+
+    f = identified.forces[1] * 0.7 + identified.forces[2] * 0.3
+    s = KalmanSettings(sensors=("encoder", "base-moment"), steady=False)
+    kf = KalmanFilter(identified, DT, s)
+    H, Q, R = s.matrices(identified, f)
+    assert H[1].tolist() == identified.output_row("base-moment", f).tolist()
+    A, B = identified.discrete(f, DT)
+    rng = np.random.default_rng(1)
+    ys = rng.normal(0.0, 1.0, (400, 2)) * [1e-4, 1e-3]
+    us = rng.uniform(-1.0, 1.0, 400)
+    kf.reset(ys[0], f)
+    z, P = kf.z.copy(), kf.P.copy()
+    ours = [kf.update(y, f, u) for y, u in zip(ys[1:], us[:-1], strict=True)]
+    for y, u, mine in zip(ys[1:], us[:-1], ours, strict=True):
+        zp, Pp = A @ z + B[:, 0] * u, A @ P @ A.T + Q
+        K = Pp @ H.T @ np.linalg.inv(H @ Pp @ H.T + R)
+        z, P = zp + K @ (y - H @ zp), (np.eye(4) - K @ H) @ Pp
+        np.testing.assert_allclose(mine, z, rtol=0, atol=1e-9 * max(np.abs(z).max(), 1e-12))
+    P = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)
+    np.testing.assert_allclose(K, P @ H.T @ np.linalg.inv(H @ P @ H.T + R), rtol=1e-6)
+    # A stale sample (a slower sensor) is not used again: only the fresh row corrects.
+    kf.reset(ys[0], f)
+    z0 = kf.z.copy()
+    est = kf.update(ys[1], f, us[0], fresh=np.array([True, False]))
+    zp, Pp = A @ z0 + B[:, 0] * us[0], A @ kf_P0(identified, s, ys[0], f) @ A.T + Q
+    h, r = H[:1], R[:1, :1]
+    K = Pp @ h.T @ np.linalg.inv(h @ Pp @ h.T + r)
+    np.testing.assert_allclose(est, zp + K @ (ys[1][:1] - h @ zp), rtol=0, atol=1e-12)
+
+
+def kf_P0(model, s, y, f):
+    kf = KalmanFilter(model, DT, s)
+    kf.reset(y, f)
+    return kf.P
+
+
+def test_a_sensor_the_model_cannot_express_is_a_one_line_error(tmp_path, capsys, identified):
+    from vaisdc_mj.cli import main
+
+    with pytest.raises(ConfigError, match="no output row for the base-moment sensor"):
+        KalmanFilter(PaperDesignModel(), DT, KalmanSettings(sensors=("encoder", "base-moment")))
+    with pytest.raises(ConfigError, match="touch measures the force"):
+        KalmanSettings(sensors=("touch",))
+    bad = tmp_path / "bad"
+    for sensors, word in [("encoder,base-moment", "no output row"), ("touch", "touch measures")]:
+        args = ["compare", "--plant", "mujoco", "--segments", "3", "--controllers", "lqr,lqg",
+                "--sensors", sensors, "--out", str(bad)]  # fmt: skip
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert word in err and len(err.strip().splitlines()) == 1 and not bad.exists()
+    model = tmp_path / "m.json"
+    save_design_model(identified, model)
+    out = tmp_path / "ok"
+    args = ["compare", "--plant", "mujoco", "--segments", "10", "--scenario", "runout",
+            "--controllers", "lqr,lqg,mpc-kf", "--sensors", "encoder,touch,base-moment",
+            "--design-model", str(model), "--no-figures", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    m = json.loads((out / "metrics.json").read_text())["controllers"]
+    assert m["lqg"]["estimation"]["sensors"] == ["encoder", "base-moment"]
+    assert m["lqg"]["stable"] and m["mpc-kf"]["stable"]
+    # The file keeps the rows: a model without them is a tabulated model with no outputs.
+    assert isinstance(load_design_model(model), TabulatedDesignModel)
+    assert load_design_model(model).outputs["base-moment"].shape == (6, 4)
