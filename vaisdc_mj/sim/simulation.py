@@ -251,7 +251,8 @@ class ClosedLoop:
         # gives them models or whose controller reads them (an estimating controller).
         self.banks = [
             SensorBank(dict(sc.sensors), sc.dt, 0 if sc.seed is None else sc.seed)
-            if sc.sensors or c.sensors else None
+            if sc.sensors or c.sensors
+            else None
             for sc, c in zip(scenarios, self.controllers, strict=True)
         ]
         self.moment = np.full(n, np.nan)  # the base moment of the current sample
