@@ -253,6 +253,32 @@ def render_clip(
     )
 
 
+def sensing_table(
+    design: DesignModel, out: Path, *, progress: Callable[[str], None] | None = None
+) -> str:
+    """The sensing study (`vaisdc_mj.studies.sensing`) on the clamped N = 10 chain.
+
+    Paper-designed and redesigned (``design``, read from its file) LQR on the full state
+    and LQG on each sensor set, 8 seeded noisy runouts each; the Markdown tables.
+    """
+    import os
+
+    from vaisdc_mj.studies.sensing import sensing_study
+
+    if progress:
+        progress("sensing: LQR on the full state against LQG per sensor set")
+    # Fresh runs: a run's hash names the design file, not its content, which the gap
+    # stage has just rewritten.
+    (out / "sensing.sqlite").unlink(missing_ok=True)
+    path, _ = sensing_study({"kind": "mujoco", "segments": 10}, out, design_file=design.source,
+                            workers=os.cpu_count() or 1)  # fmt: skip
+    return (
+        "LQR on the full design state (x and theta noisy, rates exact) against LQG (the same "
+        "LQR behind a Kalman filter) reading only the sensors named; `sensing.json` has the "
+        "intervals' data (`vaisdc-mj sensing`).\n\n" + path.read_text()
+    )
+
+
 def _clamped_model(models: Sequence[Path]) -> DesignModel | None:
     # The gap study's model of the clamped chain on the axial rung (the clip's plant).
     from vaisdc_mj.model.design import load_design_model
@@ -418,6 +444,7 @@ STAGES = (
     "paper plant against the MuJoCo plant",
     "gap study and closure",
     "randomised task",
+    "sensing",
     "video",
     "VAE dataset and training",
     "claims audit",
@@ -491,6 +518,10 @@ def make_report(
     table, record = randomized_table(clamped, seed=seed, progress=progress)
     write_json(out / "randomized.json", record)
     parts.append(table)
+    next_stage(skipped=clamped is None)
+    if clamped is not None:
+        parts.append("\n## Sensing: the estimation gap and sensor selection\n\n")
+        parts.append(sensing_table(clamped, out / "sensing", progress=progress))
     next_stage(skipped=clip is None)
     if clip is not None:
         parts.append("\n## Video\n\n")
