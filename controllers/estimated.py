@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from controllers.base import ControlInfo, Controller, Observation, check_state
+from controllers.base import BatchLaw, ControlInfo, Controller, Observation, check_state
 from controllers.kalman import FORCE_SENSOR, KalmanFilter, KalmanSettings
 from controllers.lqr import LQR, LQRSettings
 from controllers.mpc import MPC, MPCSettings
@@ -25,7 +25,7 @@ from vaisdc_mj.model.design import DesignModel
 from vaisdc_mj.model.errors import ConfigError, check_positive
 from vaisdc_mj.model.params import ModelParams
 
-__all__ = ["Estimated", "EstimatedSettings"]
+__all__ = ["Estimated", "EstimatedSettings", "EstimatedLaw"]
 
 #: The inner controllers, by their settings' type.
 _INNER: dict[type, type[Controller]] = {LQRSettings: LQR, MPCSettings: MPC}
@@ -147,12 +147,84 @@ class Estimated(Controller):
                 f"{', '.join(self.settings.kalman.sensors)}: it needs the sensor channels "
                 "(Observation.y), which the closed loop gives"
             )
+        zh = self.advance(y, f, fresh)
+        u, info = self.inner(Observation(t=obs.t, z=zh, f_measured=f, f_preview=obs.f_preview))
+        self._u = float(u)  # (the filter predicts with the input given, as the plant gets it)
+        return u, info
+
+    def advance(self, y: np.ndarray, f: float, fresh: np.ndarray | None = None) -> np.ndarray:
+        """The filter's estimate from the sensors' readings ``y`` (its `reads`), recorded."""
         if self._started:
             zh = self.filter.update(y, f, self._u, fresh)
         else:
             zh, self._started = self.filter.reset(y, f), True
         self.estimate = zh
         self.estimates.append(zh)
-        u, info = self.inner(Observation(t=obs.t, z=zh, f_measured=f, f_preview=obs.f_preview))
-        self._u = float(u)  # (the filter predicts with the input given, as the plant gets it)
-        return u, info
+        return zh
+
+    def batch_key(self) -> Hashable | None:
+        """Estimating LQRs with one gain table, one filter table and equal settings.
+
+        None for an inner controller without a batch law (the MPC: one QP per episode).
+        """
+        key = self.inner.batch_key()
+        if key is None or self.preview_steps:
+            return None
+        return ("estimated", key, id(self.filter.gains), self.settings.kalman)
+
+    def batch_law(self, group: Sequence[Controller]) -> BatchLaw:
+        """Each row's filter step (its own compiled call), then the inner law over the rows."""
+        return EstimatedLaw(group)
+
+
+class EstimatedLaw(BatchLaw):
+    """`Estimated`'s law for a group: every row's filter advanced, then one inner law call.
+
+    It reads the sensor channels (``reads_sensors``): the closed loop hands it each
+    row's readings ``y`` (all channels) and which are fresh, instead of ``z``.
+
+    Args:
+        group: The group's controllers (one batch key).
+    """
+
+    reads_sensors = True
+
+    def __init__(self, group: Sequence[Controller]) -> None:
+        self.group = list(group)
+        self.reads = self.group[0].filter.reads
+        inner = [c.inner for c in self.group]
+        self.inner = inner[0].batch_law(inner)
+
+    def __call__(
+        self, rows: np.ndarray, y: np.ndarray, f: np.ndarray, fresh: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Inputs for the rows' readings ``y`` (m, channels) and measured forces ``f``."""
+        est = np.empty((rows.size, 4))
+        yy = y[:, self.reads]
+        members = [self.group[r] for r in rows.tolist()]
+        # Rows on a tabulated model with every sensor fresh: one compiled call for all.
+        fast = [j for j, c in enumerate(members) if c._started and c.filter.tables is not None
+                and (fresh is None or fresh[j, self.reads].all())]  # fmt: skip
+        if fast:
+            kfs = [members[j].filter for j in fast]
+            inn = np.empty((len(fast), yy.shape[1]))
+            out = np.empty((len(fast), 4))
+            Z = np.array([kf.z for kf in kfs])
+            U = np.array([members[j]._u for j in fast])
+            kfs[0].step_rows(Z, U, np.array([kf.f for kf in kfs]), f[fast], yy[fast], out, inn)
+            for n, j in enumerate(fast):
+                kf, c, fj = kfs[n], members[j], float(f[j])
+                kf.z, kf.f, kf.innovation = out[n], fj, inn[n]
+                kf.log.append((fj, inn[n]))
+                c.estimate = out[n]
+                c.estimates.append(out[n])
+            est[fast] = out
+        done = set(fast)
+        for j, c in enumerate(members):
+            if j not in done:
+                ok = None if fresh is None or fresh[j, self.reads].all() else fresh[j, self.reads]
+                est[j] = c.advance(yy[j], float(f[j]), ok)
+        u = self.inner(rows, est, f)
+        for j, r in enumerate(rows.tolist()):
+            self.group[r]._u = float(u[j])
+        return u

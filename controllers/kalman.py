@@ -243,6 +243,14 @@ class KalmanFilter:
         #: The channels of a reading ``y`` the sensors are, in ``sensors``' order.
         self.reads = np.array([SENSORS[n] for n in s.sensors], dtype=np.int64)
         self._fast = s.steady and self._G is not None
+        # A tabulated model's ZOH tables, for the compiled steady step (`_table_step`).
+        self.tables = None
+        if s.steady and self._G is None and len(getattr(self.model, "forces", ())) >= 2:
+            self.model.check_period(self.dt)
+            m = self.model
+            self.tables = tuple(
+                np.ascontiguousarray(a, dtype=float) for a in (m.forces, m.Ad, m.Bd)
+            )
         self._m = len(s.sensors)
         self.z = np.zeros(4)
         self.P = np.zeros((4, 4))
@@ -351,6 +359,13 @@ class KalmanFilter:
                 self.log.append((f, inn))
                 return z  # (a new array each step)
         y = np.asarray(y, dtype=float)
+        if self.tables is not None:  # one compiled step on the model's tables
+            z, inn = np.empty((1, 4)), np.empty((1, self._m))
+            self.step_rows(self.z[None], np.array([float(u)]), np.array([self.f]),
+                           np.array([float(f)]), y[None], z, inn)  # fmt: skip
+            self.z, self.f, self.innovation = z[0], float(f), inn[0]
+            self.log.append((self.f, self.innovation))
+            return self.z
         A, B = self.zoh(self.f)
         prior = A @ self.z + B * float(u)
         if self.settings.steady:
@@ -367,6 +382,21 @@ class KalmanFilter:
         self.z = prior + L @ self.innovation
         self.f = float(f)
         return self.z.copy()
+
+    def step_rows(
+        self, Z: np.ndarray, U: np.ndarray, F0: np.ndarray, F1: np.ndarray, Y: np.ndarray,
+        out: np.ndarray, inn: np.ndarray,
+    ) -> None:  # fmt: skip
+        """The steady step of filters like this one, row by row, on a tabulated model.
+
+        Row ``j``: the estimate ``Z[j]`` at force ``F0[j]``, the input ``U[j]``, the new
+        force ``F1[j]`` and readings ``Y[j]``; writes the estimate to ``out[j]`` and the
+        innovation to ``inn[j]``. The arithmetic of each row does not depend on the
+        others (a batch's rows equal one-at-a-time steps bit for bit).
+        """
+        mf, Ad, Bd = self.tables
+        _table_rows(Z, U, F0, F1, Y, mf, Ad, Bd, self.forces, self.gains, self.Hs,
+                    self.varying, out, inn)  # fmt: skip
 
     def _partial(self, y: np.ndarray, f: float, u: float, fresh: np.ndarray) -> np.ndarray:
         # The correction with the fresh sensors only (see `update`); no innovation logged.
@@ -417,3 +447,31 @@ def _steady_step(z, u, mu, f, y, Hs, varying, G, forces, gains, out, inn):  # pr
         for m in range(Hs.shape[1]):
             acc += ((1.0 - w) * gains[i, r, m] + w * gains[i + 1, r, m]) * inn[m]
         out[r] = acc
+
+
+@numba.njit(cache=True)
+def _table_rows(
+    Z, U, F0, F1, Y, mf, Ad, Bd, forces, gains, Hs, varying, out, inn
+):  # pragma: no cover
+    # KalmanFilter.update's steady path on a tabulated model, per row: the ZOH tables at
+    # the last force, the prior, the output rows and gain at the new force, the correction.
+    for j in range(Z.shape[0]):
+        i, w = locate(mf, F0[j])
+        prior = np.empty(4)
+        for r in range(4):
+            acc = ((1.0 - w) * Bd[i, r] + w * Bd[i + 1, r]) * U[j]
+            for c in range(4):
+                acc += ((1.0 - w) * Ad[i, r, c] + w * Ad[i + 1, r, c]) * Z[j, c]
+            prior[r] = acc
+        k, v = locate(forces, F1[j])
+        for m in range(Hs.shape[1]):
+            acc = 0.0
+            for c in range(4):
+                h = (1.0 - v) * Hs[k, m, c] + v * Hs[k + 1, m, c] if varying[m] else Hs[0, m, c]
+                acc += h * prior[c]
+            inn[j, m] = Y[j, m] - acc
+        for r in range(4):
+            acc = prior[r]
+            for m in range(Hs.shape[1]):
+                acc += ((1.0 - v) * gains[k, r, m] + v * gains[k + 1, r, m]) * inn[j, m]
+            out[j, r] = acc

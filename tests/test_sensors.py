@@ -103,23 +103,39 @@ def test_sensor_models_bias_quantise_delay_and_hold_their_channel():
 
 
 def test_the_closed_loop_reads_channels_through_their_models_single_and_batched(identified):
-    # Readings recorded per step obey their models; a batch's episodes equal one-at-a-time
-    # runs bit for bit; the LQG on encoder and base moment holds the clamped chain.
-    sc = get_scenario("runout", seed=2)
-    sc = type(sc)(**{**sc.__dict__, "sensors": (("encoder", SensorModel(delay=3)),
-                                                ("base-moment", SensorModel(std=1e-3)))})  # fmt: skip
+    # Readings recorded per step obey their models; a batch's episodes, whose estimating
+    # controllers run as one group law, equal one-at-a-time runs bit for bit; the LQG on
+    # encoder and base moment holds the clamped chain.
+    from controllers.estimated import EstimatedLaw
+    from vaisdc_mj.sim.simulation import _batch_laws
+
+    models = (
+        ("encoder", SensorModel(delay=3)),
+        ("base-moment", SensorModel(std=1e-3, rate_hz=25.0)),
+    )
+    scs = [get_scenario("runout", seed=s) for s in (2, 5)]
+    scs = [type(sc)(**{**sc.__dict__, "sensors": models}) for sc in scs]
     settings = ChainSettings(segments=10)
-    ctrl = [make_controller("lqg", identified, DT, {"kalman": {"sensors": ["encoder", "base-moment"]}})
-            for _ in range(2)]  # fmt: skip
-    one = simulate(MujocoPlant(settings), ctrl[0], sc)
-    assert one.completed and one.readings.shape == (one.n_steps, len(CHANNELS))
-    assert one.readings[3:, 0].tolist() == one.z[:-4, 0].tolist()  # the encoder, 3 periods late
-    assert np.max(np.abs(one.z[-50:, 1])) < 0.05
-    batch = simulate_batch(settings, [ctrl[1], make_controller("lqr", identified, DT)], [sc, sc])
-    assert batch[0].z.tobytes() == one.z.tobytes()
-    assert batch[0].readings.tobytes() == one.readings.tobytes()
+    opts = {"kalman": {"sensors": ["encoder", "base-moment"]}}
+
+    def lqg():
+        return make_controller("lqg", identified, DT, opts)
+
+    one = [simulate(MujocoPlant(settings), lqg(), sc) for sc in scs]
+    tr = one[0]
+    assert tr.completed and tr.readings.shape == (tr.n_steps, len(CHANNELS))
+    assert tr.readings[3:, 0].tolist() == tr.z[:-4, 0].tolist()  # the encoder, 3 periods late
+    assert tr.readings[1::2, 2].tolist() == tr.readings[0:-1:2, 2].tolist()  # held at 25 Hz
+    assert all(np.max(np.abs(t.z[-50:, 1])) < 0.05 for t in one)
+    group = [lqg(), lqg(), make_controller("lqr", identified, DT)]
+    laws = _batch_laws(group)[0]
+    assert len(laws) == 1 and isinstance(laws[0], EstimatedLaw)
+    batch = simulate_batch(settings, group, [scs[0], scs[1], scs[0]])
+    for a, b in zip(one, batch, strict=False):
+        assert a.z.tobytes() == b.z.tobytes() and a.u.tobytes() == b.u.tobytes()
+        assert a.readings.tobytes() == b.readings.tobytes()
     # The full-state LQR reads no channel but its scenario's models are still recorded.
-    assert batch[1].readings is not None
+    assert batch[2].readings is not None
 
 
 def test_the_filter_reads_a_force_dependent_output_row_as_a_textbook_filter_does(identified):
@@ -189,3 +205,28 @@ def test_a_sensor_the_model_cannot_express_is_a_one_line_error(tmp_path, capsys,
     # The file keeps the rows: a model without them is a tabulated model with no outputs.
     assert isinstance(load_design_model(model), TabulatedDesignModel)
     assert load_design_model(model).outputs["base-moment"].shape == (6, 4)
+
+
+def test_the_observability_report_flags_the_sets_that_never_see_the_base(identified):
+    # Neither the chord nor the base moment depends on where the base is (translation
+    # invariance), so without the encoder x is unobservable at every force; with it,
+    # every slow mode shows, and more sensors show it more.
+    from vaisdc_mj.studies.linearize import observability_report
+
+    maps = [(float(f), A, {n: identified.output_row(n, float(f))
+                           for n in ("encoder", "chord", "base-moment")})
+            for f, A in zip(identified.forces, identified.Ad, strict=True)]  # fmt: skip
+    rep = observability_report(maps)
+    forces = [float(f) for f in identified.forces]
+    for k in ("chord", "base-moment", "chord, base-moment"):
+        assert rep["unobservable"][k] == forces
+    for k in ("encoder", "encoder, chord", "encoder, base-moment"):
+        assert k not in rep["unobservable"] and min(rep["sets"][k]) > 0
+    vis = rep["visibility"]
+    assert all(a < b for a, b in zip(vis["encoder"], vis["encoder, base-moment"], strict=True))
+    # The paper model has no base-moment row: its sets are left out, not reported as zero.
+    paper = PaperDesignModel()
+    rep = observability_report([(1.0, paper.discrete(1.0, DT)[0],
+                                 {"encoder": paper.output_row("encoder", 1.0),
+                                  "chord": paper.output_row("chord", 1.0)})])  # fmt: skip
+    assert set(rep["sets"]) == {"encoder", "chord", "encoder, chord"}

@@ -588,8 +588,11 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
         band_markdown,
         buckling_onset,
         check_forces,
+        full_state_rows,
         linearize_markdown,
         linearize_plant,
+        observability_markdown,
+        observability_report,
     )
 
     require_capability(args.plant, "mjmodel", "linearize")
@@ -605,12 +608,15 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     config = {"plant": settings, "forces": forces, "controllers": names, "grid": args.grid,
               "design_model": args.design_model, "save_model": args.save_model}  # fmt: skip
     _provenance(out / "provenance.json", args, config, None)
-    rows = []
+    rows, maps = [], []
     for f in forces:
         _say(f"linearising at f = {f:g} N")
-        rows.append(analyse(linearize_plant(plant, f), paper, ctrls))
+        lin = linearize_plant(plant, f)
+        rows.append(analyse(lin, paper, ctrls))
+        maps.append((f, lin.A, full_state_rows(lin, plant)))
     onset = buckling_onset(plant, 0.05, 2.0 * max(forces))
     title = f"MuJoCo N = {plant.layout.segments}, {settings.base} base, {settings.tissue}"
+    seen = observability_report(maps)
     fine = None
     if args.grid and max(forces) > min(forces):
         _say(f"the fine grid: {args.grid} forces from {min(forces):g} to {max(forces):g} N")
@@ -627,13 +633,35 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
                 "code": code_revision()}  # fmt: skip
         save_design_model(full_state_model(plant, nodes, 0.02, meta), out / "full_state_model.json")
     write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows,
-                                        "band": fine})  # fmt: skip
+                                        "band": fine, "observability": seen})  # fmt: skip
     md = linearize_markdown(rows, title, onset)
     if fine is not None:
         md += "\n" + band_markdown(fine, title)
+    md += "\n" + observability_markdown(seen, title)
     (out / "linearize.md").write_text(md)
     print(md, end="")
     return 0
+
+
+def _identified_observability(model: Any, out: Path) -> None:
+    # Per sensor set and force node: the identified model's observability (observability.md).
+    from vaisdc_mj.model.provenance import write_json
+    from vaisdc_mj.studies.linearize import (
+        OBSERVER_SETS,
+        observability_markdown,
+        observability_report,
+    )
+
+    names = sorted({s for combo in OBSERVER_SETS for s in combo})
+    maps = []
+    for f, A in zip(model.forces, model.Ad, strict=True):
+        rows = {n: r for n in names if (r := model.output_row(n, float(f))) is not None}
+        maps.append((float(f), A, rows))
+    seen = observability_report(maps)
+    write_json(out / "observability.json", seen)
+    md = observability_markdown(seen, f"identified model, {len(maps)} forces")
+    (out / "observability.md").write_text(md)
+    print(md, end="")
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
@@ -659,6 +687,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed)
     model = identify(lambda: make_plant(args.plant, settings), s, meta, progress=_say)
     path = save_design_model(model, out / "design_model.json")
+    _identified_observability(model, out)
     if args.grid and len(model.forces) > 1:
         from vaisdc_mj.model.provenance import write_json
         from vaisdc_mj.studies.linearize import model_band

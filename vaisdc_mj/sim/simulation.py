@@ -330,14 +330,22 @@ class ClosedLoop:
         alone = list(self._alone)
         for law, pos, slots in self._plan:
             zz, ff = z[pos], f[pos]
-            good = np.isfinite(zz).all(axis=1)
+            sensed = getattr(law, "reads_sensors", False)
+            if sensed:  # (the channels it reads, not z: an estimating controller's law)
+                zz = self.readings[ids[pos], p]
+                good = np.isfinite(zz[:, law.reads]).all(axis=1)
+            else:
+                good = np.isfinite(zz).all(axis=1)
             if law.uses_force:
                 good &= np.isfinite(ff)
             if not good.all():  # the controller itself reports the error
                 alone += pos[~good].tolist()
                 pos, slots, zz, ff = pos[good], slots[good], zz[good], ff[good]
             t0 = time.perf_counter()
-            u[pos] = law(slots, zz, ff)
+            if sensed:
+                u[pos] = law(slots, zz, ff, self.fresh[ids[pos]])
+            else:
+                u[pos] = law(slots, zz, ff)
             rows = ids[pos]
             self.step_time[rows, p] = (time.perf_counter() - t0) / max(pos.size, 1)
             if (rep := law.report()) is not None:  # an optimiser's rows: as `_call` records

@@ -48,6 +48,11 @@ __all__ = [
     "model_band",
     "NEUTRAL",
     "full_state_model",
+    "OBSERVER_SETS",
+    "observability_margin",
+    "observability_report",
+    "observability_markdown",
+    "full_state_rows",
 ]
 
 #: Central-difference step: 1e-6 showed spurious fast modes in MuJoCo probes, 1e-5 did not.
@@ -329,6 +334,109 @@ def controllability_margin(A: np.ndarray, B: np.ndarray, k: int = 4) -> float:
     n = A.shape[0]
     return float(min(np.linalg.svd(np.hstack([v * np.eye(n) - A, B.astype(complex)]),
                                    compute_uv=False)[-1] for v in slow))  # fmt: skip
+
+
+#: The sensor sets of an observability report, smallest first.
+OBSERVER_SETS: tuple[tuple[str, ...], ...] = (
+    ("encoder",), ("chord",), ("base-moment",), ("encoder", "chord"),
+    ("encoder", "base-moment"), ("chord", "base-moment"), ("encoder", "chord", "base-moment"),
+)  # fmt: skip
+#: A set whose margin is below this fraction of the report's largest is unobservable.
+UNOBSERVABLE = 1e-9
+
+
+def observability_margin(A: np.ndarray, H: np.ndarray, k: int = 4) -> float:
+    """The PBH margin of ``(A, H)`` at its ``k`` slowest modes: `controllability_margin`'s dual.
+
+    Zero exactly when one of those modes leaves no trace in ``H x`` (the chord alone
+    never sees the base position). In the rows' units (SI); it saturates at the scale
+    of ``lam I - A`` when ``H`` is large, so compare it across forces, not sets.
+    """
+    return controllability_margin(A.T, H.T, k)
+
+
+def modal_visibility(A: np.ndarray, H: np.ndarray, k: int = 4) -> float:
+    """``min ||H v||`` over the unit eigenvectors ``v`` of the ``k`` slowest modes of ``A``.
+
+    How much the least visible slow mode shows in the readings per unit of its
+    amplitude; with ``H``'s rows divided by each sensor's noise, in units of noise.
+    """
+    lam, V = np.linalg.eig(A)
+    slow = np.argsort(np.abs(lam - 1.0))[: min(k, len(lam))]
+    return float(min(np.linalg.norm(H @ (V[:, i] / np.linalg.norm(V[:, i]))) for i in slow))
+
+
+def full_state_rows(lin: Linearization, plant: MujocoPlant) -> dict[str, np.ndarray]:
+    """The sensors' output rows on a full linearisation's state ``x - x0``.
+
+    ``encoder`` and ``chord``: the design-state map's rows; ``base-moment``: the base
+    hinge's spring and damping ``k1 q1 + b1 q1dot`` (the sensor less the armature's
+    inertia, which is 1e-4 of it at N = 10: it depends on the input through ``qacc``).
+    """
+    m, lay = plant.model, plant.layout
+    rows = {"encoder": lin.C[0], "chord": lin.C[1]}
+    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[lay.hinge_v[0]]))
+    if lay.base_moment >= 0 and name in lin.states:
+        row = np.zeros(len(lin.states))
+        row[lin.states.index(name)] = float(m.jnt_stiffness[m.dof_jntid[lay.hinge_v[0]]])
+        row[lin.states.index(f"{name}_dot")] = float(m.dof_damping[lay.hinge_v[0]])
+        rows["base-moment"] = row
+    return rows
+
+
+def observability_report(
+    maps: Sequence[tuple[float, np.ndarray, dict[str, np.ndarray]]],
+) -> dict[str, Any]:
+    """Per sensor set (`OBSERVER_SETS`) and force, the observability margin.
+
+    Args:
+        maps: ``(force, A, rows)`` per force: the discrete state map and each sensor's
+            output row (a sensor without a row is left out of every set).
+
+    Returns:
+        ``{"forces", "noise", "sets": {set: [PBH margin per force]}, "visibility": {set:
+        [least modal visibility per force]}, "unobservable": {set: [forces]}}``: the
+        margin on the rows in SI, the visibility on the rows divided by each sensor's
+        default noise (`controllers.kalman.SENSOR_STD`), comparable across sets.
+    """
+    from controllers.kalman import SENSOR_STD
+
+    forces = [float(f) for f, _, _ in maps]
+    have = set.intersection(*(set(r) for _, _, r in maps)) if maps else set()
+    sets: dict[str, list[float]] = {}
+    seen: dict[str, list[float]] = {}
+    for combo in OBSERVER_SETS:
+        if not set(combo) <= have:
+            continue
+        key = ", ".join(combo)
+        sets[key] = [observability_margin(A, np.array([rows[s] for s in combo]))
+                     for _, A, rows in maps]  # fmt: skip
+        seen[key] = [modal_visibility(A, np.array([rows[s] / SENSOR_STD[s] for s in combo]))
+                     for _, A, rows in maps]  # fmt: skip
+    top = max((max(v) for v in sets.values()), default=0.0)
+    bad = {k: [f for f, g in zip(forces, v, strict=True) if g < UNOBSERVABLE * top]
+           for k, v in sets.items()}  # fmt: skip
+    return {"forces": forces, "noise": {s: SENSOR_STD[s] for s in sorted(have)}, "sets": sets,
+            "visibility": seen, "unobservable": {k: v for k, v in bad.items() if v}}  # fmt: skip
+
+
+def observability_markdown(rep: dict[str, Any], title: str) -> str:
+    """Per sensor set: its least margin and where, its largest, and any unobservable force."""
+    lines = [f"### Observability per sensor set: {title}", "",
+             "The 4 slowest modes: the PBH margin (rows in SI) and the least visible mode's "
+             "trace in the readings per unit amplitude, in units of each sensor's noise "
+             f"({', '.join(f'{k} {v:g}' for k, v in rep['noise'].items())}).", "",
+             "| sensors | PBH margin, least (force) | least visibility (force) | unobservable at |",
+             "|---|---|---|---|"]  # fmt: skip
+    f = rep["forces"]
+    for k, v in rep["sets"].items():
+        i = int(np.argmin(v))
+        vis = rep["visibility"][k]
+        j = int(np.argmin(vis))
+        bad = rep["unobservable"].get(k)
+        where = ", ".join(f"{x:g} N" for x in bad) if bad else "-"
+        lines.append(f"| {k} | {v[i]:.3g} ({f[i]:g} N) | {vis[j]:.3g} ({f[j]:g} N) | {where} |")
+    return "\n".join(lines) + "\n"
 
 
 #: A closed-loop radius within this of 1 is neutral, not unstable: a stuck tip's lateral
