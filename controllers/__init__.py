@@ -73,6 +73,12 @@ CONTROLLERS: dict[str, _Variant] = {
         lambda: EstimatedSettings(kalman=KalmanSettings(sensors=("encoder",))),
         "LQG from the base encoder alone",
     ),
+    "lqg-strain": _Variant(
+        Estimated,
+        lambda: EstimatedSettings(kalman=KalmanSettings(sensors=("encoder", "base-moment"))),
+        "LQG from the base encoder and a strain gauge at the base (the base moment: a "
+        "design model identified from the plant)",
+    ),
     "mpc-kf": _Variant(
         Estimated,
         lambda: EstimatedSettings(inner=MPCSettings()),

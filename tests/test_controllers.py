@@ -250,9 +250,23 @@ def test_bad_control_period(params, dt):
 def test_nan_state_is_detected(params, name):  # the VAE variants: tests/test_vae.py
     from vaisdc_mj.model.errors import NumericalError
 
-    ctrl = make_controller(name, PaperDesignModel(params), DT)
+    ctrl = make_controller(name, _model_for(name, params), DT)
     with pytest.raises(NumericalError, match="not finite"):
         ctrl(Observation(0.0, np.array([0.0, float("nan"), 0.0, 0.0]), 2.0, np.full(10, 2.0)))
+
+
+def _model_for(name, params):
+    # The paper's model, or for a controller reading the base moment (which the paper's
+    # pinned link has none of) its ZOH tabulated with a base-moment row.
+    from vaisdc_mj.model.design import TabulatedDesignModel
+
+    paper = PaperDesignModel(params)
+    if name != "lqg-strain":
+        return paper
+    forces = np.array([0.5, 2.0, 8.0, 40.0])
+    Ad, Bd = paper.discrete_batch(forces, DT)
+    rows = np.tile([0.0, 1.4, 0.0, 0.01], (4, 1))
+    return TabulatedDesignModel(forces, Ad, Bd, DT, outputs={"base-moment": rows})
 
 
 def _law_cases(params):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from controllers import make_controller
+from controllers.base import Observation
 from controllers.kalman import KalmanFilter, KalmanSettings
 from vaisdc_mj.model.design import (
     PaperDesignModel,
@@ -230,3 +231,53 @@ def test_the_observability_report_flags_the_sets_that_never_see_the_base(identif
                                  {"encoder": paper.output_row("encoder", 1.0),
                                   "chord": paper.output_row("chord", 1.0)})])  # fmt: skip
     assert set(rep["sets"]) == {"encoder", "chord", "encoder, chord"}
+
+
+@pytest.mark.parametrize("case", ["paper", "identified", "identified-slow"])
+def test_the_estimating_law_equals_the_controllers_call_by_call(identified, case):
+    # A group's law gives each row the input, estimate and innovation log its own
+    # controller gives, bit for bit, with rows dropping out and coming back; with a slow
+    # sensor some rows hold stale samples (the per-row partial correction).
+    model = PaperDesignModel() if case == "paper" else identified
+    sensors = ["encoder", "chord"] if case == "paper" else ["encoder", "base-moment"]
+    n = 5
+
+    def make():
+        return make_controller("lqg", model, DT, {"kalman": {"sensors": sensors}})
+
+    group, alone = [make() for _ in range(n)], [make() for _ in range(n)]
+    for c in group + alone:
+        c.reset()
+    assert len({c.batch_key() for c in group}) == 1
+    law = group[0].batch_law(group)
+    rng = np.random.default_rng(5)
+    for k in range(60):
+        rows = np.flatnonzero(rng.random(n) < 0.8)
+        z = rng.normal(0.0, [0.02, 0.1, 0.1, 1.0], (rows.size, 4))
+        y = np.column_stack([z[:, 0], z[:, 1], 1.4 * z[:, 1], np.full(rows.size, 2.0)])
+        f = rng.uniform(0.3, 6.0, rows.size)
+        fresh = np.ones((rows.size, 4), dtype=bool)
+        if case == "identified-slow":
+            fresh[:, 2] = rng.random(rows.size) < 0.5
+        u = law(rows, y, f, fresh)
+        for j, i in enumerate(rows):
+            obs = Observation(k * DT, z[j], float(f[j]), y=y[j], y_fresh=fresh[j])
+            ui, _ = alone[i](obs)
+            assert u[j] == ui, (case, k, i)
+            assert group[i].estimate.tobytes() == alone[i].estimate.tobytes()
+    for a, b in zip(group, alone, strict=True):
+        assert len(a.filter.log) == len(b.filter.log)
+        logs = zip(a.filter.log, b.filter.log, strict=True)
+        assert all(x[1].tobytes() == y[1].tobytes() for x, y in logs)
+
+
+def test_a_video_recording_keeps_the_estimate_beside_the_true_theta(identified):
+    # (the frames draw it; this checks what they draw from, without a GL context)
+    from vaisdc_mj.media.render import record
+
+    rec = record(MujocoPlant(ChainSettings(segments=10)), make_controller("lqg-strain", identified, DT),
+                 get_scenario("runout"))  # fmt: skip
+    assert rec.theta_estimate is not None and rec.theta_estimate.shape == rec.theta.shape
+    assert np.max(np.abs(rec.theta_estimate - rec.theta)) < 0.01  # noise-free: it tracks
+    assert record(MujocoPlant(ChainSettings(segments=2)), make_controller("lqr", PaperDesignModel(), DT),
+                  get_scenario("linear")).theta_estimate is None  # fmt: skip

@@ -98,6 +98,8 @@ class Recording:
         theta: Chord angle (n,).
         u: Input applied after each snapshot (n,).
         f: Tissue force measured at each snapshot (n,).
+        theta_estimate: An estimating controller's estimate of theta at each snapshot
+            (n,), drawn against the true one; None for a controller that reads the state.
     """
 
     name: str
@@ -106,6 +108,7 @@ class Recording:
     theta: np.ndarray
     u: np.ndarray
     f: np.ndarray
+    theta_estimate: np.ndarray | None = None
 
 
 def record(plant: MujocoPlant, controller: Controller, scenario: Scenario) -> Recording:
@@ -125,7 +128,12 @@ def record(plant: MujocoPlant, controller: Controller, scenario: Scenario) -> Re
 
     tr = simulate(plant, controller, scenario, on_sample=snapshot)
     u = np.append(tr.u, tr.u[-1] if tr.u.size else 0.0)  # the last sample holds the last input
-    return Recording(controller.name, tr.t.copy(), np.array(qs), tr.z[:, 1].copy(), u, np.array(fs))
+    est = None
+    if getattr(controller, "estimates", None):  # (one per period; the last sample holds it)
+        th = np.array(controller.estimates)[: tr.n_steps, 1]
+        est = np.append(th, th[-1])
+    return Recording(controller.name, tr.t.copy(), np.array(qs), tr.z[:, 1].copy(), u,
+                     np.array(fs), est)  # fmt: skip
 
 
 def _font(size: int):
@@ -203,6 +211,8 @@ def render_frames(
                     f"u = {rec.u[k]:+6.2f} N",
                     f"f = {rec.f[k]:5.2f} N",
                 ]
+                if rec.theta_estimate is not None:
+                    lines.insert(2, f"estimate = {rec.theta_estimate[k]:+.3f} rad")
                 for li, text in enumerate(lines):
                     pos = (x0 + 8, 8 + (li + 1) * (small.size + 4))
                     draw.text(pos, text, fill=(15, 15, 15), font=small, stroke_width=2,
@@ -249,8 +259,13 @@ def _chart(draw, recordings, t, end, lim, box, font, title) -> None:
     for i, rec in enumerate(recordings):
         sel = rec.t <= t + 1e-9
         if np.count_nonzero(sel) >= 2:
+            color = _COLORS[i % len(_COLORS)]
             pts = [xy(a, b) for a, b in zip(rec.t[sel], rec.theta[sel], strict=True)]
-            draw.line(pts, fill=_COLORS[i % len(_COLORS)], width=2)
+            draw.line(pts, fill=color, width=2)
+            if rec.theta_estimate is not None:  # the estimate: thin, in a lighter shade
+                est = [xy(a, b) for a, b in zip(rec.t[sel], rec.theta_estimate[sel], strict=True)]
+                light = tuple(int(c + (255 - c) * 0.55) for c in color)
+                draw.line(est, fill=light, width=1)
     cx = xy(t, 0)[0]
     draw.line([cx, ay0, cx, ay1], fill=(60, 60, 60))
     label = f"{title}   time {t:.2f} / {end:.2f} s" if title else f"time {t:.2f} / {end:.2f} s"
@@ -405,6 +420,8 @@ def render_video(
         ctrl = make_controller(name, design, job.scenario.dt)
         if job.designs:
             ctrl.name = f"{name} ({'paper' if own is None else design.kind})"
+            if getattr(ctrl, "sensors", ()):  # (an estimating controller: what it reads)
+                ctrl.name = f"{ctrl.name}: {', '.join(ctrl.sensors)}"
         recs.append(record(plant, ctrl, job.scenario))
     title = f"{job.scenario.name}, N = {plant.layout.segments}, {job.chain.tissue}"
     try:

@@ -209,8 +209,10 @@ def render_clip(
 ) -> str:
     """Render the report's clip: paper-designed against redesigned MPC on the N = 10 chain.
 
-    Runout force, clamped base; without ``design`` (an identified model of that
-    chain), PID, LQR and MPC designed on the paper model. Markdown that links or explains.
+    Runout force, clamped base; a third panel, the redesigned LQG reading the encoder and
+    the base moment (its estimate of theta drawn against the true one). Without
+    ``design`` (an identified model of that chain), PID, LQR and MPC designed on the
+    paper model. Markdown that links or explains.
     """
     import os
 
@@ -223,7 +225,7 @@ def render_clip(
     try:
         backend, _ = require_backend()
         if design is not None:
-            ctrls, designs = ("mpc", "mpc"), (None, design)
+            ctrls, designs = ("mpc", "mpc", "lqg-strain"), (None, design, design)
         else:
             ctrls, designs = tuple(PLANT_CONTROLLERS), ()
         job = VideoJob(
@@ -246,7 +248,9 @@ def render_clip(
     preview = rel.with_suffix(".png").as_posix()
     what = "PID, LQR, MPC designed on the paper model"
     if design is not None:
-        what = "MPC designed on the paper model against MPC designed on the identified model"
+        what = ("MPC designed on the paper model against MPC designed on the identified model, "
+                "and the LQG on the identified model reading only the base encoder and a strain "
+                "gauge at the base (its theta estimate the lighter line)")  # fmt: skip
     return (
         f"Side-by-side clip ({what}; MuJoCo N = 10, clamped base, runout, 6 s, {backend}): "
         f"[{path}]({rel.as_posix()}); preview:\n\n![clip preview]({preview})\n"
