@@ -16,7 +16,7 @@ from controllers.base import (
     check_state,
 )
 from controllers.riccati import check_weights, riccati, riccati_table
-from vaisdc_mj.model.design import DesignModel, design_model
+from vaisdc_mj.model.design import DesignModel, HistoryDesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, NumericalError, all_finite, check_positive
 from vaisdc_mj.model.params import U_MAX, ModelParams
 
@@ -78,8 +78,12 @@ class LQR(Controller):
         self.dt = check_positive("dt", dt)
         self.settings = s = settings or LQRSettings()
         Q, R = check_weights(s.Q, s.R, "lqr")
-        self.full_state = design.n_states != 4
-        if self.full_state:
+        # An ARX model's shift state is built here from the readings and inputs (`_history`);
+        # another model of more than 4 states is a plant's full state (Observation.x).
+        self.history = isinstance(design, HistoryDesignModel)
+        self.full_state = design.n_states != 4 and not self.history
+        self._past: list[np.ndarray] = []
+        if design.n_states != 4:
             if not s.discrete:
                 raise ConfigError(
                     f"lqr.discrete=False needs a 4-state design model; {design.kind!r} is "
@@ -89,7 +93,14 @@ class LQR(Controller):
             # Tabulated over the model's own force range (it holds nothing beyond).
             fs = design.forces
             span = (float(fs[0]), float(fs[-1]) if fs[-1] > fs[0] else 2.0 * float(fs[0]))
-            self._table = riccati_table(design, Q, R, dt, span, n=64)
+            try:
+                self._table = riccati_table(design, Q, R, dt, span, n=64)
+            except (NumericalError, np.linalg.LinAlgError) as e:
+                raise ConfigError(
+                    f"lqr: the {design.kind} design model {design.source or ''}"
+                    f"{' ' if design.source else ''}has no stabilising Riccati solution over "
+                    f"{span[0]:g}-{span[1]:g} N ({e}): it is not stabilisable there"
+                ) from None
         else:
             self._table = riccati_table(design, Q, R, dt if s.discrete else None)
         self._fixed = (
@@ -99,7 +110,8 @@ class LQR(Controller):
         )
 
     def reset(self) -> None:
-        """LQR is memoryless."""
+        """LQR is memoryless (on an ARX model, it forgets the readings and inputs it kept)."""
+        self._past = []
 
     def gain(self, f: float) -> np.ndarray:
         """Return the gain row ``K`` (4,), or (nx,) on a full-state model, used at force ``f``."""
@@ -109,6 +121,8 @@ class LQR(Controller):
         """Return the saturated LQR input."""
         if self.full_state:
             return self._full(obs)
+        if self.history:
+            return self._history(obs)
         z = check_state(obs.z, obs.t)
         f = self._finite_force(obs)
         K = self.gain(f)
@@ -116,6 +130,23 @@ class LQR(Controller):
         u = -float(K[0] * z[0] + K[1] * z[1] + K[2] * z[2] + K[3] * z[3])
         s = self.settings
         return min(max(u, s.u_min), s.u_max), ControlInfo(status="explicit")
+
+    def _history(self, obs: Observation) -> tuple[float, ControlInfo]:
+        # The ARX model's state from the last readings of x and theta and the inputs given:
+        # before the run's first sample, the tool is taken as at rest there, with no input.
+        z = check_state(obs.z, obs.t)
+        f = self._finite_force(obs)
+        lags = self.design.lags
+        y = z[:2].copy()
+        if not self._past:  # (kept: y_{t-1} .. y_{t-lags+1}, then u_{t-1} .. u_{t-lags+1})
+            self._past = [y] * (lags - 1) + [np.zeros(1)] * (lags - 1)
+        ys, us = [y, *self._past[: lags - 1]], self._past[lags - 1 :]
+        x = np.concatenate([*ys, *us])
+        u = -float(self.gain(f) @ x)
+        s = self.settings
+        u = min(max(u, s.u_min), s.u_max)
+        self._past = [*ys[: lags - 1], *([np.array([u]), *us][: lags - 1])]
+        return u, ControlInfo(status="explicit")
 
     def _full(self, obs: Observation) -> tuple[float, ControlInfo]:
         # The oracle's law on the plant's full state, about the equilibrium at the force.
@@ -143,7 +174,7 @@ class LQR(Controller):
         None for a subclass with its own law (`LQRLaw` computes this class's) and
         on a full-state model (called one episode at a time).
         """
-        if type(self).__call__ is not LQR.__call__ or self.full_state:
+        if type(self).__call__ is not LQR.__call__ or self.full_state or self.history:
             return None
         return ("lqr", id(self._table), self.settings)
 

@@ -281,6 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --close: each plant's redesign on every plant (the paper plant and each "
         "variant) over 8 seeds, IAE IQM with 95%% intervals: transfer.json",
     )
+    gp.add_argument(
+        "--order", default="4",
+        help="with --close: the redesign's model order (identify --order: 4, 2, 5, 8, 11, 14, "
+        "17 or auto; other than 4 for lqr only)",
+    )  # fmt: skip
     gp.add_argument("--seed", type=_seed, default=None)
     gp.add_argument("--workers", type=_positive_int, default=None)
     gp.add_argument("--out", required=True, type=Path)
@@ -315,7 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name, helptext in (
         ("linearize", "linearise the MuJoCo plant: poles, gains, zeros, closed loops"),
-        ("identify", "identify a 4-state design model of the MuJoCo plant from excited data"),
+        (
+            "identify",
+            "identify a design model of the plant (4 states, or any order) from excited data",
+        ),
     ):
         li = sub.add_parser(name, help=helptext)
         li.add_argument("--plant", default="mujoco", help="mujoco (identify also: paper)")
@@ -335,6 +343,12 @@ def build_parser() -> argparse.ArgumentParser:
                             "linearisation over the fine grid, the oracle's design model")  # fmt: skip
             li.add_argument("--design-model", default=None,
                             help="design the controllers on this file's model (default: the paper's)")  # fmt: skip
+        else:
+            li.add_argument(
+                "--order", default="4",
+                help="4 (the structured model), 2, 5, 8, 11, 14 or 17 (an ARX model of 1-6 lags "
+                "in its shift state), or auto (the holdout decides; OUT/order.md)",
+            )  # fmt: skip
 
     sub.add_parser(
         "list", help="list the registries: controllers, plants, design models, scenarios, tasks"
@@ -542,6 +556,20 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         raise ConfigError("--design-model and --close both set the design model; give one")
     if args.transfer and not args.close:
         raise ConfigError("--transfer tests the closure's redesigns on every plant; add --close")
+    if args.order != "4":
+        from vaisdc_mj.studies.identify import IdentifySettings, check_order
+
+        if not args.close:
+            raise ConfigError(
+                f"--order {args.order!r} sets the closure's design model; add --close"
+            )
+        check_order(args.order, IdentifySettings())
+        others = [c for c in parse_controllers(args.controllers) if c != "lqr"]
+        if others:
+            raise ConfigError(
+                f"--order {args.order!r}: only lqr designs on a model of another order than 4; "
+                f"drop {', '.join(others)} from --controllers"
+            )
     runs = gap_runs(
         args.scenario, parse_controllers(args.controllers), parse_values(args.segments, int, "segments"),
         design_file=None if args.design_model is None else str(args.design_model),
@@ -565,7 +593,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 
         path, _ = close_study(
             runs, out, title, workers=workers, progress=_say, step=_runs_progress(),
-            allow_env_change=args.allow_env_change, transfer=args.transfer,
+            allow_env_change=args.allow_env_change, transfer=args.transfer, order=args.order,
         )  # fmt: skip
     else:
         path = gap_study(runs, out, title, workers=workers, progress=_runs_progress(),
@@ -669,12 +697,13 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from vaisdc_mj.model.provenance import code_revision, config_hash, versions
     from vaisdc_mj.sim.plants import make_plant, plant_options
     from vaisdc_mj.studies.gap import parse_values
-    from vaisdc_mj.studies.identify import IdentifySettings, identify
+    from vaisdc_mj.studies.identify import IdentifySettings, check_order, identify
 
     kw = {"seed": args.seed}
     if args.forces:
         kw["forces"] = parse_values(args.forces, float, "forces")
     s = IdentifySettings(**kw)
+    order = check_order(args.order, s)
     chain = _chain_table(args)
     settings = plant_options(args.plant, None, chain)
     plant = make_plant(args.plant, settings)  # bad settings fail before any run
@@ -685,8 +714,21 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
             "versions": versions(), "code": code_revision()}  # fmt: skip
     _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed)
-    model = identify(lambda: make_plant(args.plant, settings), s, meta, progress=_say)
+    if args.order == "4":
+        model = identify(lambda: make_plant(args.plant, settings), s, meta, progress=_say)
+    else:
+        from vaisdc_mj.model.provenance import write_json
+        from vaisdc_mj.studies.identify import identify_order, order_markdown
+
+        model, table = identify_order(lambda: make_plant(args.plant, settings), order, s, meta,
+                                      progress=_say)  # fmt: skip
+        write_json(out / "order.json", table)
+        (out / "order.md").write_text(order_markdown(table))
+        print(order_markdown(table), end="")
     path = save_design_model(model, out / "design_model.json")
+    if model.n_states != 4:  # (an ARX model: its fit is the order table)
+        print(f"wrote {path}")
+        return 0
     _identified_observability(model, out)
     if args.grid and len(model.forces) > 1:
         from vaisdc_mj.model.provenance import write_json

@@ -47,6 +47,9 @@ __all__ = [
     "DesignEntry",
     "TabulatedDesignModel",
     "FullStateDesignModel",
+    "HistoryDesignModel",
+    "history_states",
+    "history_rate_map",
     "save_design_model",
     "load_design_model",
     "series_coefficients",
@@ -383,6 +386,53 @@ class FullStateDesignModel(_Tables, DesignModel):
                 "states": list(self.states), "source": self.meta.get("source")}  # fmt: skip
 
 
+@dataclass(frozen=True, eq=False)
+class HistoryDesignModel(FullStateDesignModel):
+    """An unstructured model of any order: ARX in ``lags`` periods, in its shift state.
+
+    Per force node, ``y+ = sum_i a_i y_{-i} + sum_i b_i u_{-i}`` (``i = 0 .. lags - 1``)
+    on the outputs ``y = [x, theta]`` (base encoder and chord), realised with the state
+    ``s = [y, y_-1, ..., y_-(lags-1), u_-1, ..., u_-(lags-1)]`` of ``3 lags - 1``
+    entries (`states`): what the last readings and inputs were. The coordinates are
+    the same at every force, so the tables interpolate between nodes. ``z = C s``:
+    the outputs and their backward differences over one period (rates; none with one
+    lag). A controller designed on it builds ``s`` from its own readings and inputs
+    (LQR does); ``x0`` is 0.
+
+    Attributes:
+        lags: The ARX order in periods (the state has ``3 lags - 1`` entries).
+    """
+
+    lags: int = 1
+    kind = "history"
+
+    def __post_init__(self) -> None:
+        n = 3 * self.lags - 1
+        if self.lags < 1 or self.Ad.shape[1:] != (n, n):
+            raise ConfigError(
+                f"history design model: {self.lags} lags need a {n}-entry state; the maps "
+                f"are {self.Ad.shape[1:]}"
+            )
+
+    def describe(self) -> dict[str, Any]:  # noqa: D102
+        return {**super().describe(), "lags": self.lags}
+
+
+def history_states(lags: int) -> tuple[str, ...]:
+    """The names of a `HistoryDesignModel`'s state entries."""
+    ys = [f"{v}[t-{i}]" if i else f"{v}[t]" for i in range(lags) for v in ("x", "theta")]
+    return (*ys, *(f"u[t-{i}]" for i in range(1, lags)))
+
+
+def history_rate_map(lags: int, dt: float) -> np.ndarray:
+    """``C`` (4, 3 lags - 1): ``z = [x, theta, (x - x_-1) / dt, (theta - theta_-1) / dt]``."""
+    C = np.zeros((4, 3 * lags - 1))
+    C[0, 0] = C[1, 1] = 1.0
+    if lags > 1:
+        C[2, 0], C[2, 2], C[3, 1], C[3, 3] = 1.0 / dt, -1.0 / dt, 1.0 / dt, -1.0 / dt
+    return C
+
+
 def save_design_model(model: TabulatedDesignModel | FullStateDesignModel, path: str | Path) -> Path:
     """Write ``model`` as a versioned JSON file (atomically)."""
     from vaisdc_mj.model.provenance import write_json
@@ -393,6 +443,8 @@ def save_design_model(model: TabulatedDesignModel | FullStateDesignModel, path: 
         "forces": model.forces.tolist(), "Ad": model.Ad.tolist(), "Bd": model.Bd.tolist(),
         "u_min": model.u_min, "u_max": model.u_max, "meta": model.meta,
     }  # fmt: skip
+    if isinstance(model, HistoryDesignModel):
+        doc["lags"] = model.lags
     if isinstance(model, FullStateDesignModel):
         doc |= {"x0": model.x0.tolist(), "C": model.C.tolist(), "states": list(model.states)}
     elif model.outputs:
@@ -504,6 +556,11 @@ def _read_full_state(doc: dict[str, Any], path: str) -> FullStateDesignModel:
     meta = _check_scalars(where, path, dt, lo, hi, forces, doc)
     for a in (forces, Ad, Bd, x0, C):
         a.setflags(write=False)
+    if doc.get("kind") == "history":
+        lags = doc.get("lags")
+        if isinstance(lags, bool) or not isinstance(lags, int) or 3 * lags - 1 != nx:
+            raise ConfigError(f"{where}: lags={lags!r}; expected an integer with 3 lags - 1 = {nx}")
+        return HistoryDesignModel(forces, Ad, Bd, x0, C, dt, states, lo, hi, meta, lags)
     return FullStateDesignModel(forces, Ad, Bd, x0, C, dt, states, lo, hi, meta)
 
 
@@ -568,6 +625,10 @@ DESIGN_MODELS: dict[str, DesignEntry] = {
     "full-state": DesignEntry(
         "a plant's full linearisation per force, for full-state controllers "
         "(the oracle: vaisdc-mj linearize --save-model)",
+        read=_read_full_state,
+    ),
+    "history": DesignEntry(
+        "an ARX model of any order per force in its shift state (vaisdc-mj identify --order)",
         read=_read_full_state,
     ),
 }

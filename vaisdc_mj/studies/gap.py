@@ -208,40 +208,46 @@ def close_runs(
     out: Path,
     identify_settings: Any = None,
     progress: Callable[[str], None] | None = None,
+    order: int | str = 4,
 ) -> list[dict[str, Any]]:
     """Identify a design model per MuJoCo variant of ``runs``; the redesigned runs.
 
     Each model is written to ``out/models/<variant>.json`` (its plant config inside);
-    each redesigned run is its paper-designed run with ``design = identified``.
+    each redesigned run is its paper-designed run designed on it. ``order``: 4, the
+    structured model (`identify`), or another order of `identify_order` (an ARX model
+    of that order, or ``auto``: the holdout's choice, per variant).
     """
     from vaisdc_mj.model.design import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
     from vaisdc_mj.sim.plants import make_plant, plant_settings
-    from vaisdc_mj.studies.identify import IdentifySettings, identify
+    from vaisdc_mj.studies.identify import IdentifySettings, identify, identify_order
 
     s = identify_settings or IdentifySettings()
     models: dict[str, str] = {}
+    kinds: dict[str, str] = {}
     closed = []
     for cfg in runs:
         plant = dict(cfg["plant"])
         key = _variant_key(plant)
         if key not in models:
             settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
-            memo = (config_hash(plant), s)
+            memo = (config_hash(plant), s, str(order))
             if memo not in _IDENTIFIED:
                 if progress:  # (the label names a base other than clamped)
                     progress(f"identifying {variant_label(cfg)}")
                 meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
                         "versions": versions(), "code": code_revision()}  # fmt: skip
-                _IDENTIFIED[memo] = identify(
-                    lambda settings=settings: make_plant("mujoco", settings), s, meta
-                )
+                make = lambda settings=settings: make_plant("mujoco", settings)  # noqa: E731
+                if str(order) == "4":
+                    _IDENTIFIED[memo] = identify(make, s, meta)
+                else:
+                    _IDENTIFIED[memo] = identify_order(make, order, s, meta)[0]
             model = _IDENTIFIED[memo]
             path = out / "models" / f"{key}.json"
             path.parent.mkdir(parents=True, exist_ok=True)
             save_design_model(model, path)
-            models[key] = str(path)
-        new = {**cfg, "design": {"kind": "identified", "file": models[key]}, "gap": False}
+            models[key], kinds[key] = str(path), model.kind
+        new = {**cfg, "design": {"kind": kinds[key], "file": models[key]}, "gap": False}
         build_run(new)
         closed.append(new)
     return closed
@@ -544,6 +550,7 @@ def close_study(
     step: Callable[[int, int, str], None] | None = None,
     allow_env_change: bool = False,
     transfer: bool = False,
+    order: int | str = 4,
 ) -> tuple[Path, list[dict[str, Any]]]:
     """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``.
 
@@ -558,7 +565,7 @@ def close_study(
 
     md = gap_study(runs, out, title, workers=workers, progress=step,
                    allow_env_change=allow_env_change)  # fmt: skip
-    closed = close_runs(runs, out, identify_settings, progress)
+    closed = close_runs(runs, out, identify_settings, progress, order)
     if progress:
         progress("the oracles: LQR on each variant's full linearisation")
     oracles = oracle_runs(runs, out)

@@ -36,7 +36,19 @@ from vaisdc_mj.model.errors import ConfigError, check_positive
 from vaisdc_mj.sim.plants.base import Plant
 from vaisdc_mj.sim.scenarios import ConstantForce, Scenario
 
-__all__ = ["IdentifySettings", "identify", "fit_structured", "fit_output"]
+__all__ = [
+    "IdentifySettings",
+    "identify",
+    "fit_structured",
+    "fit_output",
+    "fit_history",
+    "history_maps",
+    "identify_order",
+    "order_markdown",
+    "order_residual",
+    "check_order",
+    "ORDERS",
+]
 
 #: Regressors of every row: theta, thetadot, u (x and xdot enter only kinematically).
 _ROWS = ("x", "theta", "xdot", "thetadot")
@@ -207,6 +219,239 @@ def identify(
     outputs = {"base-moment": np.array(rows)} if len(rows) == len(s.forces) else {}
     return TabulatedDesignModel(np.array(s.forces), np.array(Ads), np.array(Bds), s.dt,
                                 "identified", meta=info, outputs=outputs)  # fmt: skip
+
+
+#: The orders ``identify --order`` offers: 4, the structured model above, and the ARX
+#: models of 1 to 6 lags in their shift state (`HistoryDesignModel`: 3 lags - 1 states).
+HISTORY_LAGS = (1, 2, 3, 4, 5, 6)
+ORDERS: tuple[int, ...] = tuple(sorted({4, *(3 * k - 1 for k in HISTORY_LAGS)}))
+#: ``auto`` takes the smallest order whose holdout residual is within this factor of the
+#: best order's, or below `AUTO_FLOOR` (0.1% of the outputs' variation: differences below
+#: it are at the data's floor, not the model's).
+AUTO_WITHIN = 1.10
+AUTO_FLOOR = 1e-3
+
+
+def check_order(order: str | int, s: IdentifySettings) -> str | int:
+    """``auto`` or one of `ORDERS` the settings' bursts can fit, else a one-line error."""
+    if order == "auto":
+        return order
+    try:
+        n = int(order)
+    except (TypeError, ValueError):
+        n = None
+    if n is None or str(order).strip() != str(n) or n not in ORDERS:
+        raise ConfigError(
+            f"--order {order!r}; expected auto or one of {', '.join(map(str, ORDERS))} (4: the "
+            "structured model; 3 k - 1: the ARX model of k lags)"
+        )
+    if n != 4:
+        lags = (n + 1) // 3
+        rows = (s.bursts - len(range(0, s.bursts, 5))) * (s.burst_steps - lags + 1)
+        if lags >= s.burst_steps or rows < 2 * 3 * lags:
+            raise ConfigError(
+                f"--order {n} ({lags} lags) needs more data than {s.bursts} bursts of "
+                f"{s.burst_steps} periods give ({rows} equations for {3 * lags} unknowns per "
+                f"output); use a lower order"
+            )
+    return n
+
+
+def fit_history(bursts: Sequence[tuple[np.ndarray, np.ndarray, Any]], lags: int) -> np.ndarray:
+    """Least squares of the ARX model of ``lags`` periods on the outputs ``y = [x, theta]``.
+
+    Returns the coefficients (3 lags, 2): the rows multiply ``y_t, ..., y_{t-lags+1}``
+    (two each) then ``u_t, ..., u_{t-lags+1}``; each burst's first ``lags - 1`` samples
+    only enter as history.
+    """
+    X, Y = [], []
+    for Z, U, _ in bursts:
+        y = Z[:, :2]
+        for t in range(lags - 1, len(U)):
+            X.append(
+                np.concatenate([*(y[t - i] for i in range(lags)), U[t - lags + 1 : t + 1][::-1]])
+            )
+            Y.append(y[t + 1])
+    coef, *_ = np.linalg.lstsq(np.array(X), np.array(Y), rcond=None)
+    return coef
+
+
+def history_maps(coef: np.ndarray, lags: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(Ad, Bd)`` of the ARX coefficients (`fit_history`) in the shift state (`HistoryDesignModel`)."""
+    k, n = lags, 3 * lags - 1
+    A, B = np.zeros((n, n)), np.zeros(n)
+    A[:2, : 2 * k] = coef[: 2 * k].T
+    A[:2, 2 * k :] = coef[2 * k + 1 :].T  # u_{t-1} .. u_{t-k+1}
+    B[:2] = coef[2 * k]
+    for i in range(2 * k - 2):  # the outputs shift back one period
+        A[2 + i, i] = 1.0
+    if k > 1:
+        B[2 * k] = 1.0  # this period's input becomes u_{t-1}
+        for i in range(1, k - 1):
+            A[2 * k + i, 2 * k + i - 1] = 1.0
+    return A, B
+
+
+def _free_run(order: int, fit: Any, Z: np.ndarray, U: np.ndarray, t0: int) -> np.ndarray:
+    # The outputs a model predicts from sample t0 on with the burst's inputs, from what it
+    # needs of the burst up to t0 (the 4-state model: z; an ARX model: its lags).
+    y = list(Z[: t0 + 1, :2])
+    if order == 4:
+        z = Z[t0].copy()
+        for t in range(t0, len(U)):
+            z = fit["Ad"] @ z + fit["Bd"] * U[t]
+            y.append(z[:2])
+        return np.array(y)
+    lags = (order + 1) // 3
+    for t in range(t0, len(U)):
+        reg = np.concatenate([*(y[t - i] for i in range(lags)), U[t - lags + 1 : t + 1][::-1]])
+        y.append(reg @ fit)
+    return np.array(y)
+
+
+def order_residual(order: int, fit: Any, test: Sequence[Any], t0: int) -> float:
+    """The holdout's free-run residual of the outputs from sample ``t0`` on.
+
+    ``||y - y_hat|| / ||y - mean||`` per output (x, theta) over the held-out bursts,
+    averaged over the two: how well the model predicts the rest of a burst from its
+    start and the inputs, not one step ahead.
+    """
+    err = np.concatenate([Z[t0 + 1 :, :2] - _free_run(order, fit, Z, U, t0)[t0 + 1 :]
+                          for Z, U, _ in test])  # fmt: skip
+    ref = np.concatenate([Z[t0 + 1 :, :2] for Z, _, _ in test])
+    return float(np.mean(np.linalg.norm(err, axis=0) /
+                         np.maximum(np.linalg.norm(ref - ref.mean(axis=0), axis=0), 1e-300)))  # fmt: skip
+
+
+def identify_order(
+    make_plant: Callable[[], Plant],
+    order: str | int,
+    settings: IdentifySettings | None = None,
+    meta: dict[str, Any] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[Any, dict[str, Any]]:
+    """The design model of ``order`` (or the best by the holdout: ``auto``) and the order table.
+
+    Every order is fitted to the same bursts (`_bursts`, one in five held out) and scored
+    by `order_residual` from sample ``max lags - 1`` on; per order the table has the
+    residual at each force and its worst. ``auto`` picks the smallest order within
+    `AUTO_WITHIN` of the best worst-case residual. Order 4 returns `identify`'s model
+    (the same bursts, so the same bytes); others a `HistoryDesignModel`.
+
+    Returns:
+        ``(model, table)``; ``table``: ``{"orders", "residual": {order: [per force]},
+        "worst": {order: worst}, "chosen", "rule"}``.
+    """
+    from vaisdc_mj.model.design import HistoryDesignModel, history_rate_map, history_states
+
+    s = settings or IdentifySettings()
+    order = check_order(order, s)
+    orders = [o for o in ORDERS if o == 4 or _fits(o, s)] if order == "auto" else [order]
+    lag_max = max(((o + 1) // 3 for o in orders if o != 4), default=1)
+    t0 = max(lag_max - 1, 0)
+    rng = np.random.default_rng(s.seed)
+    plant = make_plant()
+    residual: dict[int, list[float]] = {o: [] for o in orders}
+    steerable: dict[int, list[bool]] = {o: [] for o in orders}
+    maps: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {o: [] for o in orders if o != 4}
+    for f in s.forces:
+        if progress:
+            progress(f"identify --order: f = {f:g} N")
+        data = list(_bursts(plant, f, s, rng))
+        held = set(range(0, len(data), 5))
+        train = [b for i, b in enumerate(data) if i not in held]
+        test = [b for i, b in enumerate(data) if i in held]
+        for o in orders:
+            if o == 4:
+                Z0 = np.concatenate([Z[:-1] for Z, _, _ in train])
+                Z1 = np.concatenate([Z[1:] for Z, _, _ in train])
+                fit = fit_structured(Z0, np.concatenate([U for _, U, _ in train]), Z1, s.dt)
+                steerable[o].append(stabilisable(fit["Ad"], fit["Bd"]))
+            else:
+                fit = fit_history(train, (o + 1) // 3)
+                maps[o].append(history_maps(fit, (o + 1) // 3))
+                steerable[o].append(stabilisable(*maps[o][-1]))
+            residual[o].append(order_residual(o, fit, test, t0))
+    worst = {o: max(v) for o, v in residual.items()}
+    best = min(worst.values())
+    ok = [o for o in orders if all(steerable[o])]
+    best = min((worst[o] for o in ok), default=best)
+    bar = max(AUTO_WITHIN * best, AUTO_FLOOR)
+    if order != "auto":
+        chosen = order
+    elif not ok:
+        raise ConfigError("identify --order auto: no order gives a stabilisable model at every "
+                          f"force of {list(s.forces)}; see a fixed --order's table")  # fmt: skip
+    else:
+        chosen = min(o for o in ok if worst[o] <= bar)
+    table = {"orders": orders, "forces": list(s.forces), "from_sample": t0,
+             "residual": {str(o): v for o, v in residual.items()},
+             "worst": {str(o): w for o, w in worst.items()}, "chosen": chosen,
+             "unsteerable_at": {str(o): [f for f, ok_f in zip(s.forces, v, strict=True) if not ok_f]
+                                for o, v in steerable.items()},
+             "rule": f"the smallest stabilisable order within {AUTO_WITHIN:g}x of the best "
+                     f"worst-case holdout free-run residual or below {AUTO_FLOOR:g}"
+                     if order == "auto" else "as asked"}  # fmt: skip
+    info = {**(meta or {}), "order": table}
+    if chosen == 4:
+        return identify(make_plant, s, info, progress), table
+    lags = (chosen + 1) // 3
+    Ad = np.array([a for a, _ in maps[chosen]])
+    Bd = np.array([b for _, b in maps[chosen]])
+    n = 3 * lags - 1
+    info |= {"settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
+             "method": f"ARX least squares, {lags} lags, in its shift state"}  # fmt: skip
+    model = HistoryDesignModel(np.array(s.forces), Ad, Bd, np.zeros((len(s.forces), n)),
+                               history_rate_map(lags, s.dt), s.dt, history_states(lags),
+                               meta=info, lags=lags)  # fmt: skip
+    return model, table
+
+
+#: A mode on or outside the unit circle with a PBH margin below this cannot be steered.
+UNSTEERABLE = 1e-8
+
+
+def stabilisable(A: np.ndarray, B: np.ndarray) -> bool:
+    """Whether every mode of ``A`` on or outside the unit circle can be moved by ``B`` (PBH).
+
+    An ARX fit of too many lags can carry a spurious common factor of its output and
+    input polynomials: a mode the input never reaches, unstable at a poorly excited
+    force. No controller can design on such a model.
+    """
+    n = A.shape[0]
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) >= 1.0 - 1e-9:
+            M = np.hstack([lam * np.eye(n) - A, B.reshape(n, -1).astype(complex)])
+            if np.linalg.svd(M, compute_uv=False)[-1] < UNSTEERABLE:
+                return False
+    return True
+
+
+def _fits(order: int, s: IdentifySettings) -> bool:
+    try:
+        check_order(order, s)
+    except ConfigError:
+        return False
+    return True
+
+
+def order_markdown(table: dict[str, Any]) -> str:
+    """The order table: per order its holdout residual per force and its worst."""
+    fs = table["forces"]
+    head = " | ".join(f"{f:g} N" for f in fs)
+    lines = ["### Model order: holdout free-run residual of x and theta", "",
+             f"From sample {table['from_sample']} of each held-out burst on; 4: the structured "
+             "4-state model; 3 k - 1: the ARX model of k lags. Chosen: "
+             f"**{table['chosen']}** ({table['rule']}).", "",
+             f"| order | {head} | worst | a mode no input reaches, unstable, at |",
+             "|---|" + "---|" * (len(fs) + 2)]  # fmt: skip
+    for o in table["orders"]:
+        r = table["residual"][str(o)]
+        cells = " | ".join(f"{v:.3g}" for v in r)
+        bad = table["unsteerable_at"][str(o)]
+        where = ", ".join(f"{f:g} N" for f in bad) if bad else "-"
+        lines.append(f"| {o} | {cells} | {table['worst'][str(o)]:.3g} | {where} |")
+    return "\n".join(lines) + "\n"
 
 
 def check_forces(values: Sequence[float]) -> tuple[float, ...]:
