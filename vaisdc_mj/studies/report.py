@@ -105,7 +105,8 @@ def gap_table(
     import os
     import shutil
 
-    from vaisdc_mj.studies.gap import close_study, gap_runs
+    from vaisdc_mj.studies.gap import close_runs, close_study, gap_runs, variant_label
+    from vaisdc_mj.studies.transfer import transfer_study
 
     parts = []
     for name in ("linear", "runout"):
@@ -117,9 +118,16 @@ def gap_table(
         (sub / "gap.sqlite").unlink(missing_ok=True)
         for stale in ("models", "oracles"):
             shutil.rmtree(sub / stale, ignore_errors=True)
+        workers = min(2, os.cpu_count() or 1)
         md, _ = close_study(runs, sub, f"{name}, N = 10, tissue rungs axial and fixed",
-                            workers=min(2, os.cpu_count() or 1), progress=progress)  # fmt: skip
+                            workers=workers, progress=progress)  # fmt: skip
         parts.append(md.read_text())
+        if name == "runout":  # the LQR's redesigns on every plant (the closure's models)
+            if progress:
+                progress("transfer matrix: each plant's LQR redesign on every plant")
+            lqr = [c for c in runs if c["controller"] == "lqr"]
+            tpath, _ = transfer_study(close_runs(lqr, sub), sub, variant_label, workers=workers)
+            parts.append("\n" + tpath.read_text())
         if progress:
             progress(f"gap table {name}")
     return "\n".join(parts) + (

@@ -35,11 +35,15 @@ Label = Callable[[dict[str, Any]], str]
 
 def _plants(
     closed: Sequence[dict[str, Any]], label: Label
-) -> dict[str, tuple[dict[str, Any], str | None]]:
-    # Label -> (plant table, the file of its own design model; None: the paper model).
-    plants: dict[str, tuple[dict[str, Any], str | None]] = {_PAPER: ({"kind": "paper"}, None)}
+) -> dict[str, tuple[dict[str, Any], str | None, str]]:
+    # Label -> (plant table, the file of its own design model (None: the paper model), and
+    # that model's kind).
+    plants: dict[str, tuple[dict[str, Any], str | None, str]] = {
+        _PAPER: ({"kind": "paper"}, None, "paper")
+    }
     for cfg in closed:
-        plants.setdefault(f"MuJoCo {label(cfg)}", (dict(cfg["plant"]), cfg["design"]["file"]))
+        d = cfg["design"]
+        plants.setdefault(f"MuJoCo {label(cfg)}", (dict(cfg["plant"]), d["file"], d["kind"]))
     return plants
 
 
@@ -70,15 +74,15 @@ def transfer_runs(
     scenario = closed[0]["scenario"]
     runs = []
     for name in controllers:
-        for _, (_, design) in plants.items():
-            for _, (table, _) in plants.items():
+        for _, (_, design, kind) in plants.items():
+            for _, (table, _, _) in plants.items():
                 for s in seeds:
                     cfg: dict[str, Any] = {
                         "controller": name, "plant": table, "scenario": scenario,
                         "seed": int(s), "gap": False,
                     }  # fmt: skip
                     if design is not None:
-                        cfg["design"] = {"kind": "identified", "file": design}
+                        cfg["design"] = {"kind": kind, "file": design}
                     build_run(cfg)
                     runs.append(cfg)
     return runs

@@ -74,9 +74,9 @@ _CONTROL_TIMESTEP = 0.02
 _DEFAULT_BASE = ChainSettings().base
 #: Tissue rung of the task (`ChainSettings.tissue`, whose default it shares).
 _DEFAULT_TISSUE = ChainSettings().tissue
-# N = 1 by default; pass segments=N for a
-# flexible chain (on which they do worse than doing nothing, see the README).
-_DEFAULT_SEGMENTS = 1
+#: Segments of the task's tool (`ChainSettings.segments`, whose default it shares: None,
+#: the MJCF's ``segments`` numeric, 10), as every other command's plant.
+_DEFAULT_SEGMENTS = ChainSettings().segments
 # Long enough for any episode: a runout profile drawn for this horizon.
 _PROFILE_HORIZON = 600.0
 FORCE_KINDS = ("linear", "runout", "impulse")
@@ -85,7 +85,9 @@ SUITE = containers.TaggedTasks()
 
 
 def get_model_and_assets(
-    segments: int = _DEFAULT_SEGMENTS, tissue: str = _DEFAULT_TISSUE, base: str = _DEFAULT_BASE
+    segments: int | None = _DEFAULT_SEGMENTS,
+    tissue: str = _DEFAULT_TISSUE,
+    base: str = _DEFAULT_BASE,
 ) -> tuple[str, dict]:
     """The generated scene XML and its assets (the tool XML) for N segments."""
     chain = build_model(ChainSettings(segments=segments, tissue=tissue, base=base))
@@ -367,7 +369,7 @@ def _make(force_kind, time_limit, random, segments, tissue, base, environment_kw
 def linear_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
-    segments: int = _DEFAULT_SEGMENTS,
+    segments: int | None = _DEFAULT_SEGMENTS,
     tissue: str = _DEFAULT_TISSUE,
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
@@ -383,7 +385,7 @@ def linear_force(
 def runout_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
-    segments: int = _DEFAULT_SEGMENTS,
+    segments: int | None = _DEFAULT_SEGMENTS,
     tissue: str = _DEFAULT_TISSUE,
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
@@ -399,7 +401,7 @@ def runout_force(
 def impulse_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
-    segments: int = _DEFAULT_SEGMENTS,
+    segments: int | None = _DEFAULT_SEGMENTS,
     tissue: str = _DEFAULT_TISSUE,
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
