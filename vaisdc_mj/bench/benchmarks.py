@@ -566,6 +566,11 @@ def _eval_scenarios(n: int, seed: int, duration: float) -> list:
     ]  # fmt: skip
 
 
+#: The suite benchmark's task: the short chain it has always timed (the tasks' default is
+#: now N = 10), with the base named rather than left to the default.
+_SUITE_BENCH = {"segments": 1, "base": "clamped"}
+
+
 def _bench_suite_eval(episodes: int, say: Callable[[str], None]) -> dict[str, Any]:
     import json
     import os
@@ -576,12 +581,14 @@ def _bench_suite_eval(episodes: int, say: Callable[[str], None]) -> dict[str, An
     few = max(1, episodes // 10)
     say(f"suite: {len(names)} x {few} episodes one at a time, {workers} workers")
     t0 = time.perf_counter()
+    kw = dict(_SUITE_BENCH)
     one, _ = evaluate_many("soft_tool", "runout_force", names, episodes=few, workers=workers,
-                           batch=False)  # fmt: skip
+                           batch=False, task_kwargs=kw)  # fmt: skip
     t_one = time.perf_counter() - t0
     say(f"suite: {len(names)} x {episodes} episodes batched, {workers} workers")
     t0 = time.perf_counter()
-    many, _ = evaluate_many("soft_tool", "runout_force", names, episodes=episodes, workers=workers)
+    many, _ = evaluate_many("soft_tool", "runout_force", names, episodes=episodes, workers=workers,
+                            task_kwargs=kw)  # fmt: skip
     t_many = time.perf_counter() - t0
     same = all(
         json.dumps(one["controllers"][n]["per_episode"], sort_keys=True)
@@ -589,7 +596,7 @@ def _bench_suite_eval(episodes: int, say: Callable[[str], None]) -> dict[str, An
         for n in names
     )
     return {
-        "task": "soft_tool/runout_force (N = 1, free base, contact, 10 s)",
+        "task": f"soft_tool/runout_force (N = {kw['segments']}, {kw['base']} base, contact, 10 s)",
         "controllers": list(names),
         "workers": workers,
         "episodes_per_controller": episodes,
