@@ -17,7 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import BatchLaw, ControlInfo, Controller, Observation, check_state
+from controllers.base import (
+    BatchLaw,
+    BatchReport,
+    ControlInfo,
+    Controller,
+    Observation,
+    check_state,
+)
 from controllers.kalman import FORCE_SENSOR, KalmanFilter, KalmanSettings
 from controllers.lqr import LQR, LQRSettings
 from controllers.mpc import MPC, MPCSettings
@@ -228,3 +235,7 @@ class EstimatedLaw(BatchLaw):
         for j, r in enumerate(rows.tolist()):
             self.group[r]._u = float(u[j])
         return u
+
+    def report(self) -> BatchReport | None:
+        """The inner law's report of the last call (an MPC's iterations, status, plans)."""
+        return self.inner.report()

@@ -233,17 +233,18 @@ def test_the_observability_report_flags_the_sets_that_never_see_the_base(identif
     assert set(rep["sets"]) == {"encoder", "chord", "encoder, chord"}
 
 
-@pytest.mark.parametrize("case", ["paper", "identified", "identified-slow"])
+@pytest.mark.parametrize("case", ["paper", "identified", "identified-slow", "mpc-kf"])
 def test_the_estimating_law_equals_the_controllers_call_by_call(identified, case):
     # A group's law gives each row the input, estimate and innovation log its own
     # controller gives, bit for bit, with rows dropping out and coming back; with a slow
     # sensor some rows hold stale samples (the per-row partial correction).
-    model = PaperDesignModel() if case == "paper" else identified
-    sensors = ["encoder", "chord"] if case == "paper" else ["encoder", "base-moment"]
+    model = PaperDesignModel() if case in ("paper", "mpc-kf") else identified
+    sensors = ["encoder", "chord"] if model is not identified else ["encoder", "base-moment"]
+    name = "mpc-kf" if case == "mpc-kf" else "lqg"
     n = 5
 
     def make():
-        return make_controller("lqg", model, DT, {"kalman": {"sensors": sensors}})
+        return make_controller(name, model, DT, {"kalman": {"sensors": sensors}})
 
     group, alone = [make() for _ in range(n)], [make() for _ in range(n)]
     for c in group + alone:
@@ -260,10 +261,14 @@ def test_the_estimating_law_equals_the_controllers_call_by_call(identified, case
         if case == "identified-slow":
             fresh[:, 2] = rng.random(rows.size) < 0.5
         u = law(rows, y, f, fresh)
+        rep = law.report()
+        assert (rep is None) == (name == "lqg")
         for j, i in enumerate(rows):
             obs = Observation(k * DT, z[j], float(f[j]), y=y[j], y_fresh=fresh[j])
-            ui, _ = alone[i](obs)
+            ui, info = alone[i](obs)
             assert u[j] == ui, (case, k, i)
+            if rep is not None:  # (the MPC's own report, row by row)
+                assert (rep.iterations[j], rep.status[j]) == (info.iterations, info.status)
             assert group[i].estimate.tobytes() == alone[i].estimate.tobytes()
     for a, b in zip(group, alone, strict=True):
         assert len(a.filter.log) == len(b.filter.log)
