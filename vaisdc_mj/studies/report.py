@@ -105,7 +105,7 @@ def gap_table(
     import os
     import shutil
 
-    from vaisdc_mj.studies.gap import close_runs, close_study, gap_runs, variant_label
+    from vaisdc_mj.studies.gap import base_label, close_runs, close_study, gap_runs, variant_label
     from vaisdc_mj.studies.transfer import transfer_study
 
     parts = []
@@ -125,7 +125,11 @@ def gap_table(
         if name == "runout":  # the LQR's redesigns on every plant (the closure's models)
             if progress:
                 progress("transfer matrix: each plant's LQR redesign on every plant")
-            lqr = [c for c in runs if c["controller"] == "lqr"]
+            # The clamped variants beside the paper plant (the free base's row and column
+            # nearly repeat the paper plant's: docs/findings.md has the full matrix).
+            lqr = [
+                c for c in runs if c["controller"] == "lqr" and base_label(c["plant"]) == "clamped"
+            ]
             tpath, _ = transfer_study(close_runs(lqr, sub), sub, variant_label, workers=workers)
             parts.append("\n" + tpath.read_text())
         if progress:
