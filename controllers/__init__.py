@@ -155,10 +155,15 @@ def make_controller(
         )
     settings = controller_settings(name, overrides)
     cls = CONTROLLERS[name].cls
-    if model.n_states != 4 and not issubclass(cls, LQR):
+    # More than 4 states: the LQR; on a plant's full linearisation also the LQG (its
+    # filter estimates the full state), not the MPC or the PID.
+    lqg = cls is Estimated and isinstance(settings.inner, LQRSettings)
+    lqg = lqg and model.kind == "full-state"
+    if model.n_states != 4 and not (issubclass(cls, LQR) or lqg):
         raise ConfigError(
             f"{name} needs a 4-state design model; {model.kind!r} "
-            f"{model.source or ''!s} has {model.n_states} states (only lqr takes it)"
+            f"{model.source or ''!s} has {model.n_states} states (only lqr takes it, and the "
+            "LQG a full-state one)"
         )
     ctrl = cls(model, dt, settings)
     ctrl.name = name

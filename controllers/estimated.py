@@ -90,8 +90,14 @@ class Estimated(Controller):
     ) -> None:
         self.settings = s = settings or EstimatedSettings()
         self.inner = _INNER[type(s.inner)](model, dt, s.inner)
-        if getattr(self.inner, "full_state", False):
-            raise ConfigError("an estimated controller needs a 4-state design model")
+        if getattr(self.inner, "history", False):
+            raise ConfigError(
+                "an estimated controller on a history design model: its state is the readings "
+                "themselves; run lqr on it"
+            )
+        # On a full-state model (the oracle's) the filter estimates the plant's full state
+        # about its equilibrium, and the inner LQR acts on x0(f) plus that estimate.
+        self.full = bool(getattr(self.inner, "full_state", False))
         self.design = self.inner.design
         self.dt = check_positive("dt", dt)
         self.preview_steps = self.inner.preview_steps
@@ -155,7 +161,12 @@ class Estimated(Controller):
                 "(Observation.y), which the closed loop gives"
             )
         zh = self.advance(y, f, fresh)
-        u, info = self.inner(Observation(t=obs.t, z=zh, f_measured=f, f_preview=obs.f_preview))
+        if self.full:
+            x = self.design.equilibrium(f) + self.filter.z
+            inner = Observation(t=obs.t, z=zh, f_measured=f, x=x)
+        else:
+            inner = Observation(t=obs.t, z=zh, f_measured=f, f_preview=obs.f_preview)
+        u, info = self.inner(inner)
         self._u = float(u)  # (the filter predicts with the input given, as the plant gets it)
         return u, info
 
@@ -165,6 +176,8 @@ class Estimated(Controller):
             zh = self.filter.update(y, f, self._u, fresh)
         else:
             zh, self._started = self.filter.reset(y, f), True
+        if self.full:  # (recorded as the design state it means)
+            zh = self.design.C @ zh
         self.estimate = zh
         self.estimates.append(zh)
         return zh
@@ -175,7 +188,7 @@ class Estimated(Controller):
         None for an inner controller without a batch law (the MPC: one QP per episode).
         """
         key = self.inner.batch_key()
-        if key is None or self.preview_steps:
+        if key is None or self.preview_steps or self.full:
             return None
         return ("estimated", key, id(self.filter.gains), self.settings.kalman)
 

@@ -134,7 +134,7 @@ class KalmanSettings:
         from vaisdc_mj.model.design import PaperDesignModel
 
         model = model or PaperDesignModel()
-        H = np.zeros((len(self.sensors), 4))
+        H = np.zeros((len(self.sensors), model.n_states))
         for i, s in enumerate(self.sensors):
             row = model.output_row(s, f)
             if row is None:
@@ -145,9 +145,27 @@ class KalmanSettings:
                     f"the sensors {', '.join(STATE_SENSORS)}"
                 )
             H[i] = row
-        Qn = np.diag(np.square(np.asarray(self.process_std, dtype=float)))
+        Qn = process_noise(model, self.process_std)
         Rn = np.diag(np.square(np.asarray(self.measurement_std, dtype=float)))
         return H, Qn, Rn
+
+
+#: The floor of an n-state model's process noise (per entry, variance): keeps the filter's
+#: Riccati equation regular on modes the design-state noise does not reach.
+PROCESS_FLOOR = 1e-12
+
+
+def process_noise(model: DesignModel, std: tuple[float, ...]) -> np.ndarray:
+    """``Qn``: ``diag(std^2)`` on ``z``; on an n-state model with ``z = C x``, ``C+ diag C+'``.
+
+    ``C+`` is the pseudo-inverse: the same noise on the design state, spread over the
+    state as least-squares; plus `PROCESS_FLOOR` on every entry.
+    """
+    q = np.diag(np.square(np.asarray(std, dtype=float)))
+    if model.n_states == 4:
+        return q
+    Cp = np.linalg.pinv(np.asarray(model.C, dtype=float))
+    return Cp @ q @ Cp.T + PROCESS_FLOOR * np.eye(model.n_states)
 
 
 def observability(A: np.ndarray, H: np.ndarray) -> tuple[float, np.ndarray]:
@@ -166,7 +184,12 @@ def steady_gain(
     A: np.ndarray, H: np.ndarray, Qn: np.ndarray, Rn: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(L, P)``: the steady-state filter gain and the prior covariance (the dual DARE)."""
-    P = solve_discrete_are(A.T, H.T, Qn, Rn)
+    try:
+        P = solve_discrete_are(A.T, H.T, Qn, Rn)
+    except (np.linalg.LinAlgError, ValueError):
+        from controllers.riccati import dare_doubling  # (large models: Schur's method fails)
+
+        P = dare_doubling(A.T, H.T, Qn, Rn)
     P = 0.5 * (P + P.T)
     L = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rn)
     return L, P
@@ -188,7 +211,7 @@ def _table(
     for f in forces:
         H, Qn, Rn = s.matrices(model, f)
         A, _ = model.discrete(f, dt)
-        sigma, v = observability(A, H)
+        sigma, v = observability(A, H) if model.n_states == 4 else (1.0, None)
         if sigma < UNOBSERVABLE:
             k = int(np.argmax(np.abs(v)))
             raise ConfigError(
@@ -196,7 +219,14 @@ def _table(
                 f"f = {f:.3g} N: direction {np.round(v, 3).tolist()} (mostly {_STATE[k]}) "
                 f"is never seen; add a sensor of {_STATE[k]}"
             )
-        L, P = steady_gain(A, H, Qn, Rn)
+        try:
+            L, P = steady_gain(A, H, Qn, Rn)
+        except (np.linalg.LinAlgError, ValueError) as e:
+            raise ConfigError(
+                f"sensors {', '.join(s.sensors)}: the filter's Riccati equation has no "
+                f"solution on the {model.kind} design model at f = {f:.3g} N ({e}); a mode "
+                "is not seen (detectability)"
+            ) from None
         gains.append(L)
         covs.append(H @ P @ H.T + Rn)
         Hs.append(H)
@@ -220,8 +250,9 @@ class KalmanFilter:
         self, model: DesignModel, dt: float, settings: KalmanSettings | None = None
     ) -> None:
         self.model = design_model(model)
-        if self.model.n_states != 4:
-            raise ConfigError("the Kalman filter needs a 4-state design model")
+        #: The state's dimension: 4 (z), or an n-state model's (a plant's full state,
+        #: about its equilibrium).
+        self.n = n = self.model.n_states
         self.dt = float(dt)
         self.settings = s = settings or KalmanSettings()
         self.H, self.Qn, self.Rn = s.matrices(self.model)  # (H at 1 N; `output_matrix`)
@@ -245,15 +276,15 @@ class KalmanFilter:
         self._fast = s.steady and self._G is not None
         # A tabulated model's ZOH tables, for the compiled steady step (`_table_step`).
         self.tables = None
-        if s.steady and self._G is None and len(getattr(self.model, "forces", ())) >= 2:
+        if s.steady and self._G is None and len(getattr(self.model, "forces", ())) >= 2 and n == 4:
             self.model.check_period(self.dt)
             m = self.model
             self.tables = tuple(
                 np.ascontiguousarray(a, dtype=float) for a in (m.forces, m.Ad, m.Bd)
             )
         self._m = len(s.sensors)
-        self.z = np.zeros(4)
-        self.P = np.zeros((4, 4))
+        self.z = np.zeros(n)
+        self.P = np.zeros((n, n))
         self.f = 0.0
         self.log = []
 
@@ -272,13 +303,14 @@ class KalmanFilter:
         """Start from the first measurement: the least-squares state it gives, the rest 0."""
         y = np.asarray(y, dtype=float)
         H = self.output_matrix(f)
-        if not self.varying.any() and set(np.unique(H)) <= {0.0, 1.0}:
+        n = self.n
+        if n == 4 and not self.varying.any() and set(np.unique(H)) <= {0.0, 1.0}:
             self.z = H.T @ y  # (H picks entries: H' y puts each reading in its place)
             self.P = H.T @ self.Rn @ H + np.diag([0.0 if H[:, i].any() else 1.0 for i in range(4)])
         else:
             Hp = np.linalg.pinv(H)
             self.z = Hp @ y
-            self.P = Hp @ self.Rn @ Hp.T + (np.eye(4) - Hp @ H)
+            self.P = Hp @ self.Rn @ Hp.T + (np.eye(n) - Hp @ H)
         self.f = float(f)
         self.log: list[tuple[float, np.ndarray]] = []  # (force, innovation) per update
         return self.z.copy()
@@ -375,7 +407,7 @@ class KalmanFilter:
             H = self.output_matrix(float(f))
             S = H @ Pp @ H.T + self.Rn
             L = Pp @ H.T @ np.linalg.inv(S)
-            I_LH = np.eye(4) - L @ H
+            I_LH = np.eye(self.n) - L @ H
             self.P = I_LH @ Pp @ I_LH.T + L @ self.Rn @ L.T  # (Joseph form)
         self.innovation = y - self.output_matrix(f) @ prior
         self.log.append((float(f), self.innovation))
@@ -412,7 +444,7 @@ class KalmanFilter:
             H, R = self.output_matrix(f)[idx], self.Rn[np.ix_(idx, idx)]
             L = Pp @ H.T @ np.linalg.inv(H @ Pp @ H.T + R)
             self.z = prior + L @ (y[idx] - H @ prior)
-            Pp = (np.eye(4) - L @ H) @ Pp
+            Pp = (np.eye(self.n) - L @ H) @ Pp
         if not self.settings.steady:
             self.P = Pp
         return self.z.copy()

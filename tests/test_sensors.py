@@ -286,3 +286,93 @@ def test_a_video_recording_keeps_the_estimate_beside_the_true_theta(identified):
     assert np.max(np.abs(rec.theta_estimate - rec.theta)) < 0.01  # noise-free: it tracks
     assert record(MujocoPlant(ChainSettings(segments=2)), make_controller("lqr", PaperDesignModel(), DT),
                   get_scenario("linear")).theta_estimate is None  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def full_state(tmp_path_factory):
+    from vaisdc_mj.studies.linearize import force_grid, full_state_model
+
+    plant = MujocoPlant(ChainSettings(segments=4))
+    # (the scenarios' range and the buckling load among the nodes, as gap's oracle has it)
+    model = full_state_model(plant, force_grid(plant, 0.25, 6.0, 13)[0])
+    return load_design_model(save_design_model(model, tmp_path_factory.mktemp("fs") / "m.json"))
+
+
+def test_the_filter_on_a_full_linearisation_is_a_textbook_filter(full_state):
+    # The output-feedback oracle's filter: the plant's full state about its equilibrium,
+    # read through C's rows (encoder, chord) and the base hinge's row, with the design
+    # state's noise spread over the state (C+ Q C+'). At a constant force it equals the
+    # textbook recursion, and its steady gain is the dual DARE's.
+    import scipy.linalg
+
+    from controllers.kalman import process_noise
+
+    f, n = 1.5, full_state.n_states
+    s = KalmanSettings(sensors=("encoder", "base-moment"), steady=False)
+    kf = KalmanFilter(full_state, DT, s)
+    H, Q, R = s.matrices(full_state, f)
+    assert H.shape == (2, n) and H[0].tolist() == full_state.C[0].tolist()
+    np.testing.assert_allclose(Q, process_noise(full_state, s.process_std))
+    A, B = full_state.discrete(f, DT)
+    rng = np.random.default_rng(2)
+    ys = rng.normal(0.0, 1.0, (300, 2)) * [1e-4, 1e-3]
+    us = rng.uniform(-1.0, 1.0, 300)
+    kf.reset(ys[0], f)
+    z, P = kf.z.copy(), kf.P.copy()
+    for y, u in zip(ys[1:], us[:-1], strict=True):
+        mine = kf.update(y, f, u)
+        zp, Pp = A @ z + B[:, 0] * u, A @ P @ A.T + Q
+        K = Pp @ H.T @ np.linalg.inv(H @ Pp @ H.T + R)
+        z, P = zp + K @ (y - H @ zp), (np.eye(n) - K @ H) @ Pp
+        np.testing.assert_allclose(mine, z, rtol=0, atol=1e-9 * max(np.abs(z).max(), 1e-12))
+    Pd = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)
+    L = Pd @ H.T @ np.linalg.inv(H @ Pd @ H.T + R)
+    steady = KalmanFilter(full_state, DT, KalmanSettings(sensors=("encoder", "base-moment")))
+    np.testing.assert_allclose(steady.gain(f), L, rtol=0, atol=2e-3 * np.abs(L).max())  # (table)
+
+
+def test_the_output_feedback_oracle_holds_the_chain_from_the_encoder_alone(full_state):
+    # LQG on the plant's own full linearisation (the oracle's design, reading sensors):
+    # its estimate tracks the true theta and it holds the chain as the full-state oracle.
+    sc = get_scenario("runout")
+    plant = MujocoPlant(ChainSettings(segments=4))
+    ref = simulate(plant, make_controller("lqr", full_state, DT), sc)
+    assert ref.completed and np.max(np.abs(ref.z[-50:, 1])) < 0.01
+    for sensors in (["encoder"], ["encoder", "chord"]):
+        c = make_controller("lqg", full_state, DT, {"kalman": {"sensors": sensors}})
+        tr = simulate(MujocoPlant(ChainSettings(segments=4)), c, sc)
+        assert tr.completed and np.max(np.abs(tr.z[-50:, 1])) < 0.01
+        est = np.array(c.estimates)
+        assert est.shape == (tr.n_steps, 4)  # (recorded as the design state)
+        # (the encoder alone sees theta only through the base's motion: it converges in
+        # seconds, from an estimate of 0 at the start)
+        assert np.max(np.abs(est[250:, 1] - tr.z[250 : tr.n_steps, 1])) < 2e-3
+        iae = [float(np.sum(np.abs(t.z[:-1, 1])) * DT) for t in (tr, ref)]
+        assert iae[0] == pytest.approx(iae[1], rel=0.1)
+    for name in ("mpc-kf", "mpc"):
+        with pytest.raises(ConfigError, match="needs a 4-state design model"):
+            make_controller(name, full_state, DT)
+
+
+def test_the_sensing_study_has_the_output_feedback_oracle(tmp_path, capsys):
+    from vaisdc_mj.cli import main
+
+    lin = tmp_path / "lin"
+    assert main(["linearize", "--segments", "2", "--forces", "0.25,6", "--grid", "9",
+                 "--save-model", "--out", str(lin)]) == 0  # fmt: skip
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    args = ["sensing", "--segments", "2", "--seeds", "2", "--scenario", "linear", "--workers", "1"]
+    ident = tmp_path / "id"
+    assert main(["identify", "--segments", "2", "--grid", "0", "--out", str(ident)]) == 0
+    capsys.readouterr()
+    assert main([*args, "--oracle", str(ident / "design_model.json"), "--out", str(bad)]) == 2
+    assert "expected a full-state one" in capsys.readouterr().err and not bad.exists()
+    out = tmp_path / "s"
+    assert main([*args, "--oracle", str(lin / "full_state_model.json"), "--out", str(out)]) == 0
+    rec = json.loads((out / "sensing.json").read_text())
+    rows = {r["sensing"]: r for r in rec["rows"] if r["design"] == "oracle"}
+    assert set(rows) == {"full state (x noise-free)", "encoder", "encoder, base-moment",
+                         "encoder, chord", "encoder, chord, base-moment"}  # fmt: skip
+    assert rows["full state (x noise-free)"]["unstable"] == 0
+    assert rows["encoder, chord"]["over_full_state"] < 1.5 and "oracle" in rec["smallest_enough"]

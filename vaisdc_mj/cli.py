@@ -298,6 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--seeds", type=_int_at_least(2), default=8, help="seeded scenarios")
     se.add_argument("--design-model", type=Path, default=None,
                     help="also the redesigned controllers, on this file's model")  # fmt: skip
+    se.add_argument("--oracle", type=Path, default=None,
+                    help="also the oracle: LQR and LQG on this full-state model "
+                    "(linearize --save-model; the chain's own full linearisation)")  # fmt: skip
     se.add_argument("--workers", type=_positive_int, default=None)
     _env_option(se)
     se.add_argument("--out", required=True, type=Path)
@@ -958,14 +961,23 @@ def _cmd_sensing(args: argparse.Namespace) -> int:
     get_scenario(args.scenario)
     plant = {"kind": "mujoco", **_chain_table(args)}
     design = None if args.design_model is None else str(args.design_model)
+    oracle = None if args.oracle is None else str(args.oracle)
+    if oracle is not None:
+        from vaisdc_mj.model.design import load_design_model
+
+        if (kind := load_design_model(oracle).kind) != "full-state":
+            raise ConfigError(f"--oracle {oracle!r} is a {kind!r} model; expected a full-state "
+                              "one (vaisdc-mj linearize --save-model)")  # fmt: skip
     seeds = tuple(range(args.seeds))
-    sensing_runs(plant, args.scenario, seeds, design)  # every run checked before any write
+    sensing_runs(plant, args.scenario, seeds, design, oracle)  # every run checked before any write
     _check_env(args.out / "sensing.sqlite", args)
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, {"plant": plant, "scenario": args.scenario,
-                                                "seeds": args.seeds, "design_model": design},
+                                                "seeds": args.seeds, "design_model": design,
+                                                "oracle": oracle},
                 None)  # fmt: skip
     path, _ = sensing_study(plant, out, scenario=args.scenario, seeds=seeds, design_file=design,
+                            oracle_file=oracle,
                             workers=args.workers or os.cpu_count() or 1, step=_runs_progress(),
                             allow_env_change=args.allow_env_change)  # fmt: skip
     print(path.read_text(), end="")

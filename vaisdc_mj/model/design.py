@@ -345,6 +345,8 @@ class FullStateDesignModel(_Tables, DesignModel):
         u_min: Lower input bound (N).
         u_max: Upper input bound (N).
         meta: Where it came from (plant config and hash, versions).
+        outputs: Rows of sensors beyond ``z`` on the state, per force node (``{sensor:
+            (n, nx)}``: the base moment's, from the base hinge's spring and damping).
 
     Example:
         >>> import numpy as np
@@ -364,7 +366,20 @@ class FullStateDesignModel(_Tables, DesignModel):
     u_min: float = -U_MAX
     u_max: float = U_MAX
     meta: dict[str, Any] = field(default_factory=dict)
+    outputs: dict[str, np.ndarray] = field(default_factory=dict)
     kind = "full-state"
+
+    def output_row(self, sensor: str, f: float) -> np.ndarray | None:
+        """A sensor's row on the state (about the equilibrium).
+
+        The encoder's and the chord's are ``C``'s first two rows; others (the base
+        moment) come from `outputs`.
+        """
+        if sensor in STATE_SENSORS:
+            return np.array(self.C[STATE_SENSORS[sensor]], dtype=float)
+        if sensor in self.outputs:
+            return interpolate_tables(self.forces, np.array([f]), self.outputs[sensor])[0][0]
+        return None
 
     @property
     def n_states(self) -> int:  # type: ignore[override]  # noqa: D102
@@ -447,7 +462,7 @@ def save_design_model(model: TabulatedDesignModel | FullStateDesignModel, path: 
         doc["lags"] = model.lags
     if isinstance(model, FullStateDesignModel):
         doc |= {"x0": model.x0.tolist(), "C": model.C.tolist(), "states": list(model.states)}
-    elif model.outputs:
+    if model.outputs:
         doc["outputs"] = {k: v.tolist() for k, v in model.outputs.items()}
     write_json(path, doc)
     return path
@@ -506,14 +521,14 @@ def _read_tabulated(doc: dict[str, Any], path: str) -> TabulatedDesignModel:
             "expected (n,), (n, 4, 4), (n, 4)"
         )
     _check_entries(where, (("forces", forces), ("Ad", Ad), ("Bd", Bd)))
-    outputs = _read_outputs(where, doc.get("outputs", {}), n)
+    outputs = _read_outputs(where, doc.get("outputs", {}), n, 4)
     meta = _check_scalars(where, path, dt, lo, hi, forces, doc)
     for a in (forces, Ad, Bd, *outputs.values()):
         a.setflags(write=False)  # shared by every run of the process (the loader's cache)
     return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta, outputs)
 
 
-def _read_outputs(where: str, table: Any, n: int) -> dict[str, np.ndarray]:
+def _read_outputs(where: str, table: Any, n: int, nx: int) -> dict[str, np.ndarray]:
     # A tabulated model's output rows: {sensor: (n, 4)}, for sensors beyond z's entries.
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: outputs={table!r}; expected {{sensor: rows}}")
@@ -525,8 +540,8 @@ def _read_outputs(where: str, table: Any, n: int) -> dict[str, np.ndarray]:
             a = np.asarray(rows, dtype=float)
         except (TypeError, ValueError) as e:
             raise ConfigError(f"{where}: outputs.{name} is malformed: {e}") from None
-        if a.shape != (n, 4):
-            raise ConfigError(f"{where}: outputs.{name} has shape {a.shape}; expected ({n}, 4)")
+        if a.shape != (n, nx):
+            raise ConfigError(f"{where}: outputs.{name} has shape {a.shape}; expected ({n}, {nx})")
         _check_entries(where, ((f"outputs.{name}", a),))
         out[name] = a
     return out
@@ -554,14 +569,15 @@ def _read_full_state(doc: dict[str, Any], path: str) -> FullStateDesignModel:
         )
     _check_entries(where, (("forces", forces), ("Ad", Ad), ("Bd", Bd), ("x0", x0), ("C", C)))
     meta = _check_scalars(where, path, dt, lo, hi, forces, doc)
-    for a in (forces, Ad, Bd, x0, C):
+    outputs = _read_outputs(where, doc.get("outputs", {}), n, nx)
+    for a in (forces, Ad, Bd, x0, C, *outputs.values()):
         a.setflags(write=False)
     if doc.get("kind") == "history":
         lags = doc.get("lags")
         if isinstance(lags, bool) or not isinstance(lags, int) or 3 * lags - 1 != nx:
             raise ConfigError(f"{where}: lags={lags!r}; expected an integer with 3 lags - 1 = {nx}")
-        return HistoryDesignModel(forces, Ad, Bd, x0, C, dt, states, lo, hi, meta, lags)
-    return FullStateDesignModel(forces, Ad, Bd, x0, C, dt, states, lo, hi, meta)
+        return HistoryDesignModel(forces, Ad, Bd, x0, C, dt, states, lo, hi, meta, lags=lags)
+    return FullStateDesignModel(forces, Ad, Bd, x0, C, dt, states, lo, hi, meta, outputs)
 
 
 def _check_entries(where: str, arrays: tuple[tuple[str, np.ndarray], ...]) -> None:

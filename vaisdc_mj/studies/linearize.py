@@ -208,7 +208,9 @@ def full_state_model(
         u_min=float(lo),
         u_max=float(hi),
         meta=dict(meta or {}),
-    )
+        outputs={n: np.array([full_state_rows(L, plant)[n] for L in lins])
+                 for n in full_state_rows(lins[0], plant) if n not in ("encoder", "chord")},
+    )  # fmt: skip
 
 
 def controller_gain(controller: Any, f: float, delta: float = 1e-3) -> np.ndarray | None:

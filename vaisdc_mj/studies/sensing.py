@@ -35,13 +35,26 @@ MOMENT_STD = 1e-3
 WITHIN = 0.10
 
 
+def _designs(design_file: str | None, oracle_file: str | None) -> list[tuple[str, str | None]]:
+    # (label, design-model file): the paper's, the redesign's, the oracle's (a full-state
+    # model: its LQR reads the plant's full state, its LQG estimates it from the sensors).
+    out: list[tuple[str, str | None]] = [("paper-designed", None)]
+    if design_file is not None:
+        out.append(("redesigned", design_file))
+    if oracle_file is not None:
+        out.append(("oracle", oracle_file))
+    return out
+
+
 def sensing_runs(
-    plant: dict[str, Any], scenario: str, seeds: Sequence[int], design_file: str | None
+    plant: dict[str, Any],
+    scenario: str,
+    seeds: Sequence[int],
+    design_file: str | None,
+    oracle_file: str | None = None,
 ) -> list[dict[str, Any]]:
     """Every (design, sensing, seed) run, each checked before any runs."""
-    designs: list[tuple[str, str | None]] = [("paper-designed", None)]
-    if design_file is not None:
-        designs.append(("redesigned", design_file))
+    designs = _designs(design_file, oracle_file)
     runs = []
     for _, file in designs:
         for sensors in _sets(file):
@@ -79,6 +92,7 @@ def sensing_study(
     scenario: str = "runout",
     seeds: Sequence[int] = tuple(range(8)),
     design_file: str | None = None,
+    oracle_file: str | None = None,
     workers: int = 1,
     step: Callable[[int, int, str], None] | None = None,
     allow_env_change: bool = False,
@@ -88,16 +102,13 @@ def sensing_study(
 
     if len(seeds) < 2:
         raise ConfigError(f"--seeds {len(seeds)}: the intervals need at least 2 seeds")
-    runs = sensing_runs(plant, scenario, seeds, design_file)
+    runs = sensing_runs(plant, scenario, seeds, design_file, oracle_file)
     db = out / "sensing.sqlite"
     run_sweep(runs, db, name="sensing", workers=workers, progress=step,
               allow_env_change=allow_env_change)  # fmt: skip
     by_hash = {r["hash"]: r for r in read_results(db)}
     rows = []
-    for design in ("paper-designed", "redesigned"):
-        file = None if design == "paper-designed" else design_file
-        if design == "redesigned" and file is None:
-            continue
+    for design, file in _designs(design_file, oracle_file):
         full, full_row = None, {}
         for sensors in _sets(file):
             group = [by_hash[config_hash(c)] for c in runs
@@ -105,8 +116,9 @@ def sensing_study(
                      and (c["controller"] == "lqr") == (sensors is None)
                      and (sensors is None or c["controllers"]["lqg"]["kalman"]["sensors"]
                           == list(sensors))]  # fmt: skip
+            whole = "full state (x noise-free)" if design == "oracle" else "full state"
             row = {"design": design,
-                   "sensing": "full state" if sensors is None else ", ".join(sensors),
+                   "sensing": whole if sensors is None else ", ".join(sensors),
                    **iae_over_runs(group)}  # fmt: skip
             st = row["iae"]
             if sensors is None:
@@ -120,7 +132,7 @@ def sensing_study(
             rows.append(row)
     selection = {}
     for design in {r["design"] for r in rows}:
-        ref = next(r for r in rows if r["design"] == design and r["sensing"] == "full state")
+        ref = next(r for r in rows if r["design"] == design and r["sensing"].startswith("full"))
         ok = [r for r in rows if r["design"] == design and r.get("enough")]
         selection[design] = {  # (SENSOR_SETS: smallest first)
             "sensors": ok[0]["sensing"] if ok else None,
