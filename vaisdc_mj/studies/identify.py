@@ -115,6 +115,21 @@ def _bursts(plant: Plant, f: float, s: IdentifySettings, rng: np.random.Generato
         yield np.array(Z), np.array(U), np.array(M)
 
 
+def _split(plant: Plant, f: float, s: IdentifySettings, rng: np.random.Generator):
+    # The bursts at force f, one in five held out: (train, test).
+    data = list(_bursts(plant, f, s, rng))
+    held = set(range(0, len(data), 5))
+    return ([b for i, b in enumerate(data) if i not in held],
+            [b for i, b in enumerate(data) if i in held])  # fmt: skip
+
+
+def _stack(bursts):
+    # The one-step pairs of bursts: (z_k, u_k, z_k+1) stacked.
+    Z0 = np.concatenate([Z[:-1] for Z, _, _ in bursts])
+    Z1 = np.concatenate([Z[1:] for Z, _, _ in bursts])
+    return Z0, np.concatenate([U for _, U, _ in bursts]), Z1
+
+
 def _moment(state: Any) -> float:
     return math.nan if state.base_moment is None else float(state.base_moment)
 
@@ -172,19 +187,10 @@ def identify(
     for f in s.forces:
         if progress:
             progress(f"identify: f = {f:g} N")
-        data = list(_bursts(plant, f, s, rng))
-        held = set(range(0, len(data), 5))
-        train = [b for i, b in enumerate(data) if i not in held]
-        test = [b for i, b in enumerate(data) if i in held]
-
-        def stack(bursts):
-            Z0 = np.concatenate([Z[:-1] for Z, _, _ in bursts])
-            Z1 = np.concatenate([Z[1:] for Z, _, _ in bursts])
-            return Z0, np.concatenate([U for _, U, _ in bursts]), Z1
-
-        Z0, U, Z1 = stack(train)
+        train, test = _split(plant, f, s, rng)
+        Z0, U, Z1 = _stack(train)
         fit = fit_structured(Z0, U, Z1, s.dt)
-        T0, TU, T1 = stack(test)
+        T0, TU, T1 = _stack(test)
         pred = T0 @ fit["Ad"].T + np.outer(TU, fit["Bd"])
         nres = [float(np.linalg.norm(T1[:, r] - pred[:, r]) /
                       max(np.linalg.norm(T1[:, r] - T1[:, r].mean()), 1e-300)) for r in range(4)]  # fmt: skip
@@ -357,15 +363,11 @@ def identify_order(
     for f in s.forces:
         if progress:
             progress(f"identify --order: f = {f:g} N")
-        data = list(_bursts(plant, f, s, rng))
-        held = set(range(0, len(data), 5))
-        train = [b for i, b in enumerate(data) if i not in held]
-        test = [b for i, b in enumerate(data) if i in held]
+        train, test = _split(plant, f, s, rng)
         for o in orders:
             if o == 4:
-                Z0 = np.concatenate([Z[:-1] for Z, _, _ in train])
-                Z1 = np.concatenate([Z[1:] for Z, _, _ in train])
-                fit = fit_structured(Z0, np.concatenate([U for _, U, _ in train]), Z1, s.dt)
+                Z0, U, Z1 = _stack(train)
+                fit = fit_structured(Z0, U, Z1, s.dt)
                 steerable[o].append(stabilisable(fit["Ad"], fit["Bd"]))
             else:
                 fit = fit_history(train, (o + 1) // 3)
