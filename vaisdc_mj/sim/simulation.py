@@ -256,7 +256,9 @@ class ClosedLoop:
             for sc, c in zip(scenarios, self.controllers, strict=True)
         ]
         self.moment = np.full(n, np.nan)  # the base moment of the current sample
-        self.readings = np.full((n, s, len(CHANNELS)), np.nan)
+        # (the readings are kept only for a loop with channels)
+        self.readings = np.full((n, s if any(b is not None for b in self.banks) else 0,
+                                 len(CHANNELS)), np.nan)  # fmt: skip
         self.fresh = np.ones((n, len(CHANNELS)), dtype=bool)
         for c in self.controllers:
             c.reset()
