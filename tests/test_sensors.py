@@ -376,3 +376,17 @@ def test_the_sensing_study_has_the_output_feedback_oracle(tmp_path, capsys):
                          "encoder, chord", "encoder, chord, base-moment"}  # fmt: skip
     assert rows["full state (x noise-free)"]["unstable"] == 0
     assert rows["encoder, chord"]["over_full_state"] < 1.5 and "oracle" in rec["smallest_enough"]
+
+
+def test_the_linearisation_is_a_line_in_the_force_on_the_axial_rung_only():
+    # gap's stability grid interpolates the axial rung's linearisation from its ends
+    # (checked inside, at two interior forces); the fixed rung's is no line (friction).
+    from vaisdc_mj.studies.linearize import affine_family, linearize_plant
+
+    axial = MujocoPlant(ChainSettings(segments=4))
+    line = affine_family(axial, 0.5, 4.0)
+    assert line is not None
+    for f in (0.9, 2.6, 3.7):
+        direct = linearize_plant(axial, f, stepped=False)
+        np.testing.assert_allclose(line(f).A, direct.A, rtol=0, atol=1e-9 * np.abs(direct.A).max())
+    assert affine_family(MujocoPlant(ChainSettings(segments=4, tissue="fixed")), 0.5, 4.0) is None

@@ -329,6 +329,15 @@ def _linearized(settings: Any, f: float):
 
 
 @functools.lru_cache(maxsize=64)
+def _family(settings: Any, lo: float, hi: float) -> Any:
+    # The variant's linearisation over the grid as a line in f where it is one (the axial
+    # rung: `affine_family`, four linearisations instead of a grid's 200), else None.
+    from vaisdc_mj.studies.linearize import affine_family
+
+    return affine_family(_chain(settings), lo, hi)
+
+
+@functools.lru_cache(maxsize=64)
 def _grid(settings: Any, lo: float, hi: float) -> tuple[float, ...]:
     # Per variant and range (its bisection for the buckling load serves every row of it).
     from vaisdc_mj.studies.linearize import force_grid
@@ -356,13 +365,15 @@ def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
     compare = build_run(cfg)
     ctrl = config_controller(compare, cfg["controller"], plant)
     forces = _grid(settings, lo, hi)
+    line = _family(settings, min(forces), max(forces))
     radius = []
     for f in forces:
         K = controller_gain(ctrl, float(f))
         if K is None:
             radius = None
             break
-        radius.append(closed_loop_radius(_linearized(settings, float(f)), K))
+        lin = line(float(f)) if line is not None else _linearized(settings, float(f))
+        radius.append(closed_loop_radius(lin, K))
     bad = [] if radius is None else [f for f, r in zip(forces, radius, strict=True)
                                      if r > 1.0 + NEUTRAL]  # fmt: skip
     return {

@@ -19,8 +19,9 @@ beside the paper model's values at the same force.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,6 +54,7 @@ __all__ = [
     "observability_report",
     "observability_markdown",
     "full_state_rows",
+    "affine_family",
 ]
 
 #: Central-difference step: 1e-6 showed spurious fast modes in MuJoCo probes, 1e-5 did not.
@@ -171,6 +173,55 @@ def linearize_plant(
     load(x0, 0.0)
     mujoco.mj_forward(m, d)
     return Linearization(float(f), float(dt), A, B, Ac, Bc, C, tuple(names), x0)
+
+
+#: `affine_family`'s test: the linearisation at interior forces against the line through
+#: the ends, relative to its largest entry.
+AFFINE_TOL = 1e-9
+
+
+def affine_family(
+    plant: MujocoPlant, lo: float, hi: float, dt: float = 0.02
+) -> Callable[[float], Linearization] | None:
+    """The continuous linearisation over ``[lo, hi]`` as a line in ``f``, where it is one.
+
+    On the axial rung the tissue force enters the chain's linear dynamics linearly (the
+    same straight tool, an axial load; measured: 5e-14 off a line at N = 10); on the
+    fixed rung it does not (1e-3: the contact's friction cone moves with the load).
+    Checked here at a third and at two thirds of the range (`AFFINE_TOL`); where it
+    holds, the returned function gives the linearisation at any force of the range from
+    the two ends (the zero-order hold of the interpolated ``Ac``, ``Bc``; ``x0`` and
+    ``C`` interpolated too), as `linearize_plant` with ``stepped=False`` would to that
+    tolerance. None where it does not hold.
+    """
+    if not hi > lo:
+        return None
+    ends = [linearize_plant(plant, f, dt, stepped=False) for f in (lo, hi)]
+
+    def at(f: float) -> Linearization:
+        w = (float(f) - lo) / (hi - lo)
+        a, b = ends
+
+        def mix(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+            return (1.0 - w) * x + w * y
+
+        Ac, Bc = mix(a.Ac, b.Ac), mix(a.Bc, b.Bc)
+        n = Ac.shape[0]
+        aug = np.zeros((n + 1, n + 1))
+        aug[:n, :n], aug[:n, n:] = Ac * dt, Bc * dt
+        E = scipy.linalg.expm(aug)
+        return Linearization(float(f), float(dt), E[:n, :n], E[:n, n:], Ac, Bc,
+                             mix(a.C, b.C), a.states, mix(a.x0, b.x0))  # fmt: skip
+
+    at = functools.lru_cache(maxsize=4096)(at)  # (every controller row asks the same forces)
+    for w in (1.0 / 3.0, 2.0 / 3.0):
+        f = lo + w * (hi - lo)
+        direct, line = linearize_plant(plant, f, dt, stepped=False), at(f)
+        for name in ("Ac", "Bc", "x0", "C"):
+            x, y = getattr(direct, name), getattr(line, name)
+            if np.abs(x - y).max() > AFFINE_TOL * max(np.abs(x).max(), 1e-300):
+                return None
+    return at
 
 
 def full_state_model(
