@@ -390,3 +390,15 @@ def test_the_linearisation_is_a_line_in_the_force_on_the_axial_rung_only():
         direct = linearize_plant(axial, f, stepped=False)
         np.testing.assert_allclose(line(f).A, direct.A, rtol=0, atol=1e-9 * np.abs(direct.A).max())
     assert affine_family(MujocoPlant(ChainSettings(segments=4, tissue="fixed")), 0.5, 4.0) is None
+
+
+def test_a_suite_task_offers_the_base_moment_batched_as_one_at_a_time(identified):
+    # evaluate runs the LQG on the encoder and the base moment on a dm_control-style task:
+    # batched (its group law) and one episode at a time through the environment alike.
+    from vaisdc_mj.studies.evaluate import evaluate
+
+    kw = {"segments": 10, "time_limit": 2.0}
+    runs = [evaluate("soft_tool", "runout_force", "lqg-strain", episodes=3, task_kwargs=kw,
+                     design=identified, batch=b)[0] for b in (True, False)]  # fmt: skip
+    a, b = (json.dumps(r["per_episode"], sort_keys=True) for r in runs)
+    assert a == b and all(e["return"] > 0 for e in runs[0]["per_episode"])

@@ -125,9 +125,10 @@ class SuitePlant(Plant):
             duration=self.time_limit,
             dt=float(self.env.control_timestep()),
         )
-        self._first = PlantState(
-            t=t, z=z, f_measured=f, f_true=float(force(t)), contact=self.env.physics.in_contact()
-        )
+        physics = self.env.physics
+        self._first = PlantState(t=t, z=z, f_measured=f, f_true=float(force(t)),
+                                 contact=physics.in_contact(),
+                                 base_moment=physics.base_moment())  # fmt: skip
         return self._pending
 
     def reset(self, scenario: Scenario) -> PlantState:
@@ -157,6 +158,7 @@ class SuitePlant(Plant):
             t,
             self.env.physics.in_contact(),
             float(sc.force(t)),
+            self.env.physics.base_moment(),
         )
 
 
@@ -167,6 +169,7 @@ def step_state(
     t: float,
     contact: bool | None,
     f_true: float,
+    base_moment: float | None = None,
 ) -> PlantState:
     """The state after one environment step.
 
@@ -178,13 +181,13 @@ def step_state(
         t: Time after the step (s).
         contact: Whether the tip touches the tissue (None: ideal tissue).
         f_true: The prescribed tissue force at ``t`` (N).
+        base_moment: The base-moment sensor's reading (N m), if any.
     """
     z, f = observation_to_design(observation)
     r = float(reward or 0.0)
     terminal = end_reason(t, r, discount is not None, discount == 0.0, contact is False)
-    return PlantState(
-        t=t, z=z, f_measured=f, f_true=f_true, reward=r, terminal=terminal, contact=contact
-    )
+    return PlantState(t=t, z=z, f_measured=f, f_true=f_true, reward=r, terminal=terminal,
+                      contact=contact, base_moment=base_moment)  # fmt: skip
 
 
 def end_reason(t: float, reward: float, last: bool, ended: bool, lost: bool) -> str:

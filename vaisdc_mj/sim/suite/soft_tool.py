@@ -26,6 +26,7 @@ from vaisdc_mj.model.errors import check_choice
 from vaisdc_mj.sim.plants.chain import (
     ChainLayout,
     OneChain,
+    base_moment,
     chord,
     chord_rows,
     contact_from_xpos,
@@ -161,6 +162,10 @@ class Physics(mujoco.Physics):
     def in_contact(self) -> bool | None:
         """Whether the tip touches the tissue (None: ideal force, no tissue body)."""
         return in_contact(self.layout(), self.data.ptr)
+
+    def base_moment(self) -> float:
+        """The tool's bending moment at its base (N m): the MJCF's base-moment sensor."""
+        return float(base_moment(self.layout(), self.data.ptr.sensordata))
 
 
 class ForceRejection(base.Task):
