@@ -178,6 +178,10 @@ class Estimated(Controller):
             zh, self._started = self.filter.reset(y, f), True
         if self.full:  # (recorded as the design state it means)
             zh = self.design.C @ zh
+        return self.record(zh)
+
+    def record(self, zh: np.ndarray) -> np.ndarray:
+        """Keep ``zh`` as this sample's estimate of the design state (`estimates`)."""
         self.estimate = zh
         self.estimates.append(zh)
         return zh
@@ -233,11 +237,7 @@ class EstimatedLaw(BatchLaw):
             U = np.array([members[j]._u for j in fast])
             kfs[0].step_rows(Z, U, np.array([kf.f for kf in kfs]), f[fast], yy[fast], out, inn)
             for n, j in enumerate(fast):
-                kf, c, fj = kfs[n], members[j], float(f[j])
-                kf.z, kf.f, kf.innovation = out[n], fj, inn[n]
-                kf.log.append((fj, inn[n]))
-                c.estimate = out[n]
-                c.estimates.append(out[n])
+                members[j].record(kfs[n].accept(out[n], float(f[j]), inn[n]))
             est[fast] = out
         done = set(fast)
         for j, c in enumerate(members):

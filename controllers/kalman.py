@@ -387,17 +387,13 @@ class KalmanFilter:
                 z, inn = np.empty(4), np.empty(self._m)
                 _steady_step(self.z, u, mu, f, y, self.Hs, self.varying, self._G, self.forces,
                              self.gains, z, inn)  # fmt: skip
-                self.z, self.f, self.innovation = z, f, inn
-                self.log.append((f, inn))
-                return z  # (a new array each step)
+                return self.accept(z, f, inn)  # (a new array each step)
         y = np.asarray(y, dtype=float)
         if self.tables is not None:  # one compiled step on the model's tables
             z, inn = np.empty((1, 4)), np.empty((1, self._m))
             self.step_rows(self.z[None], np.array([float(u)]), np.array([self.f]),
                            np.array([float(f)]), y[None], z, inn)  # fmt: skip
-            self.z, self.f, self.innovation = z[0], float(f), inn[0]
-            self.log.append((self.f, self.innovation))
-            return self.z
+            return self.accept(z[0], float(f), inn[0])
         A, B = self.zoh(self.f)
         prior = A @ self.z + B * float(u)
         if self.settings.steady:
@@ -414,6 +410,12 @@ class KalmanFilter:
         self.z = prior + L @ self.innovation
         self.f = float(f)
         return self.z.copy()
+
+    def accept(self, z: np.ndarray, f: float, innovation: np.ndarray) -> np.ndarray:
+        """Take ``z`` as the estimate at force ``f`` after ``innovation`` (logged); return it."""
+        self.z, self.f, self.innovation = z, f, innovation
+        self.log.append((f, innovation))
+        return z
 
     def step_rows(
         self, Z: np.ndarray, U: np.ndarray, F0: np.ndarray, F1: np.ndarray, Y: np.ndarray,
@@ -467,6 +469,13 @@ def _steady_step(z, u, mu, f, y, Hs, varying, G, forces, gains, out, inn):  # pr
     p2 = e[6] * z[1] + e[7] * z[2] + e[8] * z[3] + e[13] * u
     p3 = e[9] * z[1] + e[10] * z[3] + e[14] * u
     prior = np.array([p0, p1, p2, p3])
+    _correct(prior, y, f, forces, Hs, varying, gains, out, inn)
+
+
+@numba.njit(cache=True)
+def _correct(prior, y, f, forces, Hs, varying, gains, out, inn):  # pragma: no cover
+    # The correction both compiled steps share: the output rows and the gain interpolated
+    # at the new force f, the innovation y - H prior (to inn), the estimate (to out).
     i, w = locate(forces, f)
     for m in range(Hs.shape[1]):
         acc = 0.0
@@ -495,15 +504,4 @@ def _table_rows(
             for c in range(4):
                 acc += ((1.0 - w) * Ad[i, r, c] + w * Ad[i + 1, r, c]) * Z[j, c]
             prior[r] = acc
-        k, v = locate(forces, F1[j])
-        for m in range(Hs.shape[1]):
-            acc = 0.0
-            for c in range(4):
-                h = (1.0 - v) * Hs[k, m, c] + v * Hs[k + 1, m, c] if varying[m] else Hs[0, m, c]
-                acc += h * prior[c]
-            inn[j, m] = Y[j, m] - acc
-        for r in range(4):
-            acc = prior[r]
-            for m in range(Hs.shape[1]):
-                acc += ((1.0 - v) * gains[k, r, m] + v * gains[k + 1, r, m]) * inn[j, m]
-            out[j, r] = acc
+        _correct(prior, Y[j], F1[j], forces, Hs, varying, gains, out[j], inn[j])

@@ -183,47 +183,63 @@ def identify(
     rng = np.random.default_rng(s.seed)
     plant = make_plant()
     paper = PaperDesignModel(plant.design_params)
-    Ads, Bds, fits, rows = [], [], [], []
+    per_force = []
     for f in s.forces:
         if progress:
             progress(f"identify: f = {f:g} N")
-        train, test = _split(plant, f, s, rng)
-        Z0, U, Z1 = _stack(train)
-        fit = fit_structured(Z0, U, Z1, s.dt)
-        T0, TU, T1 = _stack(test)
-        pred = T0 @ fit["Ad"].T + np.outer(TU, fit["Bd"])
-        nres = [float(np.linalg.norm(T1[:, r] - pred[:, r]) /
-                      max(np.linalg.norm(T1[:, r] - T1[:, r].mean()), 1e-300)) for r in range(4)]  # fmt: skip
-        model1 = TabulatedDesignModel(np.array([f]), fit["Ad"][None], fit["Bd"][None], s.dt)
-        Ac, _ = model1.continuous(f)
-        a_paper = paper.continuous(1.0)[0][3, 1]  # A[3,1] per newton
-        poles = np.linalg.eigvals(Ac)
-        poles = poles[np.abs(poles) > 1e-6]  # the base's free double integrator sits at 0
-        fits.append({
-            "force": f,
-            "holdout_normalised_residual": dict(zip(_ROWS, nres, strict=True)),
-            "parameters": {r: {"theta": [float(fit["Ad"][i, 1]), 1.96 * float(fit["stderr"][i, 0])],
-                               "thetadot": [float(fit["Ad"][i, 3]), 1.96 * float(fit["stderr"][i, 1])],
-                               "u": [float(fit["Bd"][i]), 1.96 * float(fit["stderr"][i, 2])]}
-                           for i, r in enumerate(_ROWS)},
-            "poles": sorted(([float(p.real), float(p.imag)] for p in poles), key=lambda v: -v[0]),
-            "f_eff": float(Ac[3, 1] / a_paper),
-        })  # fmt: skip
-        Ads.append(fit["Ad"])
-        Bds.append(fit["Bd"])
-        # The base-moment sensor's output row, where the plant has the sensor.
-        Zs = [np.concatenate([Z for Z, _, _ in b]) for b in (train, test)]
-        Ms = [np.concatenate([M for _, _, M in b]) for b in (train, test)]
-        if np.isfinite(Ms[0]).all() and np.isfinite(Ms[1]).all() and np.abs(Ms[0]).max() > 0:
-            out = fit_output(Zs[0], Ms[0], Zs[1], Ms[1])
-            rows.append(out["row"])
-            fits[-1]["outputs"] = {"base-moment": {
-                "row": out["row"].tolist(),
-                "holdout_normalised_residual": out["holdout_normalised_residual"]}}  # fmt: skip
+        per_force.append(_fit_force(f, *_split(plant, f, s, rng), s, paper))
+    return _structured_model(s, per_force, meta)
+
+
+def _fit_force(
+    f: float, train: list, test: list, s: IdentifySettings, paper: PaperDesignModel
+) -> tuple[dict[str, Any], dict[str, Any], np.ndarray | None]:
+    # One force's structured fit: (fit, its report, the base moment's row or None).
+    Z0, U, Z1 = _stack(train)
+    fit = fit_structured(Z0, U, Z1, s.dt)
+    T0, TU, T1 = _stack(test)
+    pred = T0 @ fit["Ad"].T + np.outer(TU, fit["Bd"])
+    nres = [float(np.linalg.norm(T1[:, r] - pred[:, r]) /
+                  max(np.linalg.norm(T1[:, r] - T1[:, r].mean()), 1e-300)) for r in range(4)]  # fmt: skip
+    model1 = TabulatedDesignModel(np.array([f]), fit["Ad"][None], fit["Bd"][None], s.dt)
+    Ac, _ = model1.continuous(f)
+    a_paper = paper.continuous(1.0)[0][3, 1]  # A[3,1] per newton
+    poles = np.linalg.eigvals(Ac)
+    poles = poles[np.abs(poles) > 1e-6]  # the base's free double integrator sits at 0
+    report = {
+        "force": f,
+        "holdout_normalised_residual": dict(zip(_ROWS, nres, strict=True)),
+        "parameters": {r: {"theta": [float(fit["Ad"][i, 1]), 1.96 * float(fit["stderr"][i, 0])],
+                           "thetadot": [float(fit["Ad"][i, 3]), 1.96 * float(fit["stderr"][i, 1])],
+                           "u": [float(fit["Bd"][i]), 1.96 * float(fit["stderr"][i, 2])]}
+                       for i, r in enumerate(_ROWS)},
+        "poles": sorted(([float(p.real), float(p.imag)] for p in poles), key=lambda v: -v[0]),
+        "f_eff": float(Ac[3, 1] / a_paper),
+    }  # fmt: skip
+    # The base-moment sensor's output row, where the plant has the sensor.
+    row = None
+    Zs = [np.concatenate([Z for Z, _, _ in b]) for b in (train, test)]
+    Ms = [np.concatenate([M for _, _, M in b]) for b in (train, test)]
+    if np.isfinite(Ms[0]).all() and np.isfinite(Ms[1]).all() and np.abs(Ms[0]).max() > 0:
+        out = fit_output(Zs[0], Ms[0], Zs[1], Ms[1])
+        row = out["row"]
+        report["outputs"] = {"base-moment": {
+            "row": out["row"].tolist(),
+            "holdout_normalised_residual": out["holdout_normalised_residual"]}}  # fmt: skip
+    return fit, report, row
+
+
+def _structured_model(
+    s: IdentifySettings, per_force: list, meta: dict[str, Any] | None
+) -> TabulatedDesignModel:
+    # The identified model of `_fit_force`'s results, one per force of the settings.
+    rows = [r for _, _, r in per_force if r is not None]
     info = {**(meta or {}), "settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
-            "fit": fits, "method": "structured least squares, one step ahead"}  # fmt: skip
+            "fit": [rep for _, rep, _ in per_force],
+            "method": "structured least squares, one step ahead"}  # fmt: skip
     outputs = {"base-moment": np.array(rows)} if len(rows) == len(s.forces) else {}
-    return TabulatedDesignModel(np.array(s.forces), np.array(Ads), np.array(Bds), s.dt,
+    return TabulatedDesignModel(np.array(s.forces), np.array([f["Ad"] for f, _, _ in per_force]),
+                                np.array([f["Bd"] for f, _, _ in per_force]), s.dt,
                                 "identified", meta=info, outputs=outputs)  # fmt: skip
 
 
@@ -357,6 +373,8 @@ def identify_order(
     t0 = max(lag_max - 1, 0)
     rng = np.random.default_rng(s.seed)
     plant = make_plant()
+    paper = PaperDesignModel(plant.design_params)
+    structured = []  # (order 4's per-force fits: its model, if chosen, from these bursts)
     residual: dict[int, list[float]] = {o: [] for o in orders}
     steerable: dict[int, list[bool]] = {o: [] for o in orders}
     maps: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {o: [] for o in orders if o != 4}
@@ -366,8 +384,8 @@ def identify_order(
         train, test = _split(plant, f, s, rng)
         for o in orders:
             if o == 4:
-                Z0, U, Z1 = _stack(train)
-                fit = fit_structured(Z0, U, Z1, s.dt)
+                structured.append(_fit_force(f, train, test, s, paper))
+                fit = structured[-1][0]
                 steerable[o].append(stabilisable(fit["Ad"], fit["Bd"]))
             else:
                 fit = fit_history(train, (o + 1) // 3)
@@ -395,8 +413,8 @@ def identify_order(
                      f"worst-case holdout free-run residual or below {AUTO_FLOOR:g}"
                      if order == "auto" else "as asked"}  # fmt: skip
     info = {**(meta or {}), "order": table}
-    if chosen == 4:
-        return identify(make_plant, s, info, progress), table
+    if chosen == 4:  # (the same bursts as `identify`'s: the same model)
+        return _structured_model(s, structured, info), table
     lags = (chosen + 1) // 3
     Ad = np.array([a for a, _ in maps[chosen]])
     Bd = np.array([b for _, b in maps[chosen]])
