@@ -212,3 +212,44 @@ def test_gap_cli_and_sweep_report(tmp_path, capsys):
     import pyarrow.parquet as pq
 
     assert pq.read_table(tmp_path / "rep" / "runs.parquet").num_rows == 2
+
+
+def test_a_runs_stability_is_its_closed_loop_on_the_linearised_plant():
+    # `stability = [lo, hi]` in a run: the closed loop's largest eigenvalue magnitude over
+    # the force grid, computed where the run ran; checked here at single forces of the
+    # grid with the linearisation and the gain built afresh.
+    from vaisdc_mj.studies.experiment import config_controller
+    from vaisdc_mj.studies.linearize import closed_loop_radius, controller_gain, linearize_plant
+    from vaisdc_mj.studies.stability import STABILITY_GRID
+    from vaisdc_mj.studies.sweep import build_run
+
+    cfg = {"controller": "lqr", "plant": {"kind": "mujoco", "segments": 3, "base": "clamped"},
+           "scenario": {"preset": "linear", "duration": 0.2}, "stability": [1.0, 4.0]}  # fmt: skip
+    rec = run_one(cfg)
+    assert rec["status"] == "done", rec["error"]
+    st = rec["metrics"]["stability"]
+    assert st["stability_grid"] == {"lo": 1.0, "hi": 4.0, "forces": STABILITY_GRID + 1}
+    compare = build_run(cfg)
+    from vaisdc_mj.sim.plants import make_plant
+
+    plant = make_plant("mujoco", compare.plant_settings)
+    ctrl = config_controller(compare, "lqr", plant)
+    radii = [closed_loop_radius(linearize_plant(plant, f, stepped=False), controller_gain(ctrl, f))
+             for f in (1.0, 4.0)]  # fmt: skip
+    assert max(radii) <= st["closed_loop_spectral_radius"] + 1e-12
+    # The chain's buckling load (about 3 N at N = 3) lies in the range: the paper LQR's
+    # closed loop is unstable below it (the base runs away), stable where it is stiff.
+    assert st["unstable_forces"]["count"] > 0 and st["unstable_forces"]["lo"] == 1.0
+
+
+@pytest.mark.parametrize(
+    "band", [[4.0, 1.0], [0.0, 2.0], [1.0], "1-4", [1.0, float("inf")], [True, 2.0]]
+)
+def test_a_bad_stability_range_is_refused(band):
+    from vaisdc_mj.studies.sweep import build_run
+
+    cfg = {"controller": "lqr", "plant": {"kind": "mujoco", "segments": 1}, "stability": band}
+    with pytest.raises(ConfigError, match="stability="):
+        build_run(cfg)
+    with pytest.raises(ConfigError, match="needs the mujoco plant"):
+        build_run({"controller": "lqr", "stability": [1.0, 2.0]})

@@ -9,7 +9,6 @@ theta on both plants overlaid.
 
 from __future__ import annotations
 
-import functools
 import itertools
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -19,6 +18,8 @@ import numpy as np
 
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
+from vaisdc_mj.studies.stability import chain as stable_chain
+from vaisdc_mj.studies.stability import prepare
 from vaisdc_mj.studies.sweep import build_run, config_hash, read_results, run_sweep
 
 __all__ = [
@@ -291,7 +292,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
         key = (_variant_key(plant), lo, hi)
         if key not in files:
             settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
-            chain = _chain(settings)
+            chain = stable_chain(settings)
             meta = {"plant": plant, "plant_hash": config_hash(plant), "force_range": [lo, hi],
                     "versions": versions(), "code": code_revision()}  # fmt: skip
             model = full_state_model(chain, force_grid(chain, lo, hi, ORACLE_NODES)[0], 0.02, meta)
@@ -306,85 +307,10 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
     return oracles
 
 
-#: Forces of the stability grid over a scenario's range (plus the buckling load in it).
-STABILITY_GRID = 200
-
-
-@functools.lru_cache(maxsize=16)
-def _chain(settings: Any):
-    # One compiled chain per variant for its grid's linearisations (compiling the MJCF
-    # costs about 4x one linearisation).
-    from vaisdc_mj.sim.plants import make_plant
-
-    return make_plant("mujoco", settings)
-
-
-@functools.lru_cache(maxsize=4096)
-def _linearized(settings: Any, f: float):
-    # The same variant's linearisation serves every controller and design row of it (the
-    # continuous model's hold: a 200-force grid per variant costs seconds, not minutes).
-    from vaisdc_mj.studies.linearize import linearize_plant
-
-    return linearize_plant(_chain(settings), f, stepped=False)
-
-
-@functools.lru_cache(maxsize=64)
-def _family(settings: Any, lo: float, hi: float) -> Any:
-    # The variant's linearisation over the grid as a line in f where it is one (the axial
-    # rung: `affine_family`, four linearisations instead of a grid's 200), else None.
-    from vaisdc_mj.studies.linearize import affine_family
-
-    return affine_family(_chain(settings), lo, hi)
-
-
-@functools.lru_cache(maxsize=64)
-def _grid(settings: Any, lo: float, hi: float) -> tuple[float, ...]:
-    # Per variant and range (its bisection for the buckling load serves every row of it).
-    from vaisdc_mj.studies.linearize import force_grid
-
-    return tuple(force_grid(_chain(settings), lo, hi, STABILITY_GRID)[0])
-
-
-def _stability(cfg: dict[str, Any], lo: float, hi: float) -> dict[str, Any]:
-    """The closed loop on the plant linearised over the scenario's force range.
-
-    `STABILITY_GRID` forces evenly over ``[lo, hi]`` plus the plant's buckling load
-    when it lies there (bisection), so a band of instability narrower than the grid's
-    spacing around that load is not stepped over. Returns the largest closed-loop
-    eigenvalue magnitude, the forces where it exceeds 1 by more than
-    `vaisdc_mj.studies.linearize.NEUTRAL` (their range and count), and
-    the grid; the radius is None for a controller whose law has memory (PID).
-    """
-    from vaisdc_mj.sim.plants import plant_settings
-    from vaisdc_mj.studies.experiment import config_controller
-    from vaisdc_mj.studies.linearize import NEUTRAL, closed_loop_radius, controller_gain
-    from vaisdc_mj.studies.sweep import build_run
-
-    settings = plant_settings("mujoco", {k: v for k, v in cfg["plant"].items() if k != "kind"})
-    plant = _chain(settings)
-    compare = build_run(cfg)
-    ctrl = config_controller(compare, cfg["controller"], plant)
-    forces = _grid(settings, lo, hi)
-    line = _family(settings, min(forces), max(forces))
-    radius = []
-    for f in forces:
-        K = controller_gain(ctrl, float(f))
-        if K is None:
-            radius = None
-            break
-        lin = line(float(f)) if line is not None else _linearized(settings, float(f))
-        radius.append(closed_loop_radius(lin, K))
-    bad = [] if radius is None else [f for f, r in zip(forces, radius, strict=True)
-                                     if r > 1.0 + NEUTRAL]  # fmt: skip
-    return {
-        "closed_loop_spectral_radius": None if radius is None else max(radius),
-        "unstable_forces": {
-            "count": len(bad),
-            "lo": min(bad, default=None),
-            "hi": max(bad, default=None),
-        },  # fmt: skip
-        "stability_grid": {"lo": lo, "hi": hi, "forces": len(forces)},
-    }
+def _stability(row: dict[str, Any]) -> dict[str, Any]:
+    # The run's closed loop over its force range, computed where it ran (`close_study`
+    # gives every closure run its ``stability`` range: `vaisdc_mj.studies.stability`).
+    return row["metrics"]["stability"]
 
 
 def _remaining(iae: float, iae_oracle: float | None, iae_paper_designed: float) -> float | None:
@@ -416,7 +342,6 @@ def closure_rows(
     oracles: dict[str, dict[str, Any] | None] = {}  # (one oracle serves every controller's row)
     for pr, cr, orow in zip(paper_rows, closed_rows, oracle_rows, strict=True):
         cfg = pr["config"]
-        lo, hi = _force_range(cfg)
         variant = {"segments": cfg["plant"]["segments"], "base": base_label(cfg["plant"]),
                    "tissue": cfg["plant"].get("tissue", ChainSettings().tissue)}  # fmt: skip
         if pr["status"] != "done" or cr["status"] != "done":
@@ -432,7 +357,7 @@ def closure_rows(
         d_pd = pr["metrics"]["plant"]["iae"] - ref
         key = "" if orow is None else orow["hash"]
         if key not in oracles:
-            oracles[key] = _oracle(orow, lo, hi)
+            oracles[key] = _oracle(orow)
         oracle = oracles[key]
         iae_or = None if oracle is None else oracle["iae"]
         for design, row in (("paper", pr), ("identified", cr)):
@@ -450,12 +375,12 @@ def closure_rows(
                 "oracle": oracle,
                 "remaining_against_oracle": None if design == "paper" else
                     _remaining(m["iae"], iae_or, pr["metrics"]["plant"]["iae"]),
-                **_stability(row["config"], lo, hi),
+                **_stability(row),
             })  # fmt: skip
     return out
 
 
-def _oracle(row: dict[str, Any] | None, lo: float, hi: float) -> dict[str, Any] | None:
+def _oracle(row: dict[str, Any] | None) -> dict[str, Any] | None:
     # The oracle's run (`oracle_runs`): its metrics and its closed loop over the grid.
     if row is None:
         return None
@@ -465,7 +390,7 @@ def _oracle(row: dict[str, Any] | None, lo: float, hi: float) -> dict[str, Any] 
     return {"iae": m["iae"], "settling_time": m["settling_time"], "stable": m["stable"],
             "energy": m["energy"], "contact_kept": m.get("contact_kept"),
             "design_file": row["config"]["design"]["file"],
-            **_stability(row["config"], lo, hi)}  # fmt: skip
+            **_stability(row)}  # fmt: skip
 
 
 def _unstable_cell(r: dict[str, Any]) -> str:
@@ -573,7 +498,14 @@ def close_study(
 
         check_transfer(runs, variant_label)
     from vaisdc_mj.model.provenance import write_json
+    from vaisdc_mj.sim.plants import plant_settings
 
+    # Every run's closed loop over its scenario's forces, computed where it runs (the
+    # grids built here first, for the sweep's forked workers to inherit).
+    runs = [{**c, "stability": list(_force_range(c))} for c in runs]
+    for plant, band in {(config_hash(c["plant"]), tuple(c["stability"])): (c["plant"], c["stability"])
+                        for c in runs}.values():  # fmt: skip
+        prepare(plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"}), *band)
     md = gap_study(runs, out, title, workers=workers, progress=step,
                    allow_env_change=allow_env_change)  # fmt: skip
     closed = close_runs(runs, out, identify_settings, progress, order)
@@ -598,7 +530,8 @@ def close_study(
 
         if progress:
             progress("the transfer matrix: each plant's redesign on every plant")
-        tmd, _ = transfer_study(closed, out, variant_label, workers=workers, step=step,
+        designs = [{k: v for k, v in c.items() if k != "stability"} for c in closed]
+        tmd, _ = transfer_study(designs, out, variant_label, workers=workers, step=step,
                                 allow_env_change=allow_env_change)  # fmt: skip
         with md.open("a") as fh:
             fh.write("\n" + tmd.read_text())

@@ -425,19 +425,19 @@ def _dataset_quietly(folder: Path) -> Path:
     return folder / "dataset.npz"
 
 
-def _vae_quietly(folder: Path) -> Path:
-    return ensure_checkpoint(folder, "vae", _background_say)
+def _checkpoint_quietly(folder: Path, name: str) -> Path:
+    return ensure_checkpoint(folder, name, _background_say)
 
 
 def start_vae(folder: Path):
-    """The VAE's dataset, then its training, in a worker process of their own, started now.
+    """The VAE's dataset, then the VAE's and the MLP's training, in a worker of their own.
 
-    Returns ``(dataset, vae)`` futures (``.result()`` waits). They are most of the main
-    job's time and need none of its other stages, so they run on the second core while
-    those run; the MLP, which needs the dataset only, trains in this process at the VAE
-    stage, beside the VAE's last epochs. Training is seeded and single-threaded, so the
-    checkpoints are the same bytes as in one process. The worker dies with this process
-    (`vaisdc_mj.studies.fanout.die_with_parent`).
+    Started now. Returns ``(dataset, vae, mlp)`` futures (``.result()`` waits). They are most of the
+    main job's time and need none of its other stages, so they run on the second core
+    while those run (the MLP had trained in this process at the VAE stage, with the
+    second core idle: 46 s of the main job's 272 s). Training is seeded and
+    single-threaded, so the checkpoints are the same bytes as in one process. The worker
+    dies with this process (`vaisdc_mj.studies.fanout.die_with_parent`).
     """
     import multiprocessing as mp
     import os
@@ -448,8 +448,10 @@ def start_vae(folder: Path):
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=die_with_parent,
                                initargs=(os.getpid(),))  # fmt: skip
-    jobs = (pool.submit(_dataset_quietly, folder), pool.submit(_vae_quietly, folder))
-    pool.shutdown(wait=False)  # the worker ends with its two jobs
+    jobs = (pool.submit(_dataset_quietly, folder),
+            pool.submit(_checkpoint_quietly, folder, "vae"),
+            pool.submit(_checkpoint_quietly, folder, "mlp"))  # fmt: skip
+    pool.shutdown(wait=False)  # the worker ends with its three jobs
     return jobs
 
 
@@ -491,7 +493,7 @@ def make_report(
 
     out.mkdir(parents=True, exist_ok=True)
     vae_folder = Path("results/vae") if vae_dir is None else vae_dir
-    data_job, vae_job = start_vae(vae_folder)
+    data_job, vae_job, mlp_job = start_vae(vae_folder)
     parts = [
         "# vaisdc-mj report: the paper model\n",
         "Controllers designed on the linearised model, run on the nonlinear paper model "
@@ -544,10 +546,9 @@ def make_report(
         parts.append(render_clip(clip, out, seed=seed, progress=progress, design=clamped))
     next_stage()
     vae_data = data_job.result()
-    mlp_ckpt = ensure_checkpoint(vae_folder, "mlp", progress)  # beside the VAE's training
-    if progress and not vae_job.done():
-        progress("waiting for the VAE's training (in the background)")
-    vae_ckpt = vae_job.result()
+    if progress and not mlp_job.done():
+        progress("waiting for the VAE's and the MLP's training (in the background)")
+    vae_ckpt, mlp_ckpt = vae_job.result(), mlp_job.result()
     next_stage()
     rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data,
                  mlp=mlp_ckpt)  # fmt: skip

@@ -61,6 +61,7 @@ _RUN_KEYS = {
     "controllers",
     "metrics",
     "design",
+    "stability",
 }
 
 
@@ -193,7 +194,20 @@ def build_run(cfg: Mapping[str, Any]):
         for k, v in cfg.items()
         if k in ("model", "scenario", "plant", "controllers", "metrics", "design")
     }
-    return config_from_mapping(doc, controllers=(name,), seed=seed)
+    compare = config_from_mapping(doc, controllers=(name,), seed=seed)
+    band = cfg.get("stability")
+    if band is not None:
+        ok = (isinstance(band, list | tuple) and len(band) == 2
+              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in band)
+              and 0 < band[0] < band[1] < math.inf)  # fmt: skip
+        if not ok:
+            raise ConfigError(f"stability={band!r}; expected [lo, hi] forces in N, 0 < lo < hi")
+        if compare.plant != "mujoco":
+            raise ConfigError(
+                f"stability={band!r} needs the mujoco plant (its linearisation), not "
+                f"{compare.plant!r}"
+            )
+    return compare
 
 
 def run_one(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -218,8 +232,17 @@ def _failed(e: Exception, wall: float) -> dict[str, Any]:
 
 
 def _with_gap(cfg: Mapping[str, Any], compare: Any, plant_metrics: dict, plant: dict, tr: Any):
-    """A run's metrics, with its paper-plant twin and the gap for a MuJoCo run with ``gap``."""
+    """A run's metrics, with its paper-plant twin and the gap for a MuJoCo run with ``gap``.
+
+    With ``stability = [lo, hi]``, also its closed loop's stability over those forces
+    (`vaisdc_mj.studies.stability`: here, where its controller's tables are built).
+    """
     out: dict[str, Any] = {"plant": plant_metrics}
+    if cfg.get("stability") is not None:
+        from vaisdc_mj.studies.stability import closed_loop_stability
+
+        lo, hi = cfg["stability"]
+        out["stability"] = closed_loop_stability(compare, float(lo), float(hi))
     gap = cfg.get("gap", compare.plant == "mujoco")
     if gap and compare.plant == "mujoco":
         import dataclasses
