@@ -61,8 +61,9 @@ def _series(mu_per_f: float, forces: np.ndarray, G: np.ndarray, ent: np.ndarray)
             for p in range(K - 1, -1, -1):
                 acc = acc * m + G[p, e]
             ent[k, e] = acc
-    for k in range(rows, Np):
-        ent[k, :] = ent[0, :]
+    for k in range(rows, Np):  # (loops, not slices: a slice copy compiles numba's
+        for e in range(ent.shape[1]):  # shape-error formatting, seconds per fresh clone)
+            ent[k, e] = ent[0, e]
     return True
 
 
@@ -82,14 +83,16 @@ def _condense(
     # H (upper triangle, without R) and F of the module docstring.
     Np = ent.shape[0]
     A = np.zeros((4, 4))
-    Phi = np.eye(4)
+    Phi = np.zeros((4, 4))  # the identity (np.eye compiles for a second here)
+    for i in range(4):
+        Phi[i, i] = 1.0
     G = np.zeros((4, nc))
     T = np.zeros(4)
     Tm = np.zeros((4, 4))
     QG = np.zeros((4, nc))
     QPhi = np.zeros((4, 4))
-    H[:, :] = 0.0
-    F[:, :] = 0.0
+    H.fill(0.0)
+    F.fill(0.0)
     for k in range(Np):
         A[0, 0] = ent[k, 0]
         A[0, 1] = ent[k, 1]
@@ -118,7 +121,9 @@ def _condense(
                     + A[i, 2] * Phi[2, j]
                     + A[i, 3] * Phi[3, j]
                 )
-        Phi[:, :] = Tm
+        for i in range(4):
+            for j in range(4):
+                Phi[i, j] = Tm[i, j]
         W = QN if k == Np - 1 else Q
         for i in range(4):
             for j in range(jn):
@@ -252,7 +257,8 @@ def _step(
         if series and not _series(mu_per_f, forces, Gc, ent):
             last_f[0] = np.nan
             return 2
-        last_f[:n] = forces[:n]
+        for k in range(n):
+            last_f[k] = forces[k]
         cond = _write_qp(ent, forces[n - 1], terminal, tf, tP, Q, R, D, Pdata, Fs)
         code = 1 if cond <= COND_MAX else 3
     _linear_cost(Fs, z, q_lin, q)

@@ -46,7 +46,15 @@ def locate(fs: np.ndarray, f: float) -> tuple[int, float]:  # pragma: no cover
         return 0, 0.0
     if f >= fs[n - 1]:
         return n - 2, 1.0
-    i = np.searchsorted(fs, f, side="right") - 1
+    # np.searchsorted(fs, f, side="right") - 1, as a loop (it compiles 5x faster)
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if fs[mid] <= f:
+            lo = mid + 1
+        else:
+            hi = mid
+    i = lo - 1
     return i, (f - fs[i]) / (fs[i + 1] - fs[i])
 
 
