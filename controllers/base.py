@@ -32,8 +32,8 @@ class Observation:
             controllers with ``full_state`` (the oracle), noise-free; None otherwise or
             when the plant offers none.
         y: What the sensor channels read (``vaisdc_mj.sim.sensors.CHANNELS`` order:
-            encoder, chord, base-moment, touch), for controllers with ``sensors``; None
-            otherwise.
+            encoder, chord, base-moment, touch, curvature-1 to -3), for controllers with
+            ``sensors``; None otherwise.
         y_fresh: Which channels took a new sample at this instant (the others hold
             their last one); None with ``y``.
     """

@@ -56,15 +56,21 @@ __all__ = [
 
 #: Sensors of the state the filter can use: ``encoder``, the base position; ``chord``, the
 #: chord angle (curvature integrated along the tool, as fibre Bragg gratings give it);
-#: ``base-moment``, the bending moment at the base (a strain gauge). Each is its channel's
-#: index in a reading ``y`` (`vaisdc_mj.sim.sensors.CHANNELS`, the same order).
-SENSORS: dict[str, int] = {"encoder": 0, "chord": 1, "base-moment": 2}
+#: ``base-moment``, the bending moment at the base (a strain gauge); ``curvature-1`` to
+#: ``-3``, the mean curvature over each third of the tool (fibre Bragg gratings, base
+#: first). Each is its channel's index in a reading ``y`` (`vaisdc_mj.sim.sensors.CHANNELS`,
+#: the same order; index 3 is the touch force).
+SENSORS: dict[str, int] = {"encoder": 0, "chord": 1, "base-moment": 2, "curvature-1": 4,
+                           "curvature-2": 5, "curvature-3": 6}  # fmt: skip
 #: The tip's contact force: what the schedule reads (``f_measured``), not an output of z.
 FORCE_SENSOR = "touch"
 #: Each sensor's default noise standard deviation: an encoder's 0.1 mm; 2 mrad for a chord
 #: angle integrated from fibre Bragg gratings' curvature; 1 mN m for a strain gauge at the
-#: base (about 0.7 mrad of chord angle at the N = 10 chain's 1.4 N m/rad).
-SENSOR_STD: dict[str, float] = {"encoder": 1e-4, "chord": 2e-3, "base-moment": 1e-3}
+#: base (about 0.7 mrad of chord angle at the N = 10 chain's 1.4 N m/rad); 0.01 1/m for a
+#: grating's curvature (about 2 mrad of chord angle at the base third's 5 (1/m)/rad).
+SENSOR_STD: dict[str, float] = {"encoder": 1e-4, "chord": 2e-3, "base-moment": 1e-3,
+                                **dict.fromkeys(("curvature-1", "curvature-2", "curvature-3"),
+                                                1e-2)}  # fmt: skip
 _STATE = ("x", "theta", "xdot", "thetadot")
 # The structural entries of Ad in the series' order (controllers.horizon_model.AD_PATTERN).
 _II = (0, 0, 0, 0, 1, 1, 2, 2, 2, 3, 3)
@@ -140,7 +146,7 @@ class KalmanSettings:
             if row is None:
                 raise ConfigError(
                     f"the {model.kind} design model has no output row for the {s} sensor "
-                    f"(the paper's model is a pinned rigid link: no moment at its base); "
+                    f"(the paper's model is a pinned rigid link: no base moment, no bending); "
                     f"use a design model identified from the plant (vaisdc-mj identify), or "
                     f"the sensors {', '.join(STATE_SENSORS)}"
                 )

@@ -372,8 +372,10 @@ def test_the_sensing_study_has_the_output_feedback_oracle(tmp_path, capsys):
     assert main([*args, "--oracle", str(lin / "full_state_model.json"), "--out", str(out)]) == 0
     rec = json.loads((out / "sensing.json").read_text())
     rows = {r["sensing"]: r for r in rec["rows"] if r["design"] == "oracle"}
+    # (N = 2 has no middle curvature station: the set of all three is left out)
     assert set(rows) == {"full state (x noise-free)", "encoder", "encoder, base-moment",
-                         "encoder, chord", "encoder, chord, base-moment"}  # fmt: skip
+                         "encoder, curvature-1", "encoder, chord",
+                         "encoder, chord, base-moment"}  # fmt: skip
     assert rows["full state (x noise-free)"]["unstable"] == 0
     assert rows["encoder, chord"]["over_full_state"] < 1.5 and "oracle" in rec["smallest_enough"]
 
@@ -402,3 +404,113 @@ def test_a_suite_task_offers_the_base_moment_batched_as_one_at_a_time(identified
                      design=identified, batch=b)[0] for b in (True, False)]  # fmt: skip
     a, b = (json.dumps(r["per_episode"], sort_keys=True) for r in runs)
     assert a == b and all(e["return"] > 0 for e in runs[0]["per_episode"])
+
+
+def _gauges(m):
+    # Each curvature station's gauge [a, b] (m) as the MJCF records it, None where absent.
+    out = []
+    for j in (1, 2, 3):
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, f"curvature_{j}_gauge")
+        out.append(None if i < 0 else m.numeric(f"curvature_{j}_gauge").data.tolist())
+    return out
+
+
+@pytest.mark.parametrize(
+    "kw, stations",
+    [({"segments": 10}, 3), ({"segments": 10, "base": "free"}, 3), ({"segments": 1}, 1),
+     ({"segments": 2}, 2)],
+)  # fmt: skip
+def test_curvature_stations_read_the_mean_curvature_over_their_gauges(kw, stations):
+    # A hinge angle is its element's integrated curvature, so a station reads the sum of
+    # its gauge's hinge angles over the gauge's length; the gauges tile the tool (less a
+    # free base's pin, which does not bend). Physics unchanged: the tendons carry no force.
+    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.sim.plants.chain import curvature
+
+    plant = MujocoPlant(plant_settings("mujoco", kw))
+    m, d, lay = plant.model, plant.data, plant.layout
+    gauges = _gauges(m)
+    assert sum(g is not None for g in gauges) == stations
+    spans = [g for g in gauges if g is not None]
+    assert all(a < b for a, b in spans) and spans[-1][1] == pytest.approx(L)
+    assert all(p[1] == pytest.approx(q[0]) for p, q in zip(spans[:-1], spans[1:], strict=False))
+    free = kw.get("base") == "free"
+    assert spans[0][0] == (pytest.approx(lay.lengths[0] / 2) if free else 0.0)
+    q = np.random.default_rng(1).normal(0.0, 0.05, lay.segments)
+    d.qpos[lay.hinge_q] = q
+    mujoco.mj_forward(m, d)
+    c = curvature(lay, d.sensordata)
+    lengths = np.array([0.0 if g is None else g[1] - g[0] for g in gauges])
+    assert np.isnan(c).sum() == 3 - stations
+    assert np.nansum(c * lengths) == pytest.approx(q[1:].sum() if free else q.sum(), rel=1e-12)
+    # The hinges' positions put each in the gauge that holds its element's midpoint.
+    s = lay.hinge_positions
+    assert all(a - 1e-12 <= s[i] <= b + 1e-12 for i in range(1 if free else 0, lay.segments)
+               for a, b in [next(g for g in spans if g[0] - 1e-12 <= s[i] <= g[1] + 1e-12)])  # fmt: skip
+    assert m.ntendon == stations and all(m.tendon_stiffness == 0) and all(m.tendon_damping == 0)
+
+
+def test_the_identified_curvature_rows_are_the_beam_columns_shape(identified):
+    # The beam-column of the base-moment test (axial f, lateral tip load P) bends with
+    # kappa(s) = P sin(k (L - s)) / (EI k cos kL); with theta = delta / L, a gauge [a, b]
+    # reads on average kappa / theta = k L (cos k(L - b) - cos k(L - a)) /
+    # ((b - a)(sin kL - kL cos kL)) (3 (L - s) / L^2 at f -> 0). The identified rows,
+    # fitted from dynamic bursts, must match it below the buckling load.
+    gauges = _gauges(MujocoPlant(ChainSettings(segments=10)).model)
+    for f in (0.5, 1.0, 2.0):
+        k = math.sqrt(f / EI)
+        for j, (a, b) in enumerate(gauges, start=1):
+            beam = k * L * (math.cos(k * (L - b)) - math.cos(k * (L - a))) / (
+                (b - a) * (math.sin(k * L) - k * L * math.cos(k * L)))  # fmt: skip
+            row = identified.output_row(f"curvature-{j}", f)
+            assert row[0] == row[2] == 0.0
+            assert row[1] == pytest.approx(beam, rel=0.02), (f, j)
+    # Two entries of z explain the base third to 3% of its holdout variation; towards the
+    # tip, where the higher modes show, to 10% (measured 0.2-2.7% and 1.9-10%).
+    res = [[fit["outputs"][f"curvature-{j}"]["holdout_normalised_residual"] for j in (1, 2, 3)]
+           for fit in identified.meta["fit"]]  # fmt: skip
+    assert max(r[0] for r in res) < 0.05 and max(max(r) for r in res) < 0.15
+    assert PaperDesignModel().output_row("curvature-1", 1.0) is None
+
+
+def test_the_lqg_on_a_curvature_station_holds_the_chain_batched_as_one_at_a_time(identified):
+    # The encoder and the base third's grating (noise 0.01 1/m): the LQG holds
+    # the clamped chain; a batch's readings equal one-at-a-time runs bit for bit; a plant
+    # without the station (N = 1 has the middle one only) is a one-line refusal.
+    from vaisdc_mj.sim.plants import plant_settings
+
+    models = (("curvature-1", SensorModel(std=1e-2)),)
+    scs = [get_scenario("runout", seed=s) for s in (1, 3)]
+    scs = [type(sc)(**{**sc.__dict__, "sensors": models}) for sc in scs]
+    settings = ChainSettings(segments=10)
+    opts = {"kalman": {"sensors": ["encoder", "curvature-1"]}}
+    one = [simulate(MujocoPlant(settings), make_controller("lqg", identified, DT, opts), sc)
+           for sc in scs]  # fmt: skip
+    assert all(t.completed and np.max(np.abs(t.z[-50:, 1])) < 0.05 for t in one)
+    assert np.isfinite(one[0].readings[:, CHANNELS.index("curvature-3")]).all()
+    batch = simulate_batch(settings, [make_controller("lqg", identified, DT, opts)
+                                      for _ in scs], scs)  # fmt: skip
+    for a, b in zip(one, batch, strict=True):
+        assert a.z.tobytes() == b.z.tobytes() and a.readings.tobytes() == b.readings.tobytes()
+    short = MujocoPlant(plant_settings("mujoco", {"segments": 1}))
+    with pytest.raises(ConfigError, match="reads the curvature-1 sensor; this plant has none"):
+        simulate(short, make_controller("lqg", identified, DT, opts), scs[0])
+
+
+def test_a_full_linearisations_curvature_rows_are_its_stations_readings():
+    # The rows the oracle's filter reads (`full_state_rows`) against the MJCF sensors at a
+    # bent state: exact, the stations being linear in the hinge angles.
+    from vaisdc_mj.sim.plants.chain import curvature
+    from vaisdc_mj.studies.linearize import full_state_rows, linearize_plant
+
+    plant = MujocoPlant(ChainSettings(segments=4))
+    lin = linearize_plant(plant, 1.0)
+    rows = full_state_rows(lin, plant)
+    assert {"curvature-1", "curvature-2", "curvature-3"} <= set(rows)
+    m, d, lay = plant.model, plant.data, plant.layout
+    d.qpos[lay.hinge_q] = [0.03, -0.02, 0.05, 0.01]
+    d.qvel[lay.hinge_v] = [0.4, 0.1, -0.3, 0.2]
+    mujoco.mj_forward(m, d)
+    dx = plant.full_state() - lin.x0
+    got = [rows[f"curvature-{j}"] @ dx for j in (1, 2, 3)]
+    np.testing.assert_allclose(got, curvature(lay, d.sensordata), rtol=1e-12, atol=1e-15)

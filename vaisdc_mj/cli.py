@@ -144,7 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument(
         "--sensors", default=None,
         help="what the estimating controllers (lqg, lqg-encoder, mpc-kf) read: encoder, chord, "
-        "base-moment (a design model identified from the plant), touch (the force, always read)",
+        "base-moment, curvature-1, curvature-2, curvature-3 (these need a design model "
+        "identified from the plant), touch (the force, always read)",
     )  # fmt: skip
 
     a = sub.add_parser("claims", help="audit the paper's headline claims on the paper model")

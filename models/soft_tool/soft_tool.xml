@@ -25,6 +25,10 @@
     <numeric name="tool_mass" data="0.001"/>
     <!-- Armature of each hinge = k (armature_time)^2: keeps internal modes below 1/armature_time. -->
     <numeric name="armature_time" data="0.004"/>
+    <!-- Curvature stations (fibre Bragg gratings) along the tool, each over its k-th of the
+         length: the generator writes one fixed tendon and tendonpos sensor per station
+         (README.md, "Sensors"). -->
+    <numeric name="curvature_stations" data="3"/>
     <!-- Default number of segments when none is asked for. -->
     <numeric name="segments" data="10"/>
   </custom>

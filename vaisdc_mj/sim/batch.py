@@ -28,6 +28,7 @@ from vaisdc_mj.sim.plants.chain import (
     base_moment,
     chord_batch,
     contact_from_xpos,
+    curvature,
 )
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
 from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant, state_indices
@@ -178,7 +179,8 @@ def simulate_batch(
         x = chain.full_states(ids, qi, vi) if loop.wants_full_state else None
         loop.record(ids, t1, chain.states(ids), f1, chain.measured_forces(ids, f1),
                     contact=chain.contacts(ids), x=x,
-                    base_moment=base_moment(lay, chain.sensordata[ids]))  # fmt: skip
+                    base_moment=base_moment(lay, chain.sensordata[ids]),
+                    curvature=curvature(lay, chain.sensordata[ids]))  # fmt: skip
     return loop.results(describe)
 
 

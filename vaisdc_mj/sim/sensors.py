@@ -8,7 +8,11 @@ The channels (`CHANNELS`) and where each comes from:
 - ``base-moment``: the tool's bending moment at its base (N m), a strain gauge there:
   the MJCF ``torque`` sensor at the base hinge (0 on the paper plant, a pinned link);
 - ``touch``: the tip's contact force (N), the MJCF ``touch`` sensor: the force every
-  controller's schedule reads (``f_measured``).
+  controller's schedule reads (``f_measured``);
+- ``curvature-1`` ... ``curvature-3``: fibre Bragg gratings, each the mean curvature
+  (1/m) over its third of the tool, base first: the MJCF's ``tendonpos`` sensors on
+  fixed tendons that sum the hinge angles of each gauge (0 on the paper plant, a rigid
+  link; NaN where a chain has no hinge in a gauge).
 
 ``encoder`` and ``chord`` read the observation's ``x`` and ``theta``, with the
 scenario's ``sensor_noise`` (the noise full-state controllers see too), and ``touch``
@@ -37,12 +41,25 @@ import numpy as np
 
 from vaisdc_mj.model.errors import ConfigError
 
-__all__ = ["CHANNELS", "UNITS", "SensorModel", "SensorBank", "sensor_models"]
+__all__ = [
+    "CHANNELS",
+    "CURVATURE",
+    "CURVATURE_STATIONS",
+    "UNITS",
+    "SensorModel",
+    "SensorBank",
+    "sensor_models",
+]
 
+#: Curvature stations along the tool (the MJCF's ``curvature_stations``, at most).
+CURVATURE_STATIONS = 3
+#: The curvature stations' channels, base first.
+CURVATURE: tuple[str, ...] = tuple(f"curvature-{j}" for j in range(1, CURVATURE_STATIONS + 1))
 #: The sensor channels, in the order of a reading ``y``.
-CHANNELS: tuple[str, ...] = ("encoder", "chord", "base-moment", "touch")
+CHANNELS: tuple[str, ...] = ("encoder", "chord", "base-moment", "touch", *CURVATURE)
 #: Each channel's unit.
-UNITS: dict[str, str] = {"encoder": "m", "chord": "rad", "base-moment": "N m", "touch": "N"}
+UNITS: dict[str, str] = {"encoder": "m", "chord": "rad", "base-moment": "N m", "touch": "N",
+                         **dict.fromkeys(CURVATURE, "1/m")}  # fmt: skip
 
 
 @dataclass(frozen=True)

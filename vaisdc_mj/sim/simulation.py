@@ -34,7 +34,7 @@ from controllers.base import BatchLaw, ControlInfo, Controller, Observation
 from vaisdc_mj.model.errors import ConfigError, NumericalError
 from vaisdc_mj.sim.plants.base import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
-from vaisdc_mj.sim.sensors import CHANNELS, SensorBank
+from vaisdc_mj.sim.sensors import CHANNELS, CURVATURE, CURVATURE_STATIONS, SensorBank
 
 __all__ = ["Trajectory", "Step", "ClosedLoop", "simulate"]
 
@@ -256,6 +256,7 @@ class ClosedLoop:
             for sc, c in zip(scenarios, self.controllers, strict=True)
         ]
         self.moment = np.full(n, np.nan)  # the base moment of the current sample
+        self.curv = np.full((n, CURVATURE_STATIONS), np.nan)  # and the curvature stations'
         # (the readings are kept only for a loop with channels)
         self.readings = np.full((n, s if any(b is not None for b in self.banks) else 0,
                                  len(CHANNELS)), np.nan)  # fmt: skip
@@ -291,9 +292,14 @@ class ClosedLoop:
         self.now_x[i] = state.x
         if state.base_moment is not None:
             self.moment[i] = state.base_moment
-        elif "base-moment" in self.controllers[i].sensors:
+        if state.curvature is not None:
+            self.curv[i] = state.curvature
+        missing = [c for c, v in zip(("base-moment", *CURVATURE), (self.moment[i], *self.curv[i]),
+                                     strict=True) if np.isnan(v)]  # fmt: skip
+        read = [c for c in missing if c in self.controllers[i].sensors]
+        if read:
             raise ConfigError(
-                f"{self.controllers[i].name or 'the controller'} reads the base-moment sensor; "
+                f"{self.controllers[i].name or 'the controller'} reads the {read[0]} sensor; "
                 "this plant has none"
             )
 
@@ -323,7 +329,8 @@ class ClosedLoop:
             f[j] = f[j] + float(self.rngs[i].normal(0.0, 1.0)) * self.scenarios[i].force_noise
         for j in self._sensed:  # the channels through their models (touch: the force read)
             i = int(ids[j])
-            y, self.fresh[i] = self.banks[i].read((z[j, 0], z[j, 1], self.moment[i], f[j]))
+            y, self.fresh[i] = self.banks[i].read((z[j, 0], z[j, 1], self.moment[i], f[j],
+                                                    *self.curv[i]))  # fmt: skip
             self.readings[i, p] = y
             f[j] = y[3]
         self.fm[sel, p] = f
@@ -466,6 +473,7 @@ class ClosedLoop:
         ended: Mapping[int, str] | None = None,
         x: np.ndarray | None = None,
         base_moment: np.ndarray | None = None,
+        curvature: np.ndarray | None = None,
     ) -> None:
         """Store the states the plants of the running episodes reached with the last commands.
 
@@ -482,6 +490,8 @@ class ClosedLoop:
             x: Their full states (len(ids), nx), kept when a controller reads them.
             base_moment: Their tools' bending moments at the base (N m), the
                 base-moment channel's signal (None: the plant has no such sensor).
+            curvature: Their curvature stations' readings (len(ids), stations), 1/m
+                (None: the plant has none).
         """
         if len(ids) != self._running.size:
             raise ValueError(f"record of {len(ids)} episodes; {self._running.size} are running")
@@ -490,6 +500,8 @@ class ClosedLoop:
         self.now_fm[sel] = f_measured
         if base_moment is not None:
             self.moment[sel] = base_moment
+        if curvature is not None:
+            self.curv[sel] = curvature
         if x is not None and self.wants_full_state:
             for j, i in enumerate(np.asarray(ids).tolist()):
                 self.now_x[i] = x[j]
@@ -625,5 +637,6 @@ def simulate(
             ended={0: str(why)} if why else None,
             x=None if state.x is None else state.x[None, :],
             base_moment=None if state.base_moment is None else np.array([state.base_moment]),
+            curvature=None if state.curvature is None else state.curvature[None, :],
         )
     return loop.result(0, plant.describe())

@@ -35,6 +35,7 @@ from vaisdc_mj.model.design import PaperDesignModel, TabulatedDesignModel
 from vaisdc_mj.model.errors import ConfigError, check_positive
 from vaisdc_mj.sim.plants.base import Plant
 from vaisdc_mj.sim.scenarios import ConstantForce, Scenario
+from vaisdc_mj.sim.sensors import CURVATURE
 
 __all__ = [
     "IdentifySettings",
@@ -130,15 +131,22 @@ def _stack(bursts):
     return Z0, np.concatenate([U for _, U, _ in bursts]), Z1
 
 
-def _moment(state: Any) -> float:
-    return math.nan if state.base_moment is None else float(state.base_moment)
+#: The sensors beyond z whose output rows `identify` fits where the plant has them.
+GAUGES: tuple[str, ...] = ("base-moment", *CURVATURE)
+
+
+def _moment(state: Any) -> np.ndarray:
+    # The readings of `GAUGES` (NaN where the plant has no such sensor).
+    m = math.nan if state.base_moment is None else float(state.base_moment)
+    c = np.full(len(CURVATURE), np.nan) if state.curvature is None else state.curvature
+    return np.concatenate([[m], c])
 
 
 def fit_output(Z: np.ndarray, y: np.ndarray, Zt: np.ndarray, yt: np.ndarray) -> dict[str, Any]:
     """Least squares of a sensor's reading ``y = c1 theta + c3 thetadot`` (no x, xdot).
 
-    The bending moment at the base depends on the tool's shape, not on where the base
-    is or how fast it moves (translation and Galilean invariance, as `fit_structured`'s
+    The bending moment at the base and a gauge's curvature depend on the tool's shape,
+    not on where the base is or how fast it moves (translation and Galilean invariance, as `fit_structured`'s
     rows). Returns the row ``c`` (4,) and the holdout's normalised residual
     ``||yt - Zt c|| / ||yt - mean||`` on ``(Zt, yt)``.
     """
@@ -193,8 +201,9 @@ def identify(
 
 def _fit_force(
     f: float, train: list, test: list, s: IdentifySettings, paper: PaperDesignModel
-) -> tuple[dict[str, Any], dict[str, Any], np.ndarray | None]:
-    # One force's structured fit: (fit, its report, the base moment's row or None).
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray]]:
+    # One force's structured fit: (fit, its report, the output rows of the plant's
+    # sensors beyond z: `GAUGES`).
     Z0, U, Z1 = _stack(train)
     fit = fit_structured(Z0, U, Z1, s.dt)
     T0, TU, T1 = _stack(test)
@@ -216,28 +225,31 @@ def _fit_force(
         "poles": sorted(([float(p.real), float(p.imag)] for p in poles), key=lambda v: -v[0]),
         "f_eff": float(Ac[3, 1] / a_paper),
     }  # fmt: skip
-    # The base-moment sensor's output row, where the plant has the sensor.
-    row = None
+    # The output rows of the sensors beyond z (`GAUGES`) that the plant has.
+    rows = {}
     Zs = [np.concatenate([Z for Z, _, _ in b]) for b in (train, test)]
     Ms = [np.concatenate([M for _, _, M in b]) for b in (train, test)]
-    if np.isfinite(Ms[0]).all() and np.isfinite(Ms[1]).all() and np.abs(Ms[0]).max() > 0:
-        out = fit_output(Zs[0], Ms[0], Zs[1], Ms[1])
-        row = out["row"]
-        report["outputs"] = {"base-moment": {
-            "row": out["row"].tolist(),
-            "holdout_normalised_residual": out["holdout_normalised_residual"]}}  # fmt: skip
-    return fit, report, row
+    for g, name in enumerate(GAUGES):
+        y, yt = Ms[0][:, g], Ms[1][:, g]
+        if np.isfinite(y).all() and np.isfinite(yt).all() and np.abs(y).max() > 0:
+            out = fit_output(Zs[0], y, Zs[1], yt)
+            rows[name] = out["row"]
+            report.setdefault("outputs", {})[name] = {
+                "row": out["row"].tolist(),
+                "holdout_normalised_residual": out["holdout_normalised_residual"]}  # fmt: skip
+    return fit, report, rows
 
 
 def _structured_model(
     s: IdentifySettings, per_force: list, meta: dict[str, Any] | None
 ) -> TabulatedDesignModel:
     # The identified model of `_fit_force`'s results, one per force of the settings.
-    rows = [r for _, _, r in per_force if r is not None]
     info = {**(meta or {}), "settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
             "fit": [rep for _, rep, _ in per_force],
             "method": "structured least squares, one step ahead"}  # fmt: skip
-    outputs = {"base-moment": np.array(rows)} if len(rows) == len(s.forces) else {}
+    # (a sensor's rows only when every force has one)
+    outputs = {name: np.array([r[name] for _, _, r in per_force]) for name in GAUGES
+               if all(name in r for _, _, r in per_force)}  # fmt: skip
     return TabulatedDesignModel(np.array(s.forces), np.array([f["Ad"] for f, _, _ in per_force]),
                                 np.array([f["Bd"] for f, _, _ in per_force]), s.dt,
                                 "identified", meta=info, outputs=outputs)  # fmt: skip

@@ -34,6 +34,7 @@ from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants.chain import OneChain, chord, set_design_state
 from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant, state_indices
 from vaisdc_mj.sim.scenarios import ConstantForce, ForceBatch
+from vaisdc_mj.sim.sensors import CURVATURE
 
 __all__ = [
     "Linearization",
@@ -393,6 +394,7 @@ def controllability_margin(A: np.ndarray, B: np.ndarray, k: int = 4) -> float:
 OBSERVER_SETS: tuple[tuple[str, ...], ...] = (
     ("encoder",), ("chord",), ("base-moment",), ("encoder", "chord"),
     ("encoder", "base-moment"), ("chord", "base-moment"), ("encoder", "chord", "base-moment"),
+    ("encoder", "curvature-1"), ("encoder", *CURVATURE),
 )  # fmt: skip
 #: A set whose margin is below this fraction of the report's largest is unobservable.
 UNOBSERVABLE = 1e-9
@@ -424,7 +426,8 @@ def full_state_rows(lin: Linearization, plant: MujocoPlant) -> dict[str, np.ndar
 
     ``encoder`` and ``chord``: the design-state map's rows; ``base-moment``: the base
     hinge's spring and damping ``k1 q1 + b1 q1dot`` (the sensor less the armature's
-    inertia, which is 1e-4 of it at N = 10: it depends on the input through ``qacc``).
+    inertia, which is 1e-4 of it at N = 10: it depends on the input through ``qacc``);
+    ``curvature-J``: its tendon's coefficients on the gauge's hinge angles.
     """
     m, lay = plant.model, plant.layout
     rows = {"encoder": lin.C[0], "chord": lin.C[1]}
@@ -434,6 +437,17 @@ def full_state_rows(lin: Linearization, plant: MujocoPlant) -> dict[str, np.ndar
         row[lin.states.index(name)] = float(m.jnt_stiffness[m.dof_jntid[lay.hinge_v[0]]])
         row[lin.states.index(f"{name}_dot")] = float(m.dof_damping[lay.hinge_v[0]])
         rows["base-moment"] = row
+    # A curvature station: its fixed tendon's sum of hinge angles over the gauge (exact).
+    for j, adr in enumerate(lay.curvature):
+        if adr < 0:
+            continue
+        t = int(m.sensor_objid[int(np.flatnonzero(m.sensor_adr == adr)[0])])
+        row = np.zeros(len(lin.states))
+        for w in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t])):
+            joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.wrap_objid[w]))
+            if joint in lin.states:
+                row[lin.states.index(joint)] = float(m.wrap_prm[w])
+        rows[f"curvature-{j + 1}"] = row
     return rows
 
 

@@ -14,7 +14,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from vaisdc_mj.model.design import STATE_SENSORS
 from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.sensors import CURVATURE
 from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_results, run_sweep
 
 __all__ = ["SENSOR_SETS", "NOISE", "WITHIN", "sensing_runs", "sensing_study", "sensing_markdown"]
@@ -24,13 +26,15 @@ __all__ = ["SENSOR_SETS", "NOISE", "WITHIN", "sensing_runs", "sensing_study", "s
 #: see x (refused); the base moment needs a design model that carries its output row
 #: (an identified one), so the paper design runs without it.
 SENSOR_SETS: tuple[tuple[str, ...], ...] = (
-    ("encoder",), ("encoder", "base-moment"), ("encoder", "chord"),
-    ("encoder", "chord", "base-moment"),
+    ("encoder",), ("encoder", "base-moment"), ("encoder", "curvature-1"), ("encoder", "chord"),
+    ("encoder", "chord", "base-moment"), ("encoder", *CURVATURE),
 )  # fmt: skip
 #: The sensors' noise in the scenario (x, theta; the rates are not measured).
 NOISE = (1e-4, 2e-3, 0.0, 0.0)
 #: The base-moment channel's noise (N m): the filter's default (`SENSOR_STD`).
 MOMENT_STD = 1e-3
+#: Each curvature station's noise (1/m): the filter's default (`SENSOR_STD`).
+CURVATURE_STD = 1e-2
 #: A sensor set is enough when its IAE IQM is within this fraction of the full state's.
 WITHIN = 0.10
 
@@ -65,7 +69,10 @@ def sensing_runs(
                     "scenario": {
                         "preset": scenario,
                         "sensor_noise": list(NOISE),
-                        "sensors": {"base-moment": {"std": MOMENT_STD}},
+                        "sensors": {
+                            "base-moment": {"std": MOMENT_STD},
+                            **{c: {"std": CURVATURE_STD} for c in CURVATURE},
+                        },
                     },  # fmt: skip
                     "seed": int(s),
                     "gap": False,
@@ -80,9 +87,16 @@ def sensing_runs(
 
 
 def _sets(design_file: str | None) -> tuple[tuple[str, ...] | None, ...]:
-    # The full state (None), then the sensor sets the design can express.
-    ok = [s for s in SENSOR_SETS if design_file is not None or "base-moment" not in s]
-    return (None, *ok)
+    # The full state (None), then the sensor sets the design can express: the paper's
+    # reads z only; another has a sensor's rows where its plant has the sensor (a chain
+    # of 2 segments has no middle curvature station).
+    from vaisdc_mj.model.design import load_design_model
+
+    have = set(STATE_SENSORS)
+    if design_file is not None:
+        model = load_design_model(design_file)
+        have |= set(getattr(model, "outputs", {}))
+    return (None, *(s for s in SENSOR_SETS if set(s) <= have))
 
 
 def sensing_study(
@@ -139,8 +153,8 @@ def sensing_study(
             "full_state_unstable": ref["unstable"],
         }
     record = {"plant": plant, "scenario": scenario, "seeds": list(seeds), "noise": list(NOISE),
-              "moment_noise": MOMENT_STD, "within": WITHIN, "rows": rows,
-              "smallest_enough": selection}  # fmt: skip
+              "moment_noise": MOMENT_STD, "curvature_noise": CURVATURE_STD, "within": WITHIN,
+              "rows": rows, "smallest_enough": selection}  # fmt: skip
     write_json(out / "sensing.json", record)
     path = out / "sensing.md"
     path.write_text(sensing_markdown(record))
@@ -154,7 +168,8 @@ def sensing_markdown(record: dict[str, Any]) -> str:
     n = len(record["seeds"])
     lines = [f"### Estimation gap and sensor selection: {record['scenario']}, {n} seeds, sensor "
              f"noise {record['noise'][0]:g} m (encoder), {record['noise'][1]:g} rad (chord), "
-             f"{record['moment_noise']:g} N m (base moment)", "",
+             f"{record['moment_noise']:g} N m (base moment), "
+             f"{record['curvature_noise']:g} 1/m (each curvature station)", "",
              "| design | sensing | IAE IQM [95% CI] | over full state | unstable |",
              "|---|---|---|---|---|"]  # fmt: skip
     for r in record["rows"]:
@@ -167,8 +182,9 @@ def sensing_markdown(record: dict[str, Any]) -> str:
     if not any(
         "base-moment" in r["sensing"] for r in record["rows"] if r["design"] == "paper-designed"
     ):
-        lines.append("- The paper design has no base-moment row: its model is a pinned rigid link, "
-                     "which carries no moment at its base.")  # fmt: skip
+        lines.append("- The paper design has no base-moment or curvature rows: its model is "
+                     "a pinned rigid link, which carries no moment at its base and does not "
+                     "bend.")  # fmt: skip
     for design, sel in sorted(record["smallest_enough"].items()):
         if sel["full_state_unstable"]:
             what = (f"no selection: the full-state reference is unstable in "

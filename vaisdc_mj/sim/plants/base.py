@@ -35,6 +35,9 @@ class PlantState:
             oracle; None for a plant that offers none.
         base_moment: The tool's bending moment at its base (N m, positive when it bends
             towards +x): what a strain gauge there reads; None for a plant without one.
+        curvature: The curvature stations' readings (1/m, each gauge's mean curvature,
+            positive when the tool bends towards +x; NaN at a station the plant lacks):
+            what fibre Bragg gratings read; None for a plant without them.
     """
 
     t: float
@@ -46,6 +49,7 @@ class PlantState:
     contact: bool | None = None
     x: np.ndarray | None = None
     base_moment: float | None = None
+    curvature: np.ndarray | None = None
 
 
 class Plant(abc.ABC):

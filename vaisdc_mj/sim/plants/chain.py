@@ -17,6 +17,7 @@ from scipy.optimize import brentq
 
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.scenarios import ForceBatch
+from vaisdc_mj.sim.sensors import CURVATURE_STATIONS
 
 __all__ = [
     "ChainLayout",
@@ -32,6 +33,9 @@ __all__ = [
     "measured_force",
     "chord_batch",
     "design_values",
+    "base_moment",
+    "curvature",
+    "CURVATURE_STATIONS",
 ]
 
 
@@ -75,6 +79,8 @@ class ChainLayout:
         base_moment: sensordata address of the base-moment sensor's hinge-axis entry (the
             moment the base exerts on the tool about the base hinge; -1: the model has
             none).
+        curvature: sensordata addresses of the curvature stations' ``tendonpos`` sensors
+            (`CURVATURE_STATIONS` of them; -1: the model has no such station).
         tissue_z0: Tissue body height in the model (m).
         tip_radius: Tip sphere radius (m).
         tissue_stiffness: Tissue contact stiffness K (N/m).
@@ -109,6 +115,7 @@ class ChainLayout:
     tissue_half: tuple[float, float] = (0.0, 0.0)
     touch: int = -1
     base_moment: int = -1
+    curvature: tuple[int, ...] = (-1,) * CURVATURE_STATIONS
     tissue_z0: float = 0.0
     tip_radius: float = 0.0
     tissue_stiffness: float = 0.0
@@ -143,6 +150,7 @@ class ChainLayout:
             gear=float(m.actuator_gear[motor, 0]),
             u_range=_force_range(m, motor),
             base_moment=_base_moment_address(m),
+            curvature=_curvature_addresses(m),
             tip_geom=_id(m, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom"),
         )
         if mujoco.mj_name2id(m, B, "tissue") < 0:
@@ -491,6 +499,25 @@ def _base_moment_address(m: mujoco.MjModel) -> int:
     # The torque sensor's entry about the hinge axis (y in the site's frame).
     sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "base_moment")
     return -1 if sid < 0 else int(m.sensor_adr[sid]) + 1
+
+
+def _curvature_addresses(m: mujoco.MjModel) -> tuple[int, ...]:
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"curvature_{j}")
+           for j in range(1, CURVATURE_STATIONS + 1)]  # fmt: skip
+    return tuple(-1 if i < 0 else int(m.sensor_adr[i]) for i in ids)
+
+
+def curvature(lay: ChainLayout, sensordata: np.ndarray) -> np.ndarray:
+    """The curvature stations' readings (1/m): each gauge's mean curvature, + towards +x.
+
+    Shape ``(..., CURVATURE_STATIONS)`` for ``sensordata``'s one row or rows; NaN at a
+    station the model does not have (a chain too short for it, a free base's pin).
+    """
+    out = np.full((*sensordata.shape[:-1], CURVATURE_STATIONS), np.nan)
+    for j, adr in enumerate(lay.curvature):
+        if adr >= 0:
+            out[..., j] = sensordata[..., adr]
+    return out
 
 
 def base_moment(lay: ChainLayout, sensordata: np.ndarray) -> np.ndarray | float:

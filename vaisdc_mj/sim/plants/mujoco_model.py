@@ -209,6 +209,60 @@ def _find(root: ET.Element, tag: str, name: str, where: Path) -> ET.Element:
     raise ConfigError(f"MJCF file {str(where)!r} has no <{tag} name={name!r}>")
 
 
+def _curvature_gauges(
+    troot: ET.Element,
+    tn: dict[str, ET.Element],
+    s_pos: np.ndarray,
+    h: float,
+    N: int,
+    l: float,
+    free: bool,
+    where: Path,
+) -> int:
+    """Write the curvature stations' fixed tendons and ``tendonpos`` sensors; their count.
+
+    Station j of k (the numeric ``curvature_stations``) is a fibre Bragg grating over the
+    j-th k-th of the tool: the hinges whose element midpoints lie there (the base hinge's
+    element is [0, h/2], an inner hinge's [s - h/2, s + h/2]; N = 1: the whole tool). A
+    hinge angle is its element's integrated curvature, so the tendon ``sum q_i / (b - a)``
+    over the gauge [a, b] reads the gauge's mean curvature (1/m). A free base's hinge is
+    a pin, not bending: it is in no gauge. A station with no hinge is left out; each
+    gauge's [a, b] is written as the numeric ``curvature_J_gauge``.
+    """
+    k_raw = _num(tn, "curvature_stations", where)
+    k = int(round(k_raw))
+    if k != k_raw or not 1 <= k <= 9:
+        raise ConfigError(f"curvature_stations={k_raw!r} in {str(where)!r}; expected 1 to 9")
+    if N == 1:
+        lo, hi = np.array([0.0]), np.array([l])
+    else:
+        lo = np.concatenate([[0.0], s_pos[1:] - h / 2])
+        hi = np.concatenate([[h / 2], s_pos[1:] + h / 2])
+    groups: dict[int, list[int]] = {}
+    for i in range(N):
+        if i == 0 and free:
+            continue
+        j = min(int(0.5 * (lo[i] + hi[i]) / (l / k)), k - 1)
+        groups.setdefault(j, []).append(i)
+    if not groups:
+        return 0
+    tendon = ET.SubElement(troot, "tendon")
+    sensor = troot.find("sensor")
+    if sensor is None:
+        sensor = ET.SubElement(troot, "sensor")
+    custom = troot.find("custom")
+    for j, members in sorted(groups.items()):
+        a, b = float(lo[members[0]]), float(hi[members[-1]])
+        name = f"curvature_{j + 1}"
+        fixed = ET.SubElement(tendon, "fixed", name=name)
+        for i in members:
+            ET.SubElement(fixed, "joint", joint=f"hinge_{i + 1}", coef=_fmt(1.0 / (b - a)))
+        ET.SubElement(sensor, "tendonpos", name=name, tendon=name)
+        if custom is not None:
+            ET.SubElement(custom, "numeric", name=f"{name}_gauge", data=f"{_fmt(a)} {_fmt(b)}")
+    return k
+
+
 def _fmt(v: float) -> str:
     return repr(float(v))
 
@@ -408,7 +462,10 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         if s.integrator is not None:
             opt.set("integrator", s.integrator)
 
+    stations = _curvature_gauges(troot, tn, s_pos, h, N, l, k_base == 0.0, tool_path)
+
     values = {
+        "curvature_stations": float(stations),
         "segments": float(N),
         "tool_length": l,
         "bending_stiffness": EI,

@@ -28,6 +28,7 @@ from vaisdc_mj.sim.plants.chain import (
     OneChain,
     base_moment,
     chord,
+    curvature,
     design_values,
     in_contact,
     measured_force,
@@ -122,6 +123,7 @@ class MujocoPlant(Plant):
             contact=in_contact(lay, d),
             x=self.full_state(),
             base_moment=float(base_moment(lay, d.sensordata)),
+            curvature=curvature(lay, d.sensordata),
         )
 
     @property

@@ -30,6 +30,7 @@ from vaisdc_mj.model.errors import (
 from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.sim.plants.base import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
+from vaisdc_mj.sim.sensors import CURVATURE_STATIONS
 
 __all__ = ["PaperPlant", "PaperPlantSettings"]
 
@@ -131,8 +132,9 @@ class PaperPlant(Plant):
     def _state(self) -> PlantState:
         assert self._scenario is not None
         f = float(self._scenario.force(self._t))
-        # (a pinned rigid link: its pivot carries no moment)
-        return PlantState(t=self._t, z=self._z.copy(), f_measured=f, f_true=f, base_moment=0.0)
+        # (a pinned rigid link: its pivot carries no moment, and it does not bend)
+        return PlantState(t=self._t, z=self._z.copy(), f_measured=f, f_true=f, base_moment=0.0,
+                          curvature=np.zeros(CURVATURE_STATIONS))  # fmt: skip
 
     def reset(self, scenario: Scenario) -> PlantState:
         """Start ``scenario`` from its initial state at ``t = 0``."""

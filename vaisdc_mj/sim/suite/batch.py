@@ -23,7 +23,7 @@ import numpy as np
 from controllers.base import Controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.batch import ChainBatch, check_episodes
-from vaisdc_mj.sim.plants.chain import base_moment
+from vaisdc_mj.sim.plants.chain import base_moment, curvature
 from vaisdc_mj.sim.scenarios import ForceBatch
 from vaisdc_mj.sim.simulation import ClosedLoop, Trajectory
 from vaisdc_mj.sim.suite.plant import SuitePlant, end_reason, record_parameters
@@ -113,7 +113,8 @@ def run_batch(
         steps[ids] += 1
         ended = _ended(ids, t, z[:, 1], r, contact, steps[ids] >= step_limit)
         loop.record(ids, t, z, applied, f, contact=contact, reward=r, ended=ended,
-                    base_moment=base_moment(lay, chain.sensordata[ids]))  # fmt: skip
+                    base_moment=base_moment(lay, chain.sensordata[ids]),
+                    curvature=curvature(lay, chain.sensordata[ids]))  # fmt: skip
     trs = loop.results(describe)
     for tr, params in zip(trs, drawn, strict=True):
         record_parameters(tr, params)

@@ -128,7 +128,8 @@ class SuitePlant(Plant):
         physics = self.env.physics
         self._first = PlantState(t=t, z=z, f_measured=f, f_true=float(force(t)),
                                  contact=physics.in_contact(),
-                                 base_moment=physics.base_moment())  # fmt: skip
+                                 base_moment=physics.base_moment(),
+                                 curvature=physics.curvature())  # fmt: skip
         return self._pending
 
     def reset(self, scenario: Scenario) -> PlantState:
@@ -159,6 +160,7 @@ class SuitePlant(Plant):
             self.env.physics.in_contact(),
             float(sc.force(t)),
             self.env.physics.base_moment(),
+            self.env.physics.curvature(),
         )
 
 
@@ -170,6 +172,7 @@ def step_state(
     contact: bool | None,
     f_true: float,
     base_moment: float | None = None,
+    curvature: np.ndarray | None = None,
 ) -> PlantState:
     """The state after one environment step.
 
@@ -182,12 +185,13 @@ def step_state(
         contact: Whether the tip touches the tissue (None: ideal tissue).
         f_true: The prescribed tissue force at ``t`` (N).
         base_moment: The base-moment sensor's reading (N m), if any.
+        curvature: The curvature stations' readings (1/m), if any.
     """
     z, f = observation_to_design(observation)
     r = float(reward or 0.0)
     terminal = end_reason(t, r, discount is not None, discount == 0.0, contact is False)
     return PlantState(t=t, z=z, f_measured=f, f_true=f_true, reward=r, terminal=terminal,
-                      contact=contact, base_moment=base_moment)  # fmt: skip
+                      contact=contact, base_moment=base_moment, curvature=curvature)  # fmt: skip
 
 
 def end_reason(t: float, reward: float, last: bool, ended: bool, lost: bool) -> str:

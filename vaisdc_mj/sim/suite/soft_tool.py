@@ -30,6 +30,7 @@ from vaisdc_mj.sim.plants.chain import (
     chord,
     chord_rows,
     contact_from_xpos,
+    curvature,
     design_values,
     in_contact,
     measured_force,
@@ -166,6 +167,10 @@ class Physics(mujoco.Physics):
     def base_moment(self) -> float:
         """The tool's bending moment at its base (N m): the MJCF's base-moment sensor."""
         return float(base_moment(self.layout(), self.data.ptr.sensordata))
+
+    def curvature(self) -> np.ndarray:
+        """The curvature stations' readings (1/m, base first; NaN where a chain has none)."""
+        return curvature(self.layout(), self.data.ptr.sensordata)
 
 
 class ForceRejection(base.Task):
