@@ -420,54 +420,38 @@ def _background_say(msg: str) -> None:
     print(f"[vaisdc-mj] (in the background) {msg}", file=sys.stderr, flush=True)
 
 
-_DATASET_READY: Any = None  # (a background worker's: set once the dataset is on disk)
-
-
-def _background_worker(parent: int, ready: Any) -> None:
-    from vaisdc_mj.studies.fanout import die_with_parent
-
-    global _DATASET_READY
-    _DATASET_READY = ready
-    die_with_parent(parent)
-
-
 def _dataset_quietly(folder: Path) -> Path:
-    try:
-        ensure_dataset(folder, _background_say)
-    finally:  # (on failure too: the training jobs then report the dataset's error)
-        _DATASET_READY.set()
+    ensure_dataset(folder, _background_say)
     return folder / "dataset.npz"
 
 
 def _checkpoint_quietly(folder: Path, name: str) -> Path:
-    _DATASET_READY.wait()
     return ensure_checkpoint(folder, name, _background_say)
 
 
 def start_vae(folder: Path):
-    """Make the VAE's dataset, then train the VAE and the MLP, in two background workers.
+    """The VAE's dataset, then the VAE's and the MLP's training, in a worker of their own.
 
-    Started now; returns ``(dataset, vae, mlp)`` futures (``.result()`` waits). They
-    are most of the main job's time and need none of its other stages, so they run
-    beside those: one worker makes the dataset, then trains the MLP, while the other
-    waits for the dataset and trains the VAE (one after the other, the three were the
-    main job's critical path: the main process waited 39 s at the VAE stage). Training
-    is seeded and single-threaded, so the checkpoints are the same bytes as in one
-    process. The workers die with this process
-    (`vaisdc_mj.studies.fanout.die_with_parent`).
+    Started now. Returns ``(dataset, vae, mlp)`` futures (``.result()`` waits). They are most of the
+    main job's time and need none of its other stages, so they run on the second core
+    while those run (the MLP had trained in this process at the VAE stage, with the
+    second core idle: 46 s of the main job's 272 s). Training is seeded and
+    single-threaded, so the checkpoints are the same bytes as in one process. The worker
+    dies with this process (`vaisdc_mj.studies.fanout.die_with_parent`).
     """
     import multiprocessing as mp
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-    ready = ctx.Event()
-    pool = ProcessPoolExecutor(max_workers=2, mp_context=ctx, initializer=_background_worker,
-                               initargs=(os.getpid(), ready))  # fmt: skip
+    from vaisdc_mj.studies.fanout import die_with_parent
+
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=die_with_parent,
+                               initargs=(os.getpid(),))  # fmt: skip
     jobs = (pool.submit(_dataset_quietly, folder),
             pool.submit(_checkpoint_quietly, folder, "vae"),
             pool.submit(_checkpoint_quietly, folder, "mlp"))  # fmt: skip
-    pool.shutdown(wait=False)  # the workers end with their three jobs
+    pool.shutdown(wait=False)  # the worker ends with its three jobs
     return jobs
 
 
