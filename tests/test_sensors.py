@@ -463,10 +463,11 @@ def test_the_identified_curvature_rows_are_the_beam_columns_shape(identified):
             beam = k * L * (math.cos(k * (L - b)) - math.cos(k * (L - a))) / (
                 (b - a) * (math.sin(k * L) - k * L * math.cos(k * L)))  # fmt: skip
             row = identified.output_row(f"curvature-{j}", f)
-            assert row[0] == row[2] == 0.0
+            assert row[0] == row[2] == row[3] == 0.0
             assert row[1] == pytest.approx(beam, rel=0.02), (f, j)
-    # Two entries of z explain the base third to 3% of its holdout variation; towards the
-    # tip, where the higher modes show, to 10% (measured 0.2-2.7% and 1.9-10%).
+    # The angle alone explains the base third to 3% of its holdout variation; towards
+    # the tip, where the higher modes show, to 10% (measured 0.7-2.7% and 4.6-10%).
+    # (No rate entry: a curvature is the shape itself.)
     res = [[fit["outputs"][f"curvature-{j}"]["holdout_normalised_residual"] for j in (1, 2, 3)]
            for fit in identified.meta["fit"]]  # fmt: skip
     assert max(r[0] for r in res) < 0.05 and max(max(r) for r in res) < 0.15
@@ -474,16 +475,19 @@ def test_the_identified_curvature_rows_are_the_beam_columns_shape(identified):
 
 
 def test_the_lqg_on_a_curvature_station_holds_the_chain_batched_as_one_at_a_time(identified):
-    # The encoder and the base third's grating (noise 0.01 1/m): the LQG holds
-    # the clamped chain; a batch's readings equal one-at-a-time runs bit for bit; a plant
-    # without the station (N = 1 has the middle one only) is a one-line refusal.
+    # The encoder and the three gratings (noise 0.01 1/m): the LQG holds the clamped
+    # chain (with a rate entry in the stations' rows it ran away in seeds 0 and 4: the
+    # stations' disagreement, the higher modes, was read as a rate); a batch's readings
+    # equal one-at-a-time runs bit for bit; a plant without a station (N = 1 has the
+    # middle one only) is a one-line refusal.
     from vaisdc_mj.sim.plants import plant_settings
 
-    models = (("curvature-1", SensorModel(std=1e-2)),)
-    scs = [get_scenario("runout", seed=s) for s in (1, 3)]
+    stations = ["curvature-1", "curvature-2", "curvature-3"]
+    models = tuple((c, SensorModel(std=1e-2)) for c in stations)
+    scs = [get_scenario("runout", seed=s) for s in (0, 4)]
     scs = [type(sc)(**{**sc.__dict__, "sensors": models}) for sc in scs]
     settings = ChainSettings(segments=10)
-    opts = {"kalman": {"sensors": ["encoder", "curvature-1"]}}
+    opts = {"kalman": {"sensors": ["encoder", *stations]}}
     one = [simulate(MujocoPlant(settings), make_controller("lqg", identified, DT, opts), sc)
            for sc in scs]  # fmt: skip
     assert all(t.completed and np.max(np.abs(t.z[-50:, 1])) < 0.05 for t in one)

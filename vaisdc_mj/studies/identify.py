@@ -142,17 +142,24 @@ def _moment(state: Any) -> np.ndarray:
     return np.concatenate([[m], c])
 
 
-def fit_output(Z: np.ndarray, y: np.ndarray, Zt: np.ndarray, yt: np.ndarray) -> dict[str, Any]:
+def fit_output(
+    Z: np.ndarray, y: np.ndarray, Zt: np.ndarray, yt: np.ndarray, rate: bool = True
+) -> dict[str, Any]:
     """Least squares of a sensor's reading ``y = c1 theta + c3 thetadot`` (no x, xdot).
 
     The bending moment at the base and a gauge's curvature depend on the tool's shape,
-    not on where the base is or how fast it moves (translation and Galilean invariance, as `fit_structured`'s
-    rows). Returns the row ``c`` (4,) and the holdout's normalised residual
-    ``||yt - Zt c|| / ||yt - mean||`` on ``(Zt, yt)``.
+    not on where the base is or how fast it moves (translation and Galilean invariance,
+    as `fit_structured`'s rows). ``rate=False`` fits ``c1 theta`` alone: a curvature is
+    the shape itself, and a rate term would only absorb the higher modes, which a
+    filter reading two stations then takes for a rate (measured: the LQG on the encoder
+    and two stations ran away in 5 of 8 seeds, noise-free). Returns the row ``c`` (4,)
+    and the holdout's normalised residual ``||yt - Zt c|| / ||yt - mean||`` on
+    ``(Zt, yt)``.
     """
-    X = Z[:, [1, 3]]
-    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    row = np.array([0.0, coef[0], 0.0, coef[1]])
+    cols = [1, 3] if rate else [1]
+    coef, *_ = np.linalg.lstsq(Z[:, cols], y, rcond=None)
+    row = np.zeros(4)
+    row[cols] = coef
     res = np.linalg.norm(yt - Zt @ row) / max(np.linalg.norm(yt - yt.mean()), 1e-300)
     return {"row": row, "holdout_normalised_residual": float(res)}
 
@@ -232,7 +239,7 @@ def _fit_force(
     for g, name in enumerate(GAUGES):
         y, yt = Ms[0][:, g], Ms[1][:, g]
         if np.isfinite(y).all() and np.isfinite(yt).all() and np.abs(y).max() > 0:
-            out = fit_output(Zs[0], y, Zs[1], yt)
+            out = fit_output(Zs[0], y, Zs[1], yt, rate=name == "base-moment")
             rows[name] = out["row"]
             report.setdefault("outputs", {})[name] = {
                 "row": out["row"].tolist(),
