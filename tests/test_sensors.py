@@ -518,3 +518,17 @@ def test_a_full_linearisations_curvature_rows_are_its_stations_readings():
     dx = plant.full_state() - lin.x0
     got = [rows[f"curvature-{j}"] @ dx for j in (1, 2, 3)]
     np.testing.assert_allclose(got, curvature(lay, d.sensordata), rtol=1e-12, atol=1e-15)
+
+
+def test_a_channels_noise_does_not_depend_on_the_other_channels_models():
+    # Each channel draws from its own stream: giving the curvature stations noise leaves
+    # the base moment's readings as they were (same seed).
+    signals = np.tile(np.arange(len(CHANNELS), dtype=float), (30, 1))
+    one = SensorBank({"base-moment": SensorModel(std=1e-3)}, dt=DT, seed=5)
+    two = SensorBank({"base-moment": SensorModel(std=1e-3), "curvature-1": SensorModel(std=1e-2)},
+                     dt=DT, seed=5)  # fmt: skip
+    a = np.array([one.read(s)[0] for s in signals])
+    b = np.array([two.read(s)[0] for s in signals])
+    i, j = CHANNELS.index("base-moment"), CHANNELS.index("curvature-1")
+    assert a[:, i].tobytes() == b[:, i].tobytes() and np.std(a[:, i] - i) > 5e-4
+    assert np.all(a[:, j] == j) and np.std(b[:, j] - j) > 5e-3

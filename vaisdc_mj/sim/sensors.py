@@ -176,13 +176,17 @@ class SensorBank:
     Args:
         models: ``{channel: SensorModel}`` (channels without one read their signal).
         dt: The control period (s).
-        seed: The episode's seed (its noise is its own stream, apart from the scenario's).
+        seed: The episode's seed (each channel's noise is its own stream, apart from the
+            scenario's and the other channels').
     """
 
     def __init__(self, models: Mapping[str, SensorModel], dt: float, seed: int) -> None:
         self.models = [models.get(n, SensorModel()) for n in CHANNELS]
         self.every = [m.every(dt, n) for m, n in zip(self.models, CHANNELS, strict=True)]
-        self.rng = np.random.default_rng([seed, 11])
+        # One noise stream per channel: a channel's readings do not depend on which other
+        # channels have models (with one shared stream, adding the curvature stations'
+        # noise had moved the base moment's).
+        self.rngs = [np.random.default_rng([seed, 11, i]) for i in range(len(CHANNELS))]
         self.active = [i for i, m in enumerate(self.models) if not m.identity]
         self.k = 0
         self.history: collections.deque[np.ndarray] = collections.deque(
@@ -213,7 +217,7 @@ class SensorBank:
             # (before `delay` periods have passed, the first reading stands in)
             v = self.history[max(len(self.history) - 1 - m.delay, 0)][i] + m.bias
             if m.std > 0:
-                v += m.std * float(self.rng.normal())
+                v += m.std * float(self.rngs[i].normal())
             if m.quantum > 0:
                 v = m.quantum * math.floor(v / m.quantum + 0.5)
             y[i] = self.held[i] = v

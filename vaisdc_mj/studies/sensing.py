@@ -35,6 +35,8 @@ NOISE = (1e-4, 2e-3, 0.0, 0.0)
 MOMENT_STD = 1e-3
 #: Each curvature station's noise (1/m): the filter's default (`SENSOR_STD`).
 CURVATURE_STD = 1e-2
+#: The sensor models of the channels beyond the scenario's ``sensor_noise``.
+STD = {"base-moment": MOMENT_STD, **dict.fromkeys(CURVATURE, CURVATURE_STD)}
 #: A sensor set is enough when its IAE IQM is within this fraction of the full state's.
 WITHIN = 0.10
 
@@ -69,10 +71,9 @@ def sensing_runs(
                     "scenario": {
                         "preset": scenario,
                         "sensor_noise": list(NOISE),
-                        "sensors": {
-                            "base-moment": {"std": MOMENT_STD},
-                            **{c: {"std": CURVATURE_STD} for c in CURVATURE},
-                        },
+                        # (models of the channels the set reads only: one channel's
+                        # noise draws then leave another's readings as they were)
+                        "sensors": {c: {"std": STD[c]} for c in sensors or () if c in STD},
                     },  # fmt: skip
                     "seed": int(s),
                     "gap": False,
