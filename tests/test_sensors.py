@@ -532,3 +532,27 @@ def test_a_channels_noise_does_not_depend_on_the_other_channels_models():
     i, j = CHANNELS.index("base-moment"), CHANNELS.index("curvature-1")
     assert a[:, i].tobytes() == b[:, i].tobytes() and np.std(a[:, i] - i) > 5e-4
     assert np.all(a[:, j] == j) and np.std(b[:, j] - j) > 5e-3
+
+
+@pytest.mark.parametrize("value, ok", [("0", True), ("2.5", False), ("10", False)])
+def test_the_mjcf_can_drop_or_refuse_its_curvature_stations(tmp_path, value, ok):
+    # curvature_stations = 0: no tendons, every station NaN (a plant that lacks them);
+    # a count that is not an integer from 0 to 9 is a one-line error naming it.
+    from vaisdc_mj.sim.plants.chain import curvature
+    from vaisdc_mj.sim.plants.mujoco_model import model_dir
+
+    (tmp_path / "scene.xml").write_text((model_dir() / "scene.xml").read_text())
+    xml = (model_dir() / "soft_tool.xml").read_text()
+    xml = xml.replace(
+        'name="curvature_stations" data="3"', f'name="curvature_stations" data="{value}"'
+    )
+    (tmp_path / "soft_tool.xml").write_text(xml)
+    settings = ChainSettings(segments=10, model_dir=str(tmp_path))
+    if not ok:
+        with pytest.raises(ConfigError, match=f"curvature_stations={float(value)!r}"):
+            MujocoPlant(settings)
+        return
+    plant = MujocoPlant(settings)
+    assert (
+        plant.model.ntendon == 0 and np.isnan(curvature(plant.layout, plant.data.sensordata)).all()
+    )

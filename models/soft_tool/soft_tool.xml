@@ -27,7 +27,7 @@
     <numeric name="armature_time" data="0.004"/>
     <!-- Curvature stations (fibre Bragg gratings) along the tool, each over its k-th of the
          length: the generator writes one fixed tendon and tendonpos sensor per station
-         (README.md, "Sensors"). -->
+         (README.md). 0: none (the three tendons cost about 6% of an N = 10 step). -->
     <numeric name="curvature_stations" data="3"/>
     <!-- Default number of segments when none is asked for. -->
     <numeric name="segments" data="10"/>

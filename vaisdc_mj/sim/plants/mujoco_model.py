@@ -231,8 +231,10 @@ def _curvature_gauges(
     """
     k_raw = _num(tn, "curvature_stations", where)
     k = int(round(k_raw))
-    if k != k_raw or not 1 <= k <= 9:
-        raise ConfigError(f"curvature_stations={k_raw!r} in {str(where)!r}; expected 1 to 9")
+    if k != k_raw or not 0 <= k <= 9:
+        raise ConfigError(f"curvature_stations={k_raw!r} in {str(where)!r}; expected 0 to 9")
+    if k == 0:  # (none: the tendons cost about 6% of an N = 10 step)
+        return 0
     if N == 1:
         lo, hi = np.array([0.0]), np.array([l])
     else:
