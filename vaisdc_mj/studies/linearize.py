@@ -248,6 +248,7 @@ def full_state_model(
     if fs.size < 1 or not np.all(fs > 0):
         raise ConfigError(f"forces {list(forces)!r}: expected forces > 0 N")
     lins = [linearize_plant(plant, float(f), dt, stepped=False) for f in fs]
+    rows = [full_state_rows(L, plant) for L in lins]
     lo, hi = plant.input_limits
     return FullStateDesignModel(
         forces=fs,
@@ -260,8 +261,8 @@ def full_state_model(
         u_min=float(lo),
         u_max=float(hi),
         meta=dict(meta or {}),
-        outputs={n: np.array([full_state_rows(L, plant)[n] for L in lins])
-                 for n in full_state_rows(lins[0], plant) if n not in ("encoder", "chord")},
+        outputs={n: np.array([r[n] for r in rows]) for n in rows[0]
+                 if n not in ("encoder", "chord")},
     )  # fmt: skip
 
 
@@ -441,7 +442,7 @@ def full_state_rows(lin: Linearization, plant: MujocoPlant) -> dict[str, np.ndar
     for j, adr in enumerate(lay.curvature):
         if adr < 0:
             continue
-        t = int(m.sensor_objid[int(np.flatnonzero(m.sensor_adr == adr)[0])])
+        t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, f"curvature_{j + 1}")
         row = np.zeros(len(lin.states))
         for w in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t])):
             joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.wrap_objid[w]))

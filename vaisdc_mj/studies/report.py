@@ -432,12 +432,12 @@ def _checkpoint_quietly(folder: Path, name: str) -> Path:
 def start_vae(folder: Path):
     """The VAE's dataset, then the VAE's and the MLP's training, in a worker of their own.
 
-    Started now. Returns ``(dataset, vae, mlp)`` futures (``.result()`` waits). They are most of the
-    main job's time and need none of its other stages, so they run on the second core
-    while those run (the MLP had trained in this process at the VAE stage, with the
-    second core idle: 46 s of the main job's 272 s). Training is seeded and
-    single-threaded, so the checkpoints are the same bytes as in one process. The worker
-    dies with this process (`vaisdc_mj.studies.fanout.die_with_parent`).
+    Started now; returns ``(dataset, vae, mlp)`` futures (``.result()`` waits). They are
+    most of the main job's time and need none of its other stages, so they run on the
+    second core while those run (the MLP had trained in this process at the VAE stage,
+    with the second core idle: 46 s of the main job's 272 s). Training is seeded and
+    single-threaded, so the checkpoints are the same bytes as in one process. The
+    worker dies with this process (`vaisdc_mj.studies.fanout.die_with_parent`).
     """
     import multiprocessing as mp
     import os

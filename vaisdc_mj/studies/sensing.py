@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from controllers.kalman import SENSOR_STD
 from vaisdc_mj.model.design import STATE_SENSORS
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.sensors import CURVATURE
@@ -31,25 +32,29 @@ SENSOR_SETS: tuple[tuple[str, ...], ...] = (
 )  # fmt: skip
 #: The sensors' noise in the scenario (x, theta; the rates are not measured).
 NOISE = (1e-4, 2e-3, 0.0, 0.0)
-#: The base-moment channel's noise (N m): the filter's default (`SENSOR_STD`).
-MOMENT_STD = 1e-3
-#: Each curvature station's noise (1/m): the filter's default (`SENSOR_STD`).
-CURVATURE_STD = 1e-2
+#: The base-moment channel's noise (N m): the filter's default.
+MOMENT_STD = SENSOR_STD["base-moment"]
+#: Each curvature station's noise (1/m): the filter's default.
+CURVATURE_STD = SENSOR_STD[CURVATURE[0]]
 #: The sensor models of the channels beyond the scenario's ``sensor_noise``.
-STD = {"base-moment": MOMENT_STD, **dict.fromkeys(CURVATURE, CURVATURE_STD)}
+STD = {c: SENSOR_STD[c] for c in ("base-moment", *CURVATURE)}
 #: A sensor set is enough when its IAE IQM is within this fraction of the full state's.
 WITHIN = 0.10
 
 
-def _designs(design_file: str | None, oracle_file: str | None) -> list[tuple[str, str | None]]:
-    # (label, design-model file): the paper's, the redesign's, the oracle's (a full-state
-    # model: its LQR reads the plant's full state, its LQG estimates it from the sensors).
-    out: list[tuple[str, str | None]] = [("paper-designed", None)]
+Design = tuple[str, "str | None", "tuple[tuple[str, ...] | None, ...]"]
+
+
+def _designs(design_file: str | None, oracle_file: str | None) -> list[Design]:
+    # (label, design-model file, its sensing sets): the paper's, the redesign's, the
+    # oracle's (a full-state model: its LQR reads the plant's full state, its LQG
+    # estimates it from the sensors). Each file is read once, here.
+    out = [("paper-designed", None)]
     if design_file is not None:
         out.append(("redesigned", design_file))
     if oracle_file is not None:
         out.append(("oracle", oracle_file))
-    return out
+    return [(label, file, _sets(file)) for label, file in out]
 
 
 def sensing_runs(
@@ -60,10 +65,15 @@ def sensing_runs(
     oracle_file: str | None = None,
 ) -> list[dict[str, Any]]:
     """Every (design, sensing, seed) run, each checked before any runs."""
-    designs = _designs(design_file, oracle_file)
+    return _runs(plant, scenario, seeds, _designs(design_file, oracle_file))
+
+
+def _runs(
+    plant: dict[str, Any], scenario: str, seeds: Sequence[int], designs: list[Design]
+) -> list[dict[str, Any]]:
     runs = []
-    for _, file in designs:
-        for sensors in _sets(file):
+    for _, file, sets in designs:
+        for sensors in sets:
             for s in seeds:
                 cfg: dict[str, Any] = {
                     "controller": "lqr" if sensors is None else "lqg",
@@ -117,15 +127,16 @@ def sensing_study(
 
     if len(seeds) < 2:
         raise ConfigError(f"--seeds {len(seeds)}: the intervals need at least 2 seeds")
-    runs = sensing_runs(plant, scenario, seeds, design_file, oracle_file)
+    designs = _designs(design_file, oracle_file)
+    runs = _runs(plant, scenario, seeds, designs)
     db = out / "sensing.sqlite"
     run_sweep(runs, db, name="sensing", workers=workers, progress=step,
               allow_env_change=allow_env_change)  # fmt: skip
     by_hash = {r["hash"]: r for r in read_results(db)}
     rows = []
-    for design, file in _designs(design_file, oracle_file):
+    for design, file, sets in designs:
         full, full_row = None, {}
-        for sensors in _sets(file):
+        for sensors in sets:
             group = [by_hash[config_hash(c)] for c in runs
                      if c.get("design", {}).get("file") == file
                      and (c["controller"] == "lqr") == (sensors is None)

@@ -252,7 +252,7 @@ def _curvature_gauges(
     sensor = troot.find("sensor")
     if sensor is None:
         sensor = ET.SubElement(troot, "sensor")
-    custom = troot.find("custom")
+    custom = troot.find("custom")  # (where curvature_stations was read)
     for j, members in sorted(groups.items()):
         a, b = float(lo[members[0]]), float(hi[members[-1]])
         name = f"curvature_{j + 1}"
@@ -260,8 +260,7 @@ def _curvature_gauges(
         for i in members:
             ET.SubElement(fixed, "joint", joint=f"hinge_{i + 1}", coef=_fmt(1.0 / (b - a)))
         ET.SubElement(sensor, "tendonpos", name=name, tendon=name)
-        if custom is not None:
-            ET.SubElement(custom, "numeric", name=f"{name}_gauge", data=f"{_fmt(a)} {_fmt(b)}")
+        ET.SubElement(custom, "numeric", name=f"{name}_gauge", data=f"{_fmt(a)} {_fmt(b)}")
     return k
 
 
