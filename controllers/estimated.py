@@ -103,6 +103,9 @@ class Estimated(Controller):
         self.preview_steps = self.inner.preview_steps
         self.filter = KalmanFilter(self.design, dt, s.kalman)
         self.sensors = (*s.kalman.sensors, FORCE_SENSOR)  # (the closed loop reads these)
+        # The inner law on the estimate without a second check (`LQR.act`, `MPC.act`):
+        # a 4-state inner controller with the held force.
+        self._direct = not (self.full or self.preview_steps or getattr(self.inner, "history", 0))
         self._from_z = bool((self.filter.reads < 2).all())  # (encoder, chord: entries of z)
         self._u = 0.0
         self._started = False
@@ -161,12 +164,15 @@ class Estimated(Controller):
                 "(Observation.y), which the closed loop gives"
             )
         zh = self.advance(y, f, fresh)
-        if self.full:
+        if self._direct and math.isfinite(f) and math.isfinite(zh @ zh):
+            u, info = self.inner.act(zh, f)  # (both checked here: no second check)
+        elif self.full:
             x = self.design.equilibrium(f) + self.filter.z
             inner = Observation(t=obs.t, z=zh, f_measured=f, x=x)
+            u, info = self.inner(inner)
         else:
             inner = Observation(t=obs.t, z=zh, f_measured=f, f_preview=obs.f_preview)
-        u, info = self.inner(inner)
+            u, info = self.inner(inner)  # (its checks end the episode on a NaN)
         self._u = float(u)  # (the filter predicts with the input given, as the plant gets it)
         return u, info
 

@@ -123,8 +123,14 @@ class LQR(Controller):
             return self._full(obs)
         if self.history:
             return self._history(obs)
-        z = check_state(obs.z, obs.t)
-        f = self._finite_force(obs)
+        return self.act(check_state(obs.z, obs.t), self._finite_force(obs))
+
+    def act(self, z: np.ndarray, f: float) -> tuple[float, ControlInfo]:
+        """`__call__` on a 4-state ``z`` and measured force ``f`` already checked (finite).
+
+        For a caller that made ``z`` itself and checked it (the Kalman filter's estimate
+        in `controllers.estimated`): the same arithmetic without a second check.
+        """
         K = self.gain(f)
         # The products summed in a fixed order (not BLAS's dot): what `LQRLaw` computes per row.
         u = -float(K[0] * z[0] + K[1] * z[1] + K[2] * z[2] + K[3] * z[3])

@@ -137,6 +137,22 @@ class MPC(Controller):
         z, f0, t0 = self._prepare(obs)
         return self._warm_solve(z, f0, t0)
 
+    def act(self, z: np.ndarray, f0: float) -> tuple[float, ControlInfo]:
+        """`__call__` on a state and measured force already checked (finite; held force).
+
+        For a caller that made ``z`` itself and checked it (the Kalman filter's estimate
+        in `controllers.estimated`): the same arithmetic without a second check.
+        """
+        t0 = time.perf_counter()
+        self._hold(f0, z)
+        return self._warm_solve(z, f0, t0)
+
+    def _hold(self, f0: float, z: np.ndarray) -> None:
+        # The held force model's QP data: the measured force over the whole horizon.
+        forces = self._held
+        forces[0] = f0
+        self._prepared = self._form.prepare(forces, z)
+
     def _warm_solve(self, z: np.ndarray, f0: float, t0: float) -> tuple[float, ControlInfo]:
         # A call's tail after its QP is written (`__call__`, `MPCLaw`): warm start, solve.
         if self.settings.warm_start == "shifted" and self._w is not None:
@@ -153,11 +169,10 @@ class MPC(Controller):
                 raise ConfigError("mpc with force_model='preview' needs Np preview forces")
             forces = np.asarray(fp, dtype=float)
             f0 = float(forces[0])
+            self._prepared = self._form.prepare(forces, z)
         else:
             f0 = self._finite_force(obs)
-            forces = self._held
-            forces[0] = f0
-        self._prepared = self._form.prepare(forces, z)
+            self._hold(f0, z)
         return z, f0, t0
 
     def _solve(self, z: np.ndarray, f0: float, t0: float) -> tuple[float, ControlInfo]:

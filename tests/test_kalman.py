@@ -170,3 +170,29 @@ def test_the_sensing_study_tables_the_estimation_gap_and_selects_sensors(tmp_pat
     assert rows["full state"]["unstable"] == 0 and rows["encoder, chord"]["over_full_state"] < 1.5
     sel = rec["smallest_enough"]["paper-designed"]
     assert sel["full_state_unstable"] == 0 and sel["sensors"] in ("encoder", "encoder, chord", None)
+
+
+@pytest.mark.parametrize("name, plain", [("lqg", "lqr"), ("mpc-kf", "mpc")])
+def test_the_estimating_controller_is_its_inner_controller_on_the_estimate(name, plain):
+    # Estimated hands its checked estimate straight to the inner law (`act`, no second
+    # check): each input equals the plain controller's on an observation of that estimate,
+    # bit for bit; a non-finite reading or force still ends the episode.
+    from controllers.base import Observation
+    from vaisdc_mj.model.errors import NumericalError
+
+    plant = make_plant("paper")
+    sc = get_scenario("runout")
+    noisy = type(sc)(**{**sc.__dict__, "sensor_noise": (1e-4, 2e-3, 0.0, 0.0), "seed": 3})
+    rec = simulate(plant, make_controller(plain, plant.design_model, DT), noisy)
+    c = make_controller(name, plant.design_model, DT)
+    twin = make_controller(plain, plant.design_model, DT)
+    for k in range(rec.n_steps):
+        u, _ = c(Observation(t=float(rec.t[k]), z=rec.z[k], f_measured=float(rec.f[k])))
+        v, _ = twin(Observation(t=float(rec.t[k]), z=c.estimate, f_measured=float(rec.f[k])))
+        assert u == v, k
+    nan_chord = np.array([0.0, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0])  # (the channels' order)
+    for y, f in ((nan_chord, 2.0), (None, float("nan"))):
+        c.reset()
+        c(Observation(t=0.0, z=np.zeros(4), f_measured=2.0))
+        with pytest.raises(NumericalError, match="not finite"):
+            c(Observation(t=0.02, z=np.zeros(4), f_measured=f, y=y))
