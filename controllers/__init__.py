@@ -165,6 +165,13 @@ def make_controller(
             f"{model.source or ''!s} has {model.n_states} states (only lqr takes it, and the "
             "LQG a full-state one)"
         )
+    # A model set is for the LQR's robust design (also behind the filter: lqg).
+    lqr_law = issubclass(cls, LQR) or (cls is Estimated and isinstance(settings.inner, LQRSettings))
+    if model.kind == "model-set" and not lqr_law:
+        raise ConfigError(
+            f"{name} designs on one model; the model set {model.source or ''!s} is for the "
+            "LQR's robust design (lqr, lqg): give it one member's model"
+        )
     ctrl = cls(model, dt, settings)
     ctrl.name = name
     return ctrl

@@ -16,7 +16,8 @@ from controllers.base import (
     check_state,
 )
 from controllers.riccati import check_weights, riccati, riccati_table
-from vaisdc_mj.model.design import DesignModel, HistoryDesignModel, design_model
+from controllers.robust import robust_gain, robust_table
+from vaisdc_mj.model.design import DesignModel, HistoryDesignModel, ModelSet, design_model
 from vaisdc_mj.model.errors import ConfigError, NumericalError, all_finite, check_positive
 from vaisdc_mj.model.params import U_MAX, ModelParams
 
@@ -101,13 +102,18 @@ class LQR(Controller):
                     f"{' ' if design.source else ''}has no stabilising Riccati solution over "
                     f"{span[0]:g}-{span[1]:g} N ({e}): it is not stabilisable there"
                 ) from None
+        elif isinstance(design, ModelSet):  # one gain for every member (min-max)
+            if not s.discrete:
+                raise ConfigError("lqr.discrete=False: a model set's robust design is discrete")
+            self._table = robust_table(design, Q, R, dt)
         else:
             self._table = riccati_table(design, Q, R, dt if s.discrete else None)
-        self._fixed = (
-            None
-            if s.schedule
-            else riccati(design, s.design_force, Q, R, dt if s.discrete else None)[1][0]
-        )
+        self._fixed = None
+        if not s.schedule and isinstance(design, ModelSet):
+            mats = [m.discrete(s.design_force, dt) for m in design.members]
+            self._fixed = robust_gain(mats, Q, R).K
+        elif not s.schedule:
+            self._fixed = riccati(design, s.design_force, Q, R, dt if s.discrete else None)[1][0]
 
     def reset(self) -> None:
         """LQR is memoryless (on an ARX model, it forgets the readings and inputs it kept)."""

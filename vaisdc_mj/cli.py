@@ -353,6 +353,12 @@ def build_parser() -> argparse.ArgumentParser:
                 help="4 (the structured model), 2, 5, 8, 11, 14 or 17 (an ARX model of 1-6 lags "
                 "in its shift state), or auto (the holdout decides; OUT/order.md)",
             )  # fmt: skip
+            li.add_argument(
+                "--vertices", default=None,
+                help="also identify the chain with one parameter at a time at each value, e.g. "
+                "bending_stiffness=0.2:0.3: OUT/design_model.json is then the set (nominal "
+                "first), for the LQR's robust design (OUT/robust.md)",
+            )  # fmt: skip
 
     sub.add_parser(
         "list", help="list the registries: controllers, plants, design models, scenarios, tasks"
@@ -696,6 +702,51 @@ def _identified_observability(model: Any, out: Path) -> None:
     print(md, end="")
 
 
+def _vertex_members(args: argparse.Namespace, settings: Any) -> list[tuple[str, Any]] | None:
+    # identify --vertices: the members' chain settings, checked before anything is written.
+    if args.vertices is None:
+        return None
+    from vaisdc_mj.studies.robust import parse_vertices, vertex_settings
+
+    if args.plant != "mujoco":
+        raise ConfigError(
+            f"--vertices needs the mujoco plant (its chain's parameters); got {args.plant!r}"
+        )
+    if args.order != "4":
+        raise ConfigError(f"--vertices makes a set of 4-state models; got --order {args.order}")
+    return vertex_settings(settings, parse_vertices(args.vertices))
+
+
+def _identify_vertices(
+    members: list[tuple[str, Any]],
+    plant_cfg: dict[str, Any],
+    meta: dict[str, Any],
+    s: Any,
+    out: Path,
+) -> Any:
+    # Each member identified with the same excitation; the set; its robust design's report.
+    from vaisdc_mj.model.provenance import config_hash, write_json
+    from vaisdc_mj.sim.plants import make_plant
+    from vaisdc_mj.studies.identify import identify
+    from vaisdc_mj.studies.robust import identify_set, robust_markdown, robust_report
+
+    def one(label: str, st: Any) -> Any:
+        _say(f"identify: {label}")
+        extra = {} if label == "nominal" else dict([label.split("=")])
+        cfg = {**plant_cfg, **{k: float(v) for k, v in extra.items()}}
+        return identify(lambda: make_plant("mujoco", st), s,
+                        {**meta, "plant": cfg, "plant_hash": config_hash(cfg)})  # fmt: skip
+
+    model = identify_set(members, one, meta)
+    _say("robust LQR: one gain per force over every member")
+    report = robust_report(model, s.dt)
+    write_json(out / "robust.json", report)
+    md = robust_markdown(report)
+    (out / "robust.md").write_text(md)
+    print(md, end="")
+    return model
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
     from vaisdc_mj.model.design import save_design_model
     from vaisdc_mj.model.provenance import code_revision, config_hash, versions
@@ -713,12 +764,15 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     plant = make_plant(args.plant, settings)  # bad settings fail before any run
     if args.plant == "mujoco":
         plant.check_forces(s.forces)
+    members = _vertex_members(args, settings)
     out = _prepare_out(args.out)
     plant_cfg = {"kind": args.plant, **chain}
     meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
             "versions": versions(), "code": code_revision()}  # fmt: skip
     _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed)
-    if args.order == "4":
+    if members:
+        model = _identify_vertices(members, plant_cfg, meta, s, out)
+    elif args.order == "4":
         model = identify(lambda: make_plant(args.plant, settings), s, meta, progress=_say)
     else:
         from vaisdc_mj.model.provenance import write_json

@@ -48,6 +48,8 @@ __all__ = [
     "TabulatedDesignModel",
     "FullStateDesignModel",
     "HistoryDesignModel",
+    "ModelSet",
+    "model_set",
     "history_states",
     "history_rate_map",
     "save_design_model",
@@ -309,6 +311,68 @@ class TabulatedDesignModel(_Tables, DesignModel):
                 "source": self.meta.get("source")}  # fmt: skip
 
 
+@dataclass(frozen=True, eq=False)
+class ModelSet(TabulatedDesignModel):
+    """Several identified models of one plant family, for a robust design.
+
+    The first member is the nominal: the set's own tables (`discrete`, its output rows)
+    are the nominal's, so that whatever needs one model (a Kalman filter, the closed
+    loop's period check) reads the nominal; the LQR designs one gain table over every
+    member (min-max: `controllers.robust`). The members are the plant at the vertices
+    of a parameter range (`vaisdc-mj identify --vertices`).
+
+    Attributes:
+        members: The models, nominal first (4-state tables of one control period).
+        labels: What each member is (``"nominal"``, ``"bending_stiffness=0.2"``).
+
+    Example:
+        >>> import numpy as np
+        >>> a = TabulatedDesignModel(np.array([1.0]), np.eye(4)[None], np.ones((1, 4)), 0.02)
+        >>> b = TabulatedDesignModel(np.array([1.0]), 0.9 * np.eye(4)[None], np.ones((1, 4)), 0.02)
+        >>> s = model_set((a, b), ("nominal", "softer"))
+        >>> s.kind, len(s.members), bool((s.Ad == a.Ad).all())
+        ('model-set', 2, True)
+    """
+
+    members: tuple[TabulatedDesignModel, ...] = ()
+    labels: tuple[str, ...] = ()
+
+    def describe(self) -> dict[str, Any]:  # noqa: D102
+        return {**super().describe(), "members": list(self.labels)}
+
+
+def model_set(
+    models: tuple[TabulatedDesignModel, ...] | list[TabulatedDesignModel],
+    labels: tuple[str, ...] | list[str],
+    meta: dict[str, Any] | None = None,
+) -> ModelSet:
+    """The `ModelSet` of ``models`` (nominal first), each checked (one-line errors).
+
+    At least two 4-state tabulated models of one control period, none a set itself,
+    with distinct labels.
+    """
+    models, labels = tuple(models), tuple(str(v) for v in labels)
+    if len(models) < 2 or len(labels) != len(models) or len(set(labels)) != len(labels):
+        raise ConfigError(
+            f"a model set needs at least two models with distinct labels; got {len(models)} "
+            f"models labelled {list(labels)!r}"
+        )
+    for lab, m in zip(labels, models, strict=True):
+        if not isinstance(m, TabulatedDesignModel) or isinstance(m, ModelSet):
+            raise ConfigError(
+                f"model set member {lab!r} is a {getattr(m, 'kind', type(m).__name__)!r} "
+                "model; expected an identified or linearised 4-state table"
+            )
+        if abs(m.dt - models[0].dt) > 1e-12 * models[0].dt:
+            raise ConfigError(
+                f"model set member {lab!r} was made for dt={m.dt!r} s; the nominal for "
+                f"dt={models[0].dt!r} s"
+            )
+    n = models[0]
+    return ModelSet(n.forces, n.Ad, n.Bd, n.dt, "model-set", n.u_min, n.u_max,
+                    {**n.meta, **(meta or {})}, n.outputs, models, labels)  # fmt: skip
+
+
 def interpolate_tables(forces: np.ndarray, f: np.ndarray, *tables: np.ndarray) -> list[np.ndarray]:
     """Each table (nodes first) at forces ``f``: linear between nodes, the end node's beyond."""
     f = np.clip(np.atleast_1d(np.asarray(f, dtype=float)), forces[0], forces[-1])
@@ -453,6 +517,12 @@ def save_design_model(model: TabulatedDesignModel | FullStateDesignModel, path: 
     from vaisdc_mj.model.provenance import write_json
 
     path = Path(path)
+    write_json(path, _document(model))
+    return path
+
+
+def _document(model: TabulatedDesignModel | FullStateDesignModel) -> dict[str, Any]:
+    # A model's file document; a model set's carries its members' documents.
     doc = {
         "format": FILE_FORMAT, "version": FILE_VERSION, "kind": model.kind, "dt": model.dt,
         "forces": model.forces.tolist(), "Ad": model.Ad.tolist(), "Bd": model.Bd.tolist(),
@@ -464,8 +534,10 @@ def save_design_model(model: TabulatedDesignModel | FullStateDesignModel, path: 
         doc |= {"x0": model.x0.tolist(), "C": model.C.tolist(), "states": list(model.states)}
     if model.outputs:
         doc["outputs"] = {k: v.tolist() for k, v in model.outputs.items()}
-    write_json(path, doc)
-    return path
+    if isinstance(model, ModelSet):
+        doc["labels"] = list(model.labels)
+        doc["members"] = [_document(m) for m in model.members]
+    return doc
 
 
 def load_design_model(path: str | Path) -> DesignModel:
@@ -526,6 +598,27 @@ def _read_tabulated(doc: dict[str, Any], path: str) -> TabulatedDesignModel:
     for a in (forces, Ad, Bd, *outputs.values()):
         a.setflags(write=False)  # shared by every run of the process (the loader's cache)
     return TabulatedDesignModel(forces, Ad, Bd, dt, kind, lo, hi, meta, outputs)
+
+
+def _read_model_set(doc: dict[str, Any], path: str) -> ModelSet:
+    # The nominal's table at the top, each member's document under "members".
+    where = f"design model {path!r}"
+    members, labels = doc.get("members"), doc.get("labels")
+    if not isinstance(members, list) or not isinstance(labels, list):
+        raise ConfigError(f"{where}: a model set needs lists 'members' and 'labels'")
+    models = []
+    for i, m in enumerate(members):
+        if not isinstance(m, dict) or m.get("kind") not in ("identified", "linearized"):
+            kind = m.get("kind") if isinstance(m, dict) else type(m).__name__
+            raise ConfigError(
+                f"{where}: members[{i}] is a {kind!r} model; expected identified or linearized"
+            )
+        models.append(_read_tabulated(m, f"{path}#members[{i}]"))
+    nominal = _read_tabulated({**doc, "kind": "identified"}, path)
+    if models and not (np.array_equal(nominal.Ad, models[0].Ad)
+                       and np.array_equal(nominal.forces, models[0].forces)):  # fmt: skip
+        raise ConfigError(f"{where}: its own tables are not members[0]'s (the nominal)")
+    return model_set(models, labels, {"source": path})
 
 
 def _read_outputs(where: str, table: Any, n: int, nx: int) -> dict[str, np.ndarray]:
@@ -642,6 +735,11 @@ DESIGN_MODELS: dict[str, DesignEntry] = {
         "a plant's full linearisation per force, for full-state controllers "
         "(the oracle: vaisdc-mj linearize --save-model)",
         read=_read_full_state,
+    ),
+    "model-set": DesignEntry(
+        "identified models at a parameter range's vertices, nominal first, for the LQR's "
+        "min-max design (vaisdc-mj identify --vertices)",
+        read=_read_model_set,
     ),
     "history": DesignEntry(
         "an ARX model of any order per force in its shift state (vaisdc-mj identify --order)",

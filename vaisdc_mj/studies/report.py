@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from vaisdc_mj.media.figures import FIGURES
-from vaisdc_mj.model.design import DesignModel
+from vaisdc_mj.model.design import DesignModel, ModelSet, save_design_model
 from vaisdc_mj.sim.scenarios import get_scenario
 from vaisdc_mj.studies.claims import audit, claims_markdown
 from vaisdc_mj.studies.experiment import CompareConfig, run_compare
@@ -159,11 +159,15 @@ REPORT_RANDOM_EPISODES = 40
 def randomized_table(
     design: DesignModel | None,
     *,
+    robust: ModelSet | None = None,
     seed: int | None = None,
     progress: Callable[[str], None] | None = None,
     episodes: int = REPORT_RANDOM_EPISODES,
 ) -> tuple[str, dict[str, Any]]:
-    """LQR paper-designed and redesigned (``design``) on the randomised runout task.
+    """LQR paper-designed, redesigned (``design``) and robust on the randomised runout task.
+
+    ``robust``: a set of models at the randomisation's vertices (`vertex_set`), for the
+    LQR's min-max design; the row is left out without one.
 
     Returns the Markdown table (return and IAE as IQM with 95% bootstrap intervals, the
     episodes the task ended early, the probability of improvement) and the record.
@@ -174,8 +178,9 @@ def randomized_table(
     kwargs = {"segments": 10, "randomize": REPORT_RANDOMIZE}
     s = 0 if seed is None else int(seed)
     rows = {}
-    for label, model in (("paper-designed", None), ("redesigned", design)):
-        if label == "redesigned" and model is None:
+    designs = (("paper-designed", None), ("redesigned", design), ("robust", robust))
+    for label, model in designs:
+        if label != "paper-designed" and model is None:
             continue
         if progress:
             progress(f"randomised task: LQR {label}, {episodes} episodes")
@@ -186,22 +191,28 @@ def randomized_table(
         f"`soft_tool/runout_force`, N = 10, clamped base, axial tissue, {episodes} episodes "
         f"(seed {s}); drawn per episode: {spec}.",
         "",
-        "| LQR | return IQM [95% CI] | IAE IQM [95% CI] | IAE median | ended early |",
-        "|---|---|---|---|---|",
+        "| LQR | return IQM [95% CI] | IAE IQM [95% CI] | IAE median | IAE worst | ended early |",
+        "|---|---|---|---|---|---|",
     ]
-
+    names = {"robust": f"robust (min-max over {', '.join(robust.labels)})" if robust else ""}
     for label, r in rows.items():
-        lines.append(f"| {label} | {iqm_text(r['return'], '.1f')} | {iqm_text(r['iae'])} | "
-                     f"{r['iae']['median']:.3g} | {r['ended_early']} of {episodes} |")  # fmt: skip
+        worst = max(e["metrics"]["iae"] for e in r["per_episode"])
+        lines.append(f"| {names.get(label, label)} | {iqm_text(r['return'], '.1f')} | "
+                     f"{iqm_text(r['iae'])} | {r['iae']['median']:.3g} | {worst:.3g} | "
+                     f"{r['ended_early']} of {episodes} |")  # fmt: skip
     record: dict[str, Any] = {"task": "soft_tool/runout_force", "task_kwargs": kwargs,
                               "episodes": episodes, "seed": s, "designs": rows}  # fmt: skip
-    if len(rows) == 2:
-        ret = {k: [e["return"] for e in r["per_episode"]] for k, r in rows.items()}
-        poi = probability_of_improvement(ret["redesigned"], ret["paper-designed"], seed=s)
-        record["probability_of_improvement"] = poi
+    ret = {k: [e["return"] for e in r["per_episode"]] for k, r in rows.items()}
+    pairs = [(a, b) for a, b in (("redesigned", "paper-designed"), ("robust", "redesigned"))
+             if a in ret and b in ret]  # fmt: skip
+    if pairs:
+        lines.append("")
+    for a, b in pairs:
+        poi = probability_of_improvement(ret[a], ret[b], seed=s)
+        record.setdefault("probability_of_improvement", {})[f"{a} > {b}"] = poi
         c = poi["ci95"]
-        lines += ["", f"P(redesigned return > paper-designed) = {poi['value']:.3f}"
-                  + ("" if c is None else f" [{c[0]:.3f}, {c[1]:.3f}]") + "."]  # fmt: skip
+        lines.append(f"P({a} return > {b}) = {poi['value']:.3f}"
+                     + ("" if c is None else f" [{c[0]:.3f}, {c[1]:.3f}]") + ".")  # fmt: skip
     lines += [
         "",
         "(IAE of theta over each episode's completed part: an episode the task ends early, "
@@ -533,9 +544,22 @@ def make_report(
     parts.append(
         "\n## Robustness: a randomised task (domain randomisation, IQM with intervals)\n\n"
     )
-    table, record = randomized_table(clamped, seed=seed, progress=progress)
+    robust = None
+    if clamped is not None:  # the set at the drawn stiffness's ends, its robust design
+        from vaisdc_mj.studies.robust import robust_markdown, robust_report, vertex_set
+
+        ei = REPORT_RANDOMIZE["bending_stiffness"]
+        robust = vertex_set(clamped, {"bending_stiffness": ei[1:]}, progress)
+        save_design_model(robust, out / "robust_set.json")
+        if progress:
+            progress("robust LQR: one gain per force over the set")
+        report = robust_report(robust, clamped.dt)
+        write_json(out / "robust.json", report)
+    table, record = randomized_table(clamped, robust=robust, seed=seed, progress=progress)
     write_json(out / "randomized.json", record)
     parts.append(table)
+    if robust is not None:
+        parts.append("\n" + robust_markdown(report))
     next_stage(skipped=clamped is None)
     if clamped is not None:
         parts.append("\n## Sensing: the estimation gap and sensor selection\n\n")
