@@ -54,6 +54,10 @@ ROBUST_NODES = 24
 _CAP = 1e8
 #: Midpoint refinements per interval at most.
 _DEPTH = 3
+#: Nelder-Mead iterations per start at most: the N = 10 chain's nodes converge within
+#: 500 (the same gains to the last bit as with 1500); a start that does not is one that
+#: wanders among gains no member holds.
+_ITERATIONS = 600
 
 
 @dataclass(frozen=True)
@@ -229,7 +233,7 @@ def robust_gain(
 
     def search(k0: np.ndarray):
         return minimize(objective, k0, method="Nelder-Mead",
-                        options={"maxiter": 1500, "xatol": 1e-7, "fatol": 1e-7})  # fmt: skip
+                        options={"maxiter": _ITERATIONS, "xatol": 1e-7, "fatol": 1e-7})  # fmt: skip
 
     best = min((search(k) for k in first), key=lambda r: r.fun)
     if best.fun >= _CAP:  # none stabilises every member: each member's own gain

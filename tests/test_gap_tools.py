@@ -230,6 +230,15 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
     kinds = {json.dumps(c["plant"], sort_keys=True) for c in matrix}
     assert len(kinds) == 3 and any('"kind": "paper"' in k for k in kinds)
     assert sum("design" not in c for c in matrix) == 3 * 2  # the paper model on each plant
+    # The robust row: the set of every plant's model (the paper model first), on each plant.
+    from vaisdc_mj.studies.transfer import robust_set
+
+    path = robust_set(closed, variant_label, tmp_path / "models" / "set.json")
+    rset = load_design_model(path)
+    assert rset.kind == "model-set" and rset.labels[0] == "paper plant" and len(rset.members) == 3
+    with_robust = transfer_runs(closed, (0, 1), variant_label, str(path))
+    extra = [c for c in with_robust if c.get("design", {}).get("kind") == "model-set"]
+    assert len(with_robust) == len(matrix) + 3 * 2 and len(extra) == 3 * 2
     cell = {
         "controller": "lqr",
         "designed_on": "a",
@@ -242,4 +251,4 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
     }
     md = transfer_markdown({"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"},
                             "cells": [cell]})  # fmt: skip
-    assert "| a | 0.5 [0.4, 0.6]; 1 of 2 unstable |" in md
+    assert "| a | 0.5 [0.4, 0.6]; 1 of 2 unstable | 0.5 | - |" in md

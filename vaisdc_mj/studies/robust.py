@@ -226,7 +226,7 @@ def robust_markdown(report: dict[str, Any]) -> str:
         f"{report['nominal_unstable_nodes']} of {len(report['nodes'])}.",
         "No gain holds every member "
         + (f"from {band[0]:.3f} to {band[1]:.3f} N (between the members' buckling loads: "
-           "below its own a chain needs position gains of one sign, above it of the other); "
+           "below its own a chain needs base gains of one sign, above it of the other); "
            "there the robust gain leaves the base free (no position or rate feedback: its "
            "radius is 1, the base's own integrators) and holds the tool's bending on every "
            "member." if band else "nowhere on the grid."),
