@@ -229,7 +229,9 @@ def robust_gain(
         c = _cost(K, stacked, Q, R)[0] / scale
         if c < _CAP:
             return c
-        return 2 * _CAP * (1.0 + _radius(K, stacked))  # (above every stable gain's)
+        # Above every stable gain's value, and at a scale where Nelder-Mead's tolerance
+        # can end a search that finds no stable gain (the radius stuck at 1).
+        return _CAP + _radius(K, stacked)
 
     def search(k0: np.ndarray):
         return minimize(objective, k0, method="Nelder-Mead",
