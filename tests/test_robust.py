@@ -173,3 +173,24 @@ def test_bad_vertices_are_one_line_errors_before_any_write(tmp_path, capsys):
     assert main(["identify", "--plant", "paper", "--vertices", "bending_stiffness=0.2",
                  "--out", str(tmp_path / "p")]) == 2  # fmt: skip
     assert "needs the mujoco plant" in capsys.readouterr().err
+
+
+def test_a_command_refuses_a_set_for_a_controller_that_cannot_take_it_before_writing(
+    tmp_path, capsys
+):
+    path = save_design_model(
+        model_set(_paper_family(), ("nominal", "m=0.04", "m=0.06")), tmp_path / "set.json"
+    )
+    cases = {
+        "compare": ["compare", "--controllers", "lqr,mpc", "--design-model", str(path)],
+        "evaluate": ["evaluate", "--task", "soft_tool/runout_force", "--segments", "1",
+                     "--controllers", "pid", "--episodes", "2", "--design-model", str(path)],
+        "render": ["render", "--segments", "1", "--controllers", "mpc", "--design-model",
+                   str(path)],
+    }  # fmt: skip
+    for name, args in cases.items():
+        out = tmp_path / name / ("clip.mp4" if name == "render" else "o")
+        assert main([*args, "--out", str(out)]) == 2, name
+        err = capsys.readouterr().err.strip().splitlines()
+        assert "designs on one model" in err[-1] and not (tmp_path / name).exists(), (name, err)
+        assert not any(line.startswith("[vaisdc-mj]") for line in err), (name, err)

@@ -903,6 +903,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
         check_scheduler(args.scheduler)
     design = _design_arg(args)
+    from vaisdc_mj.studies.evaluate import check_controllers
+
+    check_controllers(domain, task, names, task_kwargs=kwargs, seed=args.seed, design=design)
     out = _prepare_out(args.out)
     # Starts clean: no result of an earlier evaluation sits beside this one's provenance.
     for name in ("evaluation.json", "timings.json", "performance_profile.png"):
@@ -945,7 +948,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from vaisdc_mj.model.configtools import load_toml
-    from vaisdc_mj.studies.experiment import config_from_mapping, parse_controllers, run_compare
+    from vaisdc_mj.studies.experiment import (
+        check_controllers,
+        config_from_mapping,
+        parse_controllers,
+        run_compare,
+    )
 
     data = load_toml(args.config) if args.config else {}
     ctrls = parse_controllers(args.controllers) if args.controllers else None
@@ -959,6 +967,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     )  # fmt: skip
     if args.sensors is not None:
         cfg = _with_sensors(cfg, data, args, scenario)
+    check_controllers(cfg)  # (before any write)
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed)
     metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=_say)

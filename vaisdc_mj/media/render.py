@@ -384,13 +384,17 @@ def check_job(job: VideoJob, out: Path, preview: Path | None = None) -> tuple[An
     plant = make_plant("mujoco", job.chain)
     check_size(plant.model, job.settings)
     plant.check_scenario(job.scenario)
+    from controllers import make_controller
+
     designs = []
-    for model in job.designs or (None,) * len(job.controllers):
+    for name, model in zip(job.controllers, job.designs or (None,) * len(job.controllers),
+                           strict=True):  # fmt: skip
         if model is None:
             designs.append(plant.design_model)
         else:
             model.check_period(job.scenario.dt)
             designs.append(model)
+        make_controller(name, designs[-1], job.scenario.dt)  # (a design it cannot take)
     return plant, designs
 
 

@@ -24,6 +24,7 @@ from vaisdc_mj.sim.stats import summary
 from vaisdc_mj.studies.fanout import fan_out
 
 __all__ = [
+    "check_controllers",
     "evaluate",
     "evaluate_many",
     "performance_profile_figure",
@@ -104,6 +105,30 @@ def _plant(job: dict[str, Any]) -> Any:
         kwargs = {**job["task_kwargs"], "random": job["seed"]}
         _PLANTS[key] = SuitePlant.load(job["domain"], job["task"], kwargs)
     return _PLANTS[key]
+
+
+def check_controllers(
+    domain: str,
+    task: str,
+    controllers: Sequence[str],
+    *,
+    task_kwargs: dict[str, Any] | None = None,
+    seed: int = 0,
+    design: DesignModel | None = None,
+) -> None:
+    """Build each controller once on the task's design model (or ``design``).
+
+    A design model a controller cannot take is its one-line `ConfigError`, raised
+    before a command writes anything.
+    """
+    from controllers import make_controller
+
+    job = {"domain": domain, "task": task, "task_kwargs": dict(task_kwargs or {}), "seed": seed}
+    plant = _plant(job)
+    dt = float(plant.env.control_timestep())
+    for name in controllers:
+        if name != "random":
+            make_controller(name, design or plant.design_model, dt)
 
 
 def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict, dict]]]:

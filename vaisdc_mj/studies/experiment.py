@@ -32,6 +32,7 @@ __all__ = [
     "make_plant",
     "run_compare",
     "config_controller",
+    "check_controllers",
     "parse_controllers",
 ]
 
@@ -270,6 +271,18 @@ def config_controller(config: CompareConfig, name: str, plant: Plant) -> Control
     """Controller ``name`` of ``config`` for ``plant``, on `CompareConfig.design_for`'s model."""
     dm = config.design_for(name, plant)
     return make_controller(name, dm, config.scenario.dt, config.override(name))
+
+
+def check_controllers(config: CompareConfig) -> None:
+    """Build every controller of ``config`` once, on the plant it will run on.
+
+    A design model a controller cannot take (a model set for the MPC, a full-state
+    model for the PID) is its one-line `ConfigError`, raised before a command writes
+    anything.
+    """
+    plant = make_plant(config)
+    for name in config.controllers:
+        config_controller(config, name, plant)
 
 
 def run_compare(
