@@ -81,7 +81,10 @@ class RobustGain:
 
 @dataclass(frozen=True)
 class RobustTable(RiccatiTable):
-    """A `RiccatiTable` of robust gains (``P``: the worst member's cost-to-go).
+    """A `RiccatiTable` of robust gains.
+
+    ``P`` is the worst member's cost-to-go with the node's gain, NaN at a node whose gain
+    does not hold every member (the LQR reads only ``K``; the MPC refuses a set).
 
     Attributes:
         radius: Each node's worst closed-loop radius over the members.
@@ -205,7 +208,7 @@ def _worst_cost(As, Bs, K, Q, R, P_out):  # pragma: no cover
 def robust_gain(
     mats, Q: np.ndarray, R: float, starts: tuple[np.ndarray, ...] = (), *, base: bool = True
 ) -> RobustGain:
-    """The min-max gain over the models ``mats`` (pairs ``(Ad (4, 4), Bd (4, 1))``).
+    """The min-max gain over the models ``mats`` (pairs ``(Ad (n, n), Bd (n, 1))``).
 
     Args:
         mats: Each member's ZOH at the force.
@@ -213,8 +216,8 @@ def robust_gain(
         R: Input weight.
         starts: Gains to start from besides the first member's LQR gain (the previous
             node's); each member's own LQR gain is tried when none of these stabilises.
-        base: Whether the base position (state 0) may be given up where no gain holds
-            every member (see the module docstring).
+        base: Whether the base (its position and rate, states 0 and 2) may be given up
+            where no gain holds every member (see the module docstring).
 
     Returns:
         The gain, its worst cost and radius, and whether it stabilises every member.
