@@ -206,7 +206,13 @@ def _worst_cost(As, Bs, K, Q, R, P_out):  # pragma: no cover
 
 
 def robust_gain(
-    mats, Q: np.ndarray, R: float, starts: tuple[np.ndarray, ...] = (), *, base: bool = True
+    mats,
+    Q: np.ndarray,
+    R: float,
+    starts: tuple[np.ndarray, ...] = (),
+    *,
+    base: bool = True,
+    others: bool = True,
 ) -> RobustGain:
     """The min-max gain over the models ``mats`` (pairs ``(Ad (n, n), Bd (n, 1))``).
 
@@ -241,7 +247,7 @@ def robust_gain(
                         options={"maxiter": _ITERATIONS, "xatol": 1e-7, "fatol": 1e-7})  # fmt: skip
 
     best = min((search(k) for k in first), key=lambda r: r.fun)
-    if best.fun >= _CAP:  # none stabilises every member: each member's own gain
+    if best.fun >= _CAP and others:  # none stabilises every member: each member's own gain
         more = [search(_lqr(A, B, Q, R)) for A, B in mats[1:]]
         best = min([best, *more], key=lambda r: r.fun)
     K = np.asarray(best.x, dtype=float)
@@ -280,7 +286,10 @@ def _table(model: ModelSet, q: tuple[float, ...], R: float, dt: float, n: int) -
     nodes: dict[float, RobustGain] = {}
     prev: tuple[np.ndarray, ...] = ()
     for f in np.geomspace(lo, hi, n):
-        g = robust_gain(_at(model, float(f), dt), Q, R, prev)
+        # (Inside a band, where the previous node already gave up the base, the
+        # members' own gains are not tried again as starts.)
+        free = bool(prev) and nodes[max(nodes)].base_free
+        g = robust_gain(_at(model, float(f), dt), Q, R, prev, others=not free)
         nodes[float(f)] = g
         prev = (g.K,)
     _refine(model, nodes, Q, R, dt)
