@@ -224,6 +224,8 @@ def robust_gain(
             node's); each member's own LQR gain is tried when none of these stabilises.
         base: Whether the base (its position and rate, states 0 and 2) may be given up
             where no gain holds every member (see the module docstring).
+        others: Whether each member's own LQR gain is tried as a start when the first
+            starts hold no member set (False inside a band: the table's continuation).
 
     Returns:
         The gain, its worst cost and radius, and whether it stabilises every member.
