@@ -18,9 +18,9 @@ that fails, the gain with the smallest worst radius. Such nodes are flagged
 
 The search is Nelder-Mead from the nominal's own LQR gain and the previous node's
 robust gain (continuation over the force grid), then from each member's LQR gain
-where those do not stabilise every member. The table interpolates between nodes like
-a Riccati table; a node is added at an interval's midpoint where the interpolated gain
-is worse than both ends (`_refine`).
+where those do not stabilise every member (not again inside a band). The table
+interpolates between nodes like a Riccati table; a node is added at an interval's
+midpoint where the interpolated gain is worse than both ends (`_refine`).
 
 Example:
     >>> import numpy as np
@@ -225,7 +225,8 @@ def robust_gain(
         base: Whether the base (its position and rate, states 0 and 2) may be given up
             where no gain holds every member (see the module docstring).
         others: Whether each member's own LQR gain is tried as a start when the first
-            starts hold no member set (False inside a band: the table's continuation).
+            starts find no gain that holds every member (the table passes False inside
+            a band, where the previous node already gave up the base).
 
     Returns:
         The gain, its worst cost and radius, and whether it stabilises every member.
