@@ -504,7 +504,7 @@ def make_report(
 
     out.mkdir(parents=True, exist_ok=True)
     vae_folder = Path("results/vae") if vae_dir is None else vae_dir
-    data_job, vae_job, mlp_job = start_vae(vae_folder)
+    jobs: tuple[Any, ...] = ()
     parts = [
         "# vaisdc-mj report: the paper model\n",
         "Controllers designed on the linearised model, run on the nonlinear paper model "
@@ -520,6 +520,9 @@ def make_report(
         parts.append("\n")
         for fig in FIGURES:
             parts.append(f"![{fig}]({name}/figures/{fig}.png)\n")
+        if not jobs:  # after the first runs: the worker forks with the MPC's kernels compiled
+            jobs = start_vae(vae_folder)
+    data_job, vae_job, mlp_job = jobs
     parts.append("\n## Paper plant against the MuJoCo plant\n\n")
     parts.append(
         "The same controllers (designed on the paper model, design values read from the "
