@@ -725,19 +725,10 @@ def _identify_vertices(
     out: Path,
 ) -> Any:
     # Each member identified with the same excitation; the set; its robust design's report.
-    from vaisdc_mj.model.provenance import config_hash, write_json
-    from vaisdc_mj.sim.plants import make_plant
-    from vaisdc_mj.studies.identify import identify
+    from vaisdc_mj.model.provenance import write_json
     from vaisdc_mj.studies.robust import identify_set, robust_markdown, robust_report
 
-    def one(label: str, st: Any) -> Any:
-        _say(f"identify: {label}")
-        extra = {} if label == "nominal" else dict([label.split("=")])
-        cfg = {**plant_cfg, **{k: float(v) for k, v in extra.items()}}
-        return identify(lambda: make_plant("mujoco", st), s,
-                        {**meta, "plant": cfg, "plant_hash": config_hash(cfg)})  # fmt: skip
-
-    model = identify_set(members, one, meta)
+    model = identify_set(members, plant_cfg, s, meta, _say)
     _say("robust LQR: one gain per force over every member")
     report = robust_report(model, s.dt)
     write_json(out / "robust.json", report)

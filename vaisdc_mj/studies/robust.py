@@ -105,17 +105,41 @@ def vertex_settings(settings: Any, vertices: dict[str, Sequence[float]]) -> list
 
 def identify_set(
     members: list[tuple[str, Any]],
-    identify_one: Callable[[str, Any], TabulatedDesignModel],
+    plant: dict[str, Any],
+    settings: Any,
     meta: dict[str, Any] | None = None,
+    progress: Callable[[str], None] | None = None,
+    known: dict[str, TabulatedDesignModel] | None = None,
 ) -> ModelSet:
-    """The `ModelSet` of ``members`` (`vertex_settings`), each identified by ``identify_one``.
+    """The `ModelSet` of ``members`` (`vertex_settings`), each identified alike.
 
-    ``identify_one(label, settings)`` returns the member's identified model (the caller
-    decides the excitation and where the plant comes from).
+    Args:
+        members: ``[(label, ChainSettings)]``, the nominal first.
+        plant: The nominal's plant table (a member's adds its vertex value).
+        settings: The excitation (`IdentifySettings`), the same for every member.
+        meta: What every member's model records (versions, code); each adds its plant.
+        progress: Called with a line per member identified.
+        known: Members already identified, by label (the nominal of an earlier run).
     """
-    models = [identify_one(label, st) for label, st in members]
-    vertices = {label: m.meta.get("plant") for label, m in zip([n for n, _ in members], models,
-                                                               strict=True)}  # fmt: skip
+    from vaisdc_mj.model.provenance import config_hash
+    from vaisdc_mj.sim.plants import make_plant
+    from vaisdc_mj.studies.identify import identify
+
+    models = []
+    for label, st in members:
+        if known and label in known:
+            models.append(known[label])
+            continue
+        if progress:
+            progress(f"identify: {label}")
+        cfg = dict(plant)
+        if label != "nominal":
+            name, value = label.split("=")
+            cfg[name] = float(value)
+        m = {k: v for k, v in (meta or {}).items() if k != "source"}
+        m |= {"plant": cfg, "plant_hash": config_hash(cfg)}
+        models.append(identify(lambda st=st: make_plant("mujoco", st), settings, m))
+    vertices = {label: m.meta.get("plant") for (label, _), m in zip(members, models, strict=True)}
     return model_set(models, [n for n, _ in members], {**(meta or {}), "vertices": vertices})
 
 
@@ -130,9 +154,8 @@ def vertex_set(
     plant with one parameter changed, identified with the same excitation (the
     default `IdentifySettings` at that seed, whose forces must be the nominal's).
     """
-    from vaisdc_mj.model.provenance import config_hash
-    from vaisdc_mj.sim.plants import make_plant, plant_settings
-    from vaisdc_mj.studies.identify import IdentifySettings, identify
+    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.studies.identify import IdentifySettings
 
     plant = dict(nominal.meta.get("plant") or {})
     if plant.get("kind") != "mujoco":
@@ -145,19 +168,7 @@ def vertex_set(
         )
     settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
     members = vertex_settings(settings, vertices)
-
-    def one(label: str, st: Any) -> TabulatedDesignModel:
-        if label == "nominal":
-            return nominal
-        if progress:
-            progress(f"identifying the vertex {label}")
-        name, value = label.split("=")
-        cfg = {**plant, name: float(value)}
-        meta = {**nominal.meta, "plant": cfg, "plant_hash": config_hash(cfg)}
-        meta.pop("source", None)
-        return identify(lambda: make_plant("mujoco", st), s, meta)
-
-    return identify_set(members, one)
+    return identify_set(members, plant, s, nominal.meta, progress, {"nominal": nominal})
 
 
 def _radii(K: np.ndarray, mats) -> list[float]:
