@@ -46,7 +46,14 @@ from controllers.riccati import RiccatiTable
 from vaisdc_mj.model.design import ModelSet
 from vaisdc_mj.model.errors import ConfigError
 
-__all__ = ["RobustGain", "RobustTable", "robust_gain", "robust_table", "ROBUST_NODES"]
+__all__ = [
+    "RobustGain",
+    "RobustTable",
+    "closed_loop_radii",
+    "robust_gain",
+    "robust_table",
+    "ROBUST_NODES",
+]
 
 #: Force nodes of a robust table before refinement (geometric over the members' range).
 ROBUST_NODES = 24
@@ -108,10 +115,18 @@ def _lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float) -> np.ndarray:
     return np.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A)[0]
 
 
-def _radius(K: np.ndarray, mats) -> float:
-    # The worst member's closed-loop spectral radius (one batched eigenvalue call).
+def closed_loop_radii(K: np.ndarray, mats) -> np.ndarray:
+    """Each member's closed-loop spectral radius with ``u = -K z`` (one batched call).
+
+    ``mats``: pairs ``(Ad (n, n), Bd (n, 1))``, or their stacks ``(As, Bs)``.
+    """
     As, Bs = mats if isinstance(mats, tuple) else _stack(mats)
-    return float(np.abs(np.linalg.eigvals(As - Bs[:, :, None] * K[None, None, :])).max())
+    return np.abs(np.linalg.eigvals(As - Bs[:, :, None] * K[None, None, :])).max(axis=1)
+
+
+def _radius(K: np.ndarray, mats) -> float:
+    # The worst member's closed-loop spectral radius.
+    return float(closed_loop_radii(K, mats).max())
 
 
 def _stack(mats) -> tuple[np.ndarray, np.ndarray]:

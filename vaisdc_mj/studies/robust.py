@@ -21,8 +21,6 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import numpy as np
-
 from vaisdc_mj.model.design import ModelSet, TabulatedDesignModel, model_set
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.randomize import PARAMETERS
@@ -171,10 +169,6 @@ def vertex_set(
     return identify_set(members, plant, s, nominal.meta, progress, {"nominal": nominal})
 
 
-def _radii(K: np.ndarray, mats) -> list[float]:
-    return [float(np.abs(np.linalg.eigvals(A - B @ K[None, :])).max()) for A, B in mats]
-
-
 def robust_report(model: ModelSet, dt: float, settings: Any = None) -> dict[str, Any]:
     """Per node of the robust LQR's table: each member's radius, robust and nominal.
 
@@ -188,24 +182,26 @@ def robust_report(model: ModelSet, dt: float, settings: Any = None) -> dict[str,
         gain and with the nominal redesign, whether the node holds every member or gives
         up the base), and the band (the nodes that hold no gain for every member).
     """
-    from controllers.lqr import LQR
+    from controllers.lqr import LQR, LQRSettings
+    from controllers.riccati import check_weights
+    from controllers.robust import closed_loop_radii, robust_table
 
-    robust = LQR(model, dt, settings)
-    nominal = LQR(model.members[0], dt, settings)
-    table = robust._table
+    s = settings or LQRSettings()
+    table = robust_table(model, check_weights(s.Q, s.R, "lqr")[0], s.R, dt)  # (the LQR's)
+    nominal = LQR(model.members[0], dt, s)
     nodes = []
     for i, f in enumerate(table.forces):
         mats = [m.discrete(f, dt) for m in model.members]
         nodes.append({
             "force": f, "gain": table.K[i].tolist(),
-            "robust_radius": _radii(table.K[i], mats),
-            "nominal_radius": _radii(nominal.gain(f), mats),
+            "robust_radius": closed_loop_radii(table.K[i], mats).tolist(),
+            "nominal_radius": closed_loop_radii(nominal.gain(f), mats).tolist(),
             "stabilised": bool(table.stabilised[i]), "base_free": bool(table.base_free[i]),
         })  # fmt: skip
     band = [n["force"] for n in nodes if not n["stabilised"]]
     return {
         "members": list(model.labels),
-        "weights": {"Q": list(robust.settings.Q), "R": robust.settings.R},
+        "weights": {"Q": list(s.Q), "R": s.R},
         "nodes": nodes,
         "band": [min(band), max(band)] if band else None,
         "nominal_unstable_nodes": sum(max(n["nominal_radius"]) >= 1.0 for n in nodes),
