@@ -155,19 +155,17 @@ def make_controller(
         )
     settings = controller_settings(name, overrides)
     cls = CONTROLLERS[name].cls
+    lqg = cls is Estimated and isinstance(settings.inner, LQRSettings)
     # More than 4 states: the LQR; on a plant's full linearisation also the LQG (its
     # filter estimates the full state), not the MPC or the PID.
-    lqg = cls is Estimated and isinstance(settings.inner, LQRSettings)
-    lqg = lqg and model.kind == "full-state"
-    if model.n_states != 4 and not (issubclass(cls, LQR) or lqg):
+    if model.n_states != 4 and not (issubclass(cls, LQR) or (lqg and model.kind == "full-state")):
         raise ConfigError(
             f"{name} needs a 4-state design model; {model.kind!r} "
             f"{model.source or ''!s} has {model.n_states} states (only lqr takes it, and the "
             "LQG a full-state one)"
         )
     # A model set is for the LQR's robust design (also behind the filter: lqg).
-    lqr_law = issubclass(cls, LQR) or (cls is Estimated and isinstance(settings.inner, LQRSettings))
-    if model.kind == "model-set" and not lqr_law:
+    if model.kind == "model-set" and not (issubclass(cls, LQR) or lqg):
         raise ConfigError(
             f"{name} designs on one model; the model set {model.source or ''!s} is for the "
             "LQR's robust design (lqr, lqg): give it one member's model"
