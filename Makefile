@@ -11,6 +11,7 @@ PIP_TOOLS := pip-tools==7.7.0
 # The lock's installer (pinned; not in the lock: a tool, like pip-tools). uv does not read
 # pip's configuration: pip's find-links (where the CPU torch wheel lies) is passed on.
 UV := uv==0.13.15
+UVX := $(VENV)/.tools/bin/uv
 PIP_FIND_LINKS ?= $(shell $(PYTHON) -m pip config get global.find-links 2>/dev/null)
 UV_LINKS := $(foreach d,$(PIP_FIND_LINKS),--find-links $(d)) $(if $(PIP_EXTRA_INDEX_URL),--extra-index-url $(PIP_EXTRA_INDEX_URL))
 # Where pip finds the CPU torch wheel on a machine without it on disk: set
@@ -20,16 +21,22 @@ UV_LINKS := $(foreach d,$(PIP_FIND_LINKS),--find-links $(d)) $(if $(PIP_EXTRA_IN
 
 $(STAMP): pyproject.toml $(LOCK)
 	rm -rf $(VENV)
-	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet "$$(grep -E '^pip==' $(LOCK))"
-	# uv installs the lock's exact pins about 6x faster than pip (23 s against 2.4 min here);
-	# pip does it if uv cannot (no uv wheel, no network for it).
+	# No pip in the venv to begin with (ensurepip took 7 of the set-up's 22 s here): uv,
+	# fetched by the system's pip, installs the lock's exact pins, pip's own included, and
+	# the package (8 s in all). Where uv cannot be had (no system pip, no uv wheel),
+	# ensurepip and pip do the same.
 	# (uv goes to $(VENV)/.tools, outside site-packages: the environment stays the lock's.)
-	( $(PY) -m pip install --quiet --target $(VENV)/.tools $(UV) && \
-	  $(VENV)/.tools/bin/uv pip install --quiet --python $(PY) --no-deps $(UV_LINKS) -r $(LOCK) ) || \
-	  $(PY) -m pip install --quiet --no-deps -r $(LOCK)
-	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
-	$(PY) -m pip check
+	$(PYTHON) -m venv --without-pip $(VENV)
+	if $(PYTHON) -m pip install --quiet --target $(VENV)/.tools $(UV) >/dev/null 2>&1 && \
+	  $(UVX) pip install --quiet --python $(PY) --no-deps $(UV_LINKS) -r $(LOCK); then \
+	  $(UVX) pip install --quiet --python $(PY) --no-deps --no-build-isolation -e . && \
+	  $(UVX) pip check --quiet --python $(PY); \
+	else \
+	  $(PY) -m ensurepip --upgrade >/dev/null && \
+	  $(PY) -m pip install --quiet --no-deps -r $(LOCK) && \
+	  $(PY) -m pip install --quiet --no-deps --no-build-isolation -e . && \
+	  $(PY) -m pip check; \
+	fi
 	touch $(STAMP)
 
 venv: $(STAMP)

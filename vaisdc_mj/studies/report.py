@@ -440,13 +440,30 @@ def _checkpoint_quietly(folder: Path, name: str) -> Path:
     return ensure_checkpoint(folder, name, _background_say)
 
 
-def start_vae(folder: Path):
-    """The VAE's dataset, then the VAE's and the MLP's training, in a worker of their own.
+#: The warm-start comparison's MuJoCo plant in the main job: N = 1, free base.
+WARM_START_CHAIN = {"segments": 1, "base": "free"}
 
-    Started now; returns ``(dataset, vae, mlp)`` futures (``.result()`` waits). They are
-    most of the main job's time and need none of its other stages, so they run on the
-    second core while those run (the MLP had trained in this process at the VAE stage,
-    with the second core idle: 46 s of the main job's 272 s). Training is seeded and
+
+def _warm_starts_quietly(folder: Path, seed: int | None) -> dict[str, Any]:
+    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.studies.vae.evaluation import compare_vae
+
+    _background_say("VAE-MPC warm starts on the MuJoCo plant")
+    chain = plant_settings("mujoco", WARM_START_CHAIN)
+    return compare_vae(str(folder / "vae.ckpt"), seed=seed, mlp=str(folder / "mlp.ckpt"),
+                       plant="mujoco", plant_settings=chain)  # fmt: skip
+
+
+def start_vae(folder: Path, seed: int | None = None):
+    """The VAE's dataset and training, then its warm starts on MuJoCo, in a worker of their own.
+
+    Started now; returns ``(dataset, vae, mlp, warm_starts)`` futures (``.result()``
+    waits): the dataset's and the checkpoints' paths, then `compare_vae`'s results on
+    the MuJoCo plant (`WARM_START_CHAIN`) with both checkpoints. They are most of the
+    main job's time and need none of its other stages, so they run on the second core
+    while those run (the MLP had trained in this process at the VAE stage, with the
+    second core idle: 46 s of the main job's 272 s; the warm starts ran after the claims
+    audit, with the second core idle: 13 s of 283). Training is seeded and
     single-threaded, so the checkpoints are the same bytes as in one process. The
     worker dies with this process (`vaisdc_mj.studies.fanout.die_with_parent`).
     """
@@ -459,10 +476,12 @@ def start_vae(folder: Path):
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=die_with_parent,
                                initargs=(os.getpid(),))  # fmt: skip
+    # One worker runs them in this order: each starts when the one before has ended.
     jobs = (pool.submit(_dataset_quietly, folder),
             pool.submit(_checkpoint_quietly, folder, "vae"),
-            pool.submit(_checkpoint_quietly, folder, "mlp"))  # fmt: skip
-    pool.shutdown(wait=False)  # the worker ends with its three jobs
+            pool.submit(_checkpoint_quietly, folder, "mlp"),
+            pool.submit(_warm_starts_quietly, folder, seed))  # fmt: skip
+    pool.shutdown(wait=False)  # the worker ends with its four jobs
     return jobs
 
 
@@ -521,8 +540,8 @@ def make_report(
         for fig in FIGURES:
             parts.append(f"![{fig}]({name}/figures/{fig}.png)\n")
         if not jobs:  # after the first runs: the worker forks with the MPC's kernels compiled
-            jobs = start_vae(vae_folder)
-    data_job, vae_job, mlp_job = jobs
+            jobs = start_vae(vae_folder, seed)
+    data_job, vae_job, mlp_job, warm_job = jobs
     parts.append("\n## Paper plant against the MuJoCo plant\n\n")
     parts.append(
         "The same controllers (designed on the paper model, design values read from the "
@@ -588,14 +607,11 @@ def make_report(
     if "## VAE-MPC against MPC" in claims_md:
         parts.append("\n" + claims_md[claims_md.index("## VAE-MPC against MPC") :])
         parts.append(f"\nVAE loss curves (Fig. 18): `{vae_ckpt.with_suffix('.loss.png')}`.\n")
-        from vaisdc_mj.sim.plants import plant_settings
-        from vaisdc_mj.studies.vae.evaluation import compare_vae, solver_markdown
+        from vaisdc_mj.studies.vae.evaluation import solver_markdown
 
-        if progress:
-            progress("VAE-MPC warm starts on the MuJoCo plant")
-        chain = plant_settings("mujoco", {"segments": 1, "base": "free"})
-        res = compare_vae(str(vae_ckpt), seed=seed, mlp=str(mlp_ckpt), plant="mujoco",
-                          plant_settings=chain)  # fmt: skip
+        if progress and not warm_job.done():
+            progress("waiting for the VAE-MPC warm starts on the MuJoCo plant (in the background)")
+        res = warm_job.result()
         parts.append(
             "\n"
             + solver_markdown(
