@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from vaisdc_mj.media.figures import FIGURES
+from vaisdc_mj.media.figures import FIGURES, plot_comparison
 from vaisdc_mj.model.design import DesignModel, ModelSet, save_design_model
 from vaisdc_mj.sim.scenarios import get_scenario
 from vaisdc_mj.studies.claims import audit, claims_markdown
@@ -533,14 +533,15 @@ def make_report(
     for name in ("linear", "runout"):
         next_stage()
         cfg = CompareConfig(scenario=get_scenario(name, seed=seed), controllers=REPORT_CONTROLLERS)
-        metrics, _ = run_compare(cfg, out / name, progress=progress)
+        metrics, trajs = run_compare(cfg, out / name, figures=False, progress=progress)
+        if not jobs:  # the worker forks with the MPC's kernels compiled, before the figures
+            jobs = start_vae(vae_folder, seed)
+        plot_comparison(trajs, out / name / "figures", title=cfg.scenario.name, params=cfg.model)
         parts.append(f"\n## Scenario `{name}`\n\n")
         parts.append(metrics_table(metrics))
         parts.append("\n")
         for fig in FIGURES:
             parts.append(f"![{fig}]({name}/figures/{fig}.png)\n")
-        if not jobs:  # after the first runs: the worker forks with the MPC's kernels compiled
-            jobs = start_vae(vae_folder, seed)
     data_job, vae_job, mlp_job, warm_job = jobs
     parts.append("\n## Paper plant against the MuJoCo plant\n\n")
     parts.append(

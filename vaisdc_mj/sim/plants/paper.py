@@ -106,8 +106,11 @@ class PaperPlant(Plant):
             )
 
     def _rhs(self, t: float, y: np.ndarray) -> list[float]:
-        xdd, thdd = accelerations(self.params, y[1], y[3], self._u, self._force(t))
-        return [y[2], y[3], xdd, thdd]
+        # Python floats: the same IEEE arithmetic as numpy scalars, at a third of the cost
+        # (the integrator calls this about 15 times per control period).
+        _, th, xd, thd = y.tolist()
+        xdd, thdd = accelerations(self.params, th, thd, self._u, self._force(t))
+        return [xd, thd, xdd, thdd]
 
     @property
     def design_params(self) -> ModelParams:

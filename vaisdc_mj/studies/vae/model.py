@@ -147,28 +147,28 @@ def train_vae(dataset, cfg: VAEConfig, progress=None) -> dict[str, Any]:
     rng = np.random.default_rng(cfg.seed)
     history = {"train": [], "val": [], "val_mse": []}
     best, best_epoch, best_state = float("inf"), 0, None
+    beta = 0.0 if cfg.model == "mlp" else cfg.beta
+    U_val, C_val = U[torch.as_tensor(va_idx)], C[torch.as_tensor(va_idx)]
     for epoch in range(cfg.epochs):
         model.train()
-        perm = rng.permutation(tr_idx)
+        perm = torch.as_tensor(rng.permutation(tr_idx))
+        # The epoch's order gathered once; each batch is then a slice of it (the same values
+        # as gathering each batch, a third of the copies).
+        U_ep, C_ep = U[perm], C[perm]
         total, count = 0.0, 0
         for i in range(0, len(perm), cfg.batch):
-            b = torch.as_tensor(perm[i : i + cfg.batch])
-            out, mu, logvar = model(U[b], C[b])
-            loss, _, _ = _loss(
-                torch, out, U[b], mu, logvar, 0.0 if cfg.model == "mlp" else cfg.beta
-            )
+            ub, cb = U_ep[i : i + cfg.batch], C_ep[i : i + cfg.batch]
+            out, mu, logvar = model(ub, cb)
+            loss, _, _ = _loss(torch, out, ub, mu, logvar, beta)
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss.detach()) * len(b)
-            count += len(b)
+            total += float(loss.detach()) * len(ub)
+            count += len(ub)
         model.eval()
         with torch.no_grad():
-            vb = torch.as_tensor(va_idx)
-            out, mu, logvar = model(U[vb], C[vb])
-            vloss, vmse, _ = _loss(
-                torch, out, U[vb], mu, logvar, 0.0 if cfg.model == "mlp" else cfg.beta
-            )
+            out, mu, logvar = model(U_val, C_val)
+            vloss, vmse, _ = _loss(torch, out, U_val, mu, logvar, beta)
         history["train"].append(total / max(count, 1))
         history["val"].append(float(vloss))
         history["val_mse"].append(float(vmse))
