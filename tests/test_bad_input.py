@@ -8,6 +8,7 @@ case's ``dm`` edit, ``FILE`` for a file written from the case's ``text``.
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -157,6 +158,40 @@ CASES = [
         "dt",
         {"dm": ("dt", 0.01)},
     ),  # fmt: skip
+    # A second corpus (2026-12-18), each once run before its command checked it:
+    ("controllers-empty", ["compare", "--controllers", "", "--out", "OUT"], "controller", {}),
+    (
+        "controllers-trailing-comma",
+        ["compare", "--controllers", "lqr,", "--out", "OUT"],
+        "empty",
+        {},
+    ),  # fmt: skip
+    ("gap-values-empty-entry", ["gap", "--segments", "1,,2", "--out", "OUT"], "empty", {}),
+    ("out-empty", ["compare", "--out", ""], "path", {}),
+    ("db-empty", ["sweep-report", "--db", "", "--out", "OUT"], "path", {}),
+    (
+        "dataset-duration-zero",
+        ["make-dataset", "--duration", "0", "--out", "OUT"],
+        "duration",
+        {},
+    ),  # fmt: skip
+    (
+        "dataset-duration-nan",
+        ["make-dataset", "--duration", "nan", "--out", "OUT"],
+        "duration",
+        {},
+    ),  # fmt: skip
+    ("linearize-forces-empty", ["linearize", "--forces", "", "--out", "OUT"], "forces", {}),
+    ("linearize-forces-twice", ["linearize", "--forces", "1,1", "--out", "OUT"], "twice", {}),
+    (
+        "claims-vae-missing",
+        ["claims", "--vae", "missing.ckpt", "--out", "OUT"],
+        "missing.ckpt",
+        {},
+    ),  # fmt: skip
+    ("claims-vae-corrupt", ["claims", "--vae", "FILE", "--out", "OUT"], "FILE", {"text": "x"}),
+    ("claims-mlp-alone", ["claims", "--mlp", "FILE", "--out", "OUT"], "--vae", {"text": "x"}),
+    ("claims-data-alone", ["claims", "--data", "FILE", "--out", "OUT"], "--vae", {"text": "x"}),
     ("db-is-dir", ["sweep-report", "--db", "DIR", "--out", "OUT"], "DIR", {}),
     ("db-is-text", ["sweep-report", "--db", "FILE", "--out", "OUT"], "FILE", {"text": "hello\n"}),
 ]
@@ -183,7 +218,8 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(case, tmp_path, monkeyp
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
     lines = err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("vaisdc-mj: error:"), err
+    # (the handler's errors: "vaisdc-mj: error:"; argparse's: "vaisdc-mj COMMAND: error:")
+    assert len(lines) == 1 and re.match(r"vaisdc-mj( [a-z-]+)?: error: ", lines[0]), err
     assert "Traceback" not in err
     assert named.lower() in err.lower(), err
     after = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))

@@ -51,6 +51,13 @@ _positive_int = _int_at_least(1)
 _nonnegative_int = _int_at_least(0)
 
 
+def _path(text: str) -> Path:
+    """An argparse type: a path, not empty (``Path("")`` would be the working directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"invalid path {text!r}; expected a file or folder name")
+    return Path(text)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit status 2): the bad value and what is allowed."""
 
@@ -76,9 +83,11 @@ def _choice_list(flag: str, text: str, allowed: Sequence[str]) -> tuple[str, ...
     """A comma-separated list of choices, each checked (one line naming a bad one)."""
     from vaisdc_mj.model.errors import check_choice
 
-    items = tuple(t.strip() for t in text.split(",") if t.strip())
-    if not items:
+    items = tuple(t.strip() for t in text.split(","))
+    if not any(items):
         raise ConfigError(f"{flag} {text!r} names none of: {', '.join(allowed)}")
+    if not all(items):
+        raise ConfigError(f"{flag} {text!r} has an empty entry; separate them by single commas")
     for t in items:
         check_choice(flag, t, allowed)
     return items
@@ -134,12 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--controllers", default=None, help="comma-separated, e.g. pid,lqr,mpc")
     c.add_argument("--plant", default=None, help="plant kind: paper (default) or mujoco")
     _chain_options(c)
-    c.add_argument("--out", required=True, type=Path, help="output directory")
+    c.add_argument("--out", required=True, type=_path, help="output directory")
     c.add_argument("--seed", type=_seed, default=None, help="seed of the random draws")
-    c.add_argument("--config", type=Path, default=None, help="TOML config file")
+    c.add_argument("--config", type=_path, default=None, help="TOML config file")
     c.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     c.add_argument(
-        "--design-model", type=Path, default=None, help="design-model file (vaisdc-mj identify)"
+        "--design-model", type=_path, default=None, help="design-model file (vaisdc-mj identify)"
     )
     c.add_argument(
         "--sensors", default=None,
@@ -149,18 +158,18 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
 
     a = sub.add_parser("claims", help="audit the paper's headline claims on the paper model")
-    a.add_argument("--out", required=True, type=Path)
+    a.add_argument("--out", required=True, type=_path)
     a.add_argument("--seed", type=_seed, default=None)
-    a.add_argument("--vae", type=Path, default=None, help="VAE checkpoint: adds the VAE-MPC rows")
+    a.add_argument("--vae", type=_path, default=None, help="VAE checkpoint: adds the VAE-MPC rows")
     a.add_argument(
-        "--data", type=Path, default=None, help="its dataset (for the Table 2 counterpart)"
+        "--data", type=_path, default=None, help="its dataset (for the Table 2 counterpart)"
     )
     a.add_argument(
-        "--mlp", type=Path, default=None, help="an MLP checkpoint: the amortized reference"
+        "--mlp", type=_path, default=None, help="an MLP checkpoint: the amortized reference"
     )
 
     r = sub.add_parser("report", help="the main job: comparison, figures and claims report")
-    r.add_argument("--out", type=Path, default=Path("results/report"))
+    r.add_argument("--out", type=_path, default=Path("results/report"))
     r.add_argument("--seed", type=_seed, default=None)
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
@@ -170,9 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="which benchmark",
     )
     b.add_argument("--episodes", type=_positive_int, default=1000, help="bench eval: episodes")
-    b.add_argument("--vae", type=Path, default=None, help="checkpoint for `bench vae`")
+    b.add_argument("--vae", type=_path, default=None, help="checkpoint for `bench vae`")
     b.add_argument(
-        "--out", type=Path, default=None, help="JSON file (default results/bench/WHAT.json)"
+        "--out", type=_path, default=None, help="JSON file (default results/bench/WHAT.json)"
     )
     b.add_argument(
         "--repeats", type=_positive_int, default=3,
@@ -180,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
 
     t = sub.add_parser("tune-pid", help="rerun the fair PID tuning (about a minute)")
-    t.add_argument("--out", type=Path, default=None, help="JSON record (default: print only)")
+    t.add_argument("--out", type=_path, default=None, help="JSON record (default: print only)")
     t.add_argument("--max-evals", type=_positive_int, default=600)
 
     e = sub.add_parser("evaluate", help="evaluate a controller as a policy on a suite task")
@@ -197,9 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="domain randomisation: name=kind:lo:hi,... (kinds uniform, loguniform; "
                    "names bending_stiffness, damping_ratio, tissue_stiffness, tissue_damping, "
                    "tissue_friction, force_scale), drawn per episode")  # fmt: skip
-    e.add_argument("--design-model", type=Path, default=None, help="design-model file (identify)")
+    e.add_argument("--design-model", type=_path, default=None, help="design-model file (identify)")
     _pool_options(e, "one episode at a time through the dm_control environment (same results)")
-    e.add_argument("--out", required=True, type=Path)
+    e.add_argument("--out", required=True, type=_path)
 
     v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
     v.add_argument("--scenario", default="runout")
@@ -212,21 +221,21 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--duration", type=float, default=None, help="seconds to show (default: all)")
     v.add_argument("--camera", default="side")
     v.add_argument("--seed", type=_seed, default=None)
-    v.add_argument("--preview", type=Path, default=None, help="also write a PNG strip here")
-    v.add_argument("--out", type=Path, default=Path("renders/disturbance.mp4"))
+    v.add_argument("--preview", type=_path, default=None, help="also write a PNG strip here")
+    v.add_argument("--out", type=_path, default=Path("renders/disturbance.mp4"))
     v.add_argument(
-        "--design-model", type=Path, default=None, help="design-model file for every panel"
+        "--design-model", type=_path, default=None, help="design-model file for every panel"
     )
 
     k = sub.add_parser("check-video", help="check an mp4: frames, duration, size, not constant")
-    k.add_argument("path", type=Path)
+    k.add_argument("path", type=_path)
     k.add_argument("--frames", type=_positive_int, required=True)
     k.add_argument("--width", type=_positive_int, required=True)
     k.add_argument("--height", type=_positive_int, required=True)
     k.add_argument("--fps", type=float, required=True)
 
     ds = sub.add_parser("make-dataset", help="MPC closed-loop data for the VAE")
-    ds.add_argument("--out", required=True, type=Path)
+    ds.add_argument("--out", required=True, type=_path)
     ds.add_argument("--episodes", type=_positive_int, default=80)
     ds.add_argument("--seed", type=_seed, default=0)
     ds.add_argument("--duration", type=float, default=4.0)
@@ -234,24 +243,24 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--segments", type=_positive_int, default=None, help="chain segments N")
 
     tv = sub.add_parser("train-vae", help="train the conditional VAE on a dataset")
-    tv.add_argument("--data", required=True, type=Path)
-    tv.add_argument("--out", required=True, type=Path, help="checkpoint file")
+    tv.add_argument("--data", required=True, type=_path)
+    tv.add_argument("--out", required=True, type=_path, help="checkpoint file")
     tv.add_argument("--epochs", type=_positive_int, default=200)
     tv.add_argument("--seed", type=_seed, default=0)
     tv.add_argument("--beta", type=float, default=1e-3)
     tv.add_argument("--model", default="cvae", help="cvae (the paper's) or mlp (its decoder alone)")
 
     sw = sub.add_parser("sweep", help="run a sweep file; results into SQLite (resumable)")
-    sw.add_argument("config", type=Path)
-    sw.add_argument("--db", required=True, type=Path)
+    sw.add_argument("config", type=_path)
+    sw.add_argument("--db", required=True, type=_path)
     _pool_options(
         sw, "every run alone (default: runs sharing a MuJoCo chain batched, same results)"
     )
     _env_option(sw)
 
     sr = sub.add_parser("sweep-report", help="export a sweep database: CSV, Parquet, figures")
-    sr.add_argument("--db", required=True, type=Path)
-    sr.add_argument("--out", required=True, type=Path)
+    sr.add_argument("--db", required=True, type=_path)
+    sr.add_argument("--out", required=True, type=_path)
 
     gp = sub.add_parser("gap", help="sim-to-model gap: paper plant against MuJoCo variants")
     gp.add_argument("--scenario", default="runout")
@@ -269,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     _env_option(gp)
     gp.add_argument("--base", default=None, help="base hinges, comma-separated: clamped, free")
     gp.add_argument(
-        "--design-model", type=Path, default=None, help="design every controller on this file"
+        "--design-model", type=_path, default=None, help="design every controller on this file"
     )
     gp.add_argument(
         "--close",
@@ -289,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     gp.add_argument("--seed", type=_seed, default=None)
     gp.add_argument("--workers", type=_positive_int, default=None)
-    gp.add_argument("--out", required=True, type=Path)
+    gp.add_argument("--out", required=True, type=_path)
 
     se = sub.add_parser(
         "sensing", help="estimation gap and sensor selection: LQR on full state against LQG"
@@ -297,14 +306,14 @@ def build_parser() -> argparse.ArgumentParser:
     _chain_options(se)
     se.add_argument("--scenario", default="runout")
     se.add_argument("--seeds", type=_int_at_least(2), default=8, help="seeded scenarios")
-    se.add_argument("--design-model", type=Path, default=None,
+    se.add_argument("--design-model", type=_path, default=None,
                     help="also the redesigned controllers, on this file's model")  # fmt: skip
-    se.add_argument("--oracle", type=Path, default=None,
+    se.add_argument("--oracle", type=_path, default=None,
                     help="also the oracle: LQR and LQG on this full-state model "
                     "(linearize --save-model; the chain's own full linearisation)")  # fmt: skip
     se.add_argument("--workers", type=_positive_int, default=None)
     _env_option(se)
-    se.add_argument("--out", required=True, type=Path)
+    se.add_argument("--out", required=True, type=_path)
 
     ev = sub.add_parser(
         "envelope", help="stability envelopes: force slope, runout jump, noise, delay"
@@ -316,11 +325,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--seeds", type=int, default=0, help="randomised searches per controller (0: one, fixed)"
     )
-    ev.add_argument("--design-model", type=Path, default=None, help="design-model file (identify)")
+    ev.add_argument("--design-model", type=_path, default=None, help="design-model file (identify)")
     ev.add_argument(
         "--no-batch", action="store_true", help="MuJoCo runs one at a time (same envelopes)"
     )
-    ev.add_argument("--out", required=True, type=Path)
+    ev.add_argument("--out", required=True, type=_path)
 
     for name, helptext in (
         ("linearize", "linearise the MuJoCo plant: poles, gains, zeros, closed loops"),
@@ -334,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
         _chain_options(li)
         li.add_argument("--forces", default=None, help="force levels (N), comma-separated")
         li.add_argument("--seed", type=_seed, default=0)
-        li.add_argument("--out", required=True, type=Path)
+        li.add_argument("--out", required=True, type=_path)
         li.add_argument(
             "--grid", type=_nonnegative_int, default=200,
             help="forces of the fine grid over the forces' range (controllability margin"
@@ -634,7 +643,8 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     )
 
     require_capability(args.plant, "mjmodel", "linearize")
-    forces = check_forces(parse_values(args.forces or "1,2,3,4", float, "forces"))
+    forces = check_forces(parse_values("1,2,3,4" if args.forces is None else args.forces, float,
+                                       "forces"))  # fmt: skip
     names = parse_controllers(args.controllers)
     settings = plant_options(args.plant, None, _chain_table(args))
     plant = make_plant(args.plant, settings)
@@ -746,7 +756,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.identify import IdentifySettings, check_order, identify
 
     kw = {"seed": args.seed}
-    if args.forces:
+    if args.forces is not None:
         kw["forces"] = parse_values(args.forces, float, "forces")
     s = IdentifySettings(**kw)
     order = check_order(args.order, s)
@@ -947,7 +957,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     )
 
     data = load_toml(args.config) if args.config else {}
-    ctrls = parse_controllers(args.controllers) if args.controllers else None
+    ctrls = None if args.controllers is None else parse_controllers(args.controllers)
     scenario = args.scenario
     if scenario is None and "scenario" not in data:
         scenario = "linear"
@@ -1041,8 +1051,9 @@ def _cmd_sensing(args: argparse.Namespace) -> int:
 
 
 def _cmd_claims(args: argparse.Namespace) -> int:
-    from vaisdc_mj.studies.claims import audit, claims_markdown
+    from vaisdc_mj.studies.claims import audit, check_audit_inputs, claims_markdown
 
+    check_audit_inputs(args.vae, args.data, args.mlp)  # (before any write)
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, {"vae": args.vae, "data": args.data}, args.seed)
     rows = audit(out, seed=args.seed, progress=_say, vae=args.vae, data=args.data, mlp=args.mlp)

@@ -21,11 +21,19 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.provenance import write_json
 from vaisdc_mj.sim.scenarios import get_scenario
 from vaisdc_mj.studies.experiment import CompareConfig, run_compare
 
-__all__ = ["CLAIMS", "audit", "evaluate_claims", "claims_markdown", "BASELINES"]
+__all__ = [
+    "CLAIMS",
+    "audit",
+    "check_audit_inputs",
+    "evaluate_claims",
+    "claims_markdown",
+    "BASELINES",
+]
 
 BASELINES = ("pid-literal", "pid")
 CLAIM_CONTROLLERS = ("pid-literal", "pid", "mpc")
@@ -155,6 +163,27 @@ def claims_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def check_audit_inputs(vae: Path | None, data: Path | None, mlp: Path | None) -> None:
+    """Read the VAE checkpoint, its dataset and the MLP's; a bad one is a `ConfigError`.
+
+    ``data`` and ``mlp`` serve the VAE rows only: either without ``vae`` is an error.
+    """
+    if vae is None:
+        given = [f"--{n}" for n, v in (("data", data), ("mlp", mlp)) if v is not None]
+        if given:
+            raise ConfigError(f"{' and '.join(given)} serve the VAE-MPC rows: give --vae too")
+        return
+    from controllers.decoder import load_decoder
+
+    load_decoder(str(vae))
+    if mlp is not None:
+        load_decoder(str(mlp))
+    if data is not None:
+        from vaisdc_mj.studies.vae.dataset import load_dataset
+
+        load_dataset(data)
+
+
 def audit(
     out: Path,
     *,
@@ -168,16 +197,7 @@ def audit(
 
     With a VAE checkpoint (and its dataset), the VAE-MPC claims are judged too.
     """
-    if vae is not None:  # check the inputs before any run: a bad file loses no work
-        from controllers.decoder import load_decoder
-
-        load_decoder(str(vae))
-        if mlp is not None:
-            load_decoder(str(mlp))
-        if data is not None:
-            from vaisdc_mj.studies.vae.dataset import load_dataset
-
-            load_dataset(data)
+    check_audit_inputs(vae, data, mlp)  # before any run: a bad file loses no work
     results = {}
     for name in ("linear", "runout"):
         cfg = CompareConfig(scenario=get_scenario(name, seed=seed), controllers=CLAIM_CONTROLLERS)

@@ -145,9 +145,13 @@ class CompareConfig:
 
 def parse_controllers(text: str) -> tuple[str, ...]:
     """Split a comma-separated controller list and check every name."""
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    if not names:
+    names = tuple(n.strip() for n in text.split(","))
+    if not any(names):
         raise ConfigError(f"--controllers {text!r} names no controller")
+    if not all(names):
+        raise ConfigError(
+            f"--controllers {text!r} has an empty name; separate names by single commas"
+        )
     for n in names:
         check_choice("controller", n, CONTROLLERS)
     if len(set(names)) != len(names):

@@ -41,12 +41,15 @@ def parse_values(text: str | None, cast: Callable[[str], Any], name: str) -> tup
     """Comma-separated values of option ``--name`` (None: the default, one ``None``)."""
     if text is None:
         return (None,)
+    parts = [v.strip() for v in text.split(",")]
+    if not any(parts):
+        raise ConfigError(f"--{name} {text!r} gives no value")
+    if not all(parts):
+        raise ConfigError(f"--{name} {text!r} has an empty entry; separate values by single commas")
     try:
-        vals = tuple(cast(v) for v in text.split(",") if v.strip())
+        vals = tuple(cast(v) for v in parts)
     except ValueError:
         raise ConfigError(f"--{name} {text!r}: expected comma-separated numbers") from None
-    if not vals:
-        raise ConfigError(f"--{name} {text!r} gives no value")
     return vals
 
 

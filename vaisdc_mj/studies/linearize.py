@@ -673,4 +673,7 @@ def check_forces(forces: Sequence[float]) -> tuple[float, ...]:
     out = tuple(float(v) for v in forces)
     if not out or not all(math.isfinite(v) and v > 0 for v in out):
         raise ConfigError(f"forces {list(forces)!r}; expected one or more numbers > 0 (N)")
+    if len(set(out)) != len(out):
+        dup = next(v for v in out if out.count(v) > 1)
+        raise ConfigError(f"forces {list(forces)!r} name {dup:g} N twice; give each once")
     return out

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.model.design import PaperDesignModel
-from vaisdc_mj.model.errors import ConfigError, check_choice
+from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
 
 __all__ = ["DatasetConfig", "make_dataset", "load_dataset", "Dataset", "CONDITION"]
 
@@ -64,6 +64,7 @@ class DatasetConfig:
 
         check_choice("plant", self.plant, PLANTS)
         plant_options(self.plant, None, {"segments": self.segments})  # checked now
+        check_positive("duration", self.duration)
         if not 0 < self.val_fraction < 1:
             raise ConfigError(f"val_fraction={self.val_fraction!r}; expected in (0, 1)")
 
