@@ -192,6 +192,18 @@ CASES = [
     ("claims-vae-corrupt", ["claims", "--vae", "FILE", "--out", "OUT"], "FILE", {"text": "x"}),
     ("claims-mlp-alone", ["claims", "--mlp", "FILE", "--out", "OUT"], "--vae", {"text": "x"}),
     ("claims-data-alone", ["claims", "--data", "FILE", "--out", "OUT"], "--vae", {"text": "x"}),
+    (
+        "scenario-dt-tiny",
+        ["compare", "--config", "FILE", "--out", "OUT"],
+        "control periods",
+        {"text": "[scenario]\ndt = 1e-9\n"},
+    ),  # fmt: skip
+    (
+        "render-duration-past-the-run",
+        ["render", "--duration", "1e9", "--out", "OUT/v.mp4"],
+        "longer than the scenario",
+        {},
+    ),  # fmt: skip
     ("db-is-dir", ["sweep-report", "--db", "DIR", "--out", "OUT"], "DIR", {}),
     ("db-is-text", ["sweep-report", "--db", "FILE", "--out", "OUT"], "FILE", {"text": "hello\n"}),
 ]

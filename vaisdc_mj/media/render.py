@@ -384,6 +384,11 @@ def check_job(job: VideoJob, out: Path, preview: Path | None = None) -> tuple[An
     plant = make_plant("mujoco", job.chain)
     check_size(plant.model, job.settings)
     plant.check_scenario(job.scenario)
+    shown, length = job.settings.duration, job.scenario.duration
+    if shown is not None and shown > length:
+        raise ConfigError(
+            f"--duration {shown:g} s is longer than the scenario ({length:g} s); at most {length:g}"
+        )
     from controllers import make_controller
 
     designs = []

@@ -34,6 +34,7 @@ __all__ = [
     "ImpulseTrainForce",
     "ScaledForce",
     "Scenario",
+    "MAX_PERIODS",
     "SCENARIOS",
     "get_scenario",
     "scenario_from_mapping",
@@ -415,6 +416,9 @@ FORCE_KINDS: dict[str, type[ForceProfile]] = {
     c.kind: c for c in (ConstantForce, LinearForce, RunoutForce, SinusoidalForce, ImpulseTrainForce)
 }
 
+#: The most control periods a scenario may have (20 000 s at the presets' 20 ms).
+MAX_PERIODS = 10**6
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -464,6 +468,11 @@ class Scenario:
         dt = check_positive("scenario.dt", self.dt)
         duration = check_positive("scenario.duration", self.duration)
         n = round(duration / dt)
+        if n > MAX_PERIODS:  # (a typo in dt, not a run: 1e-9 s would allocate 75 GiB)
+            raise ConfigError(
+                f"scenario.duration={duration!r} over scenario.dt={dt!r} is {n:.3g} control "
+                f"periods; at most {MAX_PERIODS:.0e}"
+            )
         if n < 1 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
             raise ConfigError(
                 f"scenario.duration={duration!r} is not an integer multiple of scenario.dt={dt!r}"
