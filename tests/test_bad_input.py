@@ -204,6 +204,52 @@ CASES = [
         "longer than the scenario",
         {},
     ),  # fmt: skip
+    # A fourth (2026-12-18, later):
+    (
+        "gap-bases-twice",
+        ["gap", "--base", "clamped,clamped", "--segments", "1", "--out", "OUT"],
+        "twice",
+        {},
+    ),  # fmt: skip
+    ("gap-segments-twice", ["gap", "--segments", "1,1", "--out", "OUT"], "twice", {}),
+    (
+        "linearize-grid-one",
+        ["linearize", "--forces", "1,2", "--grid", "1", "--out", "OUT"],
+        "grid",
+        {},
+    ),  # fmt: skip
+    (
+        "vertices-value-twice",
+        ["identify", "--vertices", "bending_stiffness=0.2:0.2:0.3", "--out", "OUT"],
+        "twice",
+        {},
+    ),  # fmt: skip
+    (
+        "evaluate-time-limit-huge",
+        [
+            "evaluate",
+            "--task",
+            "soft_tool/runout_force",
+            "--controller",
+            "lqr",
+            "--episodes",
+            "2",
+            "--time-limit",
+            "1e12",
+            "--out",
+            "OUT",
+        ],
+        "control periods",
+        {},
+    ),  # fmt: skip
+    (
+        "plant-timestep-not-a-divisor",
+        ["compare", "--config", "FILE", "--out", "OUT"],
+        "timestep",
+        {"text": '[plant]\nkind = "mujoco"\ntimestep = 0.03\n'},
+    ),  # fmt: skip
+    ("tune-pid-out-is-dir", ["tune-pid", "--out", "DIR"], "DIR", {}),
+    ("tune-pid-out-not-json", ["tune-pid", "--out", "OUT/t.txt"], "json", {}),
     ("db-is-dir", ["sweep-report", "--db", "DIR", "--out", "OUT"], "DIR", {}),
     ("db-is-text", ["sweep-report", "--db", "FILE", "--out", "OUT"], "FILE", {"text": "hello\n"}),
 ]

@@ -51,6 +51,16 @@ _positive_int = _int_at_least(1)
 _nonnegative_int = _int_at_least(0)
 
 
+def _grid_size(text: str) -> int:
+    """An argparse type: a fine grid's force count, 0 (none) or at least 2."""
+    v = _nonnegative_int(text)
+    if v == 1:
+        raise argparse.ArgumentTypeError(
+            f"invalid value {text!r}; a grid needs at least 2 forces (0: none)"
+        )
+    return v
+
+
 def _path(text: str) -> Path:
     """An argparse type: a path, not empty (``Path("")`` would be the working directory)."""
     if not text.strip():
@@ -90,6 +100,9 @@ def _choice_list(flag: str, text: str, allowed: Sequence[str]) -> tuple[str, ...
         raise ConfigError(f"{flag} {text!r} has an empty entry; separate them by single commas")
     for t in items:
         check_choice(flag, t, allowed)
+    if len(set(items)) != len(items):
+        dup = next(t for t in items if items.count(t) > 1)
+        raise ConfigError(f"{flag} {text!r} names {dup!r} twice; give each once")
     return items
 
 
@@ -345,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
         li.add_argument("--seed", type=_seed, default=0)
         li.add_argument("--out", required=True, type=_path)
         li.add_argument(
-            "--grid", type=_nonnegative_int, default=200,
+            "--grid", type=_grid_size, default=200,
             help="forces of the fine grid over the forces' range (controllability margin"
             + (", closed loops" if name == "linearize" else "") + "; 0: none)",
         )  # fmt: skip
@@ -675,7 +688,8 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
         from vaisdc_mj.studies.linearize import force_grid, full_state_model
 
         plant_cfg = {"kind": args.plant, **_chain_table(args)}
-        nodes = force_grid(plant, min(forces), max(forces), max(args.grid, 2))[0]
+        lo, hi = min(forces), max(forces)  # (one force: a model of that force alone)
+        nodes = force_grid(plant, lo, hi, max(args.grid, 2))[0] if hi > lo else [lo]
         _say(f"the full-state model: {len(nodes)} forces from {min(forces):g} to {max(forces):g} N")
         meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "versions": versions(),
                 "code": code_revision()}  # fmt: skip
@@ -898,7 +912,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         kwargs["randomize"] = parse_randomization(args.randomize)
     from vaisdc_mj.sim import suite
 
-    suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all first
+    env = suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all
+    if args.time_limit is not None:
+        from vaisdc_mj.sim.scenarios import MAX_PERIODS
+
+        periods = args.time_limit / env.control_timestep()
+        if periods > MAX_PERIODS:  # (the scenario's own check, before any write)
+            raise ConfigError(
+                f"--time-limit {args.time_limit:g} s is {periods:.3g} control periods of "
+                f"{env.control_timestep():g} s; at most {MAX_PERIODS:.0e}"
+            )
     if args.scheduler is not None:
         from vaisdc_mj.studies.fanout import check_scheduler
 
@@ -1117,6 +1140,11 @@ def _cmd_tune_pid(args: argparse.Namespace) -> int:
             _say(f"evaluation {i}: objective {v:.2f}")
 
     if args.out:
+        from vaisdc_mj.model.errors import check_can_create
+
+        if args.out.suffix != ".json":
+            raise ConfigError(f"--out {str(args.out)!r} must end in .json")
+        check_can_create(args.out, "--out")  # (before the search, minutes of it)
         _prepare_out(args.out.parent)
     rec = tune_pid(max_evals=args.max_evals, progress=prog)
     if args.out:

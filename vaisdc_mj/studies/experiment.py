@@ -278,13 +278,14 @@ def config_controller(config: CompareConfig, name: str, plant: Plant) -> Control
 
 
 def check_controllers(config: CompareConfig) -> None:
-    """Build every controller of ``config`` once, on the plant it will run on.
+    """Check the scenario on the plant and build every controller of ``config`` once on it.
 
     A design model a controller cannot take (a model set for the MPC, a full-state
     model for the PID) is its one-line `ConfigError`, raised before a command writes
     anything.
     """
     plant = make_plant(config)
+    plant.check_scenario(config.scenario)  # (its control period against the plant's timestep)
     for name in config.controllers:
         config_controller(config, name, plant)
 

@@ -50,6 +50,9 @@ def parse_values(text: str | None, cast: Callable[[str], Any], name: str) -> tup
         vals = tuple(cast(v) for v in parts)
     except ValueError:
         raise ConfigError(f"--{name} {text!r}: expected comma-separated numbers") from None
+    if len(set(vals)) != len(vals):
+        dup = next(v for v in vals if vals.count(v) > 1)
+        raise ConfigError(f"--{name} {text!r} gives {dup!r} twice; give each once")
     return vals
 
 

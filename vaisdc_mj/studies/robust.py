@@ -44,7 +44,7 @@ def parse_vertices(text: str) -> dict[str, tuple[float, ...]]:
 
     Raises:
         ConfigError: An unknown parameter, a value that is not a finite number, a
-            parameter named twice, or nothing named.
+            parameter or a value named twice, or nothing named.
     """
     out: dict[str, tuple[float, ...]] = {}
     for item in (p.strip() for p in str(text).split(",")):
@@ -68,6 +68,8 @@ def parse_vertices(text: str) -> dict[str, tuple[float, ...]]:
                 x = math.nan
             if not math.isfinite(x):
                 raise ConfigError(f"--vertices {item!r}: {v.strip()!r} is not a finite number")
+            if x in vals:
+                raise ConfigError(f"--vertices {item!r} gives {x:g} twice; give each value once")
             vals.append(x)
         out[name] = tuple(vals)
     if not out:
