@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import bisect
 import functools
+import warnings
 from dataclasses import dataclass
 
 import numba
@@ -96,15 +97,37 @@ def riccati(
         K = np.linalg.solve(Rm, B.T @ P)
     else:
         A, B = model.discrete(f, dt)
-        try:
-            P = solve_discrete_are(A, B, Q, Rm)
-        except (ValueError, np.linalg.LinAlgError):
-            # A full-state chain's fast modes leave A nearly singular and the symplectic
-            # pencil too ill-conditioned for the Schur method (N = 20: 44 states); the
-            # doubling iteration needs no inverse of A.
+        # A full-state chain's fast modes leave A nearly singular and the symplectic pencil
+        # too ill-conditioned for the Schur method (N = 20: 44 states), and an absurd model
+        # (a 1e300 kg base) makes its QZ step fail with only a warning: the Schur solution
+        # is judged by its residual, and the doubling iteration (no inverse of A) takes
+        # over where it fails or is not a solution.
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            try:
+                P = solve_discrete_are(A, B, Q, Rm)
+            except (ValueError, np.linalg.LinAlgError):
+                P = None
+            solved = P is not None and _residual(A, B, Q, Rm, P) <= SCHUR_RESIDUAL
+        if not solved:
             P = dare_doubling(A, B, Q, Rm)
         K = np.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A)
     return 0.5 * (P + P.T), K
+
+
+#: The largest residual of the DARE, relative to ``max(1, |P|)``, at which the Schur
+#: method's solution is kept (the main job's tables reach 2.3e-6, on a 24-state oracle).
+SCHUR_RESIDUAL = 1e-4
+
+
+def _residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P: np.ndarray) -> float:
+    # |Q + A'PA - A'PB (R + B'PB)^-1 B'PA - P| / max(1, |P|) (max norms); inf if not finite.
+    if not np.all(np.isfinite(P)):
+        return np.inf
+    S = R + B.T @ P @ B
+    res = Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(S, B.T @ P @ A) - P
+    r = float(np.abs(res).max() / max(1.0, float(np.abs(P).max())))
+    return r if np.isfinite(r) else np.inf
 
 
 def dare_doubling(
@@ -124,28 +147,35 @@ def dare_doubling(
         True
     """
     n = A.shape[0]
-    Ak, Gk, Hk = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
-    eye = np.eye(n)
-    for _ in range(iters):
-        W = eye + Gk @ Hk
-        V1 = np.linalg.solve(W, Ak)  # (I + G H)^-1 A
-        V2 = np.linalg.solve(W, Gk)  # (I + G H)^-1 G
-        H_next = Hk + V1.T @ Hk @ Ak
-        Gk = Gk + Ak @ V2 @ Ak.T
-        Ak = Ak @ V1
-        done = np.linalg.norm(H_next - Hk) <= tol * max(1.0, np.linalg.norm(H_next))
-        Hk = 0.5 * (H_next + H_next.T)
-        if done:
-            break
-    else:
-        raise NumericalError(
-            f"the doubling iteration for the DARE did not converge in {iters} steps"
-        )
-    P = Hk
-    S = R + B.T @ P @ B
-    res = Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(S, B.T @ P @ A) - P
-    if not np.linalg.norm(res) <= 1e-8 * max(1.0, np.linalg.norm(P)):
-        raise NumericalError(f"the DARE's doubling solution has residual {np.linalg.norm(res):.3g}")
+    with np.errstate(all="ignore"):  # (a diverging iterate is reported below, not warned)
+        try:
+            Ak, Gk, Hk = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
+            eye = np.eye(n)
+            for _ in range(iters):
+                W = eye + Gk @ Hk
+                V1 = np.linalg.solve(W, Ak)  # (I + G H)^-1 A
+                V2 = np.linalg.solve(W, Gk)  # (I + G H)^-1 G
+                H_next = Hk + V1.T @ Hk @ Ak
+                Gk = Gk + Ak @ V2 @ Ak.T
+                Ak = Ak @ V1
+                if not np.all(np.isfinite(H_next)):
+                    raise NumericalError("the doubling iteration for the DARE diverged")
+                done = np.linalg.norm(H_next - Hk) <= tol * max(1.0, np.linalg.norm(H_next))
+                Hk = 0.5 * (H_next + H_next.T)
+                if done:
+                    break
+            else:
+                raise NumericalError(
+                    f"the doubling iteration for the DARE did not converge in {iters} steps"
+                )
+        except np.linalg.LinAlgError as e:
+            raise NumericalError(f"the doubling iteration for the DARE failed ({e})") from None
+        P = Hk
+        S = R + B.T @ P @ B
+        res = np.linalg.norm(Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(S, B.T @ P @ A) - P)
+        scale = max(1.0, np.linalg.norm(P))
+    if not res <= 1e-8 * scale:
+        raise NumericalError(f"the DARE's doubling solution has residual {res:.3g}")
     return P
 
 
@@ -269,4 +299,12 @@ def riccati_table(
         raise ConfigError(f"force_range={force_range!r}; expected 0 < lo < hi")
     q = tuple(float(v) for v in np.asarray(Q, dtype=float).ravel())
     dt_ = None if dt is None else float(dt)
-    return _table(design_model(model), q, float(R), dt_, f_lo, f_hi, int(n))
+    model = design_model(model)
+    try:
+        return _table(model, q, float(R), dt_, f_lo, f_hi, int(n))
+    except (NumericalError, np.linalg.LinAlgError) as e:
+        where = f" {model.source}" if model.source else ""
+        raise ConfigError(
+            f"the {model.kind} design model{where} has no stabilising Riccati solution over "
+            f"{f_lo:g}-{f_hi:g} N ({e}): it is not stabilisable there"
+        ) from None
