@@ -248,6 +248,28 @@ CASES = [
         "timestep",
         {"text": '[plant]\nkind = "mujoco"\ntimestep = 0.03\n'},
     ),  # fmt: skip
+    (
+        "evaluate-controllers-trailing-comma",
+        [
+            "evaluate",
+            "--task",
+            "soft_tool/runout_force",
+            "--controllers",
+            "lqr,",
+            "--episodes",
+            "2",
+            "--out",
+            "OUT",
+        ],
+        "lqr,",
+        {},
+    ),  # fmt: skip
+    (
+        "sensors-empty-entry",
+        ["compare", "--controllers", "lqg", "--sensors", "encoder,,chord", "--out", "OUT"],
+        "empty",
+        {},
+    ),  # fmt: skip
     ("tune-pid-out-is-dir", ["tune-pid", "--out", "DIR"], "DIR", {}),
     ("tune-pid-out-not-json", ["tune-pid", "--out", "OUT/t.txt"], "json", {}),
     ("db-is-dir", ["sweep-report", "--db", "DIR", "--out", "OUT"], "DIR", {}),

@@ -212,7 +212,7 @@ def test_evaluate_writes_returns_and_metrics(tmp_path, capsys):
             ["--task", "soft_tool/runout_force", "--controller", "mpc", "--time-limit", "-1"],
             "time-limit",
         ),
-        (["--task", "soft_tool/runout_force", "--controllers", "lqr,,mpcc"], "'mpcc'"),
+        (["--task", "soft_tool/runout_force", "--controllers", "lqr,mpcc"], "'mpcc'"),
         (["--task", "soft_tool/runout_force", "--controllers", "lqr,lqr"], "distinct"),
         (["--task", "soft_tool/runout_force", "--controller", "lqr", "--episodes", "0"], "'0'"),
         (

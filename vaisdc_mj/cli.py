@@ -898,9 +898,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if (args.controller is None) == (args.controllers is None):
         raise ConfigError("give --controller NAME or --controllers A,B,...")
     text = args.controller if args.controllers is None else args.controllers
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    if not names or len(set(names)) != len(names):
-        raise ConfigError(f"--controllers {text!r}: expected distinct names")
+    names = tuple(n.strip() for n in text.split(","))
+    if not all(names) or len(set(names)) != len(names):
+        raise ConfigError(f"--controllers {text!r}: expected distinct names, comma-separated")
     for n in names:
         check_choice("controller", n, ("random", *CONTROLLERS))
     kwargs = _chain_table(args)
@@ -1018,7 +1018,9 @@ def _with_sensors(
     from controllers import CONTROLLERS, Estimated
     from vaisdc_mj.studies.experiment import config_controller, config_from_mapping, make_plant
 
-    sensors = [x.strip() for x in args.sensors.split(",") if x.strip()]
+    sensors = [x.strip() for x in args.sensors.split(",")]
+    if not all(sensors):
+        raise ConfigError(f"--sensors {args.sensors!r} has an empty name; separate them by commas")
     est = [n for n in cfg.controllers if CONTROLLERS[n].cls is Estimated]
     if not est:
         raise ConfigError(
