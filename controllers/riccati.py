@@ -120,13 +120,17 @@ def riccati(
 SCHUR_RESIDUAL = 1e-4
 
 
+def _dare_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P: np.ndarray):
+    # Q + A'PA - A'PB (R + B'PB)^-1 B'PA - P: zero at a solution.
+    S = R + B.T @ P @ B
+    return Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(S, B.T @ P @ A) - P
+
+
 def _residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, P: np.ndarray) -> float:
-    # |Q + A'PA - A'PB (R + B'PB)^-1 B'PA - P| / max(1, |P|) (max norms); inf if not finite.
+    # The residual relative to max(1, |P|) (max norms); inf if not finite.
     if not np.all(np.isfinite(P)):
         return np.inf
-    S = R + B.T @ P @ B
-    res = Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(S, B.T @ P @ A) - P
-    r = float(np.abs(res).max() / max(1.0, float(np.abs(P).max())))
+    r = float(np.abs(_dare_residual(A, B, Q, R, P)).max() / max(1.0, float(np.abs(P).max())))
     return r if np.isfinite(r) else np.inf
 
 
@@ -171,8 +175,7 @@ def dare_doubling(
         except np.linalg.LinAlgError as e:
             raise NumericalError(f"the doubling iteration for the DARE failed ({e})") from None
         P = Hk
-        S = R + B.T @ P @ B
-        res = np.linalg.norm(Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(S, B.T @ P @ A) - P)
+        res = np.linalg.norm(_dare_residual(A, B, Q, R, P))
         scale = max(1.0, np.linalg.norm(P))
     if not res <= 1e-8 * scale:
         raise NumericalError(f"the DARE's doubling solution has residual {res:.3g}")

@@ -91,18 +91,14 @@ def _chain_table(args: argparse.Namespace) -> dict[str, Any]:
 
 def _choice_list(flag: str, text: str, allowed: Sequence[str]) -> tuple[str, ...]:
     """A comma-separated list of choices, each checked (one line naming a bad one)."""
+    from vaisdc_mj.model.configtools import split_list
     from vaisdc_mj.model.errors import check_choice
 
-    items = tuple(t.strip() for t in text.split(","))
-    if not any(items):
+    items = split_list(flag, text)
+    if not items:
         raise ConfigError(f"{flag} {text!r} names none of: {', '.join(allowed)}")
-    if not all(items):
-        raise ConfigError(f"{flag} {text!r} has an empty entry; separate them by single commas")
     for t in items:
         check_choice(flag, t, allowed)
-    if len(set(items)) != len(items):
-        dup = next(t for t in items if items.count(t) > 1)
-        raise ConfigError(f"{flag} {text!r} names {dup!r} twice; give each once")
     return items
 
 
@@ -898,9 +894,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if (args.controller is None) == (args.controllers is None):
         raise ConfigError("give --controller NAME or --controllers A,B,...")
     text = args.controller if args.controllers is None else args.controllers
-    names = tuple(n.strip() for n in text.split(","))
-    if not all(names) or len(set(names)) != len(names):
-        raise ConfigError(f"--controllers {text!r}: expected distinct names, comma-separated")
+    from vaisdc_mj.model.configtools import split_list
+
+    names = split_list("--controllers", text)
+    if not names:
+        raise ConfigError(f"--controllers {text!r} names no controller")
     for n in names:
         check_choice("controller", n, ("random", *CONTROLLERS))
     kwargs = _chain_table(args)
@@ -1016,11 +1014,10 @@ def _with_sensors(
     # --sensors for every estimating controller of the run, each built once here: a bad
     # or unobservable sensor set is a one-line error before anything is written.
     from controllers import CONTROLLERS, Estimated
+    from vaisdc_mj.model.configtools import split_list
     from vaisdc_mj.studies.experiment import config_controller, config_from_mapping, make_plant
 
-    sensors = [x.strip() for x in args.sensors.split(",")]
-    if not all(sensors):
-        raise ConfigError(f"--sensors {args.sensors!r} has an empty name; separate them by commas")
+    sensors = list(split_list("--sensors", args.sensors))
     est = [n for n in cfg.controllers if CONTROLLERS[n].cls is Estimated]
     if not est:
         raise ConfigError(

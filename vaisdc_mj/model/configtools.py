@@ -89,6 +89,26 @@ def replace_checked(obj: T, where: str, **changes: Any) -> T:
     return type(obj)(**merged)
 
 
+def split_list(flag: str, text: str) -> tuple[str, ...]:
+    """The comma-separated entries of option ``flag``, stripped: none empty, none twice.
+
+    ``()`` when ``text`` holds no entry at all (the caller says what was expected).
+
+    Example:
+        >>> split_list("--controllers", "lqr, mpc")
+        ('lqr', 'mpc')
+    """
+    items = tuple(t.strip() for t in str(text).split(","))
+    if not any(items):
+        return ()
+    if not all(items):
+        raise ConfigError(f"{flag} {text!r} has an empty entry; separate entries by single commas")
+    dup = next((t for t in items if items.count(t) > 1), None)
+    if dup is not None:
+        raise ConfigError(f"{flag} {text!r} names {dup!r} twice; give distinct entries")
+    return items
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file; a missing or malformed file is a one-line `ConfigError`."""
     p = Path(path)

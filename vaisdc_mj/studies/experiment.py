@@ -145,18 +145,13 @@ class CompareConfig:
 
 def parse_controllers(text: str) -> tuple[str, ...]:
     """Split a comma-separated controller list and check every name."""
-    names = tuple(n.strip() for n in text.split(","))
-    if not any(names):
+    from vaisdc_mj.model.configtools import split_list
+
+    names = split_list("--controllers", text)
+    if not names:
         raise ConfigError(f"--controllers {text!r} names no controller")
-    if not all(names):
-        raise ConfigError(
-            f"--controllers {text!r} has an empty name; separate names by single commas"
-        )
     for n in names:
         check_choice("controller", n, CONTROLLERS)
-    if len(set(names)) != len(names):
-        dup = next(n for n in names if names.count(n) > 1)
-        raise ConfigError(f"--controllers {text!r} names {dup!r} twice; give each once")
     return names
 
 

@@ -41,18 +41,18 @@ def parse_values(text: str | None, cast: Callable[[str], Any], name: str) -> tup
     """Comma-separated values of option ``--name`` (None: the default, one ``None``)."""
     if text is None:
         return (None,)
-    parts = [v.strip() for v in text.split(",")]
-    if not any(parts):
+    from vaisdc_mj.model.configtools import split_list
+
+    parts = split_list(f"--{name}", text)
+    if not parts:
         raise ConfigError(f"--{name} {text!r} gives no value")
-    if not all(parts):
-        raise ConfigError(f"--{name} {text!r} has an empty entry; separate values by single commas")
     try:
         vals = tuple(cast(v) for v in parts)
     except ValueError:
         raise ConfigError(f"--{name} {text!r}: expected comma-separated numbers") from None
     if len(set(vals)) != len(vals):
         dup = next(v for v in vals if vals.count(v) > 1)
-        raise ConfigError(f"--{name} {text!r} gives {dup!r} twice; give each once")
+        raise ConfigError(f"--{name} {text!r} gives {dup!r} twice; give distinct values")
     return vals
 
 
