@@ -11,6 +11,7 @@ import pytest
 
 from vaisdc_mj.cli import main
 from vaisdc_mj.model.provenance import PACKAGES, code_revision, environment, fingerprint, versions
+from vaisdc_mj.model.threads import BLAS_THREAD_VARS, blas_threads
 from vaisdc_mj.studies.sweep import db_environments, read_results
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -145,3 +146,31 @@ def test_a_db_that_is_not_a_database_is_one_line(tmp_path, capsys, kind):
 def test_environment_is_what_provenance_records():
     env = environment()
     assert env["versions"] == versions() and env["fingerprint"] == fingerprint()
+    assert env["blas_threads"] == blas_threads()
+
+
+_THREADS_PROBE = """
+import os, sys
+import vaisdc_mj.cli
+import numpy as np
+a = np.ones((600, 600))
+a @ a  # large enough for OpenBLAS to start its threads, where it may
+threads = [int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("Threads:")]
+from vaisdc_mj.model.threads import blas_threads
+print(blas_threads(), threads[0])
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc (Linux)")
+@pytest.mark.parametrize(
+    ("env", "want"),
+    [({}, "OPENBLAS_NUM_THREADS=1 1"), ({"OMP_NUM_THREADS": "2"}, "OMP_NUM_THREADS=2 2")],
+)
+def test_the_command_line_runs_one_blas_thread_unless_told(env, want):
+    import os
+    import sys
+
+    base = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
+    out = subprocess.run([sys.executable, "-c", _THREADS_PROBE], env={**base, **env},
+                         capture_output=True, text=True, check=True).stdout.split()  # fmt: skip
+    assert " ".join(out) == want

@@ -15,7 +15,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.threads import limit_blas_threads
+
+limit_blas_threads()  # before numpy loads (the next import): one BLAS thread per process
+
+from vaisdc_mj.model.errors import ConfigError  # noqa: E402
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 

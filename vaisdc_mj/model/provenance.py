@@ -104,8 +104,15 @@ def fingerprint(vers: Mapping[str, str] | None = None) -> str:
 
 
 def environment() -> dict[str, Any]:
-    """``{"versions", "fingerprint", "code"}``: what produced a result."""
-    return {"versions": versions(), "fingerprint": fingerprint(), "code": code_revision()}
+    """``{"versions", "fingerprint", "code", "blas_threads"}``: what produced a result.
+
+    ``blas_threads`` (`vaisdc_mj.model.threads.blas_threads`) shapes a timing, not a
+    number: it is recorded, not part of the fingerprint.
+    """
+    from vaisdc_mj.model.threads import blas_threads
+
+    return {"versions": versions(), "fingerprint": fingerprint(), "code": code_revision(),
+            "blas_threads": blas_threads()}  # fmt: skip
 
 
 class EnvironmentChanged(ConfigError):
