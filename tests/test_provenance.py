@@ -42,8 +42,10 @@ def test_versions_name_every_package_that_shapes_a_number():
     for name in PACKAGES:
         assert v[name] == metadata.version(name)  # all installed by the lock
     assert {"python", "vaisdc_mj"} <= set(v)
+    assert v["blas_threads"] == blas_threads() == "1"  # as the command line sets it
     assert fingerprint() == fingerprint(dict(v)) and len(fingerprint()) == 12
     assert fingerprint({**v, "mujoco": "4.0.1"}) != fingerprint()
+    assert fingerprint({**v, "blas_threads": "2"}) != fingerprint()
 
 
 def test_the_commit_is_the_checkouts():
@@ -146,31 +148,36 @@ def test_a_db_that_is_not_a_database_is_one_line(tmp_path, capsys, kind):
 def test_environment_is_what_provenance_records():
     env = environment()
     assert env["versions"] == versions() and env["fingerprint"] == fingerprint()
-    assert env["blas_threads"] == blas_threads()
 
 
 _THREADS_PROBE = """
-import os, sys
+import os
 import vaisdc_mj.cli
 import numpy as np
 a = np.ones((600, 600))
 a @ a  # large enough for OpenBLAS to start its threads, where it may
 threads = [int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("Threads:")]
 from vaisdc_mj.model.threads import blas_threads
-print(blas_threads(), threads[0])
+print(blas_threads(), os.environ.get("OPENBLAS_NUM_THREADS"), threads[0])
 """
 
 
-@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc (Linux)")
-@pytest.mark.parametrize(
-    ("env", "want"),
-    [({}, "OPENBLAS_NUM_THREADS=1 1"), ({"OMP_NUM_THREADS": "2"}, "OMP_NUM_THREADS=2 2")],
-)
-def test_the_command_line_runs_one_blas_thread_unless_told(env, want):
+def _probe(env: dict[str, str]) -> list[str]:
     import os
     import sys
 
     base = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
-    out = subprocess.run([sys.executable, "-c", _THREADS_PROBE], env={**base, **env},
-                         capture_output=True, text=True, check=True).stdout.split()  # fmt: skip
-    assert " ".join(out) == want
+    return subprocess.run([sys.executable, "-c", _THREADS_PROBE], env={**base, **env},
+                          capture_output=True, text=True, check=True).stdout.split()  # fmt: skip
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc (Linux)")
+def test_the_command_line_runs_one_blas_thread():
+    # One thread in all: OpenBLAS started none of its own (it does on 2 or more cores).
+    assert _probe({}) == ["1", "1", "1"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc (Linux)")
+def test_a_users_thread_setting_is_kept():
+    setting, openblas, _ = _probe({"OMP_NUM_THREADS": "2"})
+    assert (setting, openblas) == ("2", "None")

@@ -43,11 +43,13 @@ def versions() -> dict[str, str]:
 
     Read from the installed metadata (importing torch or mujoco is not needed), once
     per process; each call returns its own copy, so a caller may edit it. A
-    distribution that is not installed is recorded as "absent".
+    distribution that is not installed is recorded as "absent". With them
+    ``blas_threads``, the BLAS's thread count (`vaisdc_mj.model.threads`), which shapes
+    numbers in their last bits.
 
     Example:
         >>> sorted(versions())[:4]
-        ['daqp', 'dm-control', 'mujoco', 'numba']
+        ['blas_threads', 'daqp', 'dm-control', 'mujoco']
     """
     return dict(_versions())
 
@@ -64,6 +66,7 @@ def code_revision() -> dict[str, Any]:
 @functools.lru_cache(maxsize=1)
 def _versions() -> dict[str, str]:
     from vaisdc_mj import __version__
+    from vaisdc_mj.model.threads import blas_threads
 
     out = {"vaisdc_mj": __version__, "python": platform.python_version()}
     for name in PACKAGES:
@@ -71,6 +74,8 @@ def _versions() -> dict[str, str]:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = "absent"
+    # Not a version, but it shapes numbers in their last bits (vaisdc_mj.model.threads).
+    out["blas_threads"] = blas_threads()
     return out
 
 
@@ -104,15 +109,8 @@ def fingerprint(vers: Mapping[str, str] | None = None) -> str:
 
 
 def environment() -> dict[str, Any]:
-    """``{"versions", "fingerprint", "code", "blas_threads"}``: what produced a result.
-
-    ``blas_threads`` (`vaisdc_mj.model.threads.blas_threads`) shapes a timing, not a
-    number: it is recorded, not part of the fingerprint.
-    """
-    from vaisdc_mj.model.threads import blas_threads
-
-    return {"versions": versions(), "fingerprint": fingerprint(), "code": code_revision(),
-            "blas_threads": blas_threads()}  # fmt: skip
+    """``{"versions", "fingerprint", "code"}``: what produced a result."""
+    return {"versions": versions(), "fingerprint": fingerprint(), "code": code_revision()}
 
 
 class EnvironmentChanged(ConfigError):
