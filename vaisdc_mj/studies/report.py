@@ -389,6 +389,11 @@ def ensure_dataset(folder: Path, progress: Callable[[str], None] | None = None):
     return load_dataset(make_dataset(cfg, folder))
 
 
+def checkpoint_path(folder: Path, name: str) -> Path:
+    """Where the report keeps its ``name`` ("vae" or "mlp") checkpoint in ``folder``."""
+    return folder / f"{name}.ckpt"
+
+
 def ensure_checkpoint(
     folder: Path, name: str, progress: Callable[[str], None] | None = None
 ) -> Path:
@@ -406,7 +411,7 @@ def ensure_checkpoint(
 
     data = ensure_dataset(folder)
     vcfg = VAEConfig(**REPORT_VAE, **({"model": "mlp"} if name == "mlp" else {}))
-    ckpt_path = folder / f"{name}.ckpt"
+    ckpt_path = checkpoint_path(folder, name)
     if ckpt_path.is_file():
         try:
             ck = load_checkpoint(ckpt_path, dataset_hash=data.content_hash)
@@ -450,8 +455,9 @@ def _warm_starts_quietly(folder: Path, seed: int | None) -> dict[str, Any]:
 
     _background_say("VAE-MPC warm starts on the MuJoCo plant")
     chain = plant_settings("mujoco", WARM_START_CHAIN)
-    return compare_vae(str(folder / "vae.ckpt"), seed=seed, mlp=str(folder / "mlp.ckpt"),
-                       plant="mujoco", plant_settings=chain)  # fmt: skip
+    return compare_vae(str(checkpoint_path(folder, "vae")), seed=seed,
+                       mlp=str(checkpoint_path(folder, "mlp")), plant="mujoco",
+                       plant_settings=chain)  # fmt: skip
 
 
 def start_vae(folder: Path, seed: int | None = None):
