@@ -98,38 +98,23 @@ def riccati(
     else:
         A, B = model.discrete(f, dt)
         # A full-state chain's fast modes leave A nearly singular and the symplectic pencil
-        # ill-conditioned for the Schur method (N = 20, 44 states: it fails; the gap
-        # oracles' 24 and 26: residuals up to 3e-7 of P), and an absurd model (a 1e300 kg
-        # base) makes its QZ step fail with only a warning. So a full-state model is
-        # solved by the doubling iteration (no inverse of A; residuals up to 1e-9 there,
-        # and 2.5x faster), the 4-state design models by the Schur method, each judged
-        # by its residual, the other method taking over where one fails.
-        P = None
-        if A.shape[0] > FULL_STATE:
+        # too ill-conditioned for the Schur method (N = 20: 44 states), and an absurd model
+        # (a 1e300 kg base) makes its QZ step fail with only a warning: the Schur solution
+        # is judged by its residual, and the doubling iteration (no inverse of A) takes
+        # over where it fails or is not a solution.
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
             try:
-                P = dare_doubling(A, B, Q, Rm)
-            except NumericalError:
+                P = solve_discrete_are(A, B, Q, Rm)
+            except (ValueError, np.linalg.LinAlgError):
                 P = None
-        if P is None:
-            with warnings.catch_warnings(), np.errstate(all="ignore"):
-                warnings.simplefilter("ignore")
-                try:
-                    P = solve_discrete_are(A, B, Q, Rm)
-                except (ValueError, np.linalg.LinAlgError):
-                    P = None
-                solved = P is not None and _residual(A, B, Q, Rm, P) <= SCHUR_RESIDUAL
-            if not solved:
-                if A.shape[0] > FULL_STATE:
-                    raise NumericalError("neither the doubling iteration nor the Schur "
-                                         "method solves the DARE")  # fmt: skip
-                P = dare_doubling(A, B, Q, Rm)
+            solved = P is not None and _residual(A, B, Q, Rm, P) <= SCHUR_RESIDUAL
+        if not solved:
+            P = dare_doubling(A, B, Q, Rm)
         K = np.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A)
     return 0.5 * (P + P.T), K
 
 
-#: Models with more states than this (full-state linearisations) are solved by the
-#: doubling iteration first, the others by the Schur method first.
-FULL_STATE = 4
 #: The largest residual of the DARE, relative to ``max(1, |P|)``, at which the Schur
 #: method's solution is kept (the main job's tables reach 2.3e-6, on a 24-state oracle).
 SCHUR_RESIDUAL = 1e-4

@@ -12,7 +12,6 @@ from controllers.lqr import PAPER_Q, PAPER_R
 from vaisdc_mj.cli import main
 from vaisdc_mj.model.design import FullStateDesignModel, load_design_model, save_design_model
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.sim.batch import simulate_batch
 from vaisdc_mj.sim.plants import make_plant, plant_settings
 from vaisdc_mj.sim.scenarios import ConstantForce, LinearForce, Scenario
@@ -97,33 +96,9 @@ def test_linearize_writes_the_oracle_model(tmp_path):
     assert model.meta["plant"]["segments"] == 3
 
 
-def test_a_full_state_model_is_solved_by_doubling_and_a_design_model_by_schur(
-    chain, oracle_model, monkeypatch
-):
-    import controllers.riccati as ric
-
-    calls = []
-    real_doubling, real_schur = ric.dare_doubling, ric.solve_discrete_are
-    monkeypatch.setattr(
-        ric, "dare_doubling", lambda *a: calls.append("doubling") or real_doubling(*a)
-    )
-    monkeypatch.setattr(
-        ric, "solve_discrete_are", lambda *a: calls.append("schur") or real_schur(*a)
-    )
-    f = float(oracle_model.forces[4])
-    Q = np.diag(np.ones(oracle_model.n_states))
-    P, K = ric.riccati(oracle_model, f, Q, PAPER_R, 0.02)
-    assert calls == ["doubling"]
-    A, B = oracle_model.discrete(f, 0.02)
-    assert ric._residual(A, B, Q, np.array([[PAPER_R]]), P) < 1e-10
-    calls.clear()
-    ric.riccati(ModelParams(), 2.0, np.diag(PAPER_Q), PAPER_R, 0.02)  # the paper's 4 states
-    assert calls == ["schur"]
-
-
 def test_the_doubling_dare_agrees_with_scipys_schur_solver(chain):
-    # Where scipy's Schur method fails (a 44-state chain's pencil), and first for every
-    # full-state model: an independent algorithm, checked against scipy where both work.
+    # The fallback where scipy's Schur method fails (a 44-state chain's pencil): an
+    # independent algorithm, checked against scipy where both work.
     from controllers.riccati import dare_doubling
 
     for f in (1.0, 3.0):
