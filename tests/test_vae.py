@@ -216,3 +216,53 @@ def test_early_stopping_keeps_the_best_epoch(small):
         assert torch.equal(v, ck["state_dict"][k]), k
     with pytest.raises(ConfigError, match="patience"):
         VAEConfig(patience=0)
+
+
+@pytest.mark.parametrize(
+    ("label", "ov"),
+    [
+        ("mpc", {"solver": "daqp", "warm_start": "shifted", "check_termination": 1}),
+        ("mpc", {"solver": "osqp", "warm_start": "shifted", "check_termination": 1}),
+        ("vae-mpc", {"solver": "daqp", "check_termination": 1}),
+    ],
+)
+def test_the_timing_replay_follows_the_run(small, label, ov):
+    # The computation verdict's timing rounds call a fresh controller on its run's own
+    # observations: the same commands, call by call, so the same work is timed.
+    from vaisdc_mj.sim.plants import make_plant
+    from vaisdc_mj.studies.experiment import CompareConfig, run_compare
+    from vaisdc_mj.studies.vae.evaluation import replay
+
+    if label == "vae-mpc":
+        ov = {**ov, "checkpoint": str(small[3])}
+    sc = dataclasses.replace(get_scenario("runout"), duration=2.0)
+    cfg = CompareConfig(scenario=sc, controllers=(label,),
+                        overrides=((label, tuple(sorted(ov.items()))),))  # fmt: skip
+    _, trajs = run_compare(cfg, None, figures=False)
+    tr = trajs[label]
+    times, commands = replay(cfg, make_plant("paper", cfg.plant_settings), tr)
+    np.testing.assert_array_equal(commands, tr.u_command)
+    assert len(times) == len(tr.u_command) and np.all(times > 0)
+
+
+def _timed(rounds_variant, rounds_shifted):
+    base = {"energy": 1.0, "iae": 1.0, "iterations_mean": 1.0, "stable": True,
+            "step_time_median_us": 50.0}  # fmt: skip
+    shifted = {**base, "step_time_rounds_us": rounds_shifted}
+    return {"linear": {"mpc daqp (cold)": base, "mpc daqp (shifted plan)": shifted,
+                       "vae-mpc daqp warm": {**base, "step_time_rounds_us": rounds_variant}}}  # fmt: skip
+
+
+def test_the_computation_verdict_needs_every_timing_round():
+    from vaisdc_mj.studies.vae.evaluation import vae_claims
+
+    # Faster in two rounds of three, and in their median: not enough.
+    (row,) = vae_claims(_timed([90.0, 90.0, 130.0], [100.0, 100.0, 100.0]))
+    assert row["computation_verdict"] == "does not hold"
+    assert row["step_time_ratio_vs_shifted"] == pytest.approx(0.9)
+    assert row["step_time_ratio_range"] == pytest.approx([0.9, 1.3])
+    (row,) = vae_claims(_timed([90.0, 95.0, 99.0], [100.0, 100.0, 100.0]))
+    assert row["computation_verdict"] == "holds"
+    # The single run's medians (50 against 50 us) are not what is judged.
+    (row,) = vae_claims(_timed([120.0, 120.0, 120.0], [100.0, 100.0, 100.0]))
+    assert row["computation_verdict"] == "does not hold"

@@ -455,9 +455,10 @@ def _warm_starts_quietly(folder: Path, seed: int | None) -> dict[str, Any]:
 
     _background_say("VAE-MPC warm starts on the MuJoCo plant")
     chain = plant_settings("mujoco", WARM_START_CHAIN)
+    # A solver table, no verdicts: no timing rounds.
     return compare_vae(str(checkpoint_path(folder, "vae")), seed=seed,
                        mlp=str(checkpoint_path(folder, "mlp")), plant="mujoco",
-                       plant_settings=chain)  # fmt: skip
+                       plant_settings=chain, timing_rounds=0)  # fmt: skip
 
 
 def start_vae(folder: Path, seed: int | None = None):

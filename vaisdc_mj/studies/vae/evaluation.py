@@ -4,22 +4,33 @@ Iteration counts are comparable: every QP-based variant runs with
 ``check_termination=1`` at the same tolerances. A warm start of a convex QP
 solved to tolerance changes the time, not the answer: energy differences can
 only come from ``prior`` (it changes the QP) and ``amortized`` (no QP at all).
+
+Step times are wall clock on a shared machine, so the computation verdict is not
+taken from one run: each variant's controller is called again on its run's own
+observations in `TIMING_ROUNDS` interleaved rounds (every variant once per round,
+the order reversed every other round), and the verdict holds only if the variant is
+faster than the shifted-plan MPC in every round. A single run had read 190 us for the
+shifted-plan MPC where other runs read 130 us, and five verdicts flipped with it.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from controllers.base import Observation
 from vaisdc_mj.model.params import U_MAX
 from vaisdc_mj.sim.scenarios import get_scenario
-from vaisdc_mj.studies.experiment import CompareConfig, run_compare
+from vaisdc_mj.studies.experiment import CompareConfig, config_controller, run_compare
 
 __all__ = [
     "VARIANTS",
+    "TIMING_ROUNDS",
     "compare_vae",
+    "replay",
     "vae_claims",
     "active_set_scores",
     "vae_markdown",
@@ -62,6 +73,35 @@ def VARIANTS(checkpoint: str, mlp: str | None = None) -> dict[str, tuple[str, di
     return out
 
 
+#: Interleaved rounds of timing behind each computation verdict (`compare_vae`).
+TIMING_ROUNDS = 3
+
+
+def replay(cfg: CompareConfig, plant: Any, tr: Any) -> tuple[np.ndarray, np.ndarray]:
+    """A fresh controller of ``cfg`` called on the observations of its own run ``tr``.
+
+    Returns each call's wall time (s) and command. On a noise-free scenario (the paper
+    scenarios) the controller sees the states the run recorded, and its internal state
+    (a warm start's previous plan) follows the run's path: the commands are the run's
+    (``tr.u_command``), which the tests check.
+    """
+    sc = cfg.scenario
+    ctrl = config_controller(cfg, cfg.controllers[0], plant)
+    ctrl.reset()
+    n = len(tr.f_measured)
+    times, commands = np.empty(n), np.empty(n)
+    for k in range(n):
+        t = float(tr.t[k])
+        preview = (sc.force.values(t + sc.dt * np.arange(ctrl.preview_steps))
+                   if ctrl.preview_steps else None)  # fmt: skip
+        obs = Observation(t=t, z=tr.z[k].copy(), f_measured=float(tr.f_measured[k]),
+                          f_preview=preview)  # fmt: skip
+        t0 = time.perf_counter()
+        commands[k], _ = ctrl(obs)
+        times[k] = time.perf_counter() - t0
+    return times, commands
+
+
 def compare_vae(
     checkpoint: str,
     out: Path | None = None,
@@ -69,15 +109,21 @@ def compare_vae(
     mlp: str | None = None,
     plant: str = "paper",
     plant_settings: Any = None,
+    timing_rounds: int = TIMING_ROUNDS,
 ) -> dict[str, Any]:
-    """Metrics and timings of every variant on both paper scenarios (on ``plant``)."""
-    from vaisdc_mj.sim.plants import PLANTS
+    """Metrics and timings of every variant on both paper scenarios (on ``plant``).
+
+    Each row holds the run's metrics, its median controller call
+    (``step_time_median_us``) and, with ``timing_rounds``, the median call in each
+    interleaved timing round (``step_time_rounds_us``: see the module's docstring).
+    """
+    from vaisdc_mj.sim.plants import PLANTS, make_plant
 
     settings = plant_settings if plant_settings is not None else PLANTS[plant].settings()
     results: dict[str, Any] = {}
     for sc_name in ("linear", "runout"):
         sc = get_scenario(sc_name, seed=seed)
-        rows = {}
+        rows, runs = {}, {}
         for label, (name, ov) in VARIANTS(checkpoint, mlp).items():
             cfg = CompareConfig(
                 scenario=sc, controllers=(name,), overrides=((name, tuple(sorted(ov.items()))),),
@@ -87,6 +133,17 @@ def compare_vae(
             m = metrics["controllers"][name]
             tr = trajs[name]
             rows[label] = {**m, "step_time_median_us": float(np.median(tr.step_time) * 1e6)}
+            runs[label] = (cfg, tr)
+        if timing_rounds:
+            the_plant = make_plant(plant, settings)
+            labels = list(runs)
+            for r in range(timing_rounds):
+                for label in labels if r % 2 == 0 else labels[::-1]:
+                    cfg, tr = runs[label]
+                    times, _ = replay(cfg, the_plant, tr)
+                    rows[label].setdefault("step_time_rounds_us", []).append(
+                        float(np.median(times) * 1e6)
+                    )
         results[sc_name] = rows
     return results
 
@@ -102,7 +159,12 @@ def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             cold, shifted = variants[f"mpc {sv} (cold)"], variants[f"mpc {sv} (shifted plan)"]
             e = m["energy"] / cold["energy"] if cold["energy"] else None
             iae = m["iae"] / cold["iae"] if cold["iae"] else None
-            t_ratio = m["step_time_median_us"] / shifted["step_time_median_us"]
+            if "step_time_rounds_us" in m:  # the ratio in each round; its median
+                ratios = [a / b for a, b in zip(m["step_time_rounds_us"],
+                                                shifted["step_time_rounds_us"], strict=True)]  # fmt: skip
+            else:
+                ratios = [m["step_time_median_us"] / shifted["step_time_median_us"]]
+            t_ratio = float(np.median(ratios))
             it_ratio = (
                 m["iterations_mean"] / cold["iterations_mean"] if cold["iterations_mean"] else None
             )
@@ -121,8 +183,10 @@ def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
                 "iae_ratio": iae,
                 "accuracy_verdict": _verdict(ok, iae is not None and iae < 0.999),
                 "step_time_ratio_vs_shifted": t_ratio,
+                "step_time_ratio_range": [min(ratios), max(ratios)],
                 "iterations_ratio_vs_cold": it_ratio,
-                "computation_verdict": _verdict(ok, t_ratio < 1.0),
+                # Faster in every round, not in their median only.
+                "computation_verdict": _verdict(ok, max(ratios) < 1.0),
                 "stable": m["stable"],
             })  # fmt: skip
     return rows
@@ -130,6 +194,13 @@ def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 def _num(v: float | None) -> str:
     return "undefined" if v is None else f"{v:.3f}"
+
+
+def _ratio_text(r: dict[str, Any]) -> str:
+    # The median ratio, with its range over the timing rounds when there were several.
+    lo, hi = r.get("step_time_ratio_range", [None, None])
+    med = f"{r['step_time_ratio_vs_shifted']:.2f}"
+    return med if lo is None or lo == hi else f"{med} [{lo:.2f}, {hi:.2f}]"
 
 
 def _verdict(stable: bool, holds: bool) -> str:
@@ -206,7 +277,7 @@ def vae_markdown(
             )
     lines += [
         "",
-        "| scenario | variant | energy / MPC (paper: 0.83) | IAE / MPC (< 1) | step time / MPC shifted (< 1) | "
+        "| scenario | variant | energy / MPC (paper: 0.83) | IAE / MPC (< 1) | step time / MPC shifted (< 1 in every round) | "
         "iterations / MPC cold | verdicts (energy, accuracy, computation) |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -218,7 +289,7 @@ def vae_markdown(
         )
         lines.append(
             f"| {r['scenario']} | {r['variant']} | {r['energy_ratio']:.3f} | {r['iae_ratio']:.3f} | "
-            f"{r['step_time_ratio_vs_shifted']:.2f} | {it} | {r['energy_verdict']}, {r['accuracy_verdict']}, "
+            f"{_ratio_text(r)} | {it} | {r['energy_verdict']}, {r['accuracy_verdict']}, "
             f"{r['computation_verdict']} |"
         )
     lines += [
