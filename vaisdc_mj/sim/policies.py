@@ -51,11 +51,10 @@ class ControllerPolicy:
         """Return the normalised action for ``time_step``."""
         z, f = observation_to_design(time_step.observation)
         t = float(self.env.physics.data.time)
-        preview = None
         n = self.controller.preview_steps
-        if n:
-            dt = float(self.env.control_timestep())
-            preview = self.env.task.force.values(t + dt * np.arange(n))
+        preview = (
+            self.env.task.force.preview(t, float(self.env.control_timestep()), n) if n else None
+        )
         u, info = self.controller(Observation(t=t, z=z, f_measured=f, f_preview=preview))
         self.last_u, self.last_info = float(u), info
         return np.array([np.clip(u / self.gear, -1.0, 1.0)])

@@ -59,6 +59,14 @@ class ForceProfile:
         """Return the times in the open interval ``(t0, t1)`` where ``f`` jumps."""
         return []
 
+    def preview(self, t: float, dt: float, steps: int) -> np.ndarray | None:
+        """The forces at ``t, t + dt, ...``, ``steps`` of them; None for no steps.
+
+        What a controller that asks for a preview sees (`controllers.base.Observation`'s
+        ``f_preview``): the closed loop, the suite's policy and the timing replay.
+        """
+        return self.values(t + dt * np.arange(steps)) if steps else None
+
 
 @dataclass(frozen=True)
 class ConstantForce(ForceProfile):

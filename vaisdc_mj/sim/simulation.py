@@ -397,9 +397,8 @@ class ClosedLoop:
     def _call(self, i: int, k: int, z: np.ndarray, f: float) -> float | None:
         # One controller called alone: its input, or None when its call ended the episode.
         sc, c, t = self.scenarios[i], self.controllers[i], float(self.t[i, k])
-        preview = None
-        if c.preview_steps:
-            preview = sc.force.values(t + sc.dt * np.arange(c.preview_steps))
+        preview = sc.force.preview(t, sc.dt, c.preview_steps)
+        if preview is not None:
             self._previews[i] = preview
         obs = Observation(t=t, z=z, f_measured=f, f_preview=preview, x=self.now_x[i],
                           **self._sensor_fields(i, k))  # fmt: skip

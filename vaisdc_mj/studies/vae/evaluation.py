@@ -92,10 +92,8 @@ def replay(cfg: CompareConfig, plant: Any, tr: Any) -> tuple[np.ndarray, np.ndar
     times, commands = np.empty(n), np.empty(n)
     for k in range(n):
         t = float(tr.t[k])
-        preview = (sc.force.values(t + sc.dt * np.arange(ctrl.preview_steps))
-                   if ctrl.preview_steps else None)  # fmt: skip
         obs = Observation(t=t, z=tr.z[k].copy(), f_measured=float(tr.f_measured[k]),
-                          f_preview=preview)  # fmt: skip
+                          f_preview=sc.force.preview(t, sc.dt, ctrl.preview_steps))  # fmt: skip
         t0 = time.perf_counter()
         commands[k], _ = ctrl(obs)
         times[k] = time.perf_counter() - t0
