@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import (
+from vaisdc_mj.controllers.base import (
     BatchLaw,
     BatchReport,
     ControlInfo,
@@ -25,9 +25,9 @@ from controllers.base import (
     Observation,
     check_state,
 )
-from controllers.kalman import FORCE_SENSOR, KalmanFilter, KalmanSettings
-from controllers.lqr import LQR, LQRSettings
-from controllers.mpc import MPC, MPCSettings
+from vaisdc_mj.controllers.kalman import FORCE_SENSOR, KalmanFilter, KalmanSettings
+from vaisdc_mj.controllers.lqr import LQR, LQRSettings
+from vaisdc_mj.controllers.mpc import MPC, MPCSettings
 from vaisdc_mj.model.design import DesignModel
 from vaisdc_mj.model.errors import ConfigError, check_positive
 from vaisdc_mj.model.params import ModelParams

@@ -35,7 +35,7 @@ import numba
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from controllers.riccati import locate
+from vaisdc_mj.controllers.riccati import locate
 from vaisdc_mj.model.design import (
     SERIES_TERMS,
     STATE_SENSORS,
@@ -193,7 +193,9 @@ def steady_gain(
     try:
         P = solve_discrete_are(A.T, H.T, Qn, Rn)
     except (np.linalg.LinAlgError, ValueError):
-        from controllers.riccati import dare_doubling  # (large models: Schur's method fails)
+        from vaisdc_mj.controllers.riccati import (
+            dare_doubling,  # (large models: Schur's method fails)
+        )
 
         P = dare_doubling(A.T, H.T, Qn, Rn)
     P = 0.5 * (P + P.T)

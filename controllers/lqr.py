@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import (
+from vaisdc_mj.controllers.base import (
     BatchLaw,
     ControlInfo,
     Controller,
@@ -15,8 +15,8 @@ from controllers.base import (
     check_bounds,
     check_state,
 )
-from controllers.riccati import check_weights, riccati, riccati_table
-from controllers.robust import robust_gain, robust_table
+from vaisdc_mj.controllers.riccati import check_weights, riccati, riccati_table
+from vaisdc_mj.controllers.robust import robust_gain, robust_table
 from vaisdc_mj.model.design import DesignModel, HistoryDesignModel, ModelSet, design_model
 from vaisdc_mj.model.errors import ConfigError, NumericalError, all_finite, check_positive
 from vaisdc_mj.model.params import U_MAX, ModelParams

@@ -35,7 +35,7 @@ from collections.abc import Hashable, Sequence
 import numba
 import numpy as np
 
-from controllers.base import (
+from vaisdc_mj.controllers.base import (
     BatchLaw,
     BatchReport,
     ControlInfo,
@@ -43,11 +43,11 @@ from controllers.base import (
     Observation,
     check_state,
 )
-from controllers.horizon_model import HorizonModel
-from controllers.mpc_settings import FORMULATION_NAMES, MPCSettings
-from controllers.qp_condensed import CondensedQP, CondensedRows
-from controllers.qp_sparse import SparseQP
-from controllers.riccati import check_weights, riccati_table
+from vaisdc_mj.controllers.horizon_model import HorizonModel
+from vaisdc_mj.controllers.mpc_settings import FORMULATION_NAMES, MPCSettings
+from vaisdc_mj.controllers.qp_condensed import CondensedQP, CondensedRows
+from vaisdc_mj.controllers.qp_sparse import SparseQP
+from vaisdc_mj.controllers.riccati import check_weights, riccati_table
 from vaisdc_mj.model.design import DesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, check_positive
 from vaisdc_mj.model.params import ModelParams

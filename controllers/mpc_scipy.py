@@ -17,10 +17,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
-from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
-from controllers.lqr import PAPER_Q, PAPER_R
-from controllers.mpc import PlanFallback
-from controllers.riccati import check_weights, riccati_table
+from vaisdc_mj.controllers.base import (
+    ControlInfo,
+    Controller,
+    Observation,
+    check_bounds,
+    check_state,
+)
+from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R
+from vaisdc_mj.controllers.mpc import PlanFallback
+from vaisdc_mj.controllers.riccati import check_weights, riccati_table
 from vaisdc_mj.model.design import DesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.model.params import U_MAX, ModelParams

@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.base import check_bounds
-from controllers.lqr import PAPER_Q, PAPER_R
-from controllers.riccati import check_weights
+from vaisdc_mj.controllers.base import check_bounds
+from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R
+from vaisdc_mj.controllers.riccati import check_weights
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.model.params import U_MAX
 

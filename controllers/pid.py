@@ -25,7 +25,7 @@ from importlib import resources
 
 import numpy as np
 
-from controllers.base import (
+from vaisdc_mj.controllers.base import (
     BatchLaw,
     ControlInfo,
     Controller,

@@ -8,12 +8,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import osqp
 
-from controllers.horizon_model import HorizonModel
-from controllers.osqp_access import OSQPAccess
-from controllers.riccati import RiccatiTable
+from vaisdc_mj.controllers.horizon_model import HorizonModel
+from vaisdc_mj.controllers.osqp_access import OSQPAccess
+from vaisdc_mj.controllers.riccati import RiccatiTable
 
 if TYPE_CHECKING:
-    from controllers.mpc_settings import MPCSettings
+    from vaisdc_mj.controllers.mpc_settings import MPCSettings
 
 __all__ = ["QPFormulation", "UPDATE_FAILED"]
 
@@ -80,7 +80,7 @@ class QPFormulation(abc.ABC):
     def _setup(self, P, A, l: np.ndarray, u: np.ndarray, osqp_settings, fast_osqp) -> None:
         self.n, self.m = A.shape[1], A.shape[0]
         if self.solver == "daqp":  # box constraints only (the condensed form): A is I
-            from controllers.daqp_access import DAQPAccess
+            from vaisdc_mj.controllers.daqp_access import DAQPAccess
 
             self.prob = None
             self.qp = DAQPAccess(P.data, self.n, l, u, self._daqp_settings, warm=self._warm)

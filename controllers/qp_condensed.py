@@ -27,12 +27,12 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-from controllers.horizon_model import AD_PATTERN, MU_MAX, N_ENTRIES
-from controllers.qp_base import UPDATE_FAILED, QPFormulation
-from controllers.riccati import locate
+from vaisdc_mj.controllers.horizon_model import AD_PATTERN, MU_MAX, N_ENTRIES
+from vaisdc_mj.controllers.qp_base import UPDATE_FAILED, QPFormulation
+from vaisdc_mj.controllers.riccati import locate
 
 if TYPE_CHECKING:
-    from controllers.mpc_settings import MPCSettings
+    from vaisdc_mj.controllers.mpc_settings import MPCSettings
 
 _MU_MAX = MU_MAX
 #: Largest conditioning estimate of the scaled condensed P that is solved. Condensing an

@@ -16,12 +16,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.sparse as sp
 
-from controllers.horizon_model import AD_PATTERN, MU_MAX
-from controllers.osqp_access import csc_with_order, ruiz_equilibrate, scale_csc
-from controllers.qp_base import UPDATE_FAILED, QPFormulation
+from vaisdc_mj.controllers.horizon_model import AD_PATTERN, MU_MAX
+from vaisdc_mj.controllers.osqp_access import csc_with_order, ruiz_equilibrate, scale_csc
+from vaisdc_mj.controllers.qp_base import UPDATE_FAILED, QPFormulation
 
 if TYPE_CHECKING:
-    from controllers.mpc_settings import MPCSettings
+    from vaisdc_mj.controllers.mpc_settings import MPCSettings
 
 __all__ = ["SparseQP"]
 

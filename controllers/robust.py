@@ -24,7 +24,7 @@ midpoint where the interpolated gain is worse than both ends (`_refine`).
 
 Example:
     >>> import numpy as np
-    >>> from controllers.robust import robust_gain
+    >>> from vaisdc_mj.controllers.robust import robust_gain
     >>> A = np.array([[1.0, 0.02], [0.0, 1.0]])
     >>> mats = [(A, np.array([[0.0], [0.02]])), (A, np.array([[0.0], [0.03]]))]
     >>> g = robust_gain(mats, np.eye(2), 0.1)
@@ -42,7 +42,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import minimize
 
-from controllers.riccati import RiccatiTable
+from vaisdc_mj.controllers.riccati import RiccatiTable
 from vaisdc_mj.model.design import ModelSet
 from vaisdc_mj.model.errors import ConfigError
 

@@ -22,9 +22,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import ControlInfo, Controller, Observation, check_bounds, check_state
-from controllers.decoder import load_decoder
-from controllers.mpc import MPC, MPCSettings
+from vaisdc_mj.controllers.base import (
+    ControlInfo,
+    Controller,
+    Observation,
+    check_bounds,
+    check_state,
+)
+from vaisdc_mj.controllers.decoder import load_decoder
+from vaisdc_mj.controllers.mpc import MPC, MPCSettings
 from vaisdc_mj.model.design import DesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.model.params import U_MAX, ModelParams

@@ -8,17 +8,19 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("controllers", "vaisdc_mj")
+#: Source folder -> the package it installs as (pyproject.toml's package-dir).
+FOLDERS = {"vaisdc_mj": "vaisdc_mj", "controllers": "vaisdc_mj.controllers"}
+PACKAGES = ("vaisdc_mj",)
 
 
 def _modules() -> dict[str, Path]:
     out = {}
-    for pkg in PACKAGES:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    for folder, pkg in FOLDERS.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = list(path.relative_to(ROOT / folder).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts = parts[:-1]
-            out[".".join(parts)] = path
+            out[".".join([pkg, *parts])] = path
     return out
 
 
@@ -96,7 +98,7 @@ def test_no_private_name_is_imported_across_modules():
 #: The layers, bottom first: a module imports only from its own layer and those below.
 LAYERS = (
     ("model", ("vaisdc_mj", "vaisdc_mj.model")),
-    ("controllers", ("controllers",)),
+    ("controllers", ("vaisdc_mj.controllers",)),
     ("sim", ("vaisdc_mj.sim",)),
     ("media", ("vaisdc_mj.media",)),
     ("studies", ("vaisdc_mj.studies",)),
@@ -118,9 +120,16 @@ def _layer(module: str) -> int:
 
 def test_every_module_is_in_a_layer_folder():
     flat = [m for m in MODULES if m.count(".") == 1 and m.startswith("vaisdc_mj.")]
-    assert sorted(flat) == ["vaisdc_mj.__main__", "vaisdc_mj.bench", "vaisdc_mj.cli",
-                            "vaisdc_mj.media", "vaisdc_mj.model", "vaisdc_mj.sim",
-                            "vaisdc_mj.studies"]  # fmt: skip
+    assert sorted(flat) == [
+        "vaisdc_mj.__main__",
+        "vaisdc_mj.bench",
+        "vaisdc_mj.cli",
+        "vaisdc_mj.controllers",
+        "vaisdc_mj.media",
+        "vaisdc_mj.model",
+        "vaisdc_mj.sim",
+        "vaisdc_mj.studies",
+    ]
     for m in MODULES:
         _layer(m)
 
@@ -137,10 +146,10 @@ def test_a_layer_imports_only_from_the_layers_below():
 
 def test_controllers_depend_only_on_the_model_layer():
     for name, path in MODULES.items():
-        if name.split(".")[0] != "controllers":
+        if _layer(name) != 1:
             continue
         for dep in _project_edges(name, path):
-            assert dep.startswith("controllers") or _layer(dep) == 0, f"{name} imports {dep}"
+            assert _layer(dep) <= 1, f"{name} imports {dep}"
 
 
 def test_importing_the_model_layer_and_the_controllers_has_no_side_effects():

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import make_controller
+from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.batch import simulate_batch
 from vaisdc_mj.sim.metrics import compute_metrics

@@ -3,12 +3,12 @@ import math
 import numpy as np
 import pytest
 
-from controllers import CONTROLLERS, make_controller
-from controllers.base import Observation
-from controllers.lqr import LQR, LQRSettings
-from controllers.mpc import MPC, MPCSettings
-from controllers.pid import PID, fair_settings, fair_tuning, paper_literal_settings
-from controllers.riccati import riccati, riccati_table
+from vaisdc_mj.controllers import CONTROLLERS, make_controller
+from vaisdc_mj.controllers.base import Observation
+from vaisdc_mj.controllers.lqr import LQR, LQRSettings
+from vaisdc_mj.controllers.mpc import MPC, MPCSettings
+from vaisdc_mj.controllers.pid import PID, fair_settings, fair_tuning, paper_literal_settings
+from vaisdc_mj.controllers.riccati import riccati, riccati_table
 from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.metrics import compute_metrics
@@ -344,7 +344,7 @@ def test_a_gain_table_does_not_blend_a_sign_flip_across_a_grid_interval():
     # A gain that flips sign at 2 N over 1e-3 N (as at a loss of controllability): the
     # table bisects the interval around it, so one grid interval no longer blends +10
     # and -10 into ~0 over a whole geometric step; a smooth gain is left alone.
-    from controllers.riccati import FLIP_WIDTH, RiccatiTable, _refine_flips
+    from vaisdc_mj.controllers.riccati import FLIP_WIDTH, RiccatiTable, _refine_flips
 
     def solve(f):
         k = np.array([[10.0 * np.tanh((f - 2.0) / 1e-3), 1.0, 1.0, 1.0]])

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from controllers import make_controller
-from controllers.base import Observation
 from vaisdc_mj.bench.benchmarks import exact_plan
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.params import ModelParams
@@ -79,7 +79,7 @@ def test_daqp_needs_the_condensed_form():
 
 def test_an_exact_primal_pays_on_osqp_only_with_its_implied_duals():
     """The oracle of a learned warm start: the exact U (from DAQP) and the duals it implies."""
-    from controllers.mpc import _implied_dual
+    from vaisdc_mj.controllers.mpc import _implied_dual
 
     rng = np.random.default_rng(5)
     cold, primal, both = [], [], []

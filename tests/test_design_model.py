@@ -5,9 +5,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from controllers import make_controller
-from controllers.base import Observation
-from controllers.horizon_model import HorizonModel
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import Observation
+from vaisdc_mj.controllers.horizon_model import HorizonModel
 from vaisdc_mj.model.design import DESIGN_MODELS, DesignModel, PaperDesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.params import ModelParams

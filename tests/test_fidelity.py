@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import curve_fit
 
-from controllers.base import ControlInfo, Controller
+from vaisdc_mj.controllers.base import ControlInfo, Controller
 from vaisdc_mj.sim import suite
 from vaisdc_mj.sim.metrics import compute_metrics
 from vaisdc_mj.sim.plants import make_plant, plant_settings
@@ -89,7 +89,7 @@ def test_the_touch_force_is_that_of_the_current_state():
 
 def test_contact_is_kept_by_a_stable_run_and_lost_only_by_the_tools_motion():
     free = _plant(segments=10, base="free")
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim.scenarios import get_scenario
 
     sc = get_scenario("runout")

@@ -86,7 +86,7 @@ def test_force_is_applied_once_per_physics_step_on_both_mujoco_paths():
 
 
 def test_actuator_range_comes_from_the_mjcf_and_clipping_is_counted():
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim.metrics import compute_metrics
     from vaisdc_mj.sim.simulation import simulate
 
@@ -171,7 +171,7 @@ def test_identify_and_make_dataset_run_on_the_toy_plant(toy, capsys, tmp_path):
 
 
 def test_render_runs_mpc_preview_on_the_trajectory_of_compare():
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.media.render import record
     from vaisdc_mj.studies.experiment import config_from_mapping, run_compare
 
@@ -192,7 +192,7 @@ def test_render_runs_mpc_preview_on_the_trajectory_of_compare():
 
 
 def test_evaluate_records_the_prescribed_and_the_measured_force_apart():
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim import suite
     from vaisdc_mj.sim.suite.plant import SuitePlant
     from vaisdc_mj.studies.evaluate import run_episode

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from controllers import make_controller
-from controllers.base import Observation
 from vaisdc_mj.cli import main
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.model.design import (
     PaperDesignModel,
     TabulatedDesignModel,

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers import make_controller
-from controllers.kalman import KalmanFilter, KalmanSettings
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.kalman import KalmanFilter, KalmanSettings
 from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants import make_plant
@@ -177,7 +177,7 @@ def test_the_estimating_controller_is_its_inner_controller_on_the_estimate(name,
     # Estimated hands its checked estimate straight to the inner law (`act`, no second
     # check): each input equals the plain controller's on an observation of that estimate,
     # bit for bit; a non-finite reading or force still ends the episode.
-    from controllers.base import Observation
+    from vaisdc_mj.controllers.base import Observation
     from vaisdc_mj.model.errors import NumericalError
 
     plant = make_plant("paper")

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from controllers import make_controller
-from controllers.base import Observation
-from controllers.horizon_model import MU_MAX, HorizonModel
-from controllers.mpc import MPC, MPCSettings
-from controllers.mpc_scipy import condense as numpy_condense
-from controllers.qp_condensed import ILL_CONDITIONED, condensed_cost
-from controllers.riccati import riccati_table
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import Observation
+from vaisdc_mj.controllers.horizon_model import MU_MAX, HorizonModel
+from vaisdc_mj.controllers.mpc import MPC, MPCSettings
+from vaisdc_mj.controllers.mpc_scipy import condense as numpy_condense
+from vaisdc_mj.controllers.qp_condensed import ILL_CONDITIONED, condensed_cost
+from vaisdc_mj.controllers.riccati import riccati_table
 from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants import PaperPlant
@@ -228,7 +228,7 @@ def test_refused_matrix_update_is_reported_not_solved():
     import osqp
     import scipy.sparse as sp
 
-    from controllers.osqp_access import OSQPAccess
+    from vaisdc_mj.controllers.osqp_access import OSQPAccess
 
     prob = osqp.OSQP()
     prob.setup(sp.csc_matrix([[2.0]]), np.array([1.0]), sp.csc_matrix([[1.0]]), np.array([-1.0]),

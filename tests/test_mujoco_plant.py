@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import make_controller
-from controllers.base import ControlInfo, Controller
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import ControlInfo, Controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.metrics import compute_metrics
 from vaisdc_mj.sim.plants import PaperPlant, PaperPlantSettings

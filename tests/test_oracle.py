@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from controllers import make_controller
-from controllers.base import Observation
-from controllers.lqr import PAPER_Q, PAPER_R
 from vaisdc_mj.cli import main
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import Observation
+from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R
 from vaisdc_mj.model.design import FullStateDesignModel, load_design_model, save_design_model
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.batch import simulate_batch
@@ -99,7 +99,7 @@ def test_linearize_writes_the_oracle_model(tmp_path):
 def test_the_doubling_dare_agrees_with_scipys_schur_solver(chain):
     # The fallback where scipy's Schur method fails (a 44-state chain's pencil): an
     # independent algorithm, checked against scipy where both work.
-    from controllers.riccati import dare_doubling
+    from vaisdc_mj.controllers.riccati import dare_doubling
 
     for f in (1.0, 3.0):
         lin = linearize_plant(chain, f, stepped=False)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from controllers import make_controller
+from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.model.design import (
     HistoryDesignModel,
     PaperDesignModel,

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from controllers import make_controller
 from vaisdc_mj.cli import main
+from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.randomize import check_randomization, parse_randomization
 from vaisdc_mj.sim.scenarios import ScaledForce

@@ -43,7 +43,7 @@ def test_golden_frame(backend, tmp_path):
 
 @pytest.mark.gl
 def test_same_seed_same_frames(tmp_path):
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.media.render import RenderSettings, record, render_frames
     from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
     from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant

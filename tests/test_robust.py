@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_lyapunov
 
-from controllers import make_controller
-from controllers.robust import _cost, _lqr, robust_gain
 from vaisdc_mj.cli import main
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.robust import _cost, _lqr, robust_gain
 from vaisdc_mj.model.design import (
     PaperDesignModel,
     TabulatedDesignModel,

@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import make_controller
-from controllers.base import Observation
-from controllers.kalman import KalmanFilter, KalmanSettings
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import Observation
+from vaisdc_mj.controllers.kalman import KalmanFilter, KalmanSettings
 from vaisdc_mj.model.design import (
     PaperDesignModel,
     TabulatedDesignModel,
@@ -107,7 +107,7 @@ def test_the_closed_loop_reads_channels_through_their_models_single_and_batched(
     # Readings recorded per step obey their models; a batch's episodes, whose estimating
     # controllers run as one group law, equal one-at-a-time runs bit for bit; the LQG on
     # encoder and base moment holds the clamped chain.
-    from controllers.estimated import EstimatedLaw
+    from vaisdc_mj.controllers.estimated import EstimatedLaw
     from vaisdc_mj.sim.simulation import _batch_laws
 
     models = (
@@ -305,7 +305,7 @@ def test_the_filter_on_a_full_linearisation_is_a_textbook_filter(full_state):
     # textbook recursion, and its steady gain is the dual DARE's.
     import scipy.linalg
 
-    from controllers.kalman import process_noise
+    from vaisdc_mj.controllers.kalman import process_noise
 
     f, n = 1.5, full_state.n_states
     s = KalmanSettings(sensors=("encoder", "base-moment"), steady=False)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from controllers.base import ControlInfo, Controller, Observation
+from vaisdc_mj.controllers.base import ControlInfo, Controller, Observation
 from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.sim.plants import PaperPlant
 from vaisdc_mj.sim.scenarios import ConstantForce, Scenario
@@ -79,7 +79,7 @@ def test_one_loop_over_mixed_groups_equals_each_episode_alone(params):
     plant: LQR and PID groups (batch laws), an MPC and a spy called alone, noise and a
     delay on some, one episode whose state turns NaN (its controller's own error ends
     it, the rest of its group runs on). Each equals `simulate` of that episode alone."""
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim.simulation import ClosedLoop
 
     sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.05, 0.0, 0.0),
@@ -131,7 +131,7 @@ def test_one_loop_over_mixed_groups_equals_each_episode_alone(params):
 def test_a_non_finite_force_ends_its_episode_not_the_batch(params, name):
     """A NaN force reading in one episode of a group (its law reads the force) ends that
     episode with its controller's error; the others run on, each as it runs alone."""
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim.simulation import ClosedLoop
 
     sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.05, 0.0, 0.0),
@@ -163,7 +163,7 @@ def test_on_step_sees_this_periods_report(params):
     """The ``on_step`` hook's `ControlInfo` is the period's own: status, iterations,
     solve time and the plan the controller returned for that period (the VAE dataset
     keeps the plans of solved steps)."""
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
 
     sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.02, 0.0, 0.0),
                   duration=0.4, dt=0.02)  # fmt: skip
@@ -180,7 +180,7 @@ def test_on_step_sees_this_periods_report(params):
 
 
 def test_the_loop_refuses_a_record_that_skips_a_running_episode(params):
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim.simulation import ClosedLoop
 
     sc = Scenario(name="s", force=ConstantForce(2.0), duration=0.1, dt=0.02)

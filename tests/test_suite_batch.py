@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from controllers import make_controller
+from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.metrics import compute_metrics
 from vaisdc_mj.sim.suite.batch import run_batch

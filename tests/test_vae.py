@@ -9,8 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers import make_controller
-from controllers.base import Observation
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.metrics import compute_metrics

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from controllers.decoder import NumpyDecoder
+from vaisdc_mj.controllers.decoder import NumpyDecoder
 from vaisdc_mj.studies.vae.dataset import DatasetConfig, load_dataset, make_dataset
 from vaisdc_mj.studies.vae.model import VAEConfig, train_vae
 

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from controllers import make_controller
-from controllers.base import Observation
-from controllers.mpc import MPC
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import Observation
+from vaisdc_mj.controllers.mpc import MPC
 from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.model.provenance import environment
@@ -404,7 +404,7 @@ def bench_vae(checkpoint: str, *, progress: Callable[[str], None] | None = None)
     """
     import torch
 
-    from controllers.decoder import load_decoder
+    from vaisdc_mj.controllers.decoder import load_decoder
     from vaisdc_mj.studies.vae.model import load_checkpoint
 
     say = progress or (lambda _m: None)

@@ -22,7 +22,7 @@ def main() -> int:
     import mujoco
     import numpy as np
 
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.media.render import RenderSettings, record, render_frames, write_video
     from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
     from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant

@@ -25,7 +25,7 @@ from vaisdc_mj.model.errors import ConfigError, check_positive
 from vaisdc_mj.sim.scenarios import Scenario
 
 if TYPE_CHECKING:
-    from controllers.base import Controller
+    from vaisdc_mj.controllers.base import Controller
     from vaisdc_mj.sim.plants import MujocoPlant, PlantState
 
 __all__ = [
@@ -389,7 +389,7 @@ def check_job(job: VideoJob, out: Path, preview: Path | None = None) -> tuple[An
         raise ConfigError(
             f"--duration {shown:g} s is longer than the scenario ({length:g} s); at most {length:g}"
         )
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
 
     designs = []
     for name, model in zip(job.controllers, job.designs or (None,) * len(job.controllers),
@@ -418,7 +418,7 @@ def render_video(
     ``progress`` gets messages; ``frames_done`` gets ``(frames composed, frames in
     all)`` after every frame (a progress bar; without one, every 30th frame is a message).
     """
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
 
     plant, designs = checked if checked is not None else check_job(job, out, preview)
     given = job.designs or (None,) * len(job.controllers)

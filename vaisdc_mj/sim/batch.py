@@ -20,7 +20,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from controllers.base import Controller
+from vaisdc_mj.controllers.base import Controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants.chain import (
     ChainLayout,

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers import make_controller
-from controllers.base import ControlInfo, Controller, Observation
+from vaisdc_mj.controllers import make_controller
+from vaisdc_mj.controllers.base import ControlInfo, Controller, Observation
 from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.sim.suite.plant import observation_to_design

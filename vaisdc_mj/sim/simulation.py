@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import BatchLaw, ControlInfo, Controller, Observation
+from vaisdc_mj.controllers.base import BatchLaw, ControlInfo, Controller, Observation
 from vaisdc_mj.model.errors import ConfigError, NumericalError
 from vaisdc_mj.sim.plants.base import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
@@ -179,7 +179,7 @@ class ClosedLoop:
     Example:
         Two LQR episodes (one group, one law) on two paper plants:
 
-        >>> from controllers import make_controller
+        >>> from vaisdc_mj.controllers import make_controller
         >>> from vaisdc_mj.model.params import ModelParams
         >>> from vaisdc_mj.sim.plants import PaperPlant
         >>> from vaisdc_mj.sim.scenarios import get_scenario

@@ -173,7 +173,7 @@ def check_audit_inputs(vae: Path | None, data: Path | None, mlp: Path | None) ->
         if given:
             raise ConfigError(f"{' and '.join(given)} serve the VAE-MPC rows: give --vae too")
         return
-    from controllers.decoder import load_decoder
+    from vaisdc_mj.controllers.decoder import load_decoder
 
     load_decoder(str(vae))
     if mlp is not None:
@@ -207,7 +207,7 @@ def audit(
     record: dict[str, Any] = {"claims": rows, "definitions": CLAIMS}
     vae_md = ""
     if vae is not None:
-        from controllers.decoder import load_decoder
+        from vaisdc_mj.controllers.decoder import load_decoder
         from vaisdc_mj.studies.vae.dataset import load_dataset
         from vaisdc_mj.studies.vae.evaluation import (
             active_set_scores,

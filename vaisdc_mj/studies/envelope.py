@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers import make_controller
+from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.model.design import DesignModel
 from vaisdc_mj.sim.metrics import compute_metrics
 from vaisdc_mj.sim.scenarios import ConstantForce, LinearForce, RunoutForce, Scenario, get_scenario

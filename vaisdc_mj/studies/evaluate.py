@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ControlInfo, Controller, Observation
+from vaisdc_mj.controllers.base import ControlInfo, Controller, Observation
 from vaisdc_mj.model.design import DesignModel
 from vaisdc_mj.model.errors import ConfigError, check_choice
 from vaisdc_mj.sim.metrics import compute_metrics, timings
@@ -121,7 +121,7 @@ def check_controllers(
     A design model a controller cannot take is its one-line `ConfigError`, raised
     before a command writes anything.
     """
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
 
     job = {"domain": domain, "task": task, "task_kwargs": dict(task_kwargs or {}), "seed": seed}
     plant = _plant(job)
@@ -133,7 +133,7 @@ def check_controllers(
 
 def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict, dict]]]:
     """Episodes ``job['ks']`` of one controller (a worker's share); picklable for pools."""
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
 
     domain, task, controller = job["domain"], job["task"], job["controller"]
     plant = _plant(job)
@@ -214,7 +214,7 @@ def _evaluate_all(
     batch: bool,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Every controller's record and timings; their episodes share one pool."""
-    from controllers import CONTROLLERS
+    from vaisdc_mj.controllers import CONTROLLERS
     from vaisdc_mj.sim import suite
 
     for name in controllers:

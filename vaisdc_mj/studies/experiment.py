@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from controllers import CONTROLLERS, controller_settings, make_controller
-from controllers.base import Controller
+from vaisdc_mj.controllers import CONTROLLERS, controller_settings, make_controller
+from vaisdc_mj.controllers.base import Controller
 from vaisdc_mj.model.configtools import from_mapping, to_plain
 from vaisdc_mj.model.design import DESIGN_MODELS, DesignModel, load_design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice

@@ -275,7 +275,7 @@ def controller_gain(controller: Any, f: float, delta: float = 1e-3) -> np.ndarra
     """
     if getattr(controller, "full_state", False):
         return np.asarray(controller.gain(float(f)), dtype=float)
-    from controllers.base import Observation
+    from vaisdc_mj.controllers.base import Observation
 
     K = np.zeros(4)
     for i in range(4):
@@ -467,7 +467,7 @@ def observability_report(
         margin on the rows in SI, the visibility on the rows divided by each sensor's
         default noise (`controllers.kalman.SENSOR_STD`), comparable across sets.
     """
-    from controllers.kalman import SENSOR_STD
+    from vaisdc_mj.controllers.kalman import SENSOR_STD
 
     forces = [float(f) for f, _, _ in maps]
     have = set.intersection(*(set(r) for _, _, r in maps)) if maps else set()

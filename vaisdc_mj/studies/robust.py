@@ -184,9 +184,9 @@ def robust_report(model: ModelSet, dt: float, settings: Any = None) -> dict[str,
         gain and with the nominal redesign, whether the node holds every member or gives
         up the base), and the band (the nodes that hold no gain for every member).
     """
-    from controllers.lqr import LQR, LQRSettings
-    from controllers.riccati import check_weights
-    from controllers.robust import closed_loop_radii, robust_table
+    from vaisdc_mj.controllers.lqr import LQR, LQRSettings
+    from vaisdc_mj.controllers.riccati import check_weights
+    from vaisdc_mj.controllers.robust import closed_loop_radii, robust_table
 
     s = settings or LQRSettings()
     table = robust_table(model, check_weights(s.Q, s.R, "lqr")[0], s.R, dt)  # (the LQR's)

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from controllers.kalman import SENSOR_STD
+from vaisdc_mj.controllers.kalman import SENSOR_STD
 from vaisdc_mj.model.design import STATE_SENSORS
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.sensors import CURVATURE

@@ -173,7 +173,7 @@ def expand(spec: dict[str, Any]) -> list[dict[str, Any]]:
 
 def build_run(cfg: Mapping[str, Any]):
     """Check one run config and return its `CompareConfig` (raises `ConfigError`)."""
-    from controllers import CONTROLLERS
+    from vaisdc_mj.controllers import CONTROLLERS
     from vaisdc_mj.model.errors import check_choice
     from vaisdc_mj.studies.experiment import config_from_mapping
 

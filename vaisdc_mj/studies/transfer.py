@@ -150,7 +150,7 @@ def transfer_study(
     to ``out/models/robust_set.json`` and designed here, before the workers fork (they
     inherit the gain table).
     """
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.model.design import load_design_model
     from vaisdc_mj.model.provenance import write_json
 

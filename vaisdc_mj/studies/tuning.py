@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from controllers.lqr import PAPER_Q, PAPER_R
-from controllers.pid import PID, PIDSettings
-from controllers.riccati import riccati
+from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R
+from vaisdc_mj.controllers.pid import PID, PIDSettings
+from vaisdc_mj.controllers.riccati import riccati
 from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.sim.plants import PaperPlant
 from vaisdc_mj.sim.scenarios import LinearForce, RunoutForce, Scenario

@@ -31,6 +31,7 @@ import math
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -54,11 +55,26 @@ INTEGRATORS = ("RK4", "implicitfast", "implicit", "Euler")
 _MAX_SEGMENTS = 50
 
 
-def model_dir() -> Path:
-    """The soft-tool model folder (``$VAISDC_MODELS/soft_tool`` or the repository's)."""
+def models_root() -> Path:
+    """The folder of model folders: ``$VAISDC_MODELS``, else the installed package data.
+
+    An installed wheel carries ``models/`` as ``vaisdc_mj/models`` (read through
+    `importlib.resources`); an editable install's package data is the checkout's
+    ``models/`` (setuptools maps ``vaisdc_mj.models`` to it).
+    """
     root = os.environ.get("VAISDC_MODELS")
-    base = Path(root) if root else Path(__file__).resolve().parents[3] / "models"
-    return base / "soft_tool"
+    if root:
+        return Path(root)
+    installed = resources.files("vaisdc_mj").joinpath("models")
+    if installed.is_dir():
+        return Path(str(installed))
+    # An editable install: setuptools' finder maps vaisdc_mj.models to the checkout's models/.
+    return Path(__file__).resolve().parents[3] / "models"
+
+
+def model_dir() -> Path:
+    """The soft-tool model folder (``models_root() / "soft_tool"``)."""
+    return models_root() / "soft_tool"
 
 
 @dataclass(frozen=True)

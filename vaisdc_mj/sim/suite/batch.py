@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from controllers.base import Controller
+from vaisdc_mj.controllers.base import Controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.batch import ChainBatch, check_episodes
 from vaisdc_mj.sim.plants.chain import base_moment, curvature
@@ -53,7 +53,7 @@ def run_batch(
         The trajectories, in order, as `simulate` gives them (the task's reward per step).
 
     Example:
-        >>> from controllers import make_controller
+        >>> from vaisdc_mj.controllers import make_controller
         >>> plant = SuitePlant.load("soft_tool", "runout_force", {"time_limit": 0.1})
         >>> c = [make_controller("lqr", plant.design_model, 0.02) for _ in range(2)]
         >>> [tr.termination for tr in run_batch(plant, c, [1, 2])]

@@ -123,14 +123,14 @@ def controller_settings_record(name: str) -> dict[str, Any]:
     A cached dataset made with other settings (another QP formulation, say) is
     not the data the current code would make, so its users compare this record.
     """
-    from controllers import controller_settings
+    from vaisdc_mj.controllers import controller_settings
 
     return json.loads(json.dumps(asdict(controller_settings(name))))
 
 
 def make_dataset(cfg: DatasetConfig, out: Path, progress=None) -> Path:
     """Run the MPC over ``cfg``'s episodes and write ``out/dataset.npz``."""
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.model.provenance import versions
     from vaisdc_mj.sim.plants import make_plant, plant_options
     from vaisdc_mj.sim.simulation import Step, simulate

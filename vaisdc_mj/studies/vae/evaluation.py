@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import Observation
+from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.model.params import U_MAX
 from vaisdc_mj.sim.scenarios import get_scenario
 from vaisdc_mj.studies.experiment import CompareConfig, config_controller, run_compare

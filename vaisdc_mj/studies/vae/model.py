@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.decoder import CHECKPOINT_FORMAT, NumpyDecoder, read_checkpoint
+from vaisdc_mj.controllers.decoder import CHECKPOINT_FORMAT, NumpyDecoder, read_checkpoint
 from vaisdc_mj.model.errors import ConfigError
 
 __all__ = ["VAEConfig", "train_vae", "save_checkpoint", "load_checkpoint", "NumpyDecoder", "CVAE"]

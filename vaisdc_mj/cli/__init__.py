@@ -498,7 +498,7 @@ def _provenance(path: Path, args: argparse.Namespace, config: dict, seed: int | 
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from controllers import CONTROLLERS
+    from vaisdc_mj.controllers import CONTROLLERS
     from vaisdc_mj.model.design import DESIGN_MODELS
     from vaisdc_mj.sim.plants import PLANTS
     from vaisdc_mj.sim.scenarios import SCENARIOS
@@ -636,7 +636,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 
 
 def _cmd_linearize(args: argparse.Namespace) -> int:
-    from controllers import make_controller
+    from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.model.design import PaperDesignModel
     from vaisdc_mj.model.provenance import write_json
     from vaisdc_mj.sim.plants import make_plant, plant_options, require_capability
@@ -889,7 +889,7 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import os
 
-    from controllers import CONTROLLERS
+    from vaisdc_mj.controllers import CONTROLLERS
     from vaisdc_mj.model.errors import check_choice, check_positive
     from vaisdc_mj.model.provenance import environment, write_json
     from vaisdc_mj.studies.evaluate import evaluate_many, performance_profile_figure, split_task
@@ -1017,7 +1017,7 @@ def _with_sensors(
 ) -> Any:
     # --sensors for every estimating controller of the run, each built once here: a bad
     # or unobservable sensor set is a one-line error before anything is written.
-    from controllers import CONTROLLERS, Estimated
+    from vaisdc_mj.controllers import CONTROLLERS, Estimated
     from vaisdc_mj.model.configtools import split_list
     from vaisdc_mj.studies.experiment import config_controller, config_from_mapping, make_plant
 
@@ -1113,8 +1113,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         raise ConfigError(f"--vae applies to `bench vae`, not `bench {args.what}`")
     checkpoint = None
     if args.what == "vae":
-        from controllers.decoder import load_decoder
-        from controllers.vae_mpc import DEFAULT_CHECKPOINT
+        from vaisdc_mj.controllers.decoder import load_decoder
+        from vaisdc_mj.controllers.vae_mpc import DEFAULT_CHECKPOINT
 
         checkpoint = str(args.vae or DEFAULT_CHECKPOINT)
         load_decoder(checkpoint)  # a missing or broken checkpoint fails before the bench
