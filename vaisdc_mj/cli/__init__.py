@@ -21,7 +21,7 @@ limit_blas_threads()  # before numpy loads (the next import): one BLAS thread pe
 
 from vaisdc_mj.model.errors import ConfigError  # noqa: E402
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["main", "build_parser", "refuse_bad_names", "COMMANDS"]
 
 
 def _seed(text: str) -> int:
@@ -81,7 +81,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _chain_options(p: argparse.ArgumentParser) -> None:
     """The MuJoCo chain's options, the same on every command (parsed by `_chain_table`)."""
-    from vaisdc_mj.sim.plants.mujoco_model import BASES, TISSUE_MODES
+    from vaisdc_mj.model.vocabulary import BASES, TISSUE_MODES
 
     p.add_argument("--segments", type=_positive_int, default=None, help="chain segments N")
     p.add_argument("--tissue", default=None, help=f"{' or '.join(TISSUE_MODES)} (default first)")
@@ -141,6 +141,31 @@ def _check_env(db: Path, args: argparse.Namespace) -> None:
     check_environment(f"database {str(db)!r}", db_environments(db), allow=args.allow_env_change)
 
 
+def refuse_bad_names(args: argparse.Namespace) -> None:
+    """Refuse an unknown controller or task domain before any study is imported.
+
+    The registries' names are known without loading their entries (plug-ins included),
+    so this refusal imports neither numba nor MuJoCo nor torch.
+    """
+    from vaisdc_mj.controllers import CONTROLLERS
+    from vaisdc_mj.model.configtools import split_list
+    from vaisdc_mj.model.errors import check_choice
+
+    extra = ("random",) if args.command == "evaluate" else ()
+    for flag in ("controller", "controllers"):
+        text = getattr(args, flag, None)
+        if isinstance(text, str) and text.strip():
+            for name in split_list(f"--{flag}", text):
+                check_choice("controller", name, (*extra, *CONTROLLERS))
+    task = getattr(args, "task", None)
+    if isinstance(task, str) and task.count("/") == 1 and all(task.split("/")):
+        from vaisdc_mj.sim.suite import DOMAINS
+
+        domain = task.split("/")[0]
+        if domain not in DOMAINS:
+            raise ConfigError(f"unknown domain {domain!r}; expected one of: {', '.join(DOMAINS)}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``vaisdc-mj``."""
     p = _Parser(
@@ -188,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
     b.add_argument(
         "what",
-        choices=["mpc", "sim", "render", "vae", "sweep", "eval", "flex"],
+        choices=["mpc", "sim", "render", "vae", "sweep", "eval", "flex", "cli"],
         help="which benchmark",
     )
     b.add_argument("--episodes", type=_positive_int, default=1000, help="bench eval: episodes")
@@ -575,8 +600,8 @@ def _cmd_gap(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.gap import gap_runs, gap_study, parse_values
 
     get_scenario(args.scenario)
+    from vaisdc_mj.model.vocabulary import BASES, TISSUE_MODES
     from vaisdc_mj.sim.plants import require_capability
-    from vaisdc_mj.sim.plants.mujoco_model import BASES, TISSUE_MODES
 
     require_capability(args.plant, "chain", "gap")
     tissues = _choice_list("--tissue", args.tissue, (*TISSUE_MODES, "contact"))
@@ -1101,7 +1126,6 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from vaisdc_mj.bench import benchmarks as bench
     from vaisdc_mj.model.errors import check_can_create
     from vaisdc_mj.model.provenance import write_json
 
@@ -1111,6 +1135,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     check_can_create(out, "--out")
     if args.vae is not None and args.what != "vae":
         raise ConfigError(f"--vae applies to `bench vae`, not `bench {args.what}`")
+    if args.what == "cli":  # (imports nothing heavy itself: it times the command line)
+        from vaisdc_mj.bench.startup import bench_cli
+
+        _prepare_out(out.parent)
+        rec = bench_cli(repeats=args.repeats, progress=_say)
+        write_json(out, rec)
+        print(json.dumps({k: rec[k] for k in ("ratios", "met")}, indent=2))
+        print(f"wrote {out}")
+        return 0
     checkpoint = None
     if args.what == "vae":
         from vaisdc_mj.controllers.decoder import load_decoder
@@ -1118,6 +1151,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         checkpoint = str(args.vae or DEFAULT_CHECKPOINT)
         load_decoder(checkpoint)  # a missing or broken checkpoint fails before the bench
+    from vaisdc_mj.bench import benchmarks as bench
+
     _prepare_out(out.parent)
     if checkpoint is not None:
         rec = bench.bench_vae(checkpoint, progress=_say)
@@ -1225,6 +1260,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as e:  # -h, or a bad argument (one line on stderr, status 2)
         return int(e.code or 0)
     try:
+        refuse_bad_names(args)  # (light: the registries' names, nothing of their entries)
         from vaisdc_mj.sim.gl import check_environment
         from vaisdc_mj.studies.fanout import WorkerDied
 

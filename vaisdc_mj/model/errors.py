@@ -11,8 +11,10 @@ import math
 import os
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # numpy is imported where it is used: the command line's parser needs none
+    import numpy as np
 
 __all__ = [
     "ConfigError",
@@ -35,7 +37,11 @@ class NumericalError(RuntimeError):
 
 def all_finite(v: np.ndarray) -> bool:
     """Whether every entry of ``v`` is finite (one dot product; the exact test if it overflows)."""
-    return math.isfinite(float(v @ v)) or bool(np.all(np.isfinite(v)))
+    if math.isfinite(float(v @ v)):
+        return True
+    import numpy as np
+
+    return bool(np.all(np.isfinite(v)))
 
 
 def check_finite(name: str, value: float) -> float:

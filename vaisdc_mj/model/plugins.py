@@ -30,7 +30,7 @@ from typing import Any, Generic, TypeVar
 
 from vaisdc_mj.model.errors import ConfigError
 
-__all__ = ["GROUPS", "Registry", "installed_plugins", "resolve"]
+__all__ = ["GROUPS", "Lazy", "Registry", "installed_plugins", "resolve"]
 
 T = TypeVar("T")
 
@@ -103,6 +103,20 @@ class _Pending:
         self.ep = ep
 
 
+class Lazy:
+    """A built-in entry named by ``"module:attr"``, imported on first lookup.
+
+    Example:
+        >>> Registry("constant", "example.constants", {"pi": Lazy("math:pi")})["pi"] > 3
+        True
+    """
+
+    __slots__ = ("spec",)
+
+    def __init__(self, spec: str) -> None:
+        self.spec = spec
+
+
 class Registry(MutableMapping[str, T], Generic[T]):
     """One door: a mapping of names to entries, plug-ins found on first use.
 
@@ -159,7 +173,10 @@ class Registry(MutableMapping[str, T], Generic[T]):
     def __getitem__(self, name: str) -> T:
         self._discover()
         value = self._entries[name]
-        if isinstance(value, _Pending):
+        if isinstance(value, Lazy):
+            value = resolve(value.spec)
+            self._entries[name] = value
+        elif isinstance(value, _Pending):
             ep = value.ep
             try:
                 obj = ep.load()

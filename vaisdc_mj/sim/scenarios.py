@@ -22,6 +22,7 @@ import numpy as np
 
 from vaisdc_mj.model.configtools import from_mapping, replace_checked
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_finite, check_positive
+from vaisdc_mj.model.plugins import GROUPS, Registry
 from vaisdc_mj.sim.sensors import sensor_models
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "Scenario",
     "MAX_PERIODS",
     "SCENARIOS",
+    "register_scenario",
     "get_scenario",
     "scenario_from_mapping",
     "FORCE_KINDS",
@@ -551,19 +553,53 @@ def _impulse() -> Scenario:
     return Scenario(name="impulse", force=ImpulseTrainForce())
 
 
-SCENARIOS = {
-    "linear": _linear,
-    "runout": _runout,
-    "constant": _constant,
-    "sinusoidal": _sinusoidal,
-    "impulse": _impulse,
-}
+def _as_scenario_factory(name: str, obj: Any) -> Callable[[], Scenario]:
+    # A plug-in gives a Scenario or a zero-argument factory returning one.
+    if isinstance(obj, Scenario):
+        return lambda: dataclasses.replace(obj, name=obj.name or name)
+    if callable(obj):
+        return obj
+    raise ConfigError(
+        f"scenario {name!r} is a {type(obj).__name__}; expected a Scenario or a "
+        "zero-argument factory returning one"
+    )
+
+
+#: The scenario door: the presets, `register_scenario` additions and the entry points of
+#: group ``vaisdc_mj.scenarios`` (a `Scenario`, or a factory returning one).
+SCENARIOS: Registry[Callable[[], Scenario]] = Registry(
+    "scenario",
+    GROUPS["scenario"],
+    {
+        "linear": _linear,
+        "runout": _runout,
+        "constant": _constant,
+        "sinusoidal": _sinusoidal,
+        "impulse": _impulse,
+    },
+    _as_scenario_factory,
+)
+
+
+def register_scenario(name: str, scenario: Scenario | Callable[[], Scenario]) -> None:
+    """Add a scenario preset for this process (a `Scenario` or a factory returning one).
+
+    Example:
+        >>> register_scenario("steady-2n", Scenario(name="steady-2n", force=ConstantForce(2.0)))
+        >>> get_scenario("steady-2n").force(1.0)
+        2.0
+    """
+    SCENARIOS.register(name, scenario)
 
 
 def get_scenario(name: str, seed: int | None = None) -> Scenario:
     """Return the named preset; with ``seed``, a runout preset draws its levels from it."""
     check_choice("scenario", name, SCENARIOS)
     sc = SCENARIOS[name]()
+    if not isinstance(sc, Scenario):
+        raise ConfigError(
+            f"scenario {name!r}: its factory returned a {type(sc).__name__}; expected a Scenario"
+        )
     if seed is not None:
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ConfigError(f"seed={seed!r} is invalid; expected an integer >= 0")

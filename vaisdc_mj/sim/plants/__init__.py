@@ -22,6 +22,7 @@ from typing import Any
 from vaisdc_mj.model.configtools import from_mapping
 from vaisdc_mj.model.errors import ConfigError, check_choice
 from vaisdc_mj.model.params import ModelParams
+from vaisdc_mj.model.plugins import GROUPS, Registry
 from vaisdc_mj.sim.plants.base import Plant, PlantState
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
 from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
@@ -36,6 +37,7 @@ __all__ = [
     "ChainSettings",
     "PlantEntry",
     "PLANTS",
+    "register_plant",
     "make_plant",
     "plant_settings",
     "plant_options",
@@ -73,20 +75,39 @@ CAPABILITIES: dict[str, str] = {
 }
 
 
-PLANTS: dict[str, PlantEntry] = {
-    "paper": PlantEntry(
-        PaperPlantSettings,
-        lambda s, model: PaperPlant(model, s),
-        "the paper's nonlinear ODE (the design model itself), integrated between samples",
-        uses_model=True,
-    ),
-    "mujoco": PlantEntry(
-        ChainSettings,
-        lambda s, model: MujocoPlant(s),
-        "the soft-tool chain of N hinge segments pressed by compliant tissue (models/soft_tool)",
-        capabilities=frozenset({"mjmodel", "chain"}),
-    ),
-}
+def _as_plant_entry(name: str, obj: Any) -> PlantEntry:
+    if not isinstance(obj, PlantEntry):
+        raise ConfigError(f"plant {name!r} is a {type(obj).__name__}; expected a PlantEntry")
+    return obj
+
+
+#: The plant door: the paper ODE and the MuJoCo chain, `register_plant` additions and the
+#: entry points of group ``vaisdc_mj.plants`` (each a `PlantEntry`).
+PLANTS: Registry[PlantEntry] = Registry(
+    "plant",
+    GROUPS["plant"],
+    {
+        "paper": PlantEntry(
+            PaperPlantSettings,
+            lambda s, model: PaperPlant(model, s),
+            "the paper's nonlinear ODE (the design model itself), integrated between samples",
+            uses_model=True,
+        ),
+        "mujoco": PlantEntry(
+            ChainSettings,
+            lambda s, model: MujocoPlant(s),
+            "the soft-tool chain of N hinge segments pressed by compliant tissue "
+            "(models/soft_tool)",
+            capabilities=frozenset({"mjmodel", "chain"}),
+        ),
+    },
+    _as_plant_entry,
+)
+
+
+def register_plant(name: str, entry: PlantEntry) -> None:
+    """Add a plant kind for this process (its settings type, builder and description)."""
+    PLANTS.register(name, entry)
 
 
 def plant_settings(kind: str, values: Mapping[str, Any] | None = None) -> Any:

@@ -39,20 +39,18 @@ import mujoco
 import numpy as np
 
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
+from vaisdc_mj.model.vocabulary import (
+    BASES,
+    INTEGRATORS,
+    MAX_SEGMENTS,
+    TISSUE_ALIASES,
+    TISSUE_MODES,
+)
 
 __all__ = ["ChainSettings", "ChainModel", "build_model", "model_dir", "TISSUE_MODES", "BASES"]
 
-#: Tissue rungs: ``axial`` (the paper's: the block follows the base sideways, so the force
-#: stays along the tool axis), ``fixed`` (the block stays where the world puts it; the tip
-#: slides on its face with Coulomb friction or sticks) and ``ideal`` (no tissue body: ``f``
-#: applied at the tip along the undeflected axis). ``contact`` is the old name of ``axial``.
-TISSUE_MODES = ("axial", "fixed", "ideal")
-_TISSUE_ALIASES = {"contact": "axial"}
-#: Base hinge conditions: ``clamped`` (the default: the beam's root, ``2 EI / h``) or
-#: ``free`` (stiffness 0: the paper's assumption of a freely deflecting tool).
-BASES = ("clamped", "free")
-INTEGRATORS = ("RK4", "implicitfast", "implicit", "Euler")
-_MAX_SEGMENTS = 50
+_TISSUE_ALIASES = TISSUE_ALIASES
+_MAX_SEGMENTS = MAX_SEGMENTS
 
 
 def models_root() -> Path:

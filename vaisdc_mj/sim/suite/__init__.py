@@ -12,17 +12,50 @@ import inspect
 from typing import Any
 
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.sim.suite import soft_tool
+from vaisdc_mj.model.plugins import GROUPS, Lazy, Registry
 
-__all__ = ["load", "ALL_TASKS", "BENCHMARKING", "TASKS_BY_DOMAIN", "DOMAINS"]
+__all__ = [
+    "load",
+    "ALL_TASKS",
+    "BENCHMARKING",
+    "TASKS_BY_DOMAIN",
+    "DOMAINS",
+    "register_domain",
+]
 
-DOMAINS = {"soft_tool": soft_tool}
 
-ALL_TASKS = tuple((name, task) for name, mod in DOMAINS.items() for task in mod.SUITE)
-BENCHMARKING = tuple(
-    (name, task) for name, mod in DOMAINS.items() for task in mod.SUITE.tagged("benchmarking")
+def _as_domain(name: str, obj: Any) -> Any:
+    # A domain is what dm_control's suite holds: a module (or object) with a tagged SUITE.
+    suite = getattr(obj, "SUITE", None)
+    if suite is None or not hasattr(suite, "tagged"):
+        raise ConfigError(
+            f"task domain {name!r} ({type(obj).__name__}) has no SUITE; expected a module "
+            "with a dm_control containers.TaggedTasks named SUITE"
+        )
+    return obj
+
+
+#: The task door: domains by name (``soft_tool``), `register_domain` additions and the
+#: entry points of group ``vaisdc_mj.tasks`` (each a module with a tagged ``SUITE``).
+DOMAINS: Registry[Any] = Registry(
+    "task", GROUPS["task"], {"soft_tool": Lazy("vaisdc_mj.sim.suite.soft_tool")}, _as_domain
 )
-TASKS_BY_DOMAIN = {name: tuple(mod.SUITE) for name, mod in DOMAINS.items()}
+
+
+def register_domain(name: str, domain: Any) -> None:
+    """Add a task domain for this process: a module or object with a tagged ``SUITE``."""
+    DOMAINS.register(name, domain)
+
+
+def __getattr__(name: str) -> Any:
+    # Computed when asked for, so that a plug-in domain registered later is included.
+    if name == "ALL_TASKS":
+        return tuple((d, task) for d in DOMAINS for task in DOMAINS[d].SUITE)
+    if name == "BENCHMARKING":
+        return tuple((d, t) for d in DOMAINS for t in DOMAINS[d].SUITE.tagged("benchmarking"))
+    if name == "TASKS_BY_DOMAIN":
+        return {d: tuple(DOMAINS[d].SUITE) for d in DOMAINS}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def load(

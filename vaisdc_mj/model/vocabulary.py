@@ -1,0 +1,22 @@
+"""The names a config or the command line uses for the chain's variants.
+
+Kept apart from the chain's builder (`vaisdc_mj.sim.plants.mujoco_model`, which imports
+MuJoCo) so that the command line parses and refuses without importing it.
+"""
+
+from __future__ import annotations
+
+__all__ = ["TISSUE_MODES", "TISSUE_ALIASES", "BASES", "INTEGRATORS", "MAX_SEGMENTS"]
+
+#: Tissue rungs: ``axial`` (the paper's: the block follows the base sideways, so the force
+#: stays along the tool axis), ``fixed`` (the block stays where the world puts it; the tip
+#: slides on its face with Coulomb friction or sticks) and ``ideal`` (no tissue body: ``f``
+#: applied at the tip along the undeflected axis). ``contact`` is the old name of ``axial``.
+TISSUE_MODES = ("axial", "fixed", "ideal")
+TISSUE_ALIASES = {"contact": "axial"}
+#: Base hinge conditions: ``clamped`` (the default: the beam's root, ``2 EI / h``) or
+#: ``free`` (stiffness 0: the paper's assumption of a freely deflecting tool).
+BASES = ("clamped", "free")
+INTEGRATORS = ("RK4", "implicitfast", "implicit", "Euler")
+#: The most hinge segments a chain may have.
+MAX_SEGMENTS = 50
