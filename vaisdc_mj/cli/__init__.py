@@ -154,6 +154,9 @@ def refuse_bad_names(args: argparse.Namespace) -> None:
     extra = ("random",) if args.command == "evaluate" else ()
     for flag in ("controller", "controllers"):
         text = getattr(args, flag, None)
+        if args.command == "check-controller":
+            check_choice("controller", text, CONTROLLERS)
+            break
         if isinstance(text, str) and text.strip():
             for name in split_list(f"--{flag}", text):
                 check_choice("controller", name, (*extra, *CONTROLLERS))
@@ -410,6 +413,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser(
         "list", help="list the registries: controllers, plants, design models, scenarios, tasks"
     )
+    cc = sub.add_parser(
+        "check-controller",
+        help="run the controller contract's checks on a registered controller (a plug-in's)",
+    )
+    cc.add_argument("controller", help="a name from `vaisdc-mj list`")
+    cc.add_argument(
+        "--duration", type=float, default=1.0, help="closed-loop runs' length, s (default 1)"
+    )
     return p
 
 
@@ -539,6 +550,16 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("scenarios: " + ", ".join(SCENARIOS))
     print("suite tasks: " + ", ".join(f"{d}/{t}" for d, t in ALL_TASKS))
     return 0
+
+
+def _cmd_check_controller(args: argparse.Namespace) -> int:
+    from vaisdc_mj.model.errors import check_positive
+    from vaisdc_mj.sim.conformance import check_controller
+
+    check_positive("--duration", args.duration)
+    report = check_controller(args.controller, duration=args.duration)
+    print(report.text())
+    return 0 if report.passed else 1
 
 
 def _cmd_check_video(args: argparse.Namespace) -> int:
@@ -1249,6 +1270,7 @@ COMMANDS = {
     "linearize": _cmd_linearize,
     "identify": _cmd_identify,
     "list": _cmd_list,
+    "check-controller": _cmd_check_controller,
 }
 
 

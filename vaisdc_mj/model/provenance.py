@@ -161,10 +161,14 @@ def write_json(path: Path, obj: Any) -> None:
 
 
 def write_provenance(path: Path, command: str, config: Mapping[str, Any], seed: int | None) -> Path:
-    """Write ``{command, config, config_hash, seed, versions, fingerprint, code}`` (JSON).
+    """Write ``{command, config, config_hash, seed, versions, fingerprint, code, plugins}``.
 
-    Every command saves one next to its output, so a result can be re-made from it.
+    Every command saves one next to its output, so a result can be re-made from it;
+    ``plugins`` lists the installed plug-ins per door (name, target, distribution and
+    version: `vaisdc_mj.model.plugins.installed_plugins`).
     """
+    from vaisdc_mj.model.plugins import installed_plugins
+
     cfg = to_plain(dict(config))
     write_json(
         path,
@@ -174,6 +178,7 @@ def write_provenance(path: Path, command: str, config: Mapping[str, Any], seed: 
             "config_hash": config_hash(cfg),
             "seed": seed,
             **environment(),
+            "plugins": installed_plugins(),
         },
     )
     return Path(path)

@@ -9,7 +9,7 @@ foundation's metrics apply per episode, next to the episode return.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -268,10 +268,27 @@ def _evaluate_all(
     return per, timing
 
 
+def _register_own(controllers: Sequence[str] | Mapping[str, Any]) -> tuple[str, ...]:
+    # Names, registering the factories among them (the same factory twice is one entry).
+    from vaisdc_mj.controllers import CONTROLLERS, register_controller
+
+    if not isinstance(controllers, Mapping):
+        return tuple(controllers)
+    for name, value in controllers.items():
+        if isinstance(value, str):
+            if value != name:
+                raise ConfigError(f"controllers[{name!r}]={value!r}; a name maps to itself")
+            continue
+        if name in CONTROLLERS and getattr(CONTROLLERS[name], "factory", None) is value:
+            continue
+        register_controller(name, value)
+    return tuple(controllers)
+
+
 def evaluate_many(
     domain: str,
     task: str,
-    controllers: Sequence[str],
+    controllers: Sequence[str] | Mapping[str, Any],
     *,
     episodes: int = 100,
     seed: int = 0,
@@ -287,8 +304,24 @@ def evaluate_many(
     All their episodes share one pool (or scheduler). Returns ``(results, timings)``:
     per controller its `evaluate` record, and for each ordered pair the probability
     of improvement ``P(return_a > return_b)``.
+
+    ``controllers``: registered names, or a mapping of names to a user's own controllers
+    (``{"mine": factory}`` with ``factory(model, dt)`` returning one, or a
+    `ControllerEntry`; a value that is a registered name's string keeps that name). A
+    factory is registered for this process under its name (a local pool's forked
+    workers inherit it; a Dask cluster's workers need it installed as a plug-in).
+
+    Example:
+        >>> from vaisdc_mj.controllers import make_controller
+        >>> res, _ = evaluate_many("soft_tool", "runout_force",
+        ...     {"mine": lambda model, dt: make_controller("lqr", model, dt)},
+        ...     episodes=1, task_kwargs={"segments": 1, "time_limit": 0.2})
+        >>> sorted(res["controllers"])
+        ['mine']
     """
     from vaisdc_mj.sim.stats import probability_of_improvement
+
+    controllers = _register_own(controllers)
 
     per, times = _evaluate_all(domain, task, controllers, episodes=episodes, seed=seed,
                                task_kwargs=task_kwargs, progress=progress, design=design,
