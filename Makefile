@@ -17,7 +17,7 @@ UV_LINKS := $(foreach d,$(PIP_FIND_LINKS),--find-links $(d)) $(if $(PIP_EXTRA_IN
 # Where pip finds the CPU torch wheel on a machine without it on disk: set
 # PIP_EXTRA_INDEX_URL to PyTorch's CPU wheel index before `make`.
 
-.PHONY: venv lock test-latest system-deps demo test test-fast lint format bench bench-sim bench-render ci-render claims clean
+.PHONY: install-check print-uv-links venv lock test-latest system-deps demo test test-fast lint format bench bench-sim bench-render ci-render claims clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	rm -rf $(VENV)
@@ -40,6 +40,15 @@ $(STAMP): pyproject.toml $(LOCK)
 	touch $(STAMP)
 
 venv: $(STAMP)
+
+# uv's find-links and index options (pip's configuration passed on), for .ci/install-check.
+print-uv-links:
+	@echo $(UV_LINKS)
+
+# The wheel and the sdist as a user gets them, in a clean venv with the example plug-in,
+# run from a folder outside the clone (.ci/install-check).
+install-check: venv system-deps
+	.ci/install-check
 
 # Regenerate the lock from pyproject.toml's ranges, requirements.in and constraints.txt:
 # the newest releases they allow today, each pinned with ==.

@@ -156,8 +156,12 @@ def test_registry_names_without_loading():
 
 
 @pytest.mark.parametrize(
-    "name", sorted(n for n in CONTROLLERS if CONTROLLERS.is_builtin(n) and not n.startswith("vae")
-                   and n != "lqg-strain")  # fmt: skip
+    "name",
+    sorted(
+        n
+        for n in CONTROLLERS
+        if CONTROLLERS.is_builtin(n) and not n.startswith("vae") and n != "lqg-strain"
+    ),  # fmt: skip
 )
 def test_every_builtin_controller_meets_the_contract(name):
     # (The VAE variants need a checkpoint: tests/test_vae.py; lqg-strain a base-moment model.)

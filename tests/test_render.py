@@ -4,6 +4,7 @@ Each backend renders in its own process (MUJOCO_GL is fixed when mujoco is impor
 """
 
 import hashlib
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -77,6 +78,13 @@ def test_render_cli_writes_a_checked_video(tmp_path, capsys):
     assert main(args) == 0
     assert main(["check-video", str(out), "--frames", "12", "--width", "360", "--height", "230",
                  "--fps", "12"]) == 0  # fmt: skip
+    # The sidecar gives the expected frames, size and rate (the composite's, not a panel's).
+    assert main(["check-video", str(out)]) == 0
+    side = json.loads(out.with_suffix(".json").read_text())
+    assert side["video"] == {"frames": 12, "width": 360, "height": 230, "fps": 12.0}
+    out.with_suffix(".json").unlink()
+    assert main(["check-video", str(out)]) == 2
+    assert "--frames, --width, --height, --fps" in capsys.readouterr().err
     assert preview.stat().st_size > 1000
     assert not list(tmp_path.glob(".*partial*"))
     # A wrong expectation is caught.

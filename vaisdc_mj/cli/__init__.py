@@ -268,12 +268,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--design-model", type=_path, default=None, help="design-model file for every panel"
     )
 
-    k = sub.add_parser("check-video", help="check an mp4: frames, duration, size, not constant")
+    k = sub.add_parser(
+        "check-video",
+        help="check an mp4: frames, duration, size, not constant (expected values from the "
+        "sidecar FILE.json that render writes, unless given)",
+    )
     k.add_argument("path", type=_path)
-    k.add_argument("--frames", type=_positive_int, required=True)
-    k.add_argument("--width", type=_positive_int, required=True)
-    k.add_argument("--height", type=_positive_int, required=True)
-    k.add_argument("--fps", type=float, required=True)
+    k.add_argument("--frames", type=_positive_int, default=None, help="expected frames")
+    k.add_argument("--width", type=_positive_int, default=None, help="expected width (px)")
+    k.add_argument("--height", type=_positive_int, default=None, help="expected height (px)")
+    k.add_argument("--fps", type=float, default=None, help="expected frame rate")
 
     ds = sub.add_parser("make-dataset", help="MPC closed-loop data for the VAE")
     ds.add_argument("--out", required=True, type=_path)
@@ -527,10 +531,12 @@ def _runs_progress():
     return step
 
 
-def _provenance(path: Path, args: argparse.Namespace, config: dict, seed: int | None) -> None:
+def _provenance(
+    path: Path, args: argparse.Namespace, config: dict, seed: int | None, extra: dict | None = None
+) -> None:
     from vaisdc_mj.model.provenance import write_provenance
 
-    write_provenance(path, args.command, config, seed)
+    write_provenance(path, args.command, config, seed, extra)
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -566,12 +572,20 @@ def _cmd_check_video(args: argparse.Namespace) -> int:
     from vaisdc_mj.media.videocheck import check_video
     from vaisdc_mj.model.errors import check_positive
 
-    check_positive("--fps", args.fps)
-    print(
-        check_video(
-            args.path, frames=args.frames, width=args.width, height=args.height, fps=args.fps
-        )
-    )
+    want = {k: getattr(args, k) for k in ("frames", "width", "height", "fps")}
+    if any(v is None for v in want.values()):
+        side = args.path.with_suffix(".json")
+        try:
+            video = json.loads(side.read_text())["video"]
+        except (OSError, ValueError, KeyError, TypeError):
+            absent = ", ".join(f"--{k}" for k, v in want.items() if v is None)
+            raise ConfigError(
+                f"give {absent}, or keep the sidecar {str(side)!r} that render writes "
+                "(it has no readable 'video' record)"
+            ) from None
+        want = {k: video[k] if v is None else v for k, v in want.items()}
+    check_positive("--fps", want["fps"])
+    print(check_video(args.path, **want))
     return 0
 
 
@@ -1241,8 +1255,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
     bar = _count("frames")
     path, frames = render_video(job, args.out, args.preview, progress=_say, frames_done=bar,
                                 checked=checked)  # fmt: skip
-    _provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed)
     h, w = frames[0].shape[:2]
+    video = {"frames": len(frames), "width": w, "height": h, "fps": settings.fps}
+    _provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed,
+                {"video": video})  # fmt: skip
     clip = (
         f"{len(frames)} frames, {w}x{h}, {settings.fps:g} fps, {len(frames) / settings.fps:.2f} s"
     )

@@ -160,12 +160,19 @@ def write_json(path: Path, obj: Any) -> None:
     os.replace(tmp, path)
 
 
-def write_provenance(path: Path, command: str, config: Mapping[str, Any], seed: int | None) -> Path:
+def write_provenance(
+    path: Path,
+    command: str,
+    config: Mapping[str, Any],
+    seed: int | None,
+    extra: Mapping[str, Any] | None = None,
+) -> Path:
     """Write ``{command, config, config_hash, seed, versions, fingerprint, code, plugins}``.
 
     Every command saves one next to its output, so a result can be re-made from it;
     ``plugins`` lists the installed plug-ins per door (name, target, distribution and
-    version: `vaisdc_mj.model.plugins.installed_plugins`).
+    version: `vaisdc_mj.model.plugins.installed_plugins`). ``extra``: more top-level
+    keys, facts of the output itself (a clip's frames and size), outside the config hash.
     """
     from vaisdc_mj.model.plugins import installed_plugins
 
@@ -179,6 +186,7 @@ def write_provenance(path: Path, command: str, config: Mapping[str, Any], seed: 
             "seed": seed,
             **environment(),
             "plugins": installed_plugins(),
+            **to_plain(dict(extra or {})),
         },
     )
     return Path(path)
