@@ -86,11 +86,19 @@ def _chain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--segments", type=_positive_int, default=None, help="chain segments N")
     p.add_argument("--tissue", default=None, help=f"{' or '.join(TISSUE_MODES)} (default first)")
     p.add_argument("--base", default=None, help=f"base hinge: {' or '.join(BASES)} (default first)")
+    p.add_argument(
+        "--model", type=_path, default=None,
+        help="your own tool MJCF (a copy of models/soft_tool/soft_tool.xml with your values; "
+        "its scene.xml beside it, else the package's). Default: the package's tool",
+    )  # fmt: skip
 
 
 def _chain_table(args: argparse.Namespace) -> dict[str, Any]:
     """The chain options given, for `plant_options` or a suite task's keyword arguments."""
-    return {k: v for k in ("segments", "tissue", "base") if (v := getattr(args, k)) is not None}
+    table = {k: v for k in ("segments", "tissue", "base") if (v := getattr(args, k)) is not None}
+    if getattr(args, "model", None) is not None:
+        table["model"] = str(args.model)
+    return table
 
 
 def _choice_list(flag: str, text: str, allowed: Sequence[str]) -> tuple[str, ...]:
@@ -322,6 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _env_option(gp)
     gp.add_argument("--base", default=None, help="base hinges, comma-separated: clamped, free")
+    gp.add_argument("--model", type=_path, default=None,
+                    help="your own tool MJCF for every variant (default: the package's)")  # fmt: skip
     gp.add_argument(
         "--design-model", type=_path, default=None, help="design every controller on this file"
     )
@@ -532,10 +542,23 @@ def _runs_progress():
 
 
 def _provenance(
-    path: Path, args: argparse.Namespace, config: dict, seed: int | None, extra: dict | None = None
+    path: Path,
+    args: argparse.Namespace,
+    config: dict,
+    seed: int | None,
+    extra: dict | None = None,
+    chain: Any = None,
 ) -> None:
+    """Write the provenance; with ``chain`` (a plant's settings) what its MJCF compiles to."""
     from vaisdc_mj.model.provenance import write_provenance
 
+    extra = dict(extra or {})
+    from vaisdc_mj.sim.plants import ChainSettings
+
+    if isinstance(chain, ChainSettings):  # the compiled MJCF's hash and physical values
+        from vaisdc_mj.sim.plants.mujoco_model import chain_record
+
+        extra["chain"] = chain_record(chain)
     write_provenance(path, args.command, config, seed, extra)
 
 
@@ -668,6 +691,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         plant=args.plant, bases=bases, base_stiffness=stiffness,
         tissue_stiffness=parse_values(args.tissue_stiffness, float, "tissue-stiffness"),
         friction=parse_values(args.friction, float, "friction"), tissues=tissues, seed=args.seed,
+        model=None if args.model is None else str(args.model),
     )  # fmt: skip
     if args.transfer:
         from vaisdc_mj.studies.gap import variant_label
@@ -728,7 +752,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     out = _prepare_out(args.out)
     config = {"plant": settings, "forces": forces, "controllers": names, "grid": args.grid,
               "design_model": args.design_model, "save_model": args.save_model}  # fmt: skip
-    _provenance(out / "provenance.json", args, config, None)
+    _provenance(out / "provenance.json", args, config, None, chain=settings)
     rows, maps = [], []
     for f in forces:
         _say(f"linearising at f = {f:g} N")
@@ -844,7 +868,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     plant_cfg = {"kind": args.plant, **chain}
     meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
             "versions": versions(), "code": code_revision()}  # fmt: skip
-    _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed)
+    _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed,
+                chain=settings)  # fmt: skip
     if members:
         model = _identify_vertices(members, plant_cfg, meta, s, out)
     elif args.order == "4":
@@ -898,7 +923,7 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     config = {"controllers": names, "plant": args.plant, "plant_settings": settings,
               "iterations": args.iterations, "design_model": args.design_model,
               "seeds": args.seeds}  # fmt: skip
-    _provenance(out / "provenance.json", args, config, None)
+    _provenance(out / "provenance.json", args, config, None, chain=settings)
     title, res = plant_envelopes(names, args.plant, settings, args.iterations, progress=_say,
                                  design=design, seeds=args.seeds, batch=not args.no_batch)  # fmt: skip
     write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
@@ -1002,7 +1027,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         "episodes": args.episodes,
         "task_kwargs": kwargs,
     }
-    _provenance(out / "provenance.json", args, config, args.seed)
+    from vaisdc_mj.sim.plants import ChainSettings
+
+    chain = ChainSettings(**{k: kwargs[k] for k in ("segments", "tissue", "base", "model")
+                             if k in kwargs})  # fmt: skip
+    _provenance(out / "provenance.json", args, config, args.seed, chain=chain)
     bar = _bar(len(names) * args.episodes, "episodes")
 
     def prog(name: str, k: int, ret: float) -> None:
@@ -1055,7 +1084,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         cfg = _with_sensors(cfg, data, args, scenario)
     check_controllers(cfg)  # (before any write)
     out = _prepare_out(args.out)
-    _provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed)
+    _provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed,
+                chain=cfg.plant_settings)  # fmt: skip
     metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=_say)
     for name, m in metrics["controllers"].items():
         st = m["settling_time"]
@@ -1258,7 +1288,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     h, w = frames[0].shape[:2]
     video = {"frames": len(frames), "width": w, "height": h, "fps": settings.fps}
     _provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed,
-                {"video": video})  # fmt: skip
+                {"video": video}, chain=job.chain)  # fmt: skip
     clip = (
         f"{len(frames)} frames, {w}x{h}, {settings.fps:g} fps, {len(frames) / settings.fps:.2f} s"
     )

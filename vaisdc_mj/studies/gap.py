@@ -69,11 +69,13 @@ def gap_runs(
     tissues: Sequence[str] = ("axial",),
     seed: int | None = None,
     design_file: str | None = None,
+    model: str | None = None,
 ) -> list[dict[str, Any]]:
     """The run configs of a gap study (one per controller and plant variant), each checked.
 
     With ``design_file`` every controller is designed on that design model (on both
     plants: a model identified on one plant may control another, a robustness study).
+    ``model``: a user's own tool MJCF for every variant (`ChainSettings.model`).
     """
     runs = []
     for c, n, tissue, base, kb, kt, mu in itertools.product(
@@ -87,6 +89,8 @@ def gap_runs(
             table["tissue_stiffness"] = float(kt)
         if mu is not None:
             table["tissue_friction"] = float(mu)
+        if model is not None:
+            table["model"] = str(model)
         cfg: dict[str, Any] = {
             "controller": c,
             "plant": table,

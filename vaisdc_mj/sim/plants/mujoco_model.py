@@ -47,7 +47,16 @@ from vaisdc_mj.model.vocabulary import (
     TISSUE_MODES,
 )
 
-__all__ = ["ChainSettings", "ChainModel", "build_model", "model_dir", "TISSUE_MODES", "BASES"]
+__all__ = [
+    "ChainSettings",
+    "ChainModel",
+    "build_model",
+    "chain_record",
+    "mjcf_hash",
+    "model_dir",
+    "TISSUE_MODES",
+    "BASES",
+]
 
 _TISSUE_ALIASES = TISSUE_ALIASES
 _MAX_SEGMENTS = MAX_SEGMENTS
@@ -105,6 +114,10 @@ class ChainSettings:
             ``"Euler"``); None: the MJCF's (RK4, which the N = 1 validation needs).
             ``"implicitfast"`` at 0.005 s is about 4x faster per simulated second.
         model_dir: Folder holding ``soft_tool.xml`` and ``scene.xml``; None: `model_dir()`.
+        model: A user's own tool MJCF (a copy of ``soft_tool.xml`` with its values and
+            geometry changed, keeping the names and numerics of the model folder's README);
+            its scene is the ``scene.xml`` beside it, else the package's. None: the
+            package's tool (or ``model_dir``'s).
     """
 
     segments: int | None = None
@@ -121,8 +134,16 @@ class ChainSettings:
     timestep: float | None = None
     integrator: str | None = None
     model_dir: str | None = None
+    model: str | None = None
 
     def __post_init__(self) -> None:
+        if self.model is not None:
+            m = self.model
+            if not isinstance(m, str | os.PathLike) or not str(m).strip():
+                raise ConfigError(f"plant.model={m!r}; expected the path of a tool MJCF file")
+            if not Path(m).is_file():
+                raise ConfigError(f"plant.model={str(m)!r} is not a file; expected a tool MJCF")
+            object.__setattr__(self, "model", str(m))
         n = self.segments
         if n is not None and (
             isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= _MAX_SEGMENTS
@@ -378,6 +399,10 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     s = settings or ChainSettings()
     folder = Path(s.model_dir) if s.model_dir else model_dir()
     tool_path, scene_path = folder / "soft_tool.xml", folder / "scene.xml"
+    if s.model is not None:  # a user's tool; its own scene beside it, else the package's
+        tool_path = Path(s.model)
+        if (tool_path.parent / "scene.xml").is_file():
+            scene_path = tool_path.parent / "scene.xml"
     tool, scene = _parse(tool_path), _parse(scene_path)
     troot, sroot = tool.getroot(), scene.getroot()
     tn, sn = _numerics(troot), _numerics(sroot)
@@ -572,10 +597,33 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     )
 
 
+def mjcf_hash(chain: ChainModel) -> str:
+    """SHA-256 of the generated scene and tool MJCF (the text MuJoCo compiled)."""
+    import hashlib
+
+    h = hashlib.sha256(chain.scene_xml.encode())
+    h.update(b"\0" + chain.tool_xml.encode())
+    return h.hexdigest()
+
+
+def chain_record(settings: ChainSettings) -> dict[str, Any]:
+    """The chain ``settings`` compile to: its MJCF hash and physical values (provenance).
+
+    Example:
+        >>> a, b = chain_record(ChainSettings()), chain_record(ChainSettings(tool_mass=0.02))
+        >>> a["mjcf_sha256"] != b["mjcf_sha256"], b["values"]["tool_mass"]
+        (True, 0.02)
+    """
+    chain = build_model(settings)
+    return {"mjcf_sha256": mjcf_hash(chain), "values": chain.values, "model": settings.model}
+
+
 def describe_chain(chain: ChainModel) -> dict[str, Any]:
     """JSON-ready description of the derived chain values."""
     return {
         "segments": chain.segments,
+        # What was compiled, whatever file it came from: two tools, two hashes.
+        "mjcf_sha256": mjcf_hash(chain),
         "values": chain.values,
         "hinge_positions": chain.hinge_positions.tolist(),
         "stiffness": chain.stiffness.tolist(),

@@ -90,9 +90,10 @@ def get_model_and_assets(
     segments: int | None = _DEFAULT_SEGMENTS,
     tissue: str = _DEFAULT_TISSUE,
     base: str = _DEFAULT_BASE,
+    model: str | None = None,
 ) -> tuple[str, dict]:
     """The generated scene XML and its assets (the tool XML) for N segments."""
-    chain = build_model(ChainSettings(segments=segments, tissue=tissue, base=base))
+    chain = build_model(ChainSettings(segments=segments, tissue=tissue, base=base, model=model))
     return chain.scene_xml, {"soft_tool.xml": chain.tool_xml.encode()}
 
 
@@ -367,9 +368,9 @@ def motor_controls(lay: ChainLayout, ctrlrange: np.ndarray, actions: np.ndarray)
 
 
 def _make(force_kind, time_limit, random, segments, tissue, base, environment_kwargs,
-          randomize=None):  # fmt: skip
-    physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue, base))
-    settings = ChainSettings(segments=segments, tissue=tissue, base=base)
+          randomize=None, model=None):  # fmt: skip
+    settings = ChainSettings(segments=segments, tissue=tissue, base=base, model=model)
+    physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue, base, model))
     task = ForceRejection(force_kind, random=random, randomize=randomize, settings=settings)
     kwargs = {"control_timestep": _CONTROL_TIMESTEP, **(environment_kwargs or {})}
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
@@ -384,10 +385,11 @@ def linear_force(
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
     randomize: dict | None = None,
+    model: str | None = None,
 ) -> control.Environment:
     """The paper's linearly varying tissue force ``f = a t + b`` (random a, b)."""
     return _make(
-        "linear", time_limit, random, segments, tissue, base, environment_kwargs, randomize
+        "linear", time_limit, random, segments, tissue, base, environment_kwargs, randomize, model
     )
 
 
@@ -400,10 +402,11 @@ def runout_force(
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
     randomize: dict | None = None,
+    model: str | None = None,
 ) -> control.Environment:
     """The paper's discrete "runout" force (levels and switching times drawn)."""
     return _make(
-        "runout", time_limit, random, segments, tissue, base, environment_kwargs, randomize
+        "runout", time_limit, random, segments, tissue, base, environment_kwargs, randomize, model
     )
 
 
@@ -416,8 +419,9 @@ def impulse_force(
     base: str = _DEFAULT_BASE,
     environment_kwargs: dict | None = None,
     randomize: dict | None = None,
+    model: str | None = None,
 ) -> control.Environment:
     """A base force with periodic pulses (random base, amplitude, period)."""
     return _make(
-        "impulse", time_limit, random, segments, tissue, base, environment_kwargs, randomize
+        "impulse", time_limit, random, segments, tissue, base, environment_kwargs, randomize, model
     )
