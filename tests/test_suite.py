@@ -113,6 +113,9 @@ def test_actions_are_normalised():
     env = _env("soft_tool", "linear_force")
     spec = env.action_spec()
     assert spec.shape == (1,) and spec.minimum == -1.0 and spec.maximum == 1.0
+    # One bound per action, as dm_control's suite_test iterates them.
+    assert spec.minimum.shape == (1,) and spec.maximum.shape == (1,)
+    assert [float(v) for v in spec.minimum] == [-1.0]
     env.reset()
     env.step(np.array([0.5]))
     lay = env.physics.layout()
@@ -164,3 +167,8 @@ def test_gymnasium_view_steps():
         assert env.observation_space.contains(obs)
         total += reward
     assert 0.0 <= total <= 10.0
+
+
+def test_reward_visualisation_is_declared_absent():
+    # The tasks carry dm_control's no_reward_visualization tag, so REWARD_VIZ is empty.
+    assert set(suite.NO_REWARD_VIZ) == set(suite.ALL_TASKS) and suite.REWARD_VIZ == ()

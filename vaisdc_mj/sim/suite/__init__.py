@@ -19,6 +19,8 @@ __all__ = [
     "ALL_TASKS",
     "BENCHMARKING",
     "TASKS_BY_DOMAIN",
+    "REWARD_VIZ",
+    "NO_REWARD_VIZ",
     "DOMAINS",
     "register_domain",
 ]
@@ -53,6 +55,13 @@ def __getattr__(name: str) -> Any:
         return tuple((d, task) for d in DOMAINS for task in DOMAINS[d].SUITE)
     if name == "BENCHMARKING":
         return tuple((d, t) for d in DOMAINS for t in DOMAINS[d].SUITE.tagged("benchmarking"))
+    if name == "NO_REWARD_VIZ":
+        return tuple(
+            (d, t) for d in DOMAINS for t in DOMAINS[d].SUITE.tagged("no_reward_visualization")
+        )
+    if name == "REWARD_VIZ":  # (as dm_control defines it)
+        no = set(__getattr__("NO_REWARD_VIZ"))
+        return tuple(sorted(set(__getattr__("ALL_TASKS")) - no))
     if name == "TASKS_BY_DOMAIN":
         return {d: tuple(DOMAINS[d].SUITE) for d in DOMAINS}
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -251,10 +251,13 @@ class ForceRejection(base.Task):
         super().initialize_episode(physics)
 
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
-        """One normalised base-force action in [-1, 1] (the tissue press is the task's)."""
+        """One normalised base-force action in [-1, 1] (the tissue press is the task's).
+
+        The bounds are one per action, as dm_control's tasks give them.
+        """
         lo, hi = physics.model.actuator_ctrlrange[physics.layout().motor]
         return specs.BoundedArray(
-            shape=(1,), dtype=float, minimum=float(lo), maximum=float(hi), name="motor"
+            shape=(1,), dtype=float, minimum=np.array([lo]), maximum=np.array([hi]), name="motor"
         )
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
@@ -376,7 +379,7 @@ def _make(force_kind, time_limit, random, segments, tissue, base, environment_kw
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
 
 
-@SUITE.add("benchmarking", "paper")
+@SUITE.add("benchmarking", "paper", "no_reward_visualization")
 def linear_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
@@ -393,7 +396,7 @@ def linear_force(
     )
 
 
-@SUITE.add("benchmarking", "paper")
+@SUITE.add("benchmarking", "paper", "no_reward_visualization")
 def runout_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
@@ -410,7 +413,7 @@ def runout_force(
     )
 
 
-@SUITE.add("benchmarking")
+@SUITE.add("benchmarking", "no_reward_visualization")
 def impulse_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
