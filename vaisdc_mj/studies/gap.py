@@ -419,7 +419,7 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
         return "n/a" if v is None else format(v, fmt)
 
     lines = [f"### Closing the gap: {title}", "",
-             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | contact | stable | max closed-loop |eig| over f | unstable at (N) |",
+             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | contact | stable | max closed-loop \\|eig\\| over f | unstable at (N) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         v = r["variant"]
