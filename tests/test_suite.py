@@ -169,6 +169,17 @@ def test_gymnasium_view_steps():
     assert 0.0 <= total <= 10.0
 
 
-def test_reward_visualisation_is_declared_absent():
-    # The tasks carry dm_control's no_reward_visualization tag, so REWARD_VIZ is empty.
-    assert set(suite.NO_REWARD_VIZ) == set(suite.ALL_TASKS) and suite.REWARD_VIZ == ()
+def test_reward_visualisation_colours_the_tool():
+    # dm_control's convention: self / effector / target blend to their highlight with r^4.
+    assert suite.NO_REWARD_VIZ == () and set(suite.REWARD_VIZ) == set(suite.ALL_TASKS)
+    env = _env("soft_tool", "runout_force")
+    env.task.visualize_reward = True
+    env.reset()
+    rgba = env.physics.named.model.mat_rgba
+    r = float(np.clip(env.task.get_reward(env.physics), 0, 1))
+    for name in ("self", "effector", "target"):
+        want = r**4 * rgba[name + "_highlight"] + (1 - r**4) * rgba[name + "_default"]
+        np.testing.assert_allclose(rgba[name], want)
+    # Geoms show their material (a geom rgba other than the default would hide it).
+    seg = env.physics.model.geom_matid[env.physics.model.name2id("segment_1_geom", "geom")]
+    assert env.physics.model.id2name(seg, "material") == "self"

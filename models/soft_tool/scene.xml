@@ -49,6 +49,10 @@
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.62 0.72 0.82" rgb2="0.97 0.97 0.97" width="64" height="64"/>
     <texture name="floor_texture" type="2d" builtin="checker" rgb1="0.86 0.86 0.84" rgb2="0.78 0.78 0.76" width="64" height="64"/>
     <material name="floor_material" texture="floor_texture" texrepeat="40 4"/>
+    <!-- The tissue is the reward visualisation's "target" (soft_tool.xml: the tool's). -->
+    <material name="target" rgba="0.9 0.55 0.55 0.85"/>
+    <material name="target_default" rgba="0.9 0.55 0.55 0.85"/>
+    <material name="target_highlight" rgba="0.55 0.9 0.6 0.85"/>
   </asset>
 
   <default>
@@ -59,13 +63,13 @@
            A small constant impedance (0.002) makes the soft contact a true spring-damper
            on the tissue's mass (README, "Tissue contact"): its regularisation is then
            far larger than the contact's inverse inertia. -->
-      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.002 0.002 0.001 0.5 2" friction="0 0.005 0.0001" rgba="0.9 0.55 0.55 0.85"/>
+      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.002 0.002 0.001 0.5 2" friction="0 0.005 0.0001" material="target" rgba="0.5 0.5 0.5 1"/>
     </default>
     <!-- The fixed rung's face: a stiff contact (MuJoCo's default impedance, a 4 ms time
          constant: twice the timestep), so that friction sticks and slips as Coulomb's; the
          tissue's K and B sit in the spring joint behind the face (generator). -->
     <default class="tissue_surface">
-      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.9 0.95 0.001 0.5 2" solref="0.004 1" friction="0 0.005 0.0001" rgba="0.9 0.55 0.55 0.85"/>
+      <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.9 0.95 0.001 0.5 2" solref="0.004 1" friction="0 0.005 0.0001" material="target" rgba="0.5 0.5 0.5 1"/>
     </default>
   </default>
 

@@ -33,6 +33,19 @@
     <numeric name="segments" data="10"/>
   </custom>
 
+  <!-- Reward visualisation, dm_control's convention (Task.visualize_reward blends each
+       material from its _default to its _highlight colour as the reward rises): the
+       segments are "self", the tip the "effector". A geom shows its material's colour
+       only with the default rgba, hence rgba="0.5 0.5 0.5 1" in their classes. -->
+  <asset>
+    <material name="self" rgba="0.85 0.65 0.2 1"/>
+    <material name="self_default" rgba="0.85 0.65 0.2 1"/>
+    <material name="self_highlight" rgba="0.35 0.75 0.3 1"/>
+    <material name="effector" rgba="0.8 0.2 0.2 1"/>
+    <material name="effector_default" rgba="0.8 0.2 0.2 1"/>
+    <material name="effector_highlight" rgba="0.2 0.8 0.3 1"/>
+  </asset>
+
   <default>
     <default class="tool">
       <joint type="hinge" axis="0 1 0" springref="0" limited="false"/>
@@ -41,11 +54,11 @@
         <geom type="box" size="0.05 0.03 0.02" rgba="0.25 0.3 0.38 1"/>
       </default>
       <default class="segment">
-        <geom type="capsule" size="0.006" rgba="0.85 0.65 0.2 1"/>
+        <geom type="capsule" size="0.006" material="self" rgba="0.5 0.5 0.5 1"/>
       </default>
       <default class="tip">
         <!-- The tip collides with the tissue (contype 1) and nothing else. -->
-        <geom type="sphere" size="0.008" contype="1" conaffinity="0" condim="1" rgba="0.8 0.2 0.2 1"/>
+        <geom type="sphere" size="0.008" contype="1" conaffinity="0" condim="1" material="effector" rgba="0.5 0.5 0.5 1"/>
       </default>
     </default>
   </default>

@@ -379,7 +379,7 @@ def _make(force_kind, time_limit, random, segments, tissue, base, environment_kw
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
 
 
-@SUITE.add("benchmarking", "paper", "no_reward_visualization")
+@SUITE.add("benchmarking", "paper")
 def linear_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
@@ -396,7 +396,7 @@ def linear_force(
     )
 
 
-@SUITE.add("benchmarking", "paper", "no_reward_visualization")
+@SUITE.add("benchmarking", "paper")
 def runout_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
@@ -413,7 +413,7 @@ def runout_force(
     )
 
 
-@SUITE.add("benchmarking", "no_reward_visualization")
+@SUITE.add("benchmarking")
 def impulse_force(
     time_limit: float = DEFAULT_TIME_LIMIT,
     random=None,
