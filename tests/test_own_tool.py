@@ -79,3 +79,57 @@ def test_model_is_refused_where_no_chain_is_built(tmp_path, capsys):
     assert main(["compare", "--plant", "paper", "--model", str(ROOT / "models/soft_tool/soft_tool.xml"),
                  "--out", str(tmp_path / "o")]) == 2  # fmt: skip
     assert "--model applies to --plant mujoco only" in capsys.readouterr().err
+
+
+def _onset(out):
+    text = (out / "linearize.md").read_text()
+    line = next(x for x in text.splitlines() if "Instability onset" in x)
+    return float(line.split(":")[1].split("N")[0])
+
+
+def test_physical_values_on_the_command_line_and_in_a_config(tmp_path):
+    # The buckling load scales with EI (Euler: pi^2 EI / 4 L^2 for the clamped column):
+    # the flag and a config's [plant] table give the same chain, at 1.6x the default's EI.
+    base = ["linearize", "--segments", "3", "--forces", "1,2", "--grid", "0"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 0
+    assert main([*base, "--bending-stiffness", "0.4", "--out", str(tmp_path / "b")]) == 0
+    cfg = tmp_path / "plant.toml"
+    cfg.write_text("[plant]\nbending_stiffness = 0.4\n")
+    assert main([*base, "--config", str(cfg), "--out", str(tmp_path / "c")]) == 0
+    a, b, c = (_onset(tmp_path / k) for k in "abc")
+    assert b == c and b / a == pytest.approx(1.6, rel=0.02)
+    rec = [json.loads((tmp_path / k / "provenance.json").read_text())["chain"] for k in "bc"]
+    assert rec[0] == rec[1] and rec[0]["values"]["bending_stiffness"] == 0.4
+
+
+def test_physical_values_reach_the_suite_task(tmp_path):
+    rets = {}
+    for label, extra in (("nominal", []), ("stiff", ["--bending-stiffness", "0.6"])):
+        out = tmp_path / label
+        assert main(["evaluate", "--task", "soft_tool/runout_force", "--controllers", "lqr",
+                     "--episodes", "2", "--segments", "2", "--time-limit", "1", "--workers", "1",
+                     *extra, "--out", str(out)]) == 0  # fmt: skip
+        ev = json.loads((out / "evaluation.json").read_text())
+        rets[label] = [e["return"] for e in ev["controllers"]["lqr"]["per_episode"]]
+    assert rets["nominal"] != rets["stiff"]
+
+
+@pytest.mark.parametrize(
+    ("args", "word"),
+    [
+        (["--bending-stiffness", "-1"], "plant.bending_stiffness=-1.0 is out of range"),
+        (["--tissue-friction", "nan"], "invalid value 'nan'; expected a finite number"),
+    ],
+)
+def test_bad_physical_values_are_one_line(tmp_path, capsys, args, word):
+    assert main(["linearize", "--segments", "2", *args, "--out", str(tmp_path / "o")]) == 2
+    err = [x for x in capsys.readouterr().err.splitlines() if not x.startswith("[vaisdc-mj]")]
+    assert len(err) == 1 and word in err[0], err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_config_with_other_tables_is_refused(tmp_path, capsys):
+    cfg = tmp_path / "x.toml"
+    cfg.write_text("[plant]\nsegments = 2\n[scenario]\npreset = 'runout'\n")
+    assert main(["linearize", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert "reads its [plant] table only" in capsys.readouterr().err

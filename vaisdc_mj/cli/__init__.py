@@ -91,11 +91,62 @@ def _chain_options(p: argparse.ArgumentParser) -> None:
         help="your own tool MJCF (a copy of models/soft_tool/soft_tool.xml with your values; "
         "its scene.xml beside it, else the package's). Default: the package's tool",
     )  # fmt: skip
+    _physical_options(p)
+
+
+#: The chain's physical values settable on every command that builds it: flag -> unit.
+PHYSICAL = {
+    "bending_stiffness": "EI, N m^2",
+    "damping_ratio": "hinge damping ratio",
+    "tool_mass": "kg",
+    "tissue_stiffness": "N/m",
+    "tissue_damping": "N s/m",
+    "tissue_friction": "Coulomb mu",
+}
+
+
+def _number(text: str) -> float:
+    """An argparse type: a finite number (its range is the plant's to check)."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"invalid value {text!r}; expected a finite number")
+    return v
+
+
+def _physical_options(p: argparse.ArgumentParser) -> None:
+    """The chain's physical values (None: the MJCF's), and a config file's ``[plant]``."""
+    for key, unit in PHYSICAL.items():
+        p.add_argument(f"--{key.replace('_', '-')}", type=_number, default=None,
+                       help=f"{key} ({unit}); default: the MJCF's")  # fmt: skip
+
+
+def _plant_table(args: argparse.Namespace) -> dict[str, Any]:
+    """A ``--config`` file's ``[plant]`` table (any ChainSettings field), or {}."""
+    path = getattr(args, "plant_config", None)
+    if path is None:
+        return {}
+    from vaisdc_mj.model.configtools import load_toml
+
+    data = load_toml(path)
+    extra = sorted(set(data) - {"plant"})
+    if extra:
+        raise ConfigError(
+            f"config file {str(path)!r} has [{extra[0]}]; `{args.command}` reads its [plant] "
+            "table only"
+        )
+    table = data.get("plant", {})
+    if not isinstance(table, dict):
+        raise ConfigError(f"config file {str(path)!r}: plant must be a table")
+    return {k: v for k, v in table.items() if k != "kind"}
 
 
 def _chain_table(args: argparse.Namespace) -> dict[str, Any]:
     """The chain options given, for `plant_options` or a suite task's keyword arguments."""
-    table = {k: v for k in ("segments", "tissue", "base") if (v := getattr(args, k)) is not None}
+    keys = ("segments", "tissue", "base", *PHYSICAL)
+    table = {k: v for k in keys if (v := getattr(args, k, None)) is not None}
     if getattr(args, "model", None) is not None:
         table["model"] = str(args.model)
     return table
@@ -264,6 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--controllers", default="pid,mpc")
     v.add_argument("--plant", default="mujoco", help="mujoco (videos need the MuJoCo plant)")
     _chain_options(v)
+    v.add_argument("--config", dest="plant_config", type=_path, default=None,
+                    help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
     v.add_argument("--width", type=int, default=480, help="panel width (px)")
     v.add_argument("--height", type=int, default=360, help="panel height (px)")
     v.add_argument("--fps", type=float, default=30.0)
@@ -359,6 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
         "sensing", help="estimation gap and sensor selection: LQR on full state against LQG"
     )
     _chain_options(se)
+    se.add_argument("--config", dest="plant_config", type=_path, default=None,
+                    help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
     se.add_argument("--scenario", default="runout")
     se.add_argument("--seeds", type=_int_at_least(2), default=8, help="seeded scenarios")
     se.add_argument("--design-model", type=_path, default=None,
@@ -376,6 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--controllers", default="pid,lqr,mpc")
     ev.add_argument("--plant", default="paper", help="paper or mujoco")
     _chain_options(ev)
+    ev.add_argument("--config", dest="plant_config", type=_path, default=None,
+                    help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
     ev.add_argument("--iterations", type=_positive_int, default=8, help="bisection steps")
     ev.add_argument(
         "--seeds", type=int, default=0, help="randomised searches per controller (0: one, fixed)"
@@ -396,6 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
         li = sub.add_parser(name, help=helptext)
         li.add_argument("--plant", default="mujoco", help="mujoco (identify also: paper)")
         _chain_options(li)
+        li.add_argument("--config", dest="plant_config", type=_path, default=None,
+                        help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
         li.add_argument("--forces", default=None, help="force levels (N), comma-separated")
         li.add_argument("--seed", type=_seed, default=0)
         li.add_argument("--out", required=True, type=_path)
@@ -743,7 +802,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     forces = check_forces(parse_values("1,2,3,4" if args.forces is None else args.forces, float,
                                        "forces"))  # fmt: skip
     names = parse_controllers(args.controllers)
-    settings = plant_options(args.plant, None, _chain_table(args))
+    settings = plant_options(args.plant, _plant_table(args), _chain_table(args))
     plant = make_plant(args.plant, settings)
     plant.check_forces(forces)
     given = _design_arg(args)
@@ -859,13 +918,13 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     s = IdentifySettings(**kw)
     order = check_order(args.order, s)
     chain = _chain_table(args)
-    settings = plant_options(args.plant, None, chain)
+    settings = plant_options(args.plant, _plant_table(args), chain)
     plant = make_plant(args.plant, settings)  # bad settings fail before any run
     if args.plant == "mujoco":
         plant.check_forces(s.forces)
     members = _vertex_members(args, settings)
     out = _prepare_out(args.out)
-    plant_cfg = {"kind": args.plant, **chain}
+    plant_cfg = {"kind": args.plant, **_plant_table(args), **chain}
     meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
             "versions": versions(), "code": code_revision()}  # fmt: skip
     _provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed,
@@ -915,7 +974,7 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.experiment import parse_controllers
 
     names = parse_controllers(args.controllers)
-    settings = plant_options(args.plant, None, _chain_table(args))
+    settings = plant_options(args.plant, _plant_table(args), _chain_table(args))
     if args.seeds < 0:
         raise ConfigError(f"--seeds {args.seeds}; expected an integer >= 0")
     design = _design_arg(args)
@@ -991,6 +1050,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     for n in names:
         check_choice("controller", n, ("random", *CONTROLLERS))
     kwargs = _chain_table(args)
+    physical = {k: kwargs.pop(k) for k in PHYSICAL if k in kwargs}
+    if physical:  # (the task's chain argument: ChainSettings fields beyond its own)
+        kwargs["chain"] = physical
     if args.time_limit is not None:
         kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
     if args.randomize is not None:
@@ -1030,7 +1092,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from vaisdc_mj.sim.plants import ChainSettings
 
     chain = ChainSettings(**{k: kwargs[k] for k in ("segments", "tissue", "base", "model")
-                             if k in kwargs})  # fmt: skip
+                             if k in kwargs}, **kwargs.get("chain", {}))  # fmt: skip
     _provenance(out / "provenance.json", args, config, args.seed, chain=chain)
     bar = _bar(len(names) * args.episodes, "episodes")
 
@@ -1140,7 +1202,7 @@ def _cmd_sensing(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.sensing import sensing_runs, sensing_study
 
     get_scenario(args.scenario)
-    plant = {"kind": "mujoco", **_chain_table(args)}
+    plant = {"kind": "mujoco", **_plant_table(args), **_chain_table(args)}
     design = None if args.design_model is None else str(args.design_model)
     oracle = None if args.oracle is None else str(args.oracle)
     if oracle is not None:
@@ -1274,7 +1336,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     job = VideoJob(
         scenario=get_scenario(args.scenario, seed=args.seed),
         controllers=names,
-        chain=plant_options(args.plant, None, _chain_table(args)),
+        chain=plant_options(args.plant, _plant_table(args), _chain_table(args)),
         settings=settings,
         designs=() if design is None else (design,) * len(names),
     )

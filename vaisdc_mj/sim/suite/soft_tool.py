@@ -22,7 +22,7 @@ from dm_control.suite import base
 from dm_control.utils import containers, rewards
 from dm_env import specs
 
-from vaisdc_mj.model.errors import check_choice
+from vaisdc_mj.model.errors import ConfigError, check_choice
 from vaisdc_mj.sim.plants.chain import (
     ChainLayout,
     OneChain,
@@ -91,9 +91,15 @@ def get_model_and_assets(
     tissue: str = _DEFAULT_TISSUE,
     base: str = _DEFAULT_BASE,
     model: str | None = None,
+    chain: dict | None = None,
 ) -> tuple[str, dict]:
-    """The generated scene XML and its assets (the tool XML) for N segments."""
-    chain = build_model(ChainSettings(segments=segments, tissue=tissue, base=base, model=model))
+    """The generated scene XML and its assets (the tool XML) for N segments.
+
+    ``chain``: more `ChainSettings` fields (the physical values: bending_stiffness, ...).
+    """
+    settings = ChainSettings(segments=segments, tissue=tissue, base=base, model=model,
+                             **dict(chain or {}))  # fmt: skip
+    chain = build_model(settings)
     return chain.scene_xml, {"soft_tool.xml": chain.tool_xml.encode()}
 
 
@@ -371,9 +377,16 @@ def motor_controls(lay: ChainLayout, ctrlrange: np.ndarray, actions: np.ndarray)
 
 
 def _make(force_kind, time_limit, random, segments, tissue, base, environment_kwargs,
-          randomize=None, model=None):  # fmt: skip
-    settings = ChainSettings(segments=segments, tissue=tissue, base=base, model=model)
-    physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue, base, model))
+          randomize=None, model=None, chain=None):  # fmt: skip
+    from vaisdc_mj.model.configtools import from_mapping
+
+    extra = dict(chain or {})
+    base_fields = {"segments": segments, "tissue": tissue, "base": base, "model": model}
+    clash = sorted(set(extra) & set(base_fields))
+    if clash:
+        raise ConfigError(f"chain[{clash[0]!r}] is a task argument of its own; give it as one")
+    settings = from_mapping(ChainSettings, {**base_fields, **extra}, "chain")
+    physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue, base, model, extra))
     task = ForceRejection(force_kind, random=random, randomize=randomize, settings=settings)
     kwargs = {"control_timestep": _CONTROL_TIMESTEP, **(environment_kwargs or {})}
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
@@ -389,10 +402,20 @@ def linear_force(
     environment_kwargs: dict | None = None,
     randomize: dict | None = None,
     model: str | None = None,
+    chain: dict | None = None,
 ) -> control.Environment:
     """The paper's linearly varying tissue force ``f = a t + b`` (random a, b)."""
     return _make(
-        "linear", time_limit, random, segments, tissue, base, environment_kwargs, randomize, model
+        "linear",
+        time_limit,
+        random,
+        segments,
+        tissue,
+        base,
+        environment_kwargs,
+        randomize,
+        model,
+        chain,
     )
 
 
@@ -406,10 +429,20 @@ def runout_force(
     environment_kwargs: dict | None = None,
     randomize: dict | None = None,
     model: str | None = None,
+    chain: dict | None = None,
 ) -> control.Environment:
     """The paper's discrete "runout" force (levels and switching times drawn)."""
     return _make(
-        "runout", time_limit, random, segments, tissue, base, environment_kwargs, randomize, model
+        "runout",
+        time_limit,
+        random,
+        segments,
+        tissue,
+        base,
+        environment_kwargs,
+        randomize,
+        model,
+        chain,
     )
 
 
@@ -423,8 +456,18 @@ def impulse_force(
     environment_kwargs: dict | None = None,
     randomize: dict | None = None,
     model: str | None = None,
+    chain: dict | None = None,
 ) -> control.Environment:
     """A base force with periodic pulses (random base, amplitude, period)."""
     return _make(
-        "impulse", time_limit, random, segments, tissue, base, environment_kwargs, randomize, model
+        "impulse",
+        time_limit,
+        random,
+        segments,
+        tissue,
+        base,
+        environment_kwargs,
+        randomize,
+        model,
+        chain,
     )
