@@ -1035,7 +1035,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     from vaisdc_mj.controllers import CONTROLLERS
     from vaisdc_mj.model.errors import check_choice, check_positive
-    from vaisdc_mj.model.provenance import environment, write_json
+    from vaisdc_mj.model.provenance import environment, write_json, write_table
     from vaisdc_mj.studies.evaluate import evaluate_many, performance_profile_figure, split_task
 
     domain, task = split_task(args.task)
@@ -1081,7 +1081,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     check_controllers(domain, task, names, task_kwargs=kwargs, seed=args.seed, design=design)
     out = _prepare_out(args.out)
     # Starts clean: no result of an earlier evaluation sits beside this one's provenance.
-    for name in ("evaluation.json", "timings.json", "performance_profile.png"):
+    for name in ("evaluation.json", "timings.json", "performance_profile.png", "episodes.csv",
+                 "episodes.parquet"):  # fmt: skip
         (out / name).unlink(missing_ok=True)
     config = {
         "task": args.task,
@@ -1106,6 +1107,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     res.update(environment())
     write_json(out / "evaluation.json", res)
     write_json(out / "timings.json", times)
+    from vaisdc_mj.studies.evaluate import episode_rows
+
+    write_table(out / "episodes", episode_rows(res))
     fig = performance_profile_figure(res, out / "performance_profile.png")
     from vaisdc_mj.sim.stats import iqm_text
 

@@ -31,6 +31,8 @@ __all__ = [
     "write_json",
     "config_hash",
     "write_provenance",
+    "write_table",
+    "flatten",
 ]
 
 #: The distributions whose versions shape a number (physics, solvers, compiled kernels,
@@ -190,3 +192,75 @@ def write_provenance(
         },
     )
     return Path(path)
+
+
+def flatten(row: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """One table row from a nested record: ``{"a": {"b": 1}}`` -> ``{"a.b": 1}``.
+
+    Lists become their JSON text (a table cell holds one value).
+
+    Example:
+        >>> flatten({"name": "lqr", "metrics": {"iae": 0.5, "stable": True}, "u": [1, 2]})
+        {'name': 'lqr', 'metrics.iae': 0.5, 'metrics.stable': True, 'u': '[1, 2]'}
+    """
+    out: dict[str, Any] = {}
+    for key, value in row.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten(value, name + "."))
+        elif isinstance(value, list | tuple):
+            out[name] = json.dumps(to_plain(value))
+        else:
+            out[name] = to_plain(value)
+    return out
+
+
+def write_table(stem: Path, rows: list[Mapping[str, Any]]) -> list[Path]:
+    """Write ``rows`` (flattened) as ``stem.csv`` and ``stem.parquet``, each atomically.
+
+    The columns are the union of the rows' keys, in first-seen order; a missing cell is
+    empty (null in Parquet). A column mixing kinds of values (numbers and text) is
+    written as text in Parquet. Returns the two paths.
+    """
+    import csv
+    import io
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    flat = [flatten(r) for r in rows]
+    cols: dict[str, None] = {}
+    for r in flat:
+        cols.update(dict.fromkeys(r))
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(cols), lineterminator="\n")
+    w.writeheader()
+    w.writerows(flat)
+    csv_path, pq_path = stem.with_suffix(".csv"), stem.with_suffix(".parquet")
+    _atomic_bytes(csv_path, buf.getvalue().encode())
+    data = {}
+    for c in cols:
+        values = [r.get(c) for r in flat]
+        kinds = {type(v) for v in values if v is not None}
+        if len(kinds - {int, float}) > 0 and len(kinds) > 1:
+            values = [None if v is None else str(v) for v in values]
+        elif kinds == {int, float}:
+            values = [None if v is None else float(v) for v in values]
+        data[c] = values
+    sink = pa.BufferOutputStream()
+    pq.write_table(pa.table(data), sink)
+    _atomic_bytes(pq_path, sink.getvalue().to_pybytes())
+    return [csv_path, pq_path]
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    # Written beside its final name and renamed: a reader sees the whole file or none.
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

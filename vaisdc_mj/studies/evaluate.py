@@ -268,6 +268,23 @@ def _evaluate_all(
     return per, timing
 
 
+def episode_rows(results: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """One row per controller and episode of an `evaluate_many` record (CSV, Parquet).
+
+    Example:
+        >>> rec = {"seed": 0, "controllers": {"lqr": {"per_episode": [
+        ...     {"return": 9.5, "metrics": {"iae": 0.1}}]}}}
+        >>> episode_rows(rec)[0]["task_seed"] == episode_seed(0, 0)
+        True
+    """
+    rows = []
+    for name, rec in results["controllers"].items():
+        for k, ep in enumerate(rec["per_episode"]):
+            rows.append({"controller": name, "episode": k,
+                         "task_seed": episode_seed(results["seed"], k), **ep})  # fmt: skip
+    return rows
+
+
 def _register_own(controllers: Sequence[str] | Mapping[str, Any]) -> tuple[str, ...]:
     # Names, registering the factories among them (the same factory twice is one entry).
     from vaisdc_mj.controllers import CONTROLLERS, register_controller

@@ -19,7 +19,7 @@ from vaisdc_mj.model.configtools import from_mapping, to_plain
 from vaisdc_mj.model.design import DESIGN_MODELS, DesignModel, load_design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice
 from vaisdc_mj.model.params import ModelParams
-from vaisdc_mj.model.provenance import environment, write_json
+from vaisdc_mj.model.provenance import environment, write_json, write_table
 from vaisdc_mj.sim.metrics import MetricSettings, compute_metrics, timings
 from vaisdc_mj.sim.plants import PLANTS, PaperPlantSettings, Plant, plant_options
 from vaisdc_mj.sim.plants import make_plant as _build_plant
@@ -300,7 +300,7 @@ def run_compare(
     plant = make_plant(config)
     plant.check_scenario(config.scenario)  # before any run: nothing half-done on a bad scenario
     if out is not None:  # an earlier run's results never sit beside this one's
-        for stale in ("metrics.json", "timings.json"):
+        for stale in ("metrics.json", "timings.json", "metrics.csv", "metrics.parquet"):
             (out / stale).unlink(missing_ok=True)
         for stale in (out / "trajectories").glob("*.npz"):
             stale.unlink()
@@ -328,6 +328,8 @@ def run_compare(
     if out is not None:  # once, complete: a killed run leaves no metrics.json at all
         write_json(out / "metrics.json", metrics)
         write_json(out / "timings.json", times)
+        rows = [{"controller": n, **m} for n, m in metrics["controllers"].items()]
+        write_table(out / "metrics", rows)
     if out is not None and figures:
         from vaisdc_mj.media.figures import plot_comparison
 

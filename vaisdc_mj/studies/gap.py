@@ -169,6 +169,9 @@ def gap_study(
               allow_env_change=allow_env_change)  # fmt: skip
     by_hash = {r["hash"]: r for r in read_results(db)}
     rows = [by_hash[config_hash(c)] for c in runs]
+    from vaisdc_mj.model.provenance import write_table
+
+    write_table(out / "runs", rows)  # every run's config and metrics, flattened
     (out / "gap.md").write_text(gap_markdown(rows, title))
     _figures(rows, out, title)
     return out / "gap.md"
@@ -533,6 +536,9 @@ def close_study(
         [by_hash[config_hash(c)] for c in oracles],
     )
     write_json(out / "gap.json", rows)
+    from vaisdc_mj.model.provenance import write_table
+
+    write_table(out / "gap", rows)
     with md.open("a") as fh:
         fh.write("\n" + closure_markdown(rows, title))
     if transfer:

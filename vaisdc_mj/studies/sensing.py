@@ -168,6 +168,9 @@ def sensing_study(
               "moment_noise": MOMENT_STD, "curvature_noise": CURVATURE_STD, "within": WITHIN,
               "rows": rows, "smallest_enough": selection}  # fmt: skip
     write_json(out / "sensing.json", record)
+    from vaisdc_mj.model.provenance import write_table
+
+    write_table(out / "sensing", rows)
     path = out / "sensing.md"
     path.write_text(sensing_markdown(record))
     return path, record
