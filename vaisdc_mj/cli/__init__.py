@@ -247,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=_seed, default=None, help="seed of the random draws")
     c.add_argument("--config", type=_path, default=None, help="TOML config file")
     c.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    c.add_argument("--duration", type=_number, default=None,
+                   help="the scenario's length (s); default: the scenario's (10 s for the presets)")  # fmt: skip
     c.add_argument(
         "--design-model", type=_path, default=None, help="design-model file (vaisdc-mj identify)"
     )
@@ -405,6 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
         "17 or auto; other than 4 for lqr only)",
     )  # fmt: skip
     gp.add_argument("--seed", type=_seed, default=None)
+    gp.add_argument("--duration", type=_number, default=None,
+                    help="every run's length (s); default: the scenario preset's")  # fmt: skip
     gp.add_argument("--workers", type=_positive_int, default=None)
     gp.add_argument("--out", required=True, type=_path)
 
@@ -421,6 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--oracle", type=_path, default=None,
                     help="also the oracle: LQR and LQG on this full-state model "
                     "(linearize --save-model; the chain's own full linearisation)")  # fmt: skip
+    se.add_argument("--duration", type=_number, default=None,
+                    help="every run's length (s); default: the scenario preset's")  # fmt: skip
     se.add_argument("--workers", type=_positive_int, default=None)
     _env_option(se)
     se.add_argument("--out", required=True, type=_path)
@@ -434,6 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--config", dest="plant_config", type=_path, default=None,
                     help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
     ev.add_argument("--iterations", type=_positive_int, default=8, help="bisection steps")
+    ev.add_argument("--duration", type=_number, default=None,
+                    help="every search's run length (s); default: 10 s (the jump search 6 s, "
+                    "the runout search the preset's)")  # fmt: skip
     ev.add_argument(
         "--seeds", type=int, default=0, help="randomised searches per controller (0: one, fixed)"
     )
@@ -750,7 +759,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         plant=args.plant, bases=bases, base_stiffness=stiffness,
         tissue_stiffness=parse_values(args.tissue_stiffness, float, "tissue-stiffness"),
         friction=parse_values(args.friction, float, "friction"), tissues=tissues, seed=args.seed,
-        model=None if args.model is None else str(args.model),
+        model=None if args.model is None else str(args.model), duration=args.duration,
     )  # fmt: skip
     if args.transfer:
         from vaisdc_mj.studies.gap import variant_label
@@ -978,13 +987,19 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     if args.seeds < 0:
         raise ConfigError(f"--seeds {args.seeds}; expected an integer >= 0")
     design = _design_arg(args)
+    if args.duration is not None:  # (a Scenario checks it: positive, whole periods)
+        from vaisdc_mj.model.configtools import replace_checked
+        from vaisdc_mj.sim.scenarios import Scenario
+
+        replace_checked(Scenario(), "--duration", duration=args.duration)
     out = _prepare_out(args.out)
     config = {"controllers": names, "plant": args.plant, "plant_settings": settings,
               "iterations": args.iterations, "design_model": args.design_model,
-              "seeds": args.seeds}  # fmt: skip
+              "seeds": args.seeds, "duration": args.duration}  # fmt: skip
     _provenance(out / "provenance.json", args, config, None, chain=settings)
     title, res = plant_envelopes(names, args.plant, settings, args.iterations, progress=_say,
-                                 design=design, seeds=args.seeds, batch=not args.no_batch)  # fmt: skip
+                                 design=design, seeds=args.seeds, batch=not args.no_batch,
+                                 duration=args.duration)  # fmt: skip
     write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
     md = envelope_markdown(res, title)
     (out / "envelope.md").write_text(md)
@@ -1148,6 +1163,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     )  # fmt: skip
     if args.sensors is not None:
         cfg = _with_sensors(cfg, data, args, scenario)
+    if args.duration is not None:
+        import dataclasses
+
+        from vaisdc_mj.model.configtools import replace_checked
+
+        sc = replace_checked(cfg.scenario, "--duration", duration=args.duration)
+        cfg = dataclasses.replace(cfg, scenario=sc)
     check_controllers(cfg)  # (before any write)
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed,
@@ -1216,17 +1238,19 @@ def _cmd_sensing(args: argparse.Namespace) -> int:
             raise ConfigError(f"--oracle {oracle!r} is a {kind!r} model; expected a full-state "
                               "one (vaisdc-mj linearize --save-model)")  # fmt: skip
     seeds = tuple(range(args.seeds))
-    sensing_runs(plant, args.scenario, seeds, design, oracle)  # every run checked before any write
+    # every run checked before any write
+    sensing_runs(plant, args.scenario, seeds, design, oracle, args.duration)
     _check_env(args.out / "sensing.sqlite", args)
     out = _prepare_out(args.out)
     _provenance(out / "provenance.json", args, {"plant": plant, "scenario": args.scenario,
                                                 "seeds": args.seeds, "design_model": design,
-                                                "oracle": oracle},
+                                                "oracle": oracle, "duration": args.duration},
                 None)  # fmt: skip
     path, _ = sensing_study(plant, out, scenario=args.scenario, seeds=seeds, design_file=design,
                             oracle_file=oracle,
                             workers=args.workers or os.cpu_count() or 1, step=_runs_progress(),
-                            allow_env_change=args.allow_env_change)  # fmt: skip
+                            allow_env_change=args.allow_env_change,
+                            duration=args.duration)  # fmt: skip
     print(path.read_text(), end="")
     print(f"wrote {path}")
     return 0

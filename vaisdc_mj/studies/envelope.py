@@ -133,11 +133,18 @@ class _Search:
 _UNITS = {"slope": "N/s", "jump": "N", "noise": "rad (theta std)", "delay": "control periods"}
 
 
-def _searches(controller: str, iterations: int, theta0: float, noise_seed: int | None, seed: int):
-    """The four searches of one envelope (one controller, one initial deflection)."""
-    base = Scenario(initial_state=(0.0, theta0, 0.0, 0.0), duration=10.0)
-    jump_sc = dataclasses.replace(base, duration=6.0)
+def _searches(controller: str, iterations: int, theta0: float, noise_seed: int | None, seed: int,
+              duration: float | None = None):  # fmt: skip
+    """The four searches of one envelope (one controller, one initial deflection).
+
+    ``duration``: every search's run length (s); None: 10 s (the jump search 6 s, the
+    runout search the preset's).
+    """
+    base = Scenario(initial_state=(0.0, theta0, 0.0, 0.0), duration=duration or 10.0)
+    jump_sc = dataclasses.replace(base, duration=duration or 6.0)
     runout = get_scenario("runout")
+    if duration is not None:
+        runout = dataclasses.replace(runout, duration=duration)
     if noise_seed is not None:  # a randomised search: its own deflection and noise seed
         runout = dataclasses.replace(runout, initial_state=(0.0, theta0, 0.0, 0.0), seed=noise_seed)
     r = dataclasses.replace
@@ -282,13 +289,14 @@ def constant_force_scan(
     controllers: Sequence[str],
     runs: Callable[[list[tuple[str, Scenario]]], list[bool]],
     forces: Sequence[float] = CONSTANT_FORCES,
+    duration: float = _SCAN_T,
 ) -> dict[str, dict[str, Any]]:
     """Per controller, the constant forces at which a 10 s run from 0.2 rad is not stable.
 
     ``runs``: ``trials -> stable?`` (`stable_runs`: one at a time or one batch);
     stable is `compute_metrics`'s (``|theta| <= 0.05`` rad over the last second).
     """
-    base = dataclasses.replace(get_scenario("linear"), name="constant", duration=_SCAN_T,
+    base = dataclasses.replace(get_scenario("linear"), name="constant", duration=duration,
                                initial_state=(0.0, _SCAN_THETA0, 0.0, 0.0))  # fmt: skip
     scan = [(c, dataclasses.replace(base, force=ConstantForce(value=float(f))))
             for c in controllers for f in forces]  # fmt: skip
@@ -298,15 +306,19 @@ def constant_force_scan(
         bad = [float(sc.force.value) for (name, sc), ok in zip(scan, oks, strict=True)
                if name == c and not ok]  # fmt: skip
         out[c] = {"unstable": bad, "forces": [float(f) for f in forces], "unit": "N",
-                  "theta0": _SCAN_THETA0, "duration": _SCAN_T}  # fmt: skip
+                  "theta0": _SCAN_THETA0, "duration": duration}  # fmt: skip
     return out
 
 
 def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], iterations: int = 8,
                   progress: Callable[[str], None] | None = None,
                   design: Any = None, seeds: int = 0, chain: Any = None,
-                  constant_forces: Sequence[float] = CONSTANT_FORCES) -> dict[str, dict[str, Any]]:  # fmt: skip
+                  constant_forces: Sequence[float] = CONSTANT_FORCES,
+                  duration: float | None = None) -> dict[str, dict[str, Any]]:  # fmt: skip
     """Envelopes of every controller, all their searches advanced in lockstep.
+
+    ``duration``: every run's length (s); None: each search's own (10 s, 6 s, the runout
+    preset's; the constant-force scan 10 s).
 
     ``chain``: the MuJoCo `ChainSettings` that ``make_plant`` builds; each round's runs
     then go through one batch (the same envelopes as one run at a time).
@@ -320,7 +332,7 @@ def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], ite
             th0 = float(rng.uniform(0.05, 0.2)) * (1.0 if rng.random() < 0.5 else -1.0)
             starts.append((th0, r + 1))
     searches = [s for c in controllers for k, (th0, ns) in enumerate(starts)
-                for s in _searches(c, iterations, th0, ns, k)]  # fmt: skip
+                for s in _searches(c, iterations, th0, ns, k, duration)]  # fmt: skip
     runs = stable_runs(make_plant, design, chain)
     found = _drive(searches, runs, progress)
     cells: dict[str, dict[str, list[dict[str, Any]]]] = {c: {} for c in controllers}
@@ -335,7 +347,7 @@ def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], ite
     if constant_forces:
         if progress:
             progress(f"constant forces: {len(constant_forces)} per controller")
-        scan = constant_force_scan(controllers, runs, constant_forces)
+        scan = constant_force_scan(controllers, runs, constant_forces, duration or _SCAN_T)
         for c in controllers:
             out[c]["constant"] = scan[c]
     return out
@@ -351,6 +363,7 @@ def plant_envelopes(
     seeds: int = 0,
     batch: bool = True,
     constant_forces: Sequence[float] = CONSTANT_FORCES,
+    duration: float | None = None,
 ) -> tuple[str, dict[str, dict[str, Any]]]:
     """Envelopes on plant ``plant`` (a registry kind) with ``settings``; ``(title, results)``.
 
@@ -370,5 +383,5 @@ def plant_envelopes(
     chain = settings if plant == "mujoco" and batch else None
     return title, run_envelopes(
         controllers, lambda: make_plant(plant, settings), iterations, progress, design, seeds,
-        chain, constant_forces,
+        chain, constant_forces, duration,
     )  # fmt: skip

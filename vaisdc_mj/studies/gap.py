@@ -70,12 +70,14 @@ def gap_runs(
     seed: int | None = None,
     design_file: str | None = None,
     model: str | None = None,
+    duration: float | None = None,
 ) -> list[dict[str, Any]]:
     """The run configs of a gap study (one per controller and plant variant), each checked.
 
     With ``design_file`` every controller is designed on that design model (on both
     plants: a model identified on one plant may control another, a robustness study).
-    ``model``: a user's own tool MJCF for every variant (`ChainSettings.model`).
+    ``model``: a user's own tool MJCF for every variant (`ChainSettings.model`);
+    ``duration``: the runs' length (s; None: the scenario preset's).
     """
     runs = []
     for c, n, tissue, base, kb, kt, mu in itertools.product(
@@ -97,6 +99,8 @@ def gap_runs(
             "scenario": {"preset": scenario},
             "gap": True,
         }
+        if duration is not None:
+            cfg["scenario"]["duration"] = float(duration)
         if seed is not None:
             cfg["seed"] = int(seed)
         if design_file is not None:  # (its kind is the file's: CompareConfig reads it)

@@ -63,13 +63,21 @@ def sensing_runs(
     seeds: Sequence[int],
     design_file: str | None,
     oracle_file: str | None = None,
+    duration: float | None = None,
 ) -> list[dict[str, Any]]:
-    """Every (design, sensing, seed) run, each checked before any runs."""
-    return _runs(plant, scenario, seeds, _designs(design_file, oracle_file))
+    """Every (design, sensing, seed) run, each checked before any runs.
+
+    ``duration``: the runs' length (s); None: the scenario preset's.
+    """
+    return _runs(plant, scenario, seeds, _designs(design_file, oracle_file), duration)
 
 
 def _runs(
-    plant: dict[str, Any], scenario: str, seeds: Sequence[int], designs: list[Design]
+    plant: dict[str, Any],
+    scenario: str,
+    seeds: Sequence[int],
+    designs: list[Design],
+    duration: float | None = None,
 ) -> list[dict[str, Any]]:
     runs = []
     for _, file, sets in designs:
@@ -88,6 +96,8 @@ def _runs(
                     "seed": int(s),
                     "gap": False,
                 }
+                if duration is not None:
+                    cfg["scenario"]["duration"] = float(duration)
                 if sensors is not None:
                     cfg["controllers"] = {"lqg": {"kalman": {"sensors": list(sensors)}}}
                 if file is not None:
@@ -121,14 +131,18 @@ def sensing_study(
     workers: int = 1,
     step: Callable[[int, int, str], None] | None = None,
     allow_env_change: bool = False,
+    duration: float | None = None,
 ) -> tuple[Path, dict[str, Any]]:
-    """Run the study into ``out/sensing.sqlite``; write ``sensing.json`` and ``sensing.md``."""
+    """Run the study into ``out/sensing.sqlite``; write ``sensing.json`` and ``sensing.md``.
+
+    ``duration``: the runs' length (s); None: the scenario preset's.
+    """
     from vaisdc_mj.model.provenance import write_json
 
     if len(seeds) < 2:
         raise ConfigError(f"--seeds {len(seeds)}: the intervals need at least 2 seeds")
     designs = _designs(design_file, oracle_file)
-    runs = _runs(plant, scenario, seeds, designs)
+    runs = _runs(plant, scenario, seeds, designs, duration)
     db = out / "sensing.sqlite"
     run_sweep(runs, db, name="sensing", workers=workers, progress=step,
               allow_env_change=allow_env_change)  # fmt: skip
