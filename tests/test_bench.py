@@ -26,3 +26,18 @@ def test_bench_mpc_writes_a_complete_record(tmp_path, capsys):
     assert rec["ratios"]["scipy_fd_over_osqp"] == (
         res["scipy_mpc_finite_difference"]["median_us"] / res["osqp_mpc"]["median_us"]
     )
+
+
+def test_bench_sim_judges_its_target_on_completed_runs_only():
+    from vaisdc_mj.bench.benchmarks import bench_sim
+
+    rec = bench_sim(segments=(10,), repeats=1)
+    rows = rec["results"]
+    judged = rec["judged_on"]["rtf_mpc_contact_n10_min"]
+    assert judged is None or rows[judged]["closed_loop"]["mpc"]["completed"]
+    for key in rec["not_judged"]:
+        assert not rows[key]["closed_loop"]["mpc"]["completed"]
+    for r in rows.values():  # each closed loop against bare mj_step, same run
+        for loop in r["closed_loop"].values():
+            ratio = r["bare_mj_step_per_s"] / loop["physics_steps_per_s"]
+            assert loop["over_bare_mj_step"] == ratio and ratio > 0

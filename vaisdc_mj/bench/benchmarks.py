@@ -308,12 +308,16 @@ def bench_sim(
                 walls.append(wall)
                 ctrl_share.append(float(np.sum(tr.step_time)) / wall)
             w = float(np.median(walls))
+            steps_per_s = sc.n_steps * round(sc.dt / m.opt.timestep) / w
             loops[name] = {
                 "wall_s": w,
                 "real_time_factor": sc.duration / w,
-                "physics_steps_per_s": sc.n_steps * round(sc.dt / m.opt.timestep) / w,
+                "physics_steps_per_s": steps_per_s,
+                # The closed loop's physics rate against bare mj_step in the same run.
+                "over_bare_mj_step": float(np.median(bare)) / steps_per_s,
                 "controller_share": float(np.median(ctrl_share)),
                 "completed": tr.completed,
+                "termination": tr.termination,
             }
         rows[key] = {
             "segments": N,
@@ -323,20 +327,29 @@ def bench_sim(
             "bare_mj_step_per_s": float(np.median(bare)),
             "closed_loop": loops,
         }
-    rtf = max(
-        (
-            r["closed_loop"]["mpc"]["real_time_factor"]
-            for k, r in rows.items()
-            if r["segments"] == 10 and r["tissue"] == "axial"
-        ),
-        default=None,
-    )
+    # The target is judged on completed runs only: a run that ended early (a MuJoCo
+    # warning, a collapse) simulated less and would look faster than it is.
+    judged = {
+        k: r["closed_loop"]["mpc"]["real_time_factor"]
+        for k, r in rows.items()
+        if r["segments"] == 10 and r["tissue"] == "axial" and r["closed_loop"]["mpc"]["completed"]
+    }
+    rtf = max(judged.values(), default=None)
+    best = None if rtf is None else next(k for k, v in judged.items() if v == rtf)
     return {
         "benchmark": "sim",
         "scenario": "linear",
         "tissue": "axial (each row names its rung)",
         "results": rows,
         "targets": SIM_TARGETS,
+        "judged_on": {"rtf_mpc_contact_n10_min": best},
+        "not_judged": sorted(
+            k
+            for k, r in rows.items()
+            if r["segments"] == 10
+            and r["tissue"] == "axial"
+            and not r["closed_loop"]["mpc"]["completed"]
+        ),
         "met": {
             "rtf_mpc_contact_n10_min": None
             if rtf is None
