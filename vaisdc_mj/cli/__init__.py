@@ -72,8 +72,24 @@ def _path(text: str) -> Path:
     return Path(text)
 
 
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """Each option's help ends with its default, unless the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (action.option_strings and "default" not in text.lower()
+                and default not in (None, False, argparse.SUPPRESS)):  # fmt: skip
+            text += " (default: %(default)s)"
+        return text
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit status 2): the bad value and what is allowed."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
@@ -260,8 +276,13 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
 
     a = sub.add_parser("claims", help="audit the paper's headline claims on the paper model")
-    a.add_argument("--out", required=True, type=_path)
-    a.add_argument("--seed", type=_seed, default=None)
+    a.add_argument("--out", required=True, type=_path, help="output folder")
+    a.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        help="seed of the random draws (default: the scenario's own)",
+    )
     a.add_argument("--vae", type=_path, default=None, help="VAE checkpoint: adds the VAE-MPC rows")
     a.add_argument(
         "--data", type=_path, default=None, help="its dataset (for the Table 2 counterpart)"
@@ -271,8 +292,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     r = sub.add_parser("report", help="the main job: comparison, figures and claims report")
-    r.add_argument("--out", type=_path, default=Path("results/report"))
-    r.add_argument("--seed", type=_seed, default=None)
+    r.add_argument("--out", type=_path, default=Path("results/report"), help="output folder")
+    r.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        help="seed of the random draws (default: the scenario's own)",
+    )
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
     b.add_argument(
@@ -292,7 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("tune-pid", help="rerun the fair PID tuning (about a minute)")
     t.add_argument("--out", type=_path, default=None, help="JSON record (default: print only)")
-    t.add_argument("--max-evals", type=_positive_int, default=600)
+    t.add_argument(
+        "--max-evals", type=_positive_int, default=600, help="objective evaluations of the search"
+    )
 
     e = sub.add_parser("evaluate", help="evaluate a controller as a policy on a suite task")
     e.add_argument("--task", required=True, help="DOMAIN/TASK, e.g. soft_tool/runout_force")
@@ -300,8 +328,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--controllers", default=None, help="several, comma-separated, on the same episode seeds"
     )
-    e.add_argument("--episodes", type=_positive_int, default=100)
-    e.add_argument("--seed", type=_seed, default=0)
+    e.add_argument(
+        "--episodes",
+        type=_positive_int,
+        default=100,
+        help="episodes per controller, the same seeds for each",
+    )
+    e.add_argument("--seed", type=_seed, default=0, help="seed of the episodes' draws")
     _chain_options(e)
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
     e.add_argument("--randomize", default=None,
@@ -310,23 +343,35 @@ def build_parser() -> argparse.ArgumentParser:
                    "tissue_friction, force_scale), drawn per episode")  # fmt: skip
     e.add_argument("--design-model", type=_path, default=None, help="design-model file (identify)")
     _pool_options(e, "one episode at a time through the dm_control environment (same results)")
-    e.add_argument("--out", required=True, type=_path)
+    e.add_argument("--out", required=True, type=_path, help="output folder")
 
     v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
-    v.add_argument("--scenario", default="runout")
-    v.add_argument("--controllers", default="pid,mpc")
+    v.add_argument("--scenario", default="runout", help="scenario preset (vaisdc-mj list)")
+    v.add_argument(
+        "--controllers", default="pid,mpc", help="controllers, comma-separated: one panel each"
+    )
     v.add_argument("--plant", default="mujoco", help="mujoco (videos need the MuJoCo plant)")
     _chain_options(v)
     v.add_argument("--config", dest="plant_config", type=_path, default=None,
                     help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
     v.add_argument("--width", type=int, default=480, help="panel width (px)")
     v.add_argument("--height", type=int, default=360, help="panel height (px)")
-    v.add_argument("--fps", type=float, default=30.0)
+    v.add_argument("--fps", type=float, default=30.0, help="frames per second")
     v.add_argument("--duration", type=float, default=None, help="seconds to show (default: all)")
-    v.add_argument("--camera", default="side")
-    v.add_argument("--seed", type=_seed, default=None)
+    v.add_argument("--camera", default="side", help="camera: side, overview or oblique")
+    v.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        help="seed of the random draws (default: the scenario's own)",
+    )
     v.add_argument("--preview", type=_path, default=None, help="also write a PNG strip here")
-    v.add_argument("--out", type=_path, default=Path("renders/disturbance.mp4"))
+    v.add_argument(
+        "--out",
+        type=_path,
+        default=Path("renders/disturbance.mp4"),
+        help="the mp4 file (a FILE.json sidecar beside it)",
+    )
     v.add_argument(
         "--design-model", type=_path, default=None, help="design-model file for every panel"
     )
@@ -336,45 +381,65 @@ def build_parser() -> argparse.ArgumentParser:
         help="check an mp4: frames, duration, size, not constant (expected values from the "
         "sidecar FILE.json that render writes, unless given)",
     )
-    k.add_argument("path", type=_path)
+    k.add_argument("path", type=_path, help="the mp4 file")
     k.add_argument("--frames", type=_positive_int, default=None, help="expected frames")
     k.add_argument("--width", type=_positive_int, default=None, help="expected width (px)")
     k.add_argument("--height", type=_positive_int, default=None, help="expected height (px)")
     k.add_argument("--fps", type=float, default=None, help="expected frame rate")
 
-    ds = sub.add_parser("make-dataset", help="MPC closed-loop data for the VAE")
-    ds.add_argument("--out", required=True, type=_path)
-    ds.add_argument("--episodes", type=_positive_int, default=80)
-    ds.add_argument("--seed", type=_seed, default=0)
-    ds.add_argument("--duration", type=float, default=4.0)
+    from vaisdc_mj.studies.vae.defaults import REPORT_DATASET as DS
+    from vaisdc_mj.studies.vae.defaults import REPORT_VAE as VAE
+
+    ds = sub.add_parser(
+        "make-dataset", help="MPC closed-loop data for the VAE (defaults: the main job's)"
+    )
+    ds.add_argument("--out", required=True, type=_path, help="dataset folder")
+    ds.add_argument("--episodes", type=_int_at_least(2), default=DS["episodes"],
+                    help=f"episodes (default {DS['episodes']}, the main job's)")  # fmt: skip
+    ds.add_argument("--seed", type=_seed, default=DS["seed"], help=f"seed (default {DS['seed']})")
+    ds.add_argument("--duration", type=_number, default=DS["duration"],
+                    help=f"episode length, s (default {DS['duration']:g})")  # fmt: skip
     ds.add_argument("--plant", default="paper", help="a registered plant (default paper)")
     ds.add_argument("--segments", type=_positive_int, default=None, help="chain segments N")
 
-    tv = sub.add_parser("train-vae", help="train the conditional VAE on a dataset")
-    tv.add_argument("--data", required=True, type=_path)
+    tv = sub.add_parser(
+        "train-vae", help="train the conditional VAE on a dataset (defaults: the main job's)"
+    )
+    tv.add_argument("--data", required=True, type=_path, help="a make-dataset folder")
     tv.add_argument("--out", required=True, type=_path, help="checkpoint file")
-    tv.add_argument("--epochs", type=_positive_int, default=200)
-    tv.add_argument("--seed", type=_seed, default=0)
-    tv.add_argument("--beta", type=float, default=1e-3)
+    tv.add_argument("--epochs", type=_positive_int, default=VAE["epochs"],
+                    help=f"at most this many epochs (default {VAE['epochs']})")  # fmt: skip
+    tv.add_argument("--batch", type=_positive_int, default=VAE["batch"],
+                    help=f"batch size (default {VAE['batch']}; the paper's 64)")  # fmt: skip
+    tv.add_argument("--lr", type=_number, default=VAE["lr"],
+                    help=f"Adam learning rate (default {VAE['lr']:g}; the paper's 1e-3)")  # fmt: skip
+    tv.add_argument("--patience", type=_int_at_least(0), default=VAE["patience"],
+                    help=f"early stopping after this many epochs without a better validation "
+                    f"loss, the best epoch kept (default {VAE['patience']}; 0: none, the paper's)")  # fmt: skip
+    tv.add_argument("--seed", type=_seed, default=0, help="seed (default 0)")
+    tv.add_argument("--beta", type=_number, default=VAE["beta"],
+                    help=f"KL weight (default {VAE['beta']:g}; the paper's 1e-3)")  # fmt: skip
     tv.add_argument("--model", default="cvae", help="cvae (the paper's) or mlp (its decoder alone)")
 
     sw = sub.add_parser("sweep", help="run a sweep file; results into SQLite (resumable)")
-    sw.add_argument("config", type=_path)
-    sw.add_argument("--db", required=True, type=_path)
+    sw.add_argument("config", type=_path, help="sweep file (TOML: [sweep], [base], [grid])")
+    sw.add_argument(
+        "--db", required=True, type=_path, help="SQLite database (resumed if it exists)"
+    )
     _pool_options(
         sw, "every run alone (default: runs sharing a MuJoCo chain batched, same results)"
     )
     _env_option(sw)
 
     sr = sub.add_parser("sweep-report", help="export a sweep database: CSV, Parquet, figures")
-    sr.add_argument("--db", required=True, type=_path)
-    sr.add_argument("--out", required=True, type=_path)
+    sr.add_argument("--db", required=True, type=_path, help="a sweep's SQLite database")
+    sr.add_argument("--out", required=True, type=_path, help="output folder")
 
     gp = sub.add_parser("gap", help="sim-to-model gap: paper plant against MuJoCo variants")
-    gp.add_argument("--scenario", default="runout")
+    gp.add_argument("--scenario", default="runout", help="scenario preset")
     gp.add_argument("--plant", default="mujoco", help="a plant with chain variants (mujoco)")
-    gp.add_argument("--controllers", default="pid,lqr,mpc")
-    gp.add_argument("--segments", default="1,2,5,10,20")
+    gp.add_argument("--controllers", default="pid,lqr,mpc", help="controllers, comma-separated")
+    gp.add_argument("--segments", default="1,2,5,10,20", help="chain segments N, comma-separated")
     gp.add_argument(
         "--stiffness", default=None, help="base hinge stiffness values, comma-separated"
     )
@@ -406,11 +471,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --close: the redesign's model order (identify --order: 4, 2, 5, 8, 11, 14, "
         "17 or auto; other than 4 for lqr only)",
     )  # fmt: skip
-    gp.add_argument("--seed", type=_seed, default=None)
+    gp.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        help="seed of the random draws (default: the scenario's own)",
+    )
     gp.add_argument("--duration", type=_number, default=None,
                     help="every run's length (s); default: the scenario preset's")  # fmt: skip
-    gp.add_argument("--workers", type=_positive_int, default=None)
-    gp.add_argument("--out", required=True, type=_path)
+    gp.add_argument(
+        "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
+    )
+    gp.add_argument("--out", required=True, type=_path, help="output folder")
 
     se = sub.add_parser(
         "sensing", help="estimation gap and sensor selection: LQR on full state against LQG"
@@ -418,7 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
     _chain_options(se)
     se.add_argument("--config", dest="plant_config", type=_path, default=None,
                     help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
-    se.add_argument("--scenario", default="runout")
+    se.add_argument("--scenario", default="runout", help="scenario preset")
     se.add_argument("--seeds", type=_int_at_least(2), default=8, help="seeded scenarios")
     se.add_argument("--design-model", type=_path, default=None,
                     help="also the redesigned controllers, on this file's model")  # fmt: skip
@@ -427,14 +499,16 @@ def build_parser() -> argparse.ArgumentParser:
                     "(linearize --save-model; the chain's own full linearisation)")  # fmt: skip
     se.add_argument("--duration", type=_number, default=None,
                     help="every run's length (s); default: the scenario preset's")  # fmt: skip
-    se.add_argument("--workers", type=_positive_int, default=None)
+    se.add_argument(
+        "--workers", type=_positive_int, default=None, help="local processes (default: cores)"
+    )
     _env_option(se)
-    se.add_argument("--out", required=True, type=_path)
+    se.add_argument("--out", required=True, type=_path, help="output folder")
 
     ev = sub.add_parser(
         "envelope", help="stability envelopes: force slope, runout jump, noise, delay"
     )
-    ev.add_argument("--controllers", default="pid,lqr,mpc")
+    ev.add_argument("--controllers", default="pid,lqr,mpc", help="controllers, comma-separated")
     ev.add_argument("--plant", default="paper", help="paper or mujoco")
     _chain_options(ev)
     ev.add_argument("--config", dest="plant_config", type=_path, default=None,
@@ -450,7 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--no-batch", action="store_true", help="MuJoCo runs one at a time (same envelopes)"
     )
-    ev.add_argument("--out", required=True, type=_path)
+    ev.add_argument("--out", required=True, type=_path, help="output folder")
 
     for name, helptext in (
         ("linearize", "linearise the MuJoCo plant: poles, gains, zeros, closed loops"),
@@ -465,15 +539,19 @@ def build_parser() -> argparse.ArgumentParser:
         li.add_argument("--config", dest="plant_config", type=_path, default=None,
                         help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
         li.add_argument("--forces", default=None, help="force levels (N), comma-separated")
-        li.add_argument("--seed", type=_seed, default=0)
-        li.add_argument("--out", required=True, type=_path)
+        li.add_argument("--seed", type=_seed, default=0, help="seed of the excitation draws")
+        li.add_argument("--out", required=True, type=_path, help="output folder")
         li.add_argument(
             "--grid", type=_grid_size, default=200,
             help="forces of the fine grid over the forces' range (controllability margin"
             + (", closed loops" if name == "linearize" else "") + "; 0: none)",
         )  # fmt: skip
         if name == "linearize":
-            li.add_argument("--controllers", default="lqr,mpc")
+            li.add_argument(
+                "--controllers",
+                default="lqr,mpc",
+                help="controllers, comma-separated, whose closed loops are reported",
+            )
             li.add_argument("--save-model", action="store_true",
                             help="write OUT/full_state_model.json: the plant's full "
                             "linearisation over the fine grid, the oracle's design model")  # fmt: skip
@@ -1025,7 +1103,8 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.vae.model import VAEConfig, save_checkpoint, train_vae
 
     data = load_dataset(args.data)
-    cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta, model=args.model)
+    cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta, model=args.model,
+                    batch=args.batch, lr=args.lr, patience=args.patience or None)  # fmt: skip
     _prepare_out(args.out.parent)
 
     bar = _bar(cfg.epochs, "epochs") if sys.stderr.isatty() else None

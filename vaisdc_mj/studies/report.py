@@ -325,17 +325,8 @@ def _clamped_model(models: Sequence[Path]) -> DesignModel | None:
     return None
 
 
-#: The main job's small VAE: a short dataset.
-#: Ten times the data of the first version: with 40 episodes the validation R^2 of even a
-#: deterministic regressor stayed below 0.9 (docs/findings.md, "A fair VAE").
-REPORT_DATASET = {"episodes": 400, "duration": 4.0, "seed": 0}
-#: beta = 1: with the paper-like 1e-3 the latent carries the sequence, and the decoder at
-#: the prior mean explains 63% of its variance. Batches of 2048 at lr 1e-2 with early
-#: stopping on the validation loss (the best epoch kept), patience 40: with 20 the noisy
-#: validation loss stopped the VAE at epoch 111 with R^2 0.955 at the prior mean; with 40
-#: it trains to its best epoch 195 of 200 for 0.976 (CHANGELOG.md). The paper's batches
-#: of 64 took 8.3 and 4.3 min for 0.961 (VAE) and 0.989 (MLP).
-REPORT_VAE = {"beta": 1.0, "epochs": 200, "batch": 2048, "lr": 1e-2, "patience": 40}
+# The main job's VAE settings (also make-dataset's and train-vae's defaults).
+from vaisdc_mj.studies.vae.defaults import REPORT_DATASET, REPORT_VAE  # noqa: E402
 
 
 def _epoch_progress(name: str, progress: Callable[[str], None] | None):

@@ -1,0 +1,40 @@
+"""The command line's help: every option says what it sets and its default."""
+
+import argparse
+
+from vaisdc_mj.cli import build_parser
+from vaisdc_mj.studies.vae.defaults import REPORT_DATASET, REPORT_VAE
+
+
+def _subparsers():
+    p = build_parser()
+    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices
+
+
+def test_every_option_has_help_and_shows_its_default():
+    missing, silent = [], []
+    for name, sp in _subparsers().items():
+        text = sp.format_help()
+        for a in sp._actions:
+            if isinstance(a, argparse._HelpAction):
+                continue
+            if not a.help:
+                missing.append(f"{name} {a.option_strings or a.dest}")
+            elif (
+                a.option_strings
+                and a.default not in (None, False)
+                and "default" not in (sp._get_formatter()._get_help_string(a) or "")
+            ):
+                silent.append(f"{name} {a.option_strings}")
+        assert "(default: %(default)s)" not in text  # (expanded, not left as a template)
+    assert not missing and not silent, (missing, silent)
+
+
+def test_standalone_vae_steps_default_to_the_main_jobs():
+    # A user repeating the main job's VAE step by hand gets the main job's model.
+    cmds = _subparsers()
+    ds = cmds["make-dataset"].parse_args(["--out", "d"])
+    assert {k: getattr(ds, k) for k in REPORT_DATASET} == REPORT_DATASET
+    tv = cmds["train-vae"].parse_args(["--data", "d", "--out", "c"])
+    assert {k: getattr(tv, k) for k in REPORT_VAE} == REPORT_VAE
