@@ -16,7 +16,13 @@ from vaisdc_mj.controllers.riccati import check_weights
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.model.params import U_MAX
 
-__all__ = ["MPCSettings", "FORMULATION_NAMES", "SOLVERS"]
+__all__ = ["MPCSettings", "FORMULATION_NAMES", "SOLVERS", "MAX_HORIZON", "MAX_ITER"]
+
+#: The longest prediction horizon (steps): the condensed QP's Hessian is Np x Np and its
+#: prediction matrices Np^2 / 2 blocks; 500 steps are 10 s at the 20 ms period.
+MAX_HORIZON = 500
+#: The most solver iterations (and the largest iteration counts of its other settings).
+MAX_ITER = 1_000_000
 
 #: The QP formulations `controllers.mpc.MPC` can use (see its module docstring).
 FORMULATION_NAMES = ("condensed", "sparse")
@@ -86,10 +92,16 @@ class MPCSettings:
     adaptive_rho_interval: int = 25
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "max_iter", "check_termination", "adaptive_rho_interval"):
+        tops = {
+            "horizon": MAX_HORIZON,
+            "max_iter": MAX_ITER,
+            "check_termination": MAX_ITER,
+            "adaptive_rho_interval": MAX_ITER,
+        }
+        for name, top in tops.items():
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError(f"mpc.{name}={v!r}; expected an integer >= 1")
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= top:
+                raise ConfigError(f"mpc.{name}={v!r}; expected an integer from 1 to {top}")
         nc = self.control_horizon
         if nc is not None:
             if isinstance(nc, bool) or not isinstance(nc, int) or nc < 1:

@@ -276,6 +276,50 @@ CASES = [
     ("db-is-text", ["sweep-report", "--db", "FILE", "--out", "OUT"], "FILE", {"text": "hello\n"}),
 ]
 
+# A fifth corpus, the kinds of the fourth as classes: unbounded numbers, wrong types,
+# nesting without end, and refusals that came after a first write.
+_CMP = ["compare", "--config", "FILE", "--out", "OUT", "--controllers"]
+_RANDOM_SWEEP = '[sweep]\nmode = "random"\nsamples = 1000000000000\n[random]\nseed = [0, 9]\n'
+CASES += [
+    ("mpc-horizon-huge", [*_CMP, "mpc"], "horizon", {"text": "[controllers.mpc]\nhorizon = 100000\n"}),
+    ("mpc-horizon-int64", [*_CMP, "mpc"], "horizon",
+     {"text": "[controllers.mpc]\nhorizon = 9223372036854775807\n"}),
+    ("mpc-max-iter-huge", [*_CMP, "mpc-osqp"], "max_iter",
+     {"text": "[controllers.mpc-osqp]\nmax_iter = 10000000000\n"}),
+    ("input-delay-huge", [*_CMP, "lqr"], "input_delay",
+     {"text": "[scenario]\ninput_delay = 1000000000000\n"}),
+    ("sensor-delay-huge", [*_CMP, "lqg"], "delay",
+     {"text": "[scenario.sensors.encoder]\ndelay = 1000000000000\n"}),
+    ("identify-grid-huge", ["identify", "--grid", "1000000000", "--out", "OUT"], "1000000000", {}),
+    ("linearize-grid-huge", ["linearize", "--grid", "5001", "--out", "OUT"], "5001", {}),
+    ("evaluate-episodes-huge", ["evaluate", "--task", "soft_tool/runout_force", "--controllers",
+                                "lqr", "--episodes", "1000000000000", "--out", "OUT"], "1000000000000", {}),
+    ("envelope-iterations-huge", ["envelope", "--iterations", "1000", "--out", "OUT"], "1000", {}),
+    ("sweep-samples-huge", ["sweep", "FILE", "--db", "OUT/s.sqlite"], "samples", {"text": _RANDOM_SWEEP}),
+    ("kalman-steady-string", [*_CMP, "lqg"], "steady",
+     {"text": '[controllers.lqg.kalman]\nsteady = "yes"\n'}),
+    ("kalman-not-a-table", [*_CMP, "lqg"], "kalman", {"text": "[controllers.lqg]\nkalman = 5\n"}),
+    ("sweep-not-a-table", ["sweep", "FILE", "--db", "OUT/s.sqlite"], "sweep", {"text": "sweep = 5\n"}),
+    ("sweep-base-not-a-table", ["sweep", "FILE", "--db", "OUT/s.sqlite"], "base",
+     {"text": 'base = 3\n[sweep]\nmode = "grid"\n'}),
+    ("design-model-nested-without-end", ["compare", "--design-model", "FILE", "--out", "OUT"],
+     "nested", {"text": '{"format": "vaisdc-mj-design-model", "a": ' + "[" * 50000 + "]" * 50000 + "}"}),
+    ("design-model-nested-deep", ["compare", "--design-model", "FILE", "--out", "OUT"], "nested",
+     {"text": '{"format": "vaisdc-mj-design-model", "a": ' + "[" * 40 + "]" * 40 + "}"}),
+    ("config-nested-without-end", ["compare", "--config", "FILE", "--out", "OUT"], "nested",
+     {"text": "a = " + "[" * 5000 + "]" * 5000 + "\n"}),
+    ("envelope-sensor-the-plant-lacks", ["envelope", "--plant", "paper", "--controllers",
+                                         "lqg-strain", "--out", "OUT"], "base-moment", {}),
+    ("evaluate-time-limit-tiny", ["evaluate", "--task", "soft_tool/runout_force", "--controllers",
+                                  "lqr", "--time-limit", "1e-9", "--out", "OUT"], "time-limit", {}),
+    ("render-out-under-proc", ["render", "--segments", "1", "--out", "/proc/x/c.mp4"], "/proc", {}),
+    ("sweep-scheduler-refuses", ["sweep", "FILE", "--db", "OUT/s.sqlite", "--scheduler",
+                                 "127.0.0.1:9"], "127.0.0.1:9",
+     {"text": SWEEP_OK + '[grid]\ncontroller = ["lqr"]\n'}),
+    ("envelope-duration-below-the-delay-search", ["envelope", "--duration", "0.5", "--out", "OUT"],
+     "duration", {}),
+]  # fmt: skip
+
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(case, tmp_path, monkeypatch, capsys):
@@ -304,3 +348,67 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(case, tmp_path, monkeyp
     assert named.lower() in err.lower(), err
     after = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
     assert after == before, f"wrote {sorted(set(after) - set(before))}"
+
+
+def test_a_full_state_model_of_another_chain_is_refused_before_any_write(tmp_path, capsys):
+    lin = tmp_path / "lin"
+    assert main(["linearize", "--segments", "2", "--forces", "1,2", "--grid", "3",
+                 "--save-model", "--out", str(lin)]) == 0  # fmt: skip
+    capsys.readouterr()
+    fs = str(lin / "full_state_model.json")
+    for cmd in (["compare", "--plant", "mujoco"], ["envelope", "--plant", "mujoco"]):
+        out = tmp_path / cmd[0]
+        argv = [*cmd, "--segments", "3", "--design-model", fs, "--controllers", "lqr"]
+        assert main([*argv, "--out", str(out)]) == 2
+        err = [x for x in capsys.readouterr().err.splitlines() if not x.startswith("[vaisdc")]
+        assert len(err) == 1 and "states" in err[0], err
+        assert not out.exists()
+
+
+@pytest.mark.parametrize("where", ["trajectory", "json", "table"])
+def test_a_full_disk_leaves_no_partial_file_and_names_the_path(
+    tmp_path, monkeypatch, capsys, where
+):
+    import errno
+
+    import vaisdc_mj.model.provenance as prov
+
+    def full(*_a, **_k):
+        raise OSError(errno.ENOSPC, "No space left on device")  # names no file, as ENOSPC does
+
+    target = {"trajectory": "metrics.json", "json": "metrics.json", "table": "metrics.csv"}[where]
+    if where == "trajectory":
+        import vaisdc_mj.sim.simulation as sim
+
+        real = sim.np.savez_compressed
+
+        def half(fh, **arrays):  # some bytes out, then the disk is full
+            fh.write(b"PK\x03\x04 half an archive")
+            full()
+
+        monkeypatch.setattr(sim.np, "savez_compressed", half)
+        target = "trajectories/pid.npz"
+    elif where == "json":
+        from pathlib import Path
+
+        real_write = Path.write_text
+
+        def write_text(self, text, *a, **k):  # the metrics' bytes half out, then full
+            if self.name == ".metrics.json.partial":
+                real_write(self, text[:10])
+                full()
+            return real_write(self, text, *a, **k)
+
+        monkeypatch.setattr(Path, "write_text", write_text)
+    else:
+        monkeypatch.setattr(prov, "_atomic_bytes", lambda path, data: prov.write_atomic(
+            path, lambda tmp: (tmp.write_bytes(data[:3]), full())))  # fmt: skip
+    out = tmp_path / "o"
+    rc = main(["compare", "--controllers", "pid", "--no-figures", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [x for x in err if not x.startswith("[vaisdc-mj]")]
+    assert rc == 1 and len(err) == 1 and "No space left" in err[0], err
+    assert target.split("/")[-1] in err[0], err
+    assert not [p for p in out.rglob("*") if p.name.endswith((".partial", ".tmp"))]
+    if where == "trajectory":
+        assert not (out / "trajectories" / "pid.npz").exists() and real

@@ -36,16 +36,25 @@ def _seed(text: str) -> int:
     return v
 
 
-def _int_at_least(lo: int):
-    """An argparse type: an integer >= ``lo`` (one-line error otherwise)."""
+#: The largest count any option takes (episodes, seeds, iterations, workers, ...): past
+#: it a typo, not a study, and the refusal comes before any work.
+MAX_COUNT = 10**6
+#: The most forces of a fine grid (each one a linearisation and its closed loops).
+MAX_GRID = 5000
+
+
+def _int_at_least(lo: int, hi: int = MAX_COUNT):
+    """An argparse type: an integer from ``lo`` to ``hi`` (one-line error otherwise)."""
 
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
             v = lo - 1
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"invalid value {text!r}; expected an integer >= {lo}")
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(
+                f"invalid value {text!r}; expected an integer from {lo} to {hi}"
+            )
         return v
 
     return parse
@@ -56,8 +65,8 @@ _nonnegative_int = _int_at_least(0)
 
 
 def _grid_size(text: str) -> int:
-    """An argparse type: a fine grid's force count, 0 (none) or at least 2."""
-    v = _nonnegative_int(text)
+    """An argparse type: a fine grid's force count, 0 (none) or 2 to `MAX_GRID`."""
+    v = _int_at_least(0, MAX_GRID)(text)
     if v == 1:
         raise argparse.ArgumentTypeError(
             f"invalid value {text!r}; a grid needs at least 2 forces (0: none)"
@@ -513,12 +522,15 @@ def build_parser() -> argparse.ArgumentParser:
     _chain_options(ev)
     ev.add_argument("--config", dest="plant_config", type=_path, default=None,
                     help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
-    ev.add_argument("--iterations", type=_positive_int, default=8, help="bisection steps")
+    ev.add_argument("--iterations", type=_int_at_least(1, 60), default=8, help="bisection steps")
     ev.add_argument("--duration", type=_number, default=None,
                     help="every search's run length (s); default: 10 s (the jump search 6 s, "
                     "the runout search the preset's)")  # fmt: skip
     ev.add_argument(
-        "--seeds", type=int, default=0, help="randomised searches per controller (0: one, fixed)"
+        "--seeds",
+        type=_int_at_least(0, 1000),
+        default=0,
+        help="randomised searches per controller (0: one, fixed)",
     )
     ev.add_argument("--design-model", type=_path, default=None, help="design-model file (identify)")
     ev.add_argument(
@@ -687,6 +699,13 @@ def _runs_progress():
     return step
 
 
+def write_text(path: Path, text: str) -> Path:
+    """`vaisdc_mj.model.provenance.write_text`, imported when first used (a light parser)."""
+    from vaisdc_mj.model.provenance import write_text as atomic
+
+    return atomic(path, text)
+
+
 def _provenance(
     path: Path,
     args: argparse.Namespace,
@@ -766,6 +785,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     spec = load_sweep(args.config)
     runs = expand(spec)
     _check_env(args.db, args)
+    if args.scheduler is not None:  # an unreachable scheduler is refused before any write
+        from vaisdc_mj.studies.fanout import check_scheduler
+
+        check_scheduler(args.scheduler)
     _prepare_out(args.db.parent if str(args.db.parent) else Path("."))
     workers = args.workers or os.cpu_count() or 1
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local workers"
@@ -930,7 +953,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     if fine is not None:
         md += "\n" + band_markdown(fine, title)
     md += "\n" + observability_markdown(seen, title)
-    (out / "linearize.md").write_text(md)
+    write_text(out / "linearize.md", md)
     print(md, end="")
     return 0
 
@@ -952,7 +975,7 @@ def _identified_observability(model: Any, out: Path) -> None:
     seen = observability_report(maps)
     write_json(out / "observability.json", seen)
     md = observability_markdown(seen, f"identified model, {len(maps)} forces")
-    (out / "observability.md").write_text(md)
+    write_text(out / "observability.md", md)
     print(md, end="")
 
 
@@ -987,7 +1010,7 @@ def _identify_vertices(
     report = robust_report(model, s.dt)
     write_json(out / "robust.json", report)
     md = robust_markdown(report)
-    (out / "robust.md").write_text(md)
+    write_text(out / "robust.md", md)
     print(md, end="")
     return model
 
@@ -1027,7 +1050,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         model, table = identify_order(lambda: make_plant(args.plant, settings), order, s, meta,
                                       progress=_say)  # fmt: skip
         write_json(out / "order.json", table)
-        (out / "order.md").write_text(order_markdown(table))
+        write_text(out / "order.md", order_markdown(table))
         print(order_markdown(table), end="")
     path = save_design_model(model, out / "design_model.json")
     if model.n_states != 4:  # (an ARX model: its fit is the order table)
@@ -1069,7 +1092,23 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
         from vaisdc_mj.model.configtools import replace_checked
         from vaisdc_mj.sim.scenarios import Scenario
 
-        replace_checked(Scenario(), "--duration", duration=args.duration)
+        sc = replace_checked(Scenario(), "--duration", duration=args.duration)
+        from vaisdc_mj.studies.envelope import BOUNDS
+
+        if sc.n_steps < BOUNDS["delay"][0]:
+            raise ConfigError(
+                f"--duration {args.duration:g}: the delay search reaches {BOUNDS['delay'][0]} "
+                f"control periods ({BOUNDS['delay'][0] * sc.dt:g} s); give at least that"
+            )
+    from vaisdc_mj.controllers import make_controller
+    from vaisdc_mj.sim.plants import make_plant
+    from vaisdc_mj.sim.scenarios import get_scenario
+    from vaisdc_mj.studies.experiment import dry_run
+
+    plant = make_plant(args.plant, settings)
+    sc = get_scenario("runout")
+    for name in names:  # every controller served by the plant, before any write
+        dry_run(plant, make_controller(name, design or plant.design_model, sc.dt), sc)
     out = _prepare_out(args.out)
     config = {"controllers": names, "plant": args.plant, "plant_settings": settings,
               "iterations": args.iterations, "design_model": args.design_model,
@@ -1080,7 +1119,7 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
                                  duration=args.duration)  # fmt: skip
     write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
     md = envelope_markdown(res, title)
-    (out / "envelope.md").write_text(md)
+    write_text(out / "envelope.md", md)
     print(md, end="")
     return 0
 
@@ -1159,11 +1198,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.time_limit is not None:
         from vaisdc_mj.sim.scenarios import MAX_PERIODS
 
-        periods = args.time_limit / env.control_timestep()
+        dt = env.control_timestep()
+        periods = args.time_limit / dt
         if periods > MAX_PERIODS:  # (the scenario's own check, before any write)
             raise ConfigError(
                 f"--time-limit {args.time_limit:g} s is {periods:.3g} control periods of "
-                f"{env.control_timestep():g} s; at most {MAX_PERIODS:.0e}"
+                f"{dt:g} s; at most {MAX_PERIODS:.0e}"
+            )
+        n = round(periods)
+        if n < 1 or abs(n * dt - args.time_limit) > 1e-9 * max(1.0, args.time_limit):
+            raise ConfigError(
+                f"--time-limit {args.time_limit:g} s is not a whole number of the task's "
+                f"{dt:g} s control periods (at least one)"
             )
     if args.scheduler is not None:
         from vaisdc_mj.studies.fanout import check_scheduler

@@ -40,6 +40,14 @@ def _coerce(where: str, value: Any, tp: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{where}={value!r} has the wrong type; expected a string")
         return value
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if isinstance(value, tp):
+            return value
+        if isinstance(value, tuple) and all(isinstance(p, tuple) and len(p) == 2 for p in value):
+            value = dict(value)  # (a table frozen as its pairs, as a hashable config keeps it)
+        if isinstance(value, Mapping):  # a nested table: its own keys and types checked
+            return from_mapping(tp, value, where)
+        raise ConfigError(f"{where}={value!r} has the wrong type; expected a table")
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{where}={value!r} has the wrong type; expected a list")
@@ -119,6 +127,8 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"config file {str(p)!r} does not exist") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config file {str(p)!r} is not valid TOML: {e}") from None
+    except RecursionError:
+        raise ConfigError(f"config file {str(p)!r} is nested too deeply to be a config") from None
     except UnicodeDecodeError as e:
         raise ConfigError(
             f"config file {str(p)!r} is not UTF-8 text (byte {e.start}); TOML files are UTF-8"

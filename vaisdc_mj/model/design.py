@@ -540,6 +540,26 @@ def _document(model: TabulatedDesignModel | FullStateDesignModel) -> dict[str, A
     return doc
 
 
+#: The deepest nesting a design-model file may have (its own files reach 4 levels).
+MAX_JSON_DEPTH = 32
+
+
+def _depth(doc: Any, limit: int = MAX_JSON_DEPTH + 1) -> int:
+    # The nesting depth of a JSON document, counted up to ``limit`` only.
+    depth, level = 0, [doc]
+    while level and depth < limit:
+        nxt = []
+        for v in level:
+            if isinstance(v, dict):
+                nxt.extend(v.values())
+            elif isinstance(v, list):
+                nxt.extend(x for x in v if isinstance(x, dict | list))
+        if not nxt:
+            break
+        depth, level = depth + 1, nxt
+    return depth
+
+
 def load_design_model(path: str | Path) -> DesignModel:
     """Read a design-model file through ``DESIGN_MODELS`` (its ``kind`` picks the reader).
 
@@ -563,6 +583,10 @@ def _load_cached(path: str, size: int, mtime_ns: int) -> DesignModel:
         doc = json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, ValueError) as e:
         raise ConfigError(f"{where} is not JSON: {e}") from None
+    except RecursionError:
+        raise ConfigError(f"{where} is nested too deeply to be a design model") from None
+    if _depth(doc) > MAX_JSON_DEPTH:
+        raise ConfigError(f"{where} is nested deeper than {MAX_JSON_DEPTH} levels")
     if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
         raise ConfigError(f"{where} is not a {FILE_FORMAT} file")
     if doc.get("version") != FILE_VERSION:

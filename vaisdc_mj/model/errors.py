@@ -82,6 +82,17 @@ def check_can_create(path: Path, what: str = "output") -> Path:
         raise ConfigError(
             f"{what} {str(path)!r} is not writable: no write access to {str(parent)!r}"
         )
+    # Access bits can say yes where the file system says no (/proc, a read-only mount):
+    # a nameless file created and gone at once asks the file system itself.
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as e:
+        raise ConfigError(
+            f"{what} {str(path)!r} is not writable: {str(parent)!r}: {e.strerror}"
+        ) from None
     return path
 
 

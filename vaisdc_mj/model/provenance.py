@@ -12,7 +12,7 @@ import json
 import os
 import platform
 import subprocess
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -32,6 +32,8 @@ __all__ = [
     "config_hash",
     "write_provenance",
     "write_table",
+    "write_atomic",
+    "write_text",
     "flatten",
 ]
 
@@ -153,13 +155,42 @@ def config_hash(cfg: Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as sorted, indented JSON, atomically (no partial file is left)."""
+def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
+    """``write(tmp)`` to a temporary name beside ``path``, then rename it to ``path``.
+
+    A reader sees the whole file or none; on any failure the temporary is removed and
+    an I/O error names ``path`` (a full disk's ``OSError`` often names no file).
+
+    Example:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> write_atomic(d / "a.txt", lambda tmp: tmp.write_text("hi")).read_text()
+        'hi'
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(to_plain(obj), indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise OSError(e.errno, e.strerror or str(e), str(path)) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_text(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (`write_atomic`)."""
+    return write_atomic(path, lambda tmp: tmp.write_text(text))
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as sorted, indented JSON, atomically (no partial file is left)."""
+    text = json.dumps(to_plain(obj), indent=2, sort_keys=True) + "\n"
+    write_atomic(path, lambda tmp: tmp.write_text(text))
 
 
 def write_provenance(
@@ -256,11 +287,4 @@ def write_table(stem: Path, rows: list[Mapping[str, Any]]) -> list[Path]:
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
-    # Written beside its final name and renamed: a reader sees the whole file or none.
-    tmp = path.with_name(f".{path.name}.partial")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda tmp: tmp.write_bytes(data))

@@ -503,11 +503,18 @@ class Scenario:
             check_positive("scenario.force_noise", self.force_noise, allow_zero=True),
         )
         d = self.input_delay
-        if isinstance(d, bool) or not isinstance(d, int) or d < 0:
+        if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= n:
             raise ConfigError(
-                f"scenario.input_delay={d!r}; expected an integer >= 0 (control periods)"
+                f"scenario.input_delay={d!r}; expected an integer from 0 to the run's {n} "
+                "control periods"
             )
         object.__setattr__(self, "sensors", sensor_models(self.sensors, dt))
+        for channel, model in self.sensors:  # a delay past the run's end reads nothing
+            if model.delay > n:
+                raise ConfigError(
+                    f"scenario.sensors.{channel}.delay={model.delay!r}; expected at most the "
+                    f"run's {n} control periods"
+                )
         fail = check_positive("scenario.theta_fail", self.theta_fail)
         object.__setattr__(self, "theta_fail", fail)
         if abs(z0[1]) >= fail:

@@ -133,7 +133,13 @@ class Trajectory:
             arrays["contact"] = self.contact
         if self.readings is not None:
             arrays["readings"] = self.readings
-        np.savez_compressed(path, **arrays)
+        from vaisdc_mj.model.provenance import write_atomic
+
+        def write(tmp: Path) -> None:
+            with tmp.open("wb") as fh:  # (a file object: numpy adds no suffix)
+                np.savez_compressed(fh, **arrays)
+
+        write_atomic(Path(path), write)
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.model.provenance import write_json
+from vaisdc_mj.model.provenance import write_json, write_text
 from vaisdc_mj.sim.scenarios import get_scenario
 from vaisdc_mj.studies.experiment import CompareConfig, run_compare
 
@@ -235,5 +235,5 @@ def audit(
         "`reduction` = 1 - MPC/PID; `ratio` = MPC/PID. Against `pid-literal` (the paper's "
         "unsaturated PID behaviour) and `pid` (a PID tuned for the MPC's own cost).\n\n"
     )
-    (out / "claims.md").write_text(header + claims_markdown(rows) + vae_md)
+    write_text(out / "claims.md", header + claims_markdown(rows) + vae_md)
     return rows

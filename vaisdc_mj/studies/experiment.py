@@ -33,6 +33,7 @@ __all__ = [
     "run_compare",
     "config_controller",
     "check_controllers",
+    "dry_run",
     "parse_controllers",
 ]
 
@@ -282,7 +283,20 @@ def check_controllers(config: CompareConfig) -> None:
     plant = make_plant(config)
     plant.check_scenario(config.scenario)  # (its control period against the plant's timestep)
     for name in config.controllers:
-        config_controller(config, name, plant)
+        dry_run(plant, config_controller(config, name, plant), config.scenario)
+
+
+def dry_run(plant: Plant, controller: Controller, scenario: Any) -> None:
+    """One control period of ``controller`` on ``plant``: what fails at the first call fails here.
+
+    A controller that cannot read the plant (a full-state model of another chain's
+    size, a sensor its design model has no row for) raises its one-line `ConfigError`
+    here, before a command writes anything; numerical trouble in that period is left
+    to the run, which reports it.
+    """
+    import dataclasses
+
+    simulate(plant, controller, dataclasses.replace(scenario, duration=scenario.dt))
 
 
 def run_compare(

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
 from vaisdc_mj.studies.stability import chain as stable_chain
 from vaisdc_mj.studies.stability import prepare
@@ -176,7 +177,7 @@ def gap_study(
     from vaisdc_mj.model.provenance import write_table
 
     write_table(out / "runs", rows)  # every run's config and metrics, flattened
-    (out / "gap.md").write_text(gap_markdown(rows, title))
+    write_text(out / "gap.md", gap_markdown(rows, title))
     _figures(rows, out, title)
     return out / "gap.md"
 

@@ -12,9 +12,14 @@ from typing import Any
 
 from vaisdc_mj.media.figures import FIGURES, plot_comparison
 from vaisdc_mj.model.design import DesignModel, ModelSet, save_design_model
+from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.scenarios import get_scenario
 from vaisdc_mj.studies.claims import audit, claims_markdown
 from vaisdc_mj.studies.experiment import CompareConfig, run_compare
+from vaisdc_mj.studies.vae.defaults import (  # (the main job's VAE settings)
+    REPORT_DATASET,
+    REPORT_VAE,
+)
 
 __all__ = ["REPORT_CONTROLLERS", "make_report", "plant_comparison"]
 
@@ -325,10 +330,6 @@ def _clamped_model(models: Sequence[Path]) -> DesignModel | None:
     return None
 
 
-# The main job's VAE settings (also make-dataset's and train-vae's defaults).
-from vaisdc_mj.studies.vae.defaults import REPORT_DATASET, REPORT_VAE  # noqa: E402
-
-
 def _epoch_progress(name: str, progress: Callable[[str], None] | None):
     """A `train_vae` callback: every 20th epoch, its rate and the time left at most."""
     import time
@@ -618,5 +619,5 @@ def make_report(
             )
         )
     path = out / "report.md"
-    path.write_text("".join(parts))
+    write_text(path, "".join(parts))
     return path

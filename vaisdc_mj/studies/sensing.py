@@ -17,6 +17,7 @@ from typing import Any
 from vaisdc_mj.controllers.kalman import SENSOR_STD
 from vaisdc_mj.model.design import STATE_SENSORS
 from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.sensors import CURVATURE
 from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_results, run_sweep
 
@@ -186,7 +187,7 @@ def sensing_study(
 
     write_table(out / "sensing", rows)
     path = out / "sensing.md"
-    path.write_text(sensing_markdown(record))
+    write_text(path, sensing_markdown(record))
     return path, record
 
 

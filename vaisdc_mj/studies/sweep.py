@@ -80,6 +80,10 @@ def _set(cfg: dict[str, Any], path: str, value: Any) -> None:
     node[keys[-1]] = value
 
 
+#: The most runs a random sweep draws.
+MAX_SAMPLES = 10**6
+
+
 def load_sweep(path: Path) -> dict[str, Any]:
     """Read and check the sweep file's structure (the runs are checked by `expand`)."""
     from vaisdc_mj.model.configtools import load_toml
@@ -88,6 +92,9 @@ def load_sweep(path: Path) -> dict[str, Any]:
     unknown = sorted(set(doc) - {"sweep", "base", "grid", "random"})
     if unknown:
         raise ConfigError(f"unknown sweep table {unknown[0]!r}; allowed: base, grid, random, sweep")
+    for table in ("sweep", "base"):  # tables, not values (a TOML `sweep = 5`)
+        if table in doc and not isinstance(doc[table], dict):
+            raise ConfigError(f"{table} = {doc[table]!r}: expected a table [{table}]")
     sweep = dict(doc.get("sweep", {}))
     mode = sweep.pop("mode", "grid")
     if mode not in ("grid", "random"):
@@ -99,10 +106,9 @@ def load_sweep(path: Path) -> dict[str, Any]:
         raise ConfigError(
             f"unknown setting sweep.{sorted(sweep)[0]}; allowed: mode, name, samples, seed"
         )
-    for key, kind in (("samples", int), ("seed", int)):
-        v = samples if key == "samples" else seed
-        if isinstance(v, bool) or not isinstance(v, kind) or v < 0:
-            raise ConfigError(f"sweep.{key}={v!r}; expected an integer >= 0")
+    for key, v, top in (("samples", samples, MAX_SAMPLES), ("seed", seed, 2**32 - 1)):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= top:
+            raise ConfigError(f"sweep.{key}={v!r}; expected an integer from 0 to {top}")
     space = doc.get("grid" if mode == "grid" else "random", {})
     if not isinstance(space, dict):
         table = "grid" if mode == "grid" else "random"

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_results, run_sweep
 
 __all__ = [
@@ -191,7 +192,7 @@ def transfer_study(
                             "nodes": len(rep["nodes"]), "base_free_nodes": free}  # fmt: skip
     write_json(out / "transfer.json", record)
     path = out / "transfer.md"
-    path.write_text(transfer_markdown(record))
+    write_text(path, transfer_markdown(record))
     return path, record
 
 
