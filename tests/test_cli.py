@@ -236,7 +236,7 @@ def test_bad_evaluate_arguments(capsys, tmp_path, args, word):
 
 
 def test_progress_off_a_terminal_is_a_few_plain_lines(capsys):
-    from vaisdc_mj.cli import _bar
+    from vaisdc_mj.cli.output import progress_bar as _bar
 
     step = _bar(100, "episodes")
     for k in range(100):

@@ -1,0 +1,77 @@
+"""Benchmarks, written as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from vaisdc_mj.cli.options import path_arg, positive_int
+from vaisdc_mj.cli.output import prepare_out, say
+from vaisdc_mj.model.errors import ConfigError
+
+
+def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
+    """Add this group's commands to ``sub``; return their handlers by command name."""
+    b = sub.add_parser("bench", help="benchmarks, written as JSON")
+    b.add_argument(
+        "what",
+        choices=["mpc", "sim", "render", "vae", "sweep", "eval", "flex", "cli"],
+        help="which benchmark",
+    )
+    b.add_argument("--episodes", type=positive_int, default=1000, help="bench eval: episodes")
+    b.add_argument("--vae", type=path_arg, default=None, help="checkpoint for `bench vae`")
+    b.add_argument(
+        "--out", type=path_arg, default=None, help="JSON file (default results/bench/WHAT.json)"
+    )
+    b.add_argument(
+        "--repeats", type=positive_int, default=3,
+        help="timing repeats (bench eval: back-to-back rounds, the median ratio reported)",
+    )  # fmt: skip
+    return {"bench": _cmd_bench}
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from vaisdc_mj.model.errors import check_can_create
+    from vaisdc_mj.model.provenance import write_json
+
+    out = args.out or Path("results/bench") / f"{args.what}.json"
+    if out.suffix != ".json":
+        raise ConfigError(f"--out {str(out)!r} must end in .json")
+    check_can_create(out, "--out")
+    if args.vae is not None and args.what != "vae":
+        raise ConfigError(f"--vae applies to `bench vae`, not `bench {args.what}`")
+    if args.what == "cli":  # (imports nothing heavy itself: it times the command line)
+        from vaisdc_mj.bench.startup import bench_cli
+
+        prepare_out(out.parent)
+        rec = bench_cli(repeats=args.repeats, progress=say)
+        write_json(out, rec)
+        print(json.dumps({k: rec[k] for k in ("ratios", "met")}, indent=2))
+        print(f"wrote {out}")
+        return 0
+    checkpoint = None
+    if args.what == "vae":
+        from vaisdc_mj.controllers.decoder import load_decoder
+        from vaisdc_mj.controllers.vae_mpc import DEFAULT_CHECKPOINT
+
+        checkpoint = str(args.vae or DEFAULT_CHECKPOINT)
+        load_decoder(checkpoint)  # a missing or broken checkpoint fails before the bench
+    from vaisdc_mj.bench import benchmarks as bench
+
+    prepare_out(out.parent)
+    if checkpoint is not None:
+        rec = bench.bench_vae(checkpoint, progress=say)
+    else:
+        run = {"mpc": bench.bench_mpc, "sim": bench.bench_sim, "render": bench.bench_render,
+               "sweep": bench.bench_sweep, "eval": bench.bench_eval,
+               "flex": bench.bench_flex}[args.what]  # fmt: skip
+        kw = {"episodes": args.episodes} if args.what == "eval" else {}
+        rec = run(repeats=args.repeats, progress=say, **kw)
+    write_json(out, rec)
+    keys = [k for k in ("results", "ratios", "met") if k in rec]
+    print(json.dumps({k: rec[k] for k in keys}, indent=2))
+    print(f"wrote {out}")
+    return 0

@@ -1,0 +1,411 @@
+"""Run controllers: compare, evaluate a suite task, render a clip and check it, the registries' list and the controller contract."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from vaisdc_mj.cli.options import (
+    PHYSICAL,
+    chain_options,
+    chain_table,
+    design_arg,
+    number_arg,
+    path_arg,
+    plant_table,
+    pool_options,
+    positive_int,
+    seed_arg,
+)
+from vaisdc_mj.cli.output import count_bar, prepare_out, progress_bar, provenance, say
+from vaisdc_mj.model.errors import ConfigError
+
+
+def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
+    """Add this group's commands to ``sub``; return their handlers by command name."""
+    c = sub.add_parser(
+        "compare", help="run controllers on one scenario; metrics, trajectories, figures"
+    )
+    c.add_argument("--scenario", default=None, help="linear, runout, constant, sinusoidal, impulse")
+    c.add_argument("--controllers", default=None, help="comma-separated, e.g. pid,lqr,mpc")
+    c.add_argument("--plant", default=None, help="plant kind: paper (default) or mujoco")
+    chain_options(c)
+    c.add_argument("--out", required=True, type=path_arg, help="output directory")
+    c.add_argument("--seed", type=seed_arg, default=None, help="seed of the random draws")
+    c.add_argument("--config", type=path_arg, default=None, help="TOML config file")
+    c.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    c.add_argument("--duration", type=number_arg, default=None,
+                   help="the scenario's length (s); default: the scenario's (10 s for the presets)")  # fmt: skip
+    c.add_argument(
+        "--design-model", type=path_arg, default=None, help="design-model file (vaisdc-mj identify)"
+    )
+    c.add_argument(
+        "--sensors", default=None,
+        help="what the estimating controllers (lqg, lqg-encoder, mpc-kf) read: encoder, chord, "
+        "base-moment, curvature-1, curvature-2, curvature-3 (these need a design model "
+        "identified from the plant), touch (the force, always read)",
+    )  # fmt: skip
+
+    e = sub.add_parser("evaluate", help="evaluate a controller as a policy on a suite task")
+    e.add_argument("--task", required=True, help="DOMAIN/TASK, e.g. soft_tool/runout_force")
+    e.add_argument("--controller", default=None, help="a controller name or 'random'")
+    e.add_argument(
+        "--controllers", default=None, help="several, comma-separated, on the same episode seeds"
+    )
+    e.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=100,
+        help="episodes per controller, the same seeds for each",
+    )
+    e.add_argument("--seed", type=seed_arg, default=0, help="seed of the episodes' draws")
+    chain_options(e)
+    e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
+    e.add_argument("--randomize", default=None,
+                   help="domain randomisation: name=kind:lo:hi,... (kinds uniform, loguniform; "
+                   "names bending_stiffness, damping_ratio, tissue_stiffness, tissue_damping, "
+                   "tissue_friction, force_scale), drawn per episode")  # fmt: skip
+    e.add_argument(
+        "--design-model", type=path_arg, default=None, help="design-model file (identify)"
+    )
+    pool_options(e, "one episode at a time through the dm_control environment (same results)")
+    e.add_argument("--out", required=True, type=path_arg, help="output folder")
+
+    v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
+    v.add_argument("--scenario", default="runout", help="scenario preset (vaisdc-mj list)")
+    v.add_argument(
+        "--controllers", default="pid,mpc", help="controllers, comma-separated: one panel each"
+    )
+    v.add_argument("--plant", default="mujoco", help="mujoco (videos need the MuJoCo plant)")
+    chain_options(v)
+    v.add_argument("--config", dest="plant_config", type=path_arg, default=None,
+                    help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
+    v.add_argument("--width", type=int, default=480, help="panel width (px)")
+    v.add_argument("--height", type=int, default=360, help="panel height (px)")
+    v.add_argument("--fps", type=float, default=30.0, help="frames per second")
+    v.add_argument("--duration", type=float, default=None, help="seconds to show (default: all)")
+    v.add_argument("--camera", default="side", help="camera: side, overview or oblique")
+    v.add_argument(
+        "--seed",
+        type=seed_arg,
+        default=None,
+        help="seed of the random draws (default: the scenario's own)",
+    )
+    v.add_argument("--preview", type=path_arg, default=None, help="also write a PNG strip here")
+    v.add_argument(
+        "--out",
+        type=path_arg,
+        default=Path("renders/disturbance.mp4"),
+        help="the mp4 file (a FILE.json sidecar beside it)",
+    )
+    v.add_argument(
+        "--design-model", type=path_arg, default=None, help="design-model file for every panel"
+    )
+
+    k = sub.add_parser(
+        "check-video",
+        help="check an mp4: frames, duration, size, not constant (expected values from the "
+        "sidecar FILE.json that render writes, unless given)",
+    )
+    k.add_argument("path", type=path_arg, help="the mp4 file")
+    k.add_argument("--frames", type=positive_int, default=None, help="expected frames")
+    k.add_argument("--width", type=positive_int, default=None, help="expected width (px)")
+    k.add_argument("--height", type=positive_int, default=None, help="expected height (px)")
+    k.add_argument("--fps", type=float, default=None, help="expected frame rate")
+
+    sub.add_parser(
+        "list", help="list the registries: controllers, plants, design models, scenarios, tasks"
+    )
+
+    cc = sub.add_parser(
+        "check-controller",
+        help="run the controller contract's checks on a registered controller (a plug-in's)",
+    )
+    cc.add_argument("controller", help="a name from `vaisdc-mj list`")
+    cc.add_argument(
+        "--duration", type=float, default=1.0, help="closed-loop runs' length, s (default 1)"
+    )
+    return {
+        "compare": _cmd_compare,
+        "evaluate": _cmd_evaluate,
+        "render": _cmd_render,
+        "check-video": _cmd_check_video,
+        "list": _cmd_list,
+        "check-controller": _cmd_check_controller,
+    }
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from vaisdc_mj.model.configtools import load_toml
+    from vaisdc_mj.studies.experiment import (
+        check_controllers,
+        config_from_mapping,
+        parse_controllers,
+        run_compare,
+    )
+
+    data = load_toml(args.config) if args.config else {}
+    ctrls = None if args.controllers is None else parse_controllers(args.controllers)
+    scenario = args.scenario
+    if scenario is None and "scenario" not in data:
+        scenario = "linear"
+    cfg = config_from_mapping(
+        data, scenario=scenario, controllers=ctrls, seed=args.seed, plant=args.plant,
+        plant_overrides=chain_table(args),
+        design_model_file=args.design_model,
+    )  # fmt: skip
+    if args.sensors is not None:
+        cfg = with_sensors(cfg, data, args, scenario)
+    if args.duration is not None:
+        import dataclasses
+
+        from vaisdc_mj.model.configtools import replace_checked
+
+        sc = replace_checked(cfg.scenario, "--duration", duration=args.duration)
+        cfg = dataclasses.replace(cfg, scenario=sc)
+    check_controllers(cfg)  # (before any write)
+    out = prepare_out(args.out)
+    provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed,
+                chain=cfg.plant_settings)  # fmt: skip
+    metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=say)
+    for name, m in metrics["controllers"].items():
+        st = m["settling_time"]
+        kept = m.get("contact_kept")
+        contact = (
+            "n/a" if kept is None else ("kept" if kept else f"lost at {m['contact_lost_at']:.3g}s")
+        )
+        print(
+            f"{name:16s} settling={'never' if st is None else f'{st:.2f}s':>8s} "
+            f"IAE={m['iae']:.4f} energy={m['energy']:.1f} stable={m['stable']} "
+            f"contact={contact} qp_failures={m['qp_failures']} ({m['termination']})"
+        )
+    print(f"wrote {out / 'metrics.json'}")
+    return 0
+
+
+def with_sensors(
+    cfg: Any, data: dict[str, Any], args: argparse.Namespace, scenario: str | None
+) -> Any:
+    """``cfg`` with ``--sensors`` set on its estimating controllers (refused if none)."""
+    # --sensors for every estimating controller of the run, each built once here: a bad
+    # or unobservable sensor set is a one-line error before anything is written.
+    from vaisdc_mj.controllers import CONTROLLERS, Estimated
+    from vaisdc_mj.model.configtools import split_list
+    from vaisdc_mj.studies.experiment import config_controller, config_from_mapping, make_plant
+
+    sensors = list(split_list("--sensors", args.sensors))
+    est = [n for n in cfg.controllers if CONTROLLERS[n].cls is Estimated]
+    if not est:
+        raise ConfigError(
+            f"--sensors {args.sensors!r} is for the estimating controllers "
+            f"({', '.join(n for n, v in CONTROLLERS.items() if v.cls is Estimated)}); none is run"
+        )
+    table = data.get("controllers", {})
+    table = {} if isinstance(table, list) else dict(table)
+    for n in est:
+        table[n] = {**dict(table.get(n, {})), "kalman": {"sensors": sensors}}
+    cfg = config_from_mapping(
+        {**data, "controllers": table}, scenario=scenario, controllers=tuple(cfg.controllers),
+        seed=args.seed, plant=args.plant, plant_overrides=chain_table(args),
+        design_model_file=args.design_model,
+    )  # fmt: skip
+    plant = make_plant(cfg)
+    for n in est:
+        config_controller(cfg, n, plant)
+    return cfg
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    import os
+
+    from vaisdc_mj.controllers import CONTROLLERS
+    from vaisdc_mj.model.errors import check_choice, check_positive
+    from vaisdc_mj.model.provenance import environment, write_json, write_table
+    from vaisdc_mj.studies.evaluate import evaluate_many, performance_profile_figure, split_task
+
+    domain, task = split_task(args.task)
+    if (args.controller is None) == (args.controllers is None):
+        raise ConfigError("give --controller NAME or --controllers A,B,...")
+    text = args.controller if args.controllers is None else args.controllers
+    from vaisdc_mj.model.configtools import split_list
+
+    names = split_list("--controllers", text)
+    if not names:
+        raise ConfigError(f"--controllers {text!r} names no controller")
+    for n in names:
+        check_choice("controller", n, ("random", *CONTROLLERS))
+    kwargs = chain_table(args)
+    physical = {k: kwargs.pop(k) for k in PHYSICAL if k in kwargs}
+    if physical:  # (the task's chain argument: ChainSettings fields beyond its own)
+        kwargs["chain"] = physical
+    if args.time_limit is not None:
+        kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
+    if args.randomize is not None:
+        from vaisdc_mj.sim.randomize import parse_randomization
+
+        kwargs["randomize"] = parse_randomization(args.randomize)
+    from vaisdc_mj.sim import suite
+
+    env = suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all
+    if args.time_limit is not None:
+        from vaisdc_mj.sim.scenarios import MAX_PERIODS
+
+        dt = env.control_timestep()
+        periods = args.time_limit / dt
+        if periods > MAX_PERIODS:  # (the scenario's own check, before any write)
+            raise ConfigError(
+                f"--time-limit {args.time_limit:g} s is {periods:.3g} control periods of "
+                f"{dt:g} s; at most {MAX_PERIODS:.0e}"
+            )
+        n = round(periods)
+        if n < 1 or abs(n * dt - args.time_limit) > 1e-9 * max(1.0, args.time_limit):
+            raise ConfigError(
+                f"--time-limit {args.time_limit:g} s is not a whole number of the task's "
+                f"{dt:g} s control periods (at least one)"
+            )
+    if args.scheduler is not None:
+        from vaisdc_mj.studies.fanout import check_scheduler
+
+        check_scheduler(args.scheduler)
+    design = design_arg(args)
+    from vaisdc_mj.studies.evaluate import check_controllers
+
+    check_controllers(domain, task, names, task_kwargs=kwargs, seed=args.seed, design=design)
+    out = prepare_out(args.out)
+    # Starts clean: no result of an earlier evaluation sits beside this one's provenance.
+    for name in ("evaluation.json", "timings.json", "performance_profile.png", "episodes.csv",
+                 "episodes.parquet"):  # fmt: skip
+        (out / name).unlink(missing_ok=True)
+    config = {
+        "task": args.task,
+        "controllers": names,
+        "episodes": args.episodes,
+        "task_kwargs": kwargs,
+    }
+    from vaisdc_mj.sim.plants import ChainSettings
+
+    chain = ChainSettings(**{k: kwargs[k] for k in ("segments", "tissue", "base", "model")
+                             if k in kwargs}, **kwargs.get("chain", {}))  # fmt: skip
+    provenance(out / "provenance.json", args, config, args.seed, chain=chain)
+    bar = progress_bar(len(names) * args.episodes, "episodes")
+
+    def prog(name: str, k: int, ret: float) -> None:
+        bar(f"{name} episode {k}/{args.episodes}: return {ret:.2f}")
+
+    res, times = evaluate_many(domain, task, names, episodes=args.episodes, seed=args.seed,
+                               task_kwargs=kwargs, progress=prog, design=design,
+                               workers=args.workers or os.cpu_count() or 1, scheduler=args.scheduler,
+                               batch=not args.no_batch)  # fmt: skip
+    res.update(environment())
+    write_json(out / "evaluation.json", res)
+    write_json(out / "timings.json", times)
+    from vaisdc_mj.studies.evaluate import episode_rows
+
+    write_table(out / "episodes", episode_rows(res))
+    fig = performance_profile_figure(res, out / "performance_profile.png")
+    from vaisdc_mj.sim.stats import iqm_text
+
+    for name, r in res["controllers"].items():
+        st = r["return"]
+        print(f"{args.task} {name}: return IQM {iqm_text(st, '.2f')}, mean {st['mean']:.2f}, "
+              f"median {st['median']:.2f}, min {st['min']:.2f}; IAE IQM {iqm_text(r['iae'])}; "
+              f"{r['ended_early']} of {st['n']} episodes ended early")  # fmt: skip
+    for pair, v in res["probability_of_improvement"].items():
+        ci = v["ci95"]
+        print(
+            f"P({pair}) = {v['value']:.3f}" + ("" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]")
+        )
+    print(f"wrote {out / 'evaluation.json'} and {fig}")
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    import time
+
+    from vaisdc_mj.media.render import RenderSettings, VideoJob, check_job, render_video
+    from vaisdc_mj.sim.gl import require_backend
+    from vaisdc_mj.sim.plants import plant_options, require_capability
+    from vaisdc_mj.sim.scenarios import get_scenario
+    from vaisdc_mj.studies.experiment import parse_controllers
+
+    require_capability(args.plant, "mjmodel", "render")
+    settings = RenderSettings(width=args.width, height=args.height, fps=args.fps,
+                              camera=args.camera, duration=args.duration)  # fmt: skip
+    names = parse_controllers(args.controllers)
+    design = design_arg(args)  # read once, before any run
+    job = VideoJob(
+        scenario=get_scenario(args.scenario, seed=args.seed),
+        controllers=names,
+        chain=plant_options(args.plant, plant_table(args), chain_table(args)),
+        settings=settings,
+        designs=() if design is None else (design,) * len(names),
+    )
+    checked = check_job(job, args.out, args.preview)  # every input, before any output
+    backend, auto = require_backend()
+    say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")
+    t0 = time.perf_counter()
+    bar = count_bar("frames")
+    path, frames = render_video(job, args.out, args.preview, progress=say, frames_done=bar,
+                                checked=checked)  # fmt: skip
+    h, w = frames[0].shape[:2]
+    video = {"frames": len(frames), "width": w, "height": h, "fps": settings.fps}
+    provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed,
+                {"video": video}, chain=job.chain)  # fmt: skip
+    clip = (
+        f"{len(frames)} frames, {w}x{h}, {settings.fps:g} fps, {len(frames) / settings.fps:.2f} s"
+    )
+    print(f"wrote {path}: {clip}, backend {backend}, {time.perf_counter() - t0:.1f} s wall")
+    return 0
+
+
+def _cmd_check_video(args: argparse.Namespace) -> int:
+    from vaisdc_mj.media.videocheck import check_video
+    from vaisdc_mj.model.errors import check_positive
+
+    want = {k: getattr(args, k) for k in ("frames", "width", "height", "fps")}
+    if any(v is None for v in want.values()):
+        side = args.path.with_suffix(".json")
+        try:
+            video = json.loads(side.read_text())["video"]
+        except (OSError, ValueError, KeyError, TypeError):
+            absent = ", ".join(f"--{k}" for k, v in want.items() if v is None)
+            raise ConfigError(
+                f"give {absent}, or keep the sidecar {str(side)!r} that render writes "
+                "(it has no readable 'video' record)"
+            ) from None
+        want = {k: video[k] if v is None else v for k, v in want.items()}
+    check_positive("--fps", want["fps"])
+    print(check_video(args.path, **want))
+    return 0
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from vaisdc_mj.controllers import CONTROLLERS
+    from vaisdc_mj.model.design import DESIGN_MODELS
+    from vaisdc_mj.sim.plants import PLANTS
+    from vaisdc_mj.sim.scenarios import SCENARIOS
+    from vaisdc_mj.sim.suite import ALL_TASKS
+
+    print("controllers:")
+    for n, v in CONTROLLERS.items():
+        print(f"  {n:18s} {v.description}")
+    print("plants:")
+    for n, e in PLANTS.items():
+        print(f"  {n:18s} {e.description}")
+    print("design models: " + ", ".join(DESIGN_MODELS))
+    print("scenarios: " + ", ".join(SCENARIOS))
+    print("suite tasks: " + ", ".join(f"{d}/{t}" for d, t in ALL_TASKS))
+    return 0
+
+
+def _cmd_check_controller(args: argparse.Namespace) -> int:
+    from vaisdc_mj.model.errors import check_positive
+    from vaisdc_mj.sim.conformance import check_controller
+
+    check_positive("--duration", args.duration)
+    report = check_controller(args.controller, duration=args.duration)
+    print(report.text())
+    return 0 if report.passed else 1
