@@ -112,8 +112,9 @@ def test_a_killed_compare_leaves_no_partial_metrics(tmp_path, monkeypatch):
     real = experiment.simulate
 
     def dies_on_second(*a, **k):
+        # Calls 1-2: each controller's dry control period (before any write); 3-4 the runs.
         calls.append(1)
-        if len(calls) == 2:
+        if len(calls) == 4:
             raise KeyboardInterrupt
         return real(*a, **k)
 
@@ -134,13 +135,15 @@ def test_a_full_disk_is_one_line(tmp_path, capsys):
     out = tmp_path / "c"
     out.mkdir()
     # /dev/full answers every write with ENOSPC: the provenance's temporary file is it.
-    (out / "provenance.json.tmp").symlink_to("/dev/full")
+    (out / ".provenance.json.partial").symlink_to("/dev/full")
     cfg = tmp_path / "c.toml"
     cfg.write_text('[scenario]\npreset = "linear"\nduration = 0.2\n')
     rc = main(["compare", "--config", str(cfg), "--controllers", "lqr", "--out", str(out)])
     err = capsys.readouterr().err.strip()
     assert rc == 1
     assert len(err.splitlines()) == 1 and "No space left on device" in err
+    assert "provenance.json" in err  # the file it was writing
+    assert not (out / ".provenance.json.partial").exists()  # its temporary removed
 
 
 def test_an_address_that_is_not_a_dask_scheduler_is_refused_quickly():
