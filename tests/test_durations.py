@@ -1,10 +1,15 @@
 """--duration on compare, gap, envelope and sensing: every run as long as asked."""
 
 import json
+import sys
+from pathlib import Path
 
 import pytest
 
 from vaisdc_mj.cli import main
+
+sys.path.insert(0, str(Path(__file__).parent))
+from mdtables import table_problems  # noqa: E402
 
 
 def test_gap_runs_last_the_duration(tmp_path):
@@ -16,6 +21,7 @@ def test_gap_runs_last_the_duration(tmp_path):
     rows = pq.read_table(out / "runs.parquet").to_pylist()
     durations = {v for r in rows for k, v in r.items() if k.endswith(".duration")}
     assert durations == {1.2}
+    assert not table_problems((out / "gap.md").read_text())
 
 
 def test_envelope_runs_last_the_duration(tmp_path):
@@ -25,6 +31,7 @@ def test_envelope_runs_last_the_duration(tmp_path):
     res = json.loads((out / "envelope.json").read_text())
     assert res["envelopes"]["lqr"]["constant"]["duration"] == 2.0
     assert res["config"]["duration"] == 2.0
+    assert not table_problems((out / "envelope.md").read_text())
 
 
 @pytest.mark.slow
@@ -36,6 +43,7 @@ def test_sensing_runs_last_the_duration(tmp_path):
 
     con = sqlite3.connect(out / "sensing.sqlite")
     cfgs = [json.loads(c) for (c,) in con.execute("select config from runs")]
+    assert not table_problems((out / "sensing.md").read_text())
     assert cfgs and {c["scenario"]["duration"] for c in cfgs} == {0.6}
 
 

@@ -2,6 +2,8 @@
 
 import json
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +21,9 @@ from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants import make_plant, plant_settings
 from vaisdc_mj.studies.identify import IdentifySettings, identify
 from vaisdc_mj.studies.linearize import analyse, buckling_onset, linearize_plant
+
+sys.path.insert(0, str(Path(__file__).parent))
+from mdtables import table_problems  # noqa: E402
 
 
 def _chain(**kw):
@@ -157,6 +162,9 @@ def test_gap_close_redesigns_and_closes_most_of_the_gap(tmp_path):
     )
     assert load_design_model(oracle["design_file"]).kind == "full-state"
     assert "is the design model's and" in (out / "gap.md").read_text()
+    # The tables it writes render (the closure's header once had an unescaped |eig|).
+    assert not table_problems((out / "gap.md").read_text())
+    assert (out / "gap.csv").is_file() and (out / "runs.parquet").is_file()
 
 
 def test_the_design_model_is_selectable_everywhere(tmp_path, capsys):

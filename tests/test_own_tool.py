@@ -2,11 +2,15 @@
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
 
 from vaisdc_mj.cli import main
+
+sys.path.insert(0, str(Path(__file__).parent))
+from mdtables import table_problems  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -83,6 +87,7 @@ def test_model_is_refused_where_no_chain_is_built(tmp_path, capsys):
 
 def _onset(out):
     text = (out / "linearize.md").read_text()
+    assert not table_problems(text)
     line = next(x for x in text.splitlines() if "Instability onset" in x)
     return float(line.split(":")[1].split("N")[0])
 
