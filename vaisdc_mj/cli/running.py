@@ -221,25 +221,52 @@ def with_sensors(
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.controllers import CONTROLLERS
-    from vaisdc_mj.model.errors import check_choice, check_positive
-    from vaisdc_mj.model.provenance import environment, write_json, write_table
-    from vaisdc_mj.studies.evaluate import evaluate_many, performance_profile_figure, split_task
+    from vaisdc_mj.studies.evaluate import (
+        EVALUATION_FILES,
+        EvaluationRequest,
+        evaluation_summary,
+        run_evaluation,
+    )
 
-    domain, task = split_task(args.task)
+    req = EvaluationRequest(
+        task=args.task, controllers=_evaluated(args), episodes=args.episodes, seed=args.seed,
+        task_kwargs=_task_kwargs(args), design=design_arg(args),
+        workers=args.workers or os.cpu_count() or 1, scheduler=args.scheduler,
+        batch=not args.no_batch,
+    )  # fmt: skip
+    req.check()
+    out = prepare_out(args.out)
+    for name in EVALUATION_FILES:  # no earlier result beside this one's provenance
+        (out / name).unlink(missing_ok=True)
+    provenance(out / "provenance.json", args, req.config(), args.seed, chain=req.chain())
+    step = progress_bar(len(req.controllers) * args.episodes, "episodes")
+    res = run_evaluation(req, out, lambda n, k, r: step(f"{n} episode {k}/{args.episodes}: "
+                                                         f"return {r:.2f}"))  # fmt: skip
+    print(evaluation_summary(res))
+    print(f"wrote {out / 'evaluation.json'} and {out / 'performance_profile.png'}")
+    return 0
+
+
+def _evaluated(args: argparse.Namespace) -> tuple[str, ...]:
+    # --controller NAME or --controllers A,B (one of them), none empty.
+    from vaisdc_mj.model.configtools import split_list
+
     if (args.controller is None) == (args.controllers is None):
         raise ConfigError("give --controller NAME or --controllers A,B,...")
     text = args.controller if args.controllers is None else args.controllers
-    from vaisdc_mj.model.configtools import split_list
-
     names = split_list("--controllers", text)
     if not names:
         raise ConfigError(f"--controllers {text!r} names no controller")
-    for n in names:
-        check_choice("controller", n, ("random", *CONTROLLERS))
+    return names
+
+
+def _task_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    # The task factory's arguments: the chain's own, its physical values as chain={...}.
+    from vaisdc_mj.model.errors import check_positive
+
     kwargs = chain_table(args)
     physical = {k: kwargs.pop(k) for k in PHYSICAL if k in kwargs}
-    if physical:  # (the task's chain argument: ChainSettings fields beyond its own)
+    if physical:
         kwargs["chain"] = physical
     if args.time_limit is not None:
         kwargs["time_limit"] = check_positive("--time-limit", args.time_limit)
@@ -247,79 +274,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         from vaisdc_mj.sim.randomize import parse_randomization
 
         kwargs["randomize"] = parse_randomization(args.randomize)
-    from vaisdc_mj.sim import suite
-
-    env = suite.load(domain, task, task_kwargs={**kwargs, "random": args.seed})  # checks it all
-    if args.time_limit is not None:
-        from vaisdc_mj.sim.scenarios import MAX_PERIODS
-
-        dt = env.control_timestep()
-        periods = args.time_limit / dt
-        if periods > MAX_PERIODS:  # (the scenario's own check, before any write)
-            raise ConfigError(
-                f"--time-limit {args.time_limit:g} s is {periods:.3g} control periods of "
-                f"{dt:g} s; at most {MAX_PERIODS:.0e}"
-            )
-        n = round(periods)
-        if n < 1 or abs(n * dt - args.time_limit) > 1e-9 * max(1.0, args.time_limit):
-            raise ConfigError(
-                f"--time-limit {args.time_limit:g} s is not a whole number of the task's "
-                f"{dt:g} s control periods (at least one)"
-            )
-    if args.scheduler is not None:
-        from vaisdc_mj.studies.fanout import check_scheduler
-
-        check_scheduler(args.scheduler)
-    design = design_arg(args)
-    from vaisdc_mj.studies.evaluate import check_controllers
-
-    check_controllers(domain, task, names, task_kwargs=kwargs, seed=args.seed, design=design)
-    out = prepare_out(args.out)
-    # Starts clean: no result of an earlier evaluation sits beside this one's provenance.
-    for name in ("evaluation.json", "timings.json", "performance_profile.png", "episodes.csv",
-                 "episodes.parquet"):  # fmt: skip
-        (out / name).unlink(missing_ok=True)
-    config = {
-        "task": args.task,
-        "controllers": names,
-        "episodes": args.episodes,
-        "task_kwargs": kwargs,
-    }
-    from vaisdc_mj.sim.plants import ChainSettings
-
-    chain = ChainSettings(**{k: kwargs[k] for k in ("segments", "tissue", "base", "model")
-                             if k in kwargs}, **kwargs.get("chain", {}))  # fmt: skip
-    provenance(out / "provenance.json", args, config, args.seed, chain=chain)
-    bar = progress_bar(len(names) * args.episodes, "episodes")
-
-    def prog(name: str, k: int, ret: float) -> None:
-        bar(f"{name} episode {k}/{args.episodes}: return {ret:.2f}")
-
-    res, times = evaluate_many(domain, task, names, episodes=args.episodes, seed=args.seed,
-                               task_kwargs=kwargs, progress=prog, design=design,
-                               workers=args.workers or os.cpu_count() or 1, scheduler=args.scheduler,
-                               batch=not args.no_batch)  # fmt: skip
-    res.update(environment())
-    write_json(out / "evaluation.json", res)
-    write_json(out / "timings.json", times)
-    from vaisdc_mj.studies.evaluate import episode_rows
-
-    write_table(out / "episodes", episode_rows(res))
-    fig = performance_profile_figure(res, out / "performance_profile.png")
-    from vaisdc_mj.sim.stats import iqm_text
-
-    for name, r in res["controllers"].items():
-        st = r["return"]
-        print(f"{args.task} {name}: return IQM {iqm_text(st, '.2f')}, mean {st['mean']:.2f}, "
-              f"median {st['median']:.2f}, min {st['min']:.2f}; IAE IQM {iqm_text(r['iae'])}; "
-              f"{r['ended_early']} of {st['n']} episodes ended early")  # fmt: skip
-    for pair, v in res["probability_of_improvement"].items():
-        ci = v["ci95"]
-        print(
-            f"P({pair}) = {v['value']:.3f}" + ("" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]")
-        )
-    print(f"wrote {out / 'evaluation.json'} and {fig}")
-    return 0
+    return kwargs
 
 
 def _cmd_render(args: argparse.Namespace) -> int:

@@ -12,7 +12,6 @@ from vaisdc_mj.cli.options import (
     chain_options,
     chain_table,
     check_env,
-    choice_list,
     design_arg,
     env_option,
     int_in,
@@ -216,67 +215,21 @@ def _cmd_tune_pid(args: argparse.Namespace) -> int:
 def _cmd_gap(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.sim.scenarios import get_scenario
-    from vaisdc_mj.studies.experiment import parse_controllers
-    from vaisdc_mj.studies.gap import gap_runs, gap_study, parse_values
+    from vaisdc_mj.studies.gap import gap_request, run_gap
 
-    get_scenario(args.scenario)
-    from vaisdc_mj.model.vocabulary import BASES, TISSUE_MODES
-    from vaisdc_mj.sim.plants import require_capability
-
-    require_capability(args.plant, "chain", "gap")
-    tissues = choice_list("--tissue", args.tissue, (*TISSUE_MODES, "contact"))
-    stiffness = parse_values(args.stiffness, float, "stiffness")
-    bases = ("clamped",) if args.base is None else choice_list("--base", args.base, BASES)
-    if args.stiffness is not None and "free" in bases:
-        raise ConfigError("--stiffness springs a clamped base; give it without --base free")
-    if args.design_model is not None and args.close:
-        raise ConfigError("--design-model and --close both set the design model; give one")
-    if args.transfer and not args.close:
-        raise ConfigError("--transfer tests the closure's redesigns on every plant; add --close")
-    if args.order != "4":
-        from vaisdc_mj.studies.identify import IdentifySettings, check_order
-
-        if not args.close:
-            raise ConfigError(
-                f"--order {args.order!r} sets the closure's design model; add --close"
-            )
-        check_order(args.order, IdentifySettings())
-        others = [c for c in parse_controllers(args.controllers) if c != "lqr"]
-        if others:
-            raise ConfigError(
-                f"--order {args.order!r}: only lqr designs on a model of another order than 4; "
-                f"drop {', '.join(others)} from --controllers"
-            )
-    runs = gap_runs(
-        args.scenario, parse_controllers(args.controllers), parse_values(args.segments, int, "segments"),
-        design_file=None if args.design_model is None else str(args.design_model),
-        plant=args.plant, bases=bases, base_stiffness=stiffness,
-        tissue_stiffness=parse_values(args.tissue_stiffness, float, "tissue-stiffness"),
-        friction=parse_values(args.friction, float, "friction"), tissues=tissues, seed=args.seed,
-        model=None if args.model is None else str(args.model), duration=args.duration,
+    text = {k: getattr(args, k) for k in ("scenario", "controllers", "segments", "plant",
+                                          "tissue", "base", "stiffness", "tissue_stiffness",
+                                          "friction", "close", "transfer", "order", "seed",
+                                          "duration")}  # fmt: skip
+    req = gap_request(
+        **text, design_file=None if args.design_model is None else str(args.design_model),
+        model=None if args.model is None else str(args.model),
     )  # fmt: skip
-    if args.transfer:
-        from vaisdc_mj.studies.gap import variant_label
-        from vaisdc_mj.studies.transfer import check_transfer
-
-        check_transfer(runs, variant_label)
     check_env(args.out / "gap.sqlite", args)
     out = prepare_out(args.out)
-    provenance(out / "provenance.json", args,
-                {"runs": runs, "close": args.close, "transfer": args.transfer}, args.seed)  # fmt: skip
-    workers = args.workers or os.cpu_count() or 1
-    title = f"{args.scenario}, {', '.join(tissues)}"
-    if args.close:
-        from vaisdc_mj.studies.gap import close_study
-
-        path, _ = close_study(
-            runs, out, title, workers=workers, progress=say, step=runs_progress(),
-            allow_env_change=args.allow_env_change, transfer=args.transfer, order=args.order,
-        )  # fmt: skip
-    else:
-        path = gap_study(runs, out, title, workers=workers, progress=runs_progress(),
-                         allow_env_change=args.allow_env_change)  # fmt: skip
+    provenance(out / "provenance.json", args, req.config(), args.seed)
+    path = run_gap(req, out, workers=args.workers or os.cpu_count() or 1, progress=say,
+                   step=runs_progress(), allow_env_change=args.allow_env_change)  # fmt: skip
     print(path.read_text(), end="")
     print(f"wrote {path}")
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -377,3 +378,122 @@ def performance_profile_figure(results: dict[str, Any], path: Path) -> Path:
     fig.savefig(path, dpi=110, metadata={"Software": None})
     plt.close(fig)
     return path
+
+
+@dataclass(frozen=True)
+class EvaluationRequest:
+    """One ``evaluate`` run, decoded at the command line's edge and checked once.
+
+    Attributes:
+        task: ``"domain/task"``.
+        controllers: Registered names (``"random"`` too).
+        episodes: Episodes per controller, the same task seeds for each.
+        seed: Seed of the episodes' draws (episode ``k`` runs on `episode_seed`).
+        task_kwargs: The task factory's arguments (``segments``, ``time_limit``,
+            ``randomize``, ``chain``, ...).
+        design: The design model every controller is designed on (None: the task's).
+        workers: Local processes.
+        scheduler: A Dask scheduler's address, or None.
+        batch: Episodes stepped together through ``mujoco.batch`` (the same results).
+    """
+
+    task: str
+    controllers: tuple[str, ...]
+    episodes: int = 100
+    seed: int = 0
+    task_kwargs: dict[str, Any] = field(default_factory=dict)
+    design: DesignModel | None = None
+    workers: int = 1
+    scheduler: str | None = None
+    batch: bool = True
+
+    def check(self) -> None:
+        """Refuse, in one line and before any write, what the run would fail on."""
+        from vaisdc_mj.controllers import CONTROLLERS
+        from vaisdc_mj.sim import suite
+        from vaisdc_mj.sim.scenarios import MAX_PERIODS
+
+        domain, task = split_task(self.task)
+        for n in self.controllers:
+            check_choice("controller", n, ("random", *CONTROLLERS))
+        env = suite.load(domain, task, task_kwargs={**self.task_kwargs, "random": self.seed})
+        limit = self.task_kwargs.get("time_limit")
+        if limit is not None:
+            dt = env.control_timestep()
+            n = round(limit / dt)
+            if limit / dt > MAX_PERIODS:  # (the scenario's own check, before any write)
+                raise ConfigError(
+                    f"--time-limit {limit:g} s is {limit / dt:.3g} control periods of "
+                    f"{dt:g} s; at most {MAX_PERIODS:.0e}"
+                )
+            if n < 1 or abs(n * dt - limit) > 1e-9 * max(1.0, limit):
+                raise ConfigError(
+                    f"--time-limit {limit:g} s is not a whole number of the task's "
+                    f"{dt:g} s control periods (at least one)"
+                )
+        if self.scheduler is not None:
+            from vaisdc_mj.studies.fanout import check_scheduler
+
+            check_scheduler(self.scheduler)
+        check_controllers(domain, task, self.controllers, task_kwargs=self.task_kwargs,
+                          seed=self.seed, design=self.design)  # fmt: skip
+
+    def chain(self) -> Any:
+        """The `ChainSettings` the task builds (for provenance's chain record)."""
+        from vaisdc_mj.sim.plants import ChainSettings
+
+        kw = self.task_kwargs
+        own = {k: kw[k] for k in ("segments", "tissue", "base", "model") if k in kw}
+        return ChainSettings(**own, **kw.get("chain", {}))
+
+    def config(self) -> dict[str, Any]:
+        """What provenance records of the request."""
+        return {"task": self.task, "controllers": list(self.controllers),
+                "episodes": self.episodes, "task_kwargs": self.task_kwargs}  # fmt: skip
+
+
+#: What `run_evaluation` writes (an earlier run's are removed first).
+EVALUATION_FILES = ("evaluation.json", "timings.json", "performance_profile.png", "episodes.csv",
+                    "episodes.parquet")  # fmt: skip
+
+
+def run_evaluation(
+    req: EvaluationRequest,
+    out: Path,
+    progress: Callable[[str, int, float], None] | None = None,
+) -> dict[str, Any]:
+    """Run ``req`` and write its record, timings, per-episode table and profile into ``out``.
+
+    Returns the record (`evaluate_many`'s, with the environment).
+    """
+    from vaisdc_mj.model.provenance import environment, write_json, write_table
+
+    domain, task = split_task(req.task)
+    res, times = evaluate_many(domain, task, req.controllers, episodes=req.episodes,
+                               seed=req.seed, task_kwargs=req.task_kwargs, progress=progress,
+                               design=req.design, workers=req.workers, scheduler=req.scheduler,
+                               batch=req.batch)  # fmt: skip
+    res.update(environment())
+    write_json(out / "evaluation.json", res)
+    write_json(out / "timings.json", times)
+    write_table(out / "episodes", episode_rows(res))
+    performance_profile_figure(res, out / "performance_profile.png")
+    return res
+
+
+def evaluation_summary(res: Mapping[str, Any]) -> str:
+    """The lines ``evaluate`` prints: each controller's returns and IAE, the P(a > b)."""
+    from vaisdc_mj.sim.stats import iqm_text
+
+    lines = []
+    for name, r in res["controllers"].items():
+        st = r["return"]
+        ret = f"return IQM {iqm_text(st, '.2f')}, mean {st['mean']:.2f}, median "
+        ret += f"{st['median']:.2f}, min {st['min']:.2f}"
+        ended = f"{r['ended_early']} of {st['n']} episodes ended early"
+        lines.append(f"{res['task']} {name}: {ret}; IAE IQM {iqm_text(r['iae'])}; {ended}")
+    for pair, v in res["probability_of_improvement"].items():
+        ci = v["ci95"]
+        tail = "" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]"
+        lines.append(f"P({pair}) = {v['value']:.3f}{tail}")
+    return "\n".join(lines)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -557,3 +558,119 @@ def close_study(
         with md.open("a") as fh:
             fh.write("\n" + tmd.read_text())
     return md, rows
+
+
+@dataclass(frozen=True)
+class GapRequest:
+    """One ``gap`` study, decoded and checked: its runs and what to do with them.
+
+    Attributes:
+        runs: The run configs (`gap_runs`), every one checked.
+        title: The tables' title.
+        close: Also identify, redesign and rerun (`close_study`).
+        transfer: With ``close``, each redesign on every plant.
+        order: The redesign's model order (``"4"``, ``"auto"``, ...).
+    """
+
+    runs: list[dict[str, Any]]
+    title: str
+    close: bool = False
+    transfer: bool = False
+    order: str = "4"
+
+    def config(self) -> dict[str, Any]:
+        """What provenance records of the request."""
+        return {"runs": self.runs, "close": self.close, "transfer": self.transfer}
+
+
+def gap_request(
+    scenario: str,
+    controllers: str,
+    segments: str,
+    *,
+    plant: str = "mujoco",
+    tissue: str = "axial",
+    base: str | None = None,
+    stiffness: str | None = None,
+    tissue_stiffness: str | None = None,
+    friction: str | None = None,
+    design_file: str | None = None,
+    close: bool = False,
+    transfer: bool = False,
+    order: str = "4",
+    seed: int | None = None,
+    model: str | None = None,
+    duration: float | None = None,
+) -> GapRequest:
+    """The command line's ``gap`` options (comma lists as given) as a checked `GapRequest`.
+
+    Every combination the study cannot run is a one-line `ConfigError` here, before
+    any write.
+    """
+    from vaisdc_mj.model.configtools import split_list
+    from vaisdc_mj.model.errors import check_choice
+    from vaisdc_mj.model.vocabulary import BASES, TISSUE_MODES
+    from vaisdc_mj.sim.plants import require_capability
+    from vaisdc_mj.sim.scenarios import get_scenario
+    from vaisdc_mj.studies.experiment import parse_controllers
+
+    def choices(flag: str, text: str, allowed: Sequence[str]) -> tuple[str, ...]:
+        items = split_list(flag, text)
+        if not items:
+            raise ConfigError(f"{flag} {text!r} names none of: {', '.join(allowed)}")
+        return tuple(check_choice(flag, t, allowed) for t in items)
+
+    get_scenario(scenario)
+    require_capability(plant, "chain", "gap")
+    tissues = choices("--tissue", tissue, (*TISSUE_MODES, "contact"))
+    bases = ("clamped",) if base is None else choices("--base", base, BASES)
+    names = parse_controllers(controllers)
+    if stiffness is not None and "free" in bases:
+        raise ConfigError("--stiffness springs a clamped base; give it without --base free")
+    if design_file is not None and close:
+        raise ConfigError("--design-model and --close both set the design model; give one")
+    if transfer and not close:
+        raise ConfigError("--transfer tests the closure's redesigns on every plant; add --close")
+    if order != "4":
+        from vaisdc_mj.studies.identify import IdentifySettings, check_order
+
+        if not close:
+            raise ConfigError(f"--order {order!r} sets the closure's design model; add --close")
+        check_order(order, IdentifySettings())
+        others = [c for c in names if c != "lqr"]
+        if others:
+            raise ConfigError(
+                f"--order {order!r}: only lqr designs on a model of another order than 4; "
+                f"drop {', '.join(others)} from --controllers"
+            )
+    runs = gap_runs(
+        scenario, names, parse_values(segments, int, "segments"), design_file=design_file,
+        plant=plant, bases=bases, base_stiffness=parse_values(stiffness, float, "stiffness"),
+        tissue_stiffness=parse_values(tissue_stiffness, float, "tissue-stiffness"),
+        friction=parse_values(friction, float, "friction"), tissues=tissues, seed=seed,
+        model=model, duration=duration,
+    )  # fmt: skip
+    if transfer:
+        from vaisdc_mj.studies.transfer import check_transfer
+
+        check_transfer(runs, variant_label)
+    return GapRequest(runs, f"{scenario}, {', '.join(tissues)}", close, transfer, order)
+
+
+def run_gap(
+    req: GapRequest,
+    out: Path,
+    *,
+    workers: int = 1,
+    progress: Callable[[str], None] | None = None,
+    step: Callable[[int, int, str], None] | None = None,
+    allow_env_change: bool = False,
+) -> Path:
+    """Run ``req`` into ``out`` (`gap_study`, or `close_study` with ``close``); ``gap.md``."""
+    if req.close:
+        path, _ = close_study(req.runs, out, req.title, workers=workers, progress=progress,
+                              step=step, allow_env_change=allow_env_change,
+                              transfer=req.transfer, order=req.order)  # fmt: skip
+        return path
+    return gap_study(req.runs, out, req.title, workers=workers, progress=step,
+                     allow_env_change=allow_env_change)  # fmt: skip
