@@ -69,72 +69,31 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
 
 
 def _cmd_linearize(args: argparse.Namespace) -> int:
-    from vaisdc_mj.controllers import make_controller
-    from vaisdc_mj.model.design import PaperDesignModel
-    from vaisdc_mj.model.provenance import write_json
     from vaisdc_mj.sim.plants import make_plant, plant_options, require_capability
     from vaisdc_mj.studies.experiment import parse_controllers
     from vaisdc_mj.studies.gap import parse_values
-    from vaisdc_mj.studies.linearize import (
-        analyse,
-        band,
-        band_markdown,
-        buckling_onset,
-        check_forces,
-        full_state_rows,
-        linearize_markdown,
-        linearize_plant,
-        observability_markdown,
-        observability_report,
-    )
+    from vaisdc_mj.studies.linearize import linearize_request, run_linearize
 
     require_capability(args.plant, "mjmodel", "linearize")
-    forces = check_forces(parse_values("1,2,3,4" if args.forces is None else args.forces, float,
-                                       "forces"))  # fmt: skip
-    names = parse_controllers(args.controllers)
+    forces = parse_values("1,2,3,4" if args.forces is None else args.forces, float, "forces")
     settings = plant_options(args.plant, plant_table(args), chain_table(args))
-    plant = make_plant(args.plant, settings)
-    plant.check_forces(forces)
-    given = design_arg(args)
-    paper = PaperDesignModel(plant.design_params)
-    ctrls = {n: make_controller(n, given or paper, 0.02) for n in names}
+    req = linearize_request(
+        make_plant(args.plant, settings), {"kind": args.plant, **plant_table(args),
+                                           **chain_table(args)},
+        forces, parse_controllers(args.controllers), grid=args.grid,
+        save_model=args.save_model, design=design_arg(args), design_file=args.design_model,
+    )  # fmt: skip
     out = prepare_out(args.out)
-    config = {"plant": settings, "forces": forces, "controllers": names, "grid": args.grid,
-              "design_model": args.design_model, "save_model": args.save_model}  # fmt: skip
+    config = {
+        "plant": settings,
+        "forces": req.forces,
+        "controllers": list(req.controllers),
+        "grid": args.grid,
+        "design_model": args.design_model,
+        "save_model": args.save_model,
+    }
     provenance(out / "provenance.json", args, config, None, chain=settings)
-    rows, maps = [], []
-    for f in forces:
-        say(f"linearising at f = {f:g} N")
-        lin = linearize_plant(plant, f)
-        rows.append(analyse(lin, paper, ctrls))
-        maps.append((f, lin.A, full_state_rows(lin, plant)))
-    onset = buckling_onset(plant, 0.05, 2.0 * max(forces))
-    title = f"MuJoCo N = {plant.layout.segments}, {settings.base} base, {settings.tissue}"
-    seen = observability_report(maps)
-    fine = None
-    if args.grid and max(forces) > min(forces):
-        say(f"the fine grid: {args.grid} forces from {min(forces):g} to {max(forces):g} N")
-        fine = band(plant, min(forces), max(forces), n=args.grid, gains=ctrls)
-    if args.save_model:
-        from vaisdc_mj.model.design import save_design_model
-        from vaisdc_mj.model.provenance import code_revision, config_hash, versions
-        from vaisdc_mj.studies.linearize import force_grid, full_state_model
-
-        plant_cfg = {"kind": args.plant, **chain_table(args)}
-        lo, hi = min(forces), max(forces)  # (one force: a model of that force alone)
-        nodes = force_grid(plant, lo, hi, max(args.grid, 2))[0] if hi > lo else [lo]
-        say(f"the full-state model: {len(nodes)} forces from {min(forces):g} to {max(forces):g} N")
-        meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "versions": versions(),
-                "code": code_revision()}  # fmt: skip
-        save_design_model(full_state_model(plant, nodes, 0.02, meta), out / "full_state_model.json")
-    write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows,
-                                        "band": fine, "observability": seen})  # fmt: skip
-    md = linearize_markdown(rows, title, onset)
-    if fine is not None:
-        md += "\n" + band_markdown(fine, title)
-    md += "\n" + observability_markdown(seen, title)
-    write_text(out / "linearize.md", md)
-    print(md, end="")
+    print(run_linearize(req, out, say), end="")
     return 0
 
 

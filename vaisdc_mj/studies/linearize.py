@@ -677,3 +677,102 @@ def check_forces(forces: Sequence[float]) -> tuple[float, ...]:
         dup = next(v for v in out if out.count(v) > 1)
         raise ConfigError(f"forces {list(forces)!r} name {dup:g} N twice; give each once")
     return out
+
+
+@dataclass(frozen=True)
+class LinearizeRequest:
+    """One ``linearize`` run, decoded and checked.
+
+    Attributes:
+        plant: The plant (a MuJoCo chain), built once.
+        plant_config: Its ``[plant]`` table (kind and fields), for the saved model's meta.
+        forces: The forces to linearise at (N).
+        controllers: Controller name -> the controller whose closed loop is reported.
+        grid: Forces of the fine grid (0: none).
+        save_model: Also write the full-state model over the grid.
+        design_file: The file the controllers were designed on (None: the paper model).
+    """
+
+    plant: Any
+    plant_config: dict[str, Any]
+    forces: tuple[float, ...]
+    controllers: dict[str, Any]
+    grid: int = 200
+    save_model: bool = False
+    design_file: str | None = None
+
+
+def linearize_request(
+    plant: Any,
+    plant_config: dict[str, Any],
+    forces: Sequence[float],
+    controllers: Sequence[str],
+    *,
+    grid: int = 200,
+    save_model: bool = False,
+    design: Any = None,
+    design_file: str | None = None,
+) -> LinearizeRequest:
+    """Check ``forces`` on ``plant`` and build each controller (on ``design`` or the paper's)."""
+    from vaisdc_mj.controllers import make_controller
+
+    forces = check_forces(forces)
+    plant.check_forces(forces)
+    paper = PaperDesignModel(plant.design_params)
+    ctrls = {n: make_controller(n, design or paper, 0.02) for n in controllers}
+    return LinearizeRequest(plant, dict(plant_config), forces, ctrls, grid, save_model, design_file)
+
+
+def run_linearize(
+    req: LinearizeRequest, out: Any, progress: Callable[[str], None] | None = None
+) -> str:
+    """Linearise, analyse and write ``linearize.json`` and ``linearize.md`` (returned) in ``out``.
+
+    With ``save_model`` also ``full_state_model.json``: the plant's full linearisation
+    over the grid (the oracle's design model).
+    """
+    from vaisdc_mj.model.provenance import write_json, write_text
+
+    say = progress or (lambda _m: None)
+    plant, forces = req.plant, req.forces
+    paper = PaperDesignModel(plant.design_params)
+    rows, maps = [], []
+    for f in forces:
+        say(f"linearising at f = {f:g} N")
+        lin = linearize_plant(plant, f)
+        rows.append(analyse(lin, paper, req.controllers))
+        maps.append((f, lin.A, full_state_rows(lin, plant)))
+    onset = buckling_onset(plant, 0.05, 2.0 * max(forces))
+    s = plant.settings
+    title = f"MuJoCo N = {plant.layout.segments}, {s.base} base, {s.tissue}"
+    seen = observability_report(maps)
+    fine = None
+    lo, hi = min(forces), max(forces)
+    if req.grid and hi > lo:
+        say(f"the fine grid: {req.grid} forces from {lo:g} to {hi:g} N")
+        fine = band(plant, lo, hi, n=req.grid, gains=req.controllers)
+    if req.save_model:
+        _save_full_state(req, out, say)
+    config = {"plant": s, "forces": forces, "controllers": list(req.controllers),
+              "grid": req.grid, "design_model": req.design_file, "save_model": req.save_model}  # fmt: skip
+    write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows,
+                                        "band": fine, "observability": seen})  # fmt: skip
+    md = linearize_markdown(rows, title, onset)
+    if fine is not None:
+        md += "\n" + band_markdown(fine, title)
+    md += "\n" + observability_markdown(seen, title)
+    write_text(out / "linearize.md", md)
+    return md
+
+
+def _save_full_state(req: LinearizeRequest, out: Any, say: Callable[[str], None]) -> None:
+    from vaisdc_mj.model.design import save_design_model
+    from vaisdc_mj.model.provenance import code_revision, config_hash, versions
+
+    lo, hi = min(req.forces), max(req.forces)  # (one force: a model of that force alone)
+    nodes = force_grid(req.plant, lo, hi, max(req.grid, 2))[0] if hi > lo else [lo]
+    say(f"the full-state model: {len(nodes)} forces from {lo:g} to {hi:g} N")
+    cfg = req.plant_config
+    meta = {"plant": cfg, "plant_hash": config_hash(cfg), "versions": versions(),
+            "code": code_revision()}  # fmt: skip
+    save_design_model(full_state_model(req.plant, nodes, 0.02, meta), out / "full_state_model.json")
