@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from vaisdc_mj.cli.options import (
@@ -16,8 +15,7 @@ from vaisdc_mj.cli.options import (
     plant_table,
     seed_arg,
 )
-from vaisdc_mj.cli.output import prepare_out, provenance, say, write_text
-from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.cli.output import prepare_out, provenance, say
 
 
 def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
@@ -97,120 +95,23 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     return 0
 
 
-def _identified_observability(model: Any, out: Path) -> None:
-    # Per sensor set and force node: the identified model's observability (observability.md).
-    from vaisdc_mj.model.provenance import write_json
-    from vaisdc_mj.studies.linearize import (
-        OBSERVER_SETS,
-        observability_markdown,
-        observability_report,
-    )
-
-    names = sorted({s for combo in OBSERVER_SETS for s in combo})
-    maps = []
-    for f, A in zip(model.forces, model.Ad, strict=True):
-        rows = {n: r for n in names if (r := model.output_row(n, float(f))) is not None}
-        maps.append((float(f), A, rows))
-    seen = observability_report(maps)
-    write_json(out / "observability.json", seen)
-    md = observability_markdown(seen, f"identified model, {len(maps)} forces")
-    write_text(out / "observability.md", md)
-    print(md, end="")
-
-
-def _vertex_members(args: argparse.Namespace, settings: Any) -> list[tuple[str, Any]] | None:
-    # identify --vertices: the members' chain settings, checked before anything is written.
-    if args.vertices is None:
-        return None
-    from vaisdc_mj.studies.robust import parse_vertices, vertex_settings
-
-    if args.plant != "mujoco":
-        raise ConfigError(
-            f"--vertices needs the mujoco plant (its chain's parameters); got {args.plant!r}"
-        )
-    if args.order != "4":
-        raise ConfigError(f"--vertices makes a set of 4-state models; got --order {args.order}")
-    return vertex_settings(settings, parse_vertices(args.vertices))
-
-
-def _identify_vertices(
-    members: list[tuple[str, Any]],
-    plant_cfg: dict[str, Any],
-    meta: dict[str, Any],
-    s: Any,
-    out: Path,
-) -> Any:
-    # Each member identified with the same excitation; the set; its robust design's report.
-    from vaisdc_mj.model.provenance import write_json
-    from vaisdc_mj.studies.robust import identify_set, robust_markdown, robust_report
-
-    model = identify_set(members, plant_cfg, s, meta, say)
-    say("robust LQR: one gain per force over every member")
-    report = robust_report(model, s.dt)
-    write_json(out / "robust.json", report)
-    md = robust_markdown(report)
-    write_text(out / "robust.md", md)
-    print(md, end="")
-    return model
-
-
 def _cmd_identify(args: argparse.Namespace) -> int:
-    from vaisdc_mj.model.design import save_design_model
-    from vaisdc_mj.model.provenance import code_revision, config_hash, versions
-    from vaisdc_mj.sim.plants import make_plant, plant_options
+    from vaisdc_mj.sim.plants import plant_options
     from vaisdc_mj.studies.gap import parse_values
-    from vaisdc_mj.studies.identify import IdentifySettings, check_order, identify
+    from vaisdc_mj.studies.identification import identify_request, run_identify
+    from vaisdc_mj.studies.identify import IdentifySettings
 
     kw = {"seed": args.seed}
     if args.forces is not None:
         kw["forces"] = parse_values(args.forces, float, "forces")
     s = IdentifySettings(**kw)
-    order = check_order(args.order, s)
-    chain = chain_table(args)
-    settings = plant_options(args.plant, plant_table(args), chain)
-    plant = make_plant(args.plant, settings)  # bad settings fail before any run
-    if args.plant == "mujoco":
-        plant.check_forces(s.forces)
-    members = _vertex_members(args, settings)
+    settings = plant_options(args.plant, plant_table(args), chain_table(args))
+    plant_cfg = {"kind": args.plant, **plant_table(args), **chain_table(args)}
+    req = identify_request(args.plant, settings, plant_cfg, s, order=args.order,
+                           vertices=args.vertices, grid=args.grid)  # fmt: skip
     out = prepare_out(args.out)
-    plant_cfg = {"kind": args.plant, **plant_table(args), **chain}
-    meta = {"plant": plant_cfg, "plant_hash": config_hash(plant_cfg), "seed": args.seed,
-            "versions": versions(), "code": code_revision()}  # fmt: skip
     provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed,
-                chain=settings)  # fmt: skip
-    if members:
-        model = _identify_vertices(members, plant_cfg, meta, s, out)
-    elif args.order == "4":
-        model = identify(lambda: make_plant(args.plant, settings), s, meta, progress=say)
-    else:
-        from vaisdc_mj.model.provenance import write_json
-        from vaisdc_mj.studies.identify import identify_order, order_markdown
-
-        model, table = identify_order(lambda: make_plant(args.plant, settings), order, s, meta,
-                                      progress=say)  # fmt: skip
-        write_json(out / "order.json", table)
-        write_text(out / "order.md", order_markdown(table))
-        print(order_markdown(table), end="")
-    path = save_design_model(model, out / "design_model.json")
-    if model.n_states != 4:  # (an ARX model: its fit is the order table)
-        print(f"wrote {path}")
-        return 0
-    _identified_observability(model, out)
-    if args.grid and len(model.forces) > 1:
-        from vaisdc_mj.model.provenance import write_json
-        from vaisdc_mj.studies.linearize import model_band
-
-        fine = model_band(model, args.grid)
-        write_json(out / "band.json", fine)
-        least = fine["least"]
-        print(f"controllability margin (PBH) over {len(fine['forces'])} forces: least "
-              f"{least['margin']:.3g} at {least['force']:.4g} N, "
-              f"{least['below_largest']:.3g}x below the largest")  # fmt: skip
-    for fit in model.meta.get("fit", []):
-        res = max(fit["holdout_normalised_residual"].values())
-        poles = ", ".join(f"{a:+.3g}{b:+.3g}j" for a, b in fit["poles"][:2])
-        print(
-            f"f = {fit['force']:g} N: holdout residual {res:.2e}, poles {poles}, f_eff {fit['f_eff']:+.3g} N"
-        )
-    print(f"wrote {path}")
+               chain=settings)  # fmt: skip
+    _, text = run_identify(req, out, say)
+    print(text, end="")
     return 0
