@@ -142,9 +142,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from vaisdc_mj.model.configtools import load_toml
     from vaisdc_mj.studies.experiment import (
         check_controllers,
+        compare_summary,
         config_from_mapping,
         parse_controllers,
         run_compare,
+        with_duration,
     )
 
     data = load_toml(args.config) if args.config else {}
@@ -154,34 +156,17 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         scenario = "linear"
     cfg = config_from_mapping(
         data, scenario=scenario, controllers=ctrls, seed=args.seed, plant=args.plant,
-        plant_overrides=chain_table(args),
-        design_model_file=args.design_model,
+        plant_overrides=chain_table(args), design_model_file=args.design_model,
     )  # fmt: skip
     if args.sensors is not None:
         cfg = with_sensors(cfg, data, args, scenario)
-    if args.duration is not None:
-        import dataclasses
-
-        from vaisdc_mj.model.configtools import replace_checked
-
-        sc = replace_checked(cfg.scenario, "--duration", duration=args.duration)
-        cfg = dataclasses.replace(cfg, scenario=sc)
+    cfg = with_duration(cfg, args.duration)
     check_controllers(cfg)  # (before any write)
     out = prepare_out(args.out)
     provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed,
-                chain=cfg.plant_settings)  # fmt: skip
+               chain=cfg.plant_settings)  # fmt: skip
     metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=say)
-    for name, m in metrics["controllers"].items():
-        st = m["settling_time"]
-        kept = m.get("contact_kept")
-        contact = (
-            "n/a" if kept is None else ("kept" if kept else f"lost at {m['contact_lost_at']:.3g}s")
-        )
-        print(
-            f"{name:16s} settling={'never' if st is None else f'{st:.2f}s':>8s} "
-            f"IAE={m['iae']:.4f} energy={m['energy']:.1f} stable={m['stable']} "
-            f"contact={contact} qp_failures={m['qp_failures']} ({m['termination']})"
-        )
+    print(compare_summary(metrics))
     print(f"wrote {out / 'metrics.json'}")
     return 0
 

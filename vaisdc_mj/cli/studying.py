@@ -21,7 +21,7 @@ from vaisdc_mj.cli.options import (
     positive_int,
     seed_arg,
 )
-from vaisdc_mj.cli.output import prepare_out, provenance, runs_progress, say, stages, write_text
+from vaisdc_mj.cli.output import prepare_out, provenance, runs_progress, say, stages
 from vaisdc_mj.model.errors import ConfigError
 
 
@@ -271,37 +271,14 @@ def _cmd_sensing(args: argparse.Namespace) -> int:
 
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
-    from vaisdc_mj.model.provenance import write_json
     from vaisdc_mj.sim.plants import plant_options
-    from vaisdc_mj.studies.envelope import envelope_markdown, plant_envelopes
+    from vaisdc_mj.studies.envelope import check_envelopes, plant_envelopes, write_envelopes
     from vaisdc_mj.studies.experiment import parse_controllers
 
     names = parse_controllers(args.controllers)
     settings = plant_options(args.plant, plant_table(args), chain_table(args))
-    if args.seeds < 0:
-        raise ConfigError(f"--seeds {args.seeds}; expected an integer >= 0")
     design = design_arg(args)
-    if args.duration is not None:  # (a Scenario checks it: positive, whole periods)
-        from vaisdc_mj.model.configtools import replace_checked
-        from vaisdc_mj.sim.scenarios import Scenario
-
-        sc = replace_checked(Scenario(), "--duration", duration=args.duration)
-        from vaisdc_mj.studies.envelope import BOUNDS
-
-        if sc.n_steps < BOUNDS["delay"][0]:
-            raise ConfigError(
-                f"--duration {args.duration:g}: the delay search reaches {BOUNDS['delay'][0]} "
-                f"control periods ({BOUNDS['delay'][0] * sc.dt:g} s); give at least that"
-            )
-    from vaisdc_mj.controllers import make_controller
-    from vaisdc_mj.sim.plants import make_plant
-    from vaisdc_mj.sim.scenarios import get_scenario
-    from vaisdc_mj.studies.experiment import dry_run
-
-    plant = make_plant(args.plant, settings)
-    sc = get_scenario("runout")
-    for name in names:  # every controller served by the plant, before any write
-        dry_run(plant, make_controller(name, design or plant.design_model, sc.dt), sc)
+    check_envelopes(names, args.plant, settings, design, args.duration)
     out = prepare_out(args.out)
     config = {"controllers": names, "plant": args.plant, "plant_settings": settings,
               "iterations": args.iterations, "design_model": args.design_model,
@@ -310,8 +287,5 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     title, res = plant_envelopes(names, args.plant, settings, args.iterations, progress=say,
                                  design=design, seeds=args.seeds, batch=not args.no_batch,
                                  duration=args.duration)  # fmt: skip
-    write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
-    md = envelope_markdown(res, title)
-    write_text(out / "envelope.md", md)
-    print(md, end="")
+    print(write_envelopes(out, title, res, config), end="")
     return 0

@@ -31,6 +31,7 @@ import numpy as np
 
 from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.model.design import DesignModel
+from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.metrics import compute_metrics
 from vaisdc_mj.sim.scenarios import ConstantForce, LinearForce, RunoutForce, Scenario, get_scenario
 from vaisdc_mj.sim.simulation import simulate
@@ -385,3 +386,44 @@ def plant_envelopes(
         controllers, lambda: make_plant(plant, settings), iterations, progress, design, seeds,
         chain, constant_forces, duration,
     )  # fmt: skip
+
+
+def check_envelopes(
+    controllers: Sequence[str],
+    plant: str,
+    settings: Any,
+    design: DesignModel | None = None,
+    duration: float | None = None,
+) -> None:
+    """Refuse, before any write, what `plant_envelopes` would fail on.
+
+    The duration (a whole number of periods, long enough for the delay search), and
+    each controller on the plant for one dry control period (a design model or sensor
+    the plant cannot serve).
+    """
+    from vaisdc_mj.controllers import make_controller
+    from vaisdc_mj.model.configtools import replace_checked
+    from vaisdc_mj.sim.plants import make_plant
+    from vaisdc_mj.studies.experiment import dry_run
+
+    if duration is not None:
+        sc = replace_checked(Scenario(), "--duration", duration=duration)
+        if sc.n_steps < BOUNDS["delay"][0]:
+            raise ConfigError(
+                f"--duration {duration:g}: the delay search reaches {BOUNDS['delay'][0]} "
+                f"control periods ({BOUNDS['delay'][0] * sc.dt:g} s); give at least that"
+            )
+    first = make_plant(plant, settings)
+    sc = get_scenario("runout")
+    for name in controllers:
+        dry_run(first, make_controller(name, design or first.design_model, sc.dt), sc)
+
+
+def write_envelopes(out: Any, title: str, res: dict[str, Any], config: dict[str, Any]) -> str:
+    """Write ``envelope.json`` and ``envelope.md`` (returned) into ``out``."""
+    from vaisdc_mj.model.provenance import write_json, write_text
+
+    write_json(out / "envelope.json", {"plant": title, "envelopes": res, "config": config})
+    md = envelope_markdown(res, title)
+    write_text(out / "envelope.md", md)
+    return md

@@ -34,6 +34,8 @@ __all__ = [
     "config_controller",
     "check_controllers",
     "dry_run",
+    "with_duration",
+    "compare_summary",
     "parse_controllers",
 ]
 
@@ -284,6 +286,33 @@ def check_controllers(config: CompareConfig) -> None:
     plant.check_scenario(config.scenario)  # (its control period against the plant's timestep)
     for name in config.controllers:
         dry_run(plant, config_controller(config, name, plant), config.scenario)
+
+
+def with_duration(config: CompareConfig, duration: float | None) -> CompareConfig:
+    """``config`` with its scenario ``duration`` s long (None: as it is), checked."""
+    if duration is None:
+        return config
+    import dataclasses
+
+    from vaisdc_mj.model.configtools import replace_checked
+
+    sc = replace_checked(config.scenario, "--duration", duration=duration)
+    return dataclasses.replace(config, scenario=sc)
+
+
+def compare_summary(metrics: Mapping[str, Any]) -> str:
+    """One line per controller of a `run_compare` record: settling, IAE, energy, contact."""
+    lines = []
+    for name, m in metrics["controllers"].items():
+        st = m["settling_time"]
+        kept = m.get("contact_kept")
+        lost = m.get("contact_lost_at")
+        contact = "n/a" if kept is None else ("kept" if kept else f"lost at {lost:.3g}s")
+        settle = "never" if st is None else f"{st:.2f}s"
+        lines.append(f"{name:16s} settling={settle:>8s} IAE={m['iae']:.4f} "
+                     f"energy={m['energy']:.1f} stable={m['stable']} contact={contact} "
+                     f"qp_failures={m['qp_failures']} ({m['termination']})")  # fmt: skip
+    return "\n".join(lines)
 
 
 def dry_run(plant: Plant, controller: Controller, scenario: Any) -> None:
