@@ -48,8 +48,14 @@ def test_flat_press_matches_ea_over_h_at_nu_zero():
     # stiff flex contact adds no compliance of its own.
     b = replace(flex_block(), finest=0.006, growth=2.0, poisson=0.0)
     p = flat_press(b, 0.5)
-    assert p.settled and p.warnings == 0
+    assert p.settled and p.warnings == 0 and p.chatter < 0.05
     assert 1.0 / p.ratio == pytest.approx(1.0, abs=0.05)
+
+
+def test_a_drifting_press_is_not_settled():
+    # Too short a hold for the plate to come to rest: its mean still moves.
+    b = replace(flex_block(), finest=0.006, growth=2.0, poisson=0.0)
+    assert not flat_press(b, 0.5, hold=0.02).settled
 
 
 def test_hertz_delta_inverts_hertz():

@@ -190,8 +190,11 @@ class Probe:
         dof: Degrees of freedom of the model.
         ms_per_step: Wall time of one physics step (ms).
         warnings: MuJoCo warnings raised over the run (ill-conditioning, instability).
-        settled: Whether it wandered by less than 1% of that over the last quarter (a
-            stiff contact on a light flex vertex chatters).
+        settled: Whether it stopped moving: the means of the last quarter's two halves
+            within 0.5% of the displacement. (A stiff contact on a light flex vertex
+            chatters about a steady mean: that is ``chatter``, not a drift.)
+        chatter: Peak-to-peak wander over the last quarter, a fraction of the
+            displacement (0.3% on MuJoCo 4.1 for the flat press, 1.0% on 4.2).
     """
 
     force: float
@@ -202,6 +205,7 @@ class Probe:
     ms_per_step: float
     warnings: int
     settled: bool
+    chatter: float = 0.0
 
 
 def _press(m: mujoco.MjModel, forces: tuple[float, ...], ref, hold: float) -> list[Probe]:
@@ -220,10 +224,13 @@ def _press(m: mujoco.MjModel, forces: tuple[float, ...], ref, hold: float) -> li
         ms = (time.perf_counter() - t0) / n * 1e3
         x = float(np.mean(xs)) if np.all(np.isfinite(xs)) else math.nan
         spread = float(np.ptp(xs)) if np.isfinite(x) else math.nan
+        half = len(xs) // 2
+        drift = abs(float(np.mean(xs[:half]) - np.mean(xs[half:]))) if np.isfinite(x) else math.nan
         out.append(Probe(force=f, displacement=x, reference=ref(f), ratio=x / ref(f),
                          dof=int(m.nv), ms_per_step=ms,
                          warnings=int(sum(w.number for w in d.warning)),
-                         settled=bool(spread < 0.01 * abs(x))))  # fmt: skip
+                         settled=bool(drift < 0.005 * abs(x)),
+                         chatter=spread / abs(x) if x else math.nan))  # fmt: skip
     return out
 
 
