@@ -38,3 +38,24 @@ def test_standalone_vae_steps_default_to_the_main_jobs():
     assert {k: getattr(ds, k) for k in REPORT_DATASET} == REPORT_DATASET
     tv = cmds["train-vae"].parse_args(["--data", "d", "--out", "c"])
     assert {k: getattr(tv, k) for k in REPORT_VAE} == REPORT_VAE
+
+
+def test_the_light_catalogues_equal_the_registries():
+    from vaisdc_mj.model.design import DESIGN_MODELS
+    from vaisdc_mj.model.vocabulary import DESIGN_KINDS
+    from vaisdc_mj.sim.suite import soft_tool, task_names
+
+    assert DESIGN_KINDS == tuple(DESIGN_MODELS)
+    assert task_names("soft_tool") == tuple(soft_tool.SUITE)
+
+
+def test_help_list_and_refusals_import_nothing_heavy():
+    # What `bench cli` times, here as what each answer imports (a speed-free check).
+    from vaisdc_mj.bench.startup import HEAVY, heavy_imports
+
+    for args in (["--help"], ["list"], ["compare", "--controllers", "nope", "--out", "x"],
+                 ["evaluate", "--task", "soft_tool/nope", "--controllers", "lqr", "--out", "x"],
+                 ["compare", "--seed", "-1", "--out", "x"]):  # fmt: skip
+        heavy, rc = heavy_imports(args)
+        assert rc in (0, 2) and heavy == [], (args, heavy)
+    assert "numba" in HEAVY and "mujoco" in HEAVY

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CLI_TARGETS", "HEAVY", "bench_cli"]
+__all__ = ["CLI_TARGETS", "HEAVY", "bench_cli", "heavy_imports"]
 
 #: ``--help`` within this factor of ``python -c pass`` (the median of the rounds' ratios).
 CLI_TARGETS = {"help_over_bare_python_max": 3.0}
@@ -50,7 +50,8 @@ def _time(cmd: list[str]) -> float:
     return time.perf_counter() - t0
 
 
-def _heavy(args: list[str]) -> tuple[list[str], int]:
+def heavy_imports(args: list[str]) -> tuple[list[str], int]:
+    """The heavy packages (`HEAVY`) that `vaisdc-mj ARGS` imports, and its exit status."""
     r = subprocess.run(
         [sys.executable, "-c", _PROBE % (HEAVY,), *args], capture_output=True, text=True
     )
@@ -76,7 +77,7 @@ def bench_cli(*, repeats: int = 5, progress: Callable[[str], None] | None = None
                 ratios[name].append(w / b)
         imported = {}
         for name, args in cases.items():
-            heavy, rc = _heavy(args)
+            heavy, rc = heavy_imports(args)
             imported[name] = {"heavy_imports": heavy, "exit_status": rc}
         leftover = sorted(p.name for p in Path(tmp).iterdir())
     results: dict[str, dict[str, Any]] = {}

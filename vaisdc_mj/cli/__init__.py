@@ -50,11 +50,14 @@ def refuse_bad_names(args: argparse.Namespace) -> None:
                 check_choice("controller", name, (*extra, *CONTROLLERS))
     task = getattr(args, "task", None)
     if isinstance(task, str) and task.count("/") == 1 and all(task.split("/")):
-        from vaisdc_mj.sim.suite import DOMAINS
+        from vaisdc_mj.sim.suite import DOMAINS, task_names
 
-        domain = task.split("/")[0]
+        domain, name = task.split("/")
         if domain not in DOMAINS:
             raise ConfigError(f"unknown domain {domain!r}; expected one of: {', '.join(DOMAINS)}")
+        tasks = task_names(domain)
+        if name not in tasks:
+            raise ConfigError(f"unknown task '{task}'; expected one of: {', '.join(tasks)}")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -323,21 +323,22 @@ def _cmd_check_video(args: argparse.Namespace) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
+    # Names and descriptions only: nothing a built-in entry needs is imported.
     from vaisdc_mj.controllers import CONTROLLERS
-    from vaisdc_mj.model.design import DESIGN_MODELS
+    from vaisdc_mj.model.vocabulary import DESIGN_KINDS
     from vaisdc_mj.sim.plants import PLANTS
-    from vaisdc_mj.sim.scenarios import SCENARIOS
-    from vaisdc_mj.sim.suite import ALL_TASKS
+    from vaisdc_mj.sim.presets import SCENARIOS
+    from vaisdc_mj.sim.suite import DOMAINS, task_names
 
     print("controllers:")
-    for n, v in CONTROLLERS.items():
-        print(f"  {n:18s} {v.description}")
+    for n in CONTROLLERS:
+        print(f"  {n:18s} {CONTROLLERS.describe(n)}")
     print("plants:")
-    for n, e in PLANTS.items():
-        print(f"  {n:18s} {e.description}")
-    print("design models: " + ", ".join(DESIGN_MODELS))
+    for n in PLANTS:
+        print(f"  {n:18s} {PLANTS.describe(n)}")
+    print("design models: " + ", ".join(DESIGN_KINDS))
     print("scenarios: " + ", ".join(SCENARIOS))
-    print("suite tasks: " + ", ".join(f"{d}/{t}" for d, t in ALL_TASKS))
+    print("suite tasks: " + ", ".join(f"{d}/{t}" for d in DOMAINS for t in task_names(d)))
     return 0
 
 

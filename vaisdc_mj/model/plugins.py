@@ -106,15 +106,18 @@ class _Pending:
 class Lazy:
     """A built-in entry named by ``"module:attr"``, imported on first lookup.
 
+    ``description`` (and ``names``, the names it holds, for a task domain) are known
+    before it is imported: `Registry.describe` and `Registry.names_in` read them.
+
     Example:
         >>> Registry("constant", "example.constants", {"pi": Lazy("math:pi")})["pi"] > 3
         True
     """
 
-    __slots__ = ("spec",)
+    __slots__ = ("spec", "description", "names")
 
-    def __init__(self, spec: str) -> None:
-        self.spec = spec
+    def __init__(self, spec: str, description: str = "", names: tuple[str, ...] = ()) -> None:
+        self.spec, self.description, self.names = spec, description, tuple(names)
 
 
 class Registry(MutableMapping[str, T], Generic[T]):
@@ -165,6 +168,25 @@ class Registry(MutableMapping[str, T], Generic[T]):
         if name in self._entries:
             raise ConfigError(f"{self.door} {name!r} is already registered")
         self._entries[name] = self._adapt(name, entry) if self._adapt else entry
+
+    def describe(self, name: str) -> str:
+        """The entry's one line for ``vaisdc-mj list``, without importing a built-in."""
+        self._discover()
+        value = self._entries[name]
+        if isinstance(value, Lazy):
+            return value.description
+        return str(getattr(self[name], "description", "") or "")
+
+    def names_in(self, name: str, load: Callable[[Any], Any]) -> tuple[str, ...]:
+        """The names entry ``name`` holds (a domain's tasks), without importing a built-in.
+
+        A built-in's are those its `Lazy` declares; any other's are ``load(entry)``.
+        """
+        self._discover()
+        value = self._entries[name]
+        if isinstance(value, Lazy) and value.names:
+            return value.names
+        return tuple(load(self[name]))
 
     def is_builtin(self, name: str) -> bool:
         """Whether ``name`` is one of the package's own entries."""

@@ -6,7 +6,14 @@ MuJoCo) so that the command line parses and refuses without importing it.
 
 from __future__ import annotations
 
-__all__ = ["TISSUE_MODES", "TISSUE_ALIASES", "BASES", "INTEGRATORS", "MAX_SEGMENTS"]
+__all__ = [
+    "TISSUE_MODES",
+    "TISSUE_ALIASES",
+    "BASES",
+    "INTEGRATORS",
+    "MAX_SEGMENTS",
+    "DESIGN_KINDS",
+]
 
 #: Tissue rungs: ``axial`` (the paper's: the block follows the base sideways, so the force
 #: stays along the tool axis), ``fixed`` (the block stays where the world puts it; the tip
@@ -20,3 +27,6 @@ BASES = ("clamped", "free")
 INTEGRATORS = ("RK4", "implicitfast", "implicit", "Euler")
 #: The most hinge segments a chain may have.
 MAX_SEGMENTS = 50
+#: The kinds of design model (`vaisdc_mj.model.design.DESIGN_MODELS`' keys, tested equal),
+#: for ``vaisdc-mj list`` without numpy or scipy.
+DESIGN_KINDS = ("paper", "identified", "linearized", "full-state", "model-set", "history")

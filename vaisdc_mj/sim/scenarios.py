@@ -22,7 +22,7 @@ import numpy as np
 
 from vaisdc_mj.model.configtools import from_mapping, replace_checked
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_finite, check_positive
-from vaisdc_mj.model.plugins import GROUPS, Registry
+from vaisdc_mj.sim.presets import SCENARIOS, register_scenario
 from vaisdc_mj.sim.sensors import sensor_models
 
 __all__ = [
@@ -540,63 +540,29 @@ class Scenario:
         return out
 
 
-def _linear() -> Scenario:
+def linear_preset() -> Scenario:
+    """The paper's linearly varying force ``f = a t + b`` (the ``linear`` preset)."""
     return Scenario(name="linear", force=LinearForce())
 
 
-def _runout() -> Scenario:
+def runout_preset() -> Scenario:
+    """The paper's discrete runout force (the ``runout`` preset)."""
     return Scenario(name="runout", force=RunoutForce())
 
 
-def _constant() -> Scenario:
+def constant_preset() -> Scenario:
+    """A constant force (the ``constant`` preset)."""
     return Scenario(name="constant", force=ConstantForce())
 
 
-def _sinusoidal() -> Scenario:
+def sinusoidal_preset() -> Scenario:
+    """A sinusoidal force (the ``sinusoidal`` preset)."""
     return Scenario(name="sinusoidal", force=SinusoidalForce())
 
 
-def _impulse() -> Scenario:
+def impulse_preset() -> Scenario:
+    """A train of force pulses (the ``impulse`` preset)."""
     return Scenario(name="impulse", force=ImpulseTrainForce())
-
-
-def _as_scenario_factory(name: str, obj: Any) -> Callable[[], Scenario]:
-    # A plug-in gives a Scenario or a zero-argument factory returning one.
-    if isinstance(obj, Scenario):
-        return lambda: dataclasses.replace(obj, name=obj.name or name)
-    if callable(obj):
-        return obj
-    raise ConfigError(
-        f"scenario {name!r} is a {type(obj).__name__}; expected a Scenario or a "
-        "zero-argument factory returning one"
-    )
-
-
-#: The scenario door: the presets, `register_scenario` additions and the entry points of
-#: group ``vaisdc_mj.scenarios`` (a `Scenario`, or a factory returning one).
-SCENARIOS: Registry[Callable[[], Scenario]] = Registry(
-    "scenario",
-    GROUPS["scenario"],
-    {
-        "linear": _linear,
-        "runout": _runout,
-        "constant": _constant,
-        "sinusoidal": _sinusoidal,
-        "impulse": _impulse,
-    },
-    _as_scenario_factory,
-)
-
-
-def register_scenario(name: str, scenario: Scenario | Callable[[], Scenario]) -> None:
-    """Add a scenario preset for this process (a `Scenario` or a factory returning one).
-
-    Example:
-        >>> register_scenario("steady-2n", Scenario(name="steady-2n", force=ConstantForce(2.0)))
-        >>> get_scenario("steady-2n").force(1.0)
-        2.0
-    """
-    SCENARIOS.register(name, scenario)
 
 
 def get_scenario(name: str, seed: int | None = None) -> Scenario:

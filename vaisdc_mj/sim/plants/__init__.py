@@ -17,16 +17,29 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vaisdc_mj.model.configtools import from_mapping
 from vaisdc_mj.model.errors import ConfigError, check_choice
-from vaisdc_mj.model.params import ModelParams
-from vaisdc_mj.model.plugins import GROUPS, Registry
-from vaisdc_mj.sim.plants.base import Plant, PlantState
-from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
-from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
-from vaisdc_mj.sim.plants.paper import PaperPlant, PaperPlantSettings
+from vaisdc_mj.model.plugins import GROUPS, Lazy, Registry, resolve
+
+if TYPE_CHECKING:
+    from vaisdc_mj.model.params import ModelParams
+    from vaisdc_mj.sim.plants.base import Plant
+
+# The plant classes are imported when first named (PEP 562): the registry's names and
+# descriptions need none of them, so `vaisdc-mj list` imports neither MuJoCo nor numba.
+_LAZY = {
+    "Plant": "base", "PlantState": "base", "MujocoPlant": "mujoco_plant",
+    "ChainSettings": "mujoco_model", "PaperPlant": "paper", "PaperPlantSettings": "paper",
+}  # fmt: skip
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(resolve(f"vaisdc_mj.sim.plants.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "Plant",
@@ -87,18 +100,14 @@ PLANTS: Registry[PlantEntry] = Registry(
     "plant",
     GROUPS["plant"],
     {
-        "paper": PlantEntry(
-            PaperPlantSettings,
-            lambda s, model: PaperPlant(model, s),
+        "paper": Lazy(
+            "vaisdc_mj.sim.plants.entries:PAPER",
             "the paper's nonlinear ODE (the design model itself), integrated between samples",
-            uses_model=True,
         ),
-        "mujoco": PlantEntry(
-            ChainSettings,
-            lambda s, model: MujocoPlant(s),
+        "mujoco": Lazy(
+            "vaisdc_mj.sim.plants.entries:MUJOCO",
             "the soft-tool chain of N hinge segments pressed by compliant tissue "
             "(models/soft_tool)",
-            capabilities=frozenset({"mjmodel", "chain"}),
         ),
     },
     _as_plant_entry,
@@ -118,6 +127,8 @@ def plant_settings(kind: str, values: Mapping[str, Any] | None = None) -> Any:
 
 def make_plant(kind: str, settings: Any = None, model: ModelParams | None = None) -> Plant:
     """Build a plant of ``kind`` (its default settings when ``settings`` is None)."""
+    from vaisdc_mj.model.params import ModelParams
+
     check_choice("plant", kind, PLANTS)
     entry = PLANTS[kind]
     if settings is None:

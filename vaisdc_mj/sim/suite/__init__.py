@@ -23,6 +23,7 @@ __all__ = [
     "NO_REWARD_VIZ",
     "DOMAINS",
     "register_domain",
+    "task_names",
 ]
 
 
@@ -40,8 +41,27 @@ def _as_domain(name: str, obj: Any) -> Any:
 #: The task door: domains by name (``soft_tool``), `register_domain` additions and the
 #: entry points of group ``vaisdc_mj.tasks`` (each a module with a tagged ``SUITE``).
 DOMAINS: Registry[Any] = Registry(
-    "task", GROUPS["task"], {"soft_tool": Lazy("vaisdc_mj.sim.suite.soft_tool")}, _as_domain
+    "task",
+    GROUPS["task"],
+    {
+        "soft_tool": Lazy(
+            "vaisdc_mj.sim.suite.soft_tool",
+            "the soft tool against a tissue force",
+            names=("linear_force", "runout_force", "impulse_force"),  # its SUITE's (tested)
+        )
+    },
+    _as_domain,
 )
+
+
+def task_names(domain: str) -> tuple[str, ...]:
+    """The tasks of ``domain`` (a built-in's without importing it: no MuJoCo).
+
+    Example:
+        >>> task_names("soft_tool")
+        ('linear_force', 'runout_force', 'impulse_force')
+    """
+    return DOMAINS.names_in(domain, lambda mod: tuple(mod.SUITE))
 
 
 def register_domain(name: str, domain: Any) -> None:
