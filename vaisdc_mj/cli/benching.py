@@ -18,7 +18,7 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
     b.add_argument(
         "what",
-        choices=["mpc", "sim", "render", "vae", "sweep", "eval", "flex", "cli"],
+        choices=["mpc", "sim", "render", "vae", "sweep", "eval", "flex", "cli"],  # BENCHES
         help="which benchmark",
     )
     b.add_argument("--episodes", type=positive_int, default=1000, help="bench eval: episodes")
@@ -34,6 +34,7 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    from vaisdc_mj.bench.registry import check_bench, run_bench
     from vaisdc_mj.model.errors import check_can_create
     from vaisdc_mj.model.provenance import write_json
 
@@ -41,35 +42,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if out.suffix != ".json":
         raise ConfigError(f"--out {str(out)!r} must end in .json")
     check_can_create(out, "--out")
-    if args.vae is not None and args.what != "vae":
-        raise ConfigError(f"--vae applies to `bench vae`, not `bench {args.what}`")
-    if args.what == "cli":  # (imports nothing heavy itself: it times the command line)
-        from vaisdc_mj.bench.startup import bench_cli
-
-        prepare_out(out.parent)
-        rec = bench_cli(repeats=args.repeats, progress=say)
-        write_json(out, rec)
-        print(json.dumps({k: rec[k] for k in ("ratios", "met")}, indent=2))
-        print(f"wrote {out}")
-        return 0
-    checkpoint = None
-    if args.what == "vae":
-        from vaisdc_mj.controllers.decoder import load_decoder
-        from vaisdc_mj.controllers.vae_mpc import DEFAULT_CHECKPOINT
-
-        checkpoint = str(args.vae or DEFAULT_CHECKPOINT)
-        load_decoder(checkpoint)  # a missing or broken checkpoint fails before the bench
-    from vaisdc_mj.bench import benchmarks as bench
-
+    checkpoint = check_bench(args.what, None if args.vae is None else str(args.vae))
     prepare_out(out.parent)
-    if checkpoint is not None:
-        rec = bench.bench_vae(checkpoint, progress=say)
-    else:
-        run = {"mpc": bench.bench_mpc, "sim": bench.bench_sim, "render": bench.bench_render,
-               "sweep": bench.bench_sweep, "eval": bench.bench_eval,
-               "flex": bench.bench_flex}[args.what]  # fmt: skip
-        kw = {"episodes": args.episodes} if args.what == "eval" else {}
-        rec = run(repeats=args.repeats, progress=say, **kw)
+    rec = run_bench(args.what, repeats=args.repeats, episodes=args.episodes,
+                    checkpoint=checkpoint, progress=say)  # fmt: skip
     write_json(out, rec)
     keys = [k for k in ("results", "ratios", "met") if k in rec]
     print(json.dumps({k: rec[k] for k in keys}, indent=2))

@@ -265,39 +265,29 @@ def _task_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 def _cmd_render(args: argparse.Namespace) -> int:
     import time
 
-    from vaisdc_mj.media.render import RenderSettings, VideoJob, check_job, render_video
+    from vaisdc_mj.media.render import RenderSettings, render_video, video_job, video_record
     from vaisdc_mj.sim.gl import require_backend
     from vaisdc_mj.sim.plants import plant_options, require_capability
-    from vaisdc_mj.sim.scenarios import get_scenario
     from vaisdc_mj.studies.experiment import parse_controllers
 
     require_capability(args.plant, "mjmodel", "render")
     settings = RenderSettings(width=args.width, height=args.height, fps=args.fps,
                               camera=args.camera, duration=args.duration)  # fmt: skip
-    names = parse_controllers(args.controllers)
-    design = design_arg(args)  # read once, before any run
-    job = VideoJob(
-        scenario=get_scenario(args.scenario, seed=args.seed),
-        controllers=names,
-        chain=plant_options(args.plant, plant_table(args), chain_table(args)),
-        settings=settings,
-        designs=() if design is None else (design,) * len(names),
-    )
-    checked = check_job(job, args.out, args.preview)  # every input, before any output
+    chain = plant_options(args.plant, plant_table(args), chain_table(args))
+    job, checked = video_job(args.scenario, parse_controllers(args.controllers), chain, settings,
+                             seed=args.seed, design=design_arg(args), out=args.out,
+                             preview=args.preview)  # every input, before any output  # fmt: skip
     backend, auto = require_backend()
     say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")
     t0 = time.perf_counter()
-    bar = count_bar("frames")
-    path, frames = render_video(job, args.out, args.preview, progress=say, frames_done=bar,
-                                checked=checked)  # fmt: skip
-    h, w = frames[0].shape[:2]
-    video = {"frames": len(frames), "width": w, "height": h, "fps": settings.fps}
+    path, frames = render_video(job, args.out, args.preview, progress=say,
+                                frames_done=count_bar("frames"), checked=checked)  # fmt: skip
+    v = video_record(frames, settings)
     provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed,
-                {"video": video}, chain=job.chain)  # fmt: skip
-    clip = (
-        f"{len(frames)} frames, {w}x{h}, {settings.fps:g} fps, {len(frames) / settings.fps:.2f} s"
-    )
-    print(f"wrote {path}: {clip}, backend {backend}, {time.perf_counter() - t0:.1f} s wall")
+               {"video": v}, chain=chain)  # fmt: skip
+    clip = f"{v['frames']} frames, {v['width']}x{v['height']}, {v['fps']:g} fps"
+    print(f"wrote {path}: {clip}, {v['frames'] / v['fps']:.2f} s, backend {backend}, "
+          f"{time.perf_counter() - t0:.1f} s wall")  # fmt: skip
     return 0
 
 

@@ -238,32 +238,21 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 def _cmd_sensing(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.sim.scenarios import get_scenario
-    from vaisdc_mj.studies.sensing import sensing_runs, sensing_study
+    from vaisdc_mj.studies.sensing import check_sensing, sensing_study
 
-    get_scenario(args.scenario)
     plant = {"kind": "mujoco", **plant_table(args), **chain_table(args)}
     design = None if args.design_model is None else str(args.design_model)
     oracle = None if args.oracle is None else str(args.oracle)
-    if oracle is not None:
-        from vaisdc_mj.model.design import load_design_model
-
-        if (kind := load_design_model(oracle).kind) != "full-state":
-            raise ConfigError(f"--oracle {oracle!r} is a {kind!r} model; expected a full-state "
-                              "one (vaisdc-mj linearize --save-model)")  # fmt: skip
     seeds = tuple(range(args.seeds))
-    # every run checked before any write
-    sensing_runs(plant, args.scenario, seeds, design, oracle, args.duration)
+    check_sensing(plant, args.scenario, seeds, design, oracle, args.duration)
     check_env(args.out / "sensing.sqlite", args)
     out = prepare_out(args.out)
-    provenance(out / "provenance.json", args, {"plant": plant, "scenario": args.scenario,
-                                                "seeds": args.seeds, "design_model": design,
-                                                "oracle": oracle, "duration": args.duration},
-                None)  # fmt: skip
+    config = {"plant": plant, "scenario": args.scenario, "seeds": args.seeds,
+              "design_model": design, "oracle": oracle, "duration": args.duration}  # fmt: skip
+    provenance(out / "provenance.json", args, config, None)
     path, _ = sensing_study(plant, out, scenario=args.scenario, seeds=seeds, design_file=design,
-                            oracle_file=oracle,
-                            workers=args.workers or os.cpu_count() or 1, step=runs_progress(),
-                            allow_env_change=args.allow_env_change,
+                            oracle_file=oracle, workers=args.workers or os.cpu_count() or 1,
+                            step=runs_progress(), allow_env_change=args.allow_env_change,
                             duration=args.duration)  # fmt: skip
     print(path.read_text(), end="")
     print(f"wrote {path}")

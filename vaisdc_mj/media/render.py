@@ -39,6 +39,8 @@ __all__ = [
     "write_preview",
     "check_size",
     "check_writable",
+    "video_job",
+    "video_record",
 ]
 
 _COLORS = [
@@ -452,3 +454,33 @@ def render_video(
     if preview is not None:
         write_preview(frames, Path(preview))
     return path, frames
+
+
+def video_job(
+    scenario: str,
+    controllers: tuple[str, ...],
+    chain: Any,
+    settings: RenderSettings,
+    *,
+    seed: int | None = None,
+    design: Any = None,
+    out: Path,
+    preview: Path | None = None,
+) -> tuple[VideoJob, tuple[Any, list[Any]]]:
+    """The job of one clip and its checked inputs (`check_job`), before any output."""
+    from vaisdc_mj.sim.scenarios import get_scenario
+
+    job = VideoJob(
+        scenario=get_scenario(scenario, seed=seed),
+        controllers=controllers,
+        chain=chain,
+        settings=settings,
+        designs=() if design is None else (design,) * len(controllers),
+    )
+    return job, check_job(job, out, preview)
+
+
+def video_record(frames: list[Any], settings: RenderSettings) -> dict[str, Any]:
+    """The clip's frames, size and rate (the sidecar's ``video``, what `check-video` reads)."""
+    h, w = frames[0].shape[:2]
+    return {"frames": len(frames), "width": w, "height": h, "fps": settings.fps}

@@ -239,7 +239,7 @@ def close_runs(
     """
     from vaisdc_mj.model.design import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
-    from vaisdc_mj.sim.plants import make_plant, plant_settings
+    from vaisdc_mj.sim.plants import make_plant, table_settings
     from vaisdc_mj.studies.identify import IdentifySettings, identify, identify_order
 
     s = identify_settings or IdentifySettings()
@@ -250,7 +250,7 @@ def close_runs(
         plant = dict(cfg["plant"])
         key = _variant_key(plant)
         if key not in models:
-            settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
+            settings = table_settings(plant, "mujoco")
             memo = (config_hash(plant), s, str(order))
             if memo not in _IDENTIFIED:
                 if progress:  # (the label names a base other than clamped)
@@ -300,7 +300,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
     """
     from vaisdc_mj.model.design import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
-    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.sim.plants import table_settings
     from vaisdc_mj.studies.linearize import force_grid, full_state_model
 
     files: dict[tuple[str, float, float], str] = {}
@@ -310,7 +310,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
         lo, hi = _force_range(cfg)
         key = (_variant_key(plant), lo, hi)
         if key not in files:
-            settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
+            settings = table_settings(plant, "mujoco")
             chain = stable_chain(settings)
             meta = {"plant": plant, "plant_hash": config_hash(plant), "force_range": [lo, hi],
                     "versions": versions(), "code": code_revision()}  # fmt: skip
@@ -517,14 +517,14 @@ def close_study(
 
         check_transfer(runs, variant_label)
     from vaisdc_mj.model.provenance import write_json
-    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.sim.plants import table_settings
 
     # Every run's closed loop over its scenario's forces, computed where it runs (the
     # grids built here first, for the sweep's forked workers to inherit).
     runs = [{**c, "stability": list(_force_range(c))} for c in runs]
     for plant, band in {(config_hash(c["plant"]), tuple(c["stability"])): (c["plant"], c["stability"])
                         for c in runs}.values():  # fmt: skip
-        prepare(plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"}), *band)
+        prepare(table_settings(plant, "mujoco"), *band)
     md = gap_study(runs, out, title, workers=workers, progress=step,
                    allow_env_change=allow_env_change)  # fmt: skip
     closed = close_runs(runs, out, identify_settings, progress, order)

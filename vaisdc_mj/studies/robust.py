@@ -154,7 +154,7 @@ def vertex_set(
     plant with one parameter changed, identified with the same excitation (the
     default `IdentifySettings` at that seed, whose forces must be the nominal's).
     """
-    from vaisdc_mj.sim.plants import plant_settings
+    from vaisdc_mj.sim.plants import table_settings
     from vaisdc_mj.studies.identify import IdentifySettings
 
     plant = dict(nominal.meta.get("plant") or {})
@@ -166,7 +166,7 @@ def vertex_set(
             f"the nominal model's forces {nominal.forces.tolist()} are not identify's "
             f"{list(s.forces)}: its vertices would be excited differently"
         )
-    settings = plant_settings("mujoco", {k: v for k, v in plant.items() if k != "kind"})
+    settings = table_settings(plant, "mujoco")
     members = vertex_settings(settings, vertices)
     return identify_set(members, plant, s, nominal.meta, progress, {"nominal": nominal})
 

@@ -53,6 +53,7 @@ __all__ = [
     "register_plant",
     "make_plant",
     "plant_settings",
+    "table_settings",
     "plant_options",
     "CAPABILITIES",
     "require_capability",
@@ -123,6 +124,20 @@ def plant_settings(kind: str, values: Mapping[str, Any] | None = None) -> Any:
     """The settings of plant ``kind`` built from ``values`` (checked: unknown keys refused)."""
     check_choice("plant", kind, PLANTS)
     return from_mapping(PLANTS[kind].settings, dict(values or {}), "plant")
+
+
+def table_settings(table: Mapping[str, Any], kind: str | None = None) -> Any:
+    """The settings a run's ``[plant]`` table names (its ``kind``, or ``kind``), checked.
+
+    The one way a study turns a run config's plant table back into typed settings.
+
+    Example:
+        >>> table_settings({"kind": "mujoco", "segments": 3}).segments
+        3
+    """
+    values = dict(table)
+    name = values.pop("kind", None) or kind or "paper"
+    return plant_settings(name, values)
 
 
 def make_plant(kind: str, settings: Any = None, model: ModelParams | None = None) -> Plant:
