@@ -9,13 +9,19 @@ from typing import Any
 
 from vaisdc_mj.cli.options import int_in, number_arg, path_arg, positive_int, seed_arg
 from vaisdc_mj.cli.output import prepare_out, progress_bar, provenance, say
+from vaisdc_mj.studies.vae.defaults import REPORT_DATASET as DS  # (plain values: light)
+from vaisdc_mj.studies.vae.defaults import REPORT_VAE as VAE
 
 
 def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     """Add this group's commands to ``sub``; return their handlers by command name."""
-    from vaisdc_mj.studies.vae.defaults import REPORT_DATASET as DS
-    from vaisdc_mj.studies.vae.defaults import REPORT_VAE as VAE
+    _add_make_dataset(sub)
+    _add_train_vae(sub)
+    return {"make-dataset": _cmd_make_dataset, "train-vae": _cmd_train_vae}
 
+
+def _add_make_dataset(sub: Any) -> None:
+    """The ``make-dataset`` command's options."""
     ds = sub.add_parser(
         "make-dataset", help="MPC closed-loop data for the VAE (defaults: the main job's)"
     )
@@ -30,6 +36,9 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     ds.add_argument("--plant", default="paper", help="a registered plant (default paper)")
     ds.add_argument("--segments", type=positive_int, default=None, help="chain segments N")
 
+
+def _add_train_vae(sub: Any) -> None:
+    """The ``train-vae`` command's options."""
     tv = sub.add_parser(
         "train-vae", help="train the conditional VAE on a dataset (defaults: the main job's)"
     )
@@ -48,7 +57,6 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     tv.add_argument("--beta", type=number_arg, default=VAE["beta"],
                     help=f"KL weight (default {VAE['beta']:g}; the paper's 1e-3)")  # fmt: skip
     tv.add_argument("--model", default="cvae", help="cvae (the paper's) or mlp (its decoder alone)")
-    return {"make-dataset": _cmd_make_dataset, "train-vae": _cmd_train_vae}
 
 
 def _cmd_make_dataset(args: argparse.Namespace) -> int:

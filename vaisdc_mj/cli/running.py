@@ -26,6 +26,24 @@ from vaisdc_mj.model.errors import ConfigError
 
 def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     """Add this group's commands to ``sub``; return their handlers by command name."""
+    _add_compare(sub)
+    _add_evaluate(sub)
+    _add_render(sub)
+    _add_check_video(sub)
+    _add_list(sub)
+    _add_check_controller(sub)
+    return {
+        "compare": _cmd_compare,
+        "evaluate": _cmd_evaluate,
+        "render": _cmd_render,
+        "check-video": _cmd_check_video,
+        "list": _cmd_list,
+        "check-controller": _cmd_check_controller,
+    }
+
+
+def _add_compare(sub: Any) -> None:
+    """The ``compare`` command's options."""
     c = sub.add_parser(
         "compare", help="run controllers on one scenario; metrics, trajectories, figures"
     )
@@ -49,6 +67,9 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         "identified from the plant), touch (the force, always read)",
     )  # fmt: skip
 
+
+def _add_evaluate(sub: Any) -> None:
+    """The ``evaluate`` command's options."""
     e = sub.add_parser("evaluate", help="evaluate a controller as a policy on a suite task")
     e.add_argument("--task", required=True, help="DOMAIN/TASK, e.g. soft_tool/runout_force")
     e.add_argument("--controller", default=None, help="a controller name or 'random'")
@@ -74,6 +95,9 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     pool_options(e, "one episode at a time through the dm_control environment (same results)")
     e.add_argument("--out", required=True, type=path_arg, help="output folder")
 
+
+def _add_render(sub: Any) -> None:
+    """The ``render`` command's options."""
     v = sub.add_parser("render", help="side-by-side mp4 of controllers on the MuJoCo plant")
     v.add_argument("--scenario", default="runout", help="scenario preset (vaisdc-mj list)")
     v.add_argument(
@@ -105,6 +129,9 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         "--design-model", type=path_arg, default=None, help="design-model file for every panel"
     )
 
+
+def _add_check_video(sub: Any) -> None:
+    """The ``check-video`` command's options."""
     k = sub.add_parser(
         "check-video",
         help="check an mp4: frames, duration, size, not constant (expected values from the "
@@ -116,10 +143,16 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     k.add_argument("--height", type=positive_int, default=None, help="expected height (px)")
     k.add_argument("--fps", type=float, default=None, help="expected frame rate")
 
+
+def _add_list(sub: Any) -> None:
+    """The ``list`` command's options."""
     sub.add_parser(
         "list", help="list the registries: controllers, plants, design models, scenarios, tasks"
     )
 
+
+def _add_check_controller(sub: Any) -> None:
+    """The ``check-controller`` command's options."""
     cc = sub.add_parser(
         "check-controller",
         help="run the controller contract's checks on a registered controller (a plug-in's)",
@@ -128,14 +161,6 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     cc.add_argument(
         "--duration", type=float, default=1.0, help="closed-loop runs' length, s (default 1)"
     )
-    return {
-        "compare": _cmd_compare,
-        "evaluate": _cmd_evaluate,
-        "render": _cmd_render,
-        "check-video": _cmd_check_video,
-        "list": _cmd_list,
-        "check-controller": _cmd_check_controller,
-    }
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:

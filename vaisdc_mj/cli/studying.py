@@ -27,6 +27,24 @@ from vaisdc_mj.model.errors import ConfigError
 
 def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     """Add this group's commands to ``sub``; return their handlers by command name."""
+    _add_claims(sub)
+    _add_report(sub)
+    _add_tune_pid(sub)
+    _add_gap(sub)
+    _add_sensing(sub)
+    _add_envelope(sub)
+    return {
+        "claims": _cmd_claims,
+        "report": _cmd_report,
+        "tune-pid": _cmd_tune_pid,
+        "gap": _cmd_gap,
+        "sensing": _cmd_sensing,
+        "envelope": _cmd_envelope,
+    }
+
+
+def _add_claims(sub: Any) -> None:
+    """The ``claims`` command's options."""
     a = sub.add_parser("claims", help="audit the paper's headline claims on the paper model")
     a.add_argument("--out", required=True, type=path_arg, help="output folder")
     a.add_argument(
@@ -45,6 +63,9 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         "--mlp", type=path_arg, default=None, help="an MLP checkpoint: the amortized reference"
     )
 
+
+def _add_report(sub: Any) -> None:
+    """The ``report`` command's options."""
     r = sub.add_parser("report", help="the main job: comparison, figures and claims report")
     r.add_argument("--out", type=path_arg, default=Path("results/report"), help="output folder")
     r.add_argument(
@@ -54,12 +75,18 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         help="seed of the random draws (default: the scenario's own)",
     )
 
+
+def _add_tune_pid(sub: Any) -> None:
+    """The ``tune-pid`` command's options."""
     t = sub.add_parser("tune-pid", help="rerun the fair PID tuning (about a minute)")
     t.add_argument("--out", type=path_arg, default=None, help="JSON record (default: print only)")
     t.add_argument(
         "--max-evals", type=positive_int, default=600, help="objective evaluations of the search"
     )
 
+
+def _add_gap(sub: Any) -> None:
+    """The ``gap`` command's options."""
     gp = sub.add_parser("gap", help="sim-to-model gap: paper plant against MuJoCo variants")
     gp.add_argument("--scenario", default="runout", help="scenario preset")
     gp.add_argument("--plant", default="mujoco", help="a plant with chain variants (mujoco)")
@@ -109,6 +136,9 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     )
     gp.add_argument("--out", required=True, type=path_arg, help="output folder")
 
+
+def _add_sensing(sub: Any) -> None:
+    """The ``sensing`` command's options."""
     se = sub.add_parser(
         "sensing", help="estimation gap and sensor selection: LQR on full state against LQG"
     )
@@ -130,6 +160,9 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     env_option(se)
     se.add_argument("--out", required=True, type=path_arg, help="output folder")
 
+
+def _add_envelope(sub: Any) -> None:
+    """The ``envelope`` command's options."""
     ev = sub.add_parser(
         "envelope", help="stability envelopes: force slope, runout jump, noise, delay"
     )
@@ -155,14 +188,6 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         "--no-batch", action="store_true", help="MuJoCo runs one at a time (same envelopes)"
     )
     ev.add_argument("--out", required=True, type=path_arg, help="output folder")
-    return {
-        "claims": _cmd_claims,
-        "report": _cmd_report,
-        "tune-pid": _cmd_tune_pid,
-        "gap": _cmd_gap,
-        "sensing": _cmd_sensing,
-        "envelope": _cmd_envelope,
-    }
 
 
 def _cmd_claims(args: argparse.Namespace) -> int:
