@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -168,19 +167,6 @@ def chain_table(args: argparse.Namespace) -> dict[str, Any]:
     if getattr(args, "model", None) is not None:
         table["model"] = str(args.model)
     return table
-
-
-def choice_list(flag: str, text: str, allowed: Sequence[str]) -> tuple[str, ...]:
-    """A comma-separated list of choices, each checked (one line naming a bad one)."""
-    from vaisdc_mj.model.configtools import split_list
-    from vaisdc_mj.model.errors import check_choice
-
-    items = split_list(flag, text)
-    if not items:
-        raise ConfigError(f"{flag} {text!r} names none of: {', '.join(allowed)}")
-    for t in items:
-        check_choice(flag, t, allowed)
-    return items
 
 
 def design_arg(args: argparse.Namespace) -> Any:

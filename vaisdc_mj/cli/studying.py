@@ -263,13 +263,13 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 def _cmd_sensing(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.studies.sensing import check_sensing, sensing_study
+    from vaisdc_mj.studies.sensing import sensing_runs, sensing_study
 
     plant = {"kind": "mujoco", **plant_table(args), **chain_table(args)}
     design = None if args.design_model is None else str(args.design_model)
     oracle = None if args.oracle is None else str(args.oracle)
     seeds = tuple(range(args.seeds))
-    check_sensing(plant, args.scenario, seeds, design, oracle, args.duration)
+    sensing_runs(plant, args.scenario, seeds, design, oracle, args.duration)  # (checked first)
     check_env(args.out / "sensing.sqlite", args)
     out = prepare_out(args.out)
     config = {"plant": plant, "scenario": args.scenario, "seeds": args.seeds,

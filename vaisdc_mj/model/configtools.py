@@ -10,13 +10,20 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path, PurePath
 from typing import Any, TypeVar
 
 from vaisdc_mj.model.errors import ConfigError
 
-__all__ = ["from_mapping", "replace_checked", "load_toml", "to_plain"]
+__all__ = [
+    "from_mapping",
+    "replace_checked",
+    "load_toml",
+    "to_plain",
+    "split_list",
+    "split_choices",
+]
 
 T = TypeVar("T")
 
@@ -95,6 +102,21 @@ def replace_checked(obj: T, where: str, **changes: Any) -> T:
     for k, v in changes.items():
         merged[k] = _coerce(f"{where}.{k}", v, hints[k])
     return type(obj)(**merged)
+
+
+def split_choices(flag: str, text: str, allowed: Sequence[str]) -> tuple[str, ...]:
+    """The comma-separated choices of option ``flag``, each one of ``allowed`` (checked).
+
+    Example:
+        >>> split_choices("--base", "clamped,free", ("clamped", "free"))
+        ('clamped', 'free')
+    """
+    from vaisdc_mj.model.errors import check_choice
+
+    items = split_list(flag, text)
+    if not items:
+        raise ConfigError(f"{flag} {text!r} names none of: {', '.join(allowed)}")
+    return tuple(check_choice(flag, t, allowed) for t in items)
 
 
 def split_list(flag: str, text: str) -> tuple[str, ...]:

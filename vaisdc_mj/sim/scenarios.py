@@ -36,6 +36,7 @@ __all__ = [
     "ScaledForce",
     "Scenario",
     "MAX_PERIODS",
+    "control_periods",
     "SCENARIOS",
     "register_scenario",
     "get_scenario",
@@ -430,6 +431,28 @@ FORCE_KINDS: dict[str, type[ForceProfile]] = {
 MAX_PERIODS = 10**6
 
 
+def control_periods(
+    duration: float, dt: float, what: str = "scenario.duration", per: str = "scenario.dt"
+) -> int:
+    """The whole number of control periods ``dt`` in ``duration`` (1 to `MAX_PERIODS`).
+
+    Anything else is a one-line `ConfigError` naming ``what`` and ``per``.
+
+    Example:
+        >>> control_periods(2.0, 0.02)
+        100
+    """
+    n = round(duration / dt)
+    if n > MAX_PERIODS:  # (a typo in dt, not a run: 1e-9 s would allocate 75 GiB)
+        raise ConfigError(
+            f"{what}={duration!r} over {per}={dt!r} is {n:.3g} control periods; at most "
+            f"{MAX_PERIODS:.0e}"
+        )
+    if n < 1 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
+        raise ConfigError(f"{what}={duration!r} is not an integer multiple of {per}={dt!r}")
+    return n
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything that defines one closed-loop experiment apart from plant and controller.
@@ -477,16 +500,7 @@ class Scenario:
         object.__setattr__(self, "initial_state", z0)
         dt = check_positive("scenario.dt", self.dt)
         duration = check_positive("scenario.duration", self.duration)
-        n = round(duration / dt)
-        if n > MAX_PERIODS:  # (a typo in dt, not a run: 1e-9 s would allocate 75 GiB)
-            raise ConfigError(
-                f"scenario.duration={duration!r} over scenario.dt={dt!r} is {n:.3g} control "
-                f"periods; at most {MAX_PERIODS:.0e}"
-            )
-        if n < 1 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
-            raise ConfigError(
-                f"scenario.duration={duration!r} is not an integer multiple of scenario.dt={dt!r}"
-            )
+        n = control_periods(duration, dt)
         object.__setattr__(self, "dt", dt)
         object.__setattr__(self, "duration", duration)
         noise = tuple(self.sensor_noise)

@@ -411,26 +411,15 @@ class EvaluationRequest:
         """Refuse, in one line and before any write, what the run would fail on."""
         from vaisdc_mj.controllers import CONTROLLERS
         from vaisdc_mj.sim import suite
-        from vaisdc_mj.sim.scenarios import MAX_PERIODS
+        from vaisdc_mj.sim.scenarios import control_periods
 
         domain, task = split_task(self.task)
         for n in self.controllers:
             check_choice("controller", n, ("random", *CONTROLLERS))
         env = suite.load(domain, task, task_kwargs={**self.task_kwargs, "random": self.seed})
         limit = self.task_kwargs.get("time_limit")
-        if limit is not None:
-            dt = env.control_timestep()
-            n = round(limit / dt)
-            if limit / dt > MAX_PERIODS:  # (the scenario's own check, before any write)
-                raise ConfigError(
-                    f"--time-limit {limit:g} s is {limit / dt:.3g} control periods of "
-                    f"{dt:g} s; at most {MAX_PERIODS:.0e}"
-                )
-            if n < 1 or abs(n * dt - limit) > 1e-9 * max(1.0, limit):
-                raise ConfigError(
-                    f"--time-limit {limit:g} s is not a whole number of the task's "
-                    f"{dt:g} s control periods (at least one)"
-                )
+        if limit is not None:  # (the scenario's own check, before any write)
+            control_periods(limit, env.control_timestep(), "--time-limit", "the control period")
         if self.scheduler is not None:
             from vaisdc_mj.studies.fanout import check_scheduler
 

@@ -607,23 +607,16 @@ def gap_request(
     Every combination the study cannot run is a one-line `ConfigError` here, before
     any write.
     """
-    from vaisdc_mj.model.configtools import split_list
-    from vaisdc_mj.model.errors import check_choice
+    from vaisdc_mj.model.configtools import split_choices
     from vaisdc_mj.model.vocabulary import BASES, TISSUE_MODES
     from vaisdc_mj.sim.plants import require_capability
     from vaisdc_mj.sim.scenarios import get_scenario
     from vaisdc_mj.studies.experiment import parse_controllers
 
-    def choices(flag: str, text: str, allowed: Sequence[str]) -> tuple[str, ...]:
-        items = split_list(flag, text)
-        if not items:
-            raise ConfigError(f"{flag} {text!r} names none of: {', '.join(allowed)}")
-        return tuple(check_choice(flag, t, allowed) for t in items)
-
     get_scenario(scenario)
     require_capability(plant, "chain", "gap")
-    tissues = choices("--tissue", tissue, (*TISSUE_MODES, "contact"))
-    bases = ("clamped",) if base is None else choices("--base", base, BASES)
+    tissues = split_choices("--tissue", tissue, (*TISSUE_MODES, "contact"))
+    bases = ("clamped",) if base is None else split_choices("--base", base, BASES)
     names = parse_controllers(controllers)
     if stiffness is not None and "free" in bases:
         raise ConfigError("--stiffness springs a clamped base; give it without --base free")

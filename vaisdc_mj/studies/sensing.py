@@ -58,31 +58,6 @@ def _designs(design_file: str | None, oracle_file: str | None) -> list[Design]:
     return [(label, file, _sets(file)) for label, file in out]
 
 
-def check_sensing(
-    plant: dict[str, Any],
-    scenario: str,
-    seeds: Sequence[int],
-    design_file: str | None,
-    oracle_file: str | None = None,
-    duration: float | None = None,
-) -> None:
-    """Refuse, before any write, what the study cannot run.
-
-    An oracle file that is not a full-state model, and any run it could not build
-    (`sensing_runs`).
-    """
-    from vaisdc_mj.sim.scenarios import get_scenario
-
-    get_scenario(scenario)
-    if oracle_file is not None:
-        from vaisdc_mj.model.design import load_design_model
-
-        if (kind := load_design_model(oracle_file).kind) != "full-state":
-            raise ConfigError(f"--oracle {oracle_file!r} is a {kind!r} model; expected a "
-                              "full-state one (vaisdc-mj linearize --save-model)")  # fmt: skip
-    sensing_runs(plant, scenario, seeds, design_file, oracle_file, duration)
-
-
 def sensing_runs(
     plant: dict[str, Any],
     scenario: str,
@@ -93,8 +68,20 @@ def sensing_runs(
 ) -> list[dict[str, Any]]:
     """Every (design, sensing, seed) run, each checked before any runs.
 
+    Refused in one line: an unknown scenario, an oracle file that is not a full-state
+    model, any run the study could not build.
+
     ``duration``: the runs' length (s); None: the scenario preset's.
     """
+    from vaisdc_mj.sim.scenarios import get_scenario
+
+    get_scenario(scenario)
+    if oracle_file is not None:
+        from vaisdc_mj.model.design import load_design_model
+
+        if (kind := load_design_model(oracle_file).kind) != "full-state":
+            raise ConfigError(f"--oracle {oracle_file!r} is a {kind!r} model; expected a "
+                              "full-state one (vaisdc-mj linearize --save-model)")  # fmt: skip
     return _runs(plant, scenario, seeds, _designs(design_file, oracle_file), duration)
 
 

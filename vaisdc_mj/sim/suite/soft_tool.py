@@ -376,8 +376,9 @@ def motor_controls(lay: ChainLayout, ctrlrange: np.ndarray, actions: np.ndarray)
     return np.minimum(np.maximum(actions, lo), hi)
 
 
-def _make(force_kind, time_limit, random, segments, tissue, base, environment_kwargs,
+def _make(force_kind, *, time_limit, random, segments, tissue, base, environment_kwargs,
           randomize=None, model=None, chain=None):  # fmt: skip
+    # Every task factory's arguments, by name (the factories pass their locals()).
     from vaisdc_mj.model.configtools import from_mapping
 
     extra = dict(chain or {})
@@ -405,18 +406,7 @@ def linear_force(
     chain: dict | None = None,
 ) -> control.Environment:
     """The paper's linearly varying tissue force ``f = a t + b`` (random a, b)."""
-    return _make(
-        "linear",
-        time_limit,
-        random,
-        segments,
-        tissue,
-        base,
-        environment_kwargs,
-        randomize,
-        model,
-        chain,
-    )
+    return _make("linear", **locals())
 
 
 @SUITE.add("benchmarking", "paper")
@@ -432,18 +422,7 @@ def runout_force(
     chain: dict | None = None,
 ) -> control.Environment:
     """The paper's discrete "runout" force (levels and switching times drawn)."""
-    return _make(
-        "runout",
-        time_limit,
-        random,
-        segments,
-        tissue,
-        base,
-        environment_kwargs,
-        randomize,
-        model,
-        chain,
-    )
+    return _make("runout", **locals())
 
 
 @SUITE.add("benchmarking")
@@ -459,15 +438,4 @@ def impulse_force(
     chain: dict | None = None,
 ) -> control.Environment:
     """A base force with periodic pulses (random base, amplitude, period)."""
-    return _make(
-        "impulse",
-        time_limit,
-        random,
-        segments,
-        tissue,
-        base,
-        environment_kwargs,
-        randomize,
-        model,
-        chain,
-    )
+    return _make("impulse", **locals())
