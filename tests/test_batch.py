@@ -66,13 +66,16 @@ def test_batched_runs_that_blow_up_end_as_one_at_a_time():
     # (A ramp of 2 N/s over 8 s, once here, was chaotic: 1e-12 rad in theta0 turned its
     # BADQACC at 7.84 s into a completed run, BADQPOS at 8 s or |state| > 1e6 at 7.56 s, so
     # MuJoCo 4.1's rounding decided whether a warning ended it.)
-    settings = plant_settings("mujoco", {"segments": 5, "base": "free"})
+    # The ideal force (no press to bound it) at kilonewtons: BADQACC at 0.34, 0.08 and
+    # 1.02 s, the same with theta0 moved by 1e-9 rad (implicitfast holds far smaller
+    # forces: the chain falls and its damping keeps it bounded).
+    settings = plant_settings("mujoco", {"segments": 5, "base": "free", "tissue": "ideal"})
     plant = make_plant("mujoco", settings)
     base = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=3.0)
     scs = [Scenario(initial_state=base.initial_state, duration=3.0, force=LinearForce(a=a, b=1.0))
-           for a in (8.0, 99.0)]  # fmt: skip
+           for a in (1e3, 3e3)]  # fmt: skip
     scs.append(Scenario(initial_state=base.initial_state, duration=3.0,
-                        force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 21.0))))  # fmt: skip
+                        force=RunoutForce(times=(0.0, 1.0), levels=(1.0, 1e4))))  # fmt: skip
     single = [simulate(plant, make_controller("lqr", plant.design_model, 0.02), sc) for sc in scs]
     assert all("MuJoCo warning" in tr.termination for tr in single)
     ctrls = [make_controller("lqr", plant.design_model, 0.02) for _ in scs]
@@ -108,10 +111,10 @@ def test_a_state_huge_at_a_periods_end_is_a_warning_alone_and_in_a_batch(field):
 def test_a_batch_whose_runs_all_fail_in_one_period_ends_them_all():
     # Two copies of a run that blows up: both fail in the same period, so the loop's
     # record of that period has no episode left; each still ends as it does alone.
-    settings = plant_settings("mujoco", {"segments": 5, "base": "free"})
+    settings = plant_settings("mujoco", {"segments": 5, "base": "free", "tissue": "ideal"})
     plant = make_plant("mujoco", settings)
     sc = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=3.0,
-                  force=LinearForce(a=99.0, b=1.0))  # fmt: skip
+                  force=LinearForce(a=3e3, b=1.0))  # fmt: skip
     alone = simulate(plant, make_controller("lqr", plant.design_model, 0.02), sc)
     assert "MuJoCo warning" in alone.termination
     ctrls = [make_controller("lqr", plant.design_model, 0.02) for _ in range(2)]

@@ -37,6 +37,12 @@ def test_bench_sim_judges_its_target_on_completed_runs_only():
     assert judged is None or rows[judged]["closed_loop"]["mpc"]["completed"]
     for key in rec["not_judged"]:
         assert not rows[key]["closed_loop"]["mpc"]["completed"]
+    # The default physics' target: the slower loop of the template's own N = 10 row.
+    loops = rows["N10"]["closed_loop"].values()
+    assert rows["N10"]["integrator"] == "mjINT_IMPLICITFAST" and rows["N10"]["timestep"] == 0.002
+    if all(v["completed"] for v in loops):
+        assert rec["rtf_default_physics_n10"] == min(v["real_time_factor"] for v in loops)
+        assert rec["met"]["rtf_default_physics_n10_min"] == (rec["rtf_default_physics_n10"] >= 10)
     for r in rows.values():  # each closed loop against bare mj_step, same run
         for loop in r["closed_loop"].values():
             ratio = r["bare_mj_step_per_s"] / loop["physics_steps_per_s"]

@@ -96,8 +96,8 @@ def test_identified_poles_match_the_linearisation(clamped10):
             np.linalg.eigvals(model.continuous(f)[0]),
             key=lambda p: p.real if abs(p) > 1e-6 else -1e9,
         )
-        lam = complex(*lin["dominant_poles"][0])
-        assert abs(ident - lam) <= 0.05 * abs(lam)
+        lam = complex(*lin["dominant_poles"][0])  # (either of a conjugate pair)
+        assert min(abs(ident - lam), abs(ident - lam.conjugate())) <= 0.05 * abs(lam)
 
 
 def test_a_controller_designed_from_the_file_equals_one_from_memory(tmp_path):

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import mujoco
@@ -14,7 +15,11 @@ from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
 from vaisdc_mj.sim.scenarios import ConstantForce, Scenario, get_scenario
 from vaisdc_mj.sim.simulation import simulate
 
-PAPER_LIKE = ChainSettings(segments=1, tissue="ideal", base="free", tool_mass=1e-7)
+# The model check runs RK4 (fourth order: the equations, not the integrator, are compared);
+# the default implicitfast is held to first-order convergence below.
+PAPER_LIKE = ChainSettings(
+    segments=1, tissue="ideal", base="free", tool_mass=1e-7, integrator="RK4"
+)
 
 
 class Sequence(Controller):
@@ -56,6 +61,25 @@ def test_n1_ideal_matches_paper_plant_open_loop():
     b = simulate(_paper_substep(mj), Sequence(u), sc)
     assert np.max(np.abs(a.z[:, 1])) > 0.5  # it really falls: a demanding comparison
     assert np.max(np.abs(a.z[:, 1] - b.z[:, 1])) < 1e-3
+
+
+def test_the_default_integrator_converges_to_the_paper_model_at_first_order():
+    # implicitfast (semi-implicit Euler) at the template's 2 ms and at 1 ms against the ODE:
+    # the error halves with the step, and is small at 2 ms on a fall to several radians.
+    sc = Scenario(
+        force=get_scenario("linear").force, initial_state=(0.0, 0.05, 0.0, 0.0), duration=2.0
+    )
+    u = 2.0 * np.sin(np.arange(sc.n_steps) * 0.3) * np.exp(-np.arange(sc.n_steps) / 80.0)
+    errors = []
+    for dt in (0.002, 0.001):
+        settings = dataclasses.replace(PAPER_LIKE, integrator=None, timestep=dt)
+        mj = MujocoPlant(settings)
+        assert mj.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        a = simulate(mj, Sequence(u), sc)
+        b = simulate(_paper_substep(mj), Sequence(u), sc)
+        errors.append(np.max(np.abs(a.z[:, 1] - b.z[:, 1])))
+    assert errors[0] < 0.02 * np.max(np.abs(b.z[:, 1]))
+    assert 1.7 < errors[0] / errors[1] < 2.3
 
 
 @pytest.mark.parametrize("scenario", ["linear", "runout"])
@@ -138,12 +162,14 @@ def _tip_deflection(N: int, P: float = 0.01) -> float:
     return pl.chord()[2]
 
 
-def test_static_tip_deflection_converges_to_beam_theory():
+def test_static_tip_deflection_is_beam_theorys_at_every_N():
+    # The hinge compliances integrate a tip load's (linear) moment exactly: the small
+    # deflection is P l^3 / (3 EI) at any N (what is left, 1e-5, is the elastica's own
+    # nonlinearity at P l^2 / EI = 0.01; large deflections: tests/test_beam_dynamics.py).
     EI, l, P = 0.25, 0.5, 0.01
     beam = P * l**3 / (3 * EI)
     errors = [abs(_tip_deflection(N, P) / beam - 1.0) for N in (2, 5, 20)]
-    assert errors[2] < 0.02
-    assert errors[0] > errors[1] > errors[2]
+    assert max(errors) < 1e-4, errors
 
 
 def _buckling_load(N: int) -> float:
@@ -218,7 +244,7 @@ def test_free_base_and_stiff_inner_hinges_behave_like_the_paper_model():
             tool_mass=1e-7,
         )
     )
-    single = MujocoPlant(PAPER_LIKE)
+    single = MujocoPlant(dataclasses.replace(PAPER_LIKE, integrator=None))  # one integrator
     a = simulate(chain, make_controller("mpc", chain.design_model, sc.dt), sc)
     b = simulate(single, make_controller("mpc", single.design_model, sc.dt), sc)
     assert np.max(np.abs(a.z[:, 1] - b.z[:, 1])) < 1e-3

@@ -126,7 +126,7 @@ def test_collapse_terminates():
     env = suite.load("soft_tool", "linear_force", task_kwargs={"random": 0, "time_limit": 10.0})
     ts = env.reset()
     while not ts.last():
-        ts = env.step(np.array([1.0]))  # push one way: the tool folds over
+        ts = env.step(np.array([0.0]))  # no control: past the buckling load it folds over
     assert ts.discount == 0.0 and abs(env.physics.deflection_angle()) >= np.pi / 2
 
 

@@ -174,8 +174,11 @@ def test_unreachable_scheduler(tmp_path, capsys):
 
 
 def test_gap_of_the_paper_like_chain_is_below_tolerance():
+    # RK4: the model is compared, not the integrator (the default implicitfast's first-order
+    # error alone is 1.4e-3 rad here).
     cfg = {"controller": "mpc", "gap": True,
-           "plant": {"kind": "mujoco", "segments": 1, "tissue": "ideal", "base": "free", "tool_mass": 1e-7},
+           "plant": {"kind": "mujoco", "segments": 1, "tissue": "ideal", "base": "free", "tool_mass": 1e-7,
+                     "integrator": "RK4"},
            "scenario": {"preset": "runout", "duration": 3.0}}  # fmt: skip
     res = run_one(cfg)
     assert res["status"] == "done"

@@ -10,21 +10,25 @@
 <mujoco model="soft_tool">
   <compiler angle="radian" autolimits="true"/>
   <!-- No gravity: in the paper's model the tissue force f(t) plays gravity's role. -->
-  <option timestep="0.002" integrator="RK4" gravity="0 0 0"/>
+  <!-- implicitfast takes the hinges' damping implicitly: the chain's stiff internal modes
+       are then overdamped and stable at 2 ms with no armature (README.md, item 4). -->
+  <option timestep="0.002" integrator="implicitfast" gravity="0 0 0"/>
 
   <custom>
     <!-- l: length of the flexible part, base pivot to tip (m). -->
     <numeric name="tool_length" data="0.5"/>
     <!-- EI: bending stiffness (N m^2). Euler load pi^2 EI / (4 l^2) = 2.47 N. -->
     <numeric name="bending_stiffness" data="0.25"/>
-    <!-- Damping ratio of each hinge against the tip mass pivoting about it. -->
+    <!-- The tool's first-mode damping ratio (base held): the generator gives every hinge
+         stiffness-proportional damping c = beta k with beta = 2 zeta / omega_1. -->
     <numeric name="damping_ratio" data="0.05"/>
     <!-- Base hinge stiffness (N m/rad); negative: the clamped value 2 EI / h. 0: free (the paper). -->
     <numeric name="base_stiffness" data="-1"/>
-    <!-- Mass of the flexible part, spread evenly over the segments (kg). -->
+    <!-- Mass of the flexible part, spread over the pieces in proportion to their length (kg). -->
     <numeric name="tool_mass" data="0.001"/>
-    <!-- Armature of each hinge = k (armature_time)^2: keeps internal modes below 1/armature_time. -->
-    <numeric name="armature_time" data="0.004"/>
+    <!-- Optional armature of each hinge, k (armature_time)^2: caps every mode at
+         1/armature_time (s). 0: none, every bending mode at the beam's frequency. -->
+    <numeric name="armature_time" data="0"/>
     <!-- Curvature stations (fibre Bragg gratings) along the tool, each over its k-th of the
          length: the generator writes one fixed tendon and tendonpos sensor per station
          (README.md). 0: none (the three tendons cost about 6% of an N = 10 step). -->

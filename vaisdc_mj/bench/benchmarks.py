@@ -263,7 +263,9 @@ def bench_mpc(
     }
 
 
-SIM_TARGETS = {"rtf_mpc_contact_n10_min": 200.0}
+#: The default physics (the MJCF's integrator and step) must run the closed loop at least 10x
+#: faster than real time at N = 10; 200x is the stretch goal over any physics preset.
+SIM_TARGETS = {"rtf_mpc_contact_n10_min": 200.0, "rtf_default_physics_n10_min": 10.0}
 
 
 def bench_sim(
@@ -336,13 +338,20 @@ def bench_sim(
     }
     rtf = max(judged.values(), default=None)
     best = None if rtf is None else next(k for k, v in judged.items() if v == rtf)
+    default = rows.get("N10", {}).get("closed_loop", {})
+    # The slower of LQR and MPC on the template's physics, completed runs only.
+    rtf_default = (
+        min(v["real_time_factor"] for v in default.values())
+        if default and all(v["completed"] for v in default.values())
+        else None
+    )
     return {
         "benchmark": "sim",
         "scenario": "linear",
         "tissue": "axial (each row names its rung)",
         "results": rows,
         "targets": SIM_TARGETS,
-        "judged_on": {"rtf_mpc_contact_n10_min": best},
+        "judged_on": {"rtf_mpc_contact_n10_min": best, "rtf_default_physics_n10_min": "N10"},
         "not_judged": sorted(
             k
             for k, r in rows.items()
@@ -353,8 +362,12 @@ def bench_sim(
         "met": {
             "rtf_mpc_contact_n10_min": None
             if rtf is None
-            else rtf >= SIM_TARGETS["rtf_mpc_contact_n10_min"]
+            else rtf >= SIM_TARGETS["rtf_mpc_contact_n10_min"],
+            "rtf_default_physics_n10_min": None
+            if rtf_default is None
+            else rtf_default >= SIM_TARGETS["rtf_default_physics_n10_min"],
         },
+        "rtf_default_physics_n10": rtf_default,
         **environment(),
     }
 
@@ -712,7 +725,7 @@ def bench_eval(
     }
     results["suite"] = suite
     return {"benchmark": "eval", "results": results, "ratios": ratios, "targets": EVAL_TARGETS,
-            "met": met, "setup": {"plant": "mujoco N = 10, contact, RK4 2 ms", "cpus": os.cpu_count(),
+            "met": met, "setup": {"plant": "mujoco N = 10, contact, the MJCF's integrator and step", "cpus": os.cpu_count(),
                                   "duration_s": 10.0}, **environment()}  # fmt: skip
 
 

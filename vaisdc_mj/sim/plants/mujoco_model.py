@@ -13,12 +13,21 @@ cartpole's ``_make_model(n_poles)``, and derives each hinge's values:
   (``2 EI / h`` when clamped, or ``base_stiffness`` when set; 0 is the paper's
   free deflection). Static tip deflection and Euler load converge to the beam's
   at second order: ratios 1.025 and 0.990 at N = 5, 1.0013 and 0.9995 at N = 20.
-* armature ``k (armature_time)^2`` keeps the chain's internal modes (light
-  segments between stiff hinges) below ``1 / armature_time`` rad/s, so that the
-  template's timestep stays stable up to N = 20; the fundamental mode's inertia
-  grows by ``J_a / N`` only (far below ``m l^2``).
-* damping ``2 zeta sqrt(k (m (l - s_i)^2 + J_a))``: each hinge damped at ratio
-  ``zeta`` against the tip mass pivoting about it.
+* each rigid piece carries the tool's mass in proportion to its length (the last,
+  half piece half as much), so the mass is spread as the beam's; the tip sphere
+  carries the tip mass and its own rotary inertia.
+* damping is stiffness-proportional, ``c_i = beta k_i``, with ``beta = 2 zeta /
+  omega_1`` from the chain's own first bending mode (base held): the tool's first
+  mode has damping ratio ``zeta`` at every N, and mode n has ``beta omega_n / 2``,
+  as in a beam with Kelvin-Voigt material damping. The template integrates with
+  ``implicitfast``, which takes the damping implicitly: the chain's stiff internal
+  modes (light pieces between stiff hinges) are then overdamped and stable at the
+  template's timestep without any armature, and every bending mode keeps the
+  beam's frequency. The generator checks that every mode of the linearised chain
+  is stable for the integrator and timestep it writes.
+* armature ``k (armature_time)^2`` (0 in the template) is an optional cap on every
+  mode at ``1 / armature_time`` rad/s, kept for tools that ask for explicit
+  integrators at large steps.
 
 Overrides (for variants and sweeps) are written back into the numerics, so the
 compiled model always carries the values it was built with.
@@ -102,7 +111,9 @@ class ChainSettings:
             ``base="clamped"`` (a free base has none). None: the base's own.
         inner_stiffness_scale: Factor on every inner hinge's ``EI / h`` (for
             studies: large values make the chain behave as one rigid link).
-        damping_ratio: Hinge damping ratio, >= 0.
+        damping_ratio: The first-mode damping ratio of the tool clamped at its base,
+            >= 0; the hinges get stiffness-proportional damping that gives it at every N
+            (a free or sprung base keeps the clamped tool's damping per stiffness).
         tool_mass: Mass of the flexible part (kg), > 0.
         tissue_stiffness: Contact stiffness (N/m), > 0.
         tissue_damping: Contact damping (N s/m), >= 0.
@@ -111,8 +122,8 @@ class ChainSettings:
             ``fixed``).
         timestep: Physics timestep (s); None: the MJCF's.
         integrator: MuJoCo integrator (``"RK4"``, ``"implicitfast"``, ``"implicit"``,
-            ``"Euler"``); None: the MJCF's (RK4, which the N = 1 validation needs).
-            ``"implicitfast"`` at 0.005 s is about 4x faster per simulated second.
+            ``"Euler"``); None: the MJCF's (``implicitfast``, which integrates the hinges'
+            damping implicitly; see the model README for why).
         model_dir: Folder holding ``soft_tool.xml`` and ``scene.xml``; None: `model_dir()`.
         model: A user's own tool MJCF (a copy of ``soft_tool.xml`` with its values and
             geometry changed, keeping the names and numerics of the model folder's README);
@@ -198,6 +209,8 @@ class ChainModel:
         stiffness: Hinge stiffness (N m/rad).
         damping: Hinge damping (N m s/rad).
         armature: Hinge armature (kg m^2).
+        bending_frequencies: The chain's undamped bending frequencies with the base held
+            (rad/s, ascending; a free base's rigid rotation left out).
         values: The constants the chain was built from (after overrides).
         scene_xml: The generated scene MJCF (for inspection).
         tool_xml: The generated tool MJCF.
@@ -210,6 +223,7 @@ class ChainModel:
     stiffness: np.ndarray
     damping: np.ndarray
     armature: np.ndarray
+    bending_frequencies: np.ndarray = field(default_factory=lambda: np.zeros(0))
     values: dict[str, float] = field(default_factory=dict)
     scene_xml: str = ""
     tool_xml: str = ""
@@ -394,6 +408,58 @@ def _base_numeric(s: ChainSettings) -> float:
     return -1.0 if s.base_stiffness is None else float(s.base_stiffness)
 
 
+def bending_frequencies(model: mujoco.MjModel, stiffness: np.ndarray) -> np.ndarray:
+    """The chain's undamped bending frequencies (rad/s, ascending), the base held.
+
+    The hinges' block of MuJoCo's mass matrix at the straight pose (armature included)
+    against their diagonal stiffness; zero modes (a free base's rotation) are left out.
+
+    Example:
+        >>> chain = build_model(ChainSettings(segments=1, tissue="ideal"))
+        >>> omega = bending_frequencies(chain.model, chain.stiffness)
+        >>> bool(abs(omega[0] - chain.values["first_mode_frequency"]) < 1e-12)
+        True
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, full)
+    dofs = [
+        int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"hinge_{i}")])
+        for i in range(1, len(stiffness) + 1)
+    ]
+    m_inv_half = np.linalg.inv(np.linalg.cholesky(full[np.ix_(dofs, dofs)]))
+    w2 = np.linalg.eigvalsh(m_inv_half @ np.diag(stiffness) @ m_inv_half.T)
+    # K is diagonal: one zero mode per unsprung hinge, the lowest eigenvalues.
+    return np.sqrt(np.clip(w2[int(np.sum(stiffness == 0)) :], 0.0, None))
+
+
+def _step_radius(omega: float, zeta: float, dt: float, explicit: bool) -> float:
+    """Spectral radius of one physics step of a mode ``omega`` with damping ratio ``zeta``."""
+    if explicit:  # RK4: the degree-4 Taylor polynomial of exp(dt A)
+        a = dt * np.array([[0.0, 1.0], [-(omega**2), -2.0 * zeta * omega]])
+        step = np.eye(2) + a + a @ a / 2 + a @ a @ a / 6 + a @ a @ a @ a / 24
+    else:  # MuJoCo's Euler and implicit(fast): semi-implicit, damping implicit
+        g = 1.0 / (1.0 + 2.0 * zeta * omega * dt)
+        step = np.array([[1.0 - dt**2 * omega**2 * g, dt * g], [-dt * omega**2 * g, g]])
+    return float(max(abs(np.linalg.eigvals(step))))
+
+
+def _check_stable(model: mujoco.MjModel, omega: np.ndarray, beta: float, t_arm: float) -> None:
+    """Refuse a chain whose linearised bending modes grow at its integrator and step."""
+    dt = float(model.opt.timestep)
+    integ = mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_")
+    explicit = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    for w in omega[::-1]:  # the fastest first: where trouble starts
+        if _step_radius(float(w), beta * float(w) / 2.0, dt, explicit) > 1.0 + 1e-9:
+            raise ConfigError(
+                f"the chain's bending mode at {w:.4g} rad/s grows with integrator {integ} "
+                f"at timestep {dt!r} s (damping time {beta:.3g} s, armature_time {t_arm!r} "
+                "s); expected a smaller timestep, integrator implicitfast with a damping "
+                "time above half the timestep, or armature_time > 0"
+            )
+
+
 def build_model(settings: ChainSettings | None = None) -> ChainModel:
     """Generate and compile the scene for ``settings`` (see the module docstring)."""
     s = settings or ChainSettings()
@@ -441,6 +507,9 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     for name, v in (("tool_length", l), ("bending_stiffness", EI), ("tool_mass", tool_mass)):
         if not v > 0:
             raise ConfigError(f"{name}={v!r} in {str(tool_path)!r}; expected > 0")
+    for name, v in (("damping_ratio", zeta), ("armature_time", t_arm)):
+        if not v >= 0:
+            raise ConfigError(f"{name}={v!r} in {str(tool_path)!r}; expected >= 0")
 
     seg = _find(troot, "body", "segment_1", tool_path)
     tip = _find(seg, "body", "tip", tool_path)
@@ -452,14 +521,18 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     h = l / (N - 0.5) if N > 1 else 2.0 * l
     s_pos = np.array([0.0] + [(i - 1) * h for i in range(2, N + 1)])
     lengths = np.diff(np.append(s_pos, l))
-    k = np.full(N, EI / h * s.inner_stiffness_scale)
-    # Clamped base: the half element [0, h/2], 2 EI / h. For N = 1 the single hinge is a
-    # pseudo-rigid-body model of the whole beam: k = pi^2 EI / (4 l) makes its buckling
-    # load k / l Euler's pi^2 EI / (4 l^2) (EI / l would buckle at 0.41 of it).
-    clamped = 2.0 * EI / h if N > 1 else math.pi**2 * EI / (4.0 * l)
+    # Hinge compliances 1 / k_i as the weights of a quadrature of the beam's compliance
+    # integral: the weights w_1 = l / (2N) (base) and w = l (N - 1/2) / (N (N - 1)) (each
+    # inner hinge, at s_i = (i - 1) h) integrate x^0, x^1 and x^2 exactly over the tool,
+    # so the chain's small-deflection compliance to any tip force and moment is the
+    # beam's at every N (a tip load's moment is linear along the tool). For N = 1 the
+    # single hinge is a pseudo-rigid-body model: k = pi^2 EI / (4 l) makes its buckling
+    # load k / l Euler's (EI / l would buckle at 0.41 of it).
+    w_inner = l * (N - 0.5) / (N * (N - 1)) if N > 1 else l
+    k = np.full(N, EI / w_inner * s.inner_stiffness_scale)
+    clamped = 2.0 * N * EI / l if N > 1 else math.pi**2 * EI / (4.0 * l)
     k[0] = clamped if k_base < 0 else k_base
     arm = k * t_arm**2
-    damp = 2.0 * zeta * np.sqrt(k * (m_tip * (l - s_pos) ** 2 + arm))
 
     # Replicate the template: segment_i nests segment_{i+1}; the tip ends the chain.
     seg.remove(tip)
@@ -489,10 +562,22 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         if joint is None or geom is None:
             raise ConfigError(f"template segment in {str(tool_path)!r} needs a joint and a geom")
         joint.set("stiffness", _fmt(k[i]))
-        joint.set("damping", _fmt(damp[i]))
+        joint.set("damping", "0")  # written below, from the compiled chain's first mode
         joint.set("armature", _fmt(arm[i]))
         geom.set("fromto", f"0 0 0 0 0 {_fmt(lengths[i])}")
-        geom.set("mass", _fmt(tool_mass / N))
+        # Mass by length, as the beam's (the last, half piece carries half), with a
+        # slender rod's inertia: the capsule's radius is for display, and its caps'
+        # inertia would stay as N grows (the Euler-Bernoulli beam has no rotary inertia).
+        m_i = tool_mass * lengths[i] / l
+        geom.set("mass", "0")
+        for old in body.findall("inertial"):
+            body.remove(old)
+        inertial = ET.Element("inertial")
+        i_t = m_i * lengths[i] ** 2 / 12.0
+        inertial.set("pos", f"0 0 {_fmt(lengths[i] / 2)}")
+        inertial.set("mass", _fmt(m_i))
+        inertial.set("diaginertia", f"{_fmt(i_t)} {_fmt(i_t)} {_fmt(1e-3 * i_t)}")
+        body.insert(0, inertial)
     tip.set("pos", f"0 0 {_fmt(lengths[-1])}")
     bodies[-1].append(tip)
     if s.timestep is not None or s.integrator is not None:
@@ -561,6 +646,21 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
             key.set("qpos", " ".join(["0"] * nq))
     tool_xml = ET.tostring(troot, encoding="unicode")
     model = _compile(sroot, tool_xml, folder)
+    # Damping from the first compile's mass matrix: c_i = beta k_i, zeta at the first mode
+    # of the tool clamped at its base. A material's damping, not the support's: a free or
+    # sprung base keeps the clamped tool's beta (a free pin's zero mode has no ratio).
+    omega = bending_frequencies(model, k)
+    held = bending_frequencies(model, np.concatenate([[clamped], k[1:]]))
+    beta = 2.0 * zeta / held[0]
+    damp = beta * k
+    for body, c in zip(bodies, damp, strict=True):
+        body.find("joint").set("damping", _fmt(c))  # type: ignore[union-attr]
+    tool_xml = ET.tostring(troot, encoding="unicode")
+    values.update(
+        damping_time=beta,
+        first_mode_frequency=float(omega[0]) if omega.size else 0.0,
+        clamped_first_mode_frequency=float(held[0]),
+    )
     if tissue_solref is not None:
         # MuJoCo's negative solref (-k', -b') sets the reference acceleration
         # -b'/d v - k'/d r (at a constant impedance d), acting through the regularisation
@@ -576,12 +676,13 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         )
         k_ref, b_ref = K * (1.0 - d_imp) * A, B * (1.0 - d_imp) * A
         tg.set("solref", f"{_fmt(-k_ref)} {_fmt(-b_ref)}")
-        model = _compile(sroot, tool_xml, folder)
         m_t = float(model.body_mass[mujoco.mj_name2id(model, B_, "tissue")])
         values.update(
             tissue_mode_frequency=math.sqrt(K / m_t),
             tissue_mode_damping_ratio=B / (2.0 * math.sqrt(K * m_t)),
         )
+    model = _compile(sroot, tool_xml, folder)
+    _check_stable(model, omega, beta, t_arm)
     scene_xml = ET.tostring(sroot, encoding="unicode")
     return ChainModel(
         model=model,
@@ -591,6 +692,7 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         stiffness=k,
         damping=damp,
         armature=arm,
+        bending_frequencies=omega,
         values=values,
         scene_xml=scene_xml,
         tool_xml=tool_xml,
@@ -629,5 +731,6 @@ def describe_chain(chain: ChainModel) -> dict[str, Any]:
         "stiffness": chain.stiffness.tolist(),
         "damping": chain.damping.tolist(),
         "armature": chain.armature.tolist(),
+        "bending_frequencies": chain.bending_frequencies[:3].tolist(),
         "timestep": float(chain.model.opt.timestep),
     }
