@@ -446,7 +446,7 @@ def test_the_docs_table_is_todays():
     table = beam_table()
     if os.environ.get("VAISDC_WRITE_DOCS") == "1":
         pattern = re.escape(start) + r".*?" + re.escape(end)
-        text = re.sub(pattern, lambda _m: f"{start}\n{table}\n{end}", text, flags=re.S)
+        text = re.sub(pattern, lambda _m: f"{start}\n\n{table}\n\n{end}", text, flags=re.S)
         DOC.write_text(text)
     inner = text[text.index(start) + len(start) : text.index(end)].strip()
     assert inner == table
