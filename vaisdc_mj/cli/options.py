@@ -114,7 +114,7 @@ def chain_options(p: argparse.ArgumentParser) -> None:
 #: The chain's physical values settable on every command that builds it: flag -> unit.
 PHYSICAL = {
     "bending_stiffness": "EI, N m^2",
-    "damping_ratio": "the tool's first-mode damping ratio (base held)",
+    "damping_ratio": "first-mode damping ratio of the tool clamped at its base",
     "tool_mass": "kg",
     "tissue_stiffness": "N/m",
     "tissue_damping": "N s/m",

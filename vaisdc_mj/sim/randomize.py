@@ -46,7 +46,7 @@ __all__ = [
 #: The parameters a randomisation may draw: what each is, and whether 0 is allowed.
 PARAMETERS: dict[str, tuple[str, bool]] = {
     "bending_stiffness": ("EI of the tool (N m^2)", False),
-    "damping_ratio": ("the tool's first-mode damping ratio", True),
+    "damping_ratio": ("first-mode damping ratio of the tool clamped at its base", True),
     "tissue_stiffness": ("contact stiffness (N/m)", False),
     "tissue_damping": ("contact damping (N s/m)", True),
     "tissue_friction": ("sliding friction coefficient", True),
