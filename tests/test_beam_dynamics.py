@@ -336,10 +336,13 @@ def test_higher_modes_are_damped_in_proportion_to_their_frequency():
 
 
 def test_the_generator_refuses_a_chain_its_integrator_cannot_hold():
-    with pytest.raises(ConfigError, match=r"grows with integrator RK4 at timestep 0.002"):
+    with pytest.raises(ConfigError, match=r"integrator=.RK4.*grows with RK4 at 0.002 s"):
         build_model(ChainSettings(segments=10, tissue="ideal", integrator="RK4"))
-    with pytest.raises(ConfigError, match=r"IMPLICITFAST.*armature_time > 0"):
+    with pytest.raises(ConfigError, match=r"damping_ratio=0.0: .*IMPLICITFAST.*>= 0.00387"):
         build_model(ChainSettings(segments=10, tissue="ideal", damping_ratio=0.0))
+    # The bounds it names are the boundary: just above them the chain builds.
+    build_model(ChainSettings(segments=10, tissue="ideal", damping_ratio=0.0039))
+    build_model(ChainSettings(segments=10, tissue="ideal", integrator="RK4", timestep=3e-7))
     # One hinge has no stiff inner mode: RK4 holds it, and the template's step holds N = 50.
     build_model(ChainSettings(segments=1, tissue="ideal", integrator="RK4"))
     build_model(ChainSettings(segments=50, tissue="ideal"))

@@ -1,7 +1,7 @@
 """Linearising the MuJoCo plant about its straight, preloaded equilibrium.
 
 Per tissue force ``f``, by central finite differences of MuJoCo's own dynamics
-(RK4 as the plant runs it; no ``mjd_transitionFD``, which refuses RK4):
+(with the integrator the plant runs; no ``mjd_transitionFD``, which refuses RK4):
 
 * the continuous model ``x' = Ac x + Bc u`` of the full state
   ``x = [q, v]`` (slider, every hinge, the tissue slide; the tissue's lateral

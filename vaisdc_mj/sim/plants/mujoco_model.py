@@ -445,19 +445,45 @@ def _step_radius(omega: float, zeta: float, dt: float, explicit: bool) -> float:
     return float(max(abs(np.linalg.eigvals(step))))
 
 
-def _check_stable(model: mujoco.MjModel, omega: np.ndarray, beta: float, t_arm: float) -> None:
-    """Refuse a chain whose linearised bending modes grow at its integrator and step."""
+def _stable(omega: np.ndarray, beta: float, dt: float, explicit: bool) -> bool:
+    """Whether one physics step holds every mode (damping ratio ``beta w / 2``)."""
+    return all(
+        _step_radius(float(w), beta * float(w) / 2.0, dt, explicit) <= 1.0 + 1e-9 for w in omega
+    )
+
+
+def _check_stable(
+    model: mujoco.MjModel, omega: np.ndarray, beta: float, zeta: float, held: float, t_arm: float
+) -> None:
+    """Refuse a chain whose linearised bending modes grow at its integrator and step.
+
+    ``held`` is the clamped tool's first-mode frequency, which sets ``beta = 2 zeta /
+    held``: with the damping implicit, the step map holds every mode ``w`` while
+    ``w^2 (dt^2 - 2 dt beta) < 4``, whence the smallest damping ratio named.
+    """
     dt = float(model.opt.timestep)
     integ = mujoco.mjtIntegrator(model.opt.integrator).name.removeprefix("mjINT_")
     explicit = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-    for w in omega[::-1]:  # the fastest first: where trouble starts
-        if _step_radius(float(w), beta * float(w) / 2.0, dt, explicit) > 1.0 + 1e-9:
-            raise ConfigError(
-                f"the chain's bending mode at {w:.4g} rad/s grows with integrator {integ} "
-                f"at timestep {dt!r} s (damping time {beta:.3g} s, armature_time {t_arm!r} "
-                "s); expected a smaller timestep, integrator implicitfast with a damping "
-                "time above half the timestep, or armature_time > 0"
-            )
+    if _stable(omega, beta, dt, explicit):
+        return
+    w = next(v for v in omega[::-1] if not _stable(np.array([v]), beta, dt, explicit))
+    where = f"the chain's bending mode at {w:.4g} rad/s grows with {integ} at {dt!r} s"
+    if explicit:
+        lo, hi = 1e-12, dt  # the largest stable step, by bisection in log(dt)
+        for _ in range(60):
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if _stable(omega, beta, mid, True) else (lo, mid)
+        raise ConfigError(
+            f"plant.integrator={integ!r}: {where}; expected integrator 'implicitfast' "
+            "(the template's, which takes the damping implicitly), a timestep below "
+            f"{lo:.3g} s, or armature_time > 0 in the tool MJCF"
+        )
+    zeta_min = max(0.0, (dt**2 - 4.0 / float(omega[-1]) ** 2) / (2.0 * dt)) * held / 2.0
+    raise ConfigError(
+        f"plant.damping_ratio={zeta!r}: {where} (damping time {beta:.3g} s, under half "
+        f"the timestep; armature_time {t_arm!r} s); expected damping_ratio >= "
+        f"{1.001 * zeta_min:.3g}, a smaller timestep, or armature_time > 0"
+    )
 
 
 def build_model(settings: ChainSettings | None = None) -> ChainModel:
@@ -682,7 +708,7 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
             tissue_mode_damping_ratio=B / (2.0 * math.sqrt(K * m_t)),
         )
     model = _compile(sroot, tool_xml, folder)
-    _check_stable(model, omega, beta, t_arm)
+    _check_stable(model, omega, beta, zeta, float(held[0]), t_arm)
     scene_xml = ET.tostring(sroot, encoding="unicode")
     return ChainModel(
         model=model,
