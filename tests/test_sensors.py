@@ -563,3 +563,23 @@ def test_the_mjcf_can_drop_or_refuse_its_curvature_stations(tmp_path, value, ok)
     assert (
         plant.model.ntendon == 0 and np.isnan(curvature(plant.layout, plant.data.sensordata)).all()
     )
+
+
+
+def test_a_delayed_sensor_passes_the_check_before_the_run(tmp_path, capsys):
+    # The check before any write runs a short part of each controller's run: it must not
+    # refuse a delay the run itself allows (a one-period check once did, for delay >= 2).
+    from vaisdc_mj.cli import main
+
+    def compare(delay: int, out: str) -> int:
+        cfg = tmp_path / f"late{delay}.toml"
+        cfg.write_text(
+            f'[scenario]\npreset = "runout"\nduration = 0.2\n\n'
+            f"[scenario.sensors.encoder]\ndelay = {delay}\n"
+        )
+        return main(["compare", "--config", str(cfg), "--controllers", "lqg", "--out", out])
+
+    assert compare(3, str(tmp_path / "ok")) == 0
+    assert compare(11, str(tmp_path / "late")) == 2  # past the run's 10 periods
+    assert "delay=11; expected at most the run's 10 control periods" in capsys.readouterr().err
+    assert not (tmp_path / "late").exists()

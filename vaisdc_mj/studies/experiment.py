@@ -325,7 +325,11 @@ def dry_run(plant: Plant, controller: Controller, scenario: Any) -> None:
     """
     import dataclasses
 
-    simulate(plant, controller, dataclasses.replace(scenario, duration=scenario.dt))
+    # As many periods as the longest delay, plus one: the scenario refuses a delay past
+    # its run's end, and a delayed channel's first reading comes after it.
+    delays = [scenario.input_delay, *(m.delay for _, m in scenario.sensors)]
+    periods = min(1 + max(delays), scenario.n_steps)
+    simulate(plant, controller, dataclasses.replace(scenario, duration=periods * scenario.dt))
 
 
 def run_compare(
