@@ -565,7 +565,6 @@ def test_the_mjcf_can_drop_or_refuse_its_curvature_stations(tmp_path, value, ok)
     )
 
 
-
 def test_a_delayed_sensor_passes_the_check_before_the_run(tmp_path, capsys):
     # The check before any write runs a short part of each controller's run: it must not
     # refuse a delay the run itself allows (a one-period check once did, for delay >= 2).
