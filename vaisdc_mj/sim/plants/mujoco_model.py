@@ -7,17 +7,18 @@ values. This module replicates the template segment N times, like dm_control
 cartpole's ``_make_model(n_poles)``, and derives each hinge's values:
 
 * hinge 1 sits at the base pivot, hinge ``i >= 2`` at ``s_i = (i - 1) h`` with
-  ``h = l / (N - 1/2)``; the last piece is a half piece of length ``h/2``. Each
-  inner hinge stands for one beam element of length ``h`` centred on it
-  (stiffness ``EI / h``); the base hinge for the half element ``[0, h/2]``
-  (``2 EI / h`` when clamped, or ``base_stiffness`` when set; 0 is the paper's
-  free deflection). Static tip deflection and Euler load converge to the beam's
-  at second order: ratios 1.025 and 0.990 at N = 5, 1.0013 and 0.9995 at N = 20.
+  ``h = l / (N - 1/2)``; the last piece is a half piece of length ``h/2``. The
+  hinge compliances ``1 / k_i`` are a quadrature of the beam's compliance exact
+  for polynomials of degree 2 along the tool: ``2 N EI / l`` at the base (or
+  ``base_stiffness`` when set; 0 is the paper's free deflection) and
+  ``EI N (N - 1) / (l (N - 1/2))`` inner, so the small-deflection tip compliance
+  to a tip force or moment is the beam's at every N; large deflections and the
+  Euler load converge at second order (1.0023 and 1.0005 of Euler at N = 5, 10).
 * each rigid piece carries the tool's mass in proportion to its length (the last,
   half piece half as much), so the mass is spread as the beam's; the tip sphere
   carries the tip mass and its own rotary inertia.
 * damping is stiffness-proportional, ``c_i = beta k_i``, with ``beta = 2 zeta /
-  omega_1`` from the chain's own first bending mode (base held): the tool's first
+  omega_1`` from the first bending mode of the chain clamped at its base: the tool's first
   mode has damping ratio ``zeta`` at every N, and mode n has ``beta omega_n / 2``,
   as in a beam with Kelvin-Voigt material damping. The template integrates with
   ``implicitfast``, which takes the damping implicitly: the chain's stiff internal
@@ -109,7 +110,7 @@ class ChainSettings:
             root ``2 EI / h``) or ``"free"`` (stiffness 0, the paper's assumption).
         base_stiffness: A sprung base instead (N m/rad, >= 0), for studies; only with
             ``base="clamped"`` (a free base has none). None: the base's own.
-        inner_stiffness_scale: Factor on every inner hinge's ``EI / h`` (for
+        inner_stiffness_scale: Factor on every inner hinge's stiffness (for
             studies: large values make the chain behave as one rigid link).
         damping_ratio: The first-mode damping ratio of the tool clamped at its base,
             >= 0; the hinges get stiffness-proportional damping that gives it at every N
