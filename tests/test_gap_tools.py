@@ -161,7 +161,13 @@ def test_gap_close_redesigns_and_closes_most_of_the_gap(tmp_path):
         abs(ident["remaining_against_oracle"]) < 0.05 and paper["remaining_against_oracle"] is None
     )
     assert load_design_model(oracle["design_file"]).kind == "full-state"
-    assert "is the design model's and" in (out / "gap.md").read_text()
+    # J, the cost both designs minimise, beside the IAE: the same split, in J.
+    assert all(r["cost_mujoco"] > 0 and r["cost_paper_plant"] > 0 for r in rows)
+    assert oracle["cost"] < 0.5 * paper["cost_mujoco"]
+    rem = (ident["cost_mujoco"] - oracle["cost"]) / (paper["cost_mujoco"] - oracle["cost"])
+    assert ident["remaining_against_oracle_cost"] == pytest.approx(rem, rel=1e-12)
+    md = (out / "gap.md").read_text()
+    assert "the design model's" in md and "It minimises J" in md and "| J oracle |" in md
     # The tables it writes render (the closure's header once had an unescaped |eig|).
     assert not table_problems((out / "gap.md").read_text())
     assert (out / "gap.csv").is_file() and (out / "runs.parquet").is_file()
@@ -260,3 +266,7 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
     md = transfer_markdown({"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"},
                             "cells": [cell]})  # fmt: skip
     assert "| a | 0.5 [0.4, 0.6]; 1 of 2 unstable | 0.5 | - |" in md
+    cell["cost"] = {"iqm": 123.4, "iqm_ci95": [100.0, 150.0]}  # J beside the IAE
+    md = transfer_markdown({"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"},
+                            "cells": [cell]})  # fmt: skip
+    assert "| a | 0.5 [0.4, 0.6]; J 123; 1 of 2 unstable | 0.5 | - |" in md

@@ -168,6 +168,9 @@ def test_the_sensing_study_tables_the_estimation_gap_and_selects_sensors(tmp_pat
     rows = {r["sensing"]: r for r in rec["rows"]}
     assert set(rows) == {"full state", "encoder", "encoder, chord"}
     assert rows["full state"]["unstable"] == 0 and rows["encoder, chord"]["over_full_state"] < 1.5
+    # J beside the IAE: each run's own cost, summarised as the IAE is.
+    assert all(len(r["cost_per_seed"]) == 2 and r["cost"]["iqm"] > 0 for r in rec["rows"])
+    assert "| J IQM [95% CI] |" in (out / "sensing.md").read_text()
     sel = rec["smallest_enough"]["paper-designed"]
     assert sel["full_state_unstable"] == 0 and sel["sensors"] in ("encoder", "encoder, chord", None)
 

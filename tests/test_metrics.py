@@ -73,3 +73,27 @@ def test_stable_needs_the_final_window_inside_the_band():
 def test_cumulative_integral():
     t = np.linspace(0, 1, 101)
     np.testing.assert_allclose(cumulative_integral(t, 2 * t)[-1], 1.0, rtol=1e-12)
+
+
+def test_the_cost_is_the_lqrs_quadratic_cost_over_the_periods():
+    # J = sum_k z_k' Q z_k + R u_k^2 with the paper's weights (Q = diag(100, 1, 1000, 1),
+    # R = 0.1), k over the periods: the last sample (the end state) is not a period's.
+    from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R
+    from vaisdc_mj.sim.metrics import MetricSettings
+
+    theta = np.array([0.2, 0.1, -0.05, 0.0, 9.0])  # the 9 is the end state: no cost
+    x = np.array([0.0, 0.01, 0.03, 0.02, 0.0])
+    u = np.array([1.0, -2.0, 0.5, 0.0])
+    tr = _traj(theta, u=u, x=x)
+    by_hand = 0.0
+    for k in range(4):
+        z = tr.z[k]
+        by_hand += sum(q * v * v for q, v in zip(PAPER_Q, z, strict=True)) + PAPER_R * u[k] ** 2
+    assert compute_metrics(tr)["cost"] == pytest.approx(by_hand, rel=1e-12)
+    # Other weights, a full matrix: theta alone, and R = 1.
+    Q = np.zeros((4, 4))
+    Q[1, 1] = 1.0
+    own = compute_metrics(tr, MetricSettings(cost_Q=tuple(Q.ravel()), cost_R=1.0))["cost"]
+    assert own == pytest.approx(np.sum(theta[:4] ** 2) + np.sum(u**2), rel=1e-12)
+    with pytest.raises(Exception, match="cost_Q has 3 entries"):
+        MetricSettings(cost_Q=(1.0, 2.0, 3.0))

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from vaisdc_mj.model.errors import check_positive
+from vaisdc_mj.model.errors import ConfigError, check_positive
 from vaisdc_mj.model.params import U_MAX
 from vaisdc_mj.sim.simulation import Trajectory
 
@@ -26,6 +26,7 @@ __all__ = [
     "timings",
     "settling_time",
     "cumulative_integral",
+    "quadratic_cost",
 ]
 
 # Status values that mean the controller's own answer was used (no solver failure).
@@ -42,16 +43,49 @@ class MetricSettings:
             ``stable_window`` seconds to count as stable.
         stable_window: Length of that final window (s).
         u_limit: Actuator limit (N); ``|u|`` at or beyond it counts as saturated.
+        cost_Q: The cost's state weight on ``z`` (4 diagonal entries or a flattened 4x4);
+            None: the paper's (`vaisdc_mj.controllers.lqr.PAPER_Q`).
+        cost_R: The cost's input weight; None: the paper's (``PAPER_R``).
     """
 
     settling_band: float = 0.01
     stable_band: float = 0.05
     stable_window: float = 1.0
     u_limit: float = U_MAX
+    cost_Q: tuple[float, ...] | None = None
+    cost_R: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("settling_band", "stable_band", "stable_window", "u_limit"):
             check_positive(f"metrics.{name}", getattr(self, name))
+        if self.cost_R is not None:
+            check_positive("metrics.cost_R", self.cost_R)
+        if self.cost_Q is not None and len(self.cost_Q) not in (4, 16):
+            raise ConfigError(
+                f"metrics.cost_Q has {len(self.cost_Q)} entries; expected 4 (a diagonal) "
+                "or 16 (a 4x4 matrix)"
+            )
+
+
+def quadratic_cost(z: np.ndarray, u: np.ndarray, Q: np.ndarray, R: float) -> float:
+    """``sum_k z_k' Q z_k + R u_k^2`` over the ``len(u)`` control periods.
+
+    Example:
+        >>> quadratic_cost(np.array([[1.0, 0, 0, 0], [0, 0, 0, 0]]), np.array([2.0]),
+        ...                np.diag([100.0, 1, 1000, 1]), 0.1)
+        100.4
+    """
+    zk = np.asarray(z, dtype=float)[: len(u)]
+    u = np.asarray(u, dtype=float)
+    return float(np.einsum("ki,ij,kj->", zk, Q, zk) + R * np.dot(u, u))
+
+
+def _weights(s: MetricSettings) -> tuple[np.ndarray, float]:
+    from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R  # (the one place they live)
+
+    q = np.asarray(PAPER_Q if s.cost_Q is None else s.cost_Q, dtype=float)
+    Q = np.diag(q) if q.size == 4 else q.reshape(4, 4)
+    return Q, float(PAPER_R if s.cost_R is None else s.cost_R)
 
 
 def settling_time(t: np.ndarray, theta: np.ndarray, band: float) -> float | None:
@@ -95,6 +129,11 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         max_abs_theta: ``max |theta|`` (rad).
         final_abs_x: ``|x|`` at the last sample (m).
         energy: Input energy ``int u^2 dt`` (N^2 s).
+        cost: The quadratic cost the LQR and the MPC minimise, ``J = sum_k z_k' Q z_k +
+            R u_k^2`` over the control periods (``z_k`` the design state at the period's
+            start, as measured from the plant; ``u_k`` its input), with the settings'
+            weights (the paper's by default). A bound in J is a bound in this metric,
+            not in the IAE.
         work: Mechanical work ``int |u xdot| dt`` (J), xdot averaged over each period.
         input_tv: Input total variation ``sum |u_k+1 - u_k|`` (N).
         peak_u: ``max |u|`` (N).
@@ -144,6 +183,7 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         "max_abs_theta": _f(np.max(abs_th)),
         "final_abs_x": _f(abs(z[-1, 0])),
         "energy": _f(np.sum(u**2) * dt),
+        "cost": _f(quadratic_cost(z, u, *_weights(s))),
         "work": _f(np.sum(np.abs(u * xdot_mid)) * dt),
         "input_tv": _f(np.sum(np.abs(du))),
         "peak_u": _f(np.max(np.abs(u))) if u.size else None,

@@ -379,12 +379,16 @@ def closure_rows(
             oracles[key] = _oracle(orow)
         oracle = oracles[key]
         iae_or = None if oracle is None else oracle["iae"]
+        cost_or = None if oracle is None else oracle.get("cost")
         for design, row in (("paper", pr), ("identified", cr)):
             m = row["metrics"]["plant"]
             d = m["iae"] - ref
             out.append({
                 "controller": cfg["controller"], "variant": variant, "design": design,
                 "iae_paper_plant": ref, "iae_mujoco": m["iae"], "energy_mujoco": m["energy"],
+                # J, the cost the LQR and the MPC minimise (the paper's weights): the metric
+                # the oracle is optimal in (for its linear model), beside the IAE.
+                "cost_paper_plant": pr["metrics"]["paper"]["cost"], "cost_mujoco": m["cost"],
                 "settling_paper_plant": pr["metrics"]["paper"]["settling_time"],
                 "settling_mujoco": m["settling_time"],
                 "contact_fraction": m.get("contact_fraction"), "contact_kept": m.get("contact_kept"),
@@ -394,6 +398,8 @@ def closure_rows(
                 "oracle": oracle,
                 "remaining_against_oracle": None if design == "paper" else
                     _remaining(m["iae"], iae_or, pr["metrics"]["plant"]["iae"]),
+                "remaining_against_oracle_cost": None if design == "paper" else
+                    _remaining(m["cost"], cost_or, pr["metrics"]["plant"]["cost"]),
                 **_stability(row),
             })  # fmt: skip
     return out
@@ -406,8 +412,9 @@ def _oracle(row: dict[str, Any] | None) -> dict[str, Any] | None:
     if row["status"] != "done":
         return {"error": row["error"], "iae": None}
     m = row["metrics"]["plant"]
-    return {"iae": m["iae"], "settling_time": m["settling_time"], "stable": m["stable"],
-            "energy": m["energy"], "contact_kept": m.get("contact_kept"),
+    return {"iae": m["iae"], "cost": m["cost"], "settling_time": m["settling_time"],
+            "stable": m["stable"], "energy": m["energy"], "contact_kept": m.get("contact_kept"),
+            "contact_fraction": m.get("contact_fraction"),
             "design_file": row["config"]["design"]["file"],
             **_stability(row)}  # fmt: skip
 
@@ -428,14 +435,14 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
         return "n/a" if v is None else format(v, fmt)
 
     lines = [f"### Closing the gap: {title}", "",
-             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | contact | stable | max closed-loop \\|eig\\| over f | unstable at (N) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | J paper plant | J MuJoCo | J oracle | remaining against the oracle, J | contact | stable | max closed-loop \\|eig\\| over f | unstable at (N) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         v = r["variant"]
         if "error" in r:
             lines.append(
                 f"| {r['controller']} | {v['segments']} | {v['base']} | {v['tissue']} | "
-                f"failed: {r['error']} |||||||"
+                f"failed: {r['error']} |" + " |" * 14  # (the header's 19 cells)
             )
             continue
         contact = (
@@ -448,6 +455,10 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
         o = r.get("oracle") or {}
         rem = r.get("remaining_against_oracle")
         rem_cell = "" if r["design"] == "paper" else num(rem, ".1%")
+        rem_j = r.get("remaining_against_oracle_cost")
+        rem_j_cell = "" if r["design"] == "paper" else num(rem_j, ".1%")
+        costs = (f"{num(r.get('cost_paper_plant'), '.4g')} | {num(r.get('cost_mujoco'), '.4g')} | "
+                 f"{num(o.get('cost'), '.4g')} | {rem_j_cell}")  # fmt: skip
         settle = (
             f"{num(r.get('settling_paper_plant'), '.3g')} / {num(r.get('settling_mujoco'), '.3g')}"
         )
@@ -455,7 +466,7 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
             f"| {r['controller']} | {v['segments']} | {v['base']} | {v['tissue']} | {r['design']} | "
             f"{r['iae_paper_plant']:.4g} | "
             f"{r['iae_mujoco']:.4g} | {settle} | {closed} | {num(o.get('iae'), '.4g')} | {rem_cell} | "
-            f"{contact} | {'yes' if r['stable'] else 'no'} | "
+            f"{costs} | {contact} | {'yes' if r['stable'] else 'no'} | "
             f"{num(r['closed_loop_spectral_radius'], '.4f')} | {_unstable_cell(r)} |"
         )
     lines += _shares(rows)
@@ -464,34 +475,55 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
 
 def _shares(rows: list[dict[str, Any]]) -> list[str]:
     # Per redesigned row: how much of what is left against the paper plant is the model
-    # (redesigned minus oracle) and how much the plant (oracle minus paper plant).
+    # (redesigned minus oracle) and how much the plant (oracle minus paper plant), in IAE
+    # and in J; none against an oracle that lost contact (its run is not a bound).
     out = []
     for r in rows:
         o = r.get("oracle") or {}
         if "error" in r or r["design"] != "identified" or o.get("iae") is None:
             continue
-        ref, iae, iae_or = r["iae_paper_plant"], r["iae_mujoco"], o["iae"]
         v = r["variant"]
         what = f"{r['controller']}, N = {v['segments']} {v['base']} {v['tissue']}"
-        left = iae - ref
-        if left <= 0:
-            out.append(f"- {what}: the redesigned IAE {iae:.4g} is at or below the paper "
-                       f"plant's {ref:.4g}; the oracle's is {iae_or:.4g}.")  # fmt: skip
+        if o.get("contact_kept") is False:
+            frac = o.get("contact_fraction")
+            out.append(
+                f"- {what}: the oracle loses contact (the tip on the tissue at "
+                f"{'n/a' if frac is None else format(frac, '.0%')} of the samples), so its "
+                "run bounds nothing here: no split."
+            )
             continue
-        model, plant = iae - iae_or, iae_or - ref
-        out.append(
-            f"- {what}: the redesigned IAE {iae:.4g} is {left:.4g} above the paper plant's "
-            f"{ref:.4g}; the oracle reaches {iae_or:.4g} (settling "
-            f"{'n/a' if o.get('settling_time') is None else format(o['settling_time'], '.3g')} s), "
-            f"so {model:+.4g} ({model / left:.0%}) is the design model's and {plant:+.4g} "
-            f"({plant / left:.0%}) the plant's."
-        )
+        out.append(f"- {what}: " + "; ".join(_split(r, o)) + ".")
     if not out:
         return []
     return ["", "The oracle: LQR with the same weights on the plant's own full linearisation "
             "(every joint's position and velocity, seen noise-free), scheduled on the measured "
-            "force: the best a linear design on a perfect model does. What is left of each "
-            "redesigned row against the paper plant:", "", *out]  # fmt: skip
+            "force. It minimises J (the cost in the table, the paper's weights) for that linear "
+            "model with the full state and each force held constant; it bounds neither the IAE "
+            "nor J on the nonlinear plant under force steps it does not know, so a redesigned "
+            "row may beat it. What is left of each redesigned row against the paper plant:",
+            "", *out]  # fmt: skip
+
+
+def _split(r: dict[str, Any], o: dict[str, Any]) -> list[str]:
+    # The two shares of one redesigned row's remainder, in IAE and in J.
+    parts = []
+    for name, ref, mine, orc in (
+        ("IAE", r["iae_paper_plant"], r["iae_mujoco"], o["iae"]),
+        ("J", r.get("cost_paper_plant"), r.get("cost_mujoco"), o.get("cost")),
+    ):
+        if None in (ref, mine, orc):
+            continue
+        left = mine - ref
+        if left <= 0:
+            parts.append(f"{name} {mine:.4g}, at or below the paper plant's {ref:.4g}")
+            continue
+        model, plant = mine - orc, orc - ref
+        parts.append(
+            f"{name} {mine:.4g} against the paper plant's {ref:.4g} and the oracle's "
+            f"{orc:.4g}: {model:+.4g} ({model / left:.0%}) the design model's, {plant:+.4g} "
+            f"({plant / left:.0%}) the plant's"
+        )
+    return parts
 
 
 def close_study(

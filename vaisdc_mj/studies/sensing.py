@@ -212,13 +212,15 @@ def sensing_markdown(record: dict[str, Any]) -> str:
              f"noise {record['noise'][0]:g} m (encoder), {record['noise'][1]:g} rad (chord), "
              f"{record['moment_noise']:g} N m (base moment), "
              f"{record['curvature_noise']:g} 1/m (each curvature station)", "",
-             "| design | sensing | IAE IQM [95% CI] | over full state | unstable |",
-             "|---|---|---|---|---|"]  # fmt: skip
+             "| design | sensing | IAE IQM [95% CI] | over full state | J IQM [95% CI] "
+             "| unstable |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
     for r in record["rows"]:
         cell = f"failed ({r['failed']})" if r["iae"] is None else iqm_text(r["iae"])
+        cost = "n/a" if r.get("cost") is None else iqm_text(r["cost"])
         over = r.get("over_full_state")
         ratio = "" if over is None else f"{over:.3f}"
-        lines.append(f"| {r['design']} | {r['sensing']} | {cell} | {ratio} | "
+        lines.append(f"| {r['design']} | {r['sensing']} | {cell} | {ratio} | {cost} | "
                      f"{r['unstable']} of {r['runs']} |")  # fmt: skip
     lines.append("")
     if not any(

@@ -513,19 +513,25 @@ def _chunks(
 def iae_over_runs(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The plant IAE over sweep results ``rows`` (a matrix cell, a table row).
 
-    Returns the counts of runs, failed and unstable ones, the IAE of each finished run
-    and their `vaisdc_mj.sim.stats.summary` (None when none finished).
+    Returns the counts of runs, failed and unstable ones, the IAE and the cost J of each
+    finished run and their `vaisdc_mj.sim.stats.summary` (None when none finished).
     """
     from vaisdc_mj.sim.stats import summary
 
     done = [r for r in rows if r["status"] == "done"]
     iae = [r["metrics"]["plant"]["iae"] for r in done]
+    # J, the designs' own cost (the paper's weights), beside the IAE; None in results
+    # stored before the metric existed.
+    cost = [r["metrics"]["plant"].get("cost") for r in done]
+    cost = [c for c in cost if c is not None]
     return {
         "runs": len(rows),
         "failed": len(rows) - len(done),
         "unstable": sum(not r["metrics"]["plant"]["stable"] for r in done),
         "iae": summary(iae, seed=0) if iae else None,
         "iae_per_seed": iae,
+        "cost": summary(cost, seed=0) if cost and len(cost) == len(done) else None,
+        "cost_per_seed": cost,
     }
 
 

@@ -207,7 +207,8 @@ def transfer_markdown(record: dict[str, Any]) -> str:
         head = " | ".join(labels) + " | worst IQM | base at the end, median (farthest) |"
         rule = "|---|" + "---|" * (len(labels) + 2)
         lines += [f"### Transfer: {name}, {record['scenario'].get('preset', 'scenario')}, "
-                  f"{n} seeds (IAE IQM [95% CI]; runs not stable)", "",
+                  f"{n} seeds (IAE IQM [95% CI]; J IQM, the cost the designs minimise; "
+                  "runs not stable)", "",
                   "| designed on \\ run on | " + head, rule]  # fmt: skip
         mine = [x for x in record["cells"] if x["controller"] == name]
         for design in dict.fromkeys(x["designed_on"] for x in mine):
@@ -218,7 +219,8 @@ def transfer_markdown(record: dict[str, Any]) -> str:
                     cells.append(f"failed ({c['failed']})")
                     continue
                 bad = f"; {c['unstable']} of {c['runs']} unstable" if c["unstable"] else ""
-                cells.append(f"{iqm_text(c['iae'])}{bad}")
+                cost = "" if c.get("cost") is None else f"; J {c['cost']['iqm']:.3g}"
+                cells.append(f"{iqm_text(c['iae'])}{cost}{bad}")
             iqms = [c["iae"]["iqm"] for c in row if c["iae"] is not None]
             worst = f"{max(iqms):.3g}" if len(iqms) == len(row) else "failed"
             xs = [v for c in row for v in c.get("final_abs_x_per_seed", ())]
