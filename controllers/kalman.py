@@ -295,6 +295,7 @@ class KalmanFilter:
         self.P = np.zeros((n, n))
         self.f = 0.0
         self.log = []
+        self.log_S: list[np.ndarray] = []  # the time-varying filter's own S_k per update
 
     def gain(self, f: float) -> np.ndarray:
         """The steady-state gain ``L`` (4, m) at force ``f`` (interpolated, clamped to the grid)."""
@@ -321,13 +322,15 @@ class KalmanFilter:
             self.P = Hp @ self.Rn @ Hp.T + (np.eye(n) - Hp @ H)
         self.f = float(f)
         self.log: list[tuple[float, np.ndarray]] = []  # (force, innovation) per update
+        self.log_S = []
         return self.z.copy()
 
     def innovation_statistics(self) -> dict[str, Any] | None:
         """How the innovations of the run since `reset` fit the filter's noise model.
 
-        The normalised innovation squared ``nu' S(f)^-1 nu`` (``S`` the steady-state
-        innovation covariance at the force) has mean ``m`` (the sensors) when the model
+        The normalised innovation squared ``nu' S^-1 nu`` (``S`` the innovation covariance
+        the filter corrected with: its own ``S_k`` when time-varying, the steady-state one
+        at the force otherwise) has mean ``m`` (the sensors) when the model
         and its noise are right; its mean over ``n`` samples lies in the band with 95%
         probability (chi-square with ``n m`` degrees of freedom, over ``n``). Whiteness:
         each sensor's normalised innovations' lag-1 autocorrelation, within
@@ -340,7 +343,10 @@ class KalmanFilter:
             return None
         fs = np.array([f for f, _ in self.log])
         nu = np.array([v for _, v in self.log])
-        S = interpolate_tables(self.forces, fs, self.innovation_cov)[0]
+        if len(self.log_S) == n:  # time-varying: each update's own S_k
+            S = np.array(self.log_S)
+        else:
+            S = interpolate_tables(self.forces, fs, self.innovation_cov)[0]
         nis = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S), nu)
         e = nu / np.sqrt(np.einsum("kii->ki", S))
         e = e - e.mean(axis=0)
@@ -413,6 +419,7 @@ class KalmanFilter:
             L = Pp @ H.T @ np.linalg.inv(S)
             I_LH = np.eye(self.n) - L @ H
             self.P = I_LH @ Pp @ I_LH.T + L @ self.Rn @ L.T  # (Joseph form)
+            self.log_S.append(S)
         self.innovation = y - self.output_matrix(f) @ prior
         self.log.append((float(f), self.innovation))
         self.z = prior + L @ self.innovation

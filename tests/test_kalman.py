@@ -132,6 +132,40 @@ def test_innovation_statistics_hold_on_data_the_filter_models_exactly():
     assert wrong["nis_mean"] > 2 * wrong["nis_mean_band95"][1]
 
 
+def test_the_time_varying_filters_nis_uses_its_own_innovation_covariance():
+    # In time-varying mode the NIS divides by the S_k the filter corrected with, not the
+    # steady table's S(f): checked against a textbook filter from the same start (before,
+    # the steady S made the NIS of the first updates, whose P is still large, far too big).
+    model, f = PaperDesignModel(), 2.0
+    A, B = model.discrete(f, DT)
+    rng = np.random.default_rng(3)
+    kf = KalmanFilter(model, DT, KalmanSettings(steady=False))
+    H, Q, R = kf.output_matrix(f), kf.Qn, kf.Rn
+    x, ys, us = np.array([0.0, 0.05, 0.0, 0.0]), [], []
+    K_stab = np.array([-11.5, -283.0, -40.0, -44.5])
+    for _ in range(400):
+        ys.append(H @ x + rng.multivariate_normal(np.zeros(2), R))
+        us.append(float(-K_stab @ x))
+        x = A @ x + B[:, 0] * us[-1] + rng.multivariate_normal(np.zeros(4), Q)
+    z = kf.reset(ys[0], f)
+    P = kf.P.copy()
+    nis = []
+    for k in range(1, len(ys)):
+        kf.update(ys[k], f, us[k - 1])
+        Pp = A @ P @ A.T + Q
+        S = H @ Pp @ H.T + R
+        prior = A @ z + B[:, 0] * us[k - 1]
+        nu = ys[k] - H @ prior
+        L = Pp @ H.T @ np.linalg.inv(S)
+        z = prior + L @ nu
+        P = (np.eye(4) - L @ H) @ Pp @ (np.eye(4) - L @ H).T + L @ R @ L.T
+        nis.append(float(nu @ np.linalg.solve(S, nu)))
+    st = kf.innovation_statistics()
+    assert st["nis_mean"] == pytest.approx(np.mean(nis), rel=1e-9)
+    lo, hi = st["nis_mean_band95"]
+    assert lo <= st["nis_mean"] <= hi
+
+
 def test_compare_sensors_sets_what_the_estimating_controllers_read(tmp_path, capsys):
     import json
 
