@@ -5,8 +5,8 @@ Euler-Bernoulli beam with the tip's mass and rotary inertia (its frequency equat
 the elastica under a dead lateral tip load (shooting), and the post-buckled elastica
 (its elliptic integral). The chain's side comes from the compiled MJCF: its mass
 matrix (``mj_fullM``), its stiffness and damping by central differences of MuJoCo's
-passive forces, equilibria by a Newton solve on ``qfrc_smooth``, and damping from a free
-vibration stepped with the integrator the plant runs.
+smooth forces (``qfrc_smooth``), equilibria by a Newton solve on ``qfrc_smooth``, and
+damping from a free vibration stepped with the integrator the plant runs.
 
 ``docs/physics.md`` carries the table `beam_table` makes from these numbers;
 ``VAISDC_WRITE_DOCS=1 pytest tests/test_beam_dynamics.py`` rewrites it.
@@ -90,32 +90,42 @@ def continuum_frequencies(EI, L, rho_a, tip_mass, tip_inertia, count=3):
     return np.array(roots[:count])
 
 
-def passive_matrices(c):
-    """Hinge mass, stiffness and damping of the straight chain, the base held."""
+def hinge_jacobians(c, axial=0.0):
+    """``-d qfrc_smooth / d q`` and ``/ d v`` over the hinges (straight chain, at rest, base
+    held, a dead compressive tip force ``axial``), by central differences: the stiffness
+    (with the load's geometric part) and the damping. Quadratic terms (the velocity's
+    bias forces) cancel in the central difference."""
     m, d = c.model, mujoco.MjData(c.model)
     qadr, dofs = _hinges(c)
+    tip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "tip")
     eps = 1e-6
 
-    def passive(q=None, v=None):
+    def smooth(kind, j, step):
         d.qpos[:], d.qvel[:] = 0.0, 0.0
-        if q is not None:
-            d.qpos[qadr] = q
-        if v is not None:
-            d.qvel[dofs] = v
+        if kind == "q":
+            d.qpos[qadr[j]] = step
+        else:
+            d.qvel[dofs[j]] = step
+        d.xfrc_applied[tip, :3] = [0.0, 0.0, -axial]
         mujoco.mj_forward(m, d)
-        return d.qfrc_passive[dofs].copy()
+        return d.qfrc_smooth[dofs].copy()
 
     n = len(dofs)
     K, C = np.zeros((n, n)), np.zeros((n, n))
     for j in range(n):
-        e = np.zeros(n)
-        e[j] = eps
-        K[:, j] = -(passive(q=e) - passive(q=-e)) / (2 * eps)
-        C[:, j] = -(passive(v=e) - passive(v=-e)) / (2 * eps)
-    passive()
+        K[:, j] = -(smooth("q", j, eps) - smooth("q", j, -eps)) / (2 * eps)
+        C[:, j] = -(smooth("v", j, eps) - smooth("v", j, -eps)) / (2 * eps)
+    return (K + K.T) / 2, (C + C.T) / 2
+
+
+def passive_matrices(c):
+    """Hinge mass, stiffness and damping of the straight chain, the base held."""
+    m, d = c.model, mujoco.MjData(c.model)
+    _, dofs = _hinges(c)
+    mujoco.mj_forward(m, d)
     full = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, full)
-    return full[np.ix_(dofs, dofs)], (K + K.T) / 2, (C + C.T) / 2
+    return (full[np.ix_(dofs, dofs)], *hinge_jacobians(c))
 
 
 @functools.cache
@@ -224,26 +234,7 @@ def buckled_guess(c, ratio):
 
 def buckling_load(c):
     """The straight chain's buckling load under a dead axial tip force (N)."""
-    qadr, dofs = _hinges(c)
-    m, d = c.model, mujoco.MjData(c.model)
-    tip = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "tip")
-    eps = 1e-6
-
-    def stiffness(P):
-        n = len(dofs)
-        K = np.zeros((n, n))
-        for j in range(n):
-            cols = []
-            for sgn in (1, -1):
-                d.qpos[:], d.qvel[:] = 0.0, 0.0
-                d.qpos[qadr[j]] = sgn * eps
-                d.xfrc_applied[tip, :3] = [0.0, 0.0, -P]
-                mujoco.mj_forward(m, d)
-                cols.append(d.qfrc_smooth[dofs].copy())
-            K[:, j] = -(cols[0] - cols[1]) / (2 * eps)
-        return (K + K.T) / 2
-
-    K0, K1 = stiffness(0.0), stiffness(1.0)
+    (K0, _), (K1, _) = hinge_jacobians(c), hinge_jacobians(c, axial=1.0)
     return float(scipy.linalg.eigh(K0, K0 - K1, eigvals_only=True)[0])
 
 

@@ -332,12 +332,12 @@ def _stability(row: dict[str, Any]) -> dict[str, Any]:
     return row["metrics"]["stability"]
 
 
-def _remaining(iae: float, iae_oracle: float | None, iae_paper_designed: float) -> float | None:
-    # (IAE_redesigned - IAE_oracle) / (IAE_paper-designed - IAE_oracle); None when the
-    # paper-designed run is within 5% of the oracle (no remainder to share out).
-    if iae_oracle is None or iae_paper_designed - iae_oracle <= 0.05 * iae_oracle:
+def _remaining(mine: float, oracle: float | None, paper_designed: float) -> float | None:
+    # (redesigned - oracle) / (paper-designed - oracle) in one metric (IAE or J); None
+    # when the paper-designed run is within 5% of the oracle (no remainder to share out).
+    if oracle is None or paper_designed - oracle <= 0.05 * oracle:
         return None
-    return (iae - iae_oracle) / (iae_paper_designed - iae_oracle)
+    return (mine - oracle) / (paper_designed - oracle)
 
 
 def closure_rows(

@@ -421,15 +421,23 @@ def bending_frequencies(model: mujoco.MjModel, stiffness: np.ndarray) -> np.ndar
         >>> bool(abs(omega[0] - chain.values["first_mode_frequency"]) < 1e-12)
         True
     """
+    return _frequencies(_hinge_mass_factor(model, len(stiffness)), stiffness)
+
+
+def _hinge_mass_factor(model: mujoco.MjModel, n: int) -> np.ndarray:
+    # L^-1 of the Cholesky factor of the hinges' block of the mass matrix (straight pose).
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     full = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, full)
     dofs = [
         int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"hinge_{i}")])
-        for i in range(1, len(stiffness) + 1)
+        for i in range(1, n + 1)
     ]
-    m_inv_half = np.linalg.inv(np.linalg.cholesky(full[np.ix_(dofs, dofs)]))
+    return np.linalg.inv(np.linalg.cholesky(full[np.ix_(dofs, dofs)]))
+
+
+def _frequencies(m_inv_half: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
     w2 = np.linalg.eigvalsh(m_inv_half @ np.diag(stiffness) @ m_inv_half.T)
     # K is diagonal: one zero mode per unsprung hinge, the lowest eigenvalues.
     return np.sqrt(np.clip(w2[int(np.sum(stiffness == 0)) :], 0.0, None))
@@ -467,7 +475,7 @@ def _check_stable(
     explicit = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     if _stable(omega, beta, dt, explicit):
         return
-    w = next(v for v in omega[::-1] if not _stable(np.array([v]), beta, dt, explicit))
+    w = next(v for v in omega[::-1] if not _stable(v[None], beta, dt, explicit))
     where = f"the chain's bending mode at {w:.4g} rad/s grows with {integ} at {dt!r} s"
     if explicit:
         lo, hi = 1e-12, dt  # the largest stable step, by bisection in log(dt)
@@ -676,8 +684,9 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     # Damping from the first compile's mass matrix: c_i = beta k_i, zeta at the first mode
     # of the tool clamped at its base. A material's damping, not the support's: a free or
     # sprung base keeps the clamped tool's beta (a free pin's zero mode has no ratio).
-    omega = bending_frequencies(model, k)
-    held = bending_frequencies(model, np.concatenate([[clamped], k[1:]]))
+    m_inv_half = _hinge_mass_factor(model, N)  # (one mass matrix for both spectra)
+    omega = _frequencies(m_inv_half, k)
+    held = _frequencies(m_inv_half, np.concatenate([[clamped], k[1:]]))
     beta = 2.0 * zeta / held[0]
     damp = beta * k
     for body, c in zip(bodies, damp, strict=True):
