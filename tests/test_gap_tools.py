@@ -270,3 +270,47 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
     md = transfer_markdown({"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"},
                             "cells": [cell]})  # fmt: skip
     assert "| a | 0.5 [0.4, 0.6]; J 123; 1 of 2 unstable | 0.5 | - |" in md
+
+
+def test_gap_bound_splits_every_row_in_three_parts(tmp_path, capsys):
+    # --bound needs the closure, refused in one line before any output.
+    bad = tmp_path / "bad"
+    assert main(["gap", "--segments", "3", "--bound", "--out", str(bad)]) == 2
+    err = [x for x in capsys.readouterr().err.splitlines() if not x.startswith("[")]
+    assert len(err) == 1 and "--bound" in err[0] and not bad.exists()
+    out = tmp_path / "gap"
+    args = "gap --scenario runout --controllers lqr --segments 3 --base clamped --close --bound"
+    args = [*args.split(), "--duration", "2.5", "--out", str(out)]
+    assert main(args) == 0
+    rows = json.loads((out / "gap.json").read_text())
+    b = rows[0]["bound"]
+    assert all(r["bound"] == b for r in rows)
+    mj, pp = b["mujoco"], b["paper_plant"]
+    # Below every start (each row's own J among them, replayed bit for bit) and optimal
+    # to the gradient's measure.
+    starts = mj["starts"]
+    assert set(starts) == {"lqr paper", "lqr identified", "oracle", "zero"}
+    assert all(mj["cost"] <= s["start_cost"] for s in starts.values())
+    assert starts["lqr paper"]["start_cost"] == rows[0]["cost_mujoco"]
+    assert starts["lqr identified"]["start_cost"] == rows[1]["cost_mujoco"]
+    assert starts["oracle"]["start_cost"] == rows[0]["oracle"]["cost"]
+    assert mj["gradient"]["gradient_max"] < 1e-3 * mj["gradient"]["start_gradient_max"]
+    assert mj["contact_fraction"] == 1.0 and mj["peak_u"] < mj["u_limit"]
+    assert pp["starts"]["lqr paper"]["start_cost"] == rows[0]["cost_paper_plant"]
+    assert pp["cost"] <= rows[0]["cost_paper_plant"]
+    for r in rows:  # no row below its bound; three parts that sum
+        assert r["above_bound"] is True
+        sp = r["cost_split"]
+        assert sp["design_model"] + sp["future"] + sp["plant"] == pytest.approx(
+            sp["total"], rel=1e-12
+        )
+        assert sp["total"] == pytest.approx(r["cost_mujoco"] - pp["cost"], rel=1e-12)
+    md = (out / "gap.md").read_text()
+    assert "| J bound MuJoCo |" in md and "not knowing the future" in md
+    assert not table_problems(md)
+    # A second run reads the bounds from the gap database instead of searching again.
+    import sqlite3
+
+    con = sqlite3.connect(out / "gap.sqlite")
+    assert con.execute("SELECT COUNT(*) FROM bounds").fetchone()[0] == 2
+    con.close()

@@ -119,6 +119,12 @@ def _add_gap(sub: Any) -> None:
         "variant) over 8 seeds, IAE IQM with 95%% intervals: transfer.json",
     )
     gp.add_argument(
+        "--bound",
+        action="store_true",
+        help="with --close: each variant's clairvoyant bound (the least J found on the plant "
+        "for the known force, minutes per variant and scenario) and every row's J in three parts",
+    )
+    gp.add_argument(
         "--order", default="4",
         help="with --close: the redesign's model order (identify --order: 4, 2, 5, 8, 11, 14, "
         "17 or auto; other than 4 for lqr only)",
@@ -245,7 +251,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
     text = {k: getattr(args, k) for k in ("scenario", "controllers", "segments", "plant",
                                           "tissue", "base", "stiffness", "tissue_stiffness",
                                           "friction", "close", "transfer", "order", "seed",
-                                          "duration")}  # fmt: skip
+                                          "duration", "bound")}  # fmt: skip
     req = gap_request(
         **text, design_file=None if args.design_model is None else str(args.design_model),
         model=None if args.model is None else str(args.model),

@@ -20,6 +20,7 @@ import numpy as np
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
+from vaisdc_mj.studies.gap_bound import bound_markdown, cost_split, group_key
 from vaisdc_mj.studies.stability import chain as stable_chain
 from vaisdc_mj.studies.stability import prepare
 from vaisdc_mj.studies.sweep import build_run, config_hash, read_results, run_sweep
@@ -286,7 +287,10 @@ def _force_range(cfg: dict[str, Any]) -> tuple[float, float]:
 
     sc = scenario_from_mapping(cfg["scenario"], seed=cfg.get("seed"))
     fv = sc.force.values(np.arange(sc.n_steps) * sc.dt)
-    return max(float(np.min(fv)), 0.05), float(np.max(fv))
+    lo = max(float(np.min(fv)), 0.05)
+    # (a constant force, or a run cut before its first step: a 0.01 N band about it, the
+    # grids' routines needing lo < hi)
+    return lo, max(float(np.max(fv)), lo + 0.01)
 
 
 def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
@@ -344,6 +348,7 @@ def closure_rows(
     paper_rows: list[dict[str, Any]],
     closed_rows: list[dict[str, Any]],
     oracle_rows: list[dict[str, Any]] | None = None,
+    bounds: dict[str, dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """``gap.json`` rows: per controller and variant, paper-designed and redesigned.
 
@@ -354,7 +359,10 @@ def closure_rows(
     ``oracle_rows`` (`oracle_runs`, one per row) each row carries the oracle's IAE,
     settling time and closed loop, and the redesigned row ``remaining_against_oracle
     = (IAE_redesigned - IAE_oracle) / (IAE_paper-designed - IAE_oracle)``: the share of
-    what a perfect model removes that the identified model leaves.
+    what a perfect model removes that the identified model leaves. With ``bounds``
+    (`vaisdc_mj.studies.gap_bound.variant_bounds`) each row carries its variant's
+    ``bound``, its ``cost_split`` in three parts and ``above_bound`` (its J at or above
+    the plant's bound, as it must be).
     """
     out = []
     oracle_rows = oracle_rows or [None] * len(paper_rows)
@@ -402,7 +410,17 @@ def closure_rows(
                     _remaining(m["cost"], cost_or, pr["metrics"]["plant"]["cost"]),
                 **_stability(row),
             })  # fmt: skip
+            if bounds is not None:
+                _with_bound(out[-1], bounds[group_key(cfg)])
     return out
+
+
+def _with_bound(r: dict[str, Any], bound: dict[str, Any]) -> None:
+    # The row's bound, its three-part split, and whether its J respects the bound.
+    r["bound"] = bound
+    r["cost_split"] = cost_split(r, bound)
+    jb = bound["mujoco"].get("cost")
+    r["above_bound"] = None if jb is None or r["cost_mujoco"] is None else r["cost_mujoco"] >= jb
 
 
 def _oracle(row: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -470,6 +488,7 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
             f"{num(r['closed_loop_spectral_radius'], '.4f')} | {_unstable_cell(r)} |"
         )
     lines += _shares(rows)
+    lines += bound_markdown(rows)
     return "\n".join(lines) + "\n"
 
 
@@ -538,8 +557,13 @@ def close_study(
     allow_env_change: bool = False,
     transfer: bool = False,
     order: int | str = 4,
+    bound: bool = False,
 ) -> tuple[Path, list[dict[str, Any]]]:
     """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``.
+
+    With ``bound`` also each variant's clairvoyant bound on the plant and on the paper
+    plant (`vaisdc_mj.studies.gap_bound`; minutes per variant and scenario, cached in
+    ``gap.sqlite``) and every row's J split in three parts.
 
     With ``transfer`` also the transfer matrix (`vaisdc_mj.studies.transfer`): every
     plant's redesign on every plant over seeded scenarios (``transfer.json``).
@@ -568,10 +592,18 @@ def close_study(
     run_sweep(closed + unique, db, name="gap-closed", workers=workers, progress=step,
               allow_env_change=allow_env_change)  # fmt: skip
     by_hash = {r["hash"]: r for r in read_results(db)}
+    bounds = None
+    if bound:
+        from vaisdc_mj.studies.gap_bound import variant_bounds
+
+        if progress:
+            progress("the clairvoyant bounds: iLQR on each variant's plant and the paper plant")
+        bounds = variant_bounds(runs, closed, oracles, db, progress=progress)
     rows = closure_rows(
         [by_hash[config_hash(c)] for c in runs],
         [by_hash[config_hash(c)] for c in closed],
         [by_hash[config_hash(c)] for c in oracles],
+        bounds,
     )
     write_json(out / "gap.json", rows)
     from vaisdc_mj.model.provenance import write_table
@@ -602,6 +634,7 @@ class GapRequest:
         close: Also identify, redesign and rerun (`close_study`).
         transfer: With ``close``, each redesign on every plant.
         order: The redesign's model order (``"4"``, ``"auto"``, ...).
+        bound: With ``close``, each variant's clairvoyant bound and the three-part split.
     """
 
     runs: list[dict[str, Any]]
@@ -609,10 +642,12 @@ class GapRequest:
     close: bool = False
     transfer: bool = False
     order: str = "4"
+    bound: bool = False
 
     def config(self) -> dict[str, Any]:
         """What provenance records of the request."""
-        return {"runs": self.runs, "close": self.close, "transfer": self.transfer}
+        return {"runs": self.runs, "close": self.close, "transfer": self.transfer,
+                "bound": self.bound}  # fmt: skip
 
 
 def gap_request(
@@ -633,6 +668,7 @@ def gap_request(
     seed: int | None = None,
     model: str | None = None,
     duration: float | None = None,
+    bound: bool = False,
 ) -> GapRequest:
     """The command line's ``gap`` options (comma lists as given) as a checked `GapRequest`.
 
@@ -656,6 +692,10 @@ def gap_request(
         raise ConfigError("--design-model and --close both set the design model; give one")
     if transfer and not close:
         raise ConfigError("--transfer tests the closure's redesigns on every plant; add --close")
+    if bound and not close:
+        raise ConfigError(
+            "--bound splits the closure's rows against the plant's bound; add --close"
+        )
     if order != "4":
         from vaisdc_mj.studies.identify import IdentifySettings, check_order
 
@@ -679,7 +719,7 @@ def gap_request(
         from vaisdc_mj.studies.transfer import check_transfer
 
         check_transfer(runs, variant_label)
-    return GapRequest(runs, f"{scenario}, {', '.join(tissues)}", close, transfer, order)
+    return GapRequest(runs, f"{scenario}, {', '.join(tissues)}", close, transfer, order, bound)
 
 
 def run_gap(
@@ -695,7 +735,7 @@ def run_gap(
     if req.close:
         path, _ = close_study(req.runs, out, req.title, workers=workers, progress=progress,
                               step=step, allow_env_change=allow_env_change,
-                              transfer=req.transfer, order=req.order)  # fmt: skip
+                              transfer=req.transfer, order=req.order, bound=req.bound)  # fmt: skip
         return path
     return gap_study(req.runs, out, req.title, workers=workers, progress=step,
                      allow_env_change=allow_env_change)  # fmt: skip

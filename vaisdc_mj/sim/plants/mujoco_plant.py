@@ -28,12 +28,14 @@ from vaisdc_mj.sim.plants.chain import (
     OneChain,
     base_moment,
     chord,
+    chord_rows,
     curvature,
     design_values,
     in_contact,
     measured_force,
     on_grid,
     set_design_state,
+    set_tissue_force,
 )
 from vaisdc_mj.sim.plants.mujoco_model import ChainModel, ChainSettings, build_model, describe_chain
 from vaisdc_mj.sim.scenarios import ForceBatch, Scenario
@@ -201,3 +203,90 @@ class MujocoPlant(Plant):
             raise NumericalError(f"mujoco plant: state is not finite at t={t1:.4g}")
         f1 = float(sc.force(t1))
         return self._observe(t1, f1, f1)
+
+    # --- What an optimiser on the plant itself needs (`vaisdc_mj.studies.bound`) ---
+
+    def snapshot(self) -> np.ndarray:
+        """The plant's whole physics state, MuJoCo's ``mjSTATE_FULLPHYSICS``.
+
+        The solver's warm start is included, so that `restore` then `step` repeats a run
+        bit for bit.
+        """
+        m, d = self.model, self.data
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        out = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, out, spec)
+        return out
+
+    def restore(self, snap: np.ndarray) -> None:
+        """Return to a `snapshot` of the running scenario (its sensors recomputed)."""
+        m, d = self.model, self.data
+        mujoco.mj_setState(m, d, snap, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_forward(m, d)
+
+    def period_jacobian(self, u: float, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, B)`` of one control period from the current state: ``dx+ = A dx + B du``.
+
+        ``x`` is `full_state` (the tissue's prescribed track left out), ``u`` held and the
+        scenario's force per physics step, as `step` does. MuJoCo's own finite
+        differences (``mjd_transitionFD``, forward, ``eps``) per physics step, chained;
+        the state is left as it was.
+        """
+        m, d, lay = self.model, self.data, self.layout
+        if self._scenario is None:
+            raise RuntimeError("MujocoPlant.period_jacobian called before reset")
+        snap = self.snapshot()
+        nv, nx = m.nv, 2 * m.nv + m.na
+        keep = np.concatenate([self._qi, nv + self._vi])
+        lift = np.zeros((nx, keep.size))  # the reduced state into MuJoCo's, the track following
+        lift[keep, np.arange(keep.size)] = 1.0
+        if lay.track_q >= 0:
+            lift[lay.track_q] = lift[lay.slider_q]
+            lift[nv + lay.track_v] = lift[nv + lay.slider_v]
+        h = self.timestep
+        t = (round(float(d.time) / h) + np.arange(self._substeps)) * h
+        f = self._scenario.force.values(t)
+        A_step, B_step = np.zeros((nx, nx)), np.zeros((nx, m.nu))
+        A, B = np.eye(keep.size), np.zeros(keep.size)
+        d.ctrl[lay.motor] = u / lay.gear
+        for j in range(self._substeps):
+            set_tissue_force(lay, d, float(f[j]))
+            if lay.track_q >= 0:
+                d.qpos[lay.track_q], d.qvel[lay.track_v] = (
+                    d.qpos[lay.slider_q],
+                    d.qvel[lay.slider_v],
+                )
+            mujoco.mjd_transitionFD(m, d, eps, False, A_step, B_step, None, None)
+            Aj = A_step[keep] @ lift
+            A, B = Aj @ A, Aj @ B + B_step[keep, lay.motor] / lay.gear
+            mujoco.mj_step(m, d)
+        if lay.ideal:
+            d.xfrc_applied[lay.tip, 2] = 0.0
+        self.restore(snap)
+        return A, B
+
+    def design_jacobian(self, eps: float = 1e-7) -> np.ndarray:
+        """``dz / dx`` (4, nx) at the current state.
+
+        The observer's design state against `full_state`: theta and thetadot are the
+        chord's, by central differences.
+        """
+        lay, d = self.layout, self.data
+        x0 = self.full_state()
+        n = self._qi.size
+        G = np.zeros((4, x0.size))
+        s_q = int(np.flatnonzero(self._qi == lay.slider_q)[0])
+        G[0, s_q], G[2, n + int(np.flatnonzero(self._vi == lay.slider_v)[0])] = 1.0, 1.0
+        q, v = d.qpos.copy(), d.qvel.copy()
+        for i in range(x0.size):
+            pair = []
+            for sgn in (1.0, -1.0):
+                qq, vv = q.copy(), v.copy()
+                if i < n:
+                    qq[self._qi[i]] += sgn * eps
+                else:
+                    vv[self._vi[i - n]] += sgn * eps
+                pair.append(chord_rows(lay, qq, vv))
+            G[1, i] = (pair[0][0] - pair[1][0]) / (2 * eps)
+            G[3, i] = (pair[0][1] - pair[1][1]) / (2 * eps)
+        return G

@@ -195,6 +195,43 @@ class PaperPlant(Plant):
         self._t = t1
         return self._state()
 
+    # --- What an optimiser on the plant itself needs (`vaisdc_mj.studies.bound`) ---
+
+    def snapshot(self) -> tuple[np.ndarray, float, int]:
+        """The plant's state, time and period count (`restore` returns to them)."""
+        return self._z.copy(), self._t, self._k
+
+    def restore(self, snap: tuple[np.ndarray, float, int]) -> None:
+        """Return to a `snapshot` of the running scenario."""
+        z, self._t, self._k = snap
+        self._z = np.array(z, dtype=float)
+
+    def period_jacobian(self, u: float, eps: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, B)`` of one control period from the current state: ``dz+ = A dz + B du``.
+
+        Central differences of `step` itself (``eps`` in each state and in ``u``); the
+        state is left as it was.
+        """
+        snap = self.snapshot()
+
+        def ahead(z: np.ndarray, uu: float) -> np.ndarray:
+            self.restore((z, snap[1], snap[2]))
+            return self.step(uu).z
+
+        z0 = snap[0]
+        A = np.empty((4, 4))
+        for i in range(4):
+            e = np.zeros(4)
+            e[i] = eps
+            A[:, i] = (ahead(z0 + e, u) - ahead(z0 - e, u)) / (2 * eps)
+        B = (ahead(z0, u + eps) - ahead(z0, u - eps)) / (2 * eps)
+        self.restore(snap)
+        return A, B
+
+    def design_jacobian(self) -> np.ndarray:
+        """``dz / dx``: the identity (the paper plant's state is the design state)."""
+        return np.eye(4)
+
 
 def _piece(force, a: float, b: float, mid: float):
     """Return ``force`` restricted to ``[a, b]``: clamps ``t`` into the open piece."""
