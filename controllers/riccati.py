@@ -4,7 +4,7 @@
 scheduled on it. Solving a Riccati equation costs about a millisecond here, so
 the solutions are computed once on a geometric force grid and interpolated
 linearly (tested against the exact solution between nodes), with the grid refined
-where a gain flips sign (a loss of controllability: `_refine_flips`). Near ``f = 0`` the
+where a gain changes fast between nodes (a loss of controllability: `_refine`). Near ``f = 0`` the
 tip position ``x + l theta`` is uncontrollable (it obeys ``p'' = f theta / m``),
 so forces below the grid's floor use the floor's solution.
 """
@@ -232,36 +232,53 @@ class RiccatiTable:
         return self.forces[0] <= f <= self.forces[-1]
 
 
-#: A gain entry that changes sign between two nodes and is at least this fraction of
-#: its largest magnitude over the table marks a loss of controllability between them.
-FLIP_SHARE = 0.1
-#: The interval around such a flip is halved until it is this narrow (N, relative to f).
+#: Entries smaller than this fraction of their median magnitude over the table are held
+#: to that floor when the change between two nodes is judged (a small entry's sign may
+#: flip without a large relative error in the law; the median, not the largest, which a
+#: pole makes as large as the grid lets it).
+FLOOR_SHARE = 0.1
+#: ... and every entry to this fraction of the table's largest: a state the law ignores
+#: (the axial rung's tissue slide, 1e-15 of the largest entry) has gains of rounding noise.
+NOISE_SHARE = 1e-6
+#: Between two neighbouring nodes no gain entry changes by more than this fraction of its
+#: size (the larger of its two values, or the floor): the linear interpolation's error is
+#: a fraction of it, about a quarter at a pole's side, far less where K is smooth.
+CHANGE_SHARE = 0.05
+#: An interval is halved no further than this width (N, relative to f).
 FLIP_WIDTH = 1e-4
 
 
-def _refine_flips(nodes: dict[float, tuple[np.ndarray, np.ndarray]], solve) -> None:
-    """Bisect every node interval across which a gain entry flips sign, in place.
+def _refine(nodes: dict[float, tuple[np.ndarray, np.ndarray]], solve) -> int:
+    """Bisect every node interval across which a gain entry changes by more than `CHANGE_SHARE`.
 
     Where the design model loses controllability (one base force cannot steer the base
-    and the chord together, as at a chain's buckling load), the optimal gain passes
-    through a pole and changes sign: interpolating across it would blend a gain with
-    its opposite into a near-zero one. The interval is halved (keeping the half that
-    holds the flip) until it is ``FLIP_WIDTH`` wide, so that the table interpolates
-    across the flip over that width only; elsewhere the table is the geometric grid.
+    and the chord together, as at a chain's buckling load), the optimal gain runs through
+    a pole and may change sign: interpolating across it would blend a gain with its
+    opposite, and near it the gain changes by tens of percent between nodes of the
+    geometric grid without changing sign (the oracle of the clamped N = 10 chain: 95%
+    off the DARE's at 2.470 N, the closed loop's radius 0.99974 against 0.99917).
+    Each such interval is halved, both halves judged again, until none changes by more
+    than the share or it is `FLIP_WIDTH` wide. Returns the number of nodes added.
     """
     K = np.array([nodes[f][1][0] for f in sorted(nodes)])
-    big = FLIP_SHARE * np.abs(K).max(axis=0)
+    floor = np.maximum(FLOOR_SHARE * np.median(np.abs(K), axis=0), NOISE_SHARE * np.abs(K).max())
 
-    def flips(a: float, b: float) -> bool:
+    def coarse(a: float, b: float) -> bool:
         ka, kb = nodes[a][1][0], nodes[b][1][0]
-        return bool(np.any((np.sign(ka) != np.sign(kb)) & (np.maximum(abs(ka), abs(kb)) >= big)))
+        scale = np.maximum(np.maximum(np.abs(ka), np.abs(kb)), floor)
+        return bool(np.any(np.abs(kb - ka) > CHANGE_SHARE * scale))
 
     fs = sorted(nodes)
-    for lo, hi in zip(fs[:-1], fs[1:], strict=True):
-        while hi - lo > FLIP_WIDTH * hi and flips(lo, hi):
+    todo = list(zip(fs[:-1], fs[1:], strict=True))
+    added = 0
+    while todo:
+        lo, hi = todo.pop()
+        if hi - lo > FLIP_WIDTH * hi and coarse(lo, hi):
             mid = 0.5 * (lo + hi)
             nodes[mid] = solve(mid)
-            lo, hi = (lo, mid) if flips(lo, mid) else (mid, hi)
+            added += 1
+            todo += [(lo, mid), (mid, hi)]
+    return added
 
 
 @functools.lru_cache(maxsize=64)
@@ -279,7 +296,7 @@ def _table(
     nodes = {}
     for f in np.geomspace(f_lo, f_hi, n):
         nodes[float(f)] = riccati(model, float(f), Q, R, dt)
-    _refine_flips(nodes, lambda f: riccati(model, f, Q, R, dt))
+    _refine(nodes, lambda f: riccati(model, f, Q, R, dt))
     forces = sorted(nodes)
     P_arr = np.array([nodes[f][0] for f in forces])
     K_arr = np.array([nodes[f][1][0] for f in forces])

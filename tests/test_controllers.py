@@ -340,27 +340,92 @@ def test_batch_laws_equal_the_controllers_call_by_call(params, case):
         assert fallbacks == {"", "shifted", "lqr"}
 
 
+def _refined_table(solve):
+    from vaisdc_mj.controllers.riccati import RiccatiTable, _refine
+
+    nodes = {float(f): solve(float(f)) for f in np.geomspace(0.25, 40.0, 160)}
+    added = _refine(nodes, solve)
+    fs = sorted(nodes)
+    K = np.array([nodes[f][1][0] for f in fs])
+    return RiccatiTable(tuple(fs), np.array([nodes[f][0] for f in fs]), K), added
+
+
 def test_a_gain_table_does_not_blend_a_sign_flip_across_a_grid_interval():
     # A gain that flips sign at 2 N over 1e-3 N (as at a loss of controllability): the
     # table bisects the interval around it, so one grid interval no longer blends +10
     # and -10 into ~0 over a whole geometric step; a smooth gain is left alone.
-    from vaisdc_mj.controllers.riccati import FLIP_WIDTH, RiccatiTable, _refine_flips
+    from vaisdc_mj.controllers.riccati import FLIP_WIDTH
 
     def solve(f):
-        k = np.array([[10.0 * np.tanh((f - 2.0) / 1e-3), 1.0, 1.0, 1.0]])
-        return np.eye(4), k
+        return np.eye(4), np.array([[10.0 * np.tanh((f - 2.0) / 1e-3), 1.0, 1.0, 1.0]])
 
-    grid = np.geomspace(0.25, 40.0, 160)
-    nodes = {float(f): solve(float(f)) for f in grid}
-    _refine_flips(nodes, solve)
-    fs = sorted(nodes)
-    table = RiccatiTable(tuple(fs), np.array([nodes[f][0] for f in fs]),
-                         np.array([nodes[f][1][0] for f in fs]))  # fmt: skip
+    table, _ = _refined_table(solve)
+    fs = table.forces
     i = int(np.searchsorted(fs, 2.0))
     assert fs[i] - fs[i - 1] <= FLIP_WIDTH * fs[i] * 1.0001
     for f in (1.99, 2.01):  # within the old interval, away from the flip itself
         assert table.gain(f)[0] == pytest.approx(solve(f)[1][0, 0], rel=1e-3)
-    smooth = {float(f): (np.eye(4), np.array([[f, 1.0, 1.0, 1.0]])) for f in grid}
-    before = dict(smooth)
-    _refine_flips(smooth, lambda f: (np.eye(4), np.array([[f, 1.0, 1.0, 1.0]])))
-    assert smooth.keys() == before.keys()
+    _, added = _refined_table(lambda f: (np.eye(4), np.array([[f, 1.0, 1.0, 1.0]])))
+    assert added == 0
+
+
+def test_a_gain_table_follows_a_gain_that_changes_fast_without_changing_sign():
+    # A pole's sides (K ~ 1 / |f - 2.4|, sign kept, up to 100): a flip test alone leaves
+    # the geometric grid there, 30% off between nodes; changes of at most CHANGE_SHARE per interval put
+    # the interpolation within a few tenths of a percent. An entry of rounding noise
+    # (1e-15 of the largest) is not refined.
+    from vaisdc_mj.controllers.riccati import CHANGE_SHARE
+
+    def solve(f):
+        k = np.array([[1.0 / np.hypot(f - 2.4, 1e-2), 1.0, 1e-15 * np.sin(1e3 * f), 1.0]])
+        return np.eye(4), k
+
+    table, added = _refined_table(solve)
+    assert 0 < added < 400
+    K = np.asarray(table.K)[:, 0]
+    big = K > 2.0  # (the entry's median is about 1.3: smaller values meet the floor)
+    step = np.abs(np.diff(K)) / np.maximum(K[1:], K[:-1])
+    assert step[big[1:] & big[:-1]].max() <= CHANGE_SHARE
+    f = np.linspace(2.41, 3.0, 97)
+    exact = np.array([solve(x)[1][0, 0] for x in f])
+    assert np.abs(table.gains(f)[:, 0] - exact).max() < 3e-3 * exact.max()
+    assert np.abs(table.gains(f)[:, 0] / exact - 1).max() < 0.02
+
+
+def test_the_oracle_gain_table_is_right_at_the_buckling_band():
+    # The clamped N = 10 chain's oracle on the runout's range: at 2.465-2.49 N, just past
+    # the buckling load (2.4686 N), the geometric grid's gain was 17-95% off the DARE at
+    # the force and the loop's radius up to 0.0042 too large; now within 0.3% and 3e-4.
+    from vaisdc_mj.controllers.lqr import LQR
+    from vaisdc_mj.controllers.riccati import riccati
+    from vaisdc_mj.sim.plants import table_settings
+    from vaisdc_mj.studies.linearize import (
+        closed_loop_radius,
+        force_grid,
+        full_state_model,
+        linearize_plant,
+        loop_status,
+    )
+    from vaisdc_mj.studies.stability import chain
+
+    plant = chain(table_settings({"segments": 10, "base": "clamped"}, "mujoco"))
+    grid, onset = force_grid(plant, 0.68, 4.17, 41)
+    assert 2.46 < onset < 2.47
+    model = full_state_model(plant, grid, 0.02)
+    lqr = LQR(model, 0.02)
+    Q = model.C.T @ np.diag(lqr.settings.Q) @ model.C
+    for f in np.linspace(2.465, 2.49, 11):
+        exact = riccati(model, float(f), Q, lqr.settings.R, 0.02)[1][0]
+        table = lqr.gain(float(f))
+        assert np.abs(table - exact).max() < 3e-3 * np.abs(exact).max(), f
+        lin = linearize_plant(plant, float(f), stepped=False)
+        assert closed_loop_radius(lin, table) == pytest.approx(
+            closed_loop_radius(lin, exact), abs=3e-4
+        )
+    # At the load the buckling mode is one no input reaches, at |eig| 1 whatever the gain:
+    # marginal, not unstable; stable off it, and unstable past it without control.
+    at = linearize_plant(plant, onset, stepped=False)
+    assert loop_status(at, lqr.gain(onset)) == (pytest.approx(1.0, abs=1e-5), "marginal")
+    assert loop_status(linearize_plant(plant, 2.0, stepped=False), lqr.gain(2.0))[1] == "stable"
+    past = linearize_plant(plant, 3.0, stepped=False)
+    assert loop_status(past, np.zeros(len(past.states)))[1] == "unstable"

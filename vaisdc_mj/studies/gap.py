@@ -437,13 +437,18 @@ def _oracle(row: dict[str, Any] | None) -> dict[str, Any] | None:
             **_stability(row)}  # fmt: skip
 
 
-def _unstable_cell(r: dict[str, Any]) -> str:
-    u, g = r["unstable_forces"], r["stability_grid"]
+def _stability_cell(r: dict[str, Any]) -> str:
+    # The linear loop over the grid: where unstable, where marginal (radius 1 at a mode no
+    # input reaches: `vaisdc_mj.studies.linearize.loop_status`), else stable.
+    g = r["stability_grid"]
     if r["closed_loop_spectral_radius"] is None:
         return "n/a"
-    if not u["count"]:
-        return f"none of {g['forces']}"
-    return f"{u['lo']:.4g}-{u['hi']:.4g} ({u['count']} of {g['forces']})"
+    parts = []
+    for name, what in (("unstable", "unstable"), ("marginal", "marginal, a mode no input reaches")):
+        u = r.get(f"{name}_forces") or {"count": 0}
+        if u["count"]:
+            parts.append(f"{what}: {u['lo']:.4g}-{u['hi']:.4g} N ({u['count']} of {g['forces']})")
+    return "; ".join(parts) or f"stable at all {g['forces']}"
 
 
 def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
@@ -453,7 +458,7 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
         return "n/a" if v is None else format(v, fmt)
 
     lines = [f"### Closing the gap: {title}", "",
-             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | J paper plant | J MuJoCo | J oracle | remaining against the oracle, J | contact | stable | max closed-loop \\|eig\\| over f | unstable at (N) |",
+             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | J paper plant | J MuJoCo | J oracle | remaining against the oracle, J | contact | stable | max closed-loop \\|eig\\| over f | linear loop over f |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         v = r["variant"]
@@ -485,7 +490,7 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
             f"{r['iae_paper_plant']:.4g} | "
             f"{r['iae_mujoco']:.4g} | {settle} | {closed} | {num(o.get('iae'), '.4g')} | {rem_cell} | "
             f"{costs} | {contact} | {'yes' if r['stable'] else 'no'} | "
-            f"{num(r['closed_loop_spectral_radius'], '.4f')} | {_unstable_cell(r)} |"
+            f"{num(r['closed_loop_spectral_radius'], '.4f')} | {_stability_cell(r)} |"
         )
     lines += _shares(rows)
     lines += bound_markdown(rows)

@@ -46,6 +46,8 @@ __all__ = [
     "band",
     "band_markdown",
     "closed_loop_radius",
+    "loop_status",
+    "UNREACHABLE",
     "force_grid",
     "model_band",
     "NEUTRAL",
@@ -528,6 +530,43 @@ def closed_loop_radius(lin: Linearization, K: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(_closed_map(lin, K)))))
 
 
+#: A closed-loop eigenvalue ``lam`` is a mode no input reaches when the PBH test's
+#: ``sigma_min([lam I - A, B])`` is below this fraction of ``|[I - A, B]|``: 3e-11 to 1e-9
+#: at the clamped N = 10 chain's buckling load and at every force of the fixed rung's
+#: stuck tip, 1e-4 or more for the chain's other slow modes.
+UNREACHABLE = 1e-6
+
+
+def loop_status(lin: Linearization, K: np.ndarray) -> tuple[float, str]:
+    """The closed loop's spectral radius and ``"stable"``, ``"marginal"`` or ``"unstable"``.
+
+    Unstable: the radius exceeds 1 by more than `NEUTRAL`. Marginal: the radius is 1
+    within `NEUTRAL` at a mode no input reaches (`UNREACHABLE`): a mode that neither
+    decays nor grows whatever the gain, as the buckling mode at the buckling load and a
+    stuck tip's position on friction (the loop holds it where it is). Else stable, a
+    controllable mode within `NEUTRAL` of 1 included (the finite differences' reach).
+
+    Example:
+        >>> import numpy as np
+        >>> A, B = np.diag([1.0, 0.5]), np.array([[0.0], [1.0]])  # the first mode unreached
+        >>> lin = Linearization(1.0, 0.02, A, B, A - np.eye(2), B, np.eye(2), ("a", "b"), np.zeros(2))
+        >>> loop_status(lin, np.zeros(2)), loop_status(lin, np.array([0.0, 0.4]))[1]
+        ((1.0, 'marginal'), 'marginal')
+    """
+    lam = np.linalg.eigvals(_closed_map(lin, K))
+    radius = float(np.max(np.abs(lam)))
+    if radius > 1.0 + NEUTRAL:
+        return radius, "unstable"
+    n = lin.A.shape[0]
+    scale = float(np.linalg.norm(np.hstack([np.eye(n) - lin.A, lin.B]), 2))
+    for v in lam[np.abs(np.abs(lam) - 1.0) <= NEUTRAL]:
+        pencil = np.hstack([v * np.eye(n) - lin.A, lin.B.astype(complex)])
+        pbh = np.linalg.svd(pencil, compute_uv=False)[-1]
+        if pbh <= UNREACHABLE * scale:
+            return radius, "marginal"
+    return radius, "stable"
+
+
 def force_grid(plant: MujocoPlant, lo: float, hi: float, n: int) -> tuple[np.ndarray, float | None]:
     """``n`` forces evenly over ``[lo, hi]`` plus the buckling load there, and that load.
 
@@ -562,20 +601,30 @@ def band(
     forces, onset = force_grid(plant, lo, hi, n)
     margin: list[float] = []
     radius: dict[str, list[float | None]] = {k: [] for k in (gains or {})}
+    status: dict[str, list[str | None]] = {k: [] for k in (gains or {})}
     for f in forces:
         lin = linearize_plant(plant, float(f), stepped=False)
         margin.append(controllability_margin(lin.A, lin.B))
         for name, ctrl in (gains or {}).items():
             K = controller_gain(ctrl, float(f))
-            radius[name].append(None if K is None else closed_loop_radius(lin, K))
+            r, st = (None, None) if K is None else loop_status(lin, K)
+            radius[name].append(r)
+            status[name].append(st)
+
+    def where(kind: str) -> dict[str, list[float]]:
+        return {
+            k: [float(f) for f, s in zip(forces, v, strict=True) if s == kind]
+            for k, v in status.items()
+        }
+
     return {
         "forces": forces.tolist(),
         "margin": margin,
         "buckling_onset": onset,
         "spectral_radius": radius,
-        "unstable_forces": {k: [float(f) for f, r in zip(forces, v, strict=True)
-                                if r is not None and r > 1.0 + NEUTRAL] for k, v in radius.items()},
-    }  # fmt: skip
+        "unstable_forces": where("unstable"),
+        "marginal_forces": where("marginal"),
+    }
 
 
 def model_band(model: Any, n: int = 200) -> dict[str, Any]:
@@ -589,8 +638,15 @@ def model_band(model: Any, n: int = 200) -> dict[str, Any]:
     Ad, Bd = model.discrete_batch(forces, model.dt)
     margin = [controllability_margin(a, b[:, None]) for a, b in zip(Ad, Bd, strict=True)]
     i = int(np.argmin(margin))
-    return {"forces": forces.tolist(), "margin": margin, "least": {"force": float(forces[i]),
-            "margin": float(margin[i]), "below_largest": float(max(margin) / margin[i])}}  # fmt: skip
+    return {
+        "forces": forces.tolist(),
+        "margin": margin,
+        "least": {
+            "force": float(forces[i]),
+            "margin": float(margin[i]),
+            "below_largest": float(max(margin) / margin[i]),
+        },
+    }
 
 
 def band_markdown(b: dict[str, Any], title: str) -> str:
@@ -598,20 +654,34 @@ def band_markdown(b: dict[str, Any], title: str) -> str:
     f, mg = np.asarray(b["forces"]), np.asarray(b["margin"])
     i = int(np.argmin(mg))
     onset = b["buckling_onset"]
-    lines = [f"### The buckling band: {title}", "",
-             f"{len(f)} forces from {f[0]:g} to {f[-1]:g} N"
-             + (f", the buckling load {onset:.4g} N among them" if onset is not None else "")
-             + f". Controllability margin (PBH, slowest 4 modes): {mg.max():.3g} at most, "
-             f"{mg[i]:.3g} at its least, at {f[i]:.4g} N "
-             f"({mg.max() / mg[i]:.3g}x below the largest).", ""]  # fmt: skip
+    lines = [
+        f"### The buckling band: {title}",
+        "",
+        f"{len(f)} forces from {f[0]:g} to {f[-1]:g} N"
+        + (f", the buckling load {onset:.4g} N among them" if onset is not None else "")
+        + f". Controllability margin (PBH, slowest 4 modes): {mg.max():.3g} at most, "
+        f"{mg[i]:.3g} at its least, at {f[i]:.4g} N "
+        f"({mg.max() / mg[i]:.3g}x below the largest).",
+        "",
+    ]
     for name, bad in b["unstable_forces"].items():
+        marg = b.get("marginal_forces", {}).get(name) or []
+        tail = (
+            f"; marginal (radius 1 at a mode no input reaches) at {len(marg)}, "
+            f"{min(marg):.4g} to {max(marg):.4g} N"
+            if marg
+            else ""
+        )
         if not bad:
             lines.append(
-                f"- {name}: closed-loop spectral radius at most 1 (+{NEUTRAL:g}) at every force."
+                f"- {name}: closed-loop spectral radius at most 1 (+{NEUTRAL:g}) at "
+                f"every force{tail}."
             )
         else:
-            lines.append(f"- {name}: unstable (radius > 1 + {NEUTRAL:g}) at {len(bad)} of {len(f)} forces, "
-                         f"{min(bad):.4g} to {max(bad):.4g} N.")  # fmt: skip
+            lines.append(
+                f"- {name}: unstable (radius > 1 + {NEUTRAL:g}) at {len(bad)} of {len(f)} forces, "
+                f"{min(bad):.4g} to {max(bad):.4g} N{tail}."
+            )
     return "\n".join(lines) + "\n"
 
 

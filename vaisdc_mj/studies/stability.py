@@ -64,6 +64,10 @@ def prepare(settings: Any, lo: float, hi: float) -> None:
             _linearized(settings, float(f))
 
 
+def _span(forces: list[float]) -> dict[str, Any]:
+    return {"count": len(forces), "lo": min(forces, default=None), "hi": max(forces, default=None)}
+
+
 def closed_loop_stability(compare: Any, lo: float, hi: float) -> dict[str, Any]:
     """The closed loop of ``compare``'s controller on its MuJoCo plant linearised over ``[lo, hi]``.
 
@@ -77,33 +81,37 @@ def closed_loop_stability(compare: Any, lo: float, hi: float) -> dict[str, Any]:
         hi: Its largest (N).
 
     Returns:
-        The largest closed-loop eigenvalue magnitude, the forces where it exceeds 1 by
-        more than `vaisdc_mj.studies.linearize.NEUTRAL` (their range and count), and the
-        grid; the radius is None for a controller whose law has memory (PID).
+        The largest closed-loop eigenvalue magnitude; the forces where the loop is
+        unstable and where it is marginal (`vaisdc_mj.studies.linearize.loop_status`:
+        a radius of 1 at a mode no input reaches), each as a range and count; the
+        loop's ``stability`` over the grid (the worst of its forces' statuses); and the
+        grid. The radius and status are None for a controller whose law has memory (PID).
     """
     from vaisdc_mj.studies.experiment import config_controller
-    from vaisdc_mj.studies.linearize import NEUTRAL, closed_loop_radius, controller_gain
+    from vaisdc_mj.studies.linearize import controller_gain, loop_status
 
     settings = compare.plant_settings
     ctrl = config_controller(compare, compare.controllers[0], chain(settings))
     forces = _grid(settings, lo, hi)
     line = _family(settings, min(forces), max(forces))
-    radius = []
+    radius: list[float] | None = []
+    found: dict[str, list[float]] = {"stable": [], "marginal": [], "unstable": []}
     for f in forces:
         K = controller_gain(ctrl, float(f))
         if K is None:
             radius = None
             break
         lin = line(float(f)) if line is not None else _linearized(settings, float(f))
-        radius.append(closed_loop_radius(lin, K))
-    bad = [] if radius is None else [f for f, r in zip(forces, radius, strict=True)
-                                     if r > 1.0 + NEUTRAL]  # fmt: skip
+        r, status = loop_status(lin, K)
+        radius.append(r)
+        found[status].append(float(f))
+    worst = None
+    if radius is not None:
+        worst = "unstable" if found["unstable"] else "marginal" if found["marginal"] else "stable"
     return {
         "closed_loop_spectral_radius": None if radius is None else max(radius),
-        "unstable_forces": {
-            "count": len(bad),
-            "lo": min(bad, default=None),
-            "hi": max(bad, default=None),
-        },  # fmt: skip
+        "stability": worst,
+        "unstable_forces": _span(found["unstable"]),
+        "marginal_forces": _span(found["marginal"]),
         "stability_grid": {"lo": lo, "hi": hi, "forces": len(forces)},
     }
