@@ -273,6 +273,16 @@ class KalmanFilter:
                                  for i in range(len(s.sensors))])  # fmt: skip
         #: The force nodes (N) of the gain and innovation-covariance tables.
         self.forces = np.array(forces)
+        #: The force nodes (N) of the output rows `Hrows` (m rows of n per node): a model
+        #: with tabulated rows keeps its own nodes, so that a row is interpolated once
+        #: (interpolating the 64 gain nodes' rows of an already tabulated row moved the
+        #: estimates by 1e-6); otherwise the gain table's.
+        self.hforces, self.Hrows = self.forces, self.Hs
+        nodes = np.asarray(getattr(self.model, "forces", ()), dtype=float)
+        if self.varying.any() and nodes.size >= 2:
+            self.hforces = np.ascontiguousarray(nodes)
+            self.Hrows = np.array([self._rows_at(float(f)) for f in nodes])
+            self.Hrows.setflags(write=False)
         # The ZOH at a force: the design model's series (the MPC's kernels' Horner sums,
         # exact to 1e-16 where it converges), else its own evaluation; the last one kept.
         series = self.model.horizon_series(self.dt)
@@ -296,6 +306,11 @@ class KalmanFilter:
         self.f = 0.0
         self.log = []
         self.log_S: list[np.ndarray] = []  # the time-varying filter's own S_k per update
+        self.start, self.partial_updates = (0.0, self.P.copy()), 0
+
+    def _rows_at(self, f: float) -> np.ndarray:
+        # The sensors' rows at a node of the model's own table (exact there: no blend).
+        return np.array([self.model.output_row(n, f) for n in self.settings.sensors])
 
     def gain(self, f: float) -> np.ndarray:
         """The steady-state gain ``L`` (4, m) at force ``f`` (interpolated, clamped to the grid)."""
@@ -306,7 +321,7 @@ class KalmanFilter:
         """``H(f)`` (m, 4): the sensors' output rows at force ``f``."""
         if not self.varying.any():
             return self.H
-        return interpolate_tables(self.forces, np.array([f]), self.Hs)[0][0]
+        return interpolate_tables(self.hforces, np.array([f]), self.Hrows)[0][0]
 
     def reset(self, y: np.ndarray, f: float) -> np.ndarray:
         """Start from the first measurement: the least-squares state it gives, the rest 0."""
@@ -323,14 +338,44 @@ class KalmanFilter:
         self.f = float(f)
         self.log: list[tuple[float, np.ndarray]] = []  # (force, innovation) per update
         self.log_S = []
+        # Where the run started (for the covariance the steady gains imply) and how many
+        # updates used only some sensors (their innovations are not logged).
+        self.start, self.partial_updates = (self.f, self.P.copy()), 0
         return self.z.copy()
+
+    def implied_innovation_cov(self) -> np.ndarray | None:
+        """The innovation covariances ``S_k`` the steady gains imply over the logged run.
+
+        The filter as run (the steady gain ``L_k`` of each force) from reset's covariance:
+        with ``F_k = A_k (I - L_k H_k)``, the prior error covariance follows
+        ``Pi_{k+1} = F_k Pi_k F_k' + A_k L_k R L_k' A_k' + Q`` and ``S_k = H_k Pi_k H_k' + R``
+        (the steady table's ``S`` once the start is forgotten). It is what the innovations
+        have when the model and the noise are right, the start-up included. None when
+        some updates used only some sensors (their innovations are not in the log).
+        """
+        if self.partial_updates or not self.log:
+            return None
+        f_prev, P = self.start
+        n = self.n
+        out = np.empty((len(self.log), self._m, self._m))
+        for k, (f, _) in enumerate(self.log):
+            A, _ = self.zoh(f_prev)
+            Pi = A @ P @ A.T + self.Qn
+            H, L = self.output_matrix(f), self.gain(f)
+            out[k] = H @ Pi @ H.T + self.Rn
+            I_LH = np.eye(n) - L @ H
+            P = I_LH @ Pi @ I_LH.T + L @ self.Rn @ L.T  # (Joseph form: any gain)
+            f_prev = f
+        return out
 
     def innovation_statistics(self) -> dict[str, Any] | None:
         """How the innovations of the run since `reset` fit the filter's noise model.
 
         The normalised innovation squared ``nu' S^-1 nu`` (``S`` the innovation covariance
-        the filter corrected with: its own ``S_k`` when time-varying, the steady-state one
-        at the force otherwise) has mean ``m`` (the sensors) when the model
+        of the filter as run: its own ``S_k`` when time-varying; with steady gains the
+        ``S_k`` they imply from reset's covariance, `implied_innovation_cov`, or the
+        steady table's at the force where some updates used only some sensors; which one
+        is ``nis_reference``) has mean ``m`` (the sensors) when the model
         and its noise are right; its mean over ``n`` samples lies in the band with 95%
         probability (chi-square with ``n m`` degrees of freedom, over ``n``). Whiteness:
         each sensor's normalised innovations' lag-1 autocorrelation, within
@@ -344,9 +389,12 @@ class KalmanFilter:
         fs = np.array([f for f, _ in self.log])
         nu = np.array([v for _, v in self.log])
         if len(self.log_S) == n:  # time-varying: each update's own S_k
-            S = np.array(self.log_S)
+            S, ref = np.array(self.log_S), "the time-varying filter's own S_k"
+        elif (S := self.implied_innovation_cov()) is not None:
+            ref = "the S_k its steady gains imply from the start's covariance"
         else:
             S = interpolate_tables(self.forces, fs, self.innovation_cov)[0]
+            ref = "the steady table's S at the force (partial updates: no implied S_k)"
         nis = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S), nu)
         e = nu / np.sqrt(np.einsum("kii->ki", S))
         e = e - e.mean(axis=0)
@@ -356,6 +404,7 @@ class KalmanFilter:
             "samples": n,
             "sensors": list(self.settings.sensors),
             "nis_mean": float(nis.mean()),
+            "nis_reference": ref,
             "nis_expected": m,
             "nis_mean_band95": [
                 float(chi2.ppf(0.025, n * m) / n),
@@ -399,8 +448,8 @@ class KalmanFilter:
             mu = self._mu_per_f * self.f
             if -2.0 <= mu <= 2.0:
                 z, inn = np.empty(4), np.empty(self._m)
-                _steady_step(self.z, u, mu, f, y, self.Hs, self.varying, self._G, self.forces,
-                             self.gains, z, inn)  # fmt: skip
+                _steady_step(self.z, u, mu, f, y, self.hforces, self.Hrows, self.varying,
+                             self._G, self.forces, self.gains, z, inn)  # fmt: skip
                 return self.accept(z, f, inn)  # (a new array each step)
         y = np.asarray(y, dtype=float)
         if self.tables is not None:  # one compiled step on the model's tables
@@ -444,8 +493,8 @@ class KalmanFilter:
         others (a batch's rows equal one-at-a-time steps bit for bit).
         """
         mf, Ad, Bd = self.tables
-        _table_rows(Z, U, F0, F1, Y, mf, Ad, Bd, self.forces, self.gains, self.Hs,
-                    self.varying, out, inn)  # fmt: skip
+        _table_rows(Z, U, F0, F1, Y, mf, Ad, Bd, self.forces, self.gains, self.hforces,
+                    self.Hrows, self.varying, out, inn)  # fmt: skip
 
     def _partial(self, y: np.ndarray, f: float, u: float, fresh: np.ndarray) -> np.ndarray:
         # The correction with the fresh sensors only (see `update`); no innovation logged.
@@ -457,6 +506,7 @@ class KalmanFilter:
             Pp = A @ self.P @ A.T + self.Qn
         idx = np.flatnonzero(fresh)
         self.z, self.f = prior, f
+        self.partial_updates += 1
         if idx.size:
             H, R = self.output_matrix(f)[idx], self.Rn[np.ix_(idx, idx)]
             L = Pp @ H.T @ np.linalg.inv(H @ Pp @ H.T + R)
@@ -468,7 +518,9 @@ class KalmanFilter:
 
 
 @numba.njit(cache=True)
-def _steady_step(z, u, mu, f, y, Hs, varying, G, forces, gains, out, inn):  # pragma: no cover
+def _steady_step(
+    z, u, mu, f, y, hforces, Hs, varying, G, forces, gains, out, inn
+):  # pragma: no cover
     # KalmanFilter.update's steady-state path in one compiled call (the same arithmetic
     # as its numpy path, to rounding): the ZOH entries at the last force by their series
     # (Horner), the prior, the gain interpolated at the new force, the correction.
@@ -484,20 +536,22 @@ def _steady_step(z, u, mu, f, y, Hs, varying, G, forces, gains, out, inn):  # pr
     p2 = e[6] * z[1] + e[7] * z[2] + e[8] * z[3] + e[13] * u
     p3 = e[9] * z[1] + e[10] * z[3] + e[14] * u
     prior = np.array([p0, p1, p2, p3])
-    _correct(prior, y, f, forces, Hs, varying, gains, out, inn)
+    _correct(prior, y, f, forces, gains, hforces, Hs, varying, out, inn)
 
 
 @numba.njit(cache=True)
-def _correct(prior, y, f, forces, Hs, varying, gains, out, inn):  # pragma: no cover
-    # The correction both compiled steps share: the output rows and the gain interpolated
-    # at the new force f, the innovation y - H prior (to inn), the estimate (to out).
-    i, w = locate(forces, f)
+def _correct(prior, y, f, forces, gains, hforces, Hs, varying, out, inn):  # pragma: no cover
+    # The correction both compiled steps share: the output rows (on their nodes, hforces)
+    # and the gain (on its nodes) interpolated at the new force f, the innovation
+    # y - H prior (to inn), the estimate (to out).
+    i, w = locate(hforces, f)
     for m in range(Hs.shape[1]):
         acc = 0.0
         for c in range(4):  # (a constant row as it is: an entry of z is read exactly)
             h = (1.0 - w) * Hs[i, m, c] + w * Hs[i + 1, m, c] if varying[m] else Hs[0, m, c]
             acc += h * prior[c]
         inn[m] = y[m] - acc
+    i, w = locate(forces, f)
     for r in range(4):
         acc = prior[r]
         for m in range(Hs.shape[1]):
@@ -507,7 +561,7 @@ def _correct(prior, y, f, forces, Hs, varying, gains, out, inn):  # pragma: no c
 
 @numba.njit(cache=True)
 def _table_rows(
-    Z, U, F0, F1, Y, mf, Ad, Bd, forces, gains, Hs, varying, out, inn
+    Z, U, F0, F1, Y, mf, Ad, Bd, forces, gains, hforces, Hs, varying, out, inn
 ):  # pragma: no cover
     # KalmanFilter.update's steady path on a tabulated model, per row: the ZOH tables at
     # the last force, the prior, the output rows and gain at the new force, the correction.
@@ -519,4 +573,4 @@ def _table_rows(
             for c in range(4):
                 acc += ((1.0 - w) * Ad[i, r, c] + w * Ad[i + 1, r, c]) * Z[j, c]
             prior[r] = acc
-        _correct(prior, Y[j], F1[j], forces, Hs, varying, gains, out[j], inn[j])
+        _correct(prior, Y[j], F1[j], forces, gains, hforces, Hs, varying, out[j], inn[j])

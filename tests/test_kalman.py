@@ -205,6 +205,22 @@ def test_the_sensing_study_tables_the_estimation_gap_and_selects_sensors(tmp_pat
     # J beside the IAE: each run's own cost, summarised as the IAE is.
     assert all(len(r["cost_per_seed"]) == 2 and r["cost"]["iqm"] > 0 for r in rec["rows"])
     assert "| J IQM [95% CI] |" in (out / "sensing.md").read_text()
+    # The filter's consistency per sensor set, pooled over the seeds' samples.
+    from scipy.stats import chi2
+
+    c = rows["encoder, chord"]["consistency"]
+    assert c["runs"] == 2 and c["nis_expected"] == 2 and c["samples"] > 100
+    N = c["samples"]
+    assert c["nis_mean_band95"] == pytest.approx([chi2.ppf(0.025, 2 * N) / N,
+                                                  chi2.ppf(0.975, 2 * N) / N])  # fmt: skip
+    lo, hi = c["nis_mean_band95"]
+    inside = (
+        lo <= c["nis_mean"] <= hi
+        and max(map(abs, c["lag1_autocorrelation"])) <= (c["whiteness_band95"])
+    )
+    assert c["in_band"] == inside and (c["by"] == "") == inside
+    assert "filter consistent |" in (out / "sensing.md").read_text()
+    assert rows["full state"].get("consistency") is None
     sel = rec["smallest_enough"]["paper-designed"]
     assert sel["full_state_unstable"] == 0 and sel["sensors"] in ("encoder", "encoder, chord", None)
 
@@ -233,3 +249,60 @@ def test_the_estimating_controller_is_its_inner_controller_on_the_estimate(name,
         c(Observation(t=0.0, z=np.zeros(4), f_measured=2.0))
         with pytest.raises(NumericalError, match="not finite"):
             c(Observation(t=0.02, z=np.zeros(4), f_measured=f, y=y))
+
+
+def test_the_steady_filters_nis_uses_the_innovation_covariance_its_gains_imply():
+    # Monte Carlo of the steady filter itself: the truth starts as reset's covariance says
+    # (its unmeasured rates of variance 1), process and measurement noise are the filter's.
+    # The spread of the innovations at each update is the implied S_k (2000 runs: within
+    # 12% where the sampling error is about 3%), which at the first updates is far from
+    # the steady table's S; the NIS against it has mean 2 over every run.
+    model, f, runs, steps = PaperDesignModel(), 2.0, 2000, 12
+    A, B = model.discrete(f, DT)
+    kf = KalmanFilter(model, DT, KalmanSettings())
+    H, Q, R = kf.output_matrix(f), kf.Qn, kf.Rn
+    rng = np.random.default_rng(11)
+    inn = np.empty((runs, steps, 2))
+    implied = None
+    for r in range(runs):
+        x = np.array([0.0, 0.0, *rng.normal(0.0, 1.0, 2)])
+        kf.reset(H @ x + rng.multivariate_normal(np.zeros(2), R), f)
+        for k in range(steps):
+            x = A @ x + rng.multivariate_normal(np.zeros(4), Q)  # (u = 0)
+            kf.update(H @ x + rng.multivariate_normal(np.zeros(2), R), f, 0.0)
+            inn[r, k] = kf.innovation
+        if implied is None:
+            implied = kf.implied_innovation_cov()
+            st = kf.innovation_statistics()
+            assert st["nis_reference"].startswith("the S_k its steady gains imply")
+    spread = np.einsum("rki,rkj->kij", inn, inn) / runs
+    for k in (0, 3, 11):
+        np.testing.assert_allclose(np.diag(spread[k]), np.diag(implied[k]), rtol=0.12)
+    from vaisdc_mj.model.design import interpolate_tables
+
+    table = interpolate_tables(kf.forces, np.array([f]), kf.innovation_cov)[0][0]
+    assert np.diag(implied[0])[1] > 10 * np.diag(table)[1]
+    nis = np.einsum("rki,kij,rkj->rk", inn, np.linalg.inv(implied), inn)
+    assert nis.mean() == pytest.approx(2.0, rel=0.05)
+
+
+def test_the_pooled_consistency_says_by_how_much_a_filter_is_out_of_band():
+    from vaisdc_mj.studies.sensing import consistency
+
+    def run(nis, lag):
+        st = {
+            "samples": 400,
+            "nis_mean": nis,
+            "nis_expected": 2,
+            "sensors": ["encoder", "chord"],
+            "lag1_autocorrelation": lag,
+        }
+        return {"status": "done", "metrics": {"plant": {"estimation": {"innovation": st}}}}
+
+    ok = consistency([run(2.01, [0.01, -0.02]), run(1.99, [-0.01, 0.0])])
+    assert ok["in_band"] and ok["samples"] == 800 and ok["nis_mean"] == pytest.approx(2.0)
+    bad = consistency([run(3.0, [0.01, -0.3]), run(3.2, [0.0, -0.2])])
+    hi = bad["nis_mean_band95"][1]
+    assert not bad["in_band"] and f"NIS {3.1 / hi:.3g}x the band's high end" in bad["by"]
+    assert "lag-1 -0.250 on chord" in bad["by"]
+    assert consistency([{"status": "failed", "metrics": None}]) is None

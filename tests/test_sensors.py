@@ -582,3 +582,28 @@ def test_a_delayed_sensor_passes_the_check_before_the_run(tmp_path, capsys):
     assert compare(11, str(tmp_path / "late")) == 2  # past the run's 10 periods
     assert "delay=11; expected at most the run's 10 control periods" in capsys.readouterr().err
     assert not (tmp_path / "late").exists()
+
+
+def test_a_tabulated_output_row_is_interpolated_once(identified):
+    # The filter keeps the model's own nodes for a force-dependent row: its H(f), in numpy
+    # and in the compiled steady step, is the model's row at f (before, the row was
+    # tabulated again on the gain table's 64 nodes and interpolated a second time).
+    rng = np.random.default_rng(5)
+    forces = rng.uniform(identified.forces[0], identified.forces[-1], 25)
+    for steady in (True, False):
+        kf = KalmanFilter(identified, DT, KalmanSettings(sensors=("encoder", "base-moment"),
+                                                         steady=steady))  # fmt: skip
+        for f in forces:
+            np.testing.assert_array_equal(kf.output_matrix(f)[1],
+                                          identified.output_row("base-moment", f))  # fmt: skip
+    kf = KalmanFilter(identified, DT, KalmanSettings(sensors=("encoder", "base-moment")))
+    assert kf.tables is not None  # (the compiled step on the model's tables)
+    for f in forces[:5]:
+        kf.reset(np.array([1e-3, 2e-3]), f)
+        kf.z = rng.normal(0.0, 1e-2, 4)
+        z0, y = kf.z.copy(), rng.normal(0.0, 1e-2, 2)
+        kf.update(y, f, 0.3)
+        A, B = identified.discrete(f, DT)
+        prior = A @ z0 + B[:, 0] * 0.3
+        np.testing.assert_allclose(kf.innovation, y - kf.output_matrix(f) @ prior,
+                                   rtol=0, atol=1e-15)  # fmt: skip

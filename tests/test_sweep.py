@@ -256,3 +256,21 @@ def test_a_bad_stability_range_is_refused(band):
         build_run(cfg)
     with pytest.raises(ConfigError, match="needs the mujoco plant"):
         build_run({"controller": "lqr", "stability": [1.0, 2.0]})
+
+
+def test_a_batched_observer_run_records_its_estimation_as_a_lone_run_does():
+    # The batch path kept the metrics but dropped the filter's run statistics (its
+    # innovations' NIS and whiteness): the sensing table read none.
+    from vaisdc_mj.studies.sweep import run_batch
+
+    cfgs = [{"controller": "lqg", "plant": {"kind": "mujoco", "segments": 3},
+             "scenario": {"preset": "runout", "duration": 1.0,
+                          "sensor_noise": [1e-4, 2e-3, 0.0, 0.0]},
+             "seed": s, "gap": False} for s in (0, 1)]  # fmt: skip
+    batched = run_batch(cfgs)
+    for cfg, b in zip(cfgs, batched, strict=True):
+        alone = run_one(cfg)
+        assert b["status"] == alone["status"] == "done"
+        est = b["metrics"]["plant"]["estimation"]
+        assert est == alone["metrics"]["plant"]["estimation"]
+        assert est["innovation"]["samples"] == 50 - 1

@@ -14,6 +14,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from vaisdc_mj.controllers.kalman import SENSOR_STD
 from vaisdc_mj.model.design import STATE_SENSORS
 from vaisdc_mj.model.errors import ConfigError
@@ -21,7 +23,15 @@ from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.sensors import CURVATURE
 from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_results, run_sweep
 
-__all__ = ["SENSOR_SETS", "NOISE", "WITHIN", "sensing_runs", "sensing_study", "sensing_markdown"]
+__all__ = [
+    "SENSOR_SETS",
+    "NOISE",
+    "WITHIN",
+    "consistency",
+    "sensing_runs",
+    "sensing_study",
+    "sensing_markdown",
+]
 
 #: The sensor sets tried, smallest first and, among sets of one size, the simpler
 #: instrument first (a strain gauge before fibre Bragg gratings). The chord alone cannot
@@ -173,6 +183,8 @@ def sensing_study(
             row = {"design": design,
                    "sensing": whole if sensors is None else ", ".join(sensors),
                    **iae_over_runs(group)}  # fmt: skip
+            if sensors is not None:
+                row["consistency"] = consistency(group)
             st = row["iae"]
             if sensors is None:
                 full, full_row = st, row
@@ -203,6 +215,53 @@ def sensing_study(
     return path, record
 
 
+def consistency(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The filter's consistency over the seeds' runs ``rows``: pooled NIS and whiteness.
+
+    Every finished run's innovations (`KalmanFilter.innovation_statistics`) pooled: the
+    NIS mean over all ``N`` samples against its 95% band (chi-square with ``N m`` degrees
+    of freedom, over ``N``), and each sensor's lag-1 autocorrelation (the runs' mean,
+    weighted by samples) against ``+-1.96 / sqrt(N)``. ``in_band`` when both hold;
+    otherwise ``by`` says how far out each is. None when no run logged innovations.
+    """
+    from scipy.stats import chi2
+
+    stats = [r["metrics"]["plant"].get("estimation", {}).get("innovation")
+             for r in rows if r["status"] == "done"]  # fmt: skip
+    stats = [st for st in stats if st]
+    if not stats:
+        return None
+    n = np.array([st["samples"] for st in stats], dtype=float)
+    total, m = float(n.sum()), stats[0]["nis_expected"]
+    nis = float(np.sum(n * [st["nis_mean"] for st in stats]) / total)
+    band = [float(chi2.ppf(0.025, total * m) / total), float(chi2.ppf(0.975, total * m) / total)]
+    lag1 = np.array([st["lag1_autocorrelation"] for st in stats])
+    lag1 = (n[:, None] * lag1).sum(axis=0) / total
+    white = float(1.96 / np.sqrt(total))
+    by = []
+    if not band[0] <= nis <= band[1]:
+        edge = band[0] if nis < band[0] else band[1]
+        by.append(f"NIS {nis / edge:.3g}x the band's {'low' if nis < band[0] else 'high'} end")
+    worst = int(np.argmax(np.abs(lag1)))
+    if abs(lag1[worst]) > white:
+        by.append(f"lag-1 {lag1[worst]:+.3f} on {stats[0]['sensors'][worst]} "
+                  f"({abs(lag1[worst]) / white:.3g}x the band)")  # fmt: skip
+    return {"runs": len(stats), "samples": int(total), "nis_mean": nis, "nis_expected": m,
+            "nis_mean_band95": band, "lag1_autocorrelation": lag1.tolist(),
+            "whiteness_band95": white, "in_band": not by, "by": "; ".join(by),
+            "nis_reference": stats[0].get("nis_reference")}  # fmt: skip
+
+
+def _consistency_cell(c: dict[str, Any] | None) -> str:
+    if c is None:
+        return "n/a"
+    lo, hi = c["nis_mean_band95"]
+    lag = max(c["lag1_autocorrelation"], key=abs)
+    verdict = "in band" if c["in_band"] else f"out: {c['by']}"
+    return (f"{c['nis_mean']:.3g} [{lo:.3g}, {hi:.3g}] | {lag:+.3f} "
+            f"[+-{c['whiteness_band95']:.3f}] | {verdict}")  # fmt: skip
+
+
 def sensing_markdown(record: dict[str, Any]) -> str:
     """The estimation gap per design and sensor set, and the smallest set that is enough."""
     from vaisdc_mj.sim.stats import iqm_text
@@ -213,15 +272,29 @@ def sensing_markdown(record: dict[str, Any]) -> str:
              f"{record['moment_noise']:g} N m (base moment), "
              f"{record['curvature_noise']:g} 1/m (each curvature station)", "",
              "| design | sensing | IAE IQM [95% CI] | over full state | J IQM [95% CI] "
-             "| unstable |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+             "| unstable | NIS mean [95% band] | lag-1 worst [95% band] | filter consistent |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in record["rows"]:
         cell = f"failed ({r['failed']})" if r["iae"] is None else iqm_text(r["iae"])
         cost = "n/a" if r.get("cost") is None else iqm_text(r["cost"])
         over = r.get("over_full_state")
         ratio = "" if over is None else f"{over:.3f}"
+        cons = (
+            "| |"
+            if r["sensing"].startswith("full")
+            else _consistency_cell(r.get("consistency"))
+            if r.get("consistency")
+            else "n/a | | "
+        )
         lines.append(f"| {r['design']} | {r['sensing']} | {cell} | {ratio} | {cost} | "
-                     f"{r['unstable']} of {r['runs']} |")  # fmt: skip
+                     f"{r['unstable']} of {r['runs']} | {cons} |")  # fmt: skip
+    lines.append("")
+    lines.append("- NIS: the filter's normalised innovation squared over every seed's samples, "
+                 "against the innovation covariance of the filter as run (its steady gains "
+                 "from the start's covariance); its mean is the number of sensors when the "
+                 "design model and the noise model are right, inside the band with 95% "
+                 "probability. Lag-1: each sensor's normalised innovations' autocorrelation "
+                 "(the worst sensor's), 0 for white innovations.")  # fmt: skip
     lines.append("")
     if not any(
         "base-moment" in r["sensing"] for r in record["rows"] if r["design"] == "paper-designed"

@@ -321,9 +321,11 @@ def run_batch(cfgs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         except Exception:  # noqa: BLE001 - run each alone, where its error is recorded
             return [run_one(cfg) for cfg in cfgs]
         describe = plant.describe()
-        for (i, compare, _), tr in zip(ready, trs, strict=True):
+        for (i, compare, ctrl), tr in zip(ready, trs, strict=True):
             try:
                 pm = compute_metrics(tr, compare.metrics)
+                if hasattr(ctrl, "run_statistics"):  # an observer's, as run_one records it
+                    pm["estimation"] = ctrl.run_statistics(tr.z)
                 out = _with_gap(cfgs[i], compare, pm, describe, tr)
                 results[i] = {"status": "done", "metrics": out, "error": None, "wall_s": 0.0}
             except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
