@@ -46,10 +46,13 @@ from vaisdc_mj.model.design import (
 from vaisdc_mj.model.errors import ConfigError, check_choice
 
 __all__ = [
+    "NOISE_MODELS",
     "SENSORS",
     "SENSOR_STD",
     "KalmanSettings",
     "KalmanFilter",
+    "identified_settings",
+    "noise_key",
     "observability",
     "steady_gain",
 ]
@@ -90,12 +93,17 @@ class KalmanSettings:
             ``[x, theta, xdot, thetadot]``, >= 0 (what the design model misses).
         steady: Use the steady-state gain of the measured force (tabulated); False:
             the time-varying gain of the covariance recursion.
+        noise: ``"assumed"``: the noise above; ``"identified"``: the process and
+            measurement noise the design model carries for these sensors (its
+            ``meta["noise"]``, fitted to the plant's data: `identified_settings`),
+            which replace the two std fields.
     """
 
     sensors: tuple[str, ...] = ("encoder", "chord")
     measurement_std: tuple[float, ...] | None = None
     process_std: tuple[float, float, float, float] = (1e-5, 1e-4, 1e-3, 1e-2)
     steady: bool = True
+    noise: str = "assumed"
 
     def __post_init__(self) -> None:
         sensors = tuple(self.sensors)
@@ -127,6 +135,7 @@ class KalmanSettings:
                     raise ConfigError(f"kalman.{name} holds {v!r}; expected finite values {need}")
         if len(self.process_std) != 4:
             raise ConfigError(f"kalman.process_std has {len(self.process_std)} entries; expected 4")
+        check_choice("kalman.noise", self.noise, NOISE_MODELS)
         object.__setattr__(self, "sensors", sensors)
 
     def matrices(
@@ -154,6 +163,39 @@ class KalmanSettings:
         Qn = process_noise(model, self.process_std)
         Rn = np.diag(np.square(np.asarray(self.measurement_std, dtype=float)))
         return H, Qn, Rn
+
+
+#: Where a filter's noise comes from (`KalmanSettings.noise`).
+NOISE_MODELS = ("assumed", "identified")
+
+
+def noise_key(sensors: tuple[str, ...]) -> str:
+    """The name of a sensor set in a design model's identified noise (``meta["noise"]``)."""
+    return ",".join(sensors)
+
+
+def identified_settings(model: DesignModel, s: KalmanSettings) -> KalmanSettings:
+    """``s`` with the noise ``model`` carries for its sensors (``meta["noise"]["sets"]``).
+
+    A model without an identified noise for the set is a one-line `ConfigError`.
+    """
+    import dataclasses
+
+    fits = ((getattr(model, "meta", None) or {}).get("noise") or {}).get("sets") or {}
+    fit = fits.get(noise_key(s.sensors))
+    if fit is None:
+        have = "; ".join(sorted(fits)) or "none"
+        raise ConfigError(
+            f"kalman.noise='identified': the {model.kind} design model carries no identified "
+            f"noise for the sensors {noise_key(s.sensors)} (it has: {have}); identify it "
+            "(vaisdc-mj sensing --noise identified writes such a model) or use "
+            "kalman.noise='assumed'"
+        )
+    std = {
+        "process_std": tuple(fit["process_std"]),
+        "measurement_std": tuple(fit["measurement_std"]),
+    }
+    return dataclasses.replace(s, **std)
 
 
 #: The floor of an n-state model's process noise (per entry, variance): keeps the filter's
@@ -262,7 +304,10 @@ class KalmanFilter:
         #: about its equilibrium).
         self.n = n = self.model.n_states
         self.dt = float(dt)
-        self.settings = s = settings or KalmanSettings()
+        s = settings or KalmanSettings()
+        if s.noise == "identified":
+            s = identified_settings(self.model, s)
+        self.settings = s
         self.H, self.Qn, self.Rn = s.matrices(self.model)  # (H at 1 N; `output_matrix`)
         forces, self.gains, self.innovation_cov, self.Hs, self.priors = _table(
             self.model, self.dt, s
