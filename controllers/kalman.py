@@ -493,8 +493,21 @@ class KalmanFilter:
             mu = self._mu_per_f * self.f
             if -2.0 <= mu <= 2.0:
                 z, inn = np.empty(4), np.empty(self._m)
-                _steady_step(self.z, u, mu, f, y, self.hforces, self.Hrows, self.varying,
-                             self._G, self.forces, self.gains, z, inn)  # fmt: skip
+                _steady_step(
+                    self.z,
+                    u,
+                    mu,
+                    f,
+                    y,
+                    self.hforces,
+                    self.Hrows,
+                    self.varying,
+                    self._G,
+                    self.forces,
+                    self.gains,
+                    z,
+                    inn,
+                )
                 return self.accept(z, f, inn)  # (a new array each step)
         y = np.asarray(y, dtype=float)
         if self.tables is not None:  # one compiled step on the model's tables
@@ -538,8 +551,23 @@ class KalmanFilter:
         others (a batch's rows equal one-at-a-time steps bit for bit).
         """
         mf, Ad, Bd = self.tables
-        _table_rows(Z, U, F0, F1, Y, mf, Ad, Bd, self.forces, self.gains, self.hforces,
-                    self.Hrows, self.varying, out, inn)  # fmt: skip
+        _table_rows(
+            Z,
+            U,
+            F0,
+            F1,
+            Y,
+            mf,
+            Ad,
+            Bd,
+            self.forces,
+            self.gains,
+            self.hforces,
+            self.Hrows,
+            self.varying,
+            out,
+            inn,
+        )
 
     def _partial(self, y: np.ndarray, f: float, u: float, fresh: np.ndarray) -> np.ndarray:
         # The correction with the fresh sensors only (see `update`); no innovation logged.

@@ -109,6 +109,19 @@ CASES = [
         },
     ),  # fmt: skip
     ("gap-base-empty", ["gap", "--base", "", "--segments", "1", "--out", "OUT"], "base", {}),
+    ("sensing-noise-unknown", ["sensing", "--noise", "guessed", "--out", "OUT"], "guessed", {}),
+    (
+        "sensing-noise-identified-without-model",
+        ["sensing", "--noise", "identified", "--out", "OUT"],
+        "--design-model",
+        {},
+    ),
+    (
+        "sensing-noise-twice",
+        ["sensing", "--noise", "assumed,assumed", "--out", "OUT"],
+        "distinct",
+        {},
+    ),
     (
         "envelope-base",
         ["envelope", "--plant", "mujoco", "--base", "wobbly", "--out", "OUT"],

@@ -211,8 +211,9 @@ def test_the_sensing_study_tables_the_estimation_gap_and_selects_sensors(tmp_pat
     c = rows["encoder, chord"]["consistency"]
     assert c["runs"] == 2 and c["nis_expected"] == 2 and c["samples"] > 100
     N = c["samples"]
-    assert c["nis_mean_band95"] == pytest.approx([chi2.ppf(0.025, 2 * N) / N,
-                                                  chi2.ppf(0.975, 2 * N) / N])  # fmt: skip
+    assert c["nis_mean_band95"] == pytest.approx(
+        [chi2.ppf(0.025, 2 * N) / N, chi2.ppf(0.975, 2 * N) / N]
+    )
     lo, hi = c["nis_mean_band95"]
     inside = (
         lo <= c["nis_mean"] <= hi
@@ -289,7 +290,7 @@ def test_the_steady_filters_nis_uses_the_innovation_covariance_its_gains_imply()
 def test_the_pooled_consistency_says_by_how_much_a_filter_is_out_of_band():
     from vaisdc_mj.studies.sensing import consistency
 
-    def run(nis, lag):
+    def run(nis, lag, stable=True):
         st = {
             "samples": 400,
             "nis_mean": nis,
@@ -297,12 +298,73 @@ def test_the_pooled_consistency_says_by_how_much_a_filter_is_out_of_band():
             "sensors": ["encoder", "chord"],
             "lag1_autocorrelation": lag,
         }
-        return {"status": "done", "metrics": {"plant": {"estimation": {"innovation": st}}}}
+        plant = {"stable": stable, "estimation": {"innovation": st}}
+        return {"status": "done", "metrics": {"plant": plant}}
 
     ok = consistency([run(2.01, [0.01, -0.02]), run(1.99, [-0.01, 0.0])])
     assert ok["in_band"] and ok["samples"] == 800 and ok["nis_mean"] == pytest.approx(2.0)
     bad = consistency([run(3.0, [0.01, -0.3]), run(3.2, [0.0, -0.2])])
     hi = bad["nis_mean_band95"][1]
-    assert not bad["in_band"] and f"NIS {3.1 / hi:.3g}x the band's high end" in bad["by"]
+    assert not bad["in_band"] and f"NIS {3.1 / hi - 1:.1%} above the band" in bad["by"]
+    # A run that diverged is counted in the table, not pooled.
+    assert consistency([run(2.0, [0.0, 0.0]), run(1e6, [0.9, 0.9], stable=False)])["in_band"]
+    low = consistency([run(0.1, [0.0, 0.0])])
+    assert f"NIS {0.1 / low['nis_mean_band95'][0]:.3g}x the band's bottom" == low["by"]
     assert "lag-1 -0.250 on chord" in bad["by"]
     assert consistency([{"status": "failed", "metrics": None}]) is None
+
+
+def test_the_sensing_study_identifies_each_sets_noise_and_runs_filters_with_it(tmp_path):
+    import json
+
+    from vaisdc_mj.cli import main
+    from vaisdc_mj.model.design import TabulatedDesignModel, load_design_model, save_design_model
+    from vaisdc_mj.studies.sweep import read_results
+
+    forces = np.array([0.5, 1.0, 2.0, 4.0, 8.0])
+    Ad, Bd = PaperDesignModel().discrete_batch(forces, DT)
+    model = save_design_model(
+        TabulatedDesignModel(forces, Ad, Bd, DT, "identified"), tmp_path / "dm.json"
+    )
+    out = tmp_path / "s"
+    args = [
+        "sensing",
+        "--segments",
+        "2",
+        "--base",
+        "free",
+        "--scenario",
+        "linear",
+        "--seeds",
+        "2",
+        "--duration",
+        "3",
+        "--design-model",
+        str(model),
+        "--noise",
+        "assumed,identified",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0
+    rec = json.loads((out / "sensing.json").read_text())
+    fits = rec["identified_noise"]["redesigned"]
+    assert [f["sensors"] for f in fits] == [["encoder"], ["encoder", "chord"]]
+    stored = load_design_model(out / "redesigned-noise.json").meta["noise"]
+    assert stored["seed"] == 1000 and set(stored["sets"]) == {"encoder", "encoder,chord"}
+    for f in fits:  # (the likelihood at the fit is no worse than at the assumed noise)
+        assert f["nll"] <= f["nll_assumed"] and f["q"] > 0 and f["r"] > 0
+    rows = [(r["design"], r["sensing"], r["noise"]) for r in rec["rows"]]
+    assert ("redesigned", "encoder, chord", "identified") in rows
+    assert ("redesigned", "encoder, chord", "assumed") in rows
+    # The identified rows ran filters that asked for the model's fit.
+    ran = [
+        r["config"]
+        for r in read_results(out / "sensing.sqlite")
+        if r["config"].get("controllers", {}).get("lqg", {}).get("kalman", {}).get("noise")
+    ]
+    assert len(ran) == 2 * 2 and all(
+        c["design"]["file"].endswith("redesigned-noise.json") for c in ran
+    )

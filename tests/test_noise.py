@@ -38,7 +38,7 @@ def _data(model, settings, q, r, n, seed):
 
 @pytest.mark.parametrize("q, r", [(3.0, 1.0), (0.3, 2.0)])
 def test_the_fit_recovers_the_noise_the_data_were_made_with(q, r):
-    model, base = _tabulated(), KalmanSettings()
+    model, base = _tabulated(), KalmanSettings(steady=False)  # (the exact likelihood)
     y, f, u = _data(model, base, q, r, 1500, seed=4)
     fit = fit_noise(model, DT, base, y, f, u)
     # 1500 samples of 2 sensors: the scales within 5% and 10% (r is seen directly, q

@@ -591,11 +591,13 @@ def test_a_tabulated_output_row_is_interpolated_once(identified):
     rng = np.random.default_rng(5)
     forces = rng.uniform(identified.forces[0], identified.forces[-1], 25)
     for steady in (True, False):
-        kf = KalmanFilter(identified, DT, KalmanSettings(sensors=("encoder", "base-moment"),
-                                                         steady=steady))  # fmt: skip
+        kf = KalmanFilter(
+            identified, DT, KalmanSettings(sensors=("encoder", "base-moment"), steady=steady)
+        )
         for f in forces:
-            np.testing.assert_array_equal(kf.output_matrix(f)[1],
-                                          identified.output_row("base-moment", f))  # fmt: skip
+            np.testing.assert_array_equal(
+                kf.output_matrix(f)[1], identified.output_row("base-moment", f)
+            )
     kf = KalmanFilter(identified, DT, KalmanSettings(sensors=("encoder", "base-moment")))
     assert kf.tables is not None  # (the compiled step on the model's tables)
     for f in forces[:5]:
@@ -605,5 +607,6 @@ def test_a_tabulated_output_row_is_interpolated_once(identified):
         kf.update(y, f, 0.3)
         A, B = identified.discrete(f, DT)
         prior = A @ z0 + B[:, 0] * 0.3
-        np.testing.assert_allclose(kf.innovation, y - kf.output_matrix(f) @ prior,
-                                   rtol=0, atol=1e-15)  # fmt: skip
+        np.testing.assert_allclose(
+            kf.innovation, y - kf.output_matrix(f) @ prior, rtol=0, atol=1e-15
+        )

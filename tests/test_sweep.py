@@ -263,10 +263,20 @@ def test_a_batched_observer_run_records_its_estimation_as_a_lone_run_does():
     # innovations' NIS and whiteness): the sensing table read none.
     from vaisdc_mj.studies.sweep import run_batch
 
-    cfgs = [{"controller": "lqg", "plant": {"kind": "mujoco", "segments": 3},
-             "scenario": {"preset": "runout", "duration": 1.0,
-                          "sensor_noise": [1e-4, 2e-3, 0.0, 0.0]},
-             "seed": s, "gap": False} for s in (0, 1)]  # fmt: skip
+    cfgs = [
+        {
+            "controller": "lqg",
+            "plant": {"kind": "mujoco", "segments": 3},
+            "scenario": {
+                "preset": "runout",
+                "duration": 1.0,
+                "sensor_noise": [1e-4, 2e-3, 0.0, 0.0],
+            },
+            "seed": s,
+            "gap": False,
+        }
+        for s in (0, 1)
+    ]
     batched = run_batch(cfgs)
     for cfg, b in zip(cfgs, batched, strict=True):
         alone = run_one(cfg)

@@ -161,6 +161,12 @@ def _add_sensing(sub: Any) -> None:
     se.add_argument("--duration", type=number_arg, default=None,
                     help="every run's length (s); default: the scenario preset's")  # fmt: skip
     se.add_argument(
+        "--noise",
+        default="assumed",
+        help="the filters' noise models, comma-separated: assumed (the defaults), identified "
+        "(fitted per sensor set to a calibration run, seed 1000; needs --design-model)",
+    )
+    se.add_argument(
         "--workers", type=positive_int, default=None, help="local processes (default: cores)"
     )
     env_option(se)
@@ -269,22 +275,24 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 def _cmd_sensing(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.studies.sensing import sensing_runs, sensing_study
+    from vaisdc_mj.studies.sensing import check_noise, sensing_runs, sensing_study
 
     plant = {"kind": "mujoco", **plant_table(args), **chain_table(args)}
     design = None if args.design_model is None else str(args.design_model)
     oracle = None if args.oracle is None else str(args.oracle)
     seeds = tuple(range(args.seeds))
-    sensing_runs(plant, args.scenario, seeds, design, oracle, args.duration)  # (checked first)
+    noise = check_noise(args.noise.split(","), design, oracle)  # (checked first)
+    sensing_runs(plant, args.scenario, seeds, design, oracle, args.duration)
     check_env(args.out / "sensing.sqlite", args)
     out = prepare_out(args.out)
     config = {"plant": plant, "scenario": args.scenario, "seeds": args.seeds,
-              "design_model": design, "oracle": oracle, "duration": args.duration}  # fmt: skip
+              "design_model": design, "oracle": oracle, "duration": args.duration,
+              "noise": list(noise)}  # fmt: skip
     provenance(out / "provenance.json", args, config, None)
     path, _ = sensing_study(plant, out, scenario=args.scenario, seeds=seeds, design_file=design,
                             oracle_file=oracle, workers=args.workers or os.cpu_count() or 1,
                             step=runs_progress(), allow_env_change=args.allow_env_change,
-                            duration=args.duration)  # fmt: skip
+                            duration=args.duration, noise=noise)  # fmt: skip
     print(path.read_text(), end="")
     print(f"wrote {path}")
     return 0

@@ -3,19 +3,21 @@
 A filter's process noise ``Qn`` (what the design model misses, per control period) and
 measurement noise ``Rn`` are assumed (`controllers.kalman.KalmanSettings`). Here they are
 fitted to a calibration run on the plant (a seed outside the evaluation's), recorded in
-closed loop with the assumed filter: the time-varying filter is replayed on the run's
-readings, inputs and forces, and the scales ``q`` of the assumed process std and ``r`` of
-the sensors' std are chosen to minimise the innovations' negative log-likelihood
+closed loop with the assumed filter: the filter is replayed, in its own mode (steady or
+time-varying), on the run's readings, inputs and forces, and the scales ``q`` of the
+assumed process std and ``r`` of the sensors' std are chosen to minimise the
+innovations' negative log-likelihood
 
     sum_k log det S_k + nu_k' S_k^-1 nu_k,
 
-``S_k`` the filter's own innovation covariance: the exact likelihood of the data under
-the model, whose innovations are then independent. (The steady filter's innovations are
-not: its quasi-likelihood put q 25-55% above the truth of 0.3 on data made with known
-noise.) Two scales, not every entry: a free diagonal drove the process noise of every
-state to 0 on the N = 10 chain, whose filter then diverged in closed loop (the
-likelihood of one run does not see the loop it leaves). The fit is stored in the design
-model (``meta["noise"]``), where ``kalman.noise = "identified"`` reads it.
+``S_k`` the innovation covariance of the filter as it runs (the time-varying filter's
+own; for steady gains the one they imply, `KalmanFilter.implied_innovation_cov`). For
+the time-varying filter this is the exact likelihood (its innovations are independent);
+the steady filter's innovations are correlated, so for it this is a quasi-likelihood,
+of the filter that is evaluated. Two scales, not every entry of ``Qn``: the likelihood
+of one run does not see the closed loop its filter leaves, and free entries ran to 0
+(CHANGELOG). The fit is stored in the design model (``meta["noise"]``), where
+``kalman.noise = "identified"`` reads it.
 
 Example:
     >>> import numpy as np
@@ -90,7 +92,6 @@ def _scaled(base: KalmanSettings, q: float, r: float) -> KalmanSettings:
     return dataclasses.replace(
         base,
         noise="assumed",
-        steady=False,
         process_std=tuple(q * v for v in base.process_std),
         measurement_std=tuple(r * v for v in base.measurement_std),
     )

@@ -302,12 +302,18 @@ def sensing_table(
     # Fresh runs: a run's hash names the design file, not its content, which the gap
     # stage has just rewritten.
     (out / "sensing.sqlite").unlink(missing_ok=True)
-    path, _ = sensing_study({"kind": "mujoco", "segments": 10}, out, design_file=design.source,
-                            workers=os.cpu_count() or 1)  # fmt: skip
+    path, _ = sensing_study(
+        {"kind": "mujoco", "segments": 10},
+        out,
+        design_file=design.source,
+        workers=os.cpu_count() or 1,
+        noise=("assumed", "identified"),
+    )
     return (
         "LQR on the full design state (x and theta noisy, rates exact) against LQG (the same "
-        "LQR behind a Kalman filter) reading only the sensors named; `sensing.json` has the "
-        "intervals' data (`vaisdc-mj sensing`).\n\n" + path.read_text()
+        "LQR behind a Kalman filter) reading only the sensors named, its noise assumed or "
+        "identified from a calibration run; `sensing.json` has the intervals' data "
+        "(`vaisdc-mj sensing --noise assumed,identified`).\n\n" + path.read_text()
     )
 
 
