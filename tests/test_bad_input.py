@@ -109,6 +109,9 @@ CASES = [
         },
     ),  # fmt: skip
     ("gap-base-empty", ["gap", "--base", "", "--segments", "1", "--out", "OUT"], "base", {}),
+    ("gap-preview-without-close", ["gap", "--preview", "10", "--out", "OUT"], "--close", {}),
+    ("gap-preview-zero", ["gap", "--close", "--preview", "0", "--out", "OUT"], "'0'", {}),
+    ("gap-preview-twice", ["gap", "--close", "--preview", "10,10", "--out", "OUT"], "twice", {}),
     ("sensing-noise-unknown", ["sensing", "--noise", "guessed", "--out", "OUT"], "guessed", {}),
     (
         "sensing-noise-identified-without-model",

@@ -280,7 +280,7 @@ def test_gap_bound_splits_every_row_in_three_parts(tmp_path, capsys):
     assert len(err) == 1 and "--bound" in err[0] and not bad.exists()
     out = tmp_path / "gap"
     args = "gap --scenario runout --controllers lqr --segments 3 --base clamped --close --bound"
-    args = [*args.split(), "--duration", "2.5", "--out", str(out)]
+    args = [*args.split(), "--duration", "2.5", "--preview", "10,40,whole", "--out", str(out)]
     assert main(args) == 0
     rows = json.loads((out / "gap.json").read_text())
     b = rows[0]["bound"]
@@ -305,8 +305,16 @@ def test_gap_bound_splits_every_row_in_three_parts(tmp_path, capsys):
             sp["total"], rel=1e-12
         )
         assert sp["total"] == pytest.approx(r["cost_mujoco"] - pp["cost"], rel=1e-12)
+    # The MPC that sees the force ahead: a controller the bound must also lie below (its
+    # inputs were no start of the search), nearer to it the further it sees.
+    prev = json.loads((out / "gap_preview.json").read_text())
+    assert [p["horizon"] for p in prev] == [10, 40, 125] and prev[-1]["preview"] == "whole"
+    assert all(p["bound"] == mj["cost"] and p["cost"] >= mj["cost"] for p in prev)
+    assert prev[0]["cost"] > prev[1]["cost"] >= prev[2]["cost"]
+    assert all(p["qp_failures"] == 0 and p["contact_kept"] for p in prev)
     md = (out / "gap.md").read_text()
     assert "| J bound MuJoCo |" in md and "not knowing the future" in md
+    assert "What preview buys" in md
     assert not table_problems(md)
     # A second run reads the bounds from the gap database instead of searching again.
     import sqlite3

@@ -125,6 +125,12 @@ def _add_gap(sub: Any) -> None:
         "for the known force, minutes per variant and scenario) and every row's J in three parts",
     )
     gp.add_argument(
+        "--preview",
+        default=None,
+        help="with --close: the redesigned MPC that sees the force ahead, over these horizons "
+        "(steps, comma-separated, or whole: the run), in J and IAE: gap_preview.json",
+    )
+    gp.add_argument(
         "--order", default="4",
         help="with --close: the redesign's model order (identify --order: 4, 2, 5, 8, 11, 14, "
         "17 or auto; other than 4 for lqr only)",
@@ -254,10 +260,27 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 
     from vaisdc_mj.studies.gap import gap_request, run_gap
 
-    text = {k: getattr(args, k) for k in ("scenario", "controllers", "segments", "plant",
-                                          "tissue", "base", "stiffness", "tissue_stiffness",
-                                          "friction", "close", "transfer", "order", "seed",
-                                          "duration", "bound")}  # fmt: skip
+    text = {
+        k: getattr(args, k)
+        for k in (
+            "scenario",
+            "controllers",
+            "segments",
+            "plant",
+            "tissue",
+            "base",
+            "stiffness",
+            "tissue_stiffness",
+            "friction",
+            "close",
+            "transfer",
+            "order",
+            "seed",
+            "duration",
+            "bound",
+            "preview",
+        )
+    }
     req = gap_request(
         **text, design_file=None if args.design_model is None else str(args.design_model),
         model=None if args.model is None else str(args.model),

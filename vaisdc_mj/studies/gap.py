@@ -563,8 +563,12 @@ def close_study(
     transfer: bool = False,
     order: int | str = 4,
     bound: bool = False,
+    preview: Sequence[int | str] = (),
 ) -> tuple[Path, list[dict[str, Any]]]:
     """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``.
+
+    With ``preview`` (horizons) also the redesigned MPC that sees the force ahead, per
+    variant and scenario (`vaisdc_mj.studies.gap_preview`): ``gap_preview.json``.
 
     With ``bound`` also each variant's clairvoyant bound on the plant and on the paper
     plant (`vaisdc_mj.studies.gap_bound`; minutes per variant and scenario, cached in
@@ -616,6 +620,25 @@ def close_study(
     write_table(out / "gap", rows)
     with md.open("a") as fh:
         fh.write("\n" + closure_markdown(rows, title))
+    if preview:
+        from vaisdc_mj.studies.gap_preview import preview_markdown, preview_rows, preview_runs
+
+        if progress:
+            progress("what preview buys: the redesigned MPC seeing the force ahead")
+        pruns = preview_runs(closed, preview)
+        run_sweep(
+            pruns,
+            db,
+            name="gap-preview",
+            workers=workers,
+            progress=step,
+            allow_env_change=allow_env_change,
+        )
+        by_hash = {r["hash"]: r for r in read_results(db)}
+        prows = preview_rows([by_hash[config_hash(c)] for c in pruns], rows)
+        write_json(out / "gap_preview.json", prows)
+        with md.open("a") as fh:
+            fh.write("\n" + preview_markdown(prows, title))
     if transfer:
         from vaisdc_mj.studies.transfer import transfer_study
 
@@ -640,6 +663,7 @@ class GapRequest:
         transfer: With ``close``, each redesign on every plant.
         order: The redesign's model order (``"4"``, ``"auto"``, ...).
         bound: With ``close``, each variant's clairvoyant bound and the three-part split.
+        preview: With ``close``, the preview MPC's horizons (`gap_preview`; empty: none).
     """
 
     runs: list[dict[str, Any]]
@@ -648,11 +672,17 @@ class GapRequest:
     transfer: bool = False
     order: str = "4"
     bound: bool = False
+    preview: tuple[int | str, ...] = ()
 
     def config(self) -> dict[str, Any]:
         """What provenance records of the request."""
-        return {"runs": self.runs, "close": self.close, "transfer": self.transfer,
-                "bound": self.bound}  # fmt: skip
+        return {
+            "runs": self.runs,
+            "close": self.close,
+            "transfer": self.transfer,
+            "bound": self.bound,
+            "preview": list(self.preview),
+        }
 
 
 def gap_request(
@@ -674,6 +704,7 @@ def gap_request(
     model: str | None = None,
     duration: float | None = None,
     bound: bool = False,
+    preview: str | None = None,
 ) -> GapRequest:
     """The command line's ``gap`` options (comma lists as given) as a checked `GapRequest`.
 
@@ -701,6 +732,13 @@ def gap_request(
         raise ConfigError(
             "--bound splits the closure's rows against the plant's bound; add --close"
         )
+    horizons: tuple[int | str, ...] = ()
+    if preview is not None:
+        from vaisdc_mj.studies.gap_preview import parse_horizons
+
+        if not close:
+            raise ConfigError("--preview runs the closure's redesigned MPC; add --close")
+        horizons = parse_horizons(preview)
     if order != "4":
         from vaisdc_mj.studies.identify import IdentifySettings, check_order
 
@@ -724,7 +762,8 @@ def gap_request(
         from vaisdc_mj.studies.transfer import check_transfer
 
         check_transfer(runs, variant_label)
-    return GapRequest(runs, f"{scenario}, {', '.join(tissues)}", close, transfer, order, bound)
+    title = f"{scenario}, {', '.join(tissues)}"
+    return GapRequest(runs, title, close, transfer, order, bound, horizons)
 
 
 def run_gap(
@@ -738,9 +777,19 @@ def run_gap(
 ) -> Path:
     """Run ``req`` into ``out`` (`gap_study`, or `close_study` with ``close``); ``gap.md``."""
     if req.close:
-        path, _ = close_study(req.runs, out, req.title, workers=workers, progress=progress,
-                              step=step, allow_env_change=allow_env_change,
-                              transfer=req.transfer, order=req.order, bound=req.bound)  # fmt: skip
+        path, _ = close_study(
+            req.runs,
+            out,
+            req.title,
+            workers=workers,
+            progress=progress,
+            step=step,
+            allow_env_change=allow_env_change,
+            transfer=req.transfer,
+            order=req.order,
+            bound=req.bound,
+            preview=req.preview,
+        )
         return path
     return gap_study(req.runs, out, req.title, workers=workers, progress=step,
                      allow_env_change=allow_env_change)  # fmt: skip

@@ -26,6 +26,15 @@ __all__ = ["REPORT_CONTROLLERS", "make_report", "plant_comparison"]
 PLANT_CONTROLLERS = ("pid", "lqr", "mpc")
 #: The controllers the gap study redesigns (PID's law does not use a design model).
 CLOSE_CONTROLLERS = ("lqr", "mpc")
+#: The preview MPC's horizons in the gap stage (steps): the held-force MPC's 10, and up
+#: to 200 (4 s, the runout's longest dwell; the whole run's 500 gave the same J to 1e-6
+#: on the clamped runout, at 4x the time).
+REPORT_PREVIEW = (10, 50, 200)
+#: How to get the clairvoyant bound the gap stage leaves out (minutes per variant).
+BOUND_COMMAND = (
+    "vaisdc-mj gap --scenario runout --controllers lqr,mpc --segments 10 "
+    "--base clamped,free --tissue axial,fixed --close --bound --out results/bound"
+)
 #: (label, segments) of the MuJoCo variants in the report: N = 1 and a flexible chain.
 MUJOCO_VARIANTS = (("mujoco N=1", 1), ("mujoco N=10", 10))
 
@@ -125,7 +134,7 @@ def gap_table(
             shutil.rmtree(sub / stale, ignore_errors=True)
         workers = min(2, os.cpu_count() or 1)
         md, _ = close_study(runs, sub, f"{name}, N = 10, tissue rungs axial and fixed",
-                            workers=workers, progress=progress)  # fmt: skip
+                            workers=workers, progress=progress, preview=REPORT_PREVIEW)  # fmt: skip
         parts.append(md.read_text())
         if name == "runout":  # the LQR's redesigns on every plant (the closure's models)
             if progress:
@@ -142,7 +151,11 @@ def gap_table(
     return "\n".join(parts) + (
         "\n(A variant names its base when free and its tissue when not axial; axial: the "
         "paper's block, which follows the base; fixed: a world-fixed block whose friction "
-        "holds the tip.)\n"
+        "holds the tip.)\n\n"
+        "The clairvoyant bound on the plant (the least J any input sequence reaches for the "
+        "known force, and each row's J split into the design model's part, not knowing the "
+        "future and the plant's) costs minutes per variant and is left out here: "
+        f"`{BOUND_COMMAND}`.\n"
     )
 
 
