@@ -33,7 +33,7 @@ REPORT_PREVIEW = (10, 50, 200)
 #: How to get the clairvoyant bound the gap stage leaves out (minutes per variant).
 BOUND_COMMAND = (
     "vaisdc-mj gap --scenario runout --controllers lqr,mpc --segments 10 "
-    "--base clamped,free --tissue axial,fixed --close --bound --out results/bound"
+    "--base clamped --tissue axial,fixed --close --bound --out results/bound"
 )
 #: (label, segments) of the MuJoCo variants in the report: N = 1 and a flexible chain.
 MUJOCO_VARIANTS = (("mujoco N=1", 1), ("mujoco N=10", 10))
