@@ -6,10 +6,12 @@ MPC on the identified design model with ``force_model = "preview"`` (the scenari
 forces over its horizon, as a planned insertion would give them), over horizons from
 the held-force MPC's 10 steps to the whole run. Per variant and scenario: each
 horizon's IAE and J on the MuJoCo plant beside the redesigned held-force rows, the
-oracle's J and, where computed, the plant's bound. The preview MPC uses the sparse
-formulation: over long horizons the condensed QP of a model with unstable modes (above
-the buckling load) is too ill-conditioned to solve (132 failed QPs of 500 at 300 steps
-on the clamped N = 10 runout, where the sparse form fails none).
+oracle's J and, where computed, the plant's bound. Up to `CONDENSED_MAX` steps the
+preview MPC solves the condensed QP (DAQP, the MPC's default); beyond, the sparse one
+(OSQP): over long horizons the condensed QP of a model with unstable modes (above the
+buckling load) is too ill-conditioned (164 failed QPs of 500 at 100 steps on the
+clamped N = 10 runout, 132 at 300, where the sparse form fails none). Failed QPs are
+counted in the table.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ __all__ = ["WHOLE", "parse_horizons", "preview_runs", "preview_rows", "preview_m
 
 #: The horizon that covers the whole run (its number of control steps).
 WHOLE = "whole"
+#: The longest horizon solved in the condensed form (steps); longer ones, sparse.
+CONDENSED_MAX = 50
 
 
 def parse_horizons(text: str) -> tuple[int | str, ...]:
@@ -67,7 +71,8 @@ def preview_runs(
         base = {k: v for k, v in c.items() if k not in ("stability", "controllers")}
         for h in horizons:
             np_ = _steps(c) if h == WHOLE else int(h)
-            mpc = {"horizon": np_, "force_model": "preview", "formulation": "sparse"}
+            form = "condensed" if np_ <= CONDENSED_MAX else "sparse"
+            mpc = {"horizon": np_, "force_model": "preview", "formulation": form}
             runs.append({**base, "controller": "mpc", "controllers": {"mpc": mpc}})
     return runs
 
@@ -108,7 +113,12 @@ def preview_rows(
         }
         horizon = cfg["controllers"]["mpc"]["horizon"]
         whole = WHOLE if horizon == _steps(cfg) else str(horizon)
-        row: dict[str, Any] = {"variant": variant, "preview": whole, "horizon": horizon}
+        row: dict[str, Any] = {
+            "variant": variant,
+            "preview": whole,
+            "horizon": horizon,
+            "formulation": cfg["controllers"]["mpc"]["formulation"],
+        }
         if res["status"] != "done":
             rows.append({**row, "error": res["error"]})
             continue
@@ -135,29 +145,30 @@ def preview_markdown(rows: Sequence[dict[str, Any]], title: str) -> str:
         f"### What preview buys: {title}",
         "",
         "The redesigned MPC (the identified design model, the paper's weights) seeing the "
-        "scenario's forces over its horizon (`force_model = preview`, the sparse QP), "
+        "scenario's forces over its horizon (`force_model = preview`), "
         "against the redesigned rows that hold the measured force, the oracle and the "
         "plant's clairvoyant bound (`--bound`; n/a where not computed). J, the cost "
         "the designs minimise, is the metric the bound bounds.",
         "",
-        "| N | base | tissue | horizon (steps) | IAE | J | J held-force MPC | J oracle "
+        "| N | base | tissue | horizon (steps) | QP | IAE | J | J redesigned, force held | J oracle "
         "| J bound | failed QPs | contact |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         v = r["variant"]
         h = f"{r['horizon']} (whole run)" if r["preview"] == WHOLE else str(r["horizon"])
+        # (a held-force MPC's J where the closure ran one, else its LQR's)
         if "error" in r:
             lines.append(
-                f"| {v['segments']} | {v['base']} | {v['tissue']} | {h} | failed: "
-                f"{r['error']} | | | | | | |"
+                f"| {v['segments']} | {v['base']} | {v['tissue']} | {h} | {r['formulation']} | "
+                f"failed: {r['error']} | | | | | | |"
             )
             continue
-        held = r.get("held", {}).get("mpc", {}).get("cost")
+        held = (r.get("held", {}).get("mpc") or r.get("held", {}).get("lqr") or {}).get("cost")
         o = r.get("oracle") or {}
         contact = {True: "kept", False: "lost", None: "n/a"}[r.get("contact_kept")]
         lines.append(
-            f"| {v['segments']} | {v['base']} | {v['tissue']} | {h} | "
+            f"| {v['segments']} | {v['base']} | {v['tissue']} | {h} | {r['formulation']} | "
             f"{num(r['iae'])} | {num(r['cost'])} | {num(held)} | {num(o.get('cost'))} | "
             f"{num(r.get('bound'))} | {r.get('qp_failures') or 0} | {contact} |"
         )

@@ -26,10 +26,10 @@ __all__ = ["REPORT_CONTROLLERS", "make_report", "plant_comparison"]
 PLANT_CONTROLLERS = ("pid", "lqr", "mpc")
 #: The controllers the gap study redesigns (PID's law does not use a design model).
 CLOSE_CONTROLLERS = ("lqr", "mpc")
-#: The preview MPC's horizons in the gap stage (steps): the held-force MPC's 10, and up
-#: to 200 (4 s, the runout's longest dwell; the whole run's 500 gave the same J to 1e-6
-#: on the clamped runout, at 4x the time).
-REPORT_PREVIEW = (10, 50, 200)
+#: The preview MPC's horizons in the gap stage (steps): the held-force MPC's 10 and 50
+#: (1 s), both in the condensed QP; longer ones (`gap --preview 200,whole`) solve the
+#: sparse QP, about 2 min more here.
+REPORT_PREVIEW = (10, 50)
 #: How to get the clairvoyant bound the gap stage leaves out (minutes per variant).
 BOUND_COMMAND = (
     "vaisdc-mj gap --scenario runout --controllers lqr,mpc --segments 10 "
