@@ -214,6 +214,13 @@ def base_label(plant: dict[str, Any]) -> str:
     return plant.get("base", ChainSettings().base) if kb is None else f"k={kb:g}"
 
 
+def variant_of(cfg: dict[str, Any]) -> dict[str, Any]:
+    """A run's variant as the closure's rows name it: segments, base and tissue."""
+    plant = cfg["plant"]
+    tissue = plant.get("tissue", ChainSettings().tissue)
+    return {"segments": plant["segments"], "base": base_label(plant), "tissue": tissue}
+
+
 def _variant_key(plant: dict[str, Any]) -> str:
     return config_hash({k: v for k, v in plant.items()})[:12]
 
@@ -369,8 +376,7 @@ def closure_rows(
     oracles: dict[str, dict[str, Any] | None] = {}  # (one oracle serves every controller's row)
     for pr, cr, orow in zip(paper_rows, closed_rows, oracle_rows, strict=True):
         cfg = pr["config"]
-        variant = {"segments": cfg["plant"]["segments"], "base": base_label(cfg["plant"]),
-                   "tissue": cfg["plant"].get("tissue", ChainSettings().tissue)}  # fmt: skip
+        variant = variant_of(cfg)
         if pr["status"] != "done" or cr["status"] != "done":
             out.append(
                 {
@@ -635,7 +641,7 @@ def close_study(
             allow_env_change=allow_env_change,
         )
         by_hash = {r["hash"]: r for r in read_results(db)}
-        prows = preview_rows([by_hash[config_hash(c)] for c in pruns], rows)
+        prows = preview_rows([by_hash[config_hash(c)] for c in pruns], rows, variant_of)
         write_json(out / "gap_preview.json", prows)
         with md.open("a") as fh:
             fh.write("\n" + preview_markdown(prows, title))

@@ -16,7 +16,7 @@ counted in the table.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from vaisdc_mj.model.errors import ConfigError
@@ -78,9 +78,13 @@ def preview_runs(
 
 
 def preview_rows(
-    results: Sequence[dict[str, Any]], closure: Sequence[dict[str, Any]]
+    results: Sequence[dict[str, Any]],
+    closure: Sequence[dict[str, Any]],
+    variant_of: Callable[[dict[str, Any]], dict[str, Any]],
 ) -> list[dict[str, Any]]:
     """One row per preview run (``results``: its sweep results), beside its variant's closure.
+
+    ``variant_of``: a run config's variant as the closure rows name it (`gap.variant`).
 
     Each row: the variant, the horizon (steps; ``whole`` named), IAE, J, the failed QPs,
     contact, and the variant's references from ``closure`` (`closure_rows`): the
@@ -104,13 +108,7 @@ def preview_rows(
     rows = []
     for res in results:
         cfg = res["config"]
-        from vaisdc_mj.studies.gap import base_label
-
-        variant = {
-            "segments": cfg["plant"]["segments"],
-            "base": base_label(cfg["plant"]),
-            "tissue": cfg["plant"].get("tissue", "axial"),
-        }
+        variant = variant_of(cfg)
         horizon = cfg["controllers"]["mpc"]["horizon"]
         whole = WHOLE if horizon == _steps(cfg) else str(horizon)
         row: dict[str, Any] = {
@@ -150,8 +148,8 @@ def preview_markdown(rows: Sequence[dict[str, Any]], title: str) -> str:
         "plant's clairvoyant bound (`--bound`; n/a where not computed). J, the cost "
         "the designs minimise, is the metric the bound bounds.",
         "",
-        "| N | base | tissue | horizon (steps) | QP | IAE | J | J redesigned, force held | J oracle "
-        "| J bound | failed QPs | contact |",
+        "| N | base | tissue | horizon (steps) | QP | IAE | J | J redesigned, force held "
+        "| J oracle | J bound | failed QPs | contact |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
