@@ -26,6 +26,7 @@ __all__ = [
     "timings",
     "settling_time",
     "cumulative_integral",
+    "cost_weights",
     "quadratic_cost",
 ]
 
@@ -80,7 +81,8 @@ def quadratic_cost(z: np.ndarray, u: np.ndarray, Q: np.ndarray, R: float) -> flo
     return float(np.einsum("ki,ij,kj->", zk, Q, zk) + R * np.dot(u, u))
 
 
-def _weights(s: MetricSettings) -> tuple[np.ndarray, float]:
+def cost_weights(s: MetricSettings) -> tuple[np.ndarray, float]:
+    """``(Q (4, 4), R)``: the weights of ``J`` under ``s`` (the paper's where ``s`` sets none)."""
     from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R  # (the one place they live)
 
     q = np.asarray(PAPER_Q if s.cost_Q is None else s.cost_Q, dtype=float)
@@ -183,7 +185,7 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         "max_abs_theta": _f(np.max(abs_th)),
         "final_abs_x": _f(abs(z[-1, 0])),
         "energy": _f(np.sum(u**2) * dt),
-        "cost": _f(quadratic_cost(z, u, *_weights(s))),
+        "cost": _f(quadratic_cost(z, u, *cost_weights(s))),
         "work": _f(np.sum(np.abs(u * xdot_mid)) * dt),
         "input_tv": _f(np.sum(np.abs(du))),
         "peak_u": _f(np.max(np.abs(u))) if u.size else None,

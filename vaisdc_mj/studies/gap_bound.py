@@ -67,9 +67,9 @@ def _one_bound(
     progress: Callable[[str], None] | None,
 ) -> dict[str, Any]:
     # A bound from the cache (keyed by everything it depends on) or computed and stored.
-    from vaisdc_mj.sim.metrics import _weights
+    from vaisdc_mj.sim.metrics import cost_weights
 
-    Q, R = _weights(compare.metrics)
+    Q, R = cost_weights(compare.metrics)
     digest = hashlib.sha256(b"".join(np.ascontiguousarray(u).tobytes() for u in starts.values()))
     key = config_hash(
         {
