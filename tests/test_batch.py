@@ -42,7 +42,7 @@ def test_batched_equals_one_at_a_time(name, segments):
         ctrls = [make_controller(name, plant.design_model, 0.02) for _ in scs]
         batch = simulate_batch(settings, ctrls, scs, nthread=nthread)
         for a, b in zip(single, batch, strict=True):
-            for key in ("t", "z", "f", "f_measured", "u", "u_command", "contact"):
+            for key in ("t", "z", "f", "f_measured", "f_felt", "u", "u_command", "contact"):
                 np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
             ma, mb = compute_metrics(a), compute_metrics(b)
             assert json.dumps(ma, sort_keys=True) == json.dumps(mb, sort_keys=True)

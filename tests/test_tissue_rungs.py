@@ -161,3 +161,32 @@ def test_no_energy_gain_in_free_vibration_without_damping(tissue):
     bound = (5e-3 if tissue == "axial" else 2e-2) * scale
     assert max(gains) < bound
     assert gains[-1] < bound
+
+
+def test_a_trajectory_records_the_force_the_tool_felt():
+    # f is the scenario's force; f_felt what the tool felt: on the fixed rung the
+    # paper-designed LQR loses contact and feels nothing from then on, though f > 0
+    # (before, only f was recorded); on the ideal rung the force is applied itself.
+    import numpy as np
+
+    from vaisdc_mj.sim.metrics import compute_metrics
+    from vaisdc_mj.studies.experiment import run_compare
+    from vaisdc_mj.studies.sweep import build_run
+
+    def run(tissue):
+        cfg = {
+            "controller": "lqr",
+            "plant": {"kind": "mujoco", "segments": 5, "tissue": tissue},
+            "scenario": {"preset": "runout", "duration": 4.0},
+            "gap": False,
+        }
+        return run_compare(build_run(cfg), None, figures=False)[1]["lqr"]
+
+    fixed = run("fixed")
+    lost = ~fixed.contact
+    assert lost.sum() > 100 and np.all(fixed.f[lost] > 0) and np.all(fixed.f_felt[lost] == 0)
+    assert np.all(fixed.f_felt[fixed.contact] > 0)
+    ideal = run("ideal")
+    assert ideal.f_felt.tobytes() == ideal.f.tobytes()
+    assert compute_metrics(ideal)["felt_force_rms_error"] == 0.0
+    assert compute_metrics(fixed)["felt_force_rms_error"] > 1.0

@@ -153,6 +153,9 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         contact_kept: Contact at every sample (None without a tissue body): a verdict
             of its own beside ``stable``; a run that loses contact measures a tool in
             free air, not disturbance rejection.
+        felt_force_rms_error: RMS over the samples of the force the tool felt
+            (``f_felt``: the contact force) minus the scenario's ``f`` (N); None for a
+            trajectory without ``f_felt``. 0 on a plant that applies ``f`` itself.
         completed: Whether the run reached the scenario's end.
         termination: Why the run ended.
         duration: Simulated time (s).
@@ -197,6 +200,9 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         "fallbacks": int(np.sum(tr.fallback != "")),
         "input_clipped": int(tr.input_clipped),
         **contact_metrics(tr),
+        "felt_force_rms_error": None
+        if tr.f_felt is None
+        else _f(np.sqrt(np.mean((tr.f_felt - tr.f) ** 2))),
         "completed": tr.completed,
         "termination": tr.termination,
         "duration": _f(t[-1]),

@@ -72,6 +72,10 @@ class Trajectory:
         u_command: The controller's command per step (n,), before delay and clipping.
         input_clipped: Steps whose input the plant's actuator range clipped.
         reward: Per-step reward (n,) when the plant is a suite task, else None.
+        f_felt: The force the tool felt at each sample (n+1,): the tissue's contact
+            force (the touch sensor, noise-free; 0 where contact is lost), the
+            prescribed force on a plant without a tissue body or with the ideal rung.
+            None for a trajectory recorded without it.
         contact: Whether the tool touched the tissue at each sample (n+1,); None for a
             plant without a tissue body.
         readings: What the sensor channels read per step (n, 4), in
@@ -100,6 +104,7 @@ class Trajectory:
     reward: np.ndarray | None = None
     contact: np.ndarray | None = None
     readings: np.ndarray | None = None
+    f_felt: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -133,6 +138,8 @@ class Trajectory:
             arrays["contact"] = self.contact
         if self.readings is not None:
             arrays["readings"] = self.readings
+        if self.f_felt is not None:
+            arrays["f_felt"] = self.f_felt
         from vaisdc_mj.model.provenance import write_atomic
 
         def write(tmp: Path) -> None:
@@ -219,6 +226,7 @@ class ClosedLoop:
         self.t = np.zeros((n, s + 1))
         self.z = np.full((n, s + 1, 4), np.nan)
         self.f = np.full((n, s + 1), np.nan)
+        self.felt = np.full((n, s + 1), np.nan)  # (the force the tool felt: `Trajectory.f_felt`)
         self.fm = np.full((n, s), np.nan)
         self.u = np.full((n, s), np.nan)
         self.u_cmd = np.full((n, s), np.nan)
@@ -292,6 +300,7 @@ class ClosedLoop:
     def start(self, i: int, state: PlantState) -> None:
         """Record episode ``i``'s initial state (after the plant's reset)."""
         self.z[i, 0], self.f[i, 0], self.t[i, 0] = state.z, state.f_true, state.t
+        self.felt[i, 0] = state.f_measured
         self.touching[i] = state.contact is not None
         self.contact[i, 0] = bool(state.contact)
         self.now_fm[i] = state.f_measured
@@ -487,7 +496,9 @@ class ClosedLoop:
             t: Their times (s).
             z: Their design states (len(ids), 4).
             f_true: The prescribed tissue forces at ``t`` (N).
-            f_measured: The forces the controllers may measure (N).
+            f_measured: The forces the plants' sensors read (N, noise-free): what the tool
+                felt (`Trajectory.f_felt`) and, with the scenario's force noise, what the
+                controllers measure.
             contact: Whether each tool touches the tissue (None: no tissue body).
             reward: The task's reward for each step (suite plants).
             ended: The episodes that end here (the plant's termination, a hook's
@@ -503,6 +514,7 @@ class ClosedLoop:
         p1, sel = self.period + 1, self._sel
         self.t[sel, p1], self.z[sel, p1], self.f[sel, p1] = t, z, f_true
         self.now_fm[sel] = f_measured
+        self.felt[sel, p1] = f_measured
         if base_moment is not None:
             self.moment[sel] = base_moment
         if curvature is not None:
@@ -563,6 +575,7 @@ class ClosedLoop:
             reward=self.reward[i, :m].copy() if self.rewarded[i] else None,
             contact=self.contact[i, : m + 1].copy() if self.touching[i] else None,
             readings=None if self.banks[i] is None else self.readings[i, :m].copy(),
+            f_felt=self.felt[i, : m + 1].copy(),
         )
 
     def results(self, plant: dict[str, Any]) -> list[Trajectory]:
