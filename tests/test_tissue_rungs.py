@@ -190,3 +190,31 @@ def test_a_trajectory_records_the_force_the_tool_felt():
     assert ideal.f_felt.tobytes() == ideal.f.tobytes()
     assert compute_metrics(ideal)["felt_force_rms_error"] == 0.0
     assert compute_metrics(fixed)["felt_force_rms_error"] > 1.0
+
+
+def test_the_held_base_onsets_of_the_linearisation_are_the_columns():
+    # The base held as a weld holds it (the slider's force that keeps it still, in the
+    # linearisation; no leaking reset): the fixed rung's tip, held by friction, buckles
+    # with a felt rate within 1% of the clamped-pinned column (measured 20.14 N against
+    # 20.19 N); below it the tool only creeps, friction holding the tip by its damping
+    # (growth below 2e-3 1/s at 19 N). Frictionless, or on the axial rung, the held base
+    # changes nothing: Euler's clamped-free load, to 1%, as with the slider free.
+    from vaisdc_mj.studies.linearize import (
+        FELT_RATE,
+        buckling_onset,
+        held_base,
+        held_onsets,
+        linearize_plant,
+    )
+
+    fixed = _plant("fixed", segments=10, tissue_friction=1.0)
+    held = held_onsets(fixed, 40.0)
+    assert held["felt"] == pytest.approx(PINNED_TIP, rel=0.01)
+    assert held["any"] < 3.0
+    p = np.linalg.eigvals(held_base(linearize_plant(fixed, 19.0, stepped=False)))
+    assert 0 < p.real.max() < 2e-3
+    for plant in (_plant("fixed", segments=10, tissue_friction=0.0), _plant("axial", segments=10)):
+        free = buckling_onset(plant, 0.05, 40.0)
+        assert free == pytest.approx(FREE_TIP, rel=0.01)
+        assert buckling_onset(plant, 0.05, 40.0, held=True) == pytest.approx(free, rel=0.01)
+        assert buckling_onset(plant, 0.05, 40.0, held=True, rate=FELT_RATE) < 1.01 * FREE_TIP

@@ -685,14 +685,50 @@ def band_markdown(b: dict[str, Any], title: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def buckling_onset(plant: MujocoPlant, lo: float, hi: float, iterations: int = 30) -> float | None:
-    """The force in ``[lo, hi]`` at which the straight tool turns unstable (bisection), or None."""
+def held_base(lin: Linearization) -> np.ndarray:
+    """The continuous state matrix with the base held: the states but the slider's.
+
+    The base force that keeps the slider's acceleration 0 (``u = -Ac[v] x / Bc[v]``,
+    ``v`` its velocity's row) holds it where it starts, as a weld would; the slider's
+    position and velocity then stay 0 and are dropped.
+    """
+    n = lin.Ac.shape[0]
+    if lin.states[0] != "slider":
+        raise ValueError(f"the first state is {lin.states[0]!r}, not the base slider")
+    v = n // 2  # (positions first, then velocities: the slider's velocity)
+    b = lin.Bc[:, 0]
+    held = lin.Ac - np.outer(b, lin.Ac[v]) / b[v]
+    keep = [i for i in range(n) if i not in (0, v)]
+    return held[np.ix_(keep, keep)]
+
+
+#: A growth rate (1/s) above which an instability is felt within a run: doubling in 7 s.
+FELT_RATE = 0.1
+
+
+def buckling_onset(
+    plant: MujocoPlant,
+    lo: float,
+    hi: float,
+    iterations: int = 30,
+    *,
+    held: bool = False,
+    rate: float = 1e-6,
+) -> float | None:
+    """The force in ``[lo, hi]`` at which the straight tool turns unstable (bisection), or None.
+
+    ``held``: with the base held (`held_base`); otherwise the base slider is free (no
+    base force, the open loop), as a controller that does nothing leaves it. ``rate``:
+    the growth rate (1/s) a mode must pass to count (the default: any growth; on the
+    fixed rung a held base creeps from about 2.5 N at rates below 2e-3 1/s, friction
+    holding the tip by its damping, and buckles near 20 N: `FELT_RATE` tells them apart).
+    """
 
     def unstable(f: float) -> bool:
         lin = linearize_plant(plant, f, stepped=False)  # (Ac alone decides)
-        p = np.linalg.eigvals(lin.Ac)
+        p = np.linalg.eigvals(held_base(lin) if held else lin.Ac)
         p = p[np.abs(p) > 1e-6]
-        return bool(p.real.max() > 1e-6)
+        return bool(p.real.max() > rate)
 
     if unstable(lo) or not unstable(hi):
         return None
@@ -702,8 +738,59 @@ def buckling_onset(plant: MujocoPlant, lo: float, hi: float, iterations: int = 3
     return 0.5 * (lo + hi)
 
 
-def linearize_markdown(rows: Sequence[dict[str, Any]], title: str, onset: float | None) -> str:
-    """The analysis as Markdown (one row per force, then the closed loops)."""
+#: The forces up to which the held base's onsets are sought (N): above the fixed rung's
+#: held-base buckling (about 20 N at the default tool).
+ONSET_RANGE = 40.0
+
+
+def held_onsets(plant: MujocoPlant, hi: float) -> dict[str, float | None]:
+    """The straight tool's onsets with the base held, up to ``hi`` (N).
+
+    ``any``: the first growth at all; ``felt``: the first growth faster than
+    `FELT_RATE` (doubling within 7 s). On the fixed rung they differ: friction holds the
+    tip by its damping, so the tool creeps from about 2.5 N and buckles near 20 N.
+    """
+    return {
+        "any": buckling_onset(plant, 0.05, hi, held=True),
+        "felt": buckling_onset(plant, 0.05, hi, held=True, rate=FELT_RATE),
+        "felt_rate": FELT_RATE,
+        "searched_to": float(hi),
+    }
+
+
+def _onset_lines(onset: float | None, held: dict[str, Any] | None) -> list[str]:
+    def at(v: float | None) -> str:
+        return "none in the range" if v is None else f"{v:.4g} N"
+
+    lines = [f"Instability onset of the straight tool, the base slider free (no base force, "
+             f"the open loop): {at(onset)}"]  # fmt: skip
+    if held is not None:
+        rate = held["felt_rate"]
+        felt = f"; growing faster than {rate:g}/s (doubling within {math.log(2) / rate:.2g} s) "
+        same = (
+            held["any"] is not None
+            and held["felt"] is not None
+            and (held["felt"] - held["any"] <= 0.01 * held["any"])
+        )
+        lines.append(
+            "Instability onset with the base held (the slider kept still, as a weld "
+            f"would, up to {held['searched_to']:g} N): {at(held['any'])}"
+            + ("" if same else f"{felt}from {at(held['felt'])}")
+        )
+    return lines
+
+
+def linearize_markdown(
+    rows: Sequence[dict[str, Any]],
+    title: str,
+    onset: float | None,
+    held: dict[str, Any] | None = None,
+) -> str:
+    """The analysis as Markdown (one row per force, then the closed loops).
+
+    ``onset``: the straight tool's onset with the base slider free; ``held``: with the
+    base held (`held_onsets`).
+    """
 
     def poles(ps):
         return ", ".join(f"{a:+.3g}{b:+.3g}j" if abs(b) > 1e-9 else f"{a:+.3g}" for a, b in ps[:2])
@@ -712,8 +799,7 @@ def linearize_markdown(rows: Sequence[dict[str, Any]], title: str, onset: float 
         return "n/a" if v is None else f"{v:+.4g}"
 
     lines = [f"### Linearisation: {title}", "",
-             f"Instability onset (the straight tool's buckling load): "
-             f"{'none in the range' if onset is None else f'{onset:.4g} N'}", "",
+             *[x for line in _onset_lines(onset, held) for x in (line, "")],
              "| f (N) | dominant poles MuJoCo (1/s) | paper | d theta / d F MuJoCo (rad/N) | paper | slowest zeros F -> x MuJoCo | paper |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
@@ -813,6 +899,7 @@ def run_linearize(
         rows.append(analyse(lin, paper, req.controllers))
         maps.append((f, lin.A, full_state_rows(lin, plant)))
     onset = buckling_onset(plant, 0.05, 2.0 * max(forces))
+    onsets = held_onsets(plant, max(2.0 * max(forces), ONSET_RANGE))
     s = plant.settings
     title = f"MuJoCo N = {plant.layout.segments}, {s.base} base, {s.tissue}"
     seen = observability_report(maps)
@@ -826,8 +913,9 @@ def run_linearize(
     config = {"plant": s, "forces": forces, "controllers": list(req.controllers),
               "grid": req.grid, "design_model": req.design_file, "save_model": req.save_model}  # fmt: skip
     write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows,
-                                        "band": fine, "observability": seen})  # fmt: skip
-    md = linearize_markdown(rows, title, onset)
+                                        "band": fine, "observability": seen,
+                                        "held_base_onsets": onsets})  # fmt: skip
+    md = linearize_markdown(rows, title, onset, onsets)
     if fine is not None:
         md += "\n" + band_markdown(fine, title)
     md += "\n" + observability_markdown(seen, title)
