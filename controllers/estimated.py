@@ -136,7 +136,7 @@ class Estimated(Controller):
             "sensors": list(self.settings.kalman.sensors),
             "estimation_rms": dict(
                 zip(("x", "theta", "xdot", "thetadot"), (float(v) for v in rms), strict=True)
-            ),  # fmt: skip
+            ),
             "innovation": self.filter.innovation_statistics(),
         }
 
@@ -233,8 +233,13 @@ class EstimatedLaw(BatchLaw):
         yy = y[:, self.reads]
         members = [self.group[r] for r in rows.tolist()]
         # Rows on a tabulated model with every sensor fresh: one compiled call for all.
-        fast = [j for j, c in enumerate(members) if c._started and c.filter.tables is not None
-                and (fresh is None or fresh[j, self.reads].all())]  # fmt: skip
+        fast = [
+            j
+            for j, c in enumerate(members)
+            if c._started
+            and c.filter.tables is not None
+            and (fresh is None or fresh[j, self.reads].all())
+        ]
         if fast:
             kfs = [members[j].filter for j in fast]
             inn = np.empty((len(fast), yy.shape[1]))

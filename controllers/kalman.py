@@ -63,17 +63,26 @@ __all__ = [
 #: ``-3``, the mean curvature over each third of the tool (fibre Bragg gratings, base
 #: first). Each is its channel's index in a reading ``y`` (`vaisdc_mj.sim.sensors.CHANNELS`,
 #: the same order; index 3 is the touch force).
-SENSORS: dict[str, int] = {"encoder": 0, "chord": 1, "base-moment": 2, "curvature-1": 4,
-                           "curvature-2": 5, "curvature-3": 6}  # fmt: skip
+SENSORS: dict[str, int] = {
+    "encoder": 0,
+    "chord": 1,
+    "base-moment": 2,
+    "curvature-1": 4,
+    "curvature-2": 5,
+    "curvature-3": 6,
+}
 #: The tip's contact force: what the schedule reads (``f_measured``), not an output of z.
 FORCE_SENSOR = "touch"
 #: Each sensor's default noise standard deviation: an encoder's 0.1 mm; 2 mrad for a chord
 #: angle integrated from fibre Bragg gratings' curvature; 1 mN m for a strain gauge at the
 #: base (about 0.7 mrad of chord angle at the N = 10 chain's 1.4 N m/rad); 0.01 1/m for a
 #: grating's curvature (about 2 mrad of chord angle at the base third's 5 (1/m)/rad).
-SENSOR_STD: dict[str, float] = {"encoder": 1e-4, "chord": 2e-3, "base-moment": 1e-3,
-                                **dict.fromkeys(("curvature-1", "curvature-2", "curvature-3"),
-                                                1e-2)}  # fmt: skip
+SENSOR_STD: dict[str, float] = {
+    "encoder": 1e-4,
+    "chord": 2e-3,
+    "base-moment": 1e-3,
+    **dict.fromkeys(("curvature-1", "curvature-2", "curvature-3"), 1e-2),
+}
 _STATE = ("x", "theta", "xdot", "thetadot")
 # The structural entries of Ad in the series' order (controllers.horizon_model.AD_PATTERN).
 _II = (0, 0, 0, 0, 1, 1, 2, 2, 2, 3, 3)
@@ -126,11 +135,18 @@ class KalmanSettings:
                 f"kalman.measurement_std has {len(self.measurement_std)} entries for "
                 f"{len(sensors)} sensors; expected one per sensor"
             )
-        for name, vals, zero_ok in (("measurement_std", self.measurement_std, False),
-                                    ("process_std", self.process_std, True)):  # fmt: skip
+        for name, vals, zero_ok in (
+            ("measurement_std", self.measurement_std, False),
+            ("process_std", self.process_std, True),
+        ):
             for v in vals:
-                if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) \
-                        or v < 0 or (v == 0 and not zero_ok):  # fmt: skip
+                if (
+                    isinstance(v, bool)
+                    or not isinstance(v, int | float)
+                    or not np.isfinite(v)
+                    or v < 0
+                    or (v == 0 and not zero_ok)
+                ):
                     need = ">= 0" if zero_ok else "> 0"
                     raise ConfigError(f"kalman.{name} holds {v!r}; expected finite values {need}")
         if len(self.process_std) != 4:
@@ -314,8 +330,9 @@ class KalmanFilter:
         )
         # Rows that change with the force (an identified base-moment row) are interpolated;
         # the others (an entry of z) are used as they are.
-        self.varying = np.array([bool(np.ptp(self.Hs[:, i], axis=0).any())
-                                 for i in range(len(s.sensors))])  # fmt: skip
+        self.varying = np.array(
+            [bool(np.ptp(self.Hs[:, i], axis=0).any()) for i in range(len(s.sensors))]
+        )
         #: The force nodes (N) of the gain and innovation-covariance tables.
         self.forces = np.array(forces)
         #: The force nodes (N) of the output rows `Hrows` (m rows of n per node): a model
@@ -512,8 +529,15 @@ class KalmanFilter:
         y = np.asarray(y, dtype=float)
         if self.tables is not None:  # one compiled step on the model's tables
             z, inn = np.empty((1, 4)), np.empty((1, self._m))
-            self.step_rows(self.z[None], np.array([float(u)]), np.array([self.f]),
-                           np.array([float(f)]), y[None], z, inn)  # fmt: skip
+            self.step_rows(
+                self.z[None],
+                np.array([float(u)]),
+                np.array([self.f]),
+                np.array([float(f)]),
+                y[None],
+                z,
+                inn,
+            )
             return self.accept(z[0], float(f), inn[0])
         A, B = self.zoh(self.f)
         prior = A @ self.z + B * float(u)
@@ -540,9 +564,15 @@ class KalmanFilter:
         return z
 
     def step_rows(
-        self, Z: np.ndarray, U: np.ndarray, F0: np.ndarray, F1: np.ndarray, Y: np.ndarray,
-        out: np.ndarray, inn: np.ndarray,
-    ) -> None:  # fmt: skip
+        self,
+        Z: np.ndarray,
+        U: np.ndarray,
+        F0: np.ndarray,
+        F1: np.ndarray,
+        Y: np.ndarray,
+        out: np.ndarray,
+        inn: np.ndarray,
+    ) -> None:
         """The steady step of filters like this one, row by row, on a tabulated model.
 
         Row ``j``: the estimate ``Z[j]`` at force ``F0[j]``, the input ``U[j]``, the new

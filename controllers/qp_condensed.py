@@ -274,8 +274,25 @@ def _step_rows(
     last_f, mu_per_f, Gc, ent, terminal, tf, tP, Q, R, D, Pdata, Fs, q_lin, q = args
     for j in range(rows.shape[0]):
         r = rows[j]
-        codes[j] = _step(forces[j : j + 1], z[j], True, last_f[r], mu_per_f, Gc, ent[r],
-                         terminal, tf, tP, Q, R, D, Pdata[r], Fs[r], q_lin[r], q[r])  # fmt: skip
+        codes[j] = _step(
+            forces[j : j + 1],
+            z[j],
+            True,
+            last_f[r],
+            mu_per_f,
+            Gc,
+            ent[r],
+            terminal,
+            tf,
+            tP,
+            Q,
+            R,
+            D,
+            Pdata[r],
+            Fs[r],
+            q_lin[r],
+            q[r],
+        )
 
 
 def condensed_cost(
@@ -340,9 +357,22 @@ class CondensedQP(QPFormulation):
     def _set_scaling(self, D: np.ndarray) -> None:
         self.D, self.E, self.c = D, 1.0 / D, 1.0
         # The kernel's fixed arguments, looked up once rather than on every step.
-        self._kargs = (self._last_f, self.model.mu_per_f, self._Gc, self._ent, self._terminal,
-                       self._tf, self._tP, self._Q, self._R, D, self._P_data, self._Fs,
-                       self._q_lin, self._q)  # fmt: skip
+        self._kargs = (
+            self._last_f,
+            self.model.mu_per_f,
+            self._Gc,
+            self._ent,
+            self._terminal,
+            self._tf,
+            self._tP,
+            self._Q,
+            self._R,
+            D,
+            self._P_data,
+            self._Fs,
+            self._q_lin,
+            self._q,
+        )
 
     def reset(self) -> None:  # noqa: D102
         self._last_f[:] = np.nan
@@ -417,8 +447,16 @@ class CondensedRows:
             f._set_scaling(f.D)  # the kernel's arguments: now the rows
         fixed = (f0.model.mu_per_f, f0._Gc)
         shared = (f0._terminal, f0._tf, f0._tP, f0._Q, f0._R, f0.D)
-        self._args = (a["_last_f"], *fixed, a["_ent"], *shared,
-                      a["_P_data"], a["_Fs"], a["_q_lin"], a["_q"])  # fmt: skip
+        self._args = (
+            a["_last_f"],
+            *fixed,
+            a["_ent"],
+            *shared,
+            a["_P_data"],
+            a["_Fs"],
+            a["_q_lin"],
+            a["_q"],
+        )
 
     def step(self, rows: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np.ndarray:
         """`_step` of rows ``rows`` at their held ``forces`` (m,) and states ``z`` (m, 4).

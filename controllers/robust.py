@@ -130,8 +130,10 @@ def _radius(K: np.ndarray, mats) -> float:
 
 
 def _stack(mats) -> tuple[np.ndarray, np.ndarray]:
-    return (np.ascontiguousarray([A for A, _ in mats], dtype=float),
-            np.ascontiguousarray([B[:, 0] for _, B in mats], dtype=float))  # fmt: skip
+    return (
+        np.ascontiguousarray([A for A, _ in mats], dtype=float),
+        np.ascontiguousarray([B[:, 0] for _, B in mats], dtype=float),
+    )
 
 
 def _cost(K: np.ndarray, mats, Q: np.ndarray, R: float) -> tuple[float, np.ndarray]:
@@ -261,8 +263,12 @@ def robust_gain(
         return _CAP + _radius(K, stacked)
 
     def search(k0: np.ndarray):
-        return minimize(objective, k0, method="Nelder-Mead",
-                        options={"maxiter": _ITERATIONS, "xatol": 1e-7, "fatol": 1e-7})  # fmt: skip
+        return minimize(
+            objective,
+            k0,
+            method="Nelder-Mead",
+            options={"maxiter": _ITERATIONS, "xatol": 1e-7, "fatol": 1e-7},
+        )
 
     best = min((search(k) for k in first), key=lambda r: r.fun)
     if best.fun >= _CAP and others:  # none stabilises every member: each member's own gain
@@ -274,14 +280,23 @@ def robust_gain(
     if best.fun >= _CAP and base and all(not A[np.ix_(keep, drop)].any() for A, _ in mats):
         # No gain holds every member: give up the base (its position and rate feed
         # nothing of the tool's bending), min-max over the bending's states alone.
-        sub = robust_gain([(A[np.ix_(keep, keep)], B[keep]) for A, B in mats],
-                          Q[np.ix_(keep, keep)], R, (K[keep],), base=False)  # fmt: skip
+        sub = robust_gain(
+            [(A[np.ix_(keep, keep)], B[keep]) for A, B in mats],
+            Q[np.ix_(keep, keep)],
+            R,
+            (K[keep],),
+            base=False,
+        )
         if sub.stabilised:
             K, base_free = np.zeros(4), True
             K[keep] = sub.K
     if best.fun >= _CAP and not base_free:  # the smallest worst radius
-        r = minimize(lambda k: _radius(k, mats), K, method="Nelder-Mead",
-                     options={"maxiter": 2000, "xatol": 1e-9, "fatol": 1e-10})  # fmt: skip
+        r = minimize(
+            lambda k: _radius(k, mats),
+            K,
+            method="Nelder-Mead",
+            options={"maxiter": 2000, "xatol": 1e-9, "fatol": 1e-10},
+        )
         K = np.asarray(r.x, dtype=float)
     cost, _ = _cost(K, mats, Q, R)
     return RobustGain(K, cost, _radius(K, mats), bool(np.isfinite(cost)), base_free)

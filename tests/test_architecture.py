@@ -139,8 +139,9 @@ def test_a_layer_imports_only_from_the_layers_below():
     for name, path in MODULES.items():
         for dep in _project_edges(name, path):
             if _layer(dep) > _layer(name):
-                bad.append(f"{name} ({LAYERS[_layer(name)][0]}) imports {dep} "
-                           f"({LAYERS[_layer(dep)][0]})")  # fmt: skip
+                bad.append(
+                    f"{name} ({LAYERS[_layer(name)][0]}) imports {dep} ({LAYERS[_layer(dep)][0]})"
+                )
     assert not bad, bad
 
 

@@ -48,49 +48,49 @@ CASES = [
         ["check-video", "FILE", "--frames", "3", "--width", "8", "--height", "8", "--fps", "0"],
         "fps",
         {"text": "x"},
-    ),  # fmt: skip
+    ),
     (
         "check-video-fps-nan",
         ["check-video", "FILE", "--frames", "3", "--width", "8", "--height", "8", "--fps", "nan"],
         "fps",
         {"text": "x"},
-    ),  # fmt: skip
+    ),
     (
         "linearize-huge-force",
         ["linearize", "--segments", "2", "--forces", "1e9", "--out", "OUT"],
         "press actuator",
         {},
-    ),  # fmt: skip
+    ),
     (
         "linearize-nan-force",
         ["linearize", "--segments", "2", "--forces", "nan", "--out", "OUT"],
         "nan",
         {},
-    ),  # fmt: skip
+    ),
     (
         "toml-not-utf8",
         ["compare", "--config", "FILE", "--out", "OUT"],
         "UTF-8",
         {"bytes": b'[scenario]\npreset = "lin\xff\xfe"\n'},
-    ),  # fmt: skip
+    ),
     (
         "design-file-int",
         ["compare", "--config", "FILE", "--out", "OUT"],
         "design",
         {"text": "[design]\nfile = 5\n"},
-    ),  # fmt: skip
+    ),
     (
         "sweep-grid-scalar",
         ["sweep", "FILE", "--db", "OUT/s.sqlite"],
         "grid",
         {"text": '[sweep]\nmode = "grid"\ngrid = 5\n'},
-    ),  # fmt: skip
+    ),
     (
         "sweep-grid-not-a-table",
         ["sweep", "FILE", "--db", "OUT/s.sqlite"],
         "grid",
         {"text": 'grid = 5\n[sweep]\nmode = "grid"\n'},
-    ),  # fmt: skip
+    ),
     ("render-out-dir-named-mp4", ["render", "--out", "DIR.mp4"], "directory", {"dir": "DIR.mp4"}),
     (
         "sweep-random-nan",
@@ -99,7 +99,7 @@ CASES = [
         {
             "text": '[sweep]\nmode = "random"\nsamples = 2\n[random]\n"scenario.duration" = [nan, 1.0]\n'
         },
-    ),  # fmt: skip
+    ),
     (
         "sweep-random-reversed",
         ["sweep", "FILE", "--db", "OUT/s.sqlite"],
@@ -107,7 +107,7 @@ CASES = [
         {
             "text": '[sweep]\nmode = "random"\nsamples = 2\n[random]\n"scenario.duration" = [2.0, 1.0]\n'
         },
-    ),  # fmt: skip
+    ),
     ("gap-base-empty", ["gap", "--base", "", "--segments", "1", "--out", "OUT"], "base", {}),
     ("gap-preview-without-close", ["gap", "--preview", "10", "--out", "OUT"], "--close", {}),
     ("gap-preview-zero", ["gap", "--close", "--preview", "0", "--out", "OUT"], "'0'", {}),
@@ -130,50 +130,50 @@ CASES = [
         ["envelope", "--plant", "mujoco", "--base", "wobbly", "--out", "OUT"],
         "wobbly",
         {},
-    ),  # fmt: skip
+    ),
     (
         "gap-duplicate",
         ["gap", "--controllers", "lqr,lqr", "--segments", "1", "--out", "OUT"],
         "lqr",
         {},
-    ),  # fmt: skip
+    ),
     ("compare-duplicate", ["compare", "--controllers", "lqr,lqr", "--out", "OUT"], "lqr", {}),
     (
         "metric-negative",
         ["compare", "--config", "FILE", "--out", "OUT"],
         "settling",
         {"text": "[metrics]\nsettling_band = -0.01\n"},
-    ),  # fmt: skip
+    ),
     (
         "dm-meta-list",
         ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
         "meta",
         {"dm": ("meta", [1, 2])},
-    ),  # fmt: skip
+    ),
     (
         "dm-huge",
         ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
         "Ad",
         {"dm": ("Ad_huge", None)},
-    ),  # fmt: skip
+    ),
     (
         "dm-dt-inf",
         ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
         "dt",
         {"dm": ("dt", math.inf)},
-    ),  # fmt: skip
+    ),
     (
         "dm-umax-inf",
         ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
         "u_max",
         {"dm": ("u_max", math.inf)},
-    ),  # fmt: skip
+    ),
     (
         "dm-other-period",
         ["compare", "--design-model", "BAD_DM", "--controllers", "lqr", "--out", "OUT"],
         "dt",
         {"dm": ("dt", 0.01)},
-    ),  # fmt: skip
+    ),
     # A second corpus (2026-12-18), each once run before its command checked it:
     ("controllers-empty", ["compare", "--controllers", "", "--out", "OUT"], "controller", {}),
     (
@@ -181,7 +181,7 @@ CASES = [
         ["compare", "--controllers", "lqr,", "--out", "OUT"],
         "empty",
         {},
-    ),  # fmt: skip
+    ),
     ("gap-values-empty-entry", ["gap", "--segments", "1,,2", "--out", "OUT"], "empty", {}),
     ("out-empty", ["compare", "--out", ""], "path", {}),
     ("db-empty", ["sweep-report", "--db", "", "--out", "OUT"], "path", {}),
@@ -190,13 +190,13 @@ CASES = [
         ["make-dataset", "--duration", "0", "--out", "OUT"],
         "duration",
         {},
-    ),  # fmt: skip
+    ),
     (
         "dataset-duration-nan",
         ["make-dataset", "--duration", "nan", "--out", "OUT"],
         "duration",
         {},
-    ),  # fmt: skip
+    ),
     ("linearize-forces-empty", ["linearize", "--forces", "", "--out", "OUT"], "forces", {}),
     ("linearize-forces-twice", ["linearize", "--forces", "1,1", "--out", "OUT"], "twice", {}),
     (
@@ -204,7 +204,7 @@ CASES = [
         ["claims", "--vae", "missing.ckpt", "--out", "OUT"],
         "missing.ckpt",
         {},
-    ),  # fmt: skip
+    ),
     ("claims-vae-corrupt", ["claims", "--vae", "FILE", "--out", "OUT"], "FILE", {"text": "x"}),
     ("claims-mlp-alone", ["claims", "--mlp", "FILE", "--out", "OUT"], "--vae", {"text": "x"}),
     ("claims-data-alone", ["claims", "--data", "FILE", "--out", "OUT"], "--vae", {"text": "x"}),
@@ -213,33 +213,33 @@ CASES = [
         ["compare", "--config", "FILE", "--out", "OUT"],
         "control periods",
         {"text": "[scenario]\ndt = 1e-9\n"},
-    ),  # fmt: skip
+    ),
     (
         "render-duration-past-the-run",
         ["render", "--duration", "1e9", "--out", "OUT/v.mp4"],
         "longer than the scenario",
         {},
-    ),  # fmt: skip
+    ),
     # A fourth (2026-12-18, later):
     (
         "gap-bases-twice",
         ["gap", "--base", "clamped,clamped", "--segments", "1", "--out", "OUT"],
         "twice",
         {},
-    ),  # fmt: skip
+    ),
     ("gap-segments-twice", ["gap", "--segments", "1,1", "--out", "OUT"], "twice", {}),
     (
         "linearize-grid-one",
         ["linearize", "--forces", "1,2", "--grid", "1", "--out", "OUT"],
         "grid",
         {},
-    ),  # fmt: skip
+    ),
     (
         "vertices-value-twice",
         ["identify", "--vertices", "bending_stiffness=0.2:0.2:0.3", "--out", "OUT"],
         "twice",
         {},
-    ),  # fmt: skip
+    ),
     (
         "evaluate-time-limit-huge",
         [
@@ -257,13 +257,13 @@ CASES = [
         ],
         "control periods",
         {},
-    ),  # fmt: skip
+    ),
     (
         "plant-timestep-not-a-divisor",
         ["compare", "--config", "FILE", "--out", "OUT"],
         "timestep",
         {"text": '[plant]\nkind = "mujoco"\ntimestep = 0.03\n'},
-    ),  # fmt: skip
+    ),
     (
         "evaluate-controllers-trailing-comma",
         [
@@ -279,13 +279,13 @@ CASES = [
         ],
         "lqr,",
         {},
-    ),  # fmt: skip
+    ),
     (
         "sensors-empty-entry",
         ["compare", "--controllers", "lqg", "--sensors", "encoder,,chord", "--out", "OUT"],
         "empty",
         {},
-    ),  # fmt: skip
+    ),
     ("tune-pid-out-is-dir", ["tune-pid", "--out", "DIR"], "DIR", {}),
     ("tune-pid-out-not-json", ["tune-pid", "--out", "OUT/t.txt"], "json", {}),
     ("db-is-dir", ["sweep-report", "--db", "DIR", "--out", "OUT"], "DIR", {}),
@@ -297,44 +297,134 @@ CASES = [
 _CMP = ["compare", "--config", "FILE", "--out", "OUT", "--controllers"]
 _RANDOM_SWEEP = '[sweep]\nmode = "random"\nsamples = 1000000000000\n[random]\nseed = [0, 9]\n'
 CASES += [
-    ("mpc-horizon-huge", [*_CMP, "mpc"], "horizon", {"text": "[controllers.mpc]\nhorizon = 100000\n"}),
-    ("mpc-horizon-int64", [*_CMP, "mpc"], "horizon",
-     {"text": "[controllers.mpc]\nhorizon = 9223372036854775807\n"}),
-    ("mpc-max-iter-huge", [*_CMP, "mpc-osqp"], "max_iter",
-     {"text": "[controllers.mpc-osqp]\nmax_iter = 10000000000\n"}),
-    ("input-delay-huge", [*_CMP, "lqr"], "input_delay",
-     {"text": "[scenario]\ninput_delay = 1000000000000\n"}),
-    ("sensor-delay-huge", [*_CMP, "lqg"], "delay",
-     {"text": "[scenario.sensors.encoder]\ndelay = 1000000000000\n"}),
+    (
+        "mpc-horizon-huge",
+        [*_CMP, "mpc"],
+        "horizon",
+        {"text": "[controllers.mpc]\nhorizon = 100000\n"},
+    ),
+    (
+        "mpc-horizon-int64",
+        [*_CMP, "mpc"],
+        "horizon",
+        {"text": "[controllers.mpc]\nhorizon = 9223372036854775807\n"},
+    ),
+    (
+        "mpc-max-iter-huge",
+        [*_CMP, "mpc-osqp"],
+        "max_iter",
+        {"text": "[controllers.mpc-osqp]\nmax_iter = 10000000000\n"},
+    ),
+    (
+        "input-delay-huge",
+        [*_CMP, "lqr"],
+        "input_delay",
+        {"text": "[scenario]\ninput_delay = 1000000000000\n"},
+    ),
+    (
+        "sensor-delay-huge",
+        [*_CMP, "lqg"],
+        "delay",
+        {"text": "[scenario.sensors.encoder]\ndelay = 1000000000000\n"},
+    ),
     ("identify-grid-huge", ["identify", "--grid", "1000000000", "--out", "OUT"], "1000000000", {}),
     ("linearize-grid-huge", ["linearize", "--grid", "5001", "--out", "OUT"], "5001", {}),
-    ("evaluate-episodes-huge", ["evaluate", "--task", "soft_tool/runout_force", "--controllers",
-                                "lqr", "--episodes", "1000000000000", "--out", "OUT"], "1000000000000", {}),
+    (
+        "evaluate-episodes-huge",
+        [
+            "evaluate",
+            "--task",
+            "soft_tool/runout_force",
+            "--controllers",
+            "lqr",
+            "--episodes",
+            "1000000000000",
+            "--out",
+            "OUT",
+        ],
+        "1000000000000",
+        {},
+    ),
     ("envelope-iterations-huge", ["envelope", "--iterations", "1000", "--out", "OUT"], "1000", {}),
-    ("sweep-samples-huge", ["sweep", "FILE", "--db", "OUT/s.sqlite"], "samples", {"text": _RANDOM_SWEEP}),
-    ("kalman-steady-string", [*_CMP, "lqg"], "steady",
-     {"text": '[controllers.lqg.kalman]\nsteady = "yes"\n'}),
+    (
+        "sweep-samples-huge",
+        ["sweep", "FILE", "--db", "OUT/s.sqlite"],
+        "samples",
+        {"text": _RANDOM_SWEEP},
+    ),
+    (
+        "kalman-steady-string",
+        [*_CMP, "lqg"],
+        "steady",
+        {"text": '[controllers.lqg.kalman]\nsteady = "yes"\n'},
+    ),
     ("kalman-not-a-table", [*_CMP, "lqg"], "kalman", {"text": "[controllers.lqg]\nkalman = 5\n"}),
-    ("sweep-not-a-table", ["sweep", "FILE", "--db", "OUT/s.sqlite"], "sweep", {"text": "sweep = 5\n"}),
-    ("sweep-base-not-a-table", ["sweep", "FILE", "--db", "OUT/s.sqlite"], "base",
-     {"text": 'base = 3\n[sweep]\nmode = "grid"\n'}),
-    ("design-model-nested-without-end", ["compare", "--design-model", "FILE", "--out", "OUT"],
-     "nested", {"text": '{"format": "vaisdc-mj-design-model", "a": ' + "[" * 50000 + "]" * 50000 + "}"}),
-    ("design-model-nested-deep", ["compare", "--design-model", "FILE", "--out", "OUT"], "nested",
-     {"text": '{"format": "vaisdc-mj-design-model", "a": ' + "[" * 40 + "]" * 40 + "}"}),
-    ("config-nested-without-end", ["compare", "--config", "FILE", "--out", "OUT"], "nested",
-     {"text": "a = " + "[" * 5000 + "]" * 5000 + "\n"}),
-    ("envelope-sensor-the-plant-lacks", ["envelope", "--plant", "paper", "--controllers",
-                                         "lqg-strain", "--out", "OUT"], "base-moment", {}),
-    ("evaluate-time-limit-tiny", ["evaluate", "--task", "soft_tool/runout_force", "--controllers",
-                                  "lqr", "--time-limit", "1e-9", "--out", "OUT"], "time-limit", {}),
+    (
+        "sweep-not-a-table",
+        ["sweep", "FILE", "--db", "OUT/s.sqlite"],
+        "sweep",
+        {"text": "sweep = 5\n"},
+    ),
+    (
+        "sweep-base-not-a-table",
+        ["sweep", "FILE", "--db", "OUT/s.sqlite"],
+        "base",
+        {"text": 'base = 3\n[sweep]\nmode = "grid"\n'},
+    ),
+    (
+        "design-model-nested-without-end",
+        ["compare", "--design-model", "FILE", "--out", "OUT"],
+        "nested",
+        {"text": '{"format": "vaisdc-mj-design-model", "a": ' + "[" * 50000 + "]" * 50000 + "}"},
+    ),
+    (
+        "design-model-nested-deep",
+        ["compare", "--design-model", "FILE", "--out", "OUT"],
+        "nested",
+        {"text": '{"format": "vaisdc-mj-design-model", "a": ' + "[" * 40 + "]" * 40 + "}"},
+    ),
+    (
+        "config-nested-without-end",
+        ["compare", "--config", "FILE", "--out", "OUT"],
+        "nested",
+        {"text": "a = " + "[" * 5000 + "]" * 5000 + "\n"},
+    ),
+    (
+        "envelope-sensor-the-plant-lacks",
+        ["envelope", "--plant", "paper", "--controllers", "lqg-strain", "--out", "OUT"],
+        "base-moment",
+        {},
+    ),
+    (
+        "evaluate-time-limit-tiny",
+        [
+            "evaluate",
+            "--task",
+            "soft_tool/runout_force",
+            "--controllers",
+            "lqr",
+            "--time-limit",
+            "1e-9",
+            "--out",
+            "OUT",
+        ],
+        "time-limit",
+        {},
+    ),
     ("render-out-under-proc", ["render", "--segments", "1", "--out", "/proc/x/c.mp4"], "/proc", {}),
-    ("sweep-scheduler-refuses", ["sweep", "FILE", "--db", "OUT/s.sqlite", "--scheduler",
-                                 "127.0.0.1:9"], "127.0.0.1:9",
-     {"text": SWEEP_OK + '[grid]\ncontroller = ["lqr"]\n'}),
-    ("envelope-duration-below-the-delay-search", ["envelope", "--duration", "0.5", "--out", "OUT"],
-     "duration", {}),
-]  # fmt: skip
+    (
+        "sweep-scheduler-refuses",
+        ["sweep", "FILE", "--db", "OUT/s.sqlite", "--scheduler", "127.0.0.1:9"],
+        "127.0.0.1:9",
+        {"text": SWEEP_OK + '[grid]\ncontroller = ["lqr"]\n'},
+    ),
+    (
+        "envelope-duration-below-the-delay-search",
+        ["envelope", "--duration", "0.5", "--out", "OUT"],
+        "duration",
+        {},
+    ),
+]
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
@@ -368,8 +458,23 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(case, tmp_path, monkeyp
 
 def test_a_full_state_model_of_another_chain_is_refused_before_any_write(tmp_path, capsys):
     lin = tmp_path / "lin"
-    assert main(["linearize", "--segments", "2", "--forces", "1,2", "--grid", "3",
-                 "--save-model", "--out", str(lin)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "linearize",
+                "--segments",
+                "2",
+                "--forces",
+                "1,2",
+                "--grid",
+                "3",
+                "--save-model",
+                "--out",
+                str(lin),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     fs = str(lin / "full_state_model.json")
     for cmd in (["compare", "--plant", "mujoco"], ["envelope", "--plant", "mujoco"]):
@@ -417,8 +522,13 @@ def test_a_full_disk_leaves_no_partial_file_and_names_the_path(
 
         monkeypatch.setattr(Path, "write_text", write_text)
     else:
-        monkeypatch.setattr(prov, "_atomic_bytes", lambda path, data: prov.write_atomic(
-            path, lambda tmp: (tmp.write_bytes(data[:3]), full())))  # fmt: skip
+        monkeypatch.setattr(
+            prov,
+            "_atomic_bytes",
+            lambda path, data: prov.write_atomic(
+                path, lambda tmp: (tmp.write_bytes(data[:3]), full())
+            ),
+        )
     out = tmp_path / "o"
     rc = main(["compare", "--controllers", "pid", "--no-figures", "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()

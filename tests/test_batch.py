@@ -24,11 +24,28 @@ from vaisdc_mj.sim.simulation import simulate
 
 def _scenarios():
     return [
-        Scenario(name="a", force=RunoutForce.from_seed(3, 1.0), initial_state=(0, 0.1, 0, 0), duration=1.0),
-        Scenario(name="b", force=LinearForce(a=0.5, b=1.0), initial_state=(0.01, -0.05, 0, 0), duration=1.0),
-        Scenario(name="c", force=SinusoidalForce(mean=2.5, amplitude=1.0, frequency=0.7), initial_state=(0, 0.2, 0, 0),
-                 duration=1.0, sensor_noise=(0.0, 0.002, 0.0, 0.02), seed=4, input_delay=1),
-    ]  # fmt: skip
+        Scenario(
+            name="a",
+            force=RunoutForce.from_seed(3, 1.0),
+            initial_state=(0, 0.1, 0, 0),
+            duration=1.0,
+        ),
+        Scenario(
+            name="b",
+            force=LinearForce(a=0.5, b=1.0),
+            initial_state=(0.01, -0.05, 0, 0),
+            duration=1.0,
+        ),
+        Scenario(
+            name="c",
+            force=SinusoidalForce(mean=2.5, amplitude=1.0, frequency=0.7),
+            initial_state=(0, 0.2, 0, 0),
+            duration=1.0,
+            sensor_noise=(0.0, 0.002, 0.0, 0.02),
+            seed=4,
+            input_delay=1,
+        ),
+    ]
 
 
 @pytest.mark.parametrize("name", ["lqr", "mpc", "pid"])
@@ -72,10 +89,17 @@ def test_batched_runs_that_blow_up_end_as_one_at_a_time():
     settings = plant_settings("mujoco", {"segments": 5, "base": "free", "tissue": "ideal"})
     plant = make_plant("mujoco", settings)
     base = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=3.0)
-    scs = [Scenario(initial_state=base.initial_state, duration=3.0, force=LinearForce(a=a, b=1.0))
-           for a in (1e3, 3e3)]  # fmt: skip
-    scs.append(Scenario(initial_state=base.initial_state, duration=3.0,
-                        force=RunoutForce(times=(0.0, 1.0), levels=(1.0, 1e4))))  # fmt: skip
+    scs = [
+        Scenario(initial_state=base.initial_state, duration=3.0, force=LinearForce(a=a, b=1.0))
+        for a in (1e3, 3e3)
+    ]
+    scs.append(
+        Scenario(
+            initial_state=base.initial_state,
+            duration=3.0,
+            force=RunoutForce(times=(0.0, 1.0), levels=(1.0, 1e4)),
+        )
+    )
     single = [simulate(plant, make_controller("lqr", plant.design_model, 0.02), sc) for sc in scs]
     assert all("MuJoCo warning" in tr.termination for tr in single)
     ctrls = [make_controller("lqr", plant.design_model, 0.02) for _ in scs]
@@ -113,8 +137,7 @@ def test_a_batch_whose_runs_all_fail_in_one_period_ends_them_all():
     # record of that period has no episode left; each still ends as it does alone.
     settings = plant_settings("mujoco", {"segments": 5, "base": "free", "tissue": "ideal"})
     plant = make_plant("mujoco", settings)
-    sc = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=3.0,
-                  force=LinearForce(a=3e3, b=1.0))  # fmt: skip
+    sc = Scenario(initial_state=(0.0, 0.1, 0.0, 0.0), duration=3.0, force=LinearForce(a=3e3, b=1.0))
     alone = simulate(plant, make_controller("lqr", plant.design_model, 0.02), sc)
     assert "MuJoCo warning" in alone.termination
     ctrls = [make_controller("lqr", plant.design_model, 0.02) for _ in range(2)]

@@ -11,8 +11,15 @@ def test_bench_mpc_writes_a_complete_record(tmp_path, capsys):
     assert main(["bench", "mpc", "--repeats", "1", "--out", str(out)]) == 0
     rec = json.loads(out.read_text())
     res = rec["results"]
-    for key in ("osqp_mpc", "osqp_mpc_sparse", "osqp_mpc_public_api", "osqp_floor", "lqr",
-                "scipy_mpc_finite_difference", "scipy_mpc_exact"):  # fmt: skip
+    for key in (
+        "osqp_mpc",
+        "osqp_mpc_sparse",
+        "osqp_mpc_public_api",
+        "osqp_floor",
+        "lqr",
+        "scipy_mpc_finite_difference",
+        "scipy_mpc_exact",
+    ):
         assert res[key]["median_us"] > 0 and res[key]["p99_us"] >= res[key]["median_us"]
         assert res[key]["n"] > 0
     assert res["osqp_mpc"]["n"] == rec["setup"]["replayed_steps"]

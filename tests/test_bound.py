@@ -60,8 +60,17 @@ class AffinePlant:
 
     def exact(self, u_limit: float) -> tuple[float, np.ndarray]:
         n = self.A.shape[0]
-        return linear_optimum(self.A, self.B, np.zeros((n, 4)), np.broadcast_to(np.eye(4), (n, 4, 4)),
-                              np.zeros((n, 4)), self.x0, Q, R, u_limit)  # fmt: skip
+        return linear_optimum(
+            self.A,
+            self.B,
+            np.zeros((n, 4)),
+            np.broadcast_to(np.eye(4), (n, 4, 4)),
+            np.zeros((n, 4)),
+            self.x0,
+            Q,
+            R,
+            u_limit,
+        )
 
 
 def _short(name: str, duration: float, **kw):
@@ -105,8 +114,12 @@ def test_mujoco_period_jacobian_against_the_linearisation():
     f = 1.5
     plant = make_plant("mujoco", table_settings({"kind": "mujoco", "segments": 3}))
     lin = linearize_plant(plant, f, 0.02)
-    sc = dataclasses.replace(get_scenario("linear"), force=ConstantForce(value=f),
-                             initial_state=(0.0, 0.0, 0.0, 0.0), duration=0.1)  # fmt: skip
+    sc = dataclasses.replace(
+        get_scenario("linear"),
+        force=ConstantForce(value=f),
+        initial_state=(0.0, 0.0, 0.0, 0.0),
+        duration=0.1,
+    )
     plant.reset(sc)
     A, B = plant.period_jacobian(0.0)
     assert np.max(np.abs(A - lin.A)) < 1e-4 * np.max(np.abs(lin.A))
@@ -123,8 +136,9 @@ def test_mujoco_bound_from_a_row_ends_below_it():
     replay = rollout(plant, sc, tr.u, Q, R, 10.0)
     assert replay.cost == row_cost  # the plant replays the row bit for bit
     assert np.array_equal(replay.z, tr.z)
-    b = clairvoyant(plant, sc, {"lqr": tr.u, "zero": np.zeros(sc.n_steps)}, Q, R,
-                    BoundSettings(iterations=8))  # fmt: skip
+    b = clairvoyant(
+        plant, sc, {"lqr": tr.u, "zero": np.zeros(sc.n_steps)}, Q, R, BoundSettings(iterations=8)
+    )
     assert b.cost < row_cost and b.cost <= b.starts["zero"]["start_cost"]
     assert b.starts["lqr"]["start_cost"] == row_cost
     assert b.gradient["gradient_max"] < 1e-2 * b.gradient["start_gradient_max"]

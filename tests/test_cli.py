@@ -102,8 +102,19 @@ def _short_config(tmp_path):
 
 def test_compare_writes_results(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = main(["compare", "--config", str(_short_config(tmp_path)), "--controllers", "pid,lqr,mpc",
-               "--out", str(out), "--seed", "5"])  # fmt: skip
+    rc = main(
+        [
+            "compare",
+            "--config",
+            str(_short_config(tmp_path)),
+            "--controllers",
+            "pid,lqr,mpc",
+            "--out",
+            str(out),
+            "--seed",
+            "5",
+        ]
+    )
     assert rc == 0
     m = json.loads((out / "metrics.json").read_text())
     assert set(m["controllers"]) == {"pid", "lqr", "mpc"}

@@ -53,9 +53,13 @@ def test_help_list_and_refusals_import_nothing_heavy():
     # What `bench cli` times, here as what each answer imports (a speed-free check).
     from vaisdc_mj.bench.startup import HEAVY, heavy_imports
 
-    for args in (["--help"], ["list"], ["compare", "--controllers", "nope", "--out", "x"],
-                 ["evaluate", "--task", "soft_tool/nope", "--controllers", "lqr", "--out", "x"],
-                 ["compare", "--seed", "-1", "--out", "x"]):  # fmt: skip
+    for args in (
+        ["--help"],
+        ["list"],
+        ["compare", "--controllers", "nope", "--out", "x"],
+        ["evaluate", "--task", "soft_tool/nope", "--controllers", "lqr", "--out", "x"],
+        ["compare", "--seed", "-1", "--out", "x"],
+    ):
         heavy, rc = heavy_imports(args)
         assert rc in (0, 2) and heavy == [], (args, heavy)
     assert "numba" in HEAVY and "mujoco" in HEAVY

@@ -280,21 +280,42 @@ def _law_cases(params):
         "pid": lambda: make_controller("pid", PaperDesignModel(params), DT),
         "pid-literal": lambda: make_controller("pid-literal", PaperDesignModel(params), DT),
         # Saturating limits and integral action, so that the anti-windup branches run.
-        "pid-windup": lambda: PID(params, DT, dataclasses.replace(
-            fair, ki_theta=40.0, ki_x=-0.5, theta_ref_limit=0.05, u_min=-3.0, u_max=3.0)),
+        "pid-windup": lambda: PID(
+            params,
+            DT,
+            dataclasses.replace(
+                fair, ki_theta=40.0, ki_x=-0.5, theta_ref_limit=0.05, u_min=-3.0, u_max=3.0
+            ),
+        ),
         "mpc": lambda: make_controller("mpc", PaperDesignModel(params), DT),
         "mpc-osqp": lambda: make_controller("mpc-osqp", PaperDesignModel(params), DT),
         "mpc-literal": lambda: make_controller("mpc-literal", PaperDesignModel(params), DT),
-        "mpc-shifted": lambda: make_controller("mpc", PaperDesignModel(params), DT, {"warm_start": "shifted"}),
-        "mpc-cold": lambda: make_controller("mpc-osqp", PaperDesignModel(params), DT, {"warm_start": "none"}),
+        "mpc-shifted": lambda: make_controller(
+            "mpc", PaperDesignModel(params), DT, {"warm_start": "shifted"}
+        ),
+        "mpc-cold": lambda: make_controller(
+            "mpc-osqp", PaperDesignModel(params), DT, {"warm_start": "none"}
+        ),
         # Np = 60: the condensed QP is too ill-conditioned to solve at the larger forces,
         # so the shifted-plan and LQR fallbacks run.
         "mpc-long": lambda: make_controller("mpc", PaperDesignModel(params), DT, {"horizon": 60}),
-    }  # fmt: skip
+    }
 
 
-_LAW_CASES = ["lqr", "lqr-fixed", "lqr-continuous", "pid", "pid-literal", "pid-windup", "mpc",
-              "mpc-osqp", "mpc-literal", "mpc-shifted", "mpc-cold", "mpc-long"]  # fmt: skip
+_LAW_CASES = [
+    "lqr",
+    "lqr-fixed",
+    "lqr-continuous",
+    "pid",
+    "pid-literal",
+    "pid-windup",
+    "mpc",
+    "mpc-osqp",
+    "mpc-literal",
+    "mpc-shifted",
+    "mpc-cold",
+    "mpc-long",
+]
 
 
 @pytest.mark.parametrize("case", _LAW_CASES)
@@ -328,7 +349,10 @@ def test_batch_laws_equal_the_controllers_call_by_call(params, case):
                 assert info.status == "explicit"
                 continue
             assert (rep.iterations[j], rep.status[j], rep.fallback[j]) == (
-                info.iterations, info.status, info.fallback), (case, k, i)  # fmt: skip
+                info.iterations,
+                info.status,
+                info.fallback,
+            ), (case, k, i)
             assert (rep.plans[j] is None) == (info.plan is None)
             assert info.plan is None or np.array_equal(rep.plans[j], info.plan)
             fallbacks.add(info.fallback)

@@ -47,8 +47,14 @@ def test_daqp_warm_start_from_the_working_set():
 
 def test_warm_starts_never_change_the_answer():
     sc = Scenario(force=ConstantForce(2.0), initial_state=(0.0, 0.2, 0.0, 0.0), duration=1.0)
-    us = [simulate(PaperPlant(), make_controller("mpc", PaperDesignModel(ModelParams()), DT, {"warm_start": w}), sc).u
-          for w in ("none", "previous", "shifted")]  # fmt: skip
+    us = [
+        simulate(
+            PaperPlant(),
+            make_controller("mpc", PaperDesignModel(ModelParams()), DT, {"warm_start": w}),
+            sc,
+        ).u
+        for w in ("none", "previous", "shifted")
+    ]
     np.testing.assert_allclose(us[1], us[0], atol=1e-9)
     np.testing.assert_allclose(us[2], us[0], atol=1e-9)
 

@@ -90,8 +90,13 @@ def test_a_design_file_is_read_once_per_version_through_the_registry(tmp_path, m
     path = dm.save_design_model(model, tmp_path / "m.json")
     reads = []
     entry = DESIGN_MODELS["identified"]
-    monkeypatch.setitem(DESIGN_MODELS, "identified", dm.DesignEntry(
-        entry.description, read=lambda doc, p: reads.append(p) or entry.read(doc, p)))  # fmt: skip
+    monkeypatch.setitem(
+        DESIGN_MODELS,
+        "identified",
+        dm.DesignEntry(
+            entry.description, read=lambda doc, p: reads.append(p) or entry.read(doc, p)
+        ),
+    )
     dm._load_cached.cache_clear()
     a, b = dm.load_design_model(path), dm.load_design_model(str(path))
     assert a is b and reads == [str(path)]  # one parse, through the registry's reader

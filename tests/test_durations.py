@@ -14,8 +14,24 @@ from mdtables import table_problems  # noqa: E402
 
 def test_gap_runs_last_the_duration(tmp_path):
     out = tmp_path / "gap"
-    assert main(["gap", "--segments", "1", "--controllers", "lqr", "--duration", "1.2",
-                 "--workers", "1", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "gap",
+                "--segments",
+                "1",
+                "--controllers",
+                "lqr",
+                "--duration",
+                "1.2",
+                "--workers",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     import pyarrow.parquet as pq
 
     rows = pq.read_table(out / "runs.parquet").to_pylist()
@@ -26,8 +42,24 @@ def test_gap_runs_last_the_duration(tmp_path):
 
 def test_envelope_runs_last_the_duration(tmp_path):
     out = tmp_path / "env"
-    assert main(["envelope", "--controllers", "lqr", "--plant", "paper", "--iterations", "1",
-                 "--duration", "2", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "envelope",
+                "--controllers",
+                "lqr",
+                "--plant",
+                "paper",
+                "--iterations",
+                "1",
+                "--duration",
+                "2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     res = json.loads((out / "envelope.json").read_text())
     assert res["envelopes"]["lqr"]["constant"]["duration"] == 2.0
     assert res["config"]["duration"] == 2.0
@@ -37,8 +69,24 @@ def test_envelope_runs_last_the_duration(tmp_path):
 @pytest.mark.slow
 def test_sensing_runs_last_the_duration(tmp_path):
     out = tmp_path / "sen"
-    assert main(["sensing", "--segments", "2", "--seeds", "2", "--duration", "0.6",
-                 "--workers", "1", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "sensing",
+                "--segments",
+                "2",
+                "--seeds",
+                "2",
+                "--duration",
+                "0.6",
+                "--workers",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     import sqlite3
 
     con = sqlite3.connect(out / "sensing.sqlite")

@@ -91,8 +91,19 @@ def test_a_killed_evaluation_leaves_no_orphans_and_no_stale_result(tmp_path):
     out = tmp_path / "ev"
     out.mkdir()
     (out / "evaluation.json").write_text(json.dumps({"episodes": 4}))  # an earlier, complete one
-    cmd = [sys.executable, "-m", "vaisdc_mj", "evaluate", "--task", "soft_tool/runout_force",
-           *EPISODES, "--workers", "2", "--out", str(out)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "vaisdc_mj",
+        "evaluate",
+        "--task",
+        "soft_tool/runout_force",
+        *EPISODES,
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+    ]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     kids = _children_of(proc.pid, 2, timeout=120)
     assert len(kids) >= 2, "the evaluation never started its pool"
@@ -124,8 +135,16 @@ def test_a_killed_compare_leaves_no_partial_metrics(tmp_path, monkeypatch):
     (out / "metrics.json").write_text("{}")  # an earlier run's
     cfg = tmp_path / "c.toml"
     cfg.write_text('[scenario]\npreset = "linear"\nduration = 0.2\n')
-    args = ["compare", "--config", str(cfg), "--controllers", "lqr,pid", "--no-figures",
-            "--out", str(out)]  # fmt: skip
+    args = [
+        "compare",
+        "--config",
+        str(cfg),
+        "--controllers",
+        "lqr,pid",
+        "--no-figures",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 130
     assert not (out / "metrics.json").exists()
     assert (out / "provenance.json").exists()
@@ -182,8 +201,18 @@ def test_a_sweep_survives_a_killed_worker(tmp_path):
         )
     )
     db = tmp_path / "r.sqlite"
-    cmd = [sys.executable, "-m", "vaisdc_mj", "sweep", str(cfg), "--db", str(db),
-           "--workers", "2", "--no-batch"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "vaisdc_mj",
+        "sweep",
+        str(cfg),
+        "--db",
+        str(db),
+        "--workers",
+        "2",
+        "--no-batch",
+    ]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     kids = _children_of(proc.pid, 2, timeout=120)
     assert kids

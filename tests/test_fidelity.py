@@ -77,8 +77,11 @@ def test_tissue_mode_frequency_and_damping_ratio_from_free_vibration():
 def test_the_touch_force_is_that_of_the_current_state():
     plant = _plant(segments=3)
     m, d, lay = plant.model, plant.data, plant.layout
-    sc = Scenario(force=RunoutForce(times=(0.0, 0.1), levels=(1.0, 3.0)),
-                  initial_state=(0, 0.05, 0, 0), duration=0.4)  # fmt: skip
+    sc = Scenario(
+        force=RunoutForce(times=(0.0, 0.1), levels=(1.0, 3.0)),
+        initial_state=(0, 0.05, 0, 0),
+        duration=0.4,
+    )
     plant.reset(sc)
     for _ in range(8):
         s = plant.step(0.5)
@@ -102,8 +105,11 @@ def test_contact_is_kept_by_a_stable_run_and_lost_only_by_the_tools_motion():
     tr = simulate(free, Constant(10.0), sc)
     assert np.max(np.abs(tr.z[:, 1])) > np.pi / 2 and compute_metrics(tr)["contact_kept"]
     # When the press lets go, the tissue springs off the tip: contact lost, and when.
-    sc = Scenario(force=RunoutForce(times=(0.0, 0.5), levels=(2.0, 0.0)),
-                  initial_state=(0, 0.0, 0, 0), duration=1.0)  # fmt: skip
+    sc = Scenario(
+        force=RunoutForce(times=(0.0, 0.5), levels=(2.0, 0.0)),
+        initial_state=(0, 0.0, 0, 0),
+        duration=1.0,
+    )
     m = compute_metrics(simulate(free, Constant(0.0), sc))
     assert m["contact_kept"] is False and 0.5 < m["contact_lost_at"] < 0.6
     assert m["contact_fraction"] == pytest.approx(m["contact_lost_at"] / 1.0, abs=0.03)

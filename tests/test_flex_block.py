@@ -73,7 +73,7 @@ def test_hertz_delta_inverts_hertz():
         ({"poisson": -0.1}, "poisson"),
         ({"growth": 0.9}, "growth"),
         ({"finest": 0.5}, "finest"),
-    ],  # fmt: skip
+    ],
 )
 def test_bad_block_settings_are_one_line_errors(over, word):
     with pytest.raises(ConfigError, match=word) as e:

@@ -110,8 +110,9 @@ def test_actuator_range_comes_from_the_mjcf_and_clipping_is_counted():
 def test_a_toy_plant_needs_one_module_and_one_entry(toy, capsys, tmp_path):
     from vaisdc_mj.studies.experiment import config_from_mapping, run_compare
 
-    cfg = config_from_mapping({"plant": {"kind": "toy", "gain": 1.0}}, scenario="linear",
-                              controllers=("lqr", "mpc"))  # fmt: skip
+    cfg = config_from_mapping(
+        {"plant": {"kind": "toy", "gain": 1.0}}, scenario="linear", controllers=("lqr", "mpc")
+    )
     metrics, trajs = run_compare(cfg, None, figures=False)
     assert metrics["plant"]["kind"] == "toy"
     assert all(m["stable"] for m in metrics["controllers"].values())
@@ -121,8 +122,12 @@ def test_a_toy_plant_needs_one_module_and_one_entry(toy, capsys, tmp_path):
     assert main(["list"]) == 0
     assert "toy" in capsys.readouterr().out
     out = tmp_path / "cmp"
-    assert main(["compare", "--plant", "toy", "--controllers", "lqr", "--out", str(out),
-                 "--no-figures"]) == 0  # fmt: skip
+    assert (
+        main(
+            ["compare", "--plant", "toy", "--controllers", "lqr", "--out", str(out), "--no-figures"]
+        )
+        == 0
+    )
     assert json.loads((out / "metrics.json").read_text())["config"]["plant"] == "toy"
 
 
@@ -159,8 +164,22 @@ def test_identify_and_make_dataset_run_on_the_toy_plant(toy, capsys, tmp_path):
     Ad, _ = PaperDesignModel().discrete(2.0, 0.02)
     assert np.max(np.abs(model.Ad[1] - Ad)) < 1e-3
     ds = tmp_path / "ds"
-    assert main(["make-dataset", "--plant", "toy", "--episodes", "4", "--duration", "0.5",
-                 "--out", str(ds)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "make-dataset",
+                "--plant",
+                "toy",
+                "--episodes",
+                "4",
+                "--duration",
+                "0.5",
+                "--out",
+                str(ds),
+            ]
+        )
+        == 0
+    )
     data = load_dataset(next(ds.glob("*.npz")))
     assert data.condition.shape[0] > 0
     assert main(["make-dataset", "--plant", "toy", "--segments", "3", "--out", str(ds)]) == 2
@@ -177,8 +196,9 @@ def test_render_runs_mpc_preview_on_the_trajectory_of_compare():
 
     sc = get_scenario("runout", seed=3)
     sc = Scenario(name="runout", force=sc.force, initial_state=sc.initial_state, duration=2.0)
-    cfg = config_from_mapping({"plant": {"kind": "mujoco", "segments": 1}},
-                              controllers=("mpc-preview",))  # fmt: skip
+    cfg = config_from_mapping(
+        {"plant": {"kind": "mujoco", "segments": 1}}, controllers=("mpc-preview",)
+    )
     import dataclasses
 
     cfg = dataclasses.replace(cfg, scenario=sc)
@@ -213,10 +233,17 @@ def test_evaluate_records_the_prescribed_and_the_measured_force_apart():
 def test_unknown_mujoco_gl_is_one_line(tmp_path):
     env = {**os.environ, "MUJOCO_GL": "vulkan"}
     env.pop("PYOPENGL_PLATFORM", None)
-    for args in (["compare", "--plant", "mujoco", "--out", str(tmp_path / "c")],
-                 ["render", "--out", str(tmp_path / "v.mp4")]):  # fmt: skip
-        r = subprocess.run([sys.executable, "-m", "vaisdc_mj", *args], env=env, cwd=ROOT,
-                           capture_output=True, text=True)  # fmt: skip
+    for args in (
+        ["compare", "--plant", "mujoco", "--out", str(tmp_path / "c")],
+        ["render", "--out", str(tmp_path / "v.mp4")],
+    ):
+        r = subprocess.run(
+            [sys.executable, "-m", "vaisdc_mj", *args],
+            env=env,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+        )
         lines = r.stderr.strip().splitlines()
         assert r.returncode == 2 and len(lines) == 1, r.stderr
         assert "MUJOCO_GL='vulkan'" in lines[0] and "egl, osmesa" in lines[0]
@@ -244,8 +271,9 @@ def test_sweep_report_on_a_file_that_is_not_a_database(capsys, tmp_path):
     assert main(["sweep-report", "--db", str(other), "--out", str(tmp_path / "r")]) == 2
 
 
-@pytest.mark.parametrize("doc", ['controllers = ["pid", 3]', "[controllers]\nuse = [1.5]",
-                                 'controllers = "pid"'])  # fmt: skip
+@pytest.mark.parametrize(
+    "doc", ['controllers = ["pid", 3]', "[controllers]\nuse = [1.5]", 'controllers = "pid"']
+)
 def test_a_controller_list_holding_a_number_is_refused(capsys, tmp_path, doc):
     cfg = tmp_path / "c.toml"
     cfg.write_text(doc + "\n")
@@ -267,8 +295,9 @@ def test_claims_checks_the_vae_before_running(capsys, tmp_path):
 
 def test_a_force_outside_the_press_range_is_refused(capsys, tmp_path):
     cfg = tmp_path / "c.toml"
-    cfg.write_text('[scenario]\npreset = "constant"\n[scenario.force]\nkind = "constant"\n'
-                   "value = 1e7\n")  # fmt: skip
+    cfg.write_text(
+        '[scenario]\npreset = "constant"\n[scenario.force]\nkind = "constant"\nvalue = 1e7\n'
+    )
     out = tmp_path / "o"
     args = ["compare", "--config", str(cfg), "--plant", "mujoco", "--controllers", "lqr"]
     assert main([*args, "--out", str(out)]) == 2
@@ -282,8 +311,23 @@ def test_a_force_outside_the_press_range_is_refused(capsys, tmp_path):
 
 def test_every_command_writes_its_provenance(tmp_path):
     out = tmp_path / "cmp"
-    assert main(["compare", "--controllers", "lqr", "--seed", "3", "--scenario", "runout",
-                 "--out", str(out), "--no-figures"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                "--controllers",
+                "lqr",
+                "--seed",
+                "3",
+                "--scenario",
+                "runout",
+                "--out",
+                str(out),
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
     prov = json.loads((out / "provenance.json").read_text())
     assert prov["command"] == "compare" and prov["seed"] == 3
     assert prov["config"]["controllers"] == ["lqr"] and "numpy" in prov["versions"]

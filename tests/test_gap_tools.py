@@ -138,12 +138,32 @@ def test_a_bad_design_model_file_is_a_one_line_error(tmp_path, capsys, edit, wor
 
 def test_gap_close_redesigns_and_closes_most_of_the_gap(tmp_path):
     out = tmp_path / "gap"
-    args = ["gap", "--scenario", "runout", "--controllers", "lqr", "--segments", "5",
-            "--base", "clamped", "--close", "--out", str(out)]  # fmt: skip
+    args = [
+        "gap",
+        "--scenario",
+        "runout",
+        "--controllers",
+        "lqr",
+        "--segments",
+        "5",
+        "--base",
+        "clamped",
+        "--close",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     rows = json.loads((out / "gap.json").read_text())
-    keys = {"controller", "variant", "design", "iae_paper_plant", "iae_mujoco",
-            "contact_fraction", "stable", "gap_closed"}  # fmt: skip
+    keys = {
+        "controller",
+        "variant",
+        "design",
+        "iae_paper_plant",
+        "iae_mujoco",
+        "contact_fraction",
+        "stable",
+        "gap_closed",
+    }
     assert all(keys <= set(r) for r in rows)
     paper, ident = rows
     assert paper["design"] == "paper" and not paper["stable"]
@@ -182,30 +202,91 @@ def test_the_design_model_is_selectable_everywhere(tmp_path, capsys):
         f'[controllers]\nuse = ["lqr", "mpc"]\n[controllers.lqr]\ndesign_model = "{path}"\n'
     )
     out = tmp_path / "cmp"
-    args = ["compare", "--config", str(cfg), "--plant", "mujoco", "--segments", "3",
-            "--scenario", "runout", "--out", str(out), "--no-figures"]  # fmt: skip
+    args = [
+        "compare",
+        "--config",
+        str(cfg),
+        "--plant",
+        "mujoco",
+        "--segments",
+        "3",
+        "--scenario",
+        "runout",
+        "--out",
+        str(out),
+        "--no-figures",
+    ]
     assert main(args) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["config"]["designs"] == {"lqr": path}
     assert m["controllers"]["lqr"]["stable"] and not m["controllers"]["mpc"]["stable"]
     ev = tmp_path / "ev"
-    assert main(["evaluate", "--task", "soft_tool/runout_force", "--controller", "lqr", "--base",
-                 "clamped", "--segments", "3", "--episodes", "2", "--time-limit", "1",
-                 "--design-model", path, "--out", str(ev)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "evaluate",
+                "--task",
+                "soft_tool/runout_force",
+                "--controller",
+                "lqr",
+                "--base",
+                "clamped",
+                "--segments",
+                "3",
+                "--episodes",
+                "2",
+                "--time-limit",
+                "1",
+                "--design-model",
+                path,
+                "--out",
+                str(ev),
+            ]
+        )
+        == 0
+    )
     assert (
         json.loads((ev / "evaluation.json").read_text())["controllers"]["lqr"]["design_file"]
         == path
     )
     gp = tmp_path / "gap"
-    assert main(["gap", "--scenario", "runout", "--controllers", "lqr", "--segments", "3",
-                 "--design-model", path, "--out", str(gp)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "gap",
+                "--scenario",
+                "runout",
+                "--controllers",
+                "lqr",
+                "--segments",
+                "3",
+                "--design-model",
+                path,
+                "--out",
+                str(gp),
+            ]
+        )
+        == 0
+    )
     assert "| lqr | N=3 |" in (gp / "gap.md").read_text()
 
 
 def test_gap_takes_the_tissue_rung_as_a_variant_axis(tmp_path, capsys):
     out = tmp_path / "gap"
-    args = ["gap", "--scenario", "runout", "--controllers", "lqr", "--segments", "5",
-            "--tissue", "axial,fixed", "--close", "--out", str(out)]  # fmt: skip
+    args = [
+        "gap",
+        "--scenario",
+        "runout",
+        "--controllers",
+        "lqr",
+        "--segments",
+        "5",
+        "--tissue",
+        "axial,fixed",
+        "--close",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     rows = json.loads((out / "gap.json").read_text())
     assert sorted({r["variant"]["tissue"] for r in rows}) == ["axial", "fixed"]
@@ -225,8 +306,17 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
 
     # A transfer over a single MuJoCo variant is refused in one line, before any output.
     out = tmp_path / "t"
-    args = ["gap", "--segments", "3", "--controllers", "lqr", "--close", "--transfer",
-            "--out", str(out)]  # fmt: skip
+    args = [
+        "gap",
+        "--segments",
+        "3",
+        "--controllers",
+        "lqr",
+        "--close",
+        "--transfer",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 2 and not out.exists()
     assert "--transfer needs at least two MuJoCo variants" in capsys.readouterr().err
     assert main(["gap", "--segments", "3", "--transfer", "--out", str(out)]) == 2
@@ -236,8 +326,9 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
         identify(lambda: make_plant("paper"), IdentifySettings(forces=(1.0, 2.0), bursts=5)),
         tmp_path / "m.json",
     )
-    closed = [{**c, "design": {"kind": "identified", "file": str(model)}, "gap": False}
-              for c in runs]  # fmt: skip
+    closed = [
+        {**c, "design": {"kind": "identified", "file": str(model)}, "gap": False} for c in runs
+    ]
     closed[1]["design"] = {"kind": "identified", "file": str(model)}
     matrix = transfer_runs(closed, (0, 1), variant_label)
     assert len(matrix) == 3 * 3 * 2  # designs (paper, clamped, free) x plants x seeds
@@ -263,12 +354,14 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
         "iae": {"iqm": 0.5, "iqm_ci95": [0.4, 0.6]},
         "iae_per_seed": [0.4, 0.6],
     }
-    md = transfer_markdown({"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"},
-                            "cells": [cell]})  # fmt: skip
+    md = transfer_markdown(
+        {"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"}, "cells": [cell]}
+    )
     assert "| a | 0.5 [0.4, 0.6]; 1 of 2 unstable | 0.5 | - |" in md
     cell["cost"] = {"iqm": 123.4, "iqm_ci95": [100.0, 150.0]}  # J beside the IAE
-    md = transfer_markdown({"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"},
-                            "cells": [cell]})  # fmt: skip
+    md = transfer_markdown(
+        {"plants": ["a"], "seeds": [0, 1], "scenario": {"preset": "runout"}, "cells": [cell]}
+    )
     assert "| a | 0.5 [0.4, 0.6]; J 123; 1 of 2 unstable | 0.5 | - |" in md
 
 

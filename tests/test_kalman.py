@@ -69,10 +69,12 @@ def test_a_sensor_set_that_cannot_see_the_state_is_a_one_line_error():
         KalmanFilter(
             PaperDesignModel(), DT, KalmanSettings(sensors=("chord",), measurement_std=(1e-3,))
         )
-    for bad, word in [({"sensors": ("encoder", "encoder")}, "distinct"),
-                      ({"sensors": ("gyro",)}, "gyro"),
-                      ({"measurement_std": (1e-4,)}, "one per sensor"),
-                      ({"process_std": (1e-5, -1.0, 0.0, 0.0)}, "process_std holds -1.0")]:  # fmt: skip
+    for bad, word in [
+        ({"sensors": ("encoder", "encoder")}, "distinct"),
+        ({"sensors": ("gyro",)}, "gyro"),
+        ({"measurement_std": (1e-4,)}, "one per sensor"),
+        ({"process_std": (1e-5, -1.0, 0.0, 0.0)}, "process_std holds -1.0"),
+    ]:
         with pytest.raises(ConfigError, match=word):
             KalmanSettings(**bad)
 
@@ -178,8 +180,18 @@ def test_compare_sensors_sets_what_the_estimating_controllers_read(tmp_path, cap
     assert "unobservable" in capsys.readouterr().err and not bad.exists()
     assert main(["compare", "--controllers", "lqr", "--sensors", "encoder", "--out", str(bad)]) == 2
     out = tmp_path / "ok"
-    args = ["compare", "--scenario", "runout", "--controllers", "lqr,lqg,mpc-kf", "--sensors",
-            "encoder", "--no-figures", "--out", str(out)]  # fmt: skip
+    args = [
+        "compare",
+        "--scenario",
+        "runout",
+        "--controllers",
+        "lqr,lqg,mpc-kf",
+        "--sensors",
+        "encoder",
+        "--no-figures",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     m = json.loads((out / "metrics.json").read_text())["controllers"]
     assert m["lqg"]["estimation"]["sensors"] == ["encoder"] == m["mpc-kf"]["estimation"]["sensors"]
@@ -194,9 +206,21 @@ def test_the_sensing_study_tables_the_estimation_gap_and_selects_sensors(tmp_pat
     assert main(["sensing", "--segments", "2", "--seeds", "1", "--out", str(tmp_path / "b")]) == 2
     assert "--seeds" in capsys.readouterr().err and not (tmp_path / "b").exists()
     out = tmp_path / "s"
-    args = ["sensing", "--segments", "2", "--base", "free", "--scenario", "linear", "--seeds", "2",
-            "--workers", "1",
-            "--out", str(out)]  # fmt: skip
+    args = [
+        "sensing",
+        "--segments",
+        "2",
+        "--base",
+        "free",
+        "--scenario",
+        "linear",
+        "--seeds",
+        "2",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     rec = json.loads((out / "sensing.json").read_text())
     rows = {r["sensing"]: r for r in rec["rows"]}

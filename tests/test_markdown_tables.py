@@ -10,9 +10,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from mdtables import table_problems  # noqa: E402
 
 SHIPPED = sorted(
-    p for pattern in ("*.md", "docs/*.md", "models/**/*.md", "examples/**/*.md", "renders/*.md")
+    p
+    for pattern in ("*.md", "docs/*.md", "models/**/*.md", "examples/**/*.md", "renders/*.md")
     for p in ROOT.glob(pattern)
-)  # fmt: skip
+)
 
 
 def test_the_checker_can_fail():
@@ -32,5 +33,6 @@ def test_the_closure_table_renders():
     src = (ROOT / "vaisdc_mj/studies/gap.py").read_text()
     start = src.index('"| controller | N | base | tissue | design')
     header = src[start + 1 : src.index('",', start)].replace("\\\\", "\\")
-    sep = src[src.index('"|---', start) + 1 : src.index('"]', start)]
+    sep_at = src.index('"|---', start) + 1
+    sep = src[sep_at : src.index('"', sep_at)]
     assert not table_problems(header + "\n" + sep)

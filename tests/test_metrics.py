@@ -15,11 +15,21 @@ def _traj(theta, u=None, x=None, dt=0.1, termination="completed"):
         z[:, 2] = np.gradient(x, dt)
     u = np.zeros(n) if u is None else np.asarray(u, dtype=float)
     return Trajectory(
-        t=t, z=z, f=np.ones(n + 1), f_measured=np.ones(n), u=u,
-        iterations=np.full(n, 5), status=np.array(["solved"] * n), fallback=np.array([""] * n),
-        solve_time=np.zeros(n), step_time=np.zeros(n), termination=termination,
-        controller="test", scenario={"theta_fail": 1.5}, dt=dt,
-    )  # fmt: skip
+        t=t,
+        z=z,
+        f=np.ones(n + 1),
+        f_measured=np.ones(n),
+        u=u,
+        iterations=np.full(n, 5),
+        status=np.array(["solved"] * n),
+        fallback=np.array([""] * n),
+        solve_time=np.zeros(n),
+        step_time=np.zeros(n),
+        termination=termination,
+        controller="test",
+        scenario={"theta_fail": 1.5},
+        dt=dt,
+    )
 
 
 def test_settling_time_absolute_band():

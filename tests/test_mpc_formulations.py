@@ -48,8 +48,9 @@ def _exact_plan(params, forces, z, nc, terminal):
     QN = riccati_table(params, Q, 0.1, DT).at(forces[-1])[0] if terminal == "riccati" else Q
     H, g = numpy_condense(Ad, Bd, nc, [Q] * (len(forces) - 1) + [QN], 0.1, z)
     L = cholesky(H, lower=True)  # U'HU + 2g'U = |L'U + L^-1 g|^2 + const
-    res = lsq_linear(L.T, -solve_triangular(L, g, lower=True), bounds=(-10.0, 10.0),
-                     method="bvls", tol=1e-14)  # fmt: skip
+    res = lsq_linear(
+        L.T, -solve_triangular(L, g, lower=True), bounds=(-10.0, 10.0), method="bvls", tol=1e-14
+    )
     return res.x
 
 
@@ -231,8 +232,14 @@ def test_refused_matrix_update_is_reported_not_solved():
     from vaisdc_mj.controllers.osqp_access import OSQPAccess
 
     prob = osqp.OSQP()
-    prob.setup(sp.csc_matrix([[2.0]]), np.array([1.0]), sp.csc_matrix([[1.0]]), np.array([-1.0]),
-               np.array([1.0]), verbose=False)  # fmt: skip
+    prob.setup(
+        sp.csc_matrix([[2.0]]),
+        np.array([1.0]),
+        sp.csc_matrix([[1.0]]),
+        np.array([-1.0]),
+        np.array([1.0]),
+        verbose=False,
+    )
     for fast in (True, False):
         qp = OSQPAccess(prob, fast)
         assert qp.update_mat(np.array([3.0]), None)

@@ -40,9 +40,13 @@ def test_the_oracle_gain_is_the_dare_of_the_plant_linearisation(chain, oracle_mo
     Q = lin.C.T @ np.diag(PAPER_Q) @ lin.C
     P = scipy.linalg.solve_discrete_are(lin.A, lin.B, Q, np.array([[PAPER_R]]))
     K = np.linalg.solve(PAPER_R + lin.B.T @ P @ lin.B, lin.B.T @ P @ lin.A)[0]
-    K_exact = make_controller("lqr", FullStateDesignModel(
-        np.array([f]), lin.A[None], lin.B[:, 0][None], lin.x0[None], lin.C, 0.02, lin.states
-    ), 0.02).gain(f)  # fmt: skip
+    K_exact = make_controller(
+        "lqr",
+        FullStateDesignModel(
+            np.array([f]), lin.A[None], lin.B[:, 0][None], lin.x0[None], lin.C, 0.02, lin.states
+        ),
+        0.02,
+    ).gain(f)
     np.testing.assert_allclose(K_exact, K, rtol=1e-9, atol=1e-9 * np.abs(K).max())
     # The scheduled table between its nodes: within interpolation error of the exact gain.
     np.testing.assert_allclose(lqr.gain(f), K, rtol=0, atol=2e-3 * np.abs(K).max())
@@ -74,9 +78,16 @@ def test_the_file_round_trip_and_the_bad_uses(tmp_path, oracle_model):
 
 def test_the_oracle_runs_the_same_one_at_a_time_and_batched(chain, oracle_model):
     scs = [
-        Scenario(name="a", force=LinearForce(a=0.5, b=1.0), initial_state=(0, 0.1, 0, 0), duration=1.0),
-        Scenario(name="b", force=ConstantForce(value=2.0), initial_state=(0.01, -0.05, 0, 0), duration=1.0),
-    ]  # fmt: skip
+        Scenario(
+            name="a", force=LinearForce(a=0.5, b=1.0), initial_state=(0, 0.1, 0, 0), duration=1.0
+        ),
+        Scenario(
+            name="b",
+            force=ConstantForce(value=2.0),
+            initial_state=(0.01, -0.05, 0, 0),
+            duration=1.0,
+        ),
+    ]
     single = [simulate(chain, make_controller("lqr", oracle_model, 0.02), sc) for sc in scs]
     batch = simulate_batch(SETTINGS, [make_controller("lqr", oracle_model, 0.02) for _ in scs], scs)
     for a, b in zip(single, batch, strict=True):
@@ -88,8 +99,20 @@ def test_the_oracle_runs_the_same_one_at_a_time_and_batched(chain, oracle_model)
 
 def test_linearize_writes_the_oracle_model(tmp_path):
     out = tmp_path / "lin"
-    args = ["linearize", "--segments", "3", "--forces", "0.5,2", "--grid", "5", "--save-model",
-            "--controllers", "lqr", "--out", str(out)]  # fmt: skip
+    args = [
+        "linearize",
+        "--segments",
+        "3",
+        "--forces",
+        "0.5,2",
+        "--grid",
+        "5",
+        "--save-model",
+        "--controllers",
+        "lqr",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     model = load_design_model(out / "full_state_model.json")
     assert model.n_states == len(model.states) and model.forces[0] == 0.5

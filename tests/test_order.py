@@ -75,8 +75,9 @@ def test_the_shift_state_steps_as_the_arx_recursion():
         y_hist, u_hist = list(ys), us[: lags - 1]
         for t in range(20):
             u = us[lags - 1 + t]
-            reg = np.concatenate([*(y_hist[-1 - i] for i in range(lags)),
-                                  np.array([u, *u_hist[::-1][: lags - 1]])])  # fmt: skip
+            reg = np.concatenate(
+                [*(y_hist[-1 - i] for i in range(lags)), np.array([u, *u_hist[::-1][: lags - 1]])]
+            )
             y_next = reg @ coef
             s = A @ s + B * u
             np.testing.assert_allclose(s[:2], y_next, rtol=1e-12, atol=1e-12)
@@ -124,17 +125,36 @@ def test_an_order_the_tool_or_the_data_cannot_give_is_a_one_line_error(tmp_path,
     out = tmp_path / "o"
     for args, word in [
         (["identify", "--plant", "paper", "--order", "3", "--out", str(out)], "--order '3'"),
-        (["gap", "--scenario", "linear", "--segments", "2", "--order", "5", "--out", str(out)],
-         "add --close"),
-        (["gap", "--scenario", "linear", "--segments", "2", "--close", "--order", "5",
-          "--controllers", "lqr,mpc", "--out", str(out)], "drop mpc"),
-    ]:  # fmt: skip
+        (
+            ["gap", "--scenario", "linear", "--segments", "2", "--order", "5", "--out", str(out)],
+            "add --close",
+        ),
+        (
+            [
+                "gap",
+                "--scenario",
+                "linear",
+                "--segments",
+                "2",
+                "--close",
+                "--order",
+                "5",
+                "--controllers",
+                "lqr,mpc",
+                "--out",
+                str(out),
+            ],
+            "drop mpc",
+        ),
+    ]:
         assert main(args) == 2
         err = capsys.readouterr().err
         assert word in err and len(err.strip().splitlines()) == 1 and not out.exists()
     # A fixed order writes its row of the table beside the model.
-    assert main(["identify", "--plant", "paper", "--order", "8", "--forces", "1,3", "--out",
-                 str(out)]) == 0  # fmt: skip
+    assert (
+        main(["identify", "--plant", "paper", "--order", "8", "--forces", "1,3", "--out", str(out)])
+        == 0
+    )
     table = json.loads((out / "order.json").read_text())
     assert table["orders"] == [8] and table["chosen"] == 8
     assert load_design_model(out / "design_model.json").n_states == 8

@@ -47,15 +47,53 @@ def test_two_tools_two_provenance_hashes(tmp_path):
 def test_own_tool_on_compare_evaluate_and_its_outputs(tmp_path):
     mine = _tool(tmp_path, "mine", *EI)
     out = tmp_path / "cmp"
-    assert main(["compare", "--plant", "mujoco", "--segments", "2", "--model", str(mine),
-                 "--controllers", "lqr", "--no-figures", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                "--plant",
+                "mujoco",
+                "--segments",
+                "2",
+                "--model",
+                str(mine),
+                "--controllers",
+                "lqr",
+                "--no-figures",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text())
     chain = metrics["plant"]["chain"]
     assert chain["values"]["bending_stiffness"] == 0.4 and len(chain["mjcf_sha256"]) == 64
     ev = tmp_path / "ev"
-    assert main(["evaluate", "--task", "soft_tool/runout_force", "--controllers", "lqr",
-                 "--episodes", "1", "--segments", "2", "--time-limit", "0.4",
-                 "--model", str(mine), "--workers", "1", "--out", str(ev)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "evaluate",
+                "--task",
+                "soft_tool/runout_force",
+                "--controllers",
+                "lqr",
+                "--episodes",
+                "1",
+                "--segments",
+                "2",
+                "--time-limit",
+                "0.4",
+                "--model",
+                str(mine),
+                "--workers",
+                "1",
+                "--out",
+                str(ev),
+            ]
+        )
+        == 0
+    )
     prov = json.loads((ev / "provenance.json").read_text())
     assert prov["chain"]["values"]["bending_stiffness"] == 0.4
 
@@ -63,25 +101,56 @@ def test_own_tool_on_compare_evaluate_and_its_outputs(tmp_path):
 @pytest.mark.parametrize(
     ("edit", "word"),
     [
-        (('<numeric name="bending_stiffness" data="0.25"/>', ""), "no <numeric name='bending_stiffness'>"),
-        (('name="bending_stiffness" data="0.25"', 'name="bending_stiffness" data="stiff"'),
-         "is not a number"),
+        (
+            ('<numeric name="bending_stiffness" data="0.25"/>', ""),
+            "no <numeric name='bending_stiffness'>",
+        ),
+        (
+            ('name="bending_stiffness" data="0.25"', 'name="bending_stiffness" data="stiff"'),
+            "is not a number",
+        ),
         (("<mujoco", "<mujocoo"), "malformed"),
     ],
-)  # fmt: skip
+)
 def test_a_bad_own_tool_is_one_line_before_any_write(tmp_path, capsys, edit, word):
     bad = _tool(tmp_path, "bad", *edit)
     out = tmp_path / "o"
-    assert main(["compare", "--plant", "mujoco", "--model", str(bad), "--controllers", "lqr",
-                 "--out", str(out)]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                "--plant",
+                "mujoco",
+                "--model",
+                str(bad),
+                "--controllers",
+                "lqr",
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )
     err = [x for x in capsys.readouterr().err.splitlines() if not x.startswith("[vaisdc-mj]")]
     assert len(err) == 1 and word in err[0], err
     assert not out.exists()
 
 
 def test_model_is_refused_where_no_chain_is_built(tmp_path, capsys):
-    assert main(["compare", "--plant", "paper", "--model", str(ROOT / "models/soft_tool/soft_tool.xml"),
-                 "--out", str(tmp_path / "o")]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                "--plant",
+                "paper",
+                "--model",
+                str(ROOT / "models/soft_tool/soft_tool.xml"),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     assert "--model applies to --plant mujoco only" in capsys.readouterr().err
 
 
@@ -111,9 +180,29 @@ def test_physical_values_reach_the_suite_task(tmp_path):
     rets = {}
     for label, extra in (("nominal", []), ("stiff", ["--bending-stiffness", "0.6"])):
         out = tmp_path / label
-        assert main(["evaluate", "--task", "soft_tool/runout_force", "--controllers", "lqr",
-                     "--episodes", "2", "--segments", "2", "--time-limit", "1", "--workers", "1",
-                     *extra, "--out", str(out)]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "evaluate",
+                    "--task",
+                    "soft_tool/runout_force",
+                    "--controllers",
+                    "lqr",
+                    "--episodes",
+                    "2",
+                    "--segments",
+                    "2",
+                    "--time-limit",
+                    "1",
+                    "--workers",
+                    "1",
+                    *extra,
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
         ev = json.loads((out / "evaluation.json").read_text())
         rets[label] = [e["return"] for e in ev["controllers"]["lqr"]["per_episode"]]
     assert rets["nominal"] != rets["stiff"]

@@ -54,8 +54,9 @@ def _fake_dist(tmp: Path, entry_points: str, module: str = PLUGIN) -> dict[str, 
 
 
 def _cli(args, env, cwd):
-    return subprocess.run([sys.executable, "-m", "vaisdc_mj", *args], env=env, cwd=cwd,
-                          capture_output=True, text=True)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "vaisdc_mj", *args], env=env, cwd=cwd, capture_output=True, text=True
+    )
 
 
 GOOD = """
@@ -76,8 +77,20 @@ def test_an_installed_plug_in_is_listed_checked_and_run(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "conforms to the contract" in r.stdout
     out = tmp_path / "cmp"
-    r = _cli(["compare", "--scenario", "steady", "--controllers", "hold,lqr", "--no-figures",
-              "--out", str(out)], env, tmp_path)  # fmt: skip
+    r = _cli(
+        [
+            "compare",
+            "--scenario",
+            "steady",
+            "--controllers",
+            "hold,lqr",
+            "--no-figures",
+            "--out",
+            str(out),
+        ],
+        env,
+        tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     assert "hold" in r.stdout and (out / "metrics.json").is_file()
     import json
@@ -89,13 +102,23 @@ def test_an_installed_plug_in_is_listed_checked_and_run(tmp_path):
 @pytest.mark.parametrize(
     ("entry_points", "module", "words"),
     [
-        ("[vaisdc_mj.controllers]\nlqr = fake_plugin:make_hold\n", PLUGIN,
-         "repeats a built-in controller's name"),
-        ("[vaisdc_mj.controllers]\nbroken = fake_plugin:make_hold\n", "import nowhere_at_all\n",
-         "failed to load: ModuleNotFoundError"),
-        ("[vaisdc_mj.controllers]\nodd = fake_plugin:steady\n", PLUGIN, "expected a ControllerEntry"),
+        (
+            "[vaisdc_mj.controllers]\nlqr = fake_plugin:make_hold\n",
+            PLUGIN,
+            "repeats a built-in controller's name",
+        ),
+        (
+            "[vaisdc_mj.controllers]\nbroken = fake_plugin:make_hold\n",
+            "import nowhere_at_all\n",
+            "failed to load: ModuleNotFoundError",
+        ),
+        (
+            "[vaisdc_mj.controllers]\nodd = fake_plugin:steady\n",
+            PLUGIN,
+            "expected a ControllerEntry",
+        ),
     ],
-)  # fmt: skip
+)
 def test_a_bad_plug_in_is_one_line_naming_its_distribution(tmp_path, entry_points, module, words):
     env = _fake_dist(tmp_path, entry_points, module)
     name = entry_points.split("\n")[1].split(" =")[0]
@@ -161,7 +184,7 @@ def test_registry_names_without_loading():
         n
         for n in CONTROLLERS
         if CONTROLLERS.is_builtin(n) and not n.startswith("vae") and n != "lqg-strain"
-    ),  # fmt: skip
+    ),
 )
 def test_every_builtin_controller_meets_the_contract(name):
     # (The VAE variants need a checkpoint: tests/test_vae.py; lqg-strain a base-moment model.)

@@ -30,8 +30,12 @@ controller = ["pid", "lqr"]
 
 def _git_head():
     try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()  # fmt: skip
+        return subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
 
@@ -61,8 +65,20 @@ def test_compare_outputs_name_mujoco_and_the_commit(tmp_path):
     out = tmp_path / "c"
     cfg = tmp_path / "c.toml"
     cfg.write_text('[scenario]\npreset = "linear"\nduration = 0.2\n')
-    args = ["compare", "--config", str(cfg), "--controllers", "lqr", "--plant", "mujoco",
-            "--segments", "1", "--no-figures", "--out", str(out)]  # fmt: skip
+    args = [
+        "compare",
+        "--config",
+        str(cfg),
+        "--controllers",
+        "lqr",
+        "--plant",
+        "mujoco",
+        "--segments",
+        "1",
+        "--no-figures",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     for name in ("provenance.json", "metrics.json"):
         doc = json.loads((out / name).read_text())
@@ -118,8 +134,10 @@ def test_a_sweep_resumed_under_another_environment_is_refused(tmp_path, capsys):
 def test_a_database_from_before_fingerprints_counts_as_unknown(tmp_path, capsys):
     db = tmp_path / "old.sqlite"
     con = sqlite3.connect(db)
-    con.execute("CREATE TABLE runs (hash TEXT PRIMARY KEY, sweep TEXT, config TEXT NOT NULL, "
-                "status TEXT NOT NULL, metrics TEXT, error TEXT, wall_s REAL)")  # fmt: skip
+    con.execute(
+        "CREATE TABLE runs (hash TEXT PRIMARY KEY, sweep TEXT, config TEXT NOT NULL, "
+        "status TEXT NOT NULL, metrics TEXT, error TEXT, wall_s REAL)"
+    )
     con.execute("INSERT INTO runs VALUES ('h', 's', '{}', 'done', NULL, NULL, 0.1)")
     con.commit()
     con.close()
@@ -167,8 +185,13 @@ def _probe(env: dict[str, str]) -> list[str]:
     import sys
 
     base = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
-    return subprocess.run([sys.executable, "-c", _THREADS_PROBE], env={**base, **env},
-                          capture_output=True, text=True, check=True).stdout.split()  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-c", _THREADS_PROBE],
+        env={**base, **env},
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc (Linux)")

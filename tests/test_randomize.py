@@ -21,8 +21,9 @@ SPEC = {
 
 
 def _plant(spec=SPEC, segments=3):
-    return SuitePlant.load("soft_tool", "runout_force",
-                           {"segments": segments, "time_limit": 0.6, "randomize": spec})  # fmt: skip
+    return SuitePlant.load(
+        "soft_tool", "runout_force", {"segments": segments, "time_limit": 0.6, "randomize": spec}
+    )
 
 
 def _numeric(m, name):
@@ -103,8 +104,16 @@ def test_friction_on_the_frictionless_axial_rung_is_refused():
     # Measured: any friction on the axial rung loses contact in the first period.
     with pytest.raises(ConfigError, match="tissue_friction=0.2 on the axial rung"):
         _plant(spec={"tissue_friction": ["uniform", 0.0, 0.2]})
-    fixed = SuitePlant.load("soft_tool", "runout_force", {"segments": 3, "tissue": "fixed",
-        "time_limit": 0.2, "randomize": {"tissue_friction": ["uniform", 0.05, 0.5]}})  # fmt: skip
+    fixed = SuitePlant.load(
+        "soft_tool",
+        "runout_force",
+        {
+            "segments": 3,
+            "tissue": "fixed",
+            "time_limit": 0.2,
+            "randomize": {"tissue_friction": ["uniform", 0.05, 0.5]},
+        },
+    )
     fixed.begin_episode()
     assert 0.05 <= fixed.env.task.parameters["tissue_friction"] <= 0.5
 
@@ -114,13 +123,43 @@ def test_evaluate_randomized_reports_iqm_with_intervals_and_refuses_bad_input(tm
         "force_scale": ["uniform", 0.9, 1.1]
     }
     bad = tmp_path / "bad"
-    assert main(["evaluate", "--task", "soft_tool/runout_force", "--controller", "lqr",
-                 "--randomize", "tissue_stiffness=uniform:-5:10", "--out", str(bad)]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "evaluate",
+                "--task",
+                "soft_tool/runout_force",
+                "--controller",
+                "lqr",
+                "--randomize",
+                "tissue_stiffness=uniform:-5:10",
+                "--out",
+                str(bad),
+            ]
+        )
+        == 2
+    )
     assert "lower bound -5.0" in capsys.readouterr().err and not bad.exists()
     out = tmp_path / "ev"
-    args = ["evaluate", "--task", "soft_tool/runout_force", "--controller", "lqr", "--episodes", "4",
-            "--time-limit", "0.4", "--segments", "3", "--workers", "1",
-            "--randomize", "bending_stiffness=uniform:0.2:0.3", "--out", str(out)]  # fmt: skip
+    args = [
+        "evaluate",
+        "--task",
+        "soft_tool/runout_force",
+        "--controller",
+        "lqr",
+        "--episodes",
+        "4",
+        "--time-limit",
+        "0.4",
+        "--segments",
+        "3",
+        "--workers",
+        "1",
+        "--randomize",
+        "bending_stiffness=uniform:0.2:0.3",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     import json
 

@@ -72,12 +72,45 @@ def test_same_seed_same_frames(tmp_path):
 def test_render_cli_writes_a_checked_video(tmp_path, capsys):
     out = tmp_path / "clip.mp4"
     preview = tmp_path / "preview.png"
-    args = ["render", "--scenario", "linear", "--controllers", "pid,lqr,mpc", "--segments", "2",
-            "--duration", "1.0", "--width", "120", "--height", "90", "--fps", "12",
-            "--out", str(out), "--preview", str(preview)]  # fmt: skip
+    args = [
+        "render",
+        "--scenario",
+        "linear",
+        "--controllers",
+        "pid,lqr,mpc",
+        "--segments",
+        "2",
+        "--duration",
+        "1.0",
+        "--width",
+        "120",
+        "--height",
+        "90",
+        "--fps",
+        "12",
+        "--out",
+        str(out),
+        "--preview",
+        str(preview),
+    ]
     assert main(args) == 0
-    assert main(["check-video", str(out), "--frames", "12", "--width", "360", "--height", "230",
-                 "--fps", "12"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "check-video",
+                str(out),
+                "--frames",
+                "12",
+                "--width",
+                "360",
+                "--height",
+                "230",
+                "--fps",
+                "12",
+            ]
+        )
+        == 0
+    )
     # The sidecar gives the expected frames, size and rate (the composite's, not a panel's).
     assert main(["check-video", str(out)]) == 0
     side = json.loads(out.with_suffix(".json").read_text())
@@ -88,8 +121,23 @@ def test_render_cli_writes_a_checked_video(tmp_path, capsys):
     assert preview.stat().st_size > 1000
     assert not list(tmp_path.glob(".*partial*"))
     # A wrong expectation is caught.
-    assert main(["check-video", str(out), "--frames", "13", "--width", "360", "--height", "230",
-                 "--fps", "12"]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "check-video",
+                str(out),
+                "--frames",
+                "13",
+                "--width",
+                "360",
+                "--height",
+                "230",
+                "--fps",
+                "12",
+            ]
+        )
+        == 2
+    )
 
 
 @pytest.mark.parametrize(

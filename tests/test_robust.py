@@ -109,8 +109,17 @@ def test_the_robust_lqr_holds_every_member_of_a_paper_family_between_its_nodes()
 @pytest.fixture(scope="module")
 def vertex_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("vertices")
-    args = ["identify", "--segments", "10", "--grid", "0", "--vertices",
-            "bending_stiffness=0.2:0.3", "--out", str(out)]  # fmt: skip
+    args = [
+        "identify",
+        "--segments",
+        "10",
+        "--grid",
+        "0",
+        "--vertices",
+        "bending_stiffness=0.2:0.3",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     return out
 
@@ -170,8 +179,20 @@ def test_bad_vertices_are_one_line_errors_before_any_write(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert word in err and len(err.splitlines()) == 1, err
         assert not out.exists()
-    assert main(["identify", "--plant", "paper", "--vertices", "bending_stiffness=0.2",
-                 "--out", str(tmp_path / "p")]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "identify",
+                "--plant",
+                "paper",
+                "--vertices",
+                "bending_stiffness=0.2",
+                "--out",
+                str(tmp_path / "p"),
+            ]
+        )
+        == 2
+    )
     assert "needs the mujoco plant" in capsys.readouterr().err
 
 
@@ -183,11 +204,29 @@ def test_a_command_refuses_a_set_for_a_controller_that_cannot_take_it_before_wri
     )
     cases = {
         "compare": ["compare", "--controllers", "lqr,mpc", "--design-model", str(path)],
-        "evaluate": ["evaluate", "--task", "soft_tool/runout_force", "--segments", "1",
-                     "--controllers", "pid", "--episodes", "2", "--design-model", str(path)],
-        "render": ["render", "--segments", "1", "--controllers", "mpc", "--design-model",
-                   str(path)],
-    }  # fmt: skip
+        "evaluate": [
+            "evaluate",
+            "--task",
+            "soft_tool/runout_force",
+            "--segments",
+            "1",
+            "--controllers",
+            "pid",
+            "--episodes",
+            "2",
+            "--design-model",
+            str(path),
+        ],
+        "render": [
+            "render",
+            "--segments",
+            "1",
+            "--controllers",
+            "mpc",
+            "--design-model",
+            str(path),
+        ],
+    }
     for name, args in cases.items():
         out = tmp_path / name / ("clip.mp4" if name == "render" else "o")
         assert main([*args, "--out", str(out)]) == 2, name

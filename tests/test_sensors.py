@@ -47,8 +47,9 @@ def test_the_base_moment_balances_the_tissue_force_in_a_static_buckled_state():
         plant = MujocoPlant(ChainSettings(segments=10))
         m, d = plant.model, plant.data
         tip = m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "tip_pos")]
-        sc = Scenario(force=ConstantForce(value=f), initial_state=(0.0, 0.05, 0.0, 0.0),
-                      duration=60.0)  # fmt: skip
+        sc = Scenario(
+            force=ConstantForce(value=f), initial_state=(0.0, 0.05, 0.0, 0.0), duration=60.0
+        )
         state = plant.reset(sc)
         for _ in range(2500):
             state = plant.step(0.0)
@@ -80,12 +81,18 @@ def test_the_identified_base_moment_row_is_the_beam_columns_stiffness(identified
 
 def test_sensor_models_bias_quantise_delay_and_hold_their_channel():
     bank = SensorBank(
-        {"encoder": SensorModel(bias=1e-3, quantum=1e-3), "chord": SensorModel(delay=2),
-         "base-moment": SensorModel(rate_hz=12.5), "touch": SensorModel(std=0.1)},
-        dt=DT, seed=4,
-    )  # fmt: skip
-    signals = np.column_stack([np.linspace(0, 0.01, 40), np.arange(40.0), np.arange(40.0),
-                               np.full(40, 2.0)])  # fmt: skip
+        {
+            "encoder": SensorModel(bias=1e-3, quantum=1e-3),
+            "chord": SensorModel(delay=2),
+            "base-moment": SensorModel(rate_hz=12.5),
+            "touch": SensorModel(std=0.1),
+        },
+        dt=DT,
+        seed=4,
+    )
+    signals = np.column_stack(
+        [np.linspace(0, 0.01, 40), np.arange(40.0), np.arange(40.0), np.full(40, 2.0)]
+    )
     out = [bank.read(s) for s in signals]
     y = np.array([o[0] for o in out])
     fresh = np.array([o[1] for o in out])
@@ -98,10 +105,14 @@ def test_sensor_models_bias_quantise_delay_and_hold_their_channel():
     assert (
         np.std(y[:, 3] - 2.0) == pytest.approx(0.1, rel=0.35) and abs(np.mean(y[:, 3]) - 2) < 0.06
     )
-    for bad, word in [({"gyro": {}}, "unknown channel"), ({"touch": {"std": -1.0}}, "std=-1.0"),
-                      ({"chord": {"delay": 0.5}}, "delay=0.5"), ({"chord": {"bias": math.nan}}, "bias"),
-                      ({"encoder": {"rate_hz": 30.0}}, "rate_hz=30.0"),
-                      ({"encoder": {"quantum": "x"}}, "quantum")]:  # fmt: skip
+    for bad, word in [
+        ({"gyro": {}}, "unknown channel"),
+        ({"touch": {"std": -1.0}}, "std=-1.0"),
+        ({"chord": {"delay": 0.5}}, "delay=0.5"),
+        ({"chord": {"bias": math.nan}}, "bias"),
+        ({"encoder": {"rate_hz": 30.0}}, "rate_hz=30.0"),
+        ({"encoder": {"quantum": "x"}}, "quantum"),
+    ]:
         with pytest.raises(ConfigError, match=word):
             scenario_from_mapping({"preset": "runout", "sensors": bad})
 
@@ -191,17 +202,43 @@ def test_a_sensor_the_model_cannot_express_is_a_one_line_error(tmp_path, capsys,
         KalmanSettings(sensors=("touch",))
     bad = tmp_path / "bad"
     for sensors, word in [("encoder,base-moment", "no output row"), ("touch", "touch measures")]:
-        args = ["compare", "--plant", "mujoco", "--segments", "3", "--controllers", "lqr,lqg",
-                "--sensors", sensors, "--out", str(bad)]  # fmt: skip
+        args = [
+            "compare",
+            "--plant",
+            "mujoco",
+            "--segments",
+            "3",
+            "--controllers",
+            "lqr,lqg",
+            "--sensors",
+            sensors,
+            "--out",
+            str(bad),
+        ]
         assert main(args) == 2
         err = capsys.readouterr().err
         assert word in err and len(err.strip().splitlines()) == 1 and not bad.exists()
     model = tmp_path / "m.json"
     save_design_model(identified, model)
     out = tmp_path / "ok"
-    args = ["compare", "--plant", "mujoco", "--segments", "10", "--scenario", "runout",
-            "--controllers", "lqr,lqg,mpc-kf", "--sensors", "encoder,touch,base-moment",
-            "--design-model", str(model), "--no-figures", "--out", str(out)]  # fmt: skip
+    args = [
+        "compare",
+        "--plant",
+        "mujoco",
+        "--segments",
+        "10",
+        "--scenario",
+        "runout",
+        "--controllers",
+        "lqr,lqg,mpc-kf",
+        "--sensors",
+        "encoder,touch,base-moment",
+        "--design-model",
+        str(model),
+        "--no-figures",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     m = json.loads((out / "metrics.json").read_text())["controllers"]
     assert m["lqg"]["estimation"]["sensors"] == ["encoder", "base-moment"]
@@ -217,9 +254,14 @@ def test_the_observability_report_flags_the_sets_that_never_see_the_base(identif
     # every slow mode shows, and more sensors show it more.
     from vaisdc_mj.studies.linearize import observability_report
 
-    maps = [(float(f), A, {n: identified.output_row(n, float(f))
-                           for n in ("encoder", "chord", "base-moment")})
-            for f, A in zip(identified.forces, identified.Ad, strict=True)]  # fmt: skip
+    maps = [
+        (
+            float(f),
+            A,
+            {n: identified.output_row(n, float(f)) for n in ("encoder", "chord", "base-moment")},
+        )
+        for f, A in zip(identified.forces, identified.Ad, strict=True)
+    ]
     rep = observability_report(maps)
     forces = [float(f) for f in identified.forces]
     for k in ("chord", "base-moment", "chord, base-moment"):
@@ -230,9 +272,18 @@ def test_the_observability_report_flags_the_sets_that_never_see_the_base(identif
     assert all(a < b for a, b in zip(vis["encoder"], vis["encoder, base-moment"], strict=True))
     # The paper model has no base-moment row: its sets are left out, not reported as zero.
     paper = PaperDesignModel()
-    rep = observability_report([(1.0, paper.discrete(1.0, DT)[0],
-                                 {"encoder": paper.output_row("encoder", 1.0),
-                                  "chord": paper.output_row("chord", 1.0)})])  # fmt: skip
+    rep = observability_report(
+        [
+            (
+                1.0,
+                paper.discrete(1.0, DT)[0],
+                {
+                    "encoder": paper.output_row("encoder", 1.0),
+                    "chord": paper.output_row("chord", 1.0),
+                },
+            )
+        ]
+    )
     assert set(rep["sets"]) == {"encoder", "chord", "encoder, chord"}
 
 
@@ -283,15 +334,24 @@ def test_a_video_recording_keeps_the_estimate_beside_the_true_theta(identified):
     # (the frames draw it; this checks what they draw from, without a GL context)
     from vaisdc_mj.media.render import record
 
-    rec = record(MujocoPlant(ChainSettings(segments=10)), make_controller("lqg-strain", identified, DT),
-                 get_scenario("runout"))  # fmt: skip
+    rec = record(
+        MujocoPlant(ChainSettings(segments=10)),
+        make_controller("lqg-strain", identified, DT),
+        get_scenario("runout"),
+    )
     assert rec.theta_estimate is not None and rec.theta_estimate.shape == rec.theta.shape
     # Noise-free, it tracks: 0.013 rad off at the first reading (the identified rows do not
     # hold the higher modes' creep, time constant beta = 13 ms), within 0.005 from 0.2 s.
     err = np.abs(rec.theta_estimate - rec.theta)
     assert np.max(err) < 0.02 and np.max(err[10:]) < 0.006
-    assert record(MujocoPlant(ChainSettings(segments=2)), make_controller("lqr", PaperDesignModel(), DT),
-                  get_scenario("linear")).theta_estimate is None  # fmt: skip
+    assert (
+        record(
+            MujocoPlant(ChainSettings(segments=2)),
+            make_controller("lqr", PaperDesignModel(), DT),
+            get_scenario("linear"),
+        ).theta_estimate
+        is None
+    )
 
 
 @pytest.fixture(scope="module")
@@ -365,8 +425,23 @@ def test_the_sensing_study_has_the_output_feedback_oracle(tmp_path, capsys):
     from vaisdc_mj.cli import main
 
     lin = tmp_path / "lin"
-    assert main(["linearize", "--segments", "2", "--forces", "0.25,6", "--grid", "9",
-                 "--save-model", "--out", str(lin)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "linearize",
+                "--segments",
+                "2",
+                "--forces",
+                "0.25,6",
+                "--grid",
+                "9",
+                "--save-model",
+                "--out",
+                str(lin),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     bad = tmp_path / "bad"
     args = ["sensing", "--segments", "2", "--seeds", "2", "--scenario", "linear", "--workers", "1"]
@@ -380,9 +455,14 @@ def test_the_sensing_study_has_the_output_feedback_oracle(tmp_path, capsys):
     rec = json.loads((out / "sensing.json").read_text())
     rows = {r["sensing"]: r for r in rec["rows"] if r["design"] == "oracle"}
     # (N = 2 has no middle curvature station: the set of all three is left out)
-    assert set(rows) == {"full state (x noise-free)", "encoder", "encoder, base-moment",
-                         "encoder, curvature-1", "encoder, chord",
-                         "encoder, chord, base-moment"}  # fmt: skip
+    assert set(rows) == {
+        "full state (x noise-free)",
+        "encoder",
+        "encoder, base-moment",
+        "encoder, curvature-1",
+        "encoder, chord",
+        "encoder, chord, base-moment",
+    }
     assert rows["full state (x noise-free)"]["unstable"] == 0
     assert rows["encoder, chord"]["over_full_state"] < 1.5 and "oracle" in rec["smallest_enough"]
 
@@ -407,8 +487,18 @@ def test_a_suite_task_offers_the_base_moment_batched_as_one_at_a_time(identified
     from vaisdc_mj.studies.evaluate import evaluate
 
     kw = {"segments": 10, "time_limit": 2.0}
-    runs = [evaluate("soft_tool", "runout_force", "lqg-strain", episodes=3, task_kwargs=kw,
-                     design=identified, batch=b)[0] for b in (True, False)]  # fmt: skip
+    runs = [
+        evaluate(
+            "soft_tool",
+            "runout_force",
+            "lqg-strain",
+            episodes=3,
+            task_kwargs=kw,
+            design=identified,
+            batch=b,
+        )[0]
+        for b in (True, False)
+    ]
     a, b = (json.dumps(r["per_episode"], sort_keys=True) for r in runs)
     assert a == b and all(e["return"] > 0 for e in runs[0]["per_episode"])
 
@@ -424,9 +514,13 @@ def _gauges(m):
 
 @pytest.mark.parametrize(
     "kw, stations",
-    [({"segments": 10}, 3), ({"segments": 10, "base": "free"}, 3), ({"segments": 1}, 1),
-     ({"segments": 2}, 2)],
-)  # fmt: skip
+    [
+        ({"segments": 10}, 3),
+        ({"segments": 10, "base": "free"}, 3),
+        ({"segments": 1}, 1),
+        ({"segments": 2}, 2),
+    ],
+)
 def test_curvature_stations_read_the_mean_curvature_over_their_gauges(kw, stations):
     # A hinge angle is its element's integrated curvature, so a station reads the sum of
     # its gauge's hinge angles over the gauge's length; the gauges tile the tool (less a
@@ -452,8 +546,11 @@ def test_curvature_stations_read_the_mean_curvature_over_their_gauges(kw, statio
     assert np.nansum(c * lengths) == pytest.approx(q[1:].sum() if free else q.sum(), rel=1e-12)
     # The hinges' positions put each in the gauge that holds its element's midpoint.
     s = lay.hinge_positions
-    assert all(a - 1e-12 <= s[i] <= b + 1e-12 for i in range(1 if free else 0, lay.segments)
-               for a, b in [next(g for g in spans if g[0] - 1e-12 <= s[i] <= g[1] + 1e-12)])  # fmt: skip
+    assert all(
+        a - 1e-12 <= s[i] <= b + 1e-12
+        for i in range(1 if free else 0, lay.segments)
+        for a, b in [next(g for g in spans if g[0] - 1e-12 <= s[i] <= g[1] + 1e-12)]
+    )
     assert m.ntendon == stations and all(m.tendon_stiffness == 0) and all(m.tendon_damping == 0)
 
 
@@ -467,16 +564,22 @@ def test_the_identified_curvature_rows_are_the_beam_columns_shape(identified):
     for f in (0.5, 1.0, 2.0):
         k = math.sqrt(f / EI)
         for j, (a, b) in enumerate(gauges, start=1):
-            beam = k * L * (math.cos(k * (L - b)) - math.cos(k * (L - a))) / (
-                (b - a) * (math.sin(k * L) - k * L * math.cos(k * L)))  # fmt: skip
+            beam = (
+                k
+                * L
+                * (math.cos(k * (L - b)) - math.cos(k * (L - a)))
+                / ((b - a) * (math.sin(k * L) - k * L * math.cos(k * L)))
+            )
             row = identified.output_row(f"curvature-{j}", f)
             assert row[0] == row[2] == row[3] == 0.0
             assert row[1] == pytest.approx(beam, rel=0.02), (f, j)
     # The angle alone explains the base third to 3% of its holdout variation; towards
     # the tip, where the higher modes show, to 10% (measured 0.7-2.7% and 4.6-10%).
     # (No rate entry: a curvature is the shape itself.)
-    res = [[fit["outputs"][f"curvature-{j}"]["holdout_normalised_residual"] for j in (1, 2, 3)]
-           for fit in identified.meta["fit"]]  # fmt: skip
+    res = [
+        [fit["outputs"][f"curvature-{j}"]["holdout_normalised_residual"] for j in (1, 2, 3)]
+        for fit in identified.meta["fit"]
+    ]
     assert max(r[0] for r in res) < 0.05 and max(max(r) for r in res) < 0.15
     assert PaperDesignModel().output_row("curvature-1", 1.0) is None
 
@@ -495,12 +598,15 @@ def test_the_lqg_on_a_curvature_station_holds_the_chain_batched_as_one_at_a_time
     scs = [type(sc)(**{**sc.__dict__, "sensors": models}) for sc in scs]
     settings = ChainSettings(segments=10)
     opts = {"kalman": {"sensors": ["encoder", *stations]}}
-    one = [simulate(MujocoPlant(settings), make_controller("lqg", identified, DT, opts), sc)
-           for sc in scs]  # fmt: skip
+    one = [
+        simulate(MujocoPlant(settings), make_controller("lqg", identified, DT, opts), sc)
+        for sc in scs
+    ]
     assert all(t.completed and np.max(np.abs(t.z[-50:, 1])) < 0.05 for t in one)
     assert np.isfinite(one[0].readings[:, CHANNELS.index("curvature-3")]).all()
-    batch = simulate_batch(settings, [make_controller("lqg", identified, DT, opts)
-                                      for _ in scs], scs)  # fmt: skip
+    batch = simulate_batch(
+        settings, [make_controller("lqg", identified, DT, opts) for _ in scs], scs
+    )
     for a, b in zip(one, batch, strict=True):
         assert a.z.tobytes() == b.z.tobytes() and a.readings.tobytes() == b.readings.tobytes()
     short = MujocoPlant(plant_settings("mujoco", {"segments": 1}))
@@ -532,8 +638,9 @@ def test_a_channels_noise_does_not_depend_on_the_other_channels_models():
     # the base moment's readings as they were (same seed).
     signals = np.tile(np.arange(len(CHANNELS), dtype=float), (30, 1))
     one = SensorBank({"base-moment": SensorModel(std=1e-3)}, dt=DT, seed=5)
-    two = SensorBank({"base-moment": SensorModel(std=1e-3), "curvature-1": SensorModel(std=1e-2)},
-                     dt=DT, seed=5)  # fmt: skip
+    two = SensorBank(
+        {"base-moment": SensorModel(std=1e-3), "curvature-1": SensorModel(std=1e-2)}, dt=DT, seed=5
+    )
     a = np.array([one.read(s)[0] for s in signals])
     b = np.array([two.read(s)[0] for s in signals])
     i, j = CHANNELS.index("base-moment"), CHANNELS.index("curvature-1")

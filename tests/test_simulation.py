@@ -82,11 +82,23 @@ def test_one_loop_over_mixed_groups_equals_each_episode_alone(params):
     from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim.simulation import ClosedLoop
 
-    sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.05, 0.0, 0.0),
-                  duration=0.6, dt=0.02)  # fmt: skip
-    noisy = Scenario(name="n", force=ConstantForce(3.0), initial_state=(0.0, -0.04, 0.0, 0.0),
-                     duration=0.4, dt=0.02, sensor_noise=(0.0, 0.01, 0.0, 0.1), seed=5,
-                     input_delay=2)  # fmt: skip
+    sc = Scenario(
+        name="s",
+        force=ConstantForce(2.0),
+        initial_state=(0.0, 0.05, 0.0, 0.0),
+        duration=0.6,
+        dt=0.02,
+    )
+    noisy = Scenario(
+        name="n",
+        force=ConstantForce(3.0),
+        initial_state=(0.0, -0.04, 0.0, 0.0),
+        duration=0.4,
+        dt=0.02,
+        sensor_noise=(0.0, 0.01, 0.0, 0.1),
+        seed=5,
+        input_delay=2,
+    )
     names = ["lqr", "pid", "lqr", "mpc", "pid", "lqr"]
     scens = [sc, sc, noisy, sc, noisy, sc]
 
@@ -108,9 +120,13 @@ def test_one_loop_over_mixed_groups_equals_each_episode_alone(params):
         z = np.array([s.z for s in states])
         if period == 5:
             z[list(ids).index(5)] = np.nan  # episode 5's plant "fails" silently
-        loop.record(ids, np.array([s.t for s in states]), z,
-                    np.array([s.f_true for s in states]),
-                    np.array([s.f_measured for s in states]))  # fmt: skip
+        loop.record(
+            ids,
+            np.array([s.t for s in states]),
+            z,
+            np.array([s.f_true for s in states]),
+            np.array([s.f_measured for s in states]),
+        )
     got = loop.results(plants[0].describe())
     assert got[5].termination.startswith("controller error at t=0.1: state [")
     assert got[5].n_steps == 5
@@ -134,11 +150,19 @@ def test_a_non_finite_force_ends_its_episode_not_the_batch(params, name):
     from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim.simulation import ClosedLoop
 
-    sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.05, 0.0, 0.0),
-                  duration=0.3, dt=0.02)  # fmt: skip
+    sc = Scenario(
+        name="s",
+        force=ConstantForce(2.0),
+        initial_state=(0.0, 0.05, 0.0, 0.0),
+        duration=0.3,
+        dt=0.02,
+    )
     plants = [PaperPlant(params) for _ in range(3)]
-    loop = ClosedLoop([make_controller(name, PaperDesignModel(params), 0.02) for _ in plants], [sc] * 3,
-                      plants[0].input_limits)  # fmt: skip
+    loop = ClosedLoop(
+        [make_controller(name, PaperDesignModel(params), 0.02) for _ in plants],
+        [sc] * 3,
+        plants[0].input_limits,
+    )
     assert len(loop.laws) == 1
     for i, pl in enumerate(plants):
         loop.start(i, pl.reset(sc))
@@ -148,8 +172,13 @@ def test_a_non_finite_force_ends_its_episode_not_the_batch(params, name):
         fm = np.array([s.f_measured for s in states])
         if loop.period == 4:
             fm[1] = np.nan  # episode 1's touch sensor reads NaN
-        loop.record(ids, np.array([s.t for s in states]), np.array([s.z for s in states]),
-                    np.array([s.f_true for s in states]), fm)  # fmt: skip
+        loop.record(
+            ids,
+            np.array([s.t for s in states]),
+            np.array([s.z for s in states]),
+            np.array([s.f_true for s in states]),
+            fm,
+        )
     got = loop.results(plants[0].describe())
     assert got[1].termination.startswith("controller error at t=0.1: measured force nan")
     assert got[1].n_steps == 5
@@ -165,11 +194,20 @@ def test_on_step_sees_this_periods_report(params):
     keeps the plans of solved steps)."""
     from vaisdc_mj.controllers import make_controller
 
-    sc = Scenario(name="s", force=ConstantForce(2.0), initial_state=(0.0, 0.02, 0.0, 0.0),
-                  duration=0.4, dt=0.02)  # fmt: skip
+    sc = Scenario(
+        name="s",
+        force=ConstantForce(2.0),
+        initial_state=(0.0, 0.02, 0.0, 0.0),
+        duration=0.4,
+        dt=0.02,
+    )
     seen = []
-    tr = simulate(PaperPlant(params), make_controller("mpc", PaperDesignModel(params), 0.02), sc,
-                  on_step=lambda st: seen.append((st.k, st.info)))  # fmt: skip
+    tr = simulate(
+        PaperPlant(params),
+        make_controller("mpc", PaperDesignModel(params), 0.02),
+        sc,
+        on_step=lambda st: seen.append((st.k, st.info)),
+    )
     assert [k for k, _ in seen] == list(range(tr.n_steps))
     assert [i.status for _, i in seen] == list(tr.status)
     assert [i.iterations for _, i in seen] == list(tr.iterations)
@@ -185,19 +223,28 @@ def test_the_loop_refuses_a_record_that_skips_a_running_episode(params):
 
     sc = Scenario(name="s", force=ConstantForce(2.0), duration=0.1, dt=0.02)
     plants = [PaperPlant(params) for _ in range(3)]
-    loop = ClosedLoop([make_controller("lqr", PaperDesignModel(params), 0.02) for _ in plants], [sc] * 3,
-                      plants[0].input_limits)  # fmt: skip
+    loop = ClosedLoop(
+        [make_controller("lqr", PaperDesignModel(params), 0.02) for _ in plants],
+        [sc] * 3,
+        plants[0].input_limits,
+    )
     for i, pl in enumerate(plants):
         loop.start(i, pl.reset(sc))
     ids, u = loop.command()
     assert ids.tolist() == [0, 1, 2] and u.shape == (3,)
     states = [pl.step(float(v)) for pl, v in zip(plants, u, strict=True)]
     with pytest.raises(ValueError, match="record of 2 episodes; 3 are running"):
-        loop.record(ids[:2], np.array([s.t for s in states[:2]]),
-                    np.array([s.z for s in states[:2]]), 2.0, 2.0)  # fmt: skip
+        loop.record(
+            ids[:2],
+            np.array([s.t for s in states[:2]]),
+            np.array([s.z for s in states[:2]]),
+            2.0,
+            2.0,
+        )
     loop.end(2, "stopped by the caller")  # ending it first makes the record valid
-    loop.record(ids[:2], np.array([s.t for s in states[:2]]),
-                np.array([s.z for s in states[:2]]), 2.0, 2.0)  # fmt: skip
+    loop.record(
+        ids[:2], np.array([s.t for s in states[:2]]), np.array([s.z for s in states[:2]]), 2.0, 2.0
+    )
     trs = loop.results({})
     assert [tr.n_steps for tr in trs] == [1, 1, 0]
     assert trs[2].termination == "stopped by the caller"

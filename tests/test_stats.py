@@ -43,8 +43,21 @@ def test_performance_profile():
 
 def test_evaluate_several_controllers_on_the_same_episodes(tmp_path):
     out = tmp_path / "ev"
-    args = ["evaluate", "--task", "soft_tool/runout_force", "--controllers", "lqr,random",
-            "--episodes", "6", "--seed", "2", "--time-limit", "1.0", "--out", str(out)]  # fmt: skip
+    args = [
+        "evaluate",
+        "--task",
+        "soft_tool/runout_force",
+        "--controllers",
+        "lqr,random",
+        "--episodes",
+        "6",
+        "--seed",
+        "2",
+        "--time-limit",
+        "1.0",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     res = json.loads((out / "evaluation.json").read_text())
     lqr, rnd = res["controllers"]["lqr"], res["controllers"]["random"]
@@ -57,8 +70,20 @@ def test_evaluate_several_controllers_on_the_same_episodes(tmp_path):
 
 def test_evaluate_needs_exactly_one_of_controller_and_controllers(capsys, tmp_path):
     assert main(["evaluate", "--task", "soft_tool/runout_force", "--out", str(tmp_path)]) == 2
-    assert main(["evaluate", "--task", "soft_tool/runout_force", "--controllers", "lqr,lqr",
-                 "--out", str(tmp_path)]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "evaluate",
+                "--task",
+                "soft_tool/runout_force",
+                "--controllers",
+                "lqr,lqr",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
 
 
 def test_evaluation_does_not_depend_on_how_the_episodes_are_split():
@@ -66,8 +91,9 @@ def test_evaluation_does_not_depend_on_how_the_episodes_are_split():
 
     kw = {"time_limit": 0.6}
     serial, _ = evaluate("soft_tool", "impulse_force", "lqr", episodes=5, seed=4, task_kwargs=kw)
-    pooled, _ = evaluate("soft_tool", "impulse_force", "lqr", episodes=5, seed=4, task_kwargs=kw,
-                         workers=2)  # fmt: skip
+    pooled, _ = evaluate(
+        "soft_tool", "impulse_force", "lqr", episodes=5, seed=4, task_kwargs=kw, workers=2
+    )
     assert json.dumps(serial, sort_keys=True) == json.dumps(pooled, sort_keys=True)
     other, _ = evaluate("soft_tool", "impulse_force", "lqr", episodes=5, seed=5, task_kwargs=kw)
     assert other["per_episode"] != serial["per_episode"]

@@ -74,8 +74,12 @@ def test_two_resets_differ_and_same_seed_is_identical(domain, task):
 
 @pytest.mark.parametrize("domain, task", TASKS)
 def test_flat_observation(domain, task):
-    env = suite.load(domain, task, task_kwargs={"random": 0, **SHORT},
-                     environment_kwargs={"flat_observation": True})  # fmt: skip
+    env = suite.load(
+        domain,
+        task,
+        task_kwargs={"random": 0, **SHORT},
+        environment_kwargs={"flat_observation": True},
+    )
     ts = env.reset()
     assert set(ts.observation) == {"observations"}
     assert ts.observation["observations"].shape == (5,)

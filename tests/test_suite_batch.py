@@ -103,8 +103,9 @@ def test_the_batchs_end_conditions_word_them_as_the_environment_step_does():
     from vaisdc_mj.sim.suite.plant import step_state
     from vaisdc_mj.sim.suite.soft_tool import ends
 
-    cases = list(itertools.product([0.1, -1.6, 1.6], [True, False, None], [0.5, math.nan],
-                                   [False, True]))  # fmt: skip
+    cases = list(
+        itertools.product([0.1, -1.6, 1.6], [True, False, None], [0.5, math.nan], [False, True])
+    )
     for contact_kind in (True, None):  # a contact tissue (bool per row), or the ideal tissue
         rows = [c for c in cases if (c[1] is None) == (contact_kind is None)]
         n = len(rows)

@@ -176,10 +176,19 @@ def test_unreachable_scheduler(tmp_path, capsys):
 def test_gap_of_the_paper_like_chain_is_below_tolerance():
     # RK4: the model is compared, not the integrator (the default implicitfast's first-order
     # error alone is 1.4e-3 rad here).
-    cfg = {"controller": "mpc", "gap": True,
-           "plant": {"kind": "mujoco", "segments": 1, "tissue": "ideal", "base": "free", "tool_mass": 1e-7,
-                     "integrator": "RK4"},
-           "scenario": {"preset": "runout", "duration": 3.0}}  # fmt: skip
+    cfg = {
+        "controller": "mpc",
+        "gap": True,
+        "plant": {
+            "kind": "mujoco",
+            "segments": 1,
+            "tissue": "ideal",
+            "base": "free",
+            "tool_mass": 1e-7,
+            "integrator": "RK4",
+        },
+        "scenario": {"preset": "runout", "duration": 3.0},
+    }
     res = run_one(cfg)
     assert res["status"] == "done"
     assert res["metrics"]["gap"]["theta_max"] < 1e-3
@@ -187,10 +196,19 @@ def test_gap_of_the_paper_like_chain_is_below_tolerance():
 
 def test_stiffer_inner_hinges_give_a_smaller_gap():
     def gap(scale):
-        cfg = {"controller": "lqr", "gap": True,
-               "plant": {"kind": "mujoco", "segments": 5, "tissue": "ideal", "base": "free",
-                         "tool_mass": 0.02, "inner_stiffness_scale": scale},
-               "scenario": {"preset": "runout", "duration": 3.0}}  # fmt: skip
+        cfg = {
+            "controller": "lqr",
+            "gap": True,
+            "plant": {
+                "kind": "mujoco",
+                "segments": 5,
+                "tissue": "ideal",
+                "base": "free",
+                "tool_mass": 0.02,
+                "inner_stiffness_scale": scale,
+            },
+            "scenario": {"preset": "runout", "duration": 3.0},
+        }
         res = run_one(cfg)
         assert res["status"] == "done", res["error"]
         return res["metrics"]["gap"]["theta_rms"]
@@ -201,8 +219,21 @@ def test_stiffer_inner_hinges_give_a_smaller_gap():
 
 def test_gap_cli_and_sweep_report(tmp_path, capsys):
     out = tmp_path / "gap"
-    args = ["gap", "--scenario", "linear", "--controllers", "lqr", "--segments", "1,3", "--tissue", "ideal",
-            "--workers", "1", "--out", str(out)]  # fmt: skip
+    args = [
+        "gap",
+        "--scenario",
+        "linear",
+        "--controllers",
+        "lqr",
+        "--segments",
+        "1,3",
+        "--tissue",
+        "ideal",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     text = (out / "gap.md").read_text()
     assert "| lqr | N=1 ideal |" in text and "| lqr | N=3 ideal |" in text  # the rung named
@@ -226,8 +257,12 @@ def test_a_runs_stability_is_its_closed_loop_on_the_linearised_plant():
     from vaisdc_mj.studies.stability import STABILITY_GRID
     from vaisdc_mj.studies.sweep import build_run
 
-    cfg = {"controller": "lqr", "plant": {"kind": "mujoco", "segments": 3, "base": "clamped"},
-           "scenario": {"preset": "linear", "duration": 0.2}, "stability": [1.0, 4.0]}  # fmt: skip
+    cfg = {
+        "controller": "lqr",
+        "plant": {"kind": "mujoco", "segments": 3, "base": "clamped"},
+        "scenario": {"preset": "linear", "duration": 0.2},
+        "stability": [1.0, 4.0],
+    }
     rec = run_one(cfg)
     assert rec["status"] == "done", rec["error"]
     st = rec["metrics"]["stability"]
@@ -237,8 +272,10 @@ def test_a_runs_stability_is_its_closed_loop_on_the_linearised_plant():
 
     plant = make_plant("mujoco", compare.plant_settings)
     ctrl = config_controller(compare, "lqr", plant)
-    radii = [closed_loop_radius(linearize_plant(plant, f, stepped=False), controller_gain(ctrl, f))
-             for f in (1.0, 4.0)]  # fmt: skip
+    radii = [
+        closed_loop_radius(linearize_plant(plant, f, stepped=False), controller_gain(ctrl, f))
+        for f in (1.0, 4.0)
+    ]
     assert max(radii) <= st["closed_loop_spectral_radius"] + 1e-12
     # The chain's buckling load (about 3 N at N = 3) lies in the range: the paper LQR's
     # closed loop is unstable below it (the base runs away), stable where it is stiff.

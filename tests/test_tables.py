@@ -27,8 +27,21 @@ def test_write_table_unions_columns_and_keeps_values(tmp_path):
 
 def test_compare_and_evaluate_tables_equal_their_json(tmp_path):
     out = tmp_path / "cmp"
-    assert main(["compare", "--scenario", "runout", "--controllers", "pid,lqr", "--no-figures",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "compare",
+                "--scenario",
+                "runout",
+                "--controllers",
+                "pid,lqr",
+                "--no-figures",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text())["controllers"]
     c, p = _read(out / "metrics")
     assert [r["controller"] for r in p] == ["pid", "lqr"]
@@ -37,9 +50,28 @@ def test_compare_and_evaluate_tables_equal_their_json(tmp_path):
         assert r["iae"] == want["iae"] and r["energy"] == want["energy"]
     assert float(c[1]["iae"]) == pytest.approx(metrics["lqr"]["iae"], rel=1e-15)
     ev = tmp_path / "ev"
-    assert main(["evaluate", "--task", "soft_tool/runout_force", "--controllers", "lqr,random",
-                 "--episodes", "3", "--segments", "1", "--time-limit", "0.6", "--workers", "1",
-                 "--out", str(ev)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "evaluate",
+                "--task",
+                "soft_tool/runout_force",
+                "--controllers",
+                "lqr,random",
+                "--episodes",
+                "3",
+                "--segments",
+                "1",
+                "--time-limit",
+                "0.6",
+                "--workers",
+                "1",
+                "--out",
+                str(ev),
+            ]
+        )
+        == 0
+    )
     rec = json.loads((ev / "evaluation.json").read_text())
     _, p = _read(ev / "episodes")
     assert len(p) == 6 and [r["episode"] for r in p] == [0, 1, 2, 0, 1, 2]
@@ -50,8 +82,24 @@ def test_compare_and_evaluate_tables_equal_their_json(tmp_path):
 
 def test_gap_runs_table(tmp_path):
     out = tmp_path / "gap"
-    assert main(["gap", "--segments", "1", "--controllers", "lqr", "--scenario", "runout",
-                 "--workers", "1", "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "gap",
+                "--segments",
+                "1",
+                "--controllers",
+                "lqr",
+                "--scenario",
+                "runout",
+                "--workers",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     _, p = _read(out / "runs")
     assert len(p) == 1 and p[0]["status"] == "done"
     assert any(k.endswith("iae") for k in p[0])

@@ -119,8 +119,15 @@ def test_no_energy_gain_in_free_vibration_without_damping(tissue):
     # force below buckling, the tool released bent: the mechanical energy (kinetic plus
     # the hinges' springs plus the tissue's, less the press's work) never grows.
     # Undamped, the chain needs an explicit integrator at a step below its fastest mode's.
-    p = _plant(tissue, segments=5, damping_ratio=0.0, tissue_damping=0.0, tissue_friction=0.0,
-               integrator="RK4", timestep=0.0005)  # fmt: skip
+    p = _plant(
+        tissue,
+        segments=5,
+        damping_ratio=0.0,
+        tissue_damping=0.0,
+        tissue_friction=0.0,
+        integrator="RK4",
+        timestep=0.0005,
+    )
     m, d, lay = p.model, p.data, p.layout
     m.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
     f = 1.0
@@ -141,8 +148,12 @@ def test_no_energy_gain_in_free_vibration_without_damping(tissue):
                 mujoco.mj_contactForce(m, d, c, cf)
                 tissue += 0.5 * float(cf[0]) * max(0.0, -float(d.contact.dist[c]))
         else:  # the axial rung's compliance is its contact's: the penetration's spring
-            pen = max(0.0, float(d.geom_xpos[lay.tip_geom, 2]) + lay.tip_radius
-                      - (float(d.geom_xpos[lay.tissue_geom, 2]) - lay.tissue_half[1]))  # fmt: skip
+            pen = max(
+                0.0,
+                float(d.geom_xpos[lay.tip_geom, 2])
+                + lay.tip_radius
+                - (float(d.geom_xpos[lay.tissue_geom, 2]) - lay.tissue_half[1]),
+            )
             tissue = 0.5 * lay.tissue_stiffness * pen**2
         return float(d.energy[0] + d.energy[1]) + tissue + f * z
 

@@ -236,8 +236,9 @@ def test_the_timing_replay_follows_the_run(small, label, ov):
     if label == "vae-mpc":
         ov = {**ov, "checkpoint": str(small[3])}
     sc = dataclasses.replace(get_scenario("runout"), duration=2.0)
-    cfg = CompareConfig(scenario=sc, controllers=(label,),
-                        overrides=((label, tuple(sorted(ov.items()))),))  # fmt: skip
+    cfg = CompareConfig(
+        scenario=sc, controllers=(label,), overrides=((label, tuple(sorted(ov.items()))),)
+    )
     _, trajs = run_compare(cfg, None, figures=False)
     tr = trajs[label]
     times, commands = replay(cfg, make_plant("paper", cfg.plant_settings), tr)
@@ -246,11 +247,21 @@ def test_the_timing_replay_follows_the_run(small, label, ov):
 
 
 def _timed(rounds_variant, rounds_shifted):
-    base = {"energy": 1.0, "iae": 1.0, "iterations_mean": 1.0, "stable": True,
-            "step_time_median_us": 50.0}  # fmt: skip
+    base = {
+        "energy": 1.0,
+        "iae": 1.0,
+        "iterations_mean": 1.0,
+        "stable": True,
+        "step_time_median_us": 50.0,
+    }
     shifted = {**base, "step_time_rounds_us": rounds_shifted}
-    return {"linear": {"mpc daqp (cold)": base, "mpc daqp (shifted plan)": shifted,
-                       "vae-mpc daqp warm": {**base, "step_time_rounds_us": rounds_variant}}}  # fmt: skip
+    return {
+        "linear": {
+            "mpc daqp (cold)": base,
+            "mpc daqp (shifted plan)": shifted,
+            "vae-mpc daqp warm": {**base, "step_time_rounds_us": rounds_variant},
+        }
+    }
 
 
 def test_the_computation_verdict_needs_every_timing_round():

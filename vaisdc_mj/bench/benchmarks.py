@@ -495,8 +495,15 @@ def bench_vae(checkpoint: str, *, progress: Callable[[str], None] | None = None)
         "warm_iterations_over_cold_max": ratios["warm_iterations_over_cold"]
         <= VAE_TARGETS["warm_iterations_over_cold_max"],
     }
-    return {"benchmark": "vae", "results": out, "ratios": ratios, "targets": VAE_TARGETS, "met": met,
-            "checkpoint": checkpoint, **environment()}  # fmt: skip
+    return {
+        "benchmark": "vae",
+        "results": out,
+        "ratios": ratios,
+        "targets": VAE_TARGETS,
+        "met": met,
+        "checkpoint": checkpoint,
+        **environment(),
+    }
 
 
 SWEEP_TARGETS = {"two_over_one_workers_min": 1.7, "dask_over_local_min": 0.85}
@@ -519,10 +526,14 @@ def bench_sweep(
 
     say = progress or (lambda _m: None)
     cfgs = [
-        {"controller": "lqr", "seed": k, "plant": {"kind": "mujoco", "segments": 3, "tissue": "ideal"},
-         "scenario": {"preset": "runout", "duration": 2.0}}
+        {
+            "controller": "lqr",
+            "seed": k,
+            "plant": {"kind": "mujoco", "segments": 3, "tissue": "ideal"},
+            "scenario": {"preset": "runout", "duration": 2.0},
+        }
         for k in range(runs)
-    ]  # fmt: skip
+    ]
     out: dict[str, Any] = {"runs": runs}
     with tempfile.TemporaryDirectory() as tmp:
         for key, kw in (("local_1", {"workers": 1}), ("local_2", {"workers": 2})):
@@ -547,14 +558,27 @@ def bench_sweep(
         "dask_over_local": out["dask_2"] / out["local_2"],
         "dask_cold_over_local": out["dask_2_cold"] / out["local_2"],
     }
-    met = {"two_over_one_workers_min": ratios["two_over_one_workers"] >= SWEEP_TARGETS["two_over_one_workers_min"],
-           "dask_over_local_min": ratios["dask_over_local"] >= SWEEP_TARGETS["dask_over_local_min"]}  # fmt: skip
-    return {"benchmark": "sweep", "results": {"runs_per_s": out}, "ratios": ratios, "targets": SWEEP_TARGETS,
-            "met": met, **environment()}  # fmt: skip
+    met = {
+        "two_over_one_workers_min": ratios["two_over_one_workers"]
+        >= SWEEP_TARGETS["two_over_one_workers_min"],
+        "dask_over_local_min": ratios["dask_over_local"] >= SWEEP_TARGETS["dask_over_local_min"],
+    }
+    return {
+        "benchmark": "sweep",
+        "results": {"runs_per_s": out},
+        "ratios": ratios,
+        "targets": SWEEP_TARGETS,
+        "met": met,
+        **environment(),
+    }
 
 
-EVAL_TARGETS = {"eval_1000_episodes_max_s": 60.0, "batch_over_single_rate_min": 1.8,
-                "suite_3x200_episodes_max_s": 60.0, "batch_over_floor_max": 1.2}  # fmt: skip
+EVAL_TARGETS = {
+    "eval_1000_episodes_max_s": 60.0,
+    "batch_over_single_rate_min": 1.8,
+    "suite_3x200_episodes_max_s": 60.0,
+    "batch_over_floor_max": 1.2,
+}
 
 
 def _physics_floor(plant: Any, scenarios: list) -> float:
@@ -586,10 +610,14 @@ def _eval_scenarios(n: int, seed: int, duration: float) -> list:
 
     rng = np.random.default_rng(seed)
     return [
-        Scenario(name=f"episode-{i}", force=RunoutForce.from_seed(int(rng.integers(2**31 - 1)), duration),
-                 initial_state=(0.0, float(rng.uniform(-0.15, 0.15)), 0.0, 0.0), duration=duration)
+        Scenario(
+            name=f"episode-{i}",
+            force=RunoutForce.from_seed(int(rng.integers(2**31 - 1)), duration),
+            initial_state=(0.0, float(rng.uniform(-0.15, 0.15)), 0.0, 0.0),
+            duration=duration,
+        )
         for i in range(n)
-    ]  # fmt: skip
+    ]
 
 
 #: The suite benchmark's task: the short chain it has always timed (the tasks' default is
@@ -608,13 +636,21 @@ def _bench_suite_eval(episodes: int, say: Callable[[str], None]) -> dict[str, An
     say(f"suite: {len(names)} x {few} episodes one at a time, {workers} workers")
     t0 = time.perf_counter()
     kw = dict(_SUITE_BENCH)
-    one, _ = evaluate_many("soft_tool", "runout_force", names, episodes=few, workers=workers,
-                           batch=False, task_kwargs=kw)  # fmt: skip
+    one, _ = evaluate_many(
+        "soft_tool",
+        "runout_force",
+        names,
+        episodes=few,
+        workers=workers,
+        batch=False,
+        task_kwargs=kw,
+    )
     t_one = time.perf_counter() - t0
     say(f"suite: {len(names)} x {episodes} episodes batched, {workers} workers")
     t0 = time.perf_counter()
-    many, _ = evaluate_many("soft_tool", "runout_force", names, episodes=episodes, workers=workers,
-                            task_kwargs=kw)  # fmt: skip
+    many, _ = evaluate_many(
+        "soft_tool", "runout_force", names, episodes=episodes, workers=workers, task_kwargs=kw
+    )
     t_many = time.perf_counter() - t0
     same = all(
         json.dumps(one["controllers"][n]["per_episode"], sort_keys=True)
@@ -636,9 +672,13 @@ def _bench_suite_eval(episodes: int, say: Callable[[str], None]) -> dict[str, An
 
 
 def bench_eval(
-    *, repeats: int = 1, episodes: int = 1000, single_episodes: int = 40,
-    suite_episodes: int = 200, progress: Callable[[str], None] | None = None,
-) -> dict[str, Any]:  # fmt: skip
+    *,
+    repeats: int = 1,
+    episodes: int = 1000,
+    single_episodes: int = 40,
+    suite_episodes: int = 200,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Episodes per second: batched against one at a time, in the same run.
 
     The N = 10 contact chain: ``episodes`` randomised 10 s runout episodes run batched
@@ -673,8 +713,10 @@ def bench_eval(
             ns = min(int(cut_s[r + 1] - cut_s[r]), len(part))
             say(f"{name}, round {r + 1}/{rounds}: {ns} episodes one at a time, {len(part)} batched")
             t0 = time.perf_counter()
-            single = [simulate(plant, make_controller(name, plant.design_model, 0.02), sc)
-                      for sc in part[:ns]]  # fmt: skip
+            single = [
+                simulate(plant, make_controller(name, plant.design_model, 0.02), sc)
+                for sc in part[:ns]
+            ]
             ts = time.perf_counter() - t0
             t0 = time.perf_counter()
             ctrls = [make_controller(name, plant.design_model, 0.02) for _ in part]
@@ -685,8 +727,10 @@ def bench_eval(
             tf = _physics_floor(plant, part)
             t_floor += tf
             floor_r.append(tb / tf)
-            same = same and all(np.array_equal(a.z, b.z) and np.array_equal(a.u, b.u)
-                                for a, b in zip(single, batch, strict=False))  # fmt: skip
+            same = same and all(
+                np.array_equal(a.z, b.z) and np.array_equal(a.u, b.u)
+                for a, b in zip(single, batch, strict=False)
+            )
             stable += [compute_metrics(tr)["stable"] for tr in batch]
         results[name] = {
             "single_episodes_per_s": n_single / t_single,
@@ -700,8 +744,9 @@ def bench_eval(
             "identical_to_single": bool(same),
             "stable_fraction": float(np.mean(stable)),
         }
-    ratios = {f"{n}_batch_over_single": float(np.median(r["round_ratios"]))
-              for n, r in results.items()}  # fmt: skip
+    ratios = {
+        f"{n}_batch_over_single": float(np.median(r["round_ratios"])) for n, r in results.items()
+    }
     for n, r in list(results.items()):
         ratios[f"{n}_batch_over_physics_floor"] = float(np.median(r["round_batch_over_floor"]))
     suite = _bench_suite_eval(suite_episodes, say)
@@ -724,9 +769,19 @@ def bench_eval(
         <= EVAL_TARGETS["suite_3x200_episodes_max_s"],
     }
     results["suite"] = suite
-    return {"benchmark": "eval", "results": results, "ratios": ratios, "targets": EVAL_TARGETS,
-            "met": met, "setup": {"plant": "mujoco N = 10, contact, the MJCF's integrator and step", "cpus": os.cpu_count(),
-                                  "duration_s": 10.0}, **environment()}  # fmt: skip
+    return {
+        "benchmark": "eval",
+        "results": results,
+        "ratios": ratios,
+        "targets": EVAL_TARGETS,
+        "met": met,
+        "setup": {
+            "plant": "mujoco N = 10, contact, the MJCF's integrator and step",
+            "cpus": os.cpu_count(),
+            "duration_s": 10.0,
+        },
+        **environment(),
+    }
 
 
 #: The deformable block's goals (issue: a flex rung): Hertz within 10% and the physics
@@ -787,21 +842,31 @@ def bench_flex(
         rows.append(best)
     say("flex: soft contact, RK4, Euler")
     soft = replace(block, contact_solref=(0.002, 1.0))
-    rows.append(row("soft contact (solref 0.002 1)", indentation(soft, forces),
-                    finest=block.finest))  # fmt: skip
+    rows.append(
+        row("soft contact (solref 0.002 1)", indentation(soft, forces), finest=block.finest)
+    )
     for integ in ("RK4", "Euler"):
-        rows.append(row(f"{integ}, 1 ms", indentation(block, forces, timestep=0.001,
-                                                      integrator=integ),
-                        finest=block.finest))  # fmt: skip
+        rows.append(
+            row(
+                f"{integ}, 1 ms",
+                indentation(block, forces, timestep=0.001, integrator=integ),
+                finest=block.finest,
+            )
+        )
     material = {}
     for nu in (0.0, block.poisson):
         p = flat_press(replace(block, poisson=nu), 0.5)
-        material[f"nu={nu:g}"] = {"stiffness_over_EA_H": 1.0 / p.ratio, "settled": p.settled,
-                                  "warnings": p.warnings}  # fmt: skip
+        material[f"nu={nu:g}"] = {
+            "stiffness_over_EA_H": 1.0 / p.ratio,
+            "settled": p.settled,
+            "warnings": p.warnings,
+        }
     ok = [r for r in rows if r["case"].startswith("finest")]
-    met = any(r["force_error_max"] <= FLEX_TARGETS["hertz_error_max"]
-              and (r["real_time_factor"] or 0) >= FLEX_TARGETS["real_time_factor_min"]
-              for r in ok)  # fmt: skip
+    met = any(
+        r["force_error_max"] <= FLEX_TARGETS["hertz_error_max"]
+        and (r["real_time_factor"] or 0) >= FLEX_TARGETS["real_time_factor_min"]
+        for r in ok
+    )
     return {
         "benchmark": "flex",
         "block": asdict(block),

@@ -27,9 +27,11 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         "--out", type=path_arg, default=None, help="JSON file (default results/bench/WHAT.json)"
     )
     b.add_argument(
-        "--repeats", type=positive_int, default=3,
+        "--repeats",
+        type=positive_int,
+        default=3,
         help="timing repeats (bench eval: back-to-back rounds, the median ratio reported)",
-    )  # fmt: skip
+    )
     return {"bench": _cmd_bench}
 
 
@@ -44,8 +46,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     check_can_create(out, "--out")
     checkpoint = check_bench(args.what, None if args.vae is None else str(args.vae))
     prepare_out(out.parent)
-    rec = run_bench(args.what, repeats=args.repeats, episodes=args.episodes,
-                    checkpoint=checkpoint, progress=say)  # fmt: skip
+    rec = run_bench(
+        args.what, repeats=args.repeats, episodes=args.episodes, checkpoint=checkpoint, progress=say
+    )
     write_json(out, rec)
     keys = [k for k in ("results", "ratios", "met") if k in rec]
     print(json.dumps({k: rec[k] for k in keys}, indent=2))

@@ -26,13 +26,21 @@ def _add_make_dataset(sub: Any) -> None:
         "make-dataset", help="MPC closed-loop data for the VAE (defaults: the main job's)"
     )
     ds.add_argument("--out", required=True, type=path_arg, help="dataset folder")
-    ds.add_argument("--episodes", type=int_in(2), default=DS["episodes"],
-                    help=f"episodes (default {DS['episodes']}, the main job's)")  # fmt: skip
+    ds.add_argument(
+        "--episodes",
+        type=int_in(2),
+        default=DS["episodes"],
+        help=f"episodes (default {DS['episodes']}, the main job's)",
+    )
     ds.add_argument(
         "--seed", type=seed_arg, default=DS["seed"], help=f"seed (default {DS['seed']})"
     )
-    ds.add_argument("--duration", type=number_arg, default=DS["duration"],
-                    help=f"episode length, s (default {DS['duration']:g})")  # fmt: skip
+    ds.add_argument(
+        "--duration",
+        type=number_arg,
+        default=DS["duration"],
+        help=f"episode length, s (default {DS['duration']:g})",
+    )
     ds.add_argument("--plant", default="paper", help="a registered plant (default paper)")
     ds.add_argument("--segments", type=positive_int, default=None, help="chain segments N")
 
@@ -44,26 +52,51 @@ def _add_train_vae(sub: Any) -> None:
     )
     tv.add_argument("--data", required=True, type=path_arg, help="a make-dataset folder")
     tv.add_argument("--out", required=True, type=path_arg, help="checkpoint file")
-    tv.add_argument("--epochs", type=positive_int, default=VAE["epochs"],
-                    help=f"at most this many epochs (default {VAE['epochs']})")  # fmt: skip
-    tv.add_argument("--batch", type=positive_int, default=VAE["batch"],
-                    help=f"batch size (default {VAE['batch']}; the paper's 64)")  # fmt: skip
-    tv.add_argument("--lr", type=number_arg, default=VAE["lr"],
-                    help=f"Adam learning rate (default {VAE['lr']:g}; the paper's 1e-3)")  # fmt: skip
-    tv.add_argument("--patience", type=int_in(0), default=VAE["patience"],
-                    help=f"early stopping after this many epochs without a better validation "
-                    f"loss, the best epoch kept (default {VAE['patience']}; 0: none, the paper's)")  # fmt: skip
+    tv.add_argument(
+        "--epochs",
+        type=positive_int,
+        default=VAE["epochs"],
+        help=f"at most this many epochs (default {VAE['epochs']})",
+    )
+    tv.add_argument(
+        "--batch",
+        type=positive_int,
+        default=VAE["batch"],
+        help=f"batch size (default {VAE['batch']}; the paper's 64)",
+    )
+    tv.add_argument(
+        "--lr",
+        type=number_arg,
+        default=VAE["lr"],
+        help=f"Adam learning rate (default {VAE['lr']:g}; the paper's 1e-3)",
+    )
+    tv.add_argument(
+        "--patience",
+        type=int_in(0),
+        default=VAE["patience"],
+        help=f"early stopping after this many epochs without a better validation "
+        f"loss, the best epoch kept (default {VAE['patience']}; 0: none, the paper's)",
+    )
     tv.add_argument("--seed", type=seed_arg, default=0, help="seed (default 0)")
-    tv.add_argument("--beta", type=number_arg, default=VAE["beta"],
-                    help=f"KL weight (default {VAE['beta']:g}; the paper's 1e-3)")  # fmt: skip
+    tv.add_argument(
+        "--beta",
+        type=number_arg,
+        default=VAE["beta"],
+        help=f"KL weight (default {VAE['beta']:g}; the paper's 1e-3)",
+    )
     tv.add_argument("--model", default="cvae", help="cvae (the paper's) or mlp (its decoder alone)")
 
 
 def _cmd_make_dataset(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.vae.dataset import DatasetConfig, make_dataset
 
-    cfg = DatasetConfig(episodes=args.episodes, seed=args.seed, duration=args.duration,
-                        plant=args.plant, segments=args.segments)  # fmt: skip
+    cfg = DatasetConfig(
+        episodes=args.episodes,
+        seed=args.seed,
+        duration=args.duration,
+        plant=args.plant,
+        segments=args.segments,
+    )
     out = prepare_out(args.out)
     bar = progress_bar(cfg.episodes, "episodes")
     path = make_dataset(cfg, out, progress=lambda k, n: bar(f"episode {k}/{n}"))
@@ -77,8 +110,15 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.vae.model import VAEConfig, save_checkpoint, train_vae
 
     data = load_dataset(args.data)
-    cfg = VAEConfig(epochs=args.epochs, seed=args.seed, beta=args.beta, model=args.model,
-                    batch=args.batch, lr=args.lr, patience=args.patience or None)  # fmt: skip
+    cfg = VAEConfig(
+        epochs=args.epochs,
+        seed=args.seed,
+        beta=args.beta,
+        model=args.model,
+        batch=args.batch,
+        lr=args.lr,
+        patience=args.patience or None,
+    )
     prepare_out(args.out.parent)
 
     bar = progress_bar(cfg.epochs, "epochs") if sys.stderr.isatty() else None
@@ -91,8 +131,12 @@ def _cmd_train_vae(args: argparse.Namespace) -> int:
 
     ckpt = train_vae(data, cfg, progress=prog)
     save_checkpoint(ckpt, args.out)
-    provenance(args.out.with_name(args.out.name + ".json"), args,
-                {"vae": cfg, "dataset": str(args.data), "dataset_hash": data.content_hash}, args.seed)  # fmt: skip
+    provenance(
+        args.out.with_name(args.out.name + ".json"),
+        args,
+        {"vae": cfg, "dataset": str(args.data), "dataset_hash": data.content_hash},
+        args.seed,
+    )
     fig = plot_loss(ckpt["history"], args.out.with_suffix(".loss.png"))
     print(f"wrote {args.out} and {fig}")
     return 0

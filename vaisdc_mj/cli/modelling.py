@@ -30,39 +30,55 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         li = sub.add_parser(name, help=helptext)
         li.add_argument("--plant", default="mujoco", help="mujoco (identify also: paper)")
         chain_options(li)
-        li.add_argument("--config", dest="plant_config", type=path_arg, default=None,
-                        help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
+        li.add_argument(
+            "--config",
+            dest="plant_config",
+            type=path_arg,
+            default=None,
+            help="a TOML file whose [plant] table sets any chain field (flags override)",
+        )
         li.add_argument("--forces", default=None, help="force levels (N), comma-separated")
         li.add_argument("--seed", type=seed_arg, default=0, help="seed of the excitation draws")
         li.add_argument("--out", required=True, type=path_arg, help="output folder")
         li.add_argument(
-            "--grid", type=grid_size, default=200,
+            "--grid",
+            type=grid_size,
+            default=200,
             help="forces of the fine grid over the forces' range (controllability margin"
-            + (", closed loops" if name == "linearize" else "") + "; 0: none)",
-        )  # fmt: skip
+            + (", closed loops" if name == "linearize" else "")
+            + "; 0: none)",
+        )
         if name == "linearize":
             li.add_argument(
                 "--controllers",
                 default="lqr,mpc",
                 help="controllers, comma-separated, whose closed loops are reported",
             )
-            li.add_argument("--save-model", action="store_true",
-                            help="write OUT/full_state_model.json: the plant's full "
-                            "linearisation over the fine grid, the oracle's design model")  # fmt: skip
-            li.add_argument("--design-model", default=None,
-                            help="design the controllers on this file's model (default: the paper's)")  # fmt: skip
+            li.add_argument(
+                "--save-model",
+                action="store_true",
+                help="write OUT/full_state_model.json: the plant's full "
+                "linearisation over the fine grid, the oracle's design model",
+            )
+            li.add_argument(
+                "--design-model",
+                default=None,
+                help="design the controllers on this file's model (default: the paper's)",
+            )
         else:
             li.add_argument(
-                "--order", default="4",
+                "--order",
+                default="4",
                 help="4 (the structured model), 2, 5, 8, 11, 14 or 17 (an ARX model of 1-6 lags "
                 "in its shift state), or auto (the holdout decides; OUT/order.md)",
-            )  # fmt: skip
+            )
             li.add_argument(
-                "--vertices", default=None,
+                "--vertices",
+                default=None,
                 help="also identify the chain with one parameter at a time at each value, e.g. "
                 "bending_stiffness=0.2:0.3: OUT/design_model.json is then the set (nominal "
                 "first), for the LQR's robust design (OUT/robust.md)",
-            )  # fmt: skip
+            )
     return {"linearize": _cmd_linearize, "identify": _cmd_identify}
 
 
@@ -76,11 +92,15 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     forces = parse_values("1,2,3,4" if args.forces is None else args.forces, float, "forces")
     settings = plant_options(args.plant, plant_table(args), chain_table(args))
     req = linearize_request(
-        make_plant(args.plant, settings), {"kind": args.plant, **plant_table(args),
-                                           **chain_table(args)},
-        forces, parse_controllers(args.controllers), grid=args.grid,
-        save_model=args.save_model, design=design_arg(args), design_file=args.design_model,
-    )  # fmt: skip
+        make_plant(args.plant, settings),
+        {"kind": args.plant, **plant_table(args), **chain_table(args)},
+        forces,
+        parse_controllers(args.controllers),
+        grid=args.grid,
+        save_model=args.save_model,
+        design=design_arg(args),
+        design_file=args.design_model,
+    )
     out = prepare_out(args.out)
     config = {
         "plant": settings,
@@ -107,11 +127,17 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     s = IdentifySettings(**kw)
     settings = plant_options(args.plant, plant_table(args), chain_table(args))
     plant_cfg = {"kind": args.plant, **plant_table(args), **chain_table(args)}
-    req = identify_request(args.plant, settings, plant_cfg, s, order=args.order,
-                           vertices=args.vertices, grid=args.grid)  # fmt: skip
+    req = identify_request(
+        args.plant, settings, plant_cfg, s, order=args.order, vertices=args.vertices, grid=args.grid
+    )
     out = prepare_out(args.out)
-    provenance(out / "provenance.json", args, {"plant": plant_cfg, "identify": s}, args.seed,
-               chain=settings)  # fmt: skip
+    provenance(
+        out / "provenance.json",
+        args,
+        {"plant": plant_cfg, "identify": s},
+        args.seed,
+        chain=settings,
+    )
     _, text = run_identify(req, out, say)
     print(text, end="")
     return 0

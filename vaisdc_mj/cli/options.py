@@ -78,8 +78,11 @@ class DefaultsFormatter(argparse.HelpFormatter):
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
         default = action.default
-        if (action.option_strings and "default" not in text.lower()
-                and default not in (None, False, argparse.SUPPRESS)):  # fmt: skip
+        if (
+            action.option_strings
+            and "default" not in text.lower()
+            and default not in (None, False, argparse.SUPPRESS)
+        ):
             text += " (default: %(default)s)"
         return text
 
@@ -104,10 +107,12 @@ def chain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tissue", default=None, help=f"{' or '.join(TISSUE_MODES)} (default first)")
     p.add_argument("--base", default=None, help=f"base hinge: {' or '.join(BASES)} (default first)")
     p.add_argument(
-        "--model", type=path_arg, default=None,
+        "--model",
+        type=path_arg,
+        default=None,
         help="your own tool MJCF (a copy of models/soft_tool/soft_tool.xml with your values; "
         "its scene.xml beside it, else the package's). Default: the package's tool",
-    )  # fmt: skip
+    )
     physical_options(p)
 
 
@@ -136,8 +141,12 @@ def number_arg(text: str) -> float:
 def physical_options(p: argparse.ArgumentParser) -> None:
     """The chain's physical values (None: the MJCF's), and a config file's ``[plant]``."""
     for key, unit in PHYSICAL.items():
-        p.add_argument(f"--{key.replace('_', '-')}", type=number_arg, default=None,
-                       help=f"{key} ({unit}); default: the MJCF's")  # fmt: skip
+        p.add_argument(
+            f"--{key.replace('_', '-')}",
+            type=number_arg,
+            default=None,
+            help=f"{key} ({unit}); default: the MJCF's",
+        )
 
 
 def plant_table(args: argparse.Namespace) -> dict[str, Any]:

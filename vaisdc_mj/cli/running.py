@@ -55,17 +55,22 @@ def _add_compare(sub: Any) -> None:
     c.add_argument("--seed", type=seed_arg, default=None, help="seed of the random draws")
     c.add_argument("--config", type=path_arg, default=None, help="TOML config file")
     c.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    c.add_argument("--duration", type=number_arg, default=None,
-                   help="the scenario's length (s); default: the scenario's (10 s for the presets)")  # fmt: skip
+    c.add_argument(
+        "--duration",
+        type=number_arg,
+        default=None,
+        help="the scenario's length (s); default: the scenario's (10 s for the presets)",
+    )
     c.add_argument(
         "--design-model", type=path_arg, default=None, help="design-model file (vaisdc-mj identify)"
     )
     c.add_argument(
-        "--sensors", default=None,
+        "--sensors",
+        default=None,
         help="what the estimating controllers (lqg, lqg-encoder, mpc-kf) read: encoder, chord, "
         "base-moment, curvature-1, curvature-2, curvature-3 (these need a design model "
         "identified from the plant), touch (the force, always read)",
-    )  # fmt: skip
+    )
 
 
 def _add_evaluate(sub: Any) -> None:
@@ -85,10 +90,13 @@ def _add_evaluate(sub: Any) -> None:
     e.add_argument("--seed", type=seed_arg, default=0, help="seed of the episodes' draws")
     chain_options(e)
     e.add_argument("--time-limit", type=float, default=None, help="episode length (s)")
-    e.add_argument("--randomize", default=None,
-                   help="domain randomisation: name=kind:lo:hi,... (kinds uniform, loguniform; "
-                   "names bending_stiffness, damping_ratio, tissue_stiffness, tissue_damping, "
-                   "tissue_friction, force_scale), drawn per episode")  # fmt: skip
+    e.add_argument(
+        "--randomize",
+        default=None,
+        help="domain randomisation: name=kind:lo:hi,... (kinds uniform, loguniform; "
+        "names bending_stiffness, damping_ratio, tissue_stiffness, tissue_damping, "
+        "tissue_friction, force_scale), drawn per episode",
+    )
     e.add_argument(
         "--design-model", type=path_arg, default=None, help="design-model file (identify)"
     )
@@ -105,8 +113,13 @@ def _add_render(sub: Any) -> None:
     )
     v.add_argument("--plant", default="mujoco", help="mujoco (videos need the MuJoCo plant)")
     chain_options(v)
-    v.add_argument("--config", dest="plant_config", type=path_arg, default=None,
-                    help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
+    v.add_argument(
+        "--config",
+        dest="plant_config",
+        type=path_arg,
+        default=None,
+        help="a TOML file whose [plant] table sets any chain field (flags override)",
+    )
     v.add_argument("--width", type=int, default=480, help="panel width (px)")
     v.add_argument("--height", type=int, default=360, help="panel height (px)")
     v.add_argument("--fps", type=float, default=30.0, help="frames per second")
@@ -180,16 +193,22 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if scenario is None and "scenario" not in data:
         scenario = "linear"
     cfg = config_from_mapping(
-        data, scenario=scenario, controllers=ctrls, seed=args.seed, plant=args.plant,
-        plant_overrides=chain_table(args), design_model_file=args.design_model,
-    )  # fmt: skip
+        data,
+        scenario=scenario,
+        controllers=ctrls,
+        seed=args.seed,
+        plant=args.plant,
+        plant_overrides=chain_table(args),
+        design_model_file=args.design_model,
+    )
     if args.sensors is not None:
         cfg = with_sensors(cfg, data, args, scenario)
     cfg = with_duration(cfg, args.duration)
     check_controllers(cfg)  # (before any write)
     out = prepare_out(args.out)
-    provenance(out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed,
-               chain=cfg.plant_settings)  # fmt: skip
+    provenance(
+        out / "provenance.json", args, cfg.to_dict(), cfg.scenario.seed, chain=cfg.plant_settings
+    )
     metrics, _ = run_compare(cfg, out, figures=not args.no_figures, progress=say)
     print(compare_summary(metrics))
     print(f"wrote {out / 'metrics.json'}")
@@ -218,10 +237,14 @@ def with_sensors(
     for n in est:
         table[n] = {**dict(table.get(n, {})), "kalman": {"sensors": sensors}}
     cfg = config_from_mapping(
-        {**data, "controllers": table}, scenario=scenario, controllers=tuple(cfg.controllers),
-        seed=args.seed, plant=args.plant, plant_overrides=chain_table(args),
+        {**data, "controllers": table},
+        scenario=scenario,
+        controllers=tuple(cfg.controllers),
+        seed=args.seed,
+        plant=args.plant,
+        plant_overrides=chain_table(args),
         design_model_file=args.design_model,
-    )  # fmt: skip
+    )
     plant = make_plant(cfg)
     for n in est:
         config_controller(cfg, n, plant)
@@ -239,19 +262,25 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     )
 
     req = EvaluationRequest(
-        task=args.task, controllers=_evaluated(args), episodes=args.episodes, seed=args.seed,
-        task_kwargs=_task_kwargs(args), design=design_arg(args),
-        workers=args.workers or os.cpu_count() or 1, scheduler=args.scheduler,
+        task=args.task,
+        controllers=_evaluated(args),
+        episodes=args.episodes,
+        seed=args.seed,
+        task_kwargs=_task_kwargs(args),
+        design=design_arg(args),
+        workers=args.workers or os.cpu_count() or 1,
+        scheduler=args.scheduler,
         batch=not args.no_batch,
-    )  # fmt: skip
+    )
     req.check()
     out = prepare_out(args.out)
     for name in EVALUATION_FILES:  # no earlier result beside this one's provenance
         (out / name).unlink(missing_ok=True)
     provenance(out / "provenance.json", args, req.config(), args.seed, chain=req.chain())
     step = progress_bar(len(req.controllers) * args.episodes, "episodes")
-    res = run_evaluation(req, out, lambda n, k, r: step(f"{n} episode {k}/{args.episodes}: "
-                                                         f"return {r:.2f}"))  # fmt: skip
+    res = run_evaluation(
+        req, out, lambda n, k, r: step(f"{n} episode {k}/{args.episodes}: return {r:.2f}")
+    )
     print(evaluation_summary(res))
     print(f"wrote {out / 'evaluation.json'} and {out / 'performance_profile.png'}")
     return 0
@@ -296,23 +325,44 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.experiment import parse_controllers
 
     require_capability(args.plant, "mjmodel", "render")
-    settings = RenderSettings(width=args.width, height=args.height, fps=args.fps,
-                              camera=args.camera, duration=args.duration)  # fmt: skip
+    settings = RenderSettings(
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        camera=args.camera,
+        duration=args.duration,
+    )
     chain = plant_options(args.plant, plant_table(args), chain_table(args))
-    job, checked = video_job(args.scenario, parse_controllers(args.controllers), chain, settings,
-                             seed=args.seed, design=design_arg(args), out=args.out,
-                             preview=args.preview)  # every input, before any output  # fmt: skip
+    job, checked = video_job(
+        args.scenario,
+        parse_controllers(args.controllers),
+        chain,
+        settings,
+        seed=args.seed,
+        design=design_arg(args),
+        out=args.out,
+        preview=args.preview,
+    )  # every input, before any output
     backend, auto = require_backend()
     say(f"GL backend: {backend} ({'auto-selected' if auto else 'from MUJOCO_GL'})")
     t0 = time.perf_counter()
-    path, frames = render_video(job, args.out, args.preview, progress=say,
-                                frames_done=count_bar("frames"), checked=checked)  # fmt: skip
+    path, frames = render_video(
+        job, args.out, args.preview, progress=say, frames_done=count_bar("frames"), checked=checked
+    )
     v = video_record(frames, settings)
-    provenance(path.with_suffix(".json"), args, {**job.to_dict(), "backend": backend}, args.seed,
-               {"video": v}, chain=chain)  # fmt: skip
+    provenance(
+        path.with_suffix(".json"),
+        args,
+        {**job.to_dict(), "backend": backend},
+        args.seed,
+        {"video": v},
+        chain=chain,
+    )
     clip = f"{v['frames']} frames, {v['width']}x{v['height']}, {v['fps']:g} fps"
-    print(f"wrote {path}: {clip}, {v['frames'] / v['fps']:.2f} s, backend {backend}, "
-          f"{time.perf_counter() - t0:.1f} s wall")  # fmt: skip
+    print(
+        f"wrote {path}: {clip}, {v['frames'] / v['fps']:.2f} s, backend {backend}, "
+        f"{time.perf_counter() - t0:.1f} s wall"
+    )
     return 0
 
 

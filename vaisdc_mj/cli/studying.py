@@ -102,8 +102,12 @@ def _add_gap(sub: Any) -> None:
     )
     env_option(gp)
     gp.add_argument("--base", default=None, help="base hinges, comma-separated: clamped, free")
-    gp.add_argument("--model", type=path_arg, default=None,
-                    help="your own tool MJCF for every variant (default: the package's)")  # fmt: skip
+    gp.add_argument(
+        "--model",
+        type=path_arg,
+        default=None,
+        help="your own tool MJCF for every variant (default: the package's)",
+    )
     gp.add_argument(
         "--design-model", type=path_arg, default=None, help="design every controller on this file"
     )
@@ -131,18 +135,23 @@ def _add_gap(sub: Any) -> None:
         "(steps, comma-separated, or whole: the run), in J and IAE: gap_preview.json",
     )
     gp.add_argument(
-        "--order", default="4",
+        "--order",
+        default="4",
         help="with --close: the redesign's model order (identify --order: 4, 2, 5, 8, 11, 14, "
         "17 or auto; other than 4 for lqr only)",
-    )  # fmt: skip
+    )
     gp.add_argument(
         "--seed",
         type=seed_arg,
         default=None,
         help="seed of the random draws (default: the scenario's own)",
     )
-    gp.add_argument("--duration", type=number_arg, default=None,
-                    help="every run's length (s); default: the scenario preset's")  # fmt: skip
+    gp.add_argument(
+        "--duration",
+        type=number_arg,
+        default=None,
+        help="every run's length (s); default: the scenario preset's",
+    )
     gp.add_argument(
         "--workers", type=positive_int, default=None, help="local processes (default: cores)"
     )
@@ -155,17 +164,34 @@ def _add_sensing(sub: Any) -> None:
         "sensing", help="estimation gap and sensor selection: LQR on full state against LQG"
     )
     chain_options(se)
-    se.add_argument("--config", dest="plant_config", type=path_arg, default=None,
-                    help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
+    se.add_argument(
+        "--config",
+        dest="plant_config",
+        type=path_arg,
+        default=None,
+        help="a TOML file whose [plant] table sets any chain field (flags override)",
+    )
     se.add_argument("--scenario", default="runout", help="scenario preset")
     se.add_argument("--seeds", type=int_in(2), default=8, help="seeded scenarios")
-    se.add_argument("--design-model", type=path_arg, default=None,
-                    help="also the redesigned controllers, on this file's model")  # fmt: skip
-    se.add_argument("--oracle", type=path_arg, default=None,
-                    help="also the oracle: LQR and LQG on this full-state model "
-                    "(linearize --save-model; the chain's own full linearisation)")  # fmt: skip
-    se.add_argument("--duration", type=number_arg, default=None,
-                    help="every run's length (s); default: the scenario preset's")  # fmt: skip
+    se.add_argument(
+        "--design-model",
+        type=path_arg,
+        default=None,
+        help="also the redesigned controllers, on this file's model",
+    )
+    se.add_argument(
+        "--oracle",
+        type=path_arg,
+        default=None,
+        help="also the oracle: LQR and LQG on this full-state model "
+        "(linearize --save-model; the chain's own full linearisation)",
+    )
+    se.add_argument(
+        "--duration",
+        type=number_arg,
+        default=None,
+        help="every run's length (s); default: the scenario preset's",
+    )
     se.add_argument(
         "--noise",
         default="assumed",
@@ -187,12 +213,21 @@ def _add_envelope(sub: Any) -> None:
     ev.add_argument("--controllers", default="pid,lqr,mpc", help="controllers, comma-separated")
     ev.add_argument("--plant", default="paper", help="paper or mujoco")
     chain_options(ev)
-    ev.add_argument("--config", dest="plant_config", type=path_arg, default=None,
-                    help="a TOML file whose [plant] table sets any chain field (flags override)")  # fmt: skip
+    ev.add_argument(
+        "--config",
+        dest="plant_config",
+        type=path_arg,
+        default=None,
+        help="a TOML file whose [plant] table sets any chain field (flags override)",
+    )
     ev.add_argument("--iterations", type=int_in(1, 60), default=8, help="bisection steps")
-    ev.add_argument("--duration", type=number_arg, default=None,
-                    help="every search's run length (s); default: 10 s (the jump search 6 s, "
-                    "the runout search the preset's)")  # fmt: skip
+    ev.add_argument(
+        "--duration",
+        type=number_arg,
+        default=None,
+        help="every search's run length (s); default: 10 s (the jump search 6 s, "
+        "the runout search the preset's)",
+    )
     ev.add_argument(
         "--seeds",
         type=int_in(0, 1000),
@@ -282,14 +317,21 @@ def _cmd_gap(args: argparse.Namespace) -> int:
         )
     }
     req = gap_request(
-        **text, design_file=None if args.design_model is None else str(args.design_model),
+        **text,
+        design_file=None if args.design_model is None else str(args.design_model),
         model=None if args.model is None else str(args.model),
-    )  # fmt: skip
+    )
     check_env(args.out / "gap.sqlite", args)
     out = prepare_out(args.out)
     provenance(out / "provenance.json", args, req.config(), args.seed)
-    path = run_gap(req, out, workers=args.workers or os.cpu_count() or 1, progress=say,
-                   step=runs_progress(), allow_env_change=args.allow_env_change)  # fmt: skip
+    path = run_gap(
+        req,
+        out,
+        workers=args.workers or os.cpu_count() or 1,
+        progress=say,
+        step=runs_progress(),
+        allow_env_change=args.allow_env_change,
+    )
     print(path.read_text(), end="")
     print(f"wrote {path}")
     return 0
@@ -308,14 +350,29 @@ def _cmd_sensing(args: argparse.Namespace) -> int:
     sensing_runs(plant, args.scenario, seeds, design, oracle, args.duration)
     check_env(args.out / "sensing.sqlite", args)
     out = prepare_out(args.out)
-    config = {"plant": plant, "scenario": args.scenario, "seeds": args.seeds,
-              "design_model": design, "oracle": oracle, "duration": args.duration,
-              "noise": list(noise)}  # fmt: skip
+    config = {
+        "plant": plant,
+        "scenario": args.scenario,
+        "seeds": args.seeds,
+        "design_model": design,
+        "oracle": oracle,
+        "duration": args.duration,
+        "noise": list(noise),
+    }
     provenance(out / "provenance.json", args, config, None)
-    path, _ = sensing_study(plant, out, scenario=args.scenario, seeds=seeds, design_file=design,
-                            oracle_file=oracle, workers=args.workers or os.cpu_count() or 1,
-                            step=runs_progress(), allow_env_change=args.allow_env_change,
-                            duration=args.duration, noise=noise)  # fmt: skip
+    path, _ = sensing_study(
+        plant,
+        out,
+        scenario=args.scenario,
+        seeds=seeds,
+        design_file=design,
+        oracle_file=oracle,
+        workers=args.workers or os.cpu_count() or 1,
+        step=runs_progress(),
+        allow_env_change=args.allow_env_change,
+        duration=args.duration,
+        noise=noise,
+    )
     print(path.read_text(), end="")
     print(f"wrote {path}")
     return 0
@@ -331,12 +388,26 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     design = design_arg(args)
     check_envelopes(names, args.plant, settings, design, args.duration)
     out = prepare_out(args.out)
-    config = {"controllers": names, "plant": args.plant, "plant_settings": settings,
-              "iterations": args.iterations, "design_model": args.design_model,
-              "seeds": args.seeds, "duration": args.duration}  # fmt: skip
+    config = {
+        "controllers": names,
+        "plant": args.plant,
+        "plant_settings": settings,
+        "iterations": args.iterations,
+        "design_model": args.design_model,
+        "seeds": args.seeds,
+        "duration": args.duration,
+    }
     provenance(out / "provenance.json", args, config, None, chain=settings)
-    title, res = plant_envelopes(names, args.plant, settings, args.iterations, progress=say,
-                                 design=design, seeds=args.seeds, batch=not args.no_batch,
-                                 duration=args.duration)  # fmt: skip
+    title, res = plant_envelopes(
+        names,
+        args.plant,
+        settings,
+        args.iterations,
+        progress=say,
+        design=design,
+        seeds=args.seeds,
+        batch=not args.no_batch,
+        duration=args.duration,
+    )
     print(write_envelopes(out, title, res, config), end="")
     return 0

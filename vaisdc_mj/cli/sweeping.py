@@ -44,9 +44,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local workers"
     say(f"{len(runs)} runs on {where}")
     provenance(args.db.with_name(args.db.name + ".json"), args, spec, spec.get("seed"))
-    counts = run_sweep(runs, args.db, name=spec["name"], workers=workers, scheduler=args.scheduler,
-                       progress=runs_progress(), batch=not args.no_batch,
-                       allow_env_change=args.allow_env_change)  # fmt: skip
+    counts = run_sweep(
+        runs,
+        args.db,
+        name=spec["name"],
+        workers=workers,
+        scheduler=args.scheduler,
+        progress=runs_progress(),
+        batch=not args.no_batch,
+        allow_env_change=args.allow_env_change,
+    )
     print(
         f"{args.db}: {counts['done']} done, {counts['failed']} failed, {counts['skipped']} already there"
     )

@@ -55,8 +55,14 @@ def _mark_exit(ax, t: np.ndarray, y: np.ndarray, lim: float, color) -> None:
         edge = float(np.sign(y[k]) * lim)
         ax.plot([t[k]], [edge], "x", color=color, ms=7, mew=2, clip_on=False)
         off = (4, -10 if edge > 0 else 4)
-        ax.annotate(f"off scale from {t[k]:.2f} s", (t[k], edge), xytext=off,
-                    textcoords="offset points", fontsize=7, color=color)  # fmt: skip
+        ax.annotate(
+            f"off scale from {t[k]:.2f} s",
+            (t[k], edge),
+            xytext=off,
+            textcoords="offset points",
+            fontsize=7,
+            color=color,
+        )
 
 
 def plot_comparison(

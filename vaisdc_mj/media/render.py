@@ -134,8 +134,9 @@ def record(plant: MujocoPlant, controller: Controller, scenario: Scenario) -> Re
     if getattr(controller, "estimates", None):  # (one per period; the last sample holds it)
         th = np.array(controller.estimates)[: tr.n_steps, 1]
         est = np.append(th, th[-1])
-    return Recording(controller.name, tr.t.copy(), np.array(qs), tr.z[:, 1].copy(), u,
-                     np.array(fs), est)  # fmt: skip
+    return Recording(
+        controller.name, tr.t.copy(), np.array(qs), tr.z[:, 1].copy(), u, np.array(fs), est
+    )
 
 
 def _font(size: int):
@@ -159,17 +160,24 @@ def force_arrow(scene, tip: np.ndarray, f: float, fmax: float) -> None:
     g = scene.geoms[scene.ngeom]
     start = tip + np.array([0.0, 0.0, 0.02 + length])
     mujoco.mjv_initGeom(
-        g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.zeros(9),
+        g,
+        mujoco.mjtGeom.mjGEOM_ARROW,
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros(9),
         np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32),
-    )  # fmt: skip
+    )
     mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.006, start, tip + np.array([0, 0, 0.02]))
     scene.ngeom += 1
 
 
 def render_frames(
-    model, recordings: Sequence[Recording], settings: RenderSettings, title: str = "",
+    model,
+    recordings: Sequence[Recording],
+    settings: RenderSettings,
+    title: str = "",
     progress: Callable[[int, int], None] | None = None,
-) -> list[np.ndarray]:  # fmt: skip
+) -> list[np.ndarray]:
     """Compose the video frames (H, W, 3) uint8 for ``recordings`` on ``model``."""
     import mujoco
     from PIL import Image, ImageDraw
@@ -205,8 +213,14 @@ def render_frames(
                 x0 = i * s.width
                 color = _COLORS[i % len(_COLORS)]
                 draw.rectangle([x0, 0, x0 + s.width - 1, H - 1], outline=color, width=2)
-                draw.text((x0 + 8, 6), rec.name, fill=color, font=font, stroke_width=2,
-                          stroke_fill=(255, 255, 255))  # fmt: skip
+                draw.text(
+                    (x0 + 8, 6),
+                    rec.name,
+                    fill=color,
+                    font=font,
+                    stroke_width=2,
+                    stroke_fill=(255, 255, 255),
+                )
                 lines = [
                     f"t = {t:5.2f} s",
                     f"theta = {rec.theta[k]:+.3f} rad",
@@ -217,8 +231,14 @@ def render_frames(
                     lines.insert(2, f"estimate = {rec.theta_estimate[k]:+.3f} rad")
                 for li, text in enumerate(lines):
                     pos = (x0 + 8, 8 + (li + 1) * (small.size + 4))
-                    draw.text(pos, text, fill=(15, 15, 15), font=small, stroke_width=2,
-                              stroke_fill=(255, 255, 255))  # fmt: skip
+                    draw.text(
+                        pos,
+                        text,
+                        fill=(15, 15, 15),
+                        font=small,
+                        stroke_width=2,
+                        stroke_fill=(255, 255, 255),
+                    )
             if C:
                 _chart(draw, recordings, t, end, th_lim, (0, H, W, H + C), small, title)
             frames.append(np.asarray(canvas))
@@ -394,8 +414,9 @@ def check_job(job: VideoJob, out: Path, preview: Path | None = None) -> tuple[An
     from vaisdc_mj.controllers import make_controller
 
     designs = []
-    for name, model in zip(job.controllers, job.designs or (None,) * len(job.controllers),
-                           strict=True):  # fmt: skip
+    for name, model in zip(
+        job.controllers, job.designs or (None,) * len(job.controllers), strict=True
+    ):
         if model is None:
             designs.append(plant.design_model)
         else:

@@ -307,8 +307,12 @@ class TabulatedDesignModel(_Tables, DesignModel):
         return L[:4, :4], L[:4, 4:]
 
     def describe(self) -> dict[str, Any]:  # noqa: D102
-        return {**super().describe(), "dt": self.dt, "forces": self.forces.tolist(),
-                "source": self.meta.get("source")}  # fmt: skip
+        return {
+            **super().describe(),
+            "dt": self.dt,
+            "forces": self.forces.tolist(),
+            "source": self.meta.get("source"),
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -369,8 +373,19 @@ def model_set(
                 f"dt={models[0].dt!r} s"
             )
     n = models[0]
-    return ModelSet(n.forces, n.Ad, n.Bd, n.dt, "model-set", n.u_min, n.u_max,
-                    {**n.meta, **(meta or {})}, n.outputs, models, labels)  # fmt: skip
+    return ModelSet(
+        n.forces,
+        n.Ad,
+        n.Bd,
+        n.dt,
+        "model-set",
+        n.u_min,
+        n.u_max,
+        {**n.meta, **(meta or {})},
+        n.outputs,
+        models,
+        labels,
+    )
 
 
 def interpolate_tables(forces: np.ndarray, f: np.ndarray, *tables: np.ndarray) -> list[np.ndarray]:
@@ -461,8 +476,13 @@ class FullStateDesignModel(_Tables, DesignModel):
         )
 
     def describe(self) -> dict[str, Any]:  # noqa: D102
-        return {**super().describe(), "dt": self.dt, "forces": self.forces.tolist(),
-                "states": list(self.states), "source": self.meta.get("source")}  # fmt: skip
+        return {
+            **super().describe(),
+            "dt": self.dt,
+            "forces": self.forces.tolist(),
+            "states": list(self.states),
+            "source": self.meta.get("source"),
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -524,10 +544,17 @@ def save_design_model(model: TabulatedDesignModel | FullStateDesignModel, path: 
 def _document(model: TabulatedDesignModel | FullStateDesignModel) -> dict[str, Any]:
     # A model's file document; a model set's carries its members' documents.
     doc = {
-        "format": FILE_FORMAT, "version": FILE_VERSION, "kind": model.kind, "dt": model.dt,
-        "forces": model.forces.tolist(), "Ad": model.Ad.tolist(), "Bd": model.Bd.tolist(),
-        "u_min": model.u_min, "u_max": model.u_max, "meta": model.meta,
-    }  # fmt: skip
+        "format": FILE_FORMAT,
+        "version": FILE_VERSION,
+        "kind": model.kind,
+        "dt": model.dt,
+        "forces": model.forces.tolist(),
+        "Ad": model.Ad.tolist(),
+        "Bd": model.Bd.tolist(),
+        "u_min": model.u_min,
+        "u_max": model.u_max,
+        "meta": model.meta,
+    }
     if isinstance(model, HistoryDesignModel):
         doc["lags"] = model.lags
     if isinstance(model, FullStateDesignModel):
@@ -639,8 +666,10 @@ def _read_model_set(doc: dict[str, Any], path: str) -> ModelSet:
             )
         models.append(_read_tabulated(m, f"{path}#members[{i}]"))
     nominal = _read_tabulated({**doc, "kind": "identified"}, path)
-    if models and not (np.array_equal(nominal.Ad, models[0].Ad)
-                       and np.array_equal(nominal.forces, models[0].forces)):  # fmt: skip
+    if models and not (
+        np.array_equal(nominal.Ad, models[0].Ad)
+        and np.array_equal(nominal.forces, models[0].forces)
+    ):
         raise ConfigError(f"{where}: its own tables are not members[0]'s (the nominal)")
     return model_set(models, labels, {"source": path})
 
@@ -678,8 +707,14 @@ def _read_full_state(doc: dict[str, Any], path: str) -> FullStateDesignModel:
         raise ConfigError(f"{where} is malformed: {e}") from None
     n = forces.shape[0] if forces.ndim == 1 else -1
     nx = len(states)
-    if n < 1 or nx < 1 or Ad.shape != (n, nx, nx) or Bd.shape != (n, nx) or x0.shape != (n, nx) \
-            or C.shape != (4, nx):  # fmt: skip
+    if (
+        n < 1
+        or nx < 1
+        or Ad.shape != (n, nx, nx)
+        or Bd.shape != (n, nx)
+        or x0.shape != (n, nx)
+        or C.shape != (4, nx)
+    ):
         raise ConfigError(
             f"{where}: shapes forces {forces.shape}, Ad {Ad.shape}, Bd {Bd.shape}, x0 {x0.shape}, "
             f"C {C.shape} for {nx} states; expected (n,), (n, nx, nx), (n, nx), (n, nx), (4, nx)"

@@ -90,12 +90,20 @@ def _code_revision() -> dict[str, Any]:
     if not (root / ".git").exists():
         return none
     try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                              text=True, timeout=10, check=True).stdout.strip()  # fmt: skip
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
         status = subprocess.run(
             ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True, text=True, timeout=10, check=True,
-        ).stdout  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return none
     return {"commit": head, "dirty": bool(status.strip())}
@@ -140,8 +148,11 @@ def check_environment(
         return
     fp, theirs = sorted(others.items())[0]
     now = versions()
-    diff = [f"{k} {theirs.get(k, '?')} -> {now.get(k, '?')}" for k in sorted(set(now) | set(theirs))
-            if theirs.get(k) != now.get(k)]  # fmt: skip
+    diff = [
+        f"{k} {theirs.get(k, '?')} -> {now.get(k, '?')}"
+        for k in sorted(set(now) | set(theirs))
+        if theirs.get(k) != now.get(k)
+    ]
     what = ", ".join(diff) if diff else "versions not recorded"
     raise EnvironmentChanged(
         f"{where} holds results made under environment {fp} and this one is {mine} ({what}): "

@@ -177,10 +177,17 @@ def simulate_batch(
             ids, t1 = ids[keep], t1[keep]
         f1 = forces(ids, t1[:, None])[:, 0]
         x = chain.full_states(ids, qi, vi) if loop.wants_full_state else None
-        loop.record(ids, t1, chain.states(ids), f1, chain.measured_forces(ids, f1),
-                    contact=chain.contacts(ids), x=x,
-                    base_moment=base_moment(lay, chain.sensordata[ids]),
-                    curvature=curvature(lay, chain.sensordata[ids]))  # fmt: skip
+        loop.record(
+            ids,
+            t1,
+            chain.states(ids),
+            f1,
+            chain.measured_forces(ids, f1),
+            contact=chain.contacts(ids),
+            x=x,
+            base_moment=base_moment(lay, chain.sensordata[ids]),
+            curvature=curvature(lay, chain.sensordata[ids]),
+        )
     return loop.results(describe)
 
 

@@ -58,8 +58,13 @@ CURVATURE: tuple[str, ...] = tuple(f"curvature-{j}" for j in range(1, CURVATURE_
 #: The sensor channels, in the order of a reading ``y``.
 CHANNELS: tuple[str, ...] = ("encoder", "chord", "base-moment", "touch", *CURVATURE)
 #: Each channel's unit.
-UNITS: dict[str, str] = {"encoder": "m", "chord": "rad", "base-moment": "N m", "touch": "N",
-                         **dict.fromkeys(CURVATURE, "1/m")}  # fmt: skip
+UNITS: dict[str, str] = {
+    "encoder": "m",
+    "chord": "rad",
+    "base-moment": "N m",
+    "touch": "N",
+    **dict.fromkeys(CURVATURE, "1/m"),
+}
 
 
 @dataclass(frozen=True)
@@ -89,10 +94,17 @@ class SensorModel:
         """Return this model, or raise `ConfigError` naming the bad value of channel ``name``."""
 
         def number(key: str, v: Any, lo_ok: bool) -> None:
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
-                    or (lo_ok is not None and (v < 0 or (v == 0 and not lo_ok))):  # fmt: skip
-                need = {True: "a finite number >= 0", False: "a finite number > 0",
-                        None: "a finite number"}[lo_ok]  # fmt: skip
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not math.isfinite(v)
+                or (lo_ok is not None and (v < 0 or (v == 0 and not lo_ok)))
+            ):
+                need = {
+                    True: "a finite number >= 0",
+                    False: "a finite number > 0",
+                    None: "a finite number",
+                }[lo_ok]
                 raise ConfigError(f"scenario.sensors.{name}.{key}={v!r}; expected {need}")
 
         number("std", self.std, True)

@@ -272,8 +272,9 @@ class ClosedLoop:
         self.moment = np.full(n, np.nan)  # the base moment of the current sample
         self.curv = np.full((n, CURVATURE_STATIONS), np.nan)  # and the curvature stations'
         # (the readings are kept only for a loop with channels)
-        self.readings = np.full((n, s if any(b is not None for b in self.banks) else 0,
-                                 len(CHANNELS)), np.nan)  # fmt: skip
+        self.readings = np.full(
+            (n, s if any(b is not None for b in self.banks) else 0, len(CHANNELS)), np.nan
+        )
         self.fresh = np.ones((n, len(CHANNELS)), dtype=bool)
         for c in self.controllers:
             c.reset()
@@ -309,8 +310,13 @@ class ClosedLoop:
             self.moment[i] = state.base_moment
         if state.curvature is not None:
             self.curv[i] = state.curvature
-        missing = [c for c, v in zip(("base-moment", *CURVATURE), (self.moment[i], *self.curv[i]),
-                                     strict=True) if np.isnan(v)]  # fmt: skip
+        missing = [
+            c
+            for c, v in zip(
+                ("base-moment", *CURVATURE), (self.moment[i], *self.curv[i]), strict=True
+            )
+            if np.isnan(v)
+        ]
         read = [c for c in missing if c in self.controllers[i].sensors]
         if read:
             raise ConfigError(
@@ -344,8 +350,9 @@ class ClosedLoop:
             f[j] = f[j] + float(self.rngs[i].normal(0.0, 1.0)) * self.scenarios[i].force_noise
         for j in self._sensed:  # the channels through their models (touch: the force read)
             i = int(ids[j])
-            y, self.fresh[i] = self.banks[i].read((z[j, 0], z[j, 1], self.moment[i], f[j],
-                                                    *self.curv[i]))  # fmt: skip
+            y, self.fresh[i] = self.banks[i].read(
+                (z[j, 0], z[j, 1], self.moment[i], f[j], *self.curv[i])
+            )
             self.readings[i, p] = y
             f[j] = y[3]
         self.fm[sel, p] = f
@@ -374,8 +381,15 @@ class ClosedLoop:
             self.step_time[rows, p] = (time.perf_counter() - t0) / max(pos.size, 1)
             if (rep := law.report()) is not None:  # an optimiser's rows: as `_call` records
                 for j, i in enumerate(rows.tolist()):
-                    self._note(i, p, float(rep.solve_time[j]), int(rep.iterations[j]),
-                               rep.status[j], rep.fallback[j], rep.plans[j])  # fmt: skip
+                    self._note(
+                        i,
+                        p,
+                        float(rep.solve_time[j]),
+                        int(rep.iterations[j]),
+                        rep.status[j],
+                        rep.fallback[j],
+                        rep.plans[j],
+                    )
         bad = []  # (rows called alone check their own input)
         if self._plan and not np.isfinite(u).all():
             bad = np.flatnonzero(~np.isfinite(u)).tolist()
@@ -415,8 +429,9 @@ class ClosedLoop:
         preview = sc.force.preview(t, sc.dt, c.preview_steps)
         if preview is not None:
             self._previews[i] = preview
-        obs = Observation(t=t, z=z, f_measured=f, f_preview=preview, x=self.now_x[i],
-                          **self._sensor_fields(i, k))  # fmt: skip
+        obs = Observation(
+            t=t, z=z, f_measured=f, f_preview=preview, x=self.now_x[i], **self._sensor_fields(i, k)
+        )
         t0 = time.perf_counter()
         try:
             uk, info = c(obs)
@@ -437,9 +452,15 @@ class ClosedLoop:
         return {"y": self.readings[i, k].copy(), "y_fresh": self.fresh[i].copy()}
 
     def _note(
-        self, i: int, k: int, solve_time: float, iterations: int, status: str, fallback: str,
+        self,
+        i: int,
+        k: int,
+        solve_time: float,
+        iterations: int,
+        status: str,
+        fallback: str,
         plan: np.ndarray | None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         # Episode i's controller report of period k (`info` reads it back).
         self.solve_time[i, k], self.iters[i, k] = solve_time, iterations
         self.status[i, k], self.fallback[i, k] = status, fallback

@@ -40,9 +40,16 @@ def iqm(x: np.ndarray, axis: int = -1) -> float | np.ndarray:
 def _ci(statistic: Callable, data: Sequence[np.ndarray], seed: int) -> list[float] | None:
     if min(len(d) for d in data) < 2:
         return None
-    res = stats.bootstrap(tuple(data), statistic, n_resamples=N_BOOT, confidence_level=0.95,
-                          method="percentile", vectorized=True, paired=False,
-                          random_state=np.random.default_rng(seed))  # fmt: skip
+    res = stats.bootstrap(
+        tuple(data),
+        statistic,
+        n_resamples=N_BOOT,
+        confidence_level=0.95,
+        method="percentile",
+        vectorized=True,
+        paired=False,
+        random_state=np.random.default_rng(seed),
+    )
     lo, hi = res.confidence_interval
     return [float(lo), float(hi)]
 
@@ -50,8 +57,12 @@ def _ci(statistic: Callable, data: Sequence[np.ndarray], seed: int) -> list[floa
 def summary(x: Sequence[float], seed: int = 0) -> dict[str, Any]:
     """Mean, median, IQM (each with a 95% bootstrap interval), std, min, max, n."""
     a = np.asarray(x, dtype=float)
-    out: dict[str, Any] = {"n": int(a.size), "std": float(a.std()), "min": float(a.min()),
-                           "max": float(a.max())}  # fmt: skip
+    out: dict[str, Any] = {
+        "n": int(a.size),
+        "std": float(a.std()),
+        "min": float(a.min()),
+        "max": float(a.max()),
+    }
     for name, fn in (("mean", np.mean), ("median", np.median), ("iqm", iqm)):
         out[name] = float(fn(a))
         out[f"{name}_ci95"] = _ci(lambda s, axis=-1, fn=fn: fn(s, axis=axis), (a,), seed)

@@ -50,8 +50,11 @@ __all__ = [
 
 RANGES = {"slope": (0.0, 4.0), "jump": (0.0, 20.0), "noise": (0.0, 0.05), "delay": (0, 6)}
 #: The constant-force scan: every 0.25 N from 0.5 to 5 N, and every 0.02 N over 2.3-2.6 N.
-CONSTANT_FORCES = tuple(sorted({float(round(v, 4)) for v in
-                                [*np.arange(0.5, 5.0001, 0.25), *np.arange(2.3, 2.6001, 0.02)]}))  # fmt: skip
+CONSTANT_FORCES = tuple(
+    sorted(
+        {float(round(v, 4)) for v in [*np.arange(0.5, 5.0001, 0.25), *np.arange(2.3, 2.6001, 0.02)]}
+    )
+)
 _SCAN_THETA0, _SCAN_T = 0.2, 10.0  # the scan's initial chord angle (rad) and run length (s)
 #: How far each range may grow, and why there: (bound, reason).
 BOUNDS = {
@@ -134,8 +137,14 @@ class _Search:
 _UNITS = {"slope": "N/s", "jump": "N", "noise": "rad (theta std)", "delay": "control periods"}
 
 
-def _searches(controller: str, iterations: int, theta0: float, noise_seed: int | None, seed: int,
-              duration: float | None = None):  # fmt: skip
+def _searches(
+    controller: str,
+    iterations: int,
+    theta0: float,
+    noise_seed: int | None,
+    seed: int,
+    duration: float | None = None,
+):
     """The four searches of one envelope (one controller, one initial deflection).
 
     ``duration``: every search's run length (s); None: 10 s (the jump search 6 s, the
@@ -154,15 +163,35 @@ def _searches(controller: str, iterations: int, theta0: float, noise_seed: int |
         return _largest_search(*RANGES[col], iterations, BOUNDS[col])
 
     return [
-        _Search(controller, "slope", seed, bisect("slope"),
-                lambda a: r(base, force=LinearForce(a=a, b=1.0))),
-        _Search(controller, "jump", seed, bisect("jump"),
-                lambda j: r(jump_sc, force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 1.0 + j)))),
-        _Search(controller, "noise", seed, bisect("noise"),
-                lambda s: r(runout, sensor_noise=(0.0, s, 0.0, 10.0 * s))),
-        _Search(controller, "delay", seed, _delay_search(RANGES["delay"][0], BOUNDS["delay"][0]),
-                lambda d: r(runout, input_delay=d)),
-    ]  # fmt: skip
+        _Search(
+            controller,
+            "slope",
+            seed,
+            bisect("slope"),
+            lambda a: r(base, force=LinearForce(a=a, b=1.0)),
+        ),
+        _Search(
+            controller,
+            "jump",
+            seed,
+            bisect("jump"),
+            lambda j: r(jump_sc, force=RunoutForce(times=(0.0, 2.0), levels=(1.0, 1.0 + j))),
+        ),
+        _Search(
+            controller,
+            "noise",
+            seed,
+            bisect("noise"),
+            lambda s: r(runout, sensor_noise=(0.0, s, 0.0, 10.0 * s)),
+        ),
+        _Search(
+            controller,
+            "delay",
+            seed,
+            _delay_search(RANGES["delay"][0], BOUNDS["delay"][0]),
+            lambda d: r(runout, input_delay=d),
+        ),
+    ]
 
 
 def _drive(
@@ -243,8 +272,11 @@ def _aggregate(cells: list[dict[str, Any]], seed: int) -> dict[str, Any]:
 
     vals = [c["value"] for c in cells]
     known = [float(v) for v in vals if v is not None]
-    out = {"unit": cells[0]["unit"], "per_seed": vals,
-           "note": "; ".join(sorted({c["note"] for c in cells if c["note"]}))}  # fmt: skip
+    out = {
+        "unit": cells[0]["unit"],
+        "per_seed": vals,
+        "note": "; ".join(sorted({c["note"] for c in cells if c["note"]})),
+    }
     if len(known) < len(vals):  # some searches failed at the bottom: the median is not a limit
         out.update(value=None if len(known) * 2 < len(vals) else float(np.median(known)), ci95=None)
         out["note"] = (
@@ -275,9 +307,12 @@ def envelope_markdown(results: dict[str, dict[str, Any]], title: str) -> str:
             return f"none of {len(e['forces'])}"
         return f"{len(bad)} of {len(e['forces'])}: " + ", ".join(f"{f:g}" for f in bad)
 
-    lines = [f"### Stability envelopes: {title}", "",
-             "| controller | force slope (N/s) | runout jump (N) | theta noise std (rad) | input delay (periods) | unstable at constant f (N) |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"### Stability envelopes: {title}",
+        "",
+        "| controller | force slope (N/s) | runout jump (N) | theta noise std (rad) | input delay (periods) | unstable at constant f (N) |",
+        "|---|---|---|---|---|---|",
+    ]
     for name, env in results.items():
         lines.append(
             f"| {name} | {cell(env['slope'])} | {cell(env['jump'])} | {cell(env['noise'])} | "
@@ -297,25 +332,46 @@ def constant_force_scan(
     ``runs``: ``trials -> stable?`` (`stable_runs`: one at a time or one batch);
     stable is `compute_metrics`'s (``|theta| <= 0.05`` rad over the last second).
     """
-    base = dataclasses.replace(get_scenario("linear"), name="constant", duration=duration,
-                               initial_state=(0.0, _SCAN_THETA0, 0.0, 0.0))  # fmt: skip
-    scan = [(c, dataclasses.replace(base, force=ConstantForce(value=float(f))))
-            for c in controllers for f in forces]  # fmt: skip
+    base = dataclasses.replace(
+        get_scenario("linear"),
+        name="constant",
+        duration=duration,
+        initial_state=(0.0, _SCAN_THETA0, 0.0, 0.0),
+    )
+    scan = [
+        (c, dataclasses.replace(base, force=ConstantForce(value=float(f))))
+        for c in controllers
+        for f in forces
+    ]
     oks = runs(scan)
     out = {}
     for c in controllers:
-        bad = [float(sc.force.value) for (name, sc), ok in zip(scan, oks, strict=True)
-               if name == c and not ok]  # fmt: skip
-        out[c] = {"unstable": bad, "forces": [float(f) for f in forces], "unit": "N",
-                  "theta0": _SCAN_THETA0, "duration": duration}  # fmt: skip
+        bad = [
+            float(sc.force.value)
+            for (name, sc), ok in zip(scan, oks, strict=True)
+            if name == c and not ok
+        ]
+        out[c] = {
+            "unstable": bad,
+            "forces": [float(f) for f in forces],
+            "unit": "N",
+            "theta0": _SCAN_THETA0,
+            "duration": duration,
+        }
     return out
 
 
-def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], iterations: int = 8,
-                  progress: Callable[[str], None] | None = None,
-                  design: Any = None, seeds: int = 0, chain: Any = None,
-                  constant_forces: Sequence[float] = CONSTANT_FORCES,
-                  duration: float | None = None) -> dict[str, dict[str, Any]]:  # fmt: skip
+def run_envelopes(
+    controllers: Sequence[str],
+    make_plant: Callable[[], Any],
+    iterations: int = 8,
+    progress: Callable[[str], None] | None = None,
+    design: Any = None,
+    seeds: int = 0,
+    chain: Any = None,
+    constant_forces: Sequence[float] = CONSTANT_FORCES,
+    duration: float | None = None,
+) -> dict[str, dict[str, Any]]:
     """Envelopes of every controller, all their searches advanced in lockstep.
 
     ``duration``: every run's length (s); None: each search's own (10 s, 6 s, the runout
@@ -332,8 +388,12 @@ def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], ite
         for r in range(seeds):
             th0 = float(rng.uniform(0.05, 0.2)) * (1.0 if rng.random() < 0.5 else -1.0)
             starts.append((th0, r + 1))
-    searches = [s for c in controllers for k, (th0, ns) in enumerate(starts)
-                for s in _searches(c, iterations, th0, ns, k, duration)]  # fmt: skip
+    searches = [
+        s
+        for c in controllers
+        for k, (th0, ns) in enumerate(starts)
+        for s in _searches(c, iterations, th0, ns, k, duration)
+    ]
     runs = stable_runs(make_plant, design, chain)
     found = _drive(searches, runs, progress)
     cells: dict[str, dict[str, list[dict[str, Any]]]] = {c: {} for c in controllers}
@@ -343,8 +403,9 @@ def run_envelopes(controllers: Sequence[str], make_plant: Callable[[], Any], ite
     if not seeds:
         out = {c: {col: v[0] for col, v in cols.items()} for c, cols in cells.items()}
     else:
-        out = {c: {col: _aggregate(v, seeds) for col, v in cols.items()}
-               for c, cols in cells.items()}  # fmt: skip
+        out = {
+            c: {col: _aggregate(v, seeds) for col, v in cols.items()} for c, cols in cells.items()
+        }
     if constant_forces:
         if progress:
             progress(f"constant forces: {len(constant_forces)} per controller")
@@ -383,9 +444,16 @@ def plant_envelopes(
         title += f", designed on the {design.kind} model"
     chain = settings if plant == "mujoco" and batch else None
     return title, run_envelopes(
-        controllers, lambda: make_plant(plant, settings), iterations, progress, design, seeds,
-        chain, constant_forces, duration,
-    )  # fmt: skip
+        controllers,
+        lambda: make_plant(plant, settings),
+        iterations,
+        progress,
+        design,
+        seeds,
+        chain,
+        constant_forces,
+        duration,
+    )
 
 
 def check_envelopes(

@@ -160,9 +160,10 @@ def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict
         for k, s, name in zip(ks, seeds, names, strict=True):
             env.task.random.seed(s)
             trs.append(run_episode(plant, make_one(k), name)[1])
-    return controller, [(k, episode_return(tr), compute_metrics(tr), timings(tr),
-                         tr.plant.get("parameters"))
-                        for k, tr in zip(ks, trs, strict=True)]  # fmt: skip
+    return controller, [
+        (k, episode_return(tr), compute_metrics(tr), timings(tr), tr.plant.get("parameters"))
+        for k, tr in zip(ks, trs, strict=True)
+    ]
 
 
 def evaluate(
@@ -194,9 +195,19 @@ def evaluate(
     statistics, per-episode metrics) and the wall-clock timings kept apart.
     """
     cb = (lambda _name, k, r: progress(k, r)) if progress else None
-    per, times = _evaluate_all(domain, task, [controller], episodes=episodes, seed=seed,
-                               task_kwargs=task_kwargs, progress=cb, design=design,
-                               workers=workers, scheduler=scheduler, batch=batch)  # fmt: skip
+    per, times = _evaluate_all(
+        domain,
+        task,
+        [controller],
+        episodes=episodes,
+        seed=seed,
+        task_kwargs=task_kwargs,
+        progress=cb,
+        design=design,
+        workers=workers,
+        scheduler=scheduler,
+        batch=batch,
+    )
     return per[controller], times[controller]
 
 
@@ -231,17 +242,29 @@ def _evaluate_all(
     chunks = max(1, min(episodes, 2 * max(workers, 1) if scheduler is None else 4 * 8))
     parts = [[int(k) for k in part] for part in np.array_split(np.arange(episodes), chunks)]
     dfile = None if design is None else design.source
-    jobs = [{"domain": domain, "task": task, "controller": name, "seed": seed,
-             "task_kwargs": kwargs, "design": None if name == "random" else design,
-             "ks": part, "batch": batch,
-             # A single process lets the batch use every CPU; a pool's worker one each.
-             "nthread": 0 if workers <= 1 and scheduler is None else 1}
-            for name in controllers for part in parts if part]  # fmt: skip
+    jobs = [
+        {
+            "domain": domain,
+            "task": task,
+            "controller": name,
+            "seed": seed,
+            "task_kwargs": kwargs,
+            "design": None if name == "random" else design,
+            "ks": part,
+            "batch": batch,
+            # A single process lets the batch use every CPU; a pool's worker one each.
+            "nthread": 0 if workers <= 1 and scheduler is None else 1,
+        }
+        for name in controllers
+        for part in parts
+        if part
+    ]
     done: dict[str, dict[int, tuple[float, dict, dict]]] = {name: {} for name in controllers}
     # The task loaded (imports, compiled observer) before a pool forks: workers inherit it.
     warm = (lambda: _plant(jobs[0])) if jobs else None
-    for _, (name, rows) in fan_out(_run_episodes, jobs, workers=workers, scheduler=scheduler,
-                                   before_fork=warm):  # fmt: skip
+    for _, (name, rows) in fan_out(
+        _run_episodes, jobs, workers=workers, scheduler=scheduler, before_fork=warm
+    ):
         for k, ret, metrics, times, params in rows:
             done[name][k] = (ret, metrics, times, params)
             if progress:
@@ -262,9 +285,11 @@ def _evaluate_all(
             # ended early, by collapse or lost contact, is counted in "ended_early").
             "iae": summary([e[1]["iae"] for e in ep], seed=seed),
             "ended_early": sum(not e[1]["completed"] for e in ep),
-            "per_episode": [{"return": e[0], "metrics": e[1],
-                             **({"parameters": e[3]} if e[3] else {})} for e in ep],
-        }  # fmt: skip
+            "per_episode": [
+                {"return": e[0], "metrics": e[1], **({"parameters": e[3]} if e[3] else {})}
+                for e in ep
+            ],
+        }
         timing[name] = {"per_episode": [e[2] for e in ep]}
     return per, timing
 
@@ -281,8 +306,14 @@ def episode_rows(results: Mapping[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for name, rec in results["controllers"].items():
         for k, ep in enumerate(rec["per_episode"]):
-            rows.append({"controller": name, "episode": k,
-                         "task_seed": episode_seed(results["seed"], k), **ep})  # fmt: skip
+            rows.append(
+                {
+                    "controller": name,
+                    "episode": k,
+                    "task_seed": episode_seed(results["seed"], k),
+                    **ep,
+                }
+            )
     return rows
 
 
@@ -341,14 +372,33 @@ def evaluate_many(
 
     controllers = _register_own(controllers)
 
-    per, times = _evaluate_all(domain, task, controllers, episodes=episodes, seed=seed,
-                               task_kwargs=task_kwargs, progress=progress, design=design,
-                               workers=workers, scheduler=scheduler, batch=batch)  # fmt: skip
+    per, times = _evaluate_all(
+        domain,
+        task,
+        controllers,
+        episodes=episodes,
+        seed=seed,
+        task_kwargs=task_kwargs,
+        progress=progress,
+        design=design,
+        workers=workers,
+        scheduler=scheduler,
+        batch=batch,
+    )
     rets = {n: [e["return"] for e in r["per_episode"]] for n, r in per.items()}
-    poi = {f"{a} > {b}": probability_of_improvement(rets[a], rets[b], seed=seed)
-           for a in controllers for b in controllers if a != b}  # fmt: skip
-    results = {"task": f"{domain}/{task}", "episodes": episodes, "seed": seed,
-               "controllers": per, "probability_of_improvement": poi}  # fmt: skip
+    poi = {
+        f"{a} > {b}": probability_of_improvement(rets[a], rets[b], seed=seed)
+        for a in controllers
+        for b in controllers
+        if a != b
+    }
+    results = {
+        "task": f"{domain}/{task}",
+        "episodes": episodes,
+        "seed": seed,
+        "controllers": per,
+        "probability_of_improvement": poi,
+    }
     return results, times
 
 
@@ -424,8 +474,14 @@ class EvaluationRequest:
             from vaisdc_mj.studies.fanout import check_scheduler
 
             check_scheduler(self.scheduler)
-        check_controllers(domain, task, self.controllers, task_kwargs=self.task_kwargs,
-                          seed=self.seed, design=self.design)  # fmt: skip
+        check_controllers(
+            domain,
+            task,
+            self.controllers,
+            task_kwargs=self.task_kwargs,
+            seed=self.seed,
+            design=self.design,
+        )
 
     def chain(self) -> Any:
         """The `ChainSettings` the task builds (for provenance's chain record)."""
@@ -437,13 +493,22 @@ class EvaluationRequest:
 
     def config(self) -> dict[str, Any]:
         """What provenance records of the request."""
-        return {"task": self.task, "controllers": list(self.controllers),
-                "episodes": self.episodes, "task_kwargs": self.task_kwargs}  # fmt: skip
+        return {
+            "task": self.task,
+            "controllers": list(self.controllers),
+            "episodes": self.episodes,
+            "task_kwargs": self.task_kwargs,
+        }
 
 
 #: What `run_evaluation` writes (an earlier run's are removed first).
-EVALUATION_FILES = ("evaluation.json", "timings.json", "performance_profile.png", "episodes.csv",
-                    "episodes.parquet")  # fmt: skip
+EVALUATION_FILES = (
+    "evaluation.json",
+    "timings.json",
+    "performance_profile.png",
+    "episodes.csv",
+    "episodes.parquet",
+)
 
 
 def run_evaluation(
@@ -458,10 +523,19 @@ def run_evaluation(
     from vaisdc_mj.model.provenance import environment, write_json, write_table
 
     domain, task = split_task(req.task)
-    res, times = evaluate_many(domain, task, req.controllers, episodes=req.episodes,
-                               seed=req.seed, task_kwargs=req.task_kwargs, progress=progress,
-                               design=req.design, workers=req.workers, scheduler=req.scheduler,
-                               batch=req.batch)  # fmt: skip
+    res, times = evaluate_many(
+        domain,
+        task,
+        req.controllers,
+        episodes=req.episodes,
+        seed=req.seed,
+        task_kwargs=req.task_kwargs,
+        progress=progress,
+        design=req.design,
+        workers=req.workers,
+        scheduler=req.scheduler,
+        batch=req.batch,
+    )
     res.update(environment())
     write_json(out / "evaluation.json", res)
     write_json(out / "timings.json", times)

@@ -309,9 +309,11 @@ def compare_summary(metrics: Mapping[str, Any]) -> str:
         lost = m.get("contact_lost_at")
         contact = "n/a" if kept is None else ("kept" if kept else f"lost at {lost:.3g}s")
         settle = "never" if st is None else f"{st:.2f}s"
-        lines.append(f"{name:16s} settling={settle:>8s} IAE={m['iae']:.4f} "
-                     f"energy={m['energy']:.1f} stable={m['stable']} contact={contact} "
-                     f"qp_failures={m['qp_failures']} ({m['termination']})")  # fmt: skip
+        lines.append(
+            f"{name:16s} settling={settle:>8s} IAE={m['iae']:.4f} "
+            f"energy={m['energy']:.1f} stable={m['stable']} contact={contact} "
+            f"qp_failures={m['qp_failures']} ({m['termination']})"
+        )
     return "\n".join(lines)
 
 

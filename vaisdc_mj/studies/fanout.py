@@ -144,9 +144,11 @@ def _pool(fn, jobs, workers, retries, before_fork):
         done: set[int] = set()
         try:
             with ProcessPoolExecutor(
-                max_workers=min(workers, len(pending)), mp_context=ctx,
-                initializer=die_with_parent, initargs=(os.getpid(),),
-            ) as pool:  # fmt: skip
+                max_workers=min(workers, len(pending)),
+                mp_context=ctx,
+                initializer=die_with_parent,
+                initargs=(os.getpid(),),
+            ) as pool:
                 futures = {pool.submit(fn, j): (i, j) for i, j in pending}
                 try:
                     for f in as_completed(futures):

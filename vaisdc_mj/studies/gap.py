@@ -86,8 +86,12 @@ def gap_runs(
     for c, n, tissue, base, kb, kt, mu in itertools.product(
         controllers, segments, tissues, bases, base_stiffness, tissue_stiffness, friction
     ):
-        table: dict[str, Any] = {"kind": plant, "segments": int(n), "tissue": str(tissue),
-                                 "base": str(base)}  # fmt: skip
+        table: dict[str, Any] = {
+            "kind": plant,
+            "segments": int(n),
+            "tissue": str(tissue),
+            "base": str(base),
+        }
         if kb is not None:
             table["base_stiffness"] = float(kb)
         if kt is not None:
@@ -172,8 +176,9 @@ def gap_study(
     """
     out.mkdir(parents=True, exist_ok=True)
     db = out / "gap.sqlite"
-    run_sweep(runs, db, name="gap", workers=workers, progress=progress,
-              allow_env_change=allow_env_change)  # fmt: skip
+    run_sweep(
+        runs, db, name="gap", workers=workers, progress=progress, allow_env_change=allow_env_change
+    )
     by_hash = {r["hash"]: r for r in read_results(db)}
     rows = [by_hash[config_hash(c)] for c in runs]
     from vaisdc_mj.model.provenance import write_table
@@ -193,8 +198,11 @@ def _figures(rows: list[dict[str, Any]], out: Path, title: str) -> None:
     done = [r for r in rows if r["status"] == "done"]
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     for c in sorted({r["config"]["controller"] for r in done}):
-        pts = sorted((r["config"]["plant"]["segments"], r["metrics"]["gap"]["theta_rms"]) for r in done
-                     if r["config"]["controller"] == c)  # fmt: skip
+        pts = sorted(
+            (r["config"]["plant"]["segments"], r["metrics"]["gap"]["theta_rms"])
+            for r in done
+            if r["config"]["controller"] == c
+        )
         ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=c)
     ax.set(
         xlabel="segments N",
@@ -263,8 +271,13 @@ def close_runs(
             if memo not in _IDENTIFIED:
                 if progress:  # (the label names a base other than clamped)
                     progress(f"identifying {variant_label(cfg)}")
-                meta = {"plant": plant, "plant_hash": config_hash(plant), "seed": s.seed,
-                        "versions": versions(), "code": code_revision()}  # fmt: skip
+                meta = {
+                    "plant": plant,
+                    "plant_hash": config_hash(plant),
+                    "seed": s.seed,
+                    "versions": versions(),
+                    "code": code_revision(),
+                }
                 make = lambda settings=settings: make_plant("mujoco", settings)  # noqa: E731
                 if str(order) == "4":
                     _IDENTIFIED[memo] = identify(make, s, meta)
@@ -323,15 +336,24 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
         if key not in files:
             settings = table_settings(plant, "mujoco")
             chain = stable_chain(settings)
-            meta = {"plant": plant, "plant_hash": config_hash(plant), "force_range": [lo, hi],
-                    "versions": versions(), "code": code_revision()}  # fmt: skip
+            meta = {
+                "plant": plant,
+                "plant_hash": config_hash(plant),
+                "force_range": [lo, hi],
+                "versions": versions(),
+                "code": code_revision(),
+            }
             model = full_state_model(chain, force_grid(chain, lo, hi, ORACLE_NODES)[0], 0.02, meta)
             path = out / "oracles" / f"{key[0]}-{config_hash([lo, hi])[:8]}.json"
             path.parent.mkdir(parents=True, exist_ok=True)
             save_design_model(model, path)
             files[key] = str(path)
-        new = {**cfg, "controller": "lqr", "design": {"kind": "full-state", "file": files[key]},
-               "gap": False}  # fmt: skip
+        new = {
+            **cfg,
+            "controller": "lqr",
+            "design": {"kind": "full-state", "file": files[key]},
+            "gap": False,
+        }
         build_run(new)
         oracles.append(new)
     return oracles
@@ -397,25 +419,37 @@ def closure_rows(
         for design, row in (("paper", pr), ("identified", cr)):
             m = row["metrics"]["plant"]
             d = m["iae"] - ref
-            out.append({
-                "controller": cfg["controller"], "variant": variant, "design": design,
-                "iae_paper_plant": ref, "iae_mujoco": m["iae"], "energy_mujoco": m["energy"],
-                # J, the cost the LQR and the MPC minimise (the paper's weights): the metric
-                # the oracle is optimal in (for its linear model), beside the IAE.
-                "cost_paper_plant": pr["metrics"]["paper"]["cost"], "cost_mujoco": m["cost"],
-                "settling_paper_plant": pr["metrics"]["paper"]["settling_time"],
-                "settling_mujoco": m["settling_time"],
-                "contact_fraction": m.get("contact_fraction"), "contact_kept": m.get("contact_kept"),
-                "stable": m["stable"],
-                # No gap to close (within 5% of the promised IAE): no fraction either.
-                "gap_closed": None if design == "paper" or abs(d_pd) <= 0.05 * ref else 1.0 - d / d_pd,
-                "oracle": oracle,
-                "remaining_against_oracle": None if design == "paper" else
-                    _remaining(m["iae"], iae_or, pr["metrics"]["plant"]["iae"]),
-                "remaining_against_oracle_cost": None if design == "paper" else
-                    _remaining(m["cost"], cost_or, pr["metrics"]["plant"]["cost"]),
-                **_stability(row),
-            })  # fmt: skip
+            out.append(
+                {
+                    "controller": cfg["controller"],
+                    "variant": variant,
+                    "design": design,
+                    "iae_paper_plant": ref,
+                    "iae_mujoco": m["iae"],
+                    "energy_mujoco": m["energy"],
+                    # J, the cost the LQR and the MPC minimise (the paper's weights): the metric
+                    # the oracle is optimal in (for its linear model), beside the IAE.
+                    "cost_paper_plant": pr["metrics"]["paper"]["cost"],
+                    "cost_mujoco": m["cost"],
+                    "settling_paper_plant": pr["metrics"]["paper"]["settling_time"],
+                    "settling_mujoco": m["settling_time"],
+                    "contact_fraction": m.get("contact_fraction"),
+                    "contact_kept": m.get("contact_kept"),
+                    "stable": m["stable"],
+                    # No gap to close (within 5% of the promised IAE): no fraction either.
+                    "gap_closed": None
+                    if design == "paper" or abs(d_pd) <= 0.05 * ref
+                    else 1.0 - d / d_pd,
+                    "oracle": oracle,
+                    "remaining_against_oracle": None
+                    if design == "paper"
+                    else _remaining(m["iae"], iae_or, pr["metrics"]["plant"]["iae"]),
+                    "remaining_against_oracle_cost": None
+                    if design == "paper"
+                    else _remaining(m["cost"], cost_or, pr["metrics"]["plant"]["cost"]),
+                    **_stability(row),
+                }
+            )
             if bounds is not None:
                 _with_bound(out[-1], bounds[group_key(cfg)])
     return out
@@ -436,11 +470,17 @@ def _oracle(row: dict[str, Any] | None) -> dict[str, Any] | None:
     if row["status"] != "done":
         return {"error": row["error"], "iae": None}
     m = row["metrics"]["plant"]
-    return {"iae": m["iae"], "cost": m["cost"], "settling_time": m["settling_time"],
-            "stable": m["stable"], "energy": m["energy"], "contact_kept": m.get("contact_kept"),
-            "contact_fraction": m.get("contact_fraction"),
-            "design_file": row["config"]["design"]["file"],
-            **_stability(row)}  # fmt: skip
+    return {
+        "iae": m["iae"],
+        "cost": m["cost"],
+        "settling_time": m["settling_time"],
+        "stable": m["stable"],
+        "energy": m["energy"],
+        "contact_kept": m.get("contact_kept"),
+        "contact_fraction": m.get("contact_fraction"),
+        "design_file": row["config"]["design"]["file"],
+        **_stability(row),
+    }
 
 
 def _stability_cell(r: dict[str, Any]) -> str:
@@ -463,9 +503,12 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
     def num(v, fmt):
         return "n/a" if v is None else format(v, fmt)
 
-    lines = [f"### Closing the gap: {title}", "",
-             "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | J paper plant | J MuJoCo | J oracle | remaining against the oracle, J | contact | stable | max closed-loop \\|eig\\| over f | linear loop over f |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"### Closing the gap: {title}",
+        "",
+        "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | J paper plant | J MuJoCo | J oracle | remaining against the oracle, J | contact | stable | max closed-loop \\|eig\\| over f | linear loop over f |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         v = r["variant"]
         if "error" in r:
@@ -479,15 +522,20 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
             if r["contact_kept"] is None
             else ("kept" if r["contact_kept"] else f"{r['contact_fraction']:.0%}")
         )
-        closed = (f"{r['gap_closed']:.1%}" if r["gap_closed"] is not None
-                  else ("" if r["design"] == "paper" else "no gap"))  # fmt: skip
+        closed = (
+            f"{r['gap_closed']:.1%}"
+            if r["gap_closed"] is not None
+            else ("" if r["design"] == "paper" else "no gap")
+        )
         o = r.get("oracle") or {}
         rem = r.get("remaining_against_oracle")
         rem_cell = "" if r["design"] == "paper" else num(rem, ".1%")
         rem_j = r.get("remaining_against_oracle_cost")
         rem_j_cell = "" if r["design"] == "paper" else num(rem_j, ".1%")
-        costs = (f"{num(r.get('cost_paper_plant'), '.4g')} | {num(r.get('cost_mujoco'), '.4g')} | "
-                 f"{num(o.get('cost'), '.4g')} | {rem_j_cell}")  # fmt: skip
+        costs = (
+            f"{num(r.get('cost_paper_plant'), '.4g')} | {num(r.get('cost_mujoco'), '.4g')} | "
+            f"{num(o.get('cost'), '.4g')} | {rem_j_cell}"
+        )
         settle = (
             f"{num(r.get('settling_paper_plant'), '.3g')} / {num(r.get('settling_mujoco'), '.3g')}"
         )
@@ -525,13 +573,17 @@ def _shares(rows: list[dict[str, Any]]) -> list[str]:
         out.append(f"- {what}: " + "; ".join(_split(r, o)) + ".")
     if not out:
         return []
-    return ["", "The oracle: LQR with the same weights on the plant's own full linearisation "
-            "(every joint's position and velocity, seen noise-free), scheduled on the measured "
-            "force. It minimises J (the cost in the table, the paper's weights) for that linear "
-            "model with the full state and each force held constant; it bounds neither the IAE "
-            "nor J on the nonlinear plant under force steps it does not know, so a redesigned "
-            "row may beat it. What is left of each redesigned row against the paper plant:",
-            "", *out]  # fmt: skip
+    return [
+        "",
+        "The oracle: LQR with the same weights on the plant's own full linearisation "
+        "(every joint's position and velocity, seen noise-free), scheduled on the measured "
+        "force. It minimises J (the cost in the table, the paper's weights) for that linear "
+        "model with the full state and each force held constant; it bounds neither the IAE "
+        "nor J on the nonlinear plant under force steps it does not know, so a redesigned "
+        "row may beat it. What is left of each redesigned row against the paper plant:",
+        "",
+        *out,
+    ]
 
 
 def _split(r: dict[str, Any], o: dict[str, Any]) -> list[str]:
@@ -593,19 +645,27 @@ def close_study(
     # Every run's closed loop over its scenario's forces, computed where it runs (the
     # grids built here first, for the sweep's forked workers to inherit).
     runs = [{**c, "stability": list(_force_range(c))} for c in runs]
-    for plant, band in {(config_hash(c["plant"]), tuple(c["stability"])): (c["plant"], c["stability"])
-                        for c in runs}.values():  # fmt: skip
+    for plant, band in {
+        (config_hash(c["plant"]), tuple(c["stability"])): (c["plant"], c["stability"]) for c in runs
+    }.values():
         prepare(table_settings(plant, "mujoco"), *band)
-    md = gap_study(runs, out, title, workers=workers, progress=step,
-                   allow_env_change=allow_env_change)  # fmt: skip
+    md = gap_study(
+        runs, out, title, workers=workers, progress=step, allow_env_change=allow_env_change
+    )
     closed = close_runs(runs, out, identify_settings, progress, order)
     if progress:
         progress("the oracles: LQR on each variant's full linearisation")
     oracles = oracle_runs(runs, out)
     unique = list({config_hash(c): c for c in oracles}.values())  # (one per variant and scenario)
     db = out / "gap.sqlite"
-    run_sweep(closed + unique, db, name="gap-closed", workers=workers, progress=step,
-              allow_env_change=allow_env_change)  # fmt: skip
+    run_sweep(
+        closed + unique,
+        db,
+        name="gap-closed",
+        workers=workers,
+        progress=step,
+        allow_env_change=allow_env_change,
+    )
     by_hash = {r["hash"]: r for r in read_results(db)}
     bounds = None
     if bound:
@@ -651,8 +711,14 @@ def close_study(
         if progress:
             progress("the transfer matrix: each plant's redesign on every plant")
         designs = [{k: v for k, v in c.items() if k != "stability"} for c in closed]
-        tmd, _ = transfer_study(designs, out, variant_label, workers=workers, step=step,
-                                allow_env_change=allow_env_change)  # fmt: skip
+        tmd, _ = transfer_study(
+            designs,
+            out,
+            variant_label,
+            workers=workers,
+            step=step,
+            allow_env_change=allow_env_change,
+        )
         with md.open("a") as fh:
             fh.write("\n" + tmd.read_text())
     return md, rows
@@ -758,12 +824,20 @@ def gap_request(
                 f"drop {', '.join(others)} from --controllers"
             )
     runs = gap_runs(
-        scenario, names, parse_values(segments, int, "segments"), design_file=design_file,
-        plant=plant, bases=bases, base_stiffness=parse_values(stiffness, float, "stiffness"),
+        scenario,
+        names,
+        parse_values(segments, int, "segments"),
+        design_file=design_file,
+        plant=plant,
+        bases=bases,
+        base_stiffness=parse_values(stiffness, float, "stiffness"),
         tissue_stiffness=parse_values(tissue_stiffness, float, "tissue-stiffness"),
-        friction=parse_values(friction, float, "friction"), tissues=tissues, seed=seed,
-        model=model, duration=duration,
-    )  # fmt: skip
+        friction=parse_values(friction, float, "friction"),
+        tissues=tissues,
+        seed=seed,
+        model=model,
+        duration=duration,
+    )
     if transfer:
         from vaisdc_mj.studies.transfer import check_transfer
 
@@ -797,5 +871,6 @@ def run_gap(
             preview=req.preview,
         )
         return path
-    return gap_study(req.runs, out, req.title, workers=workers, progress=step,
-                     allow_env_change=allow_env_change)  # fmt: skip
+    return gap_study(
+        req.runs, out, req.title, workers=workers, progress=step, allow_env_change=allow_env_change
+    )

@@ -71,8 +71,9 @@ def identify_request(
         if order != "4":
             raise ConfigError(f"--vertices makes a set of 4-state models; got --order {order}")
         members = vertex_settings(settings, parse_vertices(vertices))
-    return IdentifyRequest(plant_kind, settings, dict(plant_config), identify_settings,
-                           checked, members, grid)  # fmt: skip
+    return IdentifyRequest(
+        plant_kind, settings, dict(plant_config), identify_settings, checked, members, grid
+    )
 
 
 def run_identify(
@@ -86,8 +87,13 @@ def run_identify(
 
     say = progress or (lambda _m: None)
     cfg = req.plant_config
-    meta = {"plant": cfg, "plant_hash": config_hash(cfg), "seed": req.identify.seed,
-            "versions": versions(), "code": code_revision()}  # fmt: skip
+    meta = {
+        "plant": cfg,
+        "plant_hash": config_hash(cfg),
+        "seed": req.identify.seed,
+        "versions": versions(),
+        "code": code_revision(),
+    }
     text: list[str] = []
 
     def build() -> Any:
@@ -155,12 +161,16 @@ def _margin_and_fit(model: Any, grid: int, out: Path) -> list[str]:
         fine = model_band(model, grid)
         write_json(out / "band.json", fine)
         least = fine["least"]
-        lines.append(f"controllability margin (PBH) over {len(fine['forces'])} forces: least "
-                     f"{least['margin']:.3g} at {least['force']:.4g} N, "
-                     f"{least['below_largest']:.3g}x below the largest")  # fmt: skip
+        lines.append(
+            f"controllability margin (PBH) over {len(fine['forces'])} forces: least "
+            f"{least['margin']:.3g} at {least['force']:.4g} N, "
+            f"{least['below_largest']:.3g}x below the largest"
+        )
     for fit in model.meta.get("fit", []):
         res = max(fit["holdout_normalised_residual"].values())
         poles = ", ".join(f"{a:+.3g}{b:+.3g}j" for a, b in fit["poles"][:2])
-        lines.append(f"f = {fit['force']:g} N: holdout residual {res:.2e}, poles {poles}, "
-                     f"f_eff {fit['f_eff']:+.3g} N")  # fmt: skip
+        lines.append(
+            f"f = {fit['force']:g} N: holdout residual {res:.2e}, poles {poles}, "
+            f"f_eff {fit['f_eff']:+.3g} N"
+        )
     return lines

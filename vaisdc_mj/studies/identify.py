@@ -101,8 +101,13 @@ class IdentifySettings:
 def _bursts(plant: Plant, f: float, s: IdentifySettings, rng: np.random.Generator):
     for _ in range(s.bursts):
         th0 = float(rng.uniform(-s.theta0, s.theta0))
-        sc = Scenario(name="identify", force=ConstantForce(value=f), initial_state=(0.0, th0, 0.0, 0.0),
-                      duration=s.burst_steps * s.dt, dt=s.dt)  # fmt: skip
+        sc = Scenario(
+            name="identify",
+            force=ConstantForce(value=f),
+            initial_state=(0.0, th0, 0.0, 0.0),
+            duration=s.burst_steps * s.dt,
+            dt=s.dt,
+        )
         state = plant.reset(sc)
         Z, U, M = [state.z], [], [_moment(state)]
         u = float(rng.choice((-1.0, 1.0))) * s.amplitude
@@ -120,8 +125,10 @@ def _split(plant: Plant, f: float, s: IdentifySettings, rng: np.random.Generator
     # The bursts at force f, one in five held out: (train, test).
     data = list(_bursts(plant, f, s, rng))
     held = set(range(0, len(data), 5))
-    return ([b for i, b in enumerate(data) if i not in held],
-            [b for i, b in enumerate(data) if i in held])  # fmt: skip
+    return (
+        [b for i, b in enumerate(data) if i not in held],
+        [b for i, b in enumerate(data) if i in held],
+    )
 
 
 def _stack(bursts):
@@ -215,8 +222,13 @@ def _fit_force(
     fit = fit_structured(Z0, U, Z1, s.dt)
     T0, TU, T1 = _stack(test)
     pred = T0 @ fit["Ad"].T + np.outer(TU, fit["Bd"])
-    nres = [float(np.linalg.norm(T1[:, r] - pred[:, r]) /
-                  max(np.linalg.norm(T1[:, r] - T1[:, r].mean()), 1e-300)) for r in range(4)]  # fmt: skip
+    nres = [
+        float(
+            np.linalg.norm(T1[:, r] - pred[:, r])
+            / max(np.linalg.norm(T1[:, r] - T1[:, r].mean()), 1e-300)
+        )
+        for r in range(4)
+    ]
     model1 = TabulatedDesignModel(np.array([f]), fit["Ad"][None], fit["Bd"][None], s.dt)
     Ac, _ = model1.continuous(f)
     a_paper = paper.continuous(1.0)[0][3, 1]  # A[3,1] per newton
@@ -225,13 +237,17 @@ def _fit_force(
     report = {
         "force": f,
         "holdout_normalised_residual": dict(zip(_ROWS, nres, strict=True)),
-        "parameters": {r: {"theta": [float(fit["Ad"][i, 1]), 1.96 * float(fit["stderr"][i, 0])],
-                           "thetadot": [float(fit["Ad"][i, 3]), 1.96 * float(fit["stderr"][i, 1])],
-                           "u": [float(fit["Bd"][i]), 1.96 * float(fit["stderr"][i, 2])]}
-                       for i, r in enumerate(_ROWS)},
+        "parameters": {
+            r: {
+                "theta": [float(fit["Ad"][i, 1]), 1.96 * float(fit["stderr"][i, 0])],
+                "thetadot": [float(fit["Ad"][i, 3]), 1.96 * float(fit["stderr"][i, 1])],
+                "u": [float(fit["Bd"][i]), 1.96 * float(fit["stderr"][i, 2])],
+            }
+            for i, r in enumerate(_ROWS)
+        },
         "poles": sorted(([float(p.real), float(p.imag)] for p in poles), key=lambda v: -v[0]),
         "f_eff": float(Ac[3, 1] / a_paper),
-    }  # fmt: skip
+    }
     # The output rows of the sensors beyond z (`GAUGES`) that the plant has.
     rows = {}
     Zs = [np.concatenate([Z for Z, _, _ in b]) for b in (train, test)]
@@ -243,7 +259,8 @@ def _fit_force(
             rows[name] = out["row"]
             report.setdefault("outputs", {})[name] = {
                 "row": out["row"].tolist(),
-                "holdout_normalised_residual": out["holdout_normalised_residual"]}  # fmt: skip
+                "holdout_normalised_residual": out["holdout_normalised_residual"],
+            }
     return fit, report, rows
 
 
@@ -251,15 +268,27 @@ def _structured_model(
     s: IdentifySettings, per_force: list, meta: dict[str, Any] | None
 ) -> TabulatedDesignModel:
     # The identified model of `_fit_force`'s results, one per force of the settings.
-    info = {**(meta or {}), "settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
-            "fit": [rep for _, rep, _ in per_force],
-            "method": "structured least squares, one step ahead"}  # fmt: skip
+    info = {
+        **(meta or {}),
+        "settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
+        "fit": [rep for _, rep, _ in per_force],
+        "method": "structured least squares, one step ahead",
+    }
     # (a sensor's rows only when every force has one)
-    outputs = {name: np.array([r[name] for _, _, r in per_force]) for name in GAUGES
-               if all(name in r for _, _, r in per_force)}  # fmt: skip
-    return TabulatedDesignModel(np.array(s.forces), np.array([f["Ad"] for f, _, _ in per_force]),
-                                np.array([f["Bd"] for f, _, _ in per_force]), s.dt,
-                                "identified", meta=info, outputs=outputs)  # fmt: skip
+    outputs = {
+        name: np.array([r[name] for _, _, r in per_force])
+        for name in GAUGES
+        if all(name in r for _, _, r in per_force)
+    }
+    return TabulatedDesignModel(
+        np.array(s.forces),
+        np.array([f["Ad"] for f, _, _ in per_force]),
+        np.array([f["Bd"] for f, _, _ in per_force]),
+        s.dt,
+        "identified",
+        meta=info,
+        outputs=outputs,
+    )
 
 
 #: The orders ``identify --order`` offers: 4, the structured model above, and the ARX
@@ -357,11 +386,16 @@ def order_residual(order: int, fit: Any, test: Sequence[Any], t0: int) -> float:
     averaged over the two: how well the model predicts the rest of a burst from its
     start and the inputs, not one step ahead.
     """
-    err = np.concatenate([Z[t0 + 1 :, :2] - _free_run(order, fit, Z, U, t0)[t0 + 1 :]
-                          for Z, U, _ in test])  # fmt: skip
+    err = np.concatenate(
+        [Z[t0 + 1 :, :2] - _free_run(order, fit, Z, U, t0)[t0 + 1 :] for Z, U, _ in test]
+    )
     ref = np.concatenate([Z[t0 + 1 :, :2] for Z, _, _ in test])
-    return float(np.mean(np.linalg.norm(err, axis=0) /
-                         np.maximum(np.linalg.norm(ref - ref.mean(axis=0), axis=0), 1e-300)))  # fmt: skip
+    return float(
+        np.mean(
+            np.linalg.norm(err, axis=0)
+            / np.maximum(np.linalg.norm(ref - ref.mean(axis=0), axis=0), 1e-300)
+        )
+    )
 
 
 def identify_order(
@@ -419,18 +453,28 @@ def identify_order(
     if order != "auto":
         chosen = order
     elif not ok:
-        raise ConfigError("identify --order auto: no order gives a stabilisable model at every "
-                          f"force of {list(s.forces)}; see a fixed --order's table")  # fmt: skip
+        raise ConfigError(
+            "identify --order auto: no order gives a stabilisable model at every "
+            f"force of {list(s.forces)}; see a fixed --order's table"
+        )
     else:
         chosen = min(o for o in ok if worst[o] <= bar)
-    table = {"orders": orders, "forces": list(s.forces), "from_sample": t0,
-             "residual": {str(o): v for o, v in residual.items()},
-             "worst": {str(o): w for o, w in worst.items()}, "chosen": chosen,
-             "unsteerable_at": {str(o): [f for f, ok_f in zip(s.forces, v, strict=True) if not ok_f]
-                                for o, v in steerable.items()},
-             "rule": f"the smallest stabilisable order within {AUTO_WITHIN:g}x of the best "
-                     f"worst-case holdout free-run residual or below {AUTO_FLOOR:g}"
-                     if order == "auto" else "as asked"}  # fmt: skip
+    table = {
+        "orders": orders,
+        "forces": list(s.forces),
+        "from_sample": t0,
+        "residual": {str(o): v for o, v in residual.items()},
+        "worst": {str(o): w for o, w in worst.items()},
+        "chosen": chosen,
+        "unsteerable_at": {
+            str(o): [f for f, ok_f in zip(s.forces, v, strict=True) if not ok_f]
+            for o, v in steerable.items()
+        },
+        "rule": f"the smallest stabilisable order within {AUTO_WITHIN:g}x of the best "
+        f"worst-case holdout free-run residual or below {AUTO_FLOOR:g}"
+        if order == "auto"
+        else "as asked",
+    }
     info = {**(meta or {}), "order": table}
     if chosen == 4:  # (the same bursts as `identify`'s: the same model)
         return _structured_model(s, structured, info), table
@@ -438,11 +482,21 @@ def identify_order(
     Ad = np.array([a for a, _ in maps[chosen]])
     Bd = np.array([b for _, b in maps[chosen]])
     n = 3 * lags - 1
-    info |= {"settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
-             "method": f"ARX least squares, {lags} lags, in its shift state"}  # fmt: skip
-    model = HistoryDesignModel(np.array(s.forces), Ad, Bd, np.zeros((len(s.forces), n)),
-                               history_rate_map(lags, s.dt), s.dt, history_states(lags),
-                               meta=info, lags=lags)  # fmt: skip
+    info |= {
+        "settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
+        "method": f"ARX least squares, {lags} lags, in its shift state",
+    }
+    model = HistoryDesignModel(
+        np.array(s.forces),
+        Ad,
+        Bd,
+        np.zeros((len(s.forces), n)),
+        history_rate_map(lags, s.dt),
+        s.dt,
+        history_states(lags),
+        meta=info,
+        lags=lags,
+    )
     return model, table
 
 
@@ -478,12 +532,16 @@ def order_markdown(table: dict[str, Any]) -> str:
     """The order table: per order its holdout residual per force and its worst."""
     fs = table["forces"]
     head = " | ".join(f"{f:g} N" for f in fs)
-    lines = ["### Model order: holdout free-run residual of x and theta", "",
-             f"From sample {table['from_sample']} of each held-out burst on; 4: the structured "
-             "4-state model; 3 k - 1: the ARX model of k lags. Chosen: "
-             f"**{table['chosen']}** ({table['rule']}).", "",
-             f"| order | {head} | worst | a mode no input reaches, unstable, at |",
-             "|---|" + "---|" * (len(fs) + 2)]  # fmt: skip
+    lines = [
+        "### Model order: holdout free-run residual of x and theta",
+        "",
+        f"From sample {table['from_sample']} of each held-out burst on; 4: the structured "
+        "4-state model; 3 k - 1: the ARX model of k lags. Chosen: "
+        f"**{table['chosen']}** ({table['rule']}).",
+        "",
+        f"| order | {head} | worst | a mode no input reaches, unstable, at |",
+        "|---|" + "---|" * (len(fs) + 2),
+    ]
     for o in table["orders"]:
         r = table["residual"][str(o)]
         cells = " | ".join(f"{v:.3g}" for v in r)

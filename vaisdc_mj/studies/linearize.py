@@ -213,8 +213,17 @@ def affine_family(
         aug = np.zeros((n + 1, n + 1))
         aug[:n, :n], aug[:n, n:] = Ac * dt, Bc * dt
         E = scipy.linalg.expm(aug)
-        return Linearization(float(f), float(dt), E[:n, :n], E[:n, n:], Ac, Bc,
-                             mix(a.C, b.C), a.states, mix(a.x0, b.x0))  # fmt: skip
+        return Linearization(
+            float(f),
+            float(dt),
+            E[:n, :n],
+            E[:n, n:],
+            Ac,
+            Bc,
+            mix(a.C, b.C),
+            a.states,
+            mix(a.x0, b.x0),
+        )
 
     at = functools.lru_cache(maxsize=4096)(at)  # (every controller row asks the same forces)
     for w in (1.0 / 3.0, 2.0 / 3.0):
@@ -263,9 +272,10 @@ def full_state_model(
         u_min=float(lo),
         u_max=float(hi),
         meta=dict(meta or {}),
-        outputs={n: np.array([r[n] for r in rows]) for n in rows[0]
-                 if n not in ("encoder", "chord")},
-    )  # fmt: skip
+        outputs={
+            n: np.array([r[n] for r in rows]) for n in rows[0] if n not in ("encoder", "chord")
+        },
+    )
 
 
 def controller_gain(controller: Any, f: float, delta: float = 1e-3) -> np.ndarray | None:
@@ -365,7 +375,7 @@ def analyse(
             "zeros_F_to_x": sorted(
                 ([float(z.real), float(z.imag)] for z in pz[np.isfinite(pz)]),
                 key=lambda v: abs(complex(*v)),
-            ),  # fmt: skip
+            ),
         },
         "closed_loop": closed,
     }
@@ -389,16 +399,26 @@ def controllability_margin(A: np.ndarray, B: np.ndarray, k: int = 4) -> float:
     lam = np.linalg.eigvals(A)
     slow = lam[np.argsort(np.abs(lam - 1.0))][: min(k, len(lam))]
     n = A.shape[0]
-    return float(min(np.linalg.svd(np.hstack([v * np.eye(n) - A, B.astype(complex)]),
-                                   compute_uv=False)[-1] for v in slow))  # fmt: skip
+    return float(
+        min(
+            np.linalg.svd(np.hstack([v * np.eye(n) - A, B.astype(complex)]), compute_uv=False)[-1]
+            for v in slow
+        )
+    )
 
 
 #: The sensor sets of an observability report, smallest first.
 OBSERVER_SETS: tuple[tuple[str, ...], ...] = (
-    ("encoder",), ("chord",), ("base-moment",), ("encoder", "chord"),
-    ("encoder", "base-moment"), ("chord", "base-moment"), ("encoder", "chord", "base-moment"),
-    ("encoder", "curvature-1"), ("encoder", *CURVATURE),
-)  # fmt: skip
+    ("encoder",),
+    ("chord",),
+    ("base-moment",),
+    ("encoder", "chord"),
+    ("encoder", "base-moment"),
+    ("chord", "base-moment"),
+    ("encoder", "chord", "base-moment"),
+    ("encoder", "curvature-1"),
+    ("encoder", *CURVATURE),
+)
 #: A set whose margin is below this fraction of the report's largest is unobservable.
 UNOBSERVABLE = 1e-9
 
@@ -479,25 +499,39 @@ def observability_report(
         if not set(combo) <= have:
             continue
         key = ", ".join(combo)
-        sets[key] = [observability_margin(A, np.array([rows[s] for s in combo]))
-                     for _, A, rows in maps]  # fmt: skip
-        seen[key] = [modal_visibility(A, np.array([rows[s] / SENSOR_STD[s] for s in combo]))
-                     for _, A, rows in maps]  # fmt: skip
+        sets[key] = [
+            observability_margin(A, np.array([rows[s] for s in combo])) for _, A, rows in maps
+        ]
+        seen[key] = [
+            modal_visibility(A, np.array([rows[s] / SENSOR_STD[s] for s in combo]))
+            for _, A, rows in maps
+        ]
     top = max((max(v) for v in sets.values()), default=0.0)
-    bad = {k: [f for f, g in zip(forces, v, strict=True) if g < UNOBSERVABLE * top]
-           for k, v in sets.items()}  # fmt: skip
-    return {"forces": forces, "noise": {s: SENSOR_STD[s] for s in sorted(have)}, "sets": sets,
-            "visibility": seen, "unobservable": {k: v for k, v in bad.items() if v}}  # fmt: skip
+    bad = {
+        k: [f for f, g in zip(forces, v, strict=True) if g < UNOBSERVABLE * top]
+        for k, v in sets.items()
+    }
+    return {
+        "forces": forces,
+        "noise": {s: SENSOR_STD[s] for s in sorted(have)},
+        "sets": sets,
+        "visibility": seen,
+        "unobservable": {k: v for k, v in bad.items() if v},
+    }
 
 
 def observability_markdown(rep: dict[str, Any], title: str) -> str:
     """Per sensor set: its least margin and where, its largest, and any unobservable force."""
-    lines = [f"### Observability per sensor set: {title}", "",
-             "The 4 slowest modes: the PBH margin (rows in SI) and the least visible mode's "
-             "trace in the readings per unit amplitude, in units of each sensor's noise "
-             f"({', '.join(f'{k} {v:g}' for k, v in rep['noise'].items())}).", "",
-             "| sensors | PBH margin, least (force) | least visibility (force) | unobservable at |",
-             "|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"### Observability per sensor set: {title}",
+        "",
+        "The 4 slowest modes: the PBH margin (rows in SI) and the least visible mode's "
+        "trace in the readings per unit amplitude, in units of each sensor's noise "
+        f"({', '.join(f'{k} {v:g}' for k, v in rep['noise'].items())}).",
+        "",
+        "| sensors | PBH margin, least (force) | least visibility (force) | unobservable at |",
+        "|---|---|---|---|",
+    ]
     f = rep["forces"]
     for k, v in rep["sets"].items():
         i = int(np.argmin(v))
@@ -762,8 +796,10 @@ def _onset_lines(onset: float | None, held: dict[str, Any] | None) -> list[str]:
     def at(v: float | None) -> str:
         return "none in the range" if v is None else f"{v:.4g} N"
 
-    lines = [f"Instability onset of the straight tool, the base slider free (no base force, "
-             f"the open loop): {at(onset)}"]  # fmt: skip
+    lines = [
+        f"Instability onset of the straight tool, the base slider free (no base force, "
+        f"the open loop): {at(onset)}"
+    ]
     if held is not None:
         rate = held["felt_rate"]
         felt = f"; growing faster than {rate:g}/s (doubling within {math.log(2) / rate:.2g} s) "
@@ -798,10 +834,13 @@ def linearize_markdown(
     def num(v):
         return "n/a" if v is None else f"{v:+.4g}"
 
-    lines = [f"### Linearisation: {title}", "",
-             *[x for line in _onset_lines(onset, held) for x in (line, "")],
-             "| f (N) | dominant poles MuJoCo (1/s) | paper | d theta / d F MuJoCo (rad/N) | paper | slowest zeros F -> x MuJoCo | paper |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"### Linearisation: {title}",
+        "",
+        *[x for line in _onset_lines(onset, held) for x in (line, "")],
+        "| f (N) | dominant poles MuJoCo (1/s) | paper | d theta / d F MuJoCo (rad/N) | paper | slowest zeros F -> x MuJoCo | paper |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         p = r["paper"]
         lines.append(
@@ -811,15 +850,22 @@ def linearize_markdown(
         )
     names = sorted({n for r in rows for n in r["closed_loop"]})
     if names:
-        lines += ["", "Closed-loop spectral radius at the control period (> 1: unstable):", "",
-                  "| f (N) | " + " | ".join(f"{n} MuJoCo | {n} paper" for n in names) + " |",
-                  "|---|" + "---|---|" * len(names)]  # fmt: skip
+        lines += [
+            "",
+            "Closed-loop spectral radius at the control period (> 1: unstable):",
+            "",
+            "| f (N) | " + " | ".join(f"{n} MuJoCo | {n} paper" for n in names) + " |",
+            "|---|" + "---|---|" * len(names),
+        ]
         for r in rows:
             cells = []
             for n in names:
                 c = r["closed_loop"].get(n)
-                cells += (["dynamic", "dynamic"] if c is None else
-                          [f"{c['mujoco_spectral_radius']:.4f}", f"{c['paper_spectral_radius']:.4f}"])  # fmt: skip
+                cells += (
+                    ["dynamic", "dynamic"]
+                    if c is None
+                    else [f"{c['mujoco_spectral_radius']:.4f}", f"{c['paper_spectral_radius']:.4f}"]
+                )
             lines.append(f"| {r['force']:g} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -910,11 +956,25 @@ def run_linearize(
         fine = band(plant, lo, hi, n=req.grid, gains=req.controllers)
     if req.save_model:
         _save_full_state(req, out, say)
-    config = {"plant": s, "forces": forces, "controllers": list(req.controllers),
-              "grid": req.grid, "design_model": req.design_file, "save_model": req.save_model}  # fmt: skip
-    write_json(out / "linearize.json", {"config": config, "buckling_onset": onset, "forces": rows,
-                                        "band": fine, "observability": seen,
-                                        "held_base_onsets": onsets})  # fmt: skip
+    config = {
+        "plant": s,
+        "forces": forces,
+        "controllers": list(req.controllers),
+        "grid": req.grid,
+        "design_model": req.design_file,
+        "save_model": req.save_model,
+    }
+    write_json(
+        out / "linearize.json",
+        {
+            "config": config,
+            "buckling_onset": onset,
+            "forces": rows,
+            "band": fine,
+            "observability": seen,
+            "held_base_onsets": onsets,
+        },
+    )
     md = linearize_markdown(rows, title, onset, onsets)
     if fine is not None:
         md += "\n" + band_markdown(fine, title)
@@ -931,6 +991,10 @@ def _save_full_state(req: LinearizeRequest, out: Any, say: Callable[[str], None]
     nodes = force_grid(req.plant, lo, hi, max(req.grid, 2))[0] if hi > lo else [lo]
     say(f"the full-state model: {len(nodes)} forces from {lo:g} to {hi:g} N")
     cfg = req.plant_config
-    meta = {"plant": cfg, "plant_hash": config_hash(cfg), "versions": versions(),
-            "code": code_revision()}  # fmt: skip
+    meta = {
+        "plant": cfg,
+        "plant_hash": config_hash(cfg),
+        "versions": versions(),
+        "code": code_revision(),
+    }
     save_design_model(full_state_model(req.plant, nodes, 0.02, meta), out / "full_state_model.json")

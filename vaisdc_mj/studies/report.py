@@ -133,8 +133,14 @@ def gap_table(
         for stale in ("models", "oracles"):
             shutil.rmtree(sub / stale, ignore_errors=True)
         workers = min(2, os.cpu_count() or 1)
-        md, _ = close_study(runs, sub, f"{name}, N = 10, tissue rungs axial and fixed",
-                            workers=workers, progress=progress, preview=REPORT_PREVIEW)  # fmt: skip
+        md, _ = close_study(
+            runs,
+            sub,
+            f"{name}, N = 10, tissue rungs axial and fixed",
+            workers=workers,
+            progress=progress,
+            preview=REPORT_PREVIEW,
+        )
         parts.append(md.read_text())
         if name == "runout":  # the LQR's redesigns on every plant (the closure's models)
             if progress:
@@ -202,8 +208,15 @@ def randomized_table(
             continue
         if progress:
             progress(f"randomised task: LQR {label}, {episodes} episodes")
-        rows[label], _ = evaluate("soft_tool", "runout_force", "lqr", episodes=episodes, seed=s,
-                                  task_kwargs=kwargs, design=model)  # fmt: skip
+        rows[label], _ = evaluate(
+            "soft_tool",
+            "runout_force",
+            "lqr",
+            episodes=episodes,
+            seed=s,
+            task_kwargs=kwargs,
+            design=model,
+        )
     spec = ", ".join(f"{k} {d[0]} [{d[1]:g}, {d[2]:g}]" for k, d in REPORT_RANDOMIZE.items())
     lines = [
         f"`soft_tool/runout_force`, N = 10, clamped base, axial tissue, {episodes} episodes "
@@ -215,22 +228,35 @@ def randomized_table(
     names = {"robust": f"robust (min-max over {', '.join(robust.labels)})" if robust else ""}
     for label, r in rows.items():
         worst = max(e["metrics"]["iae"] for e in r["per_episode"])
-        lines.append(f"| {names.get(label, label)} | {iqm_text(r['return'], '.1f')} | "
-                     f"{iqm_text(r['iae'])} | {r['iae']['median']:.3g} | {worst:.3g} | "
-                     f"{r['ended_early']} of {episodes} |")  # fmt: skip
-    record: dict[str, Any] = {"task": "soft_tool/runout_force", "task_kwargs": kwargs,
-                              "episodes": episodes, "seed": s, "designs": rows}  # fmt: skip
+        lines.append(
+            f"| {names.get(label, label)} | {iqm_text(r['return'], '.1f')} | "
+            f"{iqm_text(r['iae'])} | {r['iae']['median']:.3g} | {worst:.3g} | "
+            f"{r['ended_early']} of {episodes} |"
+        )
+    record: dict[str, Any] = {
+        "task": "soft_tool/runout_force",
+        "task_kwargs": kwargs,
+        "episodes": episodes,
+        "seed": s,
+        "designs": rows,
+    }
     ret = {k: [e["return"] for e in r["per_episode"]] for k, r in rows.items()}
-    pairs = [(a, b) for a, b in (("redesigned", "paper-designed"), ("robust", "redesigned"))
-             if a in ret and b in ret]  # fmt: skip
+    pairs = [
+        (a, b)
+        for a, b in (("redesigned", "paper-designed"), ("robust", "redesigned"))
+        if a in ret and b in ret
+    ]
     if pairs:
         lines.append("")
     for a, b in pairs:
         poi = probability_of_improvement(ret[a], ret[b], seed=s)
         record.setdefault("probability_of_improvement", {})[f"{a} > {b}"] = poi
         c = poi["ci95"]
-        lines.append(f"P({a} return > {b}) = {poi['value']:.3f}"
-                     + ("" if c is None else f" [{c[0]:.3f}, {c[1]:.3f}]") + ".")  # fmt: skip
+        lines.append(
+            f"P({a} return > {b}) = {poi['value']:.3f}"
+            + ("" if c is None else f" [{c[0]:.3f}, {c[1]:.3f}]")
+            + "."
+        )
     lines += [
         "",
         "(IAE of theta over each episode's completed part: an episode the task ends early, "
@@ -289,9 +315,11 @@ def render_clip(
     preview = rel.with_suffix(".png").as_posix()
     what = "PID, LQR, MPC designed on the paper model"
     if design is not None:
-        what = ("MPC designed on the paper model against MPC designed on the identified model, "
-                "and the LQG on the identified model reading only the base encoder and a strain "
-                "gauge at the base (its theta estimate the lighter line)")  # fmt: skip
+        what = (
+            "MPC designed on the paper model against MPC designed on the identified model, "
+            "and the LQG on the identified model reading only the base encoder and a strain "
+            "gauge at the base (its theta estimate the lighter line)"
+        )
     return (
         f"Side-by-side clip ({what}; MuJoCo N = 10, clamped base, runout, 6 s, {backend}): "
         f"[{path}]({rel.as_posix()}); preview:\n\n![clip preview]({preview})\n"
@@ -362,8 +390,10 @@ def _epoch_progress(name: str, progress: Callable[[str], None] | None):
             return
         el = time.perf_counter() - start
         left = el / e * (n - e)
-        progress(f"{name} epoch {e}/{n} ({e / el:.2g}/s, at most {left:.0f} s left): "
-                 f"validation loss {va:.4f}")  # fmt: skip
+        progress(
+            f"{name} epoch {e}/{n} ({e / el:.2g}/s, at most {left:.0f} s left): "
+            f"validation loss {va:.4f}"
+        )
 
     return step
 
@@ -467,9 +497,14 @@ def _warm_starts_quietly(folder: Path, seed: int | None) -> dict[str, Any]:
     _background_say("VAE-MPC warm starts on the MuJoCo plant")
     chain = plant_settings("mujoco", WARM_START_CHAIN)
     # A solver table, no verdicts: no timing rounds.
-    return compare_vae(str(checkpoint_path(folder, "vae")), seed=seed,
-                       mlp=str(checkpoint_path(folder, "mlp")), plant="mujoco",
-                       plant_settings=chain, timing_rounds=0)  # fmt: skip
+    return compare_vae(
+        str(checkpoint_path(folder, "vae")),
+        seed=seed,
+        mlp=str(checkpoint_path(folder, "mlp")),
+        plant="mujoco",
+        plant_settings=chain,
+        timing_rounds=0,
+    )
 
 
 def start_vae(folder: Path, seed: int | None = None):
@@ -492,13 +527,16 @@ def start_vae(folder: Path, seed: int | None = None):
     from vaisdc_mj.studies.fanout import die_with_parent
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=die_with_parent,
-                               initargs=(os.getpid(),))  # fmt: skip
+    pool = ProcessPoolExecutor(
+        max_workers=1, mp_context=ctx, initializer=die_with_parent, initargs=(os.getpid(),)
+    )
     # One worker runs them in this order: each starts when the one before has ended.
-    jobs = (pool.submit(_dataset_quietly, folder),
-            pool.submit(_checkpoint_quietly, folder, "vae"),
-            pool.submit(_checkpoint_quietly, folder, "mlp"),
-            pool.submit(_warm_starts_quietly, folder, seed))  # fmt: skip
+    jobs = (
+        pool.submit(_dataset_quietly, folder),
+        pool.submit(_checkpoint_quietly, folder, "vae"),
+        pool.submit(_checkpoint_quietly, folder, "mlp"),
+        pool.submit(_warm_starts_quietly, folder, seed),
+    )
     pool.shutdown(wait=False)  # the worker ends with its four jobs
     return jobs
 
@@ -615,8 +653,9 @@ def make_report(
         progress("waiting for the VAE's and the MLP's training (in the background)")
     vae_ckpt, mlp_ckpt = vae_job.result(), mlp_job.result()
     next_stage()
-    rows = audit(out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data,
-                 mlp=mlp_ckpt)  # fmt: skip
+    rows = audit(
+        out / "claims", seed=seed, progress=progress, vae=vae_ckpt, data=vae_data, mlp=mlp_ckpt
+    )
     parts.append("\n## Claims audit\n\n")
     parts.append(claims_markdown(rows))
     held = sum(r["verdict"] == "holds" for r in rows)

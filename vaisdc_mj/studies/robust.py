@@ -194,12 +194,16 @@ def robust_report(model: ModelSet, dt: float, settings: Any = None) -> dict[str,
     nodes = []
     for i, f in enumerate(table.forces):
         mats = [m.discrete(f, dt) for m in model.members]
-        nodes.append({
-            "force": f, "gain": table.K[i].tolist(),
-            "robust_radius": closed_loop_radii(table.K[i], mats).tolist(),
-            "nominal_radius": closed_loop_radii(nominal.gain(f), mats).tolist(),
-            "stabilised": bool(table.stabilised[i]), "base_free": bool(table.base_free[i]),
-        })  # fmt: skip
+        nodes.append(
+            {
+                "force": f,
+                "gain": table.K[i].tolist(),
+                "robust_radius": closed_loop_radii(table.K[i], mats).tolist(),
+                "nominal_radius": closed_loop_radii(nominal.gain(f), mats).tolist(),
+                "stabilised": bool(table.stabilised[i]),
+                "base_free": bool(table.base_free[i]),
+            }
+        )
     band = [n["force"] for n in nodes if not n["stabilised"]]
     return {
         "members": list(model.labels),
@@ -225,8 +229,13 @@ def robust_markdown(report: dict[str, Any]) -> str:
         k = ", ".join(f"{v:.3g}" for v in n["gain"])
         rob = " / ".join(f"{v:.4f}" for v in n["robust_radius"])
         nom = " / ".join(f"**{v:.4f}**" if v >= 1 else f"{v:.4f}" for v in n["nominal_radius"])
-        held = ("every member" if n["stabilised"] else
-                "the bending only (base free)" if n["base_free"] else "no member")  # fmt: skip
+        held = (
+            "every member"
+            if n["stabilised"]
+            else "the bending only (base free)"
+            if n["base_free"]
+            else "no member"
+        )
         lines.append(f"| {n['force']:.3f} | [{k}] | {rob} | {nom} | {held} |")
     band = report["band"]
     lines += [
@@ -234,10 +243,14 @@ def robust_markdown(report: dict[str, Any]) -> str:
         f"Nodes where the nominal redesign leaves a member unstable (radius >= 1, bold): "
         f"{report['nominal_unstable_nodes']} of {len(report['nodes'])}.",
         "No gain holds every member "
-        + (f"from {band[0]:.3f} to {band[1]:.3f} N (between the members' buckling loads: "
-           "below its own a chain needs base gains of one sign, above it of the other); "
-           "there the robust gain leaves the base free (no position or rate feedback: its "
-           "radius is 1, the base's own integrators) and holds the tool's bending on every "
-           "member." if band else "nowhere on the grid."),
-    ]  # fmt: skip
+        + (
+            f"from {band[0]:.3f} to {band[1]:.3f} N (between the members' buckling loads: "
+            "below its own a chain needs base gains of one sign, above it of the other); "
+            "there the robust gain leaves the base free (no position or rate feedback: its "
+            "radius is 1, the base's own integrators) and holds the tool's bending on every "
+            "member."
+            if band
+            else "nowhere on the grid."
+        ),
+    ]
     return "\n".join(lines) + "\n"

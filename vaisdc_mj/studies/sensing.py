@@ -38,9 +38,13 @@ __all__ = [
 #: see x (refused); the base moment needs a design model that carries its output row
 #: (an identified one), so the paper design runs without it.
 SENSOR_SETS: tuple[tuple[str, ...], ...] = (
-    ("encoder",), ("encoder", "base-moment"), ("encoder", "curvature-1"), ("encoder", "chord"),
-    ("encoder", "chord", "base-moment"), ("encoder", *CURVATURE),
-)  # fmt: skip
+    ("encoder",),
+    ("encoder", "base-moment"),
+    ("encoder", "curvature-1"),
+    ("encoder", "chord"),
+    ("encoder", "chord", "base-moment"),
+    ("encoder", *CURVATURE),
+)
 #: The sensors' noise in the scenario (x, theta; the rates are not measured).
 NOISE = (1e-4, 2e-3, 0.0, 0.0)
 #: The base-moment channel's noise (N m): the filter's default.
@@ -91,8 +95,10 @@ def sensing_runs(
         from vaisdc_mj.model.design import load_design_model
 
         if (kind := load_design_model(oracle_file).kind) != "full-state":
-            raise ConfigError(f"--oracle {oracle_file!r} is a {kind!r} model; expected a "
-                              "full-state one (vaisdc-mj linearize --save-model)")  # fmt: skip
+            raise ConfigError(
+                f"--oracle {oracle_file!r} is a {kind!r} model; expected a "
+                "full-state one (vaisdc-mj linearize --save-model)"
+            )
     return _runs(plant, scenario, seeds, _designs(design_file, oracle_file), duration)
 
 
@@ -116,7 +122,7 @@ def _runs(
                         # (models of the channels the set reads only: one channel's
                         # noise draws then leave another's readings as they were)
                         "sensors": {c: {"std": STD[c]} for c in sensors or () if c in STD},
-                    },  # fmt: skip
+                    },
                     "seed": int(s),
                     "gap": False,
                 }
@@ -189,8 +195,9 @@ def sensing_study(
             )
     runs = _runs(plant, scenario, seeds, designs, duration)
     db = out / "sensing.sqlite"
-    run_sweep(runs, db, name="sensing", workers=workers, progress=step,
-              allow_env_change=allow_env_change)  # fmt: skip
+    run_sweep(
+        runs, db, name="sensing", workers=workers, progress=step, allow_env_change=allow_env_change
+    )
     by_hash = {r["hash"]: r for r in read_results(db)}
     rows = []
     refs: dict[str, dict[str, Any]] = {}  # each design's full-state row
@@ -198,16 +205,22 @@ def sensing_study(
         full_row = refs.get(design, {})
         full = full_row.get("iae")
         for sensors in sets:
-            group = [by_hash[config_hash(c)] for c in runs
-                     if c.get("design", {}).get("file") == file
-                     and (c["controller"] == "lqr") == (sensors is None)
-                     and (sensors is None or c["controllers"]["lqg"]["kalman"]["sensors"]
-                          == list(sensors))]  # fmt: skip
+            group = [
+                by_hash[config_hash(c)]
+                for c in runs
+                if c.get("design", {}).get("file") == file
+                and (c["controller"] == "lqr") == (sensors is None)
+                and (
+                    sensors is None or c["controllers"]["lqg"]["kalman"]["sensors"] == list(sensors)
+                )
+            ]
             whole = "full state (x noise-free)" if design == "oracle" else "full state"
-            row = {"design": design,
-                   "sensing": whole if sensors is None else ", ".join(sensors),
-                   "noise": None if sensors is None else kind,
-                   **iae_over_runs(group)}  # fmt: skip
+            row = {
+                "design": design,
+                "sensing": whole if sensors is None else ", ".join(sensors),
+                "noise": None if sensors is None else kind,
+                **iae_over_runs(group),
+            }
             if sensors is not None:
                 row["consistency"] = consistency(group)
             st = row["iae"]
@@ -218,8 +231,12 @@ def sensing_study(
                 row["over_full_state"] = st["iqm"] / full["iqm"]
                 # Enough: within WITHIN of a full-state reference that is itself stable on
                 # every seed, and stable on every seed too.
-                row["enough"] = (row["over_full_state"] <= 1.0 + WITHIN and not row["unstable"]
-                                 and not row["failed"] and not full_row["unstable"])  # fmt: skip
+                row["enough"] = (
+                    row["over_full_state"] <= 1.0 + WITHIN
+                    and not row["unstable"]
+                    and not row["failed"]
+                    and not full_row["unstable"]
+                )
             rows.append(row)
     selection = {}
     for design in {r["design"] for r in rows}:
@@ -454,15 +471,21 @@ def sensing_markdown(record: dict[str, Any]) -> str:
     if not any(
         "base-moment" in r["sensing"] for r in record["rows"] if r["design"] == "paper-designed"
     ):
-        lines.append("- The paper design has no base-moment or curvature rows: its model is "
-                     "a pinned rigid link, which carries no moment at its base and does not "
-                     "bend.")  # fmt: skip
+        lines.append(
+            "- The paper design has no base-moment or curvature rows: its model is "
+            "a pinned rigid link, which carries no moment at its base and does not "
+            "bend."
+        )
     for design, sel in sorted(record["smallest_enough"].items()):
         if sel["full_state_unstable"]:
-            what = (f"no selection: the full-state reference is unstable in "
-                    f"{sel['full_state_unstable']} of {n} seeds")  # fmt: skip
+            what = (
+                f"no selection: the full-state reference is unstable in "
+                f"{sel['full_state_unstable']} of {n} seeds"
+            )
         else:
             what = sel["sensors"] or "none of the sets tried"
-        lines.append(f"- {design}: the smallest sensor set within {record['within']:.0%} of the "
-                     f"full state's IAE, stable on every seed: {what}.")  # fmt: skip
+        lines.append(
+            f"- {design}: the smallest sensor set within {record['within']:.0%} of the "
+            f"full state's IAE, stable on every seed: {what}."
+        )
     return "\n".join(lines) + "\n"

@@ -115,8 +115,14 @@ def load_sweep(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{table} = {space!r}: expected a table [{table}] of fields")
     if not space and mode == "grid" and "random" in doc:
         raise ConfigError("sweep.mode is 'grid' but the file has [random]; set mode = \"random\"")
-    return {"name": name, "mode": mode, "samples": samples, "seed": seed,
-            "base": doc.get("base", {}), "space": space}  # fmt: skip
+    return {
+        "name": name,
+        "mode": mode,
+        "samples": samples,
+        "seed": seed,
+        "base": doc.get("base", {}),
+        "space": space,
+    }
 
 
 def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -203,9 +209,12 @@ def build_run(cfg: Mapping[str, Any]):
     compare = config_from_mapping(doc, controllers=(name,), seed=seed)
     band = cfg.get("stability")
     if band is not None:
-        ok = (isinstance(band, list | tuple) and len(band) == 2
-              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in band)
-              and 0 < band[0] < band[1] < math.inf)  # fmt: skip
+        ok = (
+            isinstance(band, list | tuple)
+            and len(band) == 2
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in band)
+            and 0 < band[0] < band[1] < math.inf
+        )
         if not ok:
             raise ConfigError(f"stability={band!r}; expected [lo, hi] forces in N, 0 < lo < hi")
         if compare.plant != "mujoco":
@@ -233,8 +242,13 @@ def run_one(cfg: dict[str, Any]) -> dict[str, Any]:
 
 def _failed(e: Exception, wall: float) -> dict[str, Any]:
     msg = f"{type(e).__name__}: {' '.join(str(e).split())}"
-    return {"status": "failed", "metrics": None, "error": msg, "trace": traceback.format_exc(limit=3),
-            "wall_s": wall}  # fmt: skip
+    return {
+        "status": "failed",
+        "metrics": None,
+        "error": msg,
+        "trace": traceback.format_exc(limit=3),
+        "wall_s": wall,
+    }
 
 
 def _with_gap(cfg: Mapping[str, Any], compare: Any, plant_metrics: dict, plant: dict, tr: Any):
@@ -316,8 +330,12 @@ def run_batch(cfgs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     if ready:
         compares = [c for _, c, _ in ready]
         try:
-            trs = simulate_batch(compares[0].plant_settings, [c for _, _, c in ready],
-                                 [c.scenario for c in compares], nthread=1)  # fmt: skip
+            trs = simulate_batch(
+                compares[0].plant_settings,
+                [c for _, _, c in ready],
+                [c.scenario for c in compares],
+                nthread=1,
+            )
         except Exception:  # noqa: BLE001 - run each alone, where its error is recorded
             return [run_one(cfg) for cfg in cfgs]
         describe = plant.describe()
@@ -373,8 +391,10 @@ def open_db(path: Path) -> sqlite3.Connection:
     cols = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
     if "env" not in cols:
         con.execute("ALTER TABLE runs ADD COLUMN env TEXT DEFAULT 'unknown'")
-    con.execute("CREATE TABLE IF NOT EXISTS environments (fingerprint TEXT PRIMARY KEY, "
-                "versions TEXT NOT NULL, code TEXT)")  # fmt: skip
+    con.execute(
+        "CREATE TABLE IF NOT EXISTS environments (fingerprint TEXT PRIMARY KEY, "
+        "versions TEXT NOT NULL, code TEXT)"
+    )
     con.commit()
     return con
 
@@ -405,8 +425,10 @@ def db_environments(db: Path) -> dict[str, dict[str, str]]:
             used = {r[0] or "unknown" for r in con.execute(f"SELECT DISTINCT {env} FROM runs")}
             known = {}
             if "environments" in tables:
-                known = {fp: json.loads(v) for fp, v in
-                         con.execute("SELECT fingerprint, versions FROM environments")}  # fmt: skip
+                known = {
+                    fp: json.loads(v)
+                    for fp, v in con.execute("SELECT fingerprint, versions FROM environments")
+                }
         finally:
             con.close()
     except (sqlite3.DatabaseError, ValueError) as e:
@@ -417,10 +439,17 @@ def db_environments(db: Path) -> dict[str, dict[str, str]]:
 def _record(con: sqlite3.Connection, sweep: str, cfg: dict, h: str, res: dict, env: str) -> None:
     con.execute(
         "INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-        (h, sweep, json.dumps(cfg, sort_keys=True), res["status"],
-         None if res["metrics"] is None else json.dumps(res["metrics"], sort_keys=True),
-         res["error"], res["wall_s"], env),
-    )  # fmt: skip
+        (
+            h,
+            sweep,
+            json.dumps(cfg, sort_keys=True),
+            res["status"],
+            None if res["metrics"] is None else json.dumps(res["metrics"], sort_keys=True),
+            res["error"],
+            res["wall_s"],
+            env,
+        ),
+    )
     con.commit()
 
 
@@ -451,9 +480,14 @@ def run_sweep(
     check_environment(f"database {str(db)!r}", db_environments(db), allow=allow_env_change)
     con = open_db(db)
     env = environment()
-    con.execute("INSERT OR IGNORE INTO environments VALUES (?, ?, ?)",
-                (env["fingerprint"], json.dumps(env["versions"], sort_keys=True),
-                 json.dumps(env["code"], sort_keys=True)))  # fmt: skip
+    con.execute(
+        "INSERT OR IGNORE INTO environments VALUES (?, ?, ?)",
+        (
+            env["fingerprint"],
+            json.dumps(env["versions"], sort_keys=True),
+            json.dumps(env["code"], sort_keys=True),
+        ),
+    )
     con.commit()
     done = {row[0] for row in con.execute("SELECT hash FROM runs")}
     todo = []
@@ -552,9 +586,18 @@ def read_results(db: Path) -> list[dict[str, Any]]:
             f"SELECT hash, sweep, config, status, metrics, error, wall_s, {env_col} FROM runs "
             "ORDER BY hash"
         ):
-            rows.append({"hash": h, "sweep": sweep, "config": json.loads(cfg), "status": status,
-                         "metrics": json.loads(metrics) if metrics else None, "error": error, "wall_s": wall,
-                         "env": env or "unknown"})  # fmt: skip
+            rows.append(
+                {
+                    "hash": h,
+                    "sweep": sweep,
+                    "config": json.loads(cfg),
+                    "status": status,
+                    "metrics": json.loads(metrics) if metrics else None,
+                    "error": error,
+                    "wall_s": wall,
+                    "env": env or "unknown",
+                }
+            )
     except (sqlite3.DatabaseError, ValueError) as e:
         raise ConfigError(f"{str(db)!r} is not a sweep database ({e})") from None
     finally:

@@ -92,8 +92,10 @@ def robust_set(closed: Sequence[dict[str, Any]], label: Label, path: Path) -> Pa
     first = chains[0][1]
     paper = make_plant("paper").design_model
     Ad, Bd = paper.discrete_batch(first.forces, first.dt)
-    members = [TabulatedDesignModel(first.forces, Ad, Bd, first.dt, "linearized"),
-               *(m for _, m in chains)]  # fmt: skip
+    members = [
+        TabulatedDesignModel(first.forces, Ad, Bd, first.dt, "linearized"),
+        *(m for _, m in chains),
+    ]
     labels = [_PAPER, *(n for n, _ in chains)]
     path.parent.mkdir(parents=True, exist_ok=True)
     return save_design_model(model_set(members, labels), path)
@@ -125,9 +127,12 @@ def transfer_runs(
             for _, (table, _, _) in plants.items():
                 for s in seeds:
                     cfg: dict[str, Any] = {
-                        "controller": name, "plant": table, "scenario": scenario,
-                        "seed": int(s), "gap": False,
-                    }  # fmt: skip
+                        "controller": name,
+                        "plant": table,
+                        "scenario": scenario,
+                        "seed": int(s),
+                        "gap": False,
+                    }
                     if design is not None:
                         cfg["design"] = {"kind": kind, "file": design}
                     build_run(cfg)
@@ -163,8 +168,14 @@ def transfer_study(
         robust = str(path)
     runs = transfer_runs(closed, seeds, label, robust)
     db = out / "gap.sqlite"
-    run_sweep(runs, db, name="gap-transfer", workers=workers, progress=step,
-              allow_env_change=allow_env_change)  # fmt: skip
+    run_sweep(
+        runs,
+        db,
+        name="gap-transfer",
+        workers=workers,
+        progress=step,
+        allow_env_change=allow_env_change,
+    )
     by_hash = {r["hash"]: r for r in read_results(db)}
     plants = _plants(closed, label)
     labels = list(plants)
@@ -174,22 +185,42 @@ def transfer_study(
         rows_of = [*labels, *([ROBUST] if robust and name == "lqr" else [])]
         for design in rows_of:
             for plant in labels:
-                rows = [by_hash[config_hash(c)] for c in runs
-                        if c["controller"] == name and c["plant"] == plants[plant][0]
-                        and c.get("design", {}).get("file") == files[design]]  # fmt: skip
+                rows = [
+                    by_hash[config_hash(c)]
+                    for c in runs
+                    if c["controller"] == name
+                    and c["plant"] == plants[plant][0]
+                    and c.get("design", {}).get("file") == files[design]
+                ]
                 xs = [r["metrics"]["plant"]["final_abs_x"] for r in rows if r["status"] == "done"]
-                cells.append({"controller": name, "designed_on": design, "plant": plant,
-                              **iae_over_runs(rows), "final_abs_x_per_seed": xs})  # fmt: skip
-    record = {"seeds": list(seeds), "scenario": closed[0]["scenario"], "plants": labels,
-              "cells": cells}  # fmt: skip
+                cells.append(
+                    {
+                        "controller": name,
+                        "designed_on": design,
+                        "plant": plant,
+                        **iae_over_runs(rows),
+                        "final_abs_x_per_seed": xs,
+                    }
+                )
+    record = {
+        "seeds": list(seeds),
+        "scenario": closed[0]["scenario"],
+        "plants": labels,
+        "cells": cells,
+    }
     if robust:
         from vaisdc_mj.studies.robust import robust_report
 
         model = load_design_model(robust)
         rep = robust_report(model, model.dt)
         free = sum(n["base_free"] for n in rep["nodes"])
-        record["robust"] = {"file": robust, "members": rep["members"], "band": rep["band"],
-                            "nodes": len(rep["nodes"]), "base_free_nodes": free}  # fmt: skip
+        record["robust"] = {
+            "file": robust,
+            "members": rep["members"],
+            "band": rep["band"],
+            "nodes": len(rep["nodes"]),
+            "base_free_nodes": free,
+        }
     write_json(out / "transfer.json", record)
     path = out / "transfer.md"
     write_text(path, transfer_markdown(record))
@@ -206,10 +237,14 @@ def transfer_markdown(record: dict[str, Any]) -> str:
     for name in sorted({c["controller"] for c in record["cells"]}):
         head = " | ".join(labels) + " | worst IQM | base at the end, median (farthest) |"
         rule = "|---|" + "---|" * (len(labels) + 2)
-        lines += [f"### Transfer: {name}, {record['scenario'].get('preset', 'scenario')}, "
-                  f"{n} seeds (IAE IQM [95% CI]; J IQM, the cost the designs minimise; "
-                  "runs not stable)", "",
-                  "| designed on \\ run on | " + head, rule]  # fmt: skip
+        lines += [
+            f"### Transfer: {name}, {record['scenario'].get('preset', 'scenario')}, "
+            f"{n} seeds (IAE IQM [95% CI]; J IQM, the cost the designs minimise; "
+            "runs not stable)",
+            "",
+            "| designed on \\ run on | " + head,
+            rule,
+        ]
         mine = [x for x in record["cells"] if x["controller"] == name]
         for design in dict.fromkeys(x["designed_on"] for x in mine):
             cells, row = [], [x for x in mine if x["designed_on"] == design]

@@ -30,9 +30,13 @@ if TYPE_CHECKING:
 # The plant classes are imported when first named (PEP 562): the registry's names and
 # descriptions need none of them, so `vaisdc-mj list` imports neither MuJoCo nor numba.
 _LAZY = {
-    "Plant": "base", "PlantState": "base", "MujocoPlant": "mujoco_plant",
-    "ChainSettings": "mujoco_model", "PaperPlant": "paper", "PaperPlantSettings": "paper",
-}  # fmt: skip
+    "Plant": "base",
+    "PlantState": "base",
+    "MujocoPlant": "mujoco_plant",
+    "ChainSettings": "mujoco_model",
+    "PaperPlant": "paper",
+    "PaperPlantSettings": "paper",
+}
 
 
 def __getattr__(name: str) -> Any:
@@ -177,8 +181,11 @@ def plant_options(
         if value is None:
             continue
         if key not in fields:
-            have = [k for k, e in PLANTS.items()
-                    if key in {f.name for f in dataclasses.fields(e.settings)}]  # fmt: skip
+            have = [
+                k
+                for k, e in PLANTS.items()
+                if key in {f.name for f in dataclasses.fields(e.settings)}
+            ]
             flag = key.replace("_", "-")
             raise ConfigError(
                 f"--{flag} applies to --plant {' or --plant '.join(have) or '(none)'} only "

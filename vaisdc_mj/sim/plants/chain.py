@@ -382,8 +382,9 @@ def chord_batch(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(theta, thetadot)`` of a batch's simulations ``ids``: `chord_rows` per row."""
     out = np.empty((len(ids), 2))
-    _chord_many(qpos, qvel, np.asarray(ids, dtype=np.int64), lay.hinge_q, lay.hinge_v,
-                lay.lengths, out)  # fmt: skip
+    _chord_many(
+        qpos, qvel, np.asarray(ids, dtype=np.int64), lay.hinge_q, lay.hinge_v, lay.lengths, out
+    )
     return out[:, 0], out[:, 1]
 
 
@@ -502,8 +503,10 @@ def _base_moment_address(m: mujoco.MjModel) -> int:
 
 
 def _curvature_addresses(m: mujoco.MjModel) -> tuple[int, ...]:
-    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"curvature_{j}")
-           for j in range(1, CURVATURE_STATIONS + 1)]  # fmt: skip
+    ids = [
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"curvature_{j}")
+        for j in range(1, CURVATURE_STATIONS + 1)
+    ]
     return tuple(-1 if i < 0 else int(m.sensor_adr[i]) for i in ids)
 
 

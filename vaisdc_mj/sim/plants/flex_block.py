@@ -226,11 +226,19 @@ def _press(m: mujoco.MjModel, forces: tuple[float, ...], ref, hold: float) -> li
         spread = float(np.ptp(xs)) if np.isfinite(x) else math.nan
         half = len(xs) // 2
         drift = abs(float(np.mean(xs[:half]) - np.mean(xs[half:]))) if np.isfinite(x) else math.nan
-        out.append(Probe(force=f, displacement=x, reference=ref(f), ratio=x / ref(f),
-                         dof=int(m.nv), ms_per_step=ms,
-                         warnings=int(sum(w.number for w in d.warning)),
-                         settled=bool(drift < 0.005 * abs(x)),
-                         chatter=spread / abs(x) if x else math.nan))  # fmt: skip
+        out.append(
+            Probe(
+                force=f,
+                displacement=x,
+                reference=ref(f),
+                ratio=x / ref(f),
+                dof=int(m.nv),
+                ms_per_step=ms,
+                warnings=int(sum(w.number for w in d.warning)),
+                settled=bool(drift < 0.005 * abs(x)),
+                chatter=spread / abs(x) if x else math.nan,
+            )
+        )
     return out
 
 
@@ -244,8 +252,10 @@ def indentation(
 ) -> list[Probe]:
     """The tip sphere pressed into the block's face at each force in turn, against Hertz."""
     r = block.tip_radius
-    sphere = (f'<geom type="sphere" pos="0 0 {-r!r}" size="{r!r}" mass="0.1" '
-              'contype="1" conaffinity="0"/>')  # fmt: skip
+    sphere = (
+        f'<geom type="sphere" pos="0 0 {-r!r}" size="{r!r}" mass="0.1" '
+        'contype="1" conaffinity="0"/>'
+    )
     m = _model(block, sphere, timestep, integrator)
     return _press(m, forces, lambda f: hertz_delta(block, f), hold)
 
@@ -255,7 +265,9 @@ def flat_press(
 ) -> Probe:
     """A frictionless rigid plate pressing the whole face, against ``F H / (E A)``."""
     wx, wy, H = block.size
-    plate = (f'<geom type="box" pos="0 0 -0.005" size="{2 * wx!r} {2 * wy!r} 0.005" '
-             'mass="0.1" contype="1" conaffinity="0" condim="1"/>')  # fmt: skip
+    plate = (
+        f'<geom type="box" pos="0 0 -0.005" size="{2 * wx!r} {2 * wy!r} 0.005" '
+        'mass="0.1" contype="1" conaffinity="0" condim="1"/>'
+    )
     ea_h = block.young * 4.0 * wx * wy / H
     return _press(_model(block, plate, timestep), (force,), lambda f: f / ea_h, hold)[0]

@@ -356,12 +356,24 @@ def _world_fixed_tissue(
     body.remove(geom)
     body.remove(site)
     half_h = float(geom.get("size", "0 0 0").split()[2])
-    ET.SubElement(body, "inertial", {"pos": f"0 0 {_fmt(half_h)}", "mass": _fmt(mass),
-                                     "diaginertia": "1e-4 1e-4 1e-4"})  # fmt: skip
+    ET.SubElement(
+        body,
+        "inertial",
+        {"pos": f"0 0 {_fmt(half_h)}", "mass": _fmt(mass), "diaginertia": "1e-4 1e-4 1e-4"},
+    )
     face = ET.SubElement(body, "body", {"name": "tissue_surface"})
-    ET.SubElement(face, "joint", {"name": "tissue_spring", "type": "slide", "axis": "0 0 1",
-                                  "stiffness": _fmt(K), "damping": _fmt(B),
-                                  "limited": "false"})  # fmt: skip
+    ET.SubElement(
+        face,
+        "joint",
+        {
+            "name": "tissue_spring",
+            "type": "slide",
+            "axis": "0 0 1",
+            "stiffness": _fmt(K),
+            "damping": _fmt(B),
+            "limited": "false",
+        },
+    )
     geom.set("class", "tissue_surface")
     for attr in ("solimp", "solref"):
         geom.attrib.pop(attr, None)

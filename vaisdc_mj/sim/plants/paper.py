@@ -136,8 +136,14 @@ class PaperPlant(Plant):
         assert self._scenario is not None
         f = float(self._scenario.force(self._t))
         # (a pinned rigid link: its pivot carries no moment, and it does not bend)
-        return PlantState(t=self._t, z=self._z.copy(), f_measured=f, f_true=f, base_moment=0.0,
-                          curvature=np.zeros(CURVATURE_STATIONS))  # fmt: skip
+        return PlantState(
+            t=self._t,
+            z=self._z.copy(),
+            f_measured=f,
+            f_true=f,
+            base_moment=0.0,
+            curvature=np.zeros(CURVATURE_STATIONS),
+        )
 
     def reset(self, scenario: Scenario) -> PlantState:
         """Start ``scenario`` from its initial state at ``t = 0``."""

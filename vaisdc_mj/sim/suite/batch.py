@@ -112,9 +112,18 @@ def run_batch(
         contact = chain.contacts(ids)
         steps[ids] += 1
         ended = _ended(ids, t, z[:, 1], r, contact, steps[ids] >= step_limit)
-        loop.record(ids, t, z, applied, f, contact=contact, reward=r, ended=ended,
-                    base_moment=base_moment(lay, chain.sensordata[ids]),
-                    curvature=curvature(lay, chain.sensordata[ids]))  # fmt: skip
+        loop.record(
+            ids,
+            t,
+            z,
+            applied,
+            f,
+            contact=contact,
+            reward=r,
+            ended=ended,
+            base_moment=base_moment(lay, chain.sensordata[ids]),
+            curvature=curvature(lay, chain.sensordata[ids]),
+        )
     trs = loop.results(describe)
     for tr, params in zip(trs, drawn, strict=True):
         record_parameters(tr, params)
@@ -146,6 +155,9 @@ def _ended(
     lost = np.zeros(theta.shape, dtype=bool) if contact is None else ~contact
     ended = ends_rows(theta, contact) & ~at_limit
     stop = at_limit | ended | ~np.isfinite(r)
-    return {int(ids[j]): end_reason(float(t[j]), float(r[j]), bool(at_limit[j] or ended[j]),
-                                    bool(ended[j]), bool(lost[j]))
-            for j in np.flatnonzero(stop)}  # fmt: skip
+    return {
+        int(ids[j]): end_reason(
+            float(t[j]), float(r[j]), bool(at_limit[j] or ended[j]), bool(ended[j]), bool(lost[j])
+        )
+        for j in np.flatnonzero(stop)
+    }

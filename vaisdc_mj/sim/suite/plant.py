@@ -126,10 +126,15 @@ class SuitePlant(Plant):
             dt=float(self.env.control_timestep()),
         )
         physics = self.env.physics
-        self._first = PlantState(t=t, z=z, f_measured=f, f_true=float(force(t)),
-                                 contact=physics.in_contact(),
-                                 base_moment=physics.base_moment(),
-                                 curvature=physics.curvature())  # fmt: skip
+        self._first = PlantState(
+            t=t,
+            z=z,
+            f_measured=f,
+            f_true=float(force(t)),
+            contact=physics.in_contact(),
+            base_moment=physics.base_moment(),
+            curvature=physics.curvature(),
+        )
         return self._pending
 
     def reset(self, scenario: Scenario) -> PlantState:
@@ -190,8 +195,17 @@ def step_state(
     z, f = observation_to_design(observation)
     r = float(reward or 0.0)
     terminal = end_reason(t, r, discount is not None, discount == 0.0, contact is False)
-    return PlantState(t=t, z=z, f_measured=f, f_true=f_true, reward=r, terminal=terminal,
-                      contact=contact, base_moment=base_moment, curvature=curvature)  # fmt: skip
+    return PlantState(
+        t=t,
+        z=z,
+        f_measured=f,
+        f_true=f_true,
+        reward=r,
+        terminal=terminal,
+        contact=contact,
+        base_moment=base_moment,
+        curvature=curvature,
+    )
 
 
 def end_reason(t: float, reward: float, last: bool, ended: bool, lost: bool) -> str:

@@ -97,8 +97,9 @@ def get_model_and_assets(
 
     ``chain``: more `ChainSettings` fields (the physical values: bending_stiffness, ...).
     """
-    settings = ChainSettings(segments=segments, tissue=tissue, base=base, model=model,
-                             **dict(chain or {}))  # fmt: skip
+    settings = ChainSettings(
+        segments=segments, tissue=tissue, base=base, model=model, **dict(chain or {})
+    )
     chain = build_model(settings)
     return chain.scene_xml, {"soft_tool.xml": chain.tool_xml.encode()}
 
@@ -376,8 +377,19 @@ def motor_controls(lay: ChainLayout, ctrlrange: np.ndarray, actions: np.ndarray)
     return np.minimum(np.maximum(actions, lo), hi)
 
 
-def _make(force_kind, *, time_limit, random, segments, tissue, base, environment_kwargs,
-          randomize=None, model=None, chain=None):  # fmt: skip
+def _make(
+    force_kind,
+    *,
+    time_limit,
+    random,
+    segments,
+    tissue,
+    base,
+    environment_kwargs,
+    randomize=None,
+    model=None,
+    chain=None,
+):
     # Every task factory's arguments, by name (the factories pass their locals()).
     from vaisdc_mj.model.configtools import from_mapping
 

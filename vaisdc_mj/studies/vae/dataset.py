@@ -179,9 +179,15 @@ def make_dataset(cfg: DatasetConfig, out: Path, progress=None) -> Path:
     n_val = max(1, round(cfg.val_fraction * kept))
     arrays["val_episodes"] = np.sort(rng.choice(kept, size=n_val, replace=False))
     digest = _hash(arrays)
-    meta = {"config": asdict(cfg), "content_hash": digest, "condition": list(CONDITION),
-            "versions": versions(), "steps": int(len(epi)), "episodes_kept": kept,
-            "controller_settings": controller_settings_record(cfg.controller)}  # fmt: skip
+    meta = {
+        "config": asdict(cfg),
+        "content_hash": digest,
+        "condition": list(CONDITION),
+        "versions": versions(),
+        "steps": int(len(epi)),
+        "episodes_kept": kept,
+        "controller_settings": controller_settings_record(cfg.controller),
+    }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "dataset.npz"

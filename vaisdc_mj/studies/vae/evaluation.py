@@ -92,8 +92,12 @@ def replay(cfg: CompareConfig, plant: Any, tr: Any) -> tuple[np.ndarray, np.ndar
     times, commands = np.empty(n), np.empty(n)
     for k in range(n):
         t = float(tr.t[k])
-        obs = Observation(t=t, z=tr.z[k].copy(), f_measured=float(tr.f_measured[k]),
-                          f_preview=sc.force.preview(t, sc.dt, ctrl.preview_steps))  # fmt: skip
+        obs = Observation(
+            t=t,
+            z=tr.z[k].copy(),
+            f_measured=float(tr.f_measured[k]),
+            f_preview=sc.force.preview(t, sc.dt, ctrl.preview_steps),
+        )
         t0 = time.perf_counter()
         commands[k], _ = ctrl(obs)
         times[k] = time.perf_counter() - t0
@@ -124,9 +128,12 @@ def compare_vae(
         rows, runs = {}, {}
         for label, (name, ov) in VARIANTS(checkpoint, mlp).items():
             cfg = CompareConfig(
-                scenario=sc, controllers=(name,), overrides=((name, tuple(sorted(ov.items()))),),
-                plant=plant, plant_settings=settings,
-            )  # fmt: skip
+                scenario=sc,
+                controllers=(name,),
+                overrides=((name, tuple(sorted(ov.items()))),),
+                plant=plant,
+                plant_settings=settings,
+            )
             metrics, trajs = run_compare(cfg, None, figures=False)
             m = metrics["controllers"][name]
             tr = trajs[name]
@@ -158,8 +165,12 @@ def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             e = m["energy"] / cold["energy"] if cold["energy"] else None
             iae = m["iae"] / cold["iae"] if cold["iae"] else None
             if "step_time_rounds_us" in m:  # the ratio in each round; its median
-                ratios = [a / b for a, b in zip(m["step_time_rounds_us"],
-                                                shifted["step_time_rounds_us"], strict=True)]  # fmt: skip
+                ratios = [
+                    a / b
+                    for a, b in zip(
+                        m["step_time_rounds_us"], shifted["step_time_rounds_us"], strict=True
+                    )
+                ]
             else:
                 ratios = [m["step_time_median_us"] / shifted["step_time_median_us"]]
             t_ratio = float(np.median(ratios))
@@ -168,25 +179,28 @@ def vae_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             )
             ok = bool(m["stable"])
             # Ratios within 0.1% of 1 are solver noise, not an improvement.
-            rows.append({
-                "scenario": sc,
-                "variant": label,
-                "solver": sv,
-                "iterations_ratio_vs_shifted": (
-                    m["iterations_mean"] / shifted["iterations_mean"]
-                    if shifted["iterations_mean"] else None
-                ),
-                "energy_ratio": e,
-                "energy_verdict": _verdict(ok, e is not None and e <= 0.83),
-                "iae_ratio": iae,
-                "accuracy_verdict": _verdict(ok, iae is not None and iae < 0.999),
-                "step_time_ratio_vs_shifted": t_ratio,
-                "step_time_ratio_range": [min(ratios), max(ratios)],
-                "iterations_ratio_vs_cold": it_ratio,
-                # Faster in every round, not in their median only.
-                "computation_verdict": _verdict(ok, max(ratios) < 1.0),
-                "stable": m["stable"],
-            })  # fmt: skip
+            rows.append(
+                {
+                    "scenario": sc,
+                    "variant": label,
+                    "solver": sv,
+                    "iterations_ratio_vs_shifted": (
+                        m["iterations_mean"] / shifted["iterations_mean"]
+                        if shifted["iterations_mean"]
+                        else None
+                    ),
+                    "energy_ratio": e,
+                    "energy_verdict": _verdict(ok, e is not None and e <= 0.83),
+                    "iae_ratio": iae,
+                    "accuracy_verdict": _verdict(ok, iae is not None and iae < 0.999),
+                    "step_time_ratio_vs_shifted": t_ratio,
+                    "step_time_ratio_range": [min(ratios), max(ratios)],
+                    "iterations_ratio_vs_cold": it_ratio,
+                    # Faster in every round, not in their median only.
+                    "computation_verdict": _verdict(ok, max(ratios) < 1.0),
+                    "stable": m["stable"],
+                }
+            )
     return rows
 
 
@@ -242,9 +256,12 @@ def active_set_scores(
 
 def solver_markdown(results: dict[str, Any], title: str) -> str:
     """Iterations and step time of each warm start, per solver (a compact table)."""
-    lines = [f"### {title}", "",
-             "| scenario | variant | mean QP iterations | step time (us) | energy | IAE | stable | contact kept |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"### {title}",
+        "",
+        "| scenario | variant | mean QP iterations | step time (us) | energy | IAE | stable | contact kept |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for sc, variants in results.items():
         for label, m in variants.items():
             if "prior" in label:
