@@ -166,3 +166,16 @@ def test_importing_the_model_layer_and_the_controllers_has_no_side_effects():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "|"
+
+
+def test_no_line_is_kept_from_the_formatter():
+    # Long argument lists go into settings objects, not past the formatter (issue 38).
+    marker = "# fmt: " + "skip"  # (spelled apart: this file holds no marker itself)
+    found = [
+        f"{p.relative_to(ROOT)}:{i}"
+        for folder in ("vaisdc_mj", "controllers", "tests", "examples")
+        for p in sorted((ROOT / folder).rglob("*.py"))
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if marker in line
+    ]
+    assert not found, found
