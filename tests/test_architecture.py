@@ -179,3 +179,13 @@ def test_no_line_is_kept_from_the_formatter():
         if marker in line
     ]
     assert not found, found
+
+
+def test_no_module_name_repeats_across_folders():
+    # A name says its room: one `robust`, one `render`, one `batch` (issue 38).
+    names: dict[str, list[str]] = {}
+    for m in MODULES:
+        leaf = m.rsplit(".", 1)[-1]
+        if leaf not in ("__init__", "__main__") and m.count(".") > 1:
+            names.setdefault(leaf, []).append(m)
+    assert not {k: v for k, v in names.items() if len(v) > 1}

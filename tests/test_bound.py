@@ -19,7 +19,7 @@ from vaisdc_mj.model.design import PaperDesignModel
 from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.sim.metrics import MetricSettings, compute_metrics, cost_weights
 from vaisdc_mj.sim.plants import PaperPlant, PaperPlantSettings, make_plant, table_settings
-from vaisdc_mj.sim.plants.base import PlantState
+from vaisdc_mj.sim.plants.contract import PlantState
 from vaisdc_mj.sim.scenarios import ConstantForce, get_scenario
 from vaisdc_mj.sim.simulation import simulate
 from vaisdc_mj.studies.bound import BoundSettings, clairvoyant, linear_optimum, rollout

@@ -8,8 +8,8 @@ from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.randomize import check_randomization, parse_randomization
 from vaisdc_mj.sim.scenarios import ScaledForce
-from vaisdc_mj.sim.suite.batch import run_batch
 from vaisdc_mj.sim.suite.plant import SuitePlant
+from vaisdc_mj.sim.suite.task_batch import run_batch
 from vaisdc_mj.studies.evaluate import run_episode
 
 SPEC = {

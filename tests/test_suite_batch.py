@@ -8,8 +8,8 @@ import pytest
 from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.metrics import compute_metrics
-from vaisdc_mj.sim.suite.batch import run_batch
 from vaisdc_mj.sim.suite.plant import SuitePlant
+from vaisdc_mj.sim.suite.task_batch import run_batch
 from vaisdc_mj.studies.evaluate import RandomController, episode_return, evaluate_many, run_episode
 
 _KEYS = ("t", "z", "f", "f_measured", "u", "u_command", "reward", "contact")
@@ -99,9 +99,9 @@ def test_the_batchs_end_conditions_word_them_as_the_environment_step_does():
     import itertools
     import math
 
-    from vaisdc_mj.sim.suite.batch import _ended
     from vaisdc_mj.sim.suite.plant import step_state
     from vaisdc_mj.sim.suite.soft_tool import ends
+    from vaisdc_mj.sim.suite.task_batch import _ended
 
     cases = list(
         itertools.product([0.1, -1.6, 1.6], [True, False, None], [0.5, math.nan], [False, True])

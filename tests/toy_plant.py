@@ -13,7 +13,7 @@ import numpy as np
 
 from vaisdc_mj.model.discretize import zoh
 from vaisdc_mj.model.params import ModelParams
-from vaisdc_mj.sim.plants.base import Plant, PlantState
+from vaisdc_mj.sim.plants.contract import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
 
 

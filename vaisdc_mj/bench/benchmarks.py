@@ -378,7 +378,7 @@ RENDER_TARGETS = {"fps_640x480_egl_min": 60.0, "clip_10s_30fps_3panel_max_s": 30
 def bench_render(
     *, repeats: int = 1, progress: Callable[[str], None] | None = None
 ) -> dict[str, Any]:
-    """Render benchmark, each backend in its own process (see `vaisdc_mj.bench.render`)."""
+    """Render benchmark, each backend in its own process (see `vaisdc_mj.bench.render_bench`)."""
     import json
     import subprocess
     import sys
@@ -394,7 +394,7 @@ def bench_render(
         say(f"backend {backend}")
         env = gl.subprocess_env(backend)
         r = subprocess.run(
-            [sys.executable, "-m", "vaisdc_mj.bench.render"],
+            [sys.executable, "-m", "vaisdc_mj.bench.render_bench"],
             env=env,
             capture_output=True,
             text=True,

@@ -106,8 +106,8 @@ def _cmd_make_dataset(args: argparse.Namespace) -> int:
 
 def _cmd_train_vae(args: argparse.Namespace) -> int:
     from vaisdc_mj.studies.vae.dataset import load_dataset
-    from vaisdc_mj.studies.vae.figures import plot_loss
     from vaisdc_mj.studies.vae.model import VAEConfig, save_checkpoint, train_vae
+    from vaisdc_mj.studies.vae.vae_figures import plot_loss
 
     data = load_dataset(args.data)
     cfg = VAEConfig(

@@ -32,7 +32,7 @@ import numpy as np
 
 from vaisdc_mj.controllers.base import BatchLaw, ControlInfo, Controller, Observation
 from vaisdc_mj.model.errors import ConfigError, NumericalError
-from vaisdc_mj.sim.plants.base import Plant, PlantState
+from vaisdc_mj.sim.plants.contract import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
 from vaisdc_mj.sim.sensors import CHANNELS, CURVATURE, CURVATURE_STATIONS, SensorBank
 

@@ -151,7 +151,7 @@ def _run_episodes(job: dict[str, Any]) -> tuple[str, list[tuple[int, float, dict
     names = [f"{domain}/{task} episode {k}" for k in ks]
     seeds = [episode_seed(job["seed"], k) for k in ks]
     if job.get("batch", True):
-        from vaisdc_mj.sim.suite.batch import run_batch
+        from vaisdc_mj.sim.suite.task_batch import run_batch
 
         ctrls = [make_one(k) for k in ks]
         trs = run_batch(plant, ctrls, seeds, names, nthread=job.get("nthread", 1))
@@ -185,7 +185,7 @@ def evaluate(
     Episode ``k`` runs on task seed `episode_seed` ``(seed, k)``, so the results do not
     depend on how the episodes are split: serially, over ``workers`` local processes,
     or on the Dask ``scheduler`` (the sweep engine's two back ends). Each share runs
-    batched (`vaisdc_mj.sim.suite.batch.run_batch`: its episodes stepped together through
+    batched (`vaisdc_mj.sim.suite.task_batch.run_batch`: its episodes stepped together through
     ``mujoco.batch``) unless ``batch`` is False (one at a time through the dm_control
     environment; the same results bit for bit). ``design``: the design model the
     controller is designed on (default: the paper model with the task's design values;

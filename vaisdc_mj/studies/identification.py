@@ -62,7 +62,7 @@ def identify_request(
         plant.check_forces(identify_settings.forces)
     members = None
     if vertices is not None:
-        from vaisdc_mj.studies.robust import parse_vertices, vertex_settings
+        from vaisdc_mj.studies.robust_study import parse_vertices, vertex_settings
 
         if plant_kind != "mujoco":
             raise ConfigError(
@@ -120,7 +120,7 @@ def run_identify(
 
 def _vertices(req: IdentifyRequest, meta: dict, out: Path, say: Callable, text: list) -> Any:
     # Each member identified with the same excitation; the set; its robust design's report.
-    from vaisdc_mj.studies.robust import identify_set, robust_markdown, robust_report
+    from vaisdc_mj.studies.robust_study import identify_set, robust_markdown, robust_report
 
     model = identify_set(req.members, req.plant_config, req.identify, meta, say)
     say("robust LQR: one gain per force over every member")

@@ -33,7 +33,7 @@ import numpy as np
 
 from vaisdc_mj.model.design import PaperDesignModel, TabulatedDesignModel
 from vaisdc_mj.model.errors import ConfigError, check_positive
-from vaisdc_mj.sim.plants.base import Plant
+from vaisdc_mj.sim.plants.contract import Plant
 from vaisdc_mj.sim.scenarios import ConstantForce, Scenario
 from vaisdc_mj.sim.sensors import CURVATURE
 

@@ -447,8 +447,8 @@ def ensure_checkpoint(
 
     from vaisdc_mj.model.errors import ConfigError
     from vaisdc_mj.model.provenance import fingerprint
-    from vaisdc_mj.studies.vae.figures import plot_loss
     from vaisdc_mj.studies.vae.model import VAEConfig, load_checkpoint, save_checkpoint, train_vae
+    from vaisdc_mj.studies.vae.vae_figures import plot_loss
 
     data = ensure_dataset(folder)
     vcfg = VAEConfig(**REPORT_VAE, **({"model": "mlp"} if name == "mlp" else {}))
@@ -625,7 +625,7 @@ def make_report(
     )
     robust = None
     if clamped is not None:  # the set at the drawn stiffness's ends, its robust design
-        from vaisdc_mj.studies.robust import robust_markdown, robust_report, vertex_set
+        from vaisdc_mj.studies.robust_study import robust_markdown, robust_report, vertex_set
 
         ei = REPORT_RANDOMIZE["bending_stiffness"]
         robust = vertex_set(clamped, {"bending_stiffness": ei[1:]}, progress)

@@ -209,7 +209,7 @@ def transfer_study(
         "cells": cells,
     }
     if robust:
-        from vaisdc_mj.studies.robust import robust_report
+        from vaisdc_mj.studies.robust_study import robust_report
 
         model = load_design_model(robust)
         rep = robust_report(model, model.dt)

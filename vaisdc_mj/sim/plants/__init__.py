@@ -25,13 +25,13 @@ from vaisdc_mj.model.plugins import GROUPS, Lazy, Registry, resolve
 
 if TYPE_CHECKING:
     from vaisdc_mj.model.params import ModelParams
-    from vaisdc_mj.sim.plants.base import Plant
+    from vaisdc_mj.sim.plants.contract import Plant
 
 # The plant classes are imported when first named (PEP 562): the registry's names and
 # descriptions need none of them, so `vaisdc-mj list` imports neither MuJoCo nor numba.
 _LAZY = {
-    "Plant": "base",
-    "PlantState": "base",
+    "Plant": "contract",
+    "PlantState": "contract",
     "MujocoPlant": "mujoco_plant",
     "ChainSettings": "mujoco_model",
     "PaperPlant": "paper",

@@ -22,7 +22,6 @@ import numpy as np
 
 from vaisdc_mj.model.errors import ConfigError, NumericalError, all_finite
 from vaisdc_mj.model.params import ModelParams
-from vaisdc_mj.sim.plants.base import Plant, PlantState
 from vaisdc_mj.sim.plants.chain import (
     ChainLayout,
     OneChain,
@@ -37,6 +36,7 @@ from vaisdc_mj.sim.plants.chain import (
     set_design_state,
     set_tissue_force,
 )
+from vaisdc_mj.sim.plants.contract import Plant, PlantState
 from vaisdc_mj.sim.plants.mujoco_model import ChainModel, ChainSettings, build_model, describe_chain
 from vaisdc_mj.sim.scenarios import ForceBatch, Scenario
 

@@ -28,7 +28,7 @@ from vaisdc_mj.model.errors import (
     check_positive,
 )
 from vaisdc_mj.model.params import ModelParams
-from vaisdc_mj.sim.plants.base import Plant, PlantState
+from vaisdc_mj.sim.plants.contract import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
 from vaisdc_mj.sim.sensors import CURVATURE_STATIONS
 

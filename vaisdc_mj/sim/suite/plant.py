@@ -18,7 +18,7 @@ from dm_control.rl.control import PhysicsError
 
 from vaisdc_mj.model.errors import ConfigError, NumericalError
 from vaisdc_mj.model.params import ModelParams
-from vaisdc_mj.sim.plants.base import Plant, PlantState
+from vaisdc_mj.sim.plants.contract import Plant, PlantState
 from vaisdc_mj.sim.scenarios import Scenario
 
 __all__ = ["SuitePlant", "end_reason", "observation_to_design", "record_parameters", "step_state"]

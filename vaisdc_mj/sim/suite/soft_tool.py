@@ -293,7 +293,7 @@ class ForceRejection(base.Task):
 
 
 # The task's signals as functions of one simulation's arrays (an MjData's fields or a
-# batch's rows), so that a batch of episodes (`vaisdc_mj.sim.suite.batch`) computes them with
+# batch's rows), so that a batch of episodes (`vaisdc_mj.sim.suite.task_batch`) computes them with
 # the same arithmetic as the environment.
 
 
