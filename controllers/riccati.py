@@ -116,7 +116,8 @@ def riccati(
 
 
 #: The largest residual of the DARE, relative to ``max(1, |P|)``, at which the Schur
-#: method's solution is kept (the main job's tables reach 2.3e-6, on a 24-state oracle).
+#: method's solution is kept (room for the ill-conditioned oracle tables near buckling;
+#: beyond it the doubling algorithm solves).
 SCHUR_RESIDUAL = 1e-4
 
 

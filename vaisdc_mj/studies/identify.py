@@ -158,8 +158,7 @@ def fit_output(
     not on where the base is or how fast it moves (translation and Galilean invariance,
     as `fit_structured`'s rows). ``rate=False`` fits ``c1 theta`` alone: a curvature is
     the shape itself, and a rate term would only absorb the higher modes, which a
-    filter reading two stations then takes for a rate (measured: the LQG on the encoder
-    and two stations ran away in 5 of 8 seeds, noise-free). Returns the row ``c`` (4,)
+    filter reading two stations then takes for a rate (CHANGELOG.md). Returns the row ``c`` (4,)
     and the holdout's normalised residual ``||yt - Zt c|| / ||yt - mean||`` on
     ``(Zt, yt)``.
     """
@@ -213,11 +212,25 @@ def identify(
     return _structured_model(s, per_force, meta)
 
 
+@dataclass(frozen=True)
+class ForceFit:
+    """One force's structured fit (`fit_structured`), its report, and its output rows.
+
+    Attributes:
+        fit: ``Ad``, ``Bd`` and their standard errors at the force.
+        report: What ``meta["fit"]`` records of it (holdout residuals, parameters, poles).
+        rows: The output rows of the plant's sensors beyond ``z`` (`GAUGES`) it has.
+    """
+
+    fit: dict[str, Any]
+    report: dict[str, Any]
+    rows: dict[str, np.ndarray]
+
+
 def _fit_force(
     f: float, train: list, test: list, s: IdentifySettings, paper: PaperDesignModel
-) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray]]:
-    # One force's structured fit: (fit, its report, the output rows of the plant's
-    # sensors beyond z: `GAUGES`).
+) -> ForceFit:
+    # One force's structured fit, its report and its sensors' output rows.
     Z0, U, Z1 = _stack(train)
     fit = fit_structured(Z0, U, Z1, s.dt)
     T0, TU, T1 = _stack(test)
@@ -261,29 +274,29 @@ def _fit_force(
                 "row": out["row"].tolist(),
                 "holdout_normalised_residual": out["holdout_normalised_residual"],
             }
-    return fit, report, rows
+    return ForceFit(fit, report, rows)
 
 
 def _structured_model(
-    s: IdentifySettings, per_force: list, meta: dict[str, Any] | None
+    s: IdentifySettings, per_force: list[ForceFit], meta: dict[str, Any] | None
 ) -> TabulatedDesignModel:
     # The identified model of `_fit_force`'s results, one per force of the settings.
     info = {
         **(meta or {}),
         "settings": {k: getattr(s, k) for k in s.__dataclass_fields__},
-        "fit": [rep for _, rep, _ in per_force],
+        "fit": [p.report for p in per_force],
         "method": "structured least squares, one step ahead",
     }
     # (a sensor's rows only when every force has one)
     outputs = {
-        name: np.array([r[name] for _, _, r in per_force])
+        name: np.array([p.rows[name] for p in per_force])
         for name in GAUGES
-        if all(name in r for _, _, r in per_force)
+        if all(name in p.rows for p in per_force)
     }
     return TabulatedDesignModel(
         np.array(s.forces),
-        np.array([f["Ad"] for f, _, _ in per_force]),
-        np.array([f["Bd"] for f, _, _ in per_force]),
+        np.array([p.fit["Ad"] for p in per_force]),
+        np.array([p.fit["Bd"] for p in per_force]),
         s.dt,
         "identified",
         meta=info,
@@ -438,7 +451,7 @@ def identify_order(
         for o in orders:
             if o == 4:
                 structured.append(_fit_force(f, train, test, s, paper))
-                fit = structured[-1][0]
+                fit = structured[-1].fit
                 steerable[o].append(stabilisable(fit["Ad"], fit["Bd"]))
             else:
                 fit = fit_history(train, (o + 1) // 3)
