@@ -21,61 +21,34 @@ from vaisdc_mj.controllers.base import (
     ControlInfo,
     Controller,
     Observation,
-    check_bounds,
     check_state,
 )
-from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R
 from vaisdc_mj.controllers.mpc import PlanFallback
+from vaisdc_mj.controllers.mpc_settings import MPCProblem
 from vaisdc_mj.controllers.riccati import check_weights, riccati_table
 from vaisdc_mj.model.design import DesignModel, design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
-from vaisdc_mj.model.params import U_MAX, ModelParams
+from vaisdc_mj.model.params import ModelParams
 
 __all__ = ["ScipyMPC", "ScipyMPCSettings", "condense"]
 
 
 @dataclass(frozen=True)
-class ScipyMPCSettings:
-    """Settings of the scipy baseline (the same meaning as in `MPCSettings`).
+class ScipyMPCSettings(MPCProblem):
+    """Settings of the scipy baseline: the MPC's problem (`MPCProblem`) and its solver.
 
     Attributes:
-        horizon: Prediction horizon ``Np``.
-        control_horizon: Control horizon ``Nc <= Np``; None means ``Nc = Np``.
-        Q: State weight.
-        R: Input weight.
-        terminal: ``"riccati"`` or ``"none"``.
-        force_model: ``"held"`` or ``"preview"``.
-        u_min: Lower input bound (N).
-        u_max: Upper input bound (N).
         tol: ``minimize``'s ``tol``.
         max_iter: Iteration limit.
         gradient: ``"finite-difference"`` (the paper's defaults) or ``"exact"``.
     """
 
-    horizon: int = 10
-    control_horizon: int | None = None
-    Q: tuple[float, ...] = PAPER_Q
-    R: float = PAPER_R
-    terminal: str = "riccati"
-    force_model: str = "held"
-    u_min: float = -U_MAX
-    u_max: float = U_MAX
     tol: float = 1e-10
     max_iter: int = 1000
     gradient: str = "finite-difference"
 
     def __post_init__(self) -> None:
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ConfigError(f"mpc_scipy.horizon={self.horizon!r}; expected an integer >= 1")
-        nc = self.control_horizon
-        if nc is not None and (not isinstance(nc, int) or nc < 1 or nc > self.horizon):
-            raise ConfigError(
-                f"mpc_scipy.control_horizon={nc!r}; expected an integer in [1, horizon]"
-            )
-        check_weights(self.Q, self.R, "mpc_scipy")
-        check_choice("mpc_scipy.terminal", self.terminal, ("riccati", "none"))
-        check_choice("mpc_scipy.force_model", self.force_model, ("held", "preview"))
-        check_bounds(self.u_min, self.u_max, "mpc_scipy")
+        self.check_problem("mpc_scipy")
         check_positive("mpc_scipy.tol", self.tol)
         check_choice("mpc_scipy.gradient", self.gradient, ("finite-difference", "exact"))
 

@@ -16,7 +16,7 @@ from vaisdc_mj.controllers.riccati import check_weights
 from vaisdc_mj.model.errors import ConfigError, check_choice, check_positive
 from vaisdc_mj.model.params import U_MAX
 
-__all__ = ["MPCSettings", "FORMULATION_NAMES", "SOLVERS", "MAX_HORIZON", "MAX_ITER"]
+__all__ = ["MPCProblem", "MPCSettings", "FORMULATION_NAMES", "SOLVERS", "MAX_HORIZON", "MAX_ITER"]
 
 #: The longest prediction horizon (steps): the condensed QP's Hessian is Np x Np and its
 #: prediction matrices Np^2 / 2 blocks; 500 steps are 10 s at the 20 ms period.
@@ -31,7 +31,46 @@ SOLVERS = ("osqp", "daqp")
 
 
 @dataclass(frozen=True)
-class MPCSettings:
+class MPCProblem:
+    """The MPC's optimal-control problem: horizons, weights, terminal cost, force model, bounds.
+
+    Shared by the QP-based MPC (`MPCSettings`) and the scipy baseline
+    (`controllers.mpc_scipy.ScipyMPCSettings`); see `MPCSettings` for each field.
+    """
+
+    horizon: int = 10
+    control_horizon: int | None = None
+    Q: tuple[float, ...] = PAPER_Q
+    R: float = PAPER_R
+    terminal: str = "riccati"
+    force_model: str = "held"
+    u_min: float = -U_MAX
+    u_max: float = U_MAX
+
+    def check_problem(self, where: str) -> None:
+        """Refuse a bad problem field in one line, its name prefixed by ``where``."""
+        v = self.horizon
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_HORIZON:
+            raise ConfigError(f"{where}.horizon={v!r}; expected an integer from 1 to {MAX_HORIZON}")
+        nc = self.control_horizon
+        if nc is not None:
+            if isinstance(nc, bool) or not isinstance(nc, int) or nc < 1:
+                raise ConfigError(f"{where}.control_horizon={nc!r}; expected an integer >= 1")
+            if nc > self.horizon:
+                raise ConfigError(
+                    f"{where}.control_horizon={nc!r} exceeds {where}.horizon={self.horizon!r}; "
+                    "expected Nc <= Np"
+                )
+        check_weights(self.Q, self.R, where)
+        check_choice(f"{where}.terminal", self.terminal, ("riccati", "none"))
+        check_choice(f"{where}.force_model", self.force_model, ("held", "preview"))
+        check_bounds(self.u_min, self.u_max, where)
+        if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)):
+            raise ConfigError(f"{where}.u_min and {where}.u_max must be finite")
+
+
+@dataclass(frozen=True)
+class MPCSettings(MPCProblem):
     """Settings of the LTV-MPC.
 
     Attributes:
@@ -70,14 +109,6 @@ class MPCSettings:
             that runs are reproducible (OSQP's own 0 picks it from timings).
     """
 
-    horizon: int = 10
-    control_horizon: int | None = None
-    Q: tuple[float, ...] = PAPER_Q
-    R: float = PAPER_R
-    terminal: str = "riccati"
-    force_model: str = "held"
-    u_min: float = -U_MAX
-    u_max: float = U_MAX
     formulation: str = "condensed"
     solver: str | None = None
     daqp_tol: float = 1e-9
@@ -92,8 +123,8 @@ class MPCSettings:
     adaptive_rho_interval: int = 25
 
     def __post_init__(self) -> None:
+        self.check_problem("mpc")
         tops = {
-            "horizon": MAX_HORIZON,
             "max_iter": MAX_ITER,
             "check_termination": MAX_ITER,
             "adaptive_rho_interval": MAX_ITER,
@@ -102,18 +133,6 @@ class MPCSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= top:
                 raise ConfigError(f"mpc.{name}={v!r}; expected an integer from 1 to {top}")
-        nc = self.control_horizon
-        if nc is not None:
-            if isinstance(nc, bool) or not isinstance(nc, int) or nc < 1:
-                raise ConfigError(f"mpc.control_horizon={nc!r}; expected an integer >= 1")
-            if nc > self.horizon:
-                raise ConfigError(
-                    f"mpc.control_horizon={nc!r} exceeds mpc.horizon={self.horizon!r}; "
-                    "expected Nc <= Np"
-                )
-        check_weights(self.Q, self.R, "mpc")
-        check_choice("mpc.terminal", self.terminal, ("riccati", "none"))
-        check_choice("mpc.force_model", self.force_model, ("held", "preview"))
         check_choice("mpc.warm_start", self.warm_start, ("previous", "shifted", "none"))
         check_choice("mpc.formulation", self.formulation, FORMULATION_NAMES)
         if self.solver is not None:
@@ -124,9 +143,6 @@ class MPCSettings:
                 "the active-set backend takes box constraints only"
             )
         check_positive("mpc.daqp_tol", self.daqp_tol)
-        check_bounds(self.u_min, self.u_max, "mpc")
-        if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)):
-            raise ConfigError("mpc.u_min and mpc.u_max must be finite")
         for name in ("eps_abs", "eps_rel"):
             check_positive(f"mpc.{name}", getattr(self, name))
         if self.rho is not None:

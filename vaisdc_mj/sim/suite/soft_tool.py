@@ -100,8 +100,13 @@ def get_model_and_assets(
     settings = ChainSettings(
         segments=segments, tissue=tissue, base=base, model=model, **dict(chain or {})
     )
-    chain = build_model(settings)
-    return chain.scene_xml, {"soft_tool.xml": chain.tool_xml.encode()}
+    return _scene(settings)
+
+
+def _scene(settings: ChainSettings) -> tuple[str, dict]:
+    # The scene XML and its assets of a checked chain (`get_model_and_assets`, `_make`).
+    built = build_model(settings)
+    return built.scene_xml, {"soft_tool.xml": built.tool_xml.encode()}
 
 
 class Physics(mujoco.Physics):
@@ -399,7 +404,7 @@ def _make(
     if clash:
         raise ConfigError(f"chain[{clash[0]!r}] is a task argument of its own; give it as one")
     settings = from_mapping(ChainSettings, {**base_fields, **extra}, "chain")
-    physics = Physics.from_xml_string(*get_model_and_assets(segments, tissue, base, model, extra))
+    physics = Physics.from_xml_string(*_scene(settings))  # (the chain built once, checked)
     task = ForceRejection(force_kind, random=random, randomize=randomize, settings=settings)
     kwargs = {"control_timestep": _CONTROL_TIMESTEP, **(environment_kwargs or {})}
     return control.Environment(physics, task, time_limit=time_limit, **kwargs)
