@@ -105,6 +105,23 @@ class ChainBatch(ChainRows):
             out.setdefault(int(ids[j]), "state is not finite")
         return out
 
+    def advance_running(
+        self, loop: ClosedLoop, ids: np.ndarray, forces: ForceBatch, nsub: int, who: str
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Advance ``ids`` one control period; end in ``loop`` the runs that failed in it.
+
+        A failed run ends with ``"<who>: <why> at t=<time>"`` (`failures`). Returns the
+        runs that go on and their times.
+        """
+        t = self.advance(ids, forces, nsub)
+        failed = self.failures(ids)
+        for i, err in failed.items():
+            loop.end(i, f"{who}: {err} at t={float(t[np.searchsorted(ids, i)]):.4g}")
+        if failed:
+            keep = ~np.isin(ids, list(failed))
+            ids, t = ids[keep], t[keep]
+        return ids, t
+
     def states(self, ids: np.ndarray) -> np.ndarray:
         """Design states ``[x, theta, xdot, thetadot]`` (len(ids), 4) of simulations ``ids``."""
         lay = self.layout
@@ -168,13 +185,7 @@ def simulate_batch(
         if ids.size == 0:
             continue
         chain.ctrl[ids, lay.motor] = u / lay.gear
-        t1 = chain.advance(ids, forces, nsub)
-        failed = chain.failures(ids)
-        for i, err in failed.items():
-            loop.end(i, f"mujoco plant: {err} at t={float(t1[np.searchsorted(ids, i)]):.4g}")
-        if failed:
-            keep = ~np.isin(ids, list(failed))
-            ids, t1 = ids[keep], t1[keep]
+        ids, t1 = chain.advance_running(loop, ids, forces, nsub, "mujoco plant")
         f1 = forces(ids, t1[:, None])[:, 0]
         x = chain.full_states(ids, qi, vi) if loop.wants_full_state else None
         loop.record(

@@ -95,15 +95,9 @@ def run_batch(
             continue
         # The motor's control for the action u / gear, as the environment's step sets it.
         chain.ctrl[ids, lay.motor] = motor_controls(lay, ctrlrange, u / lay.gear)
-        t = chain.advance(ids, forces, nsub)
-        failed = chain.failures(ids)
-        for i, err in failed.items():
-            loop.end(i, f"suite: {err} at t={float(t[np.searchsorted(ids, i)]):.4g}")
-        if failed:
-            keep = ~np.isin(ids, list(failed))
-            ids, t = ids[keep], t[keep]
-            if ids.size == 0:
-                continue
+        ids, t = chain.advance_running(loop, ids, forces, nsub, "suite")
+        if ids.size == 0:
+            continue
         # The task's after_step: the force now applied (also the prescribed force).
         applied = forces(ids, t[:, None])[:, 0]
         z = chain.states(ids)
