@@ -430,6 +430,21 @@ class KalmanFilter:
             f_prev = f
         return out
 
+    def innovation_covariances(self) -> tuple[np.ndarray, str]:
+        """``(S, which)``: each logged innovation's covariance in the filter as run, and its name.
+
+        The time-varying filter's own ``S_k``; with steady gains the ``S_k`` they imply
+        (`implied_innovation_cov`), or the steady table's at the force where some updates
+        used only some sensors.
+        """
+        if self.log_S and len(self.log_S) == len(self.log):
+            return np.array(self.log_S), "the time-varying filter's own S_k"
+        if (S := self.implied_innovation_cov()) is not None:
+            return S, "the S_k its steady gains imply from the start's covariance"
+        fs = np.array([f for f, _ in self.log])
+        S = interpolate_tables(self.forces, fs, self.innovation_cov)[0]
+        return S, "the steady table's S at the force (partial updates: no implied S_k)"
+
     def innovation_statistics(self) -> dict[str, Any] | None:
         """How the innovations of the run since `reset` fit the filter's noise model.
 
@@ -448,15 +463,8 @@ class KalmanFilter:
         n, m = len(self.log), len(self.settings.sensors)
         if n < 2:
             return None
-        fs = np.array([f for f, _ in self.log])
         nu = np.array([v for _, v in self.log])
-        if len(self.log_S) == n:  # time-varying: each update's own S_k
-            S, ref = np.array(self.log_S), "the time-varying filter's own S_k"
-        elif (S := self.implied_innovation_cov()) is not None:
-            ref = "the S_k its steady gains imply from the start's covariance"
-        else:
-            S = interpolate_tables(self.forces, fs, self.innovation_cov)[0]
-            ref = "the steady table's S at the force (partial updates: no implied S_k)"
+        S, ref = self.innovation_covariances()
         nis = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S), nu)
         e = nu / np.sqrt(np.einsum("kii->ki", S))
         e = e - e.mean(axis=0)

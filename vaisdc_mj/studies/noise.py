@@ -77,11 +77,7 @@ def replay_filter(
 def innovation_nll(kf: KalmanFilter) -> float:
     """The innovations' negative log-likelihood (without the constant) under the filter's S_k."""
     nu = np.array([v for _, v in kf.log])
-    S = kf.implied_innovation_cov() if not kf.log_S else np.array(kf.log_S)
-    if S is None:
-        raise ValueError(
-            "the filter's run has partial updates: no innovation covariance per sample"
-        )
+    S, _ = kf.innovation_covariances()  # (a replay updates with every sensor)
     _, logdet = np.linalg.slogdet(S)
     return float(np.sum(logdet) + np.einsum("ki,kij,kj->", nu, np.linalg.inv(S), nu))
 

@@ -179,9 +179,8 @@ def sensing_study(
     if len(seeds) < 2:
         raise ConfigError(f"--seeds {len(seeds)}: the intervals need at least 2 seeds")
     noise = check_noise(noise, design_file, oracle_file)
+    # (the assumed rows always run: the full-state references and the calibration's start)
     designs = _designs(design_file, oracle_file)
-    if "assumed" not in noise:
-        designs = [d for d in designs if d[1] is None or d[0] != "paper-designed"]
     fits: dict[str, list[dict[str, Any]]] = {}
     if "identified" in noise:
         for label, file, sets, _ in list(designs):
