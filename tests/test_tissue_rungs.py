@@ -28,7 +28,7 @@ def _plant(tissue: str, **kw) -> MujocoPlant:
 
 
 def test_the_rungs_and_the_old_name():
-    assert TISSUE_MODES == ("axial", "fixed", "ideal")
+    assert TISSUE_MODES == ("axial", "fixed", "elastic", "ideal")
     assert ChainSettings(tissue="contact") == ChainSettings()  # "contact" is read as axial
     assert ChainSettings().tissue == "axial"
     axial, fixed = _plant("axial", segments=3), _plant("fixed", segments=3)

@@ -29,6 +29,31 @@
     <!-- The fixed rung's ratio of frictional to normal impedance (elliptic cone): with 1 a
          stuck tip creeps under a lateral load (docs/physics.md). -->
     <numeric name="fixed_impratio" data="100"/>
+    <!-- The elastic rung (docs/physics.md): an anchored, displacement-driven tissue whose
+         surface is a light pad the tip indents. Young's modulus and Poisson's ratio: the
+         flex block's below (soft tissues by indentation: about 1-100 kPa). The contact
+         follows Sneddon's sphere (Hertz at small indentation), fitted over the force range
+         below; beyond it the rung refuses a scenario. -->
+    <numeric name="elastic_young" data="50000"/>
+    <numeric name="elastic_poisson" data="0.45"/>
+    <numeric name="elastic_force_range" data="0.1 5"/>
+    <!-- Viscosity in series (a standard linear solid): the pad rides on its anchor through
+         a spring-damper that relaxes a held indentation to elastic_relaxation_ratio of its
+         first force at the operating force, with time constant elastic_relaxation_time (s).
+         Liver relaxes with times spread over 0.01-100 s (Liu and Bilston, Biorheology
+         37:191-201, 2000); spleen, kidney, skin and cirrhotic liver to half or less of
+         their peak force (Biomech. Model. Mechanobiol. 2020, PMC7595329): 1 s and 0.5. -->
+    <numeric name="elastic_relaxation_time" data="1.0"/>
+    <numeric name="elastic_relaxation_ratio" data="0.5"/>
+    <!-- The force (N) at which the pad's lateral (Mindlin) stiffness 8 G* a is taken. -->
+    <numeric name="elastic_operating_force" data="2"/>
+    <!-- Tip-tissue friction: the fixed rung's (wet tissue on steel). -->
+    <numeric name="elastic_friction" data="0.05"/>
+    <!-- The pad: light, so that the tip feels the tissue, not the pad's inertia. -->
+    <numeric name="elastic_pad_mass" data="0.005"/>
+    <!-- Frictional over normal impedance (elliptic cone): the normal contact is soft (its
+         impedance about 1e-4), so friction needs a large ratio to stick (docs/physics.md). -->
+    <numeric name="elastic_impratio" data="1e8"/>
     <!-- A deformable block (MuJoCo flexcomp), measured by `vaisdc-mj bench flex`; not yet a
          rung (docs/physics.md). Young's modulus: soft tissues measured by indentation
          mostly lie between about 1 and 100 kPa (review: McKee et al., Tissue Eng. Part B
@@ -70,6 +95,10 @@
          tissue's K and B sit in the spring joint behind the face (generator). -->
     <default class="tissue_surface">
       <geom type="box" contype="0" conaffinity="1" priority="1" solimp="0.9 0.95 0.001 0.5 2" solref="0.004 1" friction="0 0.005 0.0001" material="target" rgba="0.5 0.5 0.5 1"/>
+    </default>
+    <!-- The elastic rung's pad: solimp and solref are fitted by the generator. -->
+    <default class="tissue_elastic">
+      <geom type="box" contype="0" conaffinity="1" priority="1" friction="0 0.005 0.0001" material="target" rgba="0.5 0.5 0.5 1"/>
     </default>
   </default>
 

@@ -7,6 +7,7 @@ whether it is driven through `MujocoPlant` or a ``dm_control`` ``Physics``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -16,6 +17,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from vaisdc_mj.model.errors import ConfigError
+from vaisdc_mj.sim.plants.contact_law import mujoco_static_force
 from vaisdc_mj.sim.scenarios import ForceBatch
 from vaisdc_mj.sim.sensors import CURVATURE_STATIONS
 
@@ -44,6 +46,99 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     if i < 0:
         raise ConfigError(f"MuJoCo model has no {kind.name[6:].lower()} named {name!r}")
     return i
+
+
+@dataclass(frozen=True)
+class ElasticPad:
+    """The elastic rung's anchor law, read from the compiled model's numerics.
+
+    The pad rides on its anchor through a spring ``k_s`` and damper ``c`` (the joint
+    ``tissue_slide``); the press actuator is the anchor: advanced by ``s`` towards the
+    tool, it applies ``k_s s + c s'``. `anchor` is the static law inverted: the advance
+    at which the straight tool at rest feels ``f`` (the contact's penetration at ``f``
+    plus the series spring's ``f / k_s``), tabulated on 8001 penetrations.
+
+    Attributes:
+        kappa: The contact's static law's scale (`contact_law.mujoco_static_force`).
+        solimp: The contact's solimp.
+        k_s: The series spring (N/m).
+        c: The series damper (N s/m).
+        lateral: qpos addresses of the pad's lateral springs (x, y).
+        lateral_v: Their dof addresses.
+        table_f: Forces of the table (N, ascending from 0).
+        table_s: The anchor's advance at each (m).
+    """
+
+    kappa: float
+    solimp: tuple[float, ...]
+    k_s: float
+    c: float
+    lateral: tuple[int, int]
+    lateral_v: tuple[int, int]
+    table_f: np.ndarray
+    table_s: np.ndarray
+
+    def contact_force(self, r: np.ndarray | float) -> np.ndarray:
+        """The contact's static force (N) at penetration ``r`` (m)."""
+        return mujoco_static_force(r, self.kappa, self.solimp)
+
+    def anchor(self, f: np.ndarray | float) -> np.ndarray:
+        """The anchor's advance (m) at which the straight tool at rest feels ``f`` (N)."""
+        return np.interp(f, self.table_f, self.table_s)
+
+    def press(self, f: np.ndarray, h: float) -> np.ndarray:
+        """Press controls for steps with forces ``f[..., :-1]`` (N), ``f[..., -1]`` after.
+
+        The anchor moves linearly between the steps' advances: ``k_s s_j + c (s_{j+1} -
+        s_j) / h``.
+        """
+        s = self.anchor(f)
+        return self.k_s * s[..., :-1] + self.c * np.diff(s, axis=-1) / h
+
+    @classmethod
+    def from_model(cls, m: mujoco.MjModel, f_hi: float) -> ElasticPad:
+        """Read the pad from ``m``'s numerics ``elastic_contact`` and ``elastic_spring``."""
+        contact, spring = _numeric(m, "elastic_contact"), _numeric(m, "elastic_spring")
+        J = mujoco.mjtObj.mjOBJ_JOINT
+        lat = [_id(m, J, f"tissue_lateral_{a}") for a in ("x", "y")]
+        kappa, solimp = float(contact[0]), tuple(float(v) for v in contact[1:6])
+        k_s, c = float(spring[0]), float(spring[1])
+        f, s = _anchor_table(kappa, solimp, k_s, f_hi)
+        return cls(
+            kappa=kappa,
+            solimp=solimp,
+            k_s=k_s,
+            c=c,
+            lateral=(int(m.jnt_qposadr[lat[0]]), int(m.jnt_qposadr[lat[1]])),
+            lateral_v=(int(m.jnt_dofadr[lat[0]]), int(m.jnt_dofadr[lat[1]])),
+            table_f=f,
+            table_s=s,
+        )
+
+
+def _numeric(m: mujoco.MjModel, name: str) -> np.ndarray:
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+    if i < 0:
+        raise ConfigError(f"MuJoCo model has no numeric named {name!r}")
+    adr, size = int(m.numeric_adr[i]), int(m.numeric_size[i])
+    return np.array(m.numeric_data[adr : adr + size])
+
+
+@functools.lru_cache(maxsize=64)
+def _anchor_table(
+    kappa: float, solimp: tuple[float, ...], k_s: float, f_hi: float
+) -> tuple[np.ndarray, np.ndarray]:
+    # Penetrations out to 50 N (the linearisation's onset search goes to 40 N, past the
+    # fitted range: MuJoCo's law continues there), spaced so the forces are dense too.
+    r_hi = 1e-3
+    while float(mujoco_static_force(r_hi, kappa, solimp)) < max(50.0, 2.0 * f_hi):
+        r_hi *= 1.5
+    r = r_hi * np.linspace(0.0, 1.0, 8001) ** 1.5
+    f = mujoco_static_force(r, kappa, solimp)
+    s = r + f / k_s
+    f.setflags(write=False)
+    s.setflags(write=False)
+    return f, s
 
 
 @dataclass(frozen=True)
@@ -87,7 +182,8 @@ class ChainLayout:
         u_range: The base force the motor can apply ``(lo, hi)`` (N): its
             ``ctrlrange`` times its gear (infinite when not ``ctrllimited``).
         force_range: The tissue force the press can apply ``(lo, hi)`` (N); in
-            ideal mode any force.
+            ideal mode any force; on the elastic rung the forces its law was fitted to.
+        elastic: The elastic rung's pad and anchor (None on the other rungs).
     """
 
     segments: int
@@ -121,6 +217,7 @@ class ChainLayout:
     tissue_stiffness: float = 0.0
     u_range: tuple[float, float] = (-math.inf, math.inf)
     force_range: tuple[float, float] = (-math.inf, math.inf)
+    elastic: ElasticPad | None = None
 
     @classmethod
     def from_model(cls, m: mujoco.MjModel) -> ChainLayout:
@@ -163,11 +260,18 @@ class ChainLayout:
         track = mujoco.mj_name2id(m, J, "tissue_track")  # -1: a world-fixed block
         spring = mujoco.mj_name2id(m, J, "tissue_spring")  # its face's spring, if any
         box = _id(m, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom")
+        force_range = _force_range(m, press, sign=-1.0)  # f = -gear * ctrl
+        elastic = None
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "elastic_contact") >= 0:
+            force_range = tuple(float(v) for v in _numeric(m, "elastic_force_range")[:2])
+            force_range = (0.0, force_range[1])  # (0: no contact; below lo the fit is linear)
+            elastic = ElasticPad.from_model(m, force_range[1])
         return cls(
             ideal=False,
             press=press,
             press_gear=float(m.actuator_gear[press, 0]),
-            force_range=_force_range(m, press, sign=-1.0),  # f = -gear * ctrl
+            force_range=force_range,
+            elastic=elastic,
             tissue_q=int(m.jnt_qposadr[slide]),
             tissue_v=int(m.jnt_dofadr[slide]),
             track_q=int(m.jnt_qposadr[track]) if track >= 0 else -1,
@@ -265,7 +369,8 @@ class ChainRows:
         bid, sel = (None, ...) if ids.size == self.n else (ids, ids)
         i0 = np.rint(self.clock(sel) / h)  # each row's physics step count, from its clock
         t = (i0[:, None] + np.arange(n + 1)) * h
-        f = forces(ids, t[:, :n])
+        # (the elastic rung's anchor moves between the steps' advances: it needs the next)
+        f = forces(ids, t if lay.elastic is not None else t[:, :n])
         qpos, qvel, mj_step = self.qpos, self.qvel, self._mj_step
         if lay.ideal:
             push, xfrc, tip = (-f).T.copy(), self.xfrc, lay.tip
@@ -274,7 +379,10 @@ class ChainRows:
                 mj_step(bid)
             xfrc[sel, tip, 2] = 0.0  # applied per step, never left behind
         else:
-            press = (-f / lay.press_gear).T.copy()  # a negative gear pushes towards the base
+            if lay.elastic is not None:  # the anchor's spring and damper, in newtons
+                press = (lay.elastic.press(f, h) / -lay.press_gear).T.copy()
+            else:  # a negative gear pushes towards the base
+                press = (-f / lay.press_gear).T.copy()
             ctrl, p, tracked = self.ctrl, lay.press, lay.track_q >= 0
             tq, sq, tv, sv = lay.track_q, lay.slider_q, lay.track_v, lay.slider_v
             for j in range(n):
@@ -459,6 +567,10 @@ def set_design_state(
         touch_q = float(d.xpos[lay.tip, 2]) + lay.tip_radius - lay.tissue_z0
         d.qvel[lay.tissue_v] = _tip_axial_velocity(lay, d)
         set_tissue_force(lay, d, f0)
+        if lay.elastic is not None:
+            _rest_pad(lay, m, d, f0, touch_q)
+            mujoco.mj_forward(m, d)
+            return
         if lay.spring_q >= 0:  # the face's spring compressed by f0 / K, at rest
             d.qpos[lay.spring_q] = f0 / lay.tissue_stiffness
             d.qvel[lay.spring_v] = 0.0
@@ -488,10 +600,48 @@ def set_design_state(
     mujoco.mj_forward(m, d)
 
 
-def set_tissue_force(lay: ChainLayout, d: mujoco.MjData, f: float) -> None:
-    """Apply the tissue force ``f``: the press control, or the ideal force at the tip."""
+def _rest_pad(
+    lay: ChainLayout, m: mujoco.MjModel, d: mujoco.MjData, f0: float, touch_q: float
+) -> None:
+    """The elastic pad at rest against the tip, its anchor advanced for ``f0``.
+
+    The anchor is where the straight tool at rest feels ``f0``; the pad sits where the
+    contact's static force balances the series spring, ``F(r) = k_s (q + s)``: a bent tool
+    (its tip nearer the base) feels less, as a displacement-driven tissue gives.
+    """
+    pad = lay.elastic
+    assert pad is not None
+    s0 = float(pad.anchor(f0))
+    d.qpos[list(pad.lateral)] = 0.0
+    d.qvel[list(pad.lateral_v)] = 0.0
+    if f0 <= 0:
+        d.qpos[lay.tissue_q] = touch_q
+        return
+
+    def excess(q: float) -> float:  # the contact's push less the spring's pull
+        return float(pad.contact_force(touch_q - q)) - pad.k_s * (q + s0)
+
+    lo = touch_q - 1.0  # deep: the contact wins
+    if excess(touch_q) < 0:
+        d.qpos[lay.tissue_q] = brentq(excess, lo, touch_q, xtol=1e-15)
+    else:  # the anchor holds the pad clear of the tip: its spring at rest
+        d.qpos[lay.tissue_q] = -s0
+
+
+def set_tissue_force(
+    lay: ChainLayout, d: mujoco.MjData, f: float, f_next: float | None = None, h: float = 0.0
+) -> None:
+    """Apply the tissue force ``f``: the press control, or the ideal force at the tip.
+
+    On the elastic rung ``f`` names the anchor's advance (`ElasticPad.anchor`), moving
+    towards ``f_next``'s over the step ``h`` (None: at rest).
+    """
     if lay.ideal:
         d.xfrc_applied[lay.tip, 2] = -f
+    elif lay.elastic is not None:
+        nxt = f if f_next is None else f_next
+        push = lay.elastic.press(np.array([f, nxt]), h or 1.0)[0]
+        d.ctrl[lay.press] = push / -lay.press_gear
     else:
         d.ctrl[lay.press] = -f / lay.press_gear  # a negative gear pushes towards the base
 

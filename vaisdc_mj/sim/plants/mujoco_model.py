@@ -56,6 +56,13 @@ from vaisdc_mj.model.vocabulary import (
     TISSUE_ALIASES,
     TISSUE_MODES,
 )
+from vaisdc_mj.sim.plants import contact_law
+from vaisdc_mj.sim.plants.contact_law import (
+    SNEDDON_MAX_RATIO,
+    ContactFit,
+    effective_modulus,
+    fit_contact,
+)
 
 __all__ = [
     "ChainSettings",
@@ -69,6 +76,13 @@ __all__ = [
 ]
 
 _TISSUE_ALIASES = TISSUE_ALIASES
+#: The elastic contact's reference damping rate (1/s): friction's rows drive the tip's
+#: sliding speed to 0 at this rate, so that a tip below mu f sticks (with 0 it creeps, its
+#: rows resisting only acceleration). The normal row's share of it is ``d / A`` (about
+#: 1e-6 s/kg): a normal damping of 1e-3 N s/m, nothing beside the tissue's series damper.
+ELASTIC_FRICTION_RATE = 250.0
+#: The settings only the elastic rung reads.
+ELASTIC_FIELDS = ("tissue_young", "tissue_poisson", "tissue_radius", "tissue_relaxation_time")
 _MAX_SEGMENTS = MAX_SEGMENTS
 
 
@@ -120,7 +134,14 @@ class ChainSettings:
         tissue_damping: Contact damping (N s/m), >= 0.
         tissue_friction: Sliding friction coefficient, >= 0 (0: frictionless); None: the
             rung's (the MJCF's ``tissue_friction`` on ``axial``, ``fixed_friction`` on
-            ``fixed``).
+            ``fixed``, ``elastic_friction`` on ``elastic``).
+        tissue_young: The elastic rung's Young's modulus ``E`` (Pa), > 0; None: the MJCF's
+            ``elastic_young``.
+        tissue_poisson: The elastic rung's Poisson's ratio, in (0, 0.5); None: the MJCF's.
+        tissue_radius: The radius ``R`` (m) of the tip sphere that indents the elastic rung,
+            > 0; None: the tool's ``tip_geom``.
+        tissue_relaxation_time: The elastic rung's relaxation time (s), >= 0 (0: no
+            viscosity); None: the MJCF's ``elastic_relaxation_time``.
         timestep: Physics timestep (s); None: the MJCF's.
         integrator: MuJoCo integrator (``"RK4"``, ``"implicitfast"``, ``"implicit"``,
             ``"Euler"``); None: the MJCF's (``implicitfast``, which integrates the hinges'
@@ -143,6 +164,10 @@ class ChainSettings:
     tissue_stiffness: float | None = None
     tissue_damping: float | None = None
     tissue_friction: float | None = None
+    tissue_young: float | None = None
+    tissue_poisson: float | None = None
+    tissue_radius: float | None = None
+    tissue_relaxation_time: float | None = None
     timestep: float | None = None
     integrator: str | None = None
     model_dir: str | None = None
@@ -180,6 +205,9 @@ class ChainSettings:
             ("tissue_stiffness", False),
             ("tissue_damping", True),
             ("tissue_friction", True),
+            ("tissue_young", False),
+            ("tissue_radius", False),
+            ("tissue_relaxation_time", True),
             ("timestep", False),
         ):
             v = getattr(self, name)
@@ -193,6 +221,18 @@ class ChainSettings:
                 "frictionless (a tip with friction on it loses contact at once); use "
                 "tissue='fixed' for a tip held by friction"
             )
+        nu = self.tissue_poisson
+        if nu is not None and (
+            isinstance(nu, bool) or not isinstance(nu, int | float) or not 0.0 < nu < 0.5
+        ):
+            raise ConfigError(f"plant.tissue_poisson={nu!r}; expected a number in (0, 0.5)")
+        if self.tissue != "elastic":
+            for name in ELASTIC_FIELDS:
+                if getattr(self, name) is not None:
+                    raise ConfigError(
+                        f"plant.{name}={getattr(self, name)!r} with plant.tissue="
+                        f"{self.tissue!r}; only the elastic rung (tissue='elastic') has it"
+                    )
         check_positive("plant.inner_stiffness_scale", self.inner_stiffness_scale)
         if self.integrator is not None:
             check_choice("plant.integrator", self.integrator, INTEGRATORS)
@@ -379,6 +419,163 @@ def _world_fixed_tissue(
         geom.attrib.pop(attr, None)
     face.append(geom)
     face.append(site)
+
+
+def _elastic_tissue(
+    body: ET.Element,
+    geom: ET.Element,
+    sn: dict[str, ET.Element],
+    s: ChainSettings,
+    radius: float,
+    values: dict[str, float],
+    path: Path,
+) -> ContactFit:
+    """The elastic rung's tissue: a light pad anchored to the world (docs/physics.md).
+
+    The pad slides along the tool axis on ``tissue_slide``, whose spring and damper are the
+    viscosity in series (a standard linear solid: the anchor is the spring's far end, moved
+    by the press actuator, which applies ``k_s s + c s'`` for an anchor advanced by ``s``),
+    and sideways on ``tissue_lateral_x`` / ``_y``, springs of Mindlin's stiffness at the
+    operating force. The tip-pad contact follows Sneddon's sphere through MuJoCo's own
+    contact: the solimp here, the solref from the compiled contact's ``efc_diagA``
+    (`_elastic_solref`). Returns the contact's fit.
+    """
+    young = s.tissue_young if s.tissue_young is not None else _num(sn, "elastic_young", path)
+    nu = s.tissue_poisson if s.tissue_poisson is not None else _num(sn, "elastic_poisson", path)
+    tau = s.tissue_relaxation_time
+    if tau is None:
+        tau = _num(sn, "elastic_relaxation_time", path)
+    ratio = _num(sn, "elastic_relaxation_ratio", path)
+    f_op = _num(sn, "elastic_operating_force", path)
+    m_pad = _num(sn, "elastic_pad_mass", path)
+    try:
+        f_lo, f_hi = (float(v) for v in sn["elastic_force_range"].get("data", "").split())
+    except (KeyError, ValueError):
+        raise ConfigError(
+            f"{str(path)!r} needs <numeric name='elastic_force_range' data='lo hi'>"
+        ) from None
+    for name, v, ok in (
+        ("elastic_young", young, young > 0),
+        ("elastic_poisson", nu, 0 < nu < 0.5),
+        ("elastic_relaxation_time", tau, tau >= 0),
+        ("elastic_relaxation_ratio", ratio, 0 < ratio < 1),
+        ("elastic_pad_mass", m_pad, m_pad > 0),
+        ("elastic_force_range", f_lo, 0 < f_lo < f_hi),
+        ("elastic_operating_force", f_op, f_lo <= f_op <= f_hi),
+    ):
+        if not ok:
+            raise ConfigError(f"{name}={v!r} in {str(path)!r} is out of range (docs/physics.md)")
+    e_star = effective_modulus(young, nu)
+    f_max = float(contact_law.sneddon(SNEDDON_MAX_RATIO * radius, e_star, radius)[1])
+    if f_hi > f_max:
+        raise ConfigError(
+            f"plant.tissue_young={young!r} Pa with a tip of radius {radius!r} m: the contact "
+            f"radius reaches {SNEDDON_MAX_RATIO} R at {f_max:.3g} N, below the elastic "
+            f"rung's force range up to {f_hi:g} N; expected a stiffer tissue or a larger tip"
+        )
+    fit = fit_contact(e_star, radius, f_lo, f_hi)
+    k_inst = contact_law.sneddon_stiffness(f_op, e_star, radius)  # the contact's at f_op
+    k_s = ratio / (1.0 - ratio) * k_inst  # relaxes k_inst to ratio of itself, in series
+    c = tau * (k_inst + k_s)  # the held indentation's relaxation time
+    a_op = contact_law.sneddon_radius(f_op, e_star, radius)
+    k_t = contact_law.mindlin_stiffness(young, nu, a_op)
+    # The light pad's own lateral mode critically damped (a tissue without viscosity,
+    # tau = 0, has none: its energy is conserved).
+    c_t = 2.0 * math.sqrt(k_t * m_pad) if tau > 0 else 0.0
+
+    body.remove(_find(body, "joint", "tissue_track", path))
+    slide = _find(body, "joint", "tissue_slide", path)
+    slide.set("stiffness", _fmt(k_s))
+    slide.set("damping", _fmt(c))
+    at = list(body).index(slide) + 1
+    for i, (axis, name) in enumerate((("1 0 0", "x"), ("0 1 0", "y"))):
+        joint = ET.Element(
+            "joint",
+            {
+                "name": f"tissue_lateral_{name}",
+                "type": "slide",
+                "axis": axis,
+                "stiffness": _fmt(k_t),
+                "damping": _fmt(c_t),
+                "limited": "false",
+            },
+        )
+        body.insert(at + i, joint)
+    geom.set("class", "tissue_elastic")
+    geom.set("mass", _fmt(m_pad))
+    for attr in ("solimp", "solref"):
+        geom.attrib.pop(attr, None)
+    geom.set("solimp", " ".join(_fmt(v) for v in fit.solimp))
+    values.update(
+        elastic_young=young,
+        elastic_poisson=nu,
+        elastic_radius=radius,
+        elastic_effective_modulus=e_star,
+        elastic_relaxation_time=tau,
+        elastic_relaxation_ratio=ratio,
+        elastic_series_stiffness=k_s,
+        elastic_series_damping=c,
+        elastic_lateral_stiffness=k_t,
+        elastic_lateral_damping=c_t,
+        elastic_contact_kappa=fit.kappa,
+        elastic_fit_error=fit.max_error,
+        elastic_hertz_error=fit.hertz_error,
+        elastic_hertz_force_limit=fit.hertz_force_limit,
+        elastic_force_max=f_hi,
+        elastic_force_min=f_lo,
+        elastic_sneddon_force_limit=f_max,
+    )
+    return fit
+
+
+def _elastic_solref(
+    sroot: ET.Element,
+    tool_xml: str,
+    folder: Path,
+    fit: ContactFit | None,
+    values: dict[str, float],
+    path: Path,
+) -> None:
+    """Write the elastic pad's direct solref ``(-kappa dmax^2 A, -dmax b)``, A its ``efc_diagA``.
+
+    ``A`` is read from the contact MuJoCo builds at the home pose with the tip pressed
+    into the pad (the same at a bent pose, tested). ``b`` is `ELASTIC_FRICTION_RATE`, for
+    friction's sake; the tissue's viscosity is the pad's series damper, since a contact's
+    damping cannot follow Hertzian (Hunt-Crossley) damping.
+    Also writes the numerics the layout reads: ``elastic_contact`` (kappa, then solimp)
+    and ``elastic_spring`` (k_s, c).
+    """
+    assert fit is not None
+    model = _compile(sroot, tool_xml, folder)
+    data = mujoco.MjData(model)
+    slide = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "tissue_slide")
+    data.qpos[model.jnt_qposadr[slide]] = -1e-3  # the pad's face 1 mm into the tip
+    mujoco.mj_forward(model, data)
+    rows = np.flatnonzero(data.efc_type == mujoco.mjtConstraint.mjCNSTR_CONTACT_ELLIPTIC)
+    if not rows.size:
+        rows = np.flatnonzero(data.efc_type == mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS)
+    if not rows.size:
+        raise ConfigError(f"{str(path)!r}: the elastic pad makes no contact with the tip")
+    A = float(data.efc_diagA[rows[0]])
+    k_ref = fit.kappa * fit.solimp[1] ** 2 * A
+    tissue = _find(sroot, "body", "tissue", path)
+    b_ref = fit.solimp[1] * ELASTIC_FRICTION_RATE
+    _find(tissue, "geom", "tissue_geom", path).set("solref", f"{_fmt(-k_ref)} {_fmt(-b_ref)}")
+    custom = sroot.find("custom")
+    assert custom is not None
+    ET.SubElement(
+        custom,
+        "numeric",
+        name="elastic_contact",
+        data=" ".join(_fmt(v) for v in (fit.kappa, *fit.solimp)),
+    )
+    ET.SubElement(
+        custom,
+        "numeric",
+        name="elastic_spring",
+        data=f"{_fmt(values['elastic_series_stiffness'])} {_fmt(values['elastic_series_damping'])}",
+    )
+    values.update(elastic_contact_weight=A)
 
 
 def _tissue_friction(sroot: ET.Element, path: Path) -> list[str]:
@@ -652,6 +849,7 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     # Tissue: contact compliance from the numerics, or no tissue at all (ideal force).
     tissue_body = _find(sroot, "body", "tissue", scene_path)
     tissue_solref = None  # (geom, K, B, d): the axial rung's contact compliance, written below
+    elastic_fit = None
     if s.tissue == "ideal":
         for parent_el in sroot.iter():
             for child in list(parent_el):
@@ -660,9 +858,11 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     else:
         K = _num(sn, "tissue_stiffness", scene_path)
         B = _num(sn, "tissue_damping", scene_path)
-        fixed = s.tissue == "fixed"
+        fixed, elastic = s.tissue == "fixed", s.tissue == "elastic"
         if fixed and s.tissue_friction is None:
             mu = _num(sn, "fixed_friction", scene_path)
+        elif elastic and s.tissue_friction is None:
+            mu = _num(sn, "elastic_friction", scene_path)
         else:
             mu = _num(sn, "tissue_friction", scene_path)
         tg = _find(tissue_body, "geom", "tissue_geom", scene_path)
@@ -671,7 +871,15 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         if not m_t > 0:
             raise ConfigError(f"tissue_geom mass in {str(scene_path)!r} must be > 0")
         # Written after a first compile, from the contact's inverse weight (below).
-        tissue_solref = None if fixed else (tg, K, B, d_imp)
+        tissue_solref = None if fixed or elastic else (tg, K, B, d_imp)
+        if s.tissue_radius is not None:  # the sphere that indents the elastic rung
+            tip_geom.set("size", _fmt(s.tissue_radius))
+        if elastic:
+            r_sphere = float(_attr(troot, tip_geom, "size", tool_path).split()[0])
+            elastic_fit = _elastic_tissue(tissue_body, tg, sn, s, r_sphere, values, scene_path)
+            opt = _option(troot)
+            opt.set("cone", "elliptic")
+            opt.set("impratio", _fmt(_num(sn, "elastic_impratio", scene_path)))
         if fixed:
             _world_fixed_tissue(tissue_body, tg, K, B, m_t, scene_path)
             # Coulomb's friction: an elliptic cone, the frictional impedance above the normal.
@@ -689,7 +897,9 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     # coordinate at its reference). Its length follows the generated chain.
     for key in sroot.iter("key"):
         if key.get("name") == "home":
-            nq = 1 + N + (0 if s.tissue == "ideal" else 2)  # track or spring, and slide
+            # The tissue's joints: none (ideal); track or spring, and slide; slide and the
+            # pad's two lateral springs (elastic).
+            nq = 1 + N + {"ideal": 0, "elastic": 3}.get(s.tissue, 2)
             key.set("qpos", " ".join(["0"] * nq))
     tool_xml = ET.tostring(troot, encoding="unicode")
     model = _compile(sroot, tool_xml, folder)
@@ -729,6 +939,8 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
             tissue_mode_frequency=math.sqrt(K / m_t),
             tissue_mode_damping_ratio=B / (2.0 * math.sqrt(K * m_t)),
         )
+    if s.tissue == "elastic":
+        _elastic_solref(sroot, tool_xml, folder, elastic_fit, values, scene_path)
     model = _compile(sroot, tool_xml, folder)
     _check_stable(model, omega, beta, zeta, float(held[0]), t_arm)
     scene_xml = ET.tostring(sroot, encoding="unicode")
