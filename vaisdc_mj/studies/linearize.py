@@ -31,7 +31,7 @@ import scipy.linalg
 
 from vaisdc_mj.model.design import FullStateDesignModel, PaperDesignModel
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.sim.plants.chain import OneChain, chord, set_design_state
+from vaisdc_mj.sim.plants.chain import OneChain, chord, set_design_state, set_tissue_force
 from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant, state_indices
 from vaisdc_mj.sim.scenarios import ConstantForce, ForceBatch
 from vaisdc_mj.sim.sensors import CURVATURE
@@ -131,10 +131,7 @@ def linearize_plant(
 
     def rate(x: np.ndarray, u: float) -> np.ndarray:
         load(x, u)
-        if lay.ideal:
-            d.xfrc_applied[lay.tip, 2] = -float(f)
-        else:
-            d.ctrl[lay.press] = -float(f) / lay.press_gear
+        set_tissue_force(lay, d, float(f))  # (the elastic rung's anchor at rest for f)
         mujoco.mj_forward(m, d)
         out = np.concatenate([d.qvel[qi], d.qacc[vi]])
         d.xfrc_applied[lay.tip, 2] = 0.0

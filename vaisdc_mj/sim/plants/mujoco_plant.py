@@ -171,10 +171,13 @@ class MujocoPlant(Plant):
         if bad.size:
             k = int(bad[0])
             name = what(k, float(f[k])) if what else f"force {float(f[k]):g} N"
-            raise ConfigError(
-                f"{name} is outside the press actuator's range [{lo:g}, {hi:g}] N "
-                "(tissue_press ctrlrange in the MJCF)"
+            where = (
+                "the elastic tissue's law range (elastic_force_range in the MJCF: Sneddon's "
+                "sphere fitted there)"
+                if self.layout.elastic is not None
+                else "the press actuator's range (tissue_press ctrlrange in the MJCF)"
             )
+            raise ConfigError(f"{name} is outside [{lo:g}, {hi:g}] N, {where}")
 
     def reset(self, scenario: Scenario) -> PlantState:
         """Start ``scenario``: the chain bent to the initial chord angle, tissue preloaded."""
