@@ -318,3 +318,34 @@ def test_a_bent_tool_feels_less_than_the_straight_one():
     assert felt[0] > felt[1] > felt[2] > 0
     _at_rest(p, 0.0)
     assert float(d.sensordata[lay.touch]) == 0.0
+
+
+@pytest.mark.parametrize("tissue", ["axial", "fixed", "elastic", "ideal"])
+def test_export_model_writes_a_scene_plain_mujoco_loads(tissue, tmp_path, capsys):
+    # The compiled scene as one MJCF file: plain MuJoCo loads it from its path into the
+    # same model, value for value (stiffness, damping, masses, solref, solimp, numerics).
+    from vaisdc_mj.cli import main
+    from vaisdc_mj.sim.plants.mujoco_model import build_model
+
+    out = tmp_path / "scene" / f"{tissue}.xml"
+    assert main(["export-model", "--tissue", tissue, "--segments", "4", "--out", str(out)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(out))
+    ref = build_model(ChainSettings(tissue=tissue, segments=4)).model
+    for field in ("geom_solref", "geom_solimp", "jnt_stiffness", "dof_damping", "body_mass"):
+        assert np.array_equal(getattr(m, field), getattr(ref, field)), field
+    assert np.array_equal(m.numeric_data, ref.numeric_data)
+    assert (m.nq, m.nu, m.nsensor) == (ref.nq, ref.nu, ref.nsensor)
+
+
+def test_export_model_refuses_bad_input_before_writing(tmp_path, capsys):
+    from vaisdc_mj.cli import main
+
+    for args in (
+        ["--tissue", "elastic", "--out", str(tmp_path / "a.txt")],
+        ["--tissue", "jelly", "--out", str(tmp_path / "b.xml")],
+        ["--tissue", "elastic", "--tissue-young", "-1", "--out", str(tmp_path / "c.xml")],
+    ):
+        assert main(["export-model", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and "error" in err
+    assert list(tmp_path.iterdir()) == []

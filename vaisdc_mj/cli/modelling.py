@@ -1,4 +1,4 @@
-"""Build design models from the plant: linearize and identify."""
+"""Build design models from the plant (linearize, identify), and export the plant's MJCF."""
 
 from __future__ import annotations
 
@@ -79,7 +79,46 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
                 "bending_stiffness=0.2:0.3: OUT/design_model.json is then the set (nominal "
                 "first), for the LQR's robust design (OUT/robust.md)",
             )
-    return {"linearize": _cmd_linearize, "identify": _cmd_identify}
+    ex = sub.add_parser(
+        "export-model", help="write the compiled MuJoCo scene as one MJCF file plain MuJoCo loads"
+    )
+    chain_options(ex)
+    ex.add_argument(
+        "--config",
+        dest="plant_config",
+        type=path_arg,
+        default=None,
+        help="a TOML file whose [plant] table sets any chain field (flags override)",
+    )
+    ex.add_argument("--out", required=True, type=path_arg, help="the MJCF file to write (.xml)")
+    return {
+        "linearize": _cmd_linearize,
+        "identify": _cmd_identify,
+        "export-model": _cmd_export_model,
+    }
+
+
+def _cmd_export_model(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from vaisdc_mj.model.errors import ConfigError
+    from vaisdc_mj.sim.plants import plant_options
+    from vaisdc_mj.sim.plants.mujoco_model import build_model, mjcf_hash, standalone_mjcf
+
+    out = Path(args.out)
+    if out.suffix != ".xml":
+        raise ConfigError(f"--out {str(out)!r}; expected a file name ending in .xml")
+    if out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} is a folder; expected an MJCF file name")
+    settings = plant_options("mujoco", plant_table(args), chain_table(args))
+    chain = build_model(settings)  # (every setting checked before anything is written)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(standalone_mjcf(chain))
+    say(
+        f"wrote {out}: N = {chain.segments}, tissue {settings.tissue}, "
+        f"generated MJCF sha256 {mjcf_hash(chain)[:12]}"
+    )
+    return 0
 
 
 def _cmd_linearize(args: argparse.Namespace) -> int:

@@ -124,6 +124,10 @@ PHYSICAL = {
     "tissue_stiffness": "N/m",
     "tissue_damping": "N s/m",
     "tissue_friction": "Coulomb mu",
+    "tissue_young": "elastic rung: Young's modulus, Pa",
+    "tissue_poisson": "elastic rung: Poisson's ratio, in (0, 0.5)",
+    "tissue_radius": "elastic rung: the tip sphere's radius, m",
+    "tissue_relaxation_time": "elastic rung: relaxation time, s",
 }
 
 

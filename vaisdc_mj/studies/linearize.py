@@ -805,9 +805,10 @@ def _onset_lines(onset: float | None, held: dict[str, Any] | None) -> list[str]:
             and held["felt"] is not None
             and (held["felt"] - held["any"] <= 0.01 * held["any"])
         )
+        law = " (the elastic tissue's law ends there)" if held.get("law_limited") else ""
         lines.append(
             "Instability onset with the base held (the slider kept still, as a weld "
-            f"would, up to {held['searched_to']:g} N): {at(held['any'])}"
+            f"would, up to {held['searched_to']:g} N{law}): {at(held['any'])}"
             + ("" if same else f"{felt}from {at(held['felt'])}")
         )
     return lines
@@ -942,7 +943,11 @@ def run_linearize(
         rows.append(analyse(lin, paper, req.controllers))
         maps.append((f, lin.A, full_state_rows(lin, plant)))
     onset = buckling_onset(plant, 0.05, 2.0 * max(forces))
-    onsets = held_onsets(plant, max(2.0 * max(forces), ONSET_RANGE))
+    reach = max(2.0 * max(forces), ONSET_RANGE)
+    if plant.layout.elastic is not None:  # (past its fitted range the law is no tissue's)
+        reach = min(reach, plant.layout.force_range[1])
+    onsets = held_onsets(plant, reach)
+    onsets["law_limited"] = plant.layout.elastic is not None
     s = plant.settings
     title = f"MuJoCo N = {plant.layout.segments}, {s.base} base, {s.tissue}"
     seen = observability_report(maps)

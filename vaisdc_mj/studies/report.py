@@ -113,8 +113,8 @@ def gap_table(
 ) -> str:
     """The gap at N = 10 and its closure, both scenarios, across tissue rungs.
 
-    The axial rung with a clamped and a free base, and the fixed rung with a clamped
-    one. Through the sweep engine; each variant identified, LQR and MPC redesigned on it.
+    The axial rung with a clamped and a free base, and the fixed and elastic rungs with a
+    clamped one. Through the sweep engine; each variant identified, LQR and MPC redesigned on it.
     """
     import os
     import shutil
@@ -125,7 +125,7 @@ def gap_table(
     parts = []
     for name in ("linear", "runout"):
         runs = gap_runs(name, CLOSE_CONTROLLERS, (10,), bases=("clamped", "free"), seed=seed)
-        runs += gap_runs(name, CLOSE_CONTROLLERS, (10,), tissues=("fixed",), seed=seed)
+        runs += gap_runs(name, CLOSE_CONTROLLERS, (10,), tissues=("fixed", "elastic"), seed=seed)
         sub = out / name
         # A fresh store: a sweep resumes by config hash, but the report must reflect this code
         # (and no model of an earlier run may be picked up beside this one's).
@@ -136,7 +136,7 @@ def gap_table(
         md, _ = close_study(
             runs,
             sub,
-            f"{name}, N = 10, tissue rungs axial and fixed",
+            f"{name}, N = 10, tissue rungs axial, fixed and elastic",
             workers=workers,
             progress=progress,
             preview=REPORT_PREVIEW,
