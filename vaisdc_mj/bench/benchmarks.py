@@ -268,6 +268,26 @@ def bench_mpc(
 SIM_TARGETS = {"rtf_mpc_contact_n10_min": 200.0, "rtf_default_physics_n10_min": 10.0}
 
 
+#: The elastic rung's physics may cost at most this many times the fixed rung's per step.
+ELASTIC_COST_GOAL = 1.5
+
+
+def _elastic_over_fixed(rows: dict[str, Any]) -> dict[str, Any] | None:
+    # The fixed rung's physics steps per second over the elastic rung's (N = 10): bare
+    # mj_step and each closed loop, from the same run; the goal is at most 1.5.
+    el, fx = rows.get("N10-elastic"), rows.get("N10-fixed")
+    if el is None or fx is None:
+        return None
+    ratios = {"bare_mj_step": fx["bare_mj_step_per_s"] / el["bare_mj_step_per_s"]}
+    for name, loop in el["closed_loop"].items():
+        ratios[name] = fx["closed_loop"][name]["physics_steps_per_s"] / loop["physics_steps_per_s"]
+    return {
+        "ratios": ratios,
+        "goal_max": ELASTIC_COST_GOAL,
+        "met": all(r <= ELASTIC_COST_GOAL for r in ratios.values()),
+    }
+
+
 def bench_sim(
     *,
     segments: tuple[int, ...] = (1, 5, 10, 20),
@@ -287,6 +307,7 @@ def bench_sim(
     # The faster physics preset, for the target row (N = 10).
     cases.append(("N10-implicitfast-5ms", 10, {"integrator": "implicitfast", "timestep": 0.005}))
     cases.append(("N10-fixed", 10, {"tissue": "fixed"}))  # a row per tissue rung
+    cases.append(("N10-elastic", 10, {"tissue": "elastic"}))
     for key, N, extra in cases:
         say(f"{key}")
         plant = MujocoPlant(ChainSettings(segments=N, **{"tissue": "axial", **extra}))
@@ -345,10 +366,12 @@ def bench_sim(
         if default and all(v["completed"] for v in default.values())
         else None
     )
+    elastic = _elastic_over_fixed(rows)
     return {
         "benchmark": "sim",
         "scenario": "linear",
         "tissue": "axial (each row names its rung)",
+        "elastic_over_fixed": elastic,
         "results": rows,
         "targets": SIM_TARGETS,
         "judged_on": {"rtf_mpc_contact_n10_min": best, "rtf_default_physics_n10_min": "N10"},
