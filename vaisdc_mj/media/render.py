@@ -197,6 +197,14 @@ def render_frames(
     th_lim = max(0.05, 1.1 * max(float(np.max(np.abs(r.theta))) for r in recordings))
     th_lim = min(th_lim, np.pi)
     frames = []
+    # The elastic rung's close view of the contact, an inset at true scale (a third of a
+    # panel), and the indentation in the text.
+    contact_cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "contact")
+    inset = None
+    if contact_cam >= 0:
+        inset = mujoco.Renderer(model, max(16, s.height // 3), max(16, s.width // 3))
+        pad = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "tissue_geom")
+        tip_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "tip_geom")
     with mujoco.Renderer(model, s.height, s.width) as renderer:
         for j, t in enumerate(times):
             canvas = Image.new("RGB", (W, H + C), (255, 255, 255))
@@ -211,6 +219,18 @@ def render_frames(
                 force_arrow(renderer.scene, data.xpos[tip].copy(), rec.f[k], fmax)
                 canvas.paste(Image.fromarray(renderer.render()), (i * s.width, 0))
                 x0 = i * s.width
+                indent = None
+                if inset is not None:
+                    inset.update_scene(data, camera="contact")
+                    iw, ih = inset.width, inset.height
+                    at = (x0 + s.width - iw - 6, H - ih - 6)
+                    canvas.paste(Image.fromarray(inset.render()), at)
+                    draw.rectangle(
+                        [at[0], at[1], at[0] + iw - 1, at[1] + ih - 1], outline=(40, 40, 40)
+                    )
+                    face = float(data.geom_xpos[pad, 2] - model.geom_size[pad, 2])
+                    top = float(data.geom_xpos[tip_geom, 2] + model.geom_size[tip_geom, 0])
+                    indent = max(0.0, top - face)
                 color = _COLORS[i % len(_COLORS)]
                 draw.rectangle([x0, 0, x0 + s.width - 1, H - 1], outline=color, width=2)
                 draw.text(
@@ -229,6 +249,8 @@ def render_frames(
                 ]
                 if rec.theta_estimate is not None:
                     lines.insert(2, f"estimate = {rec.theta_estimate[k]:+.3f} rad")
+                if indent is not None:
+                    lines.append(f"indentation = {1e3 * indent:4.1f} mm")
                 for li, text in enumerate(lines):
                     pos = (x0 + 8, 8 + (li + 1) * (small.size + 4))
                     draw.text(
@@ -244,6 +266,8 @@ def render_frames(
             frames.append(np.asarray(canvas))
             if progress:
                 progress(j + 1, n_frames)
+    if inset is not None:
+        inset.close()
     return frames
 
 

@@ -273,13 +273,15 @@ def render_clip(
     seed: int | None = None,
     progress: Callable[[str], None] | None = None,
     design: DesignModel | None = None,
+    tissue: str = "axial",
 ) -> str:
     """Render the report's clip: paper-designed against redesigned MPC on the N = 10 chain.
 
     Runout force, clamped base; a third panel, the redesigned LQG reading the encoder and
     the base moment (its estimate of theta drawn against the true one). Without
     ``design`` (an identified model of that chain), PID, LQR and MPC designed on the
-    paper model. Markdown that links or explains.
+    paper model. ``tissue``: the rung (the elastic one's clip has the two MPCs and an
+    inset of the contact, the indentation at true scale). Markdown that links or explains.
     """
     import os
 
@@ -291,14 +293,16 @@ def render_clip(
 
     try:
         backend, _ = require_backend()
-        if design is not None:
+        if design is not None and tissue == "elastic":
+            ctrls, designs = ("mpc", "mpc"), (None, design)
+        elif design is not None:
             ctrls, designs = ("mpc", "mpc", "lqg-strain"), (None, design, design)
         else:
             ctrls, designs = tuple(PLANT_CONTROLLERS), ()
         job = VideoJob(
             scenario=get_scenario("runout", seed=seed),
             controllers=ctrls,
-            chain=plant_settings("mujoco", {"segments": 10}),
+            chain=plant_settings("mujoco", {"segments": 10, "tissue": tissue}),
             settings=RenderSettings(width=400, height=300, fps=30.0, duration=6.0),
             designs=designs,
         )
@@ -314,14 +318,20 @@ def render_clip(
     rel = Path(os.path.relpath(path.resolve(), report_dir.resolve()))
     preview = rel.with_suffix(".png").as_posix()
     what = "PID, LQR, MPC designed on the paper model"
-    if design is not None:
+    if design is not None and tissue == "elastic":
+        what = (
+            "the elastic tissue rung: MPC designed on the paper model against MPC designed on "
+            "the model identified on this rung; the inset is the contact at true scale"
+        )
+    elif design is not None:
         what = (
             "MPC designed on the paper model against MPC designed on the identified model, "
             "and the LQG on the identified model reading only the base encoder and a strain "
             "gauge at the base (its theta estimate the lighter line)"
         )
     return (
-        f"Side-by-side clip ({what}; MuJoCo N = 10, clamped base, runout, 6 s, {backend}): "
+        f"Side-by-side clip ({what}; MuJoCo N = 10, clamped base, {tissue} rung, runout, "
+        f"6 s, {backend}): "
         f"[{path}]({rel.as_posix()}); preview:\n\n![clip preview]({preview})\n"
     )
 
@@ -358,8 +368,8 @@ def sensing_table(
     )
 
 
-def _clamped_model(models: Sequence[Path]) -> DesignModel | None:
-    # The gap study's model of the clamped chain on the axial rung (the clip's plant).
+def _clamped_model(models: Sequence[Path], tissue: str = "axial") -> DesignModel | None:
+    # The gap study's model of the clamped chain on a rung (the axial one: the clip's plant).
     from vaisdc_mj.model.design import load_design_model
 
     for path in models:
@@ -367,9 +377,9 @@ def _clamped_model(models: Sequence[Path]) -> DesignModel | None:
         if model.kind != "identified":
             continue
         plant = model.meta.get("plant", {})
-        axial = plant.get("tissue", "axial") in ("axial", "contact")  # (the clip's rung)
+        rung = {"contact": "axial"}.get(plant.get("tissue", "axial"), plant.get("tissue"))
         if (
-            axial
+            rung == tissue
             and plant.get("base", "clamped") == "clamped"
             and plant.get("base_stiffness") is None
         ):
@@ -617,6 +627,7 @@ def make_report(
     parts.append(gap_table(out / "gap", seed=seed, progress=progress))
     models = sorted((out / "gap" / "runout" / "models").glob("*.json"))
     clamped = _clamped_model(models)
+    elastic = _clamped_model(models, "elastic")
     next_stage()
     from vaisdc_mj.model.provenance import write_json
 
@@ -647,6 +658,18 @@ def make_report(
     if clip is not None:
         parts.append("\n## Video\n\n")
         parts.append(render_clip(clip, out, seed=seed, progress=progress, design=clamped))
+        if elastic is not None:
+            parts.append("\n")
+            parts.append(
+                render_clip(
+                    clip.with_name(clip.stem.replace("runout", "elastic") + clip.suffix),
+                    out,
+                    seed=seed,
+                    progress=progress,
+                    design=elastic,
+                    tissue="elastic",
+                )
+            )
     next_stage()
     vae_data = data_job.result()
     if progress and not mlp_job.done():

@@ -878,6 +878,20 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         if elastic:
             r_sphere = float(_attr(troot, tip_geom, "size", tool_path).split()[0])
             elastic_fit = _elastic_tissue(tissue_body, tg, sn, s, r_sphere, values, scene_path)
+            # A close view of the contact for the video's inset: it follows the tip (its
+            # axes the world's), 15 cm in front, about 4 cm across, so the indentation
+            # shows at true scale.
+            ET.SubElement(
+                tip,
+                "camera",
+                {
+                    "name": "contact",
+                    "mode": "track",
+                    "pos": f"0 -0.15 {_fmt(r_sphere)}",
+                    "xyaxes": "1 0 0 0 0 1",
+                    "fovy": "15",
+                },
+            )
             opt = _option(troot)
             opt.set("cone", "elliptic")
             opt.set("impratio", _fmt(_num(sn, "elastic_impratio", scene_path)))
