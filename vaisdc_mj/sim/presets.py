@@ -39,7 +39,7 @@ SCENARIOS: Registry[Callable[[], Any]] = Registry(
     GROUPS["scenario"],
     {
         name: Lazy(f"vaisdc_mj.sim.scenarios:{name}_preset")
-        for name in ("linear", "runout", "constant", "sinusoidal", "impulse")
+        for name in ("linear", "runout", "constant", "sinusoidal", "impulse", "respiration")
     },
     _as_scenario_factory,
 )

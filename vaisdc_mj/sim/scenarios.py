@@ -42,13 +42,24 @@ __all__ = [
     "get_scenario",
     "scenario_from_mapping",
     "FORCE_KINDS",
+    "RespirationForce",
 ]
 
 
 class ForceProfile:
-    """Base of the force profiles: ``f(t)`` in N, and its discontinuities."""
+    """Base of the force profiles: ``f(t)`` in N, and its discontinuities.
+
+    A profile that also moves the tissue (``moves_tissue``: respiration) gives the
+    tissue's displacement towards the tool beside ``f``; only a displacement-driven rung
+    (the elastic one) expresses it, and the other plants refuse it.
+    """
 
     kind: ClassVar[str] = ""
+    moves_tissue: ClassVar[bool] = False
+
+    def displacement(self, t: np.ndarray) -> np.ndarray:
+        """The tissue's displacement towards the tool (m) at each time of ``t``: none."""
+        return np.zeros(np.shape(t))
 
     def __call__(self, t: float) -> float:
         """Return the force at time ``t`` (s)."""
@@ -230,6 +241,49 @@ class SinusoidalForce(ForceProfile):
 
 
 @dataclass(frozen=True)
+class RespirationForce(ForceProfile):
+    """The tissue moving with breathing against a preloaded tool.
+
+    ``f(t) = value`` is the preload, what the straight tool at rest feels with the tissue
+    at its mean position; the tissue itself moves towards the tool by ``amplitude sin(2 pi
+    rate t)``. The defaults: liver motion of 2.3 mm peak to peak in the anterior-posterior
+    direction, 5.3 mm cranial-caudal, under abdominal compression (99 patients, 4D-CT:
+    Radiation Oncology 11:150, 2016), taken along an anterior tool's axis; 15 breaths a
+    minute, the middle of a resting adult's 12-20.
+
+    Attributes:
+        value: The preload (N).
+        amplitude: The tissue's displacement amplitude (m), >= 0.
+        rate: Breaths per second (Hz), > 0.
+    """
+
+    kind: ClassVar[str] = "respiration"
+    moves_tissue: ClassVar[bool] = True
+    value: float = 2.0
+    amplitude: float = 1.15e-3
+    rate: float = 0.25
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "value", check_finite("force.value", self.value))
+        object.__setattr__(
+            self, "amplitude", check_positive("force.amplitude", self.amplitude, allow_zero=True)
+        )
+        object.__setattr__(self, "rate", check_positive("force.rate", self.rate))
+
+    def __call__(self, t: float) -> float:
+        """Return the preload."""
+        return self.value
+
+    def values(self, t: np.ndarray) -> np.ndarray:
+        """Return the preload at each time of ``t``."""
+        return np.full(np.shape(t), self.value)
+
+    def displacement(self, t: np.ndarray) -> np.ndarray:
+        """The tissue's displacement towards the tool (m) at each time of ``t``."""
+        return self.amplitude * np.sin(2.0 * np.pi * self.rate * np.asarray(t, dtype=float))
+
+
+@dataclass(frozen=True)
 class ImpulseTrainForce(ForceProfile):
     """A base force plus rectangular pulses of ``amplitude`` and ``width`` every ``period``.
 
@@ -350,6 +404,19 @@ class ForceBatch:
             self._forms.append(_array_form(cls, [self.profiles[i] for i in ids], ids, n))
         whole = len(self._forms) == 1 and bool((self._kind == 0).all())
         self._whole = self._forms[0] if whole else None
+        #: Whether any profile moves the tissue (`ForceProfile.moves_tissue`).
+        self.moving = any(p.moves_tissue for p in self.profiles)
+
+    def displacement(self, ids: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The tissue's displacements ``d[j, k]`` (m) of profiles ``ids[j]`` at ``t[j, k]``."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape)
+        if self.moving:
+            for j, i in enumerate(np.asarray(ids).tolist()):
+                p = self.profiles[int(i)]
+                if p.moves_tissue:
+                    out[j] = p.displacement(t[j])
+        return out
 
     def __call__(self, ids: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Forces ``f[j, k] = profiles[ids[j]](t[j, k])``; ``t`` has one row per id."""
@@ -424,7 +491,15 @@ def _runout_levels(
 
 
 FORCE_KINDS: dict[str, type[ForceProfile]] = {
-    c.kind: c for c in (ConstantForce, LinearForce, RunoutForce, SinusoidalForce, ImpulseTrainForce)
+    c.kind: c
+    for c in (
+        ConstantForce,
+        LinearForce,
+        RunoutForce,
+        SinusoidalForce,
+        ImpulseTrainForce,
+        RespirationForce,
+    )
 }
 
 #: The most control periods a scenario may have (20 000 s at the presets' 20 ms).
@@ -577,6 +652,20 @@ def sinusoidal_preset() -> Scenario:
 def impulse_preset() -> Scenario:
     """A train of force pulses (the ``impulse`` preset)."""
     return Scenario(name="impulse", force=ImpulseTrainForce())
+
+
+def respiration_preset() -> Scenario:
+    """The tissue moving with breathing (the ``respiration`` preset; elastic rung only).
+
+    A 2 N preload and the tool a little bent (0.02 rad), so that it touches the
+    displacement-driven tissue from the start; 20 s, five breaths.
+    """
+    return Scenario(
+        name="respiration",
+        force=RespirationForce(),
+        initial_state=(0.0, 0.02, 0.0, 0.0),
+        duration=20.0,
+    )
 
 
 def get_scenario(name: str, seed: int | None = None) -> Scenario:

@@ -86,13 +86,16 @@ class ElasticPad:
         """The anchor's advance (m) at which the straight tool at rest feels ``f`` (N)."""
         return np.interp(f, self.table_f, self.table_s)
 
-    def press(self, f: np.ndarray, h: float) -> np.ndarray:
+    def press(self, f: np.ndarray, h: float, moved: np.ndarray | None = None) -> np.ndarray:
         """Press controls for steps with forces ``f[..., :-1]`` (N), ``f[..., -1]`` after.
 
         The anchor moves linearly between the steps' advances: ``k_s s_j + c (s_{j+1} -
-        s_j) / h``.
+        s_j) / h``; ``moved``: the tissue's own displacement towards the tool (m, as
+        ``f``; respiration), added to the advance.
         """
         s = self.anchor(f)
+        if moved is not None:
+            s = s + moved
         return self.k_s * s[..., :-1] + self.c * np.diff(s, axis=-1) / h
 
     @classmethod
@@ -380,7 +383,8 @@ class ChainRows:
             xfrc[sel, tip, 2] = 0.0  # applied per step, never left behind
         else:
             if lay.elastic is not None:  # the anchor's spring and damper, in newtons
-                press = (lay.elastic.press(f, h) / -lay.press_gear).T.copy()
+                moved = forces.displacement(ids, t) if forces.moving else None
+                press = (lay.elastic.press(f, h, moved) / -lay.press_gear).T.copy()
             else:  # a negative gear pushes towards the base
                 press = (-f / lay.press_gear).T.copy()
             ctrl, p, tracked = self.ctrl, lay.press, lay.track_q >= 0
@@ -629,18 +633,24 @@ def _rest_pad(
 
 
 def set_tissue_force(
-    lay: ChainLayout, d: mujoco.MjData, f: float, f_next: float | None = None, h: float = 0.0
+    lay: ChainLayout,
+    d: mujoco.MjData,
+    f: float,
+    f_next: float | None = None,
+    h: float = 0.0,
+    moved: np.ndarray | None = None,
 ) -> None:
     """Apply the tissue force ``f``: the press control, or the ideal force at the tip.
 
     On the elastic rung ``f`` names the anchor's advance (`ElasticPad.anchor`), moving
-    towards ``f_next``'s over the step ``h`` (None: at rest).
+    towards ``f_next``'s over the step ``h`` (None: at rest); ``moved``: the tissue's own
+    displacement at the step's start and end (m; respiration).
     """
     if lay.ideal:
         d.xfrc_applied[lay.tip, 2] = -f
     elif lay.elastic is not None:
         nxt = f if f_next is None else f_next
-        push = lay.elastic.press(np.array([f, nxt]), h or 1.0)[0]
+        push = lay.elastic.press(np.array([f, nxt]), h or 1.0, moved)[0]
         d.ctrl[lay.press] = push / -lay.press_gear
     else:
         d.ctrl[lay.press] = -f / lay.press_gear  # a negative gear pushes towards the base

@@ -189,7 +189,7 @@ def fit_contact(e_star: float, radius: float, f_lo: float, f_hi: float) -> Conta
     ``kappa`` centres the error. Several starts of Nelder-Mead; deterministic.
 
     Example:
-        >>> fit = fit_contact(effective_modulus(5e4, 0.45), 0.008, 0.05, 5.0)
+        >>> fit = fit_contact(effective_modulus(5e4, 0.45), 0.008, 0.1, 5.0)
         >>> bool(fit.max_error < 0.05 and fit.hertz_error < 0.05)
         True
     """

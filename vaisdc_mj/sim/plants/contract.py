@@ -10,11 +10,21 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.model.design import DesignModel, PaperDesignModel
-from vaisdc_mj.model.errors import NumericalError
+from vaisdc_mj.model.errors import ConfigError, NumericalError
 from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.sim.scenarios import Scenario
 
 __all__ = ["Plant", "PlantState"]
+
+
+def refuse_moving_tissue(scenario: Scenario, plant: str) -> None:
+    """Refuse a scenario whose tissue moves (respiration) on a force-driven plant."""
+    if scenario.force.moves_tissue:
+        raise ConfigError(
+            f"scenario {scenario.name!r} moves the tissue (force kind "
+            f"{scenario.force.kind!r}), which {plant} cannot express: it applies a force, "
+            "not a displacement; expected the MuJoCo plant with tissue='elastic'"
+        )
 
 
 @dataclass(frozen=True)
@@ -76,9 +86,9 @@ class Plant(abc.ABC):
 
         Called before any run starts (e.g. a force outside an actuator's range,
         or a control period that is not a multiple of the physics timestep).
-        The base class accepts every scenario.
+        The base class accepts every scenario but one that moves the tissue.
         """
-        return None
+        refuse_moving_tissue(scenario, f"the {self.kind} plant")
 
     @property
     @abc.abstractmethod

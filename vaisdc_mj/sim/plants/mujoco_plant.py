@@ -36,7 +36,7 @@ from vaisdc_mj.sim.plants.chain import (
     set_design_state,
     set_tissue_force,
 )
-from vaisdc_mj.sim.plants.contract import Plant, PlantState
+from vaisdc_mj.sim.plants.contract import Plant, PlantState, refuse_moving_tissue
 from vaisdc_mj.sim.plants.mujoco_model import ChainModel, ChainSettings, build_model, describe_chain
 from vaisdc_mj.sim.scenarios import ForceBatch, Scenario
 
@@ -139,7 +139,12 @@ class MujocoPlant(Plant):
         return float(self.model.opt.timestep)
 
     def check_scenario(self, scenario: Scenario) -> None:
-        """Refuse a control period off the timestep grid, or a force the press cannot apply."""
+        """Refuse a control period off the timestep grid, or a force the press cannot apply.
+
+        A scenario that moves the tissue (respiration) needs the elastic rung.
+        """
+        if self.layout.elastic is None:
+            refuse_moving_tissue(scenario, f"the {self.settings.tissue} rung")
         ts = self.timestep
         n = round(scenario.dt / ts)
         if n < 1 or abs(n * ts - scenario.dt) > 1e-9 * scenario.dt:
@@ -248,12 +253,13 @@ class MujocoPlant(Plant):
             lift[nv + lay.track_v] = lift[nv + lay.slider_v]
         h = self.timestep
         t = (round(float(d.time) / h) + np.arange(self._substeps)) * h
-        f = self._scenario.force.values(t)
+        f = self._scenario.force.values(np.append(t, t[-1] + h))
+        moved = self._scenario.force.displacement(np.append(t, t[-1] + h))
         A_step, B_step = np.zeros((nx, nx)), np.zeros((nx, m.nu))
         A, B = np.eye(keep.size), np.zeros(keep.size)
         d.ctrl[lay.motor] = u / lay.gear
         for j in range(self._substeps):
-            set_tissue_force(lay, d, float(f[j]))
+            set_tissue_force(lay, d, float(f[j]), float(f[j + 1]), h, moved[j : j + 2])
             if lay.track_q >= 0:
                 d.qpos[lay.track_q], d.qvel[lay.track_v] = (
                     d.qpos[lay.slider_q],
