@@ -349,3 +349,38 @@ def test_export_model_refuses_bad_input_before_writing(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and "error" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_respiration_moves_the_tissue_only_on_the_elastic_rung():
+    # The tissue moving towards a straight tool by A sin(w t): in steady state the felt
+    # force swings by A |k(w)| about the preload, k(w) the contact's stiffness at the
+    # preload (2 E* a) in series with the standard linear solid's k_s + i w c (linear
+    # theory, to 10%: the contact's stiffness changes over the swing). The force-driven
+    # rungs and the paper plant refuse the scenario in one line.
+    from vaisdc_mj.sim.plants.paper import PaperPlant
+    from vaisdc_mj.sim.scenarios import RespirationForce
+
+    sc = Scenario(
+        name="breathing",
+        force=RespirationForce(value=2.0, amplitude=1e-3, rate=0.25),
+        initial_state=(0.0, 0.0, 0.0, 0.0),
+        duration=12.0,
+    )
+    p = _plant(segments=4)
+    p.reset(sc)
+    felt = np.array([p.step(0.0).f_measured for _ in range(sc.n_steps)])
+    late = felt[-200:]  # the last two breaths
+    swing = 0.5 * (late.max() - late.min())
+    k_contact = law.sneddon_stiffness(2.0, E_STAR, R)
+    pad = p.layout.elastic
+    w = 2 * math.pi * 0.25
+    k = 1.0 / (1.0 / k_contact + 1.0 / (pad.k_s + 1j * w * pad.c))
+    assert swing == pytest.approx(1e-3 * abs(k), rel=0.10)
+    for plant in (_plant_axial(), PaperPlant()):
+        with pytest.raises(ConfigError, match="moves the tissue") as e:
+            plant.check_scenario(sc)
+        assert "\n" not in str(e.value)
+
+
+def _plant_axial() -> MujocoPlant:
+    return MujocoPlant(ChainSettings(tissue="axial", segments=2))

@@ -24,6 +24,7 @@ named. A controller that fails at the bottom gets ``None``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Generator, Sequence
 from typing import Any
 
@@ -137,6 +138,19 @@ class _Search:
 _UNITS = {"slope": "N/s", "jump": "N", "noise": "rad (theta std)", "delay": "control periods"}
 
 
+def _force_bounds(plant: Any) -> dict[str, tuple[float, str]]:
+    # The searches' bounds; a plant whose forces end below the press's (the elastic rung's
+    # law, fitted to 5 N) bounds the slope and jump searches there instead.
+    lay = getattr(plant, "layout", None)
+    hi = float(lay.force_range[1]) if lay is not None and lay.elastic is not None else math.inf
+    out = dict(BOUNDS)
+    if hi < 1.0 + 10.0 * BOUNDS["slope"][0]:
+        law = f"the elastic tissue's law range, {hi:g} N"
+        out["slope"] = ((hi - 1.0) / 10.0, f"f = 1 + 10 a reaches {law}")
+        out["jump"] = (hi - 1.0, f"1 + J reaches {law}")
+    return out
+
+
 def _searches(
     controller: str,
     iterations: int,
@@ -144,6 +158,7 @@ def _searches(
     noise_seed: int | None,
     seed: int,
     duration: float | None = None,
+    bounds: dict[str, tuple[float, str]] | None = None,
 ):
     """The four searches of one envelope (one controller, one initial deflection).
 
@@ -159,8 +174,11 @@ def _searches(
         runout = dataclasses.replace(runout, initial_state=(0.0, theta0, 0.0, 0.0), seed=noise_seed)
     r = dataclasses.replace
 
+    lim = bounds or BOUNDS
+
     def bisect(col: str) -> Generator[float, bool, tuple[float | None, str]]:
-        return _largest_search(*RANGES[col], iterations, BOUNDS[col])
+        lo, hi = RANGES[col]
+        return _largest_search(lo, min(hi, lim[col][0]), iterations, lim[col])
 
     return [
         _Search(
@@ -388,11 +406,12 @@ def run_envelopes(
         for r in range(seeds):
             th0 = float(rng.uniform(0.05, 0.2)) * (1.0 if rng.random() < 0.5 else -1.0)
             starts.append((th0, r + 1))
+    bounds = _force_bounds(make_plant())
     searches = [
         s
         for c in controllers
         for k, (th0, ns) in enumerate(starts)
-        for s in _searches(c, iterations, th0, ns, k, duration)
+        for s in _searches(c, iterations, th0, ns, k, duration, bounds)
     ]
     runs = stable_runs(make_plant, design, chain)
     found = _drive(searches, runs, progress)

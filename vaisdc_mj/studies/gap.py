@@ -435,6 +435,8 @@ def closure_rows(
                     "settling_mujoco": m["settling_time"],
                     "contact_fraction": m.get("contact_fraction"),
                     "contact_kept": m.get("contact_kept"),
+                    # The force the tool felt against the scenario's f (rms, N).
+                    "felt_force_rms_error": m.get("felt_force_rms_error"),
                     "stable": m["stable"],
                     # No gap to close (within 5% of the promised IAE): no fraction either.
                     "gap_closed": None
@@ -478,6 +480,7 @@ def _oracle(row: dict[str, Any] | None) -> dict[str, Any] | None:
         "energy": m["energy"],
         "contact_kept": m.get("contact_kept"),
         "contact_fraction": m.get("contact_fraction"),
+        "felt_force_rms_error": m.get("felt_force_rms_error"),
         "design_file": row["config"]["design"]["file"],
         **_stability(row),
     }
@@ -506,15 +509,15 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
     lines = [
         f"### Closing the gap: {title}",
         "",
-        "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | J paper plant | J MuJoCo | J oracle | remaining against the oracle, J | contact | stable | max closed-loop \\|eig\\| over f | linear loop over f |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| controller | N | base | tissue | design | IAE paper plant | IAE MuJoCo | settling paper plant / MuJoCo (s) | gap closed | IAE oracle | remaining against the oracle | J paper plant | J MuJoCo | J oracle | remaining against the oracle, J | contact | felt - f rms (N) | stable | max closed-loop \\|eig\\| over f | linear loop over f |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         v = r["variant"]
         if "error" in r:
             lines.append(
                 f"| {r['controller']} | {v['segments']} | {v['base']} | {v['tissue']} | "
-                f"failed: {r['error']} |" + " |" * 14  # (the header's 19 cells)
+                f"failed: {r['error']} |" + " |" * 15  # (the header's 20 cells)
             )
             continue
         contact = (
@@ -543,7 +546,8 @@ def closure_markdown(rows: list[dict[str, Any]], title: str) -> str:
             f"| {r['controller']} | {v['segments']} | {v['base']} | {v['tissue']} | {r['design']} | "
             f"{r['iae_paper_plant']:.4g} | "
             f"{r['iae_mujoco']:.4g} | {settle} | {closed} | {num(o.get('iae'), '.4g')} | {rem_cell} | "
-            f"{costs} | {contact} | {'yes' if r['stable'] else 'no'} | "
+            f"{costs} | {contact} | {num(r.get('felt_force_rms_error'), '.3g')} | "
+            f"{'yes' if r['stable'] else 'no'} | "
             f"{num(r['closed_loop_spectral_radius'], '.4f')} | {_stability_cell(r)} |"
         )
     lines += _shares(rows)
