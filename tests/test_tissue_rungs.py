@@ -229,3 +229,51 @@ def test_the_held_base_onsets_of_the_linearisation_are_the_columns():
         assert free == pytest.approx(FREE_TIP, rel=0.01)
         assert buckling_onset(plant, 0.05, 40.0, held=True) == pytest.approx(free, rel=0.01)
         assert buckling_onset(plant, 0.05, 40.0, held=True, rate=FELT_RATE) < 1.01 * FREE_TIP
+
+
+def _welded(plant: MujocoPlant) -> MujocoPlant:
+    # The same chain with its base welded to the world (an equality weld on the base body):
+    # the hold the linearisation's `held_base` stands for, built into the model.
+    import xml.etree.ElementTree as ET
+
+    from vaisdc_mj.sim.plants.chain import ChainLayout, OneChain
+
+    root = ET.fromstring(plant.chain.scene_xml)
+    ET.SubElement(ET.SubElement(root, "equality"), "weld", name="base_weld", body1="base")
+    m = mujoco.MjModel.from_xml_string(
+        ET.tostring(root, encoding="unicode"), {"soft_tool.xml": plant.chain.tool_xml.encode()}
+    )
+    plant.model, plant.data = m, mujoco.MjData(m)
+    plant.layout = ChainLayout.from_model(m)
+    plant._rows = OneChain(m, plant.data, plant.layout)
+    return plant
+
+
+def test_the_held_base_is_the_welded_base():
+    # The linearisation's held base (the slider's force that keeps it still) against the
+    # chain with its base welded to the world, linearised with the slider free: the same
+    # onsets to 1e-4 (measured 20.1419 against 20.1409 N on the fixed rung at mu = 1,
+    # 2.4722 N on the axial one). And in simulation, welded and never reset, the fixed
+    # rung's tool pressed from a 0.01 rad bend decays over 3 s at 19 N and doubles at
+    # 23 N (near the onset the growth is too slow for 3 s to tell).
+    from vaisdc_mj.studies.linearize import FELT_RATE, buckling_onset
+
+    for tissue, kw in (("fixed", {"tissue_friction": 1.0}), ("axial", {})):
+        held = buckling_onset(
+            _plant(tissue, segments=10, **kw), 0.05, 40.0, held=True, rate=FELT_RATE
+        )
+        weld = _welded(_plant(tissue, segments=10, **kw))
+        assert buckling_onset(weld, 0.05, 40.0, rate=FELT_RATE) == pytest.approx(held, rel=1e-4)
+    weld = _welded(_plant("fixed", segments=10, tissue_friction=1.0))
+
+    def grows(f: float) -> bool:
+        m, d, lay = weld.model, weld.data, weld.layout
+        mujoco.mj_resetData(m, d)
+        set_design_state(lay, m, d, (0.0, 0.01, 0.0, 0.0), f)
+        for _ in range(int(3.0 / m.opt.timestep)):
+            set_tissue_force(lay, d, f)
+            mujoco.mj_step(m, d)
+        assert abs(d.qpos[lay.slider_q]) < 2e-4  # the (soft) weld holds the base
+        return abs(chord(lay, d)[0]) > 0.02
+
+    assert not grows(19.0) and grows(23.0)
