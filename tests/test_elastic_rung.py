@@ -384,3 +384,22 @@ def test_respiration_moves_the_tissue_only_on_the_elastic_rung():
 
 def _plant_axial() -> MujocoPlant:
     return MujocoPlant(ChainSettings(tissue="axial", segments=2))
+
+
+def test_gap_close_writes_identified_rows_on_the_elastic_rung(tmp_path, capsys):
+    # The closure across rungs (short runs, a 2-segment chain): each rung's variant is
+    # identified and the LQR redesigned on it; the table names the rung and the felt force.
+    import json
+
+    from vaisdc_mj.cli import main
+
+    out = tmp_path / "gap"
+    args = ["gap", "--close", "--tissue", "axial,elastic", "--segments", "2"]
+    args += ["--controllers", "lqr", "--duration", "3", "--out", str(out)]
+    assert main(args) == 0
+    rows = json.loads((out / "gap.json").read_text())
+    seen = {(r["variant"]["tissue"], r["design"]) for r in rows}
+    assert {("axial", "identified"), ("elastic", "identified")} <= seen
+    elastic = [r for r in rows if r["variant"]["tissue"] == "elastic"]
+    assert all(r["felt_force_rms_error"] is not None for r in elastic)
+    assert "| elastic | identified |" in (out / "gap.md").read_text()

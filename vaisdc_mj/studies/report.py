@@ -147,8 +147,13 @@ def gap_table(
                 progress("transfer matrix: each plant's LQR redesign on every plant")
             # The clamped variants beside the paper plant (the free base's row and column
             # nearly repeat the paper plant's: docs/findings.md has the full matrix).
+            # (the elastic rung's runs start out of contact; its row is the gap table's)
             lqr = [
-                c for c in runs if c["controller"] == "lqr" and base_label(c["plant"]) == "clamped"
+                c
+                for c in runs
+                if c["controller"] == "lqr"
+                and base_label(c["plant"]) == "clamped"
+                and c["plant"].get("tissue") != "elastic"
             ]
             tpath, _ = transfer_study(close_runs(lqr, sub), sub, variant_label, workers=workers)
             parts.append("\n" + tpath.read_text())
@@ -157,7 +162,8 @@ def gap_table(
     return "\n".join(parts) + (
         "\n(A variant names its base when free and its tissue when not axial; axial: the "
         "paper's block, which follows the base; fixed: a world-fixed block whose friction "
-        "holds the tip.)\n\n"
+        "holds the tip; elastic: an anchored tissue the tip indents, driven by "
+        "displacement, so a bent tool feels less than f.)\n\n"
         "The clairvoyant bound on the plant (the least J any input sequence reaches for the "
         "known force, and each row's J split into the design model's part, not knowing the "
         "future and the plant's) costs minutes per variant and is left out here: "
