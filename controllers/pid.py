@@ -89,7 +89,7 @@ def _load_tuning(name: str) -> dict:
 def fair_tuning() -> dict:
     """Return the committed record of the fair tuning (gains, objective, provenance).
 
-    Produced by ``vaisdc-mj tune-pid`` (``vaisdc_mj.studies.tuning``).
+    Produced by ``vaisdc-mj tune-pid`` (``vaisdc_mj.studies.designing.tuning``).
     """
     return _load_tuning("pid_fair.json")
 

@@ -189,3 +189,41 @@ def test_no_module_name_repeats_across_folders():
         if leaf not in ("__init__", "__main__") and m.count(".") > 1:
             names.setdefault(leaf, []).append(m)
     assert not {k: v for k, v in names.items() if len(v) > 1}
+
+
+#: The studies layer's inner floors, bottom first (issue 38): building design models, then
+#: running closed loops, then the VAE's study, then the studies, with the report on top.
+STUDY_FLOORS = (
+    ("designing", ("vaisdc_mj.studies.designing",)),
+    ("runs", ("vaisdc_mj.studies.runs",)),
+    ("vae", ("vaisdc_mj.studies.vae",)),
+    ("analyses", ("vaisdc_mj.studies.analyses",)),
+    ("report", ("vaisdc_mj.studies.report",)),
+)
+
+
+def _study_floor(module: str) -> int | None:
+    for i, (_, prefixes) in enumerate(STUDY_FLOORS):
+        if any(module == p or module.startswith(p + ".") for p in prefixes):
+            return i
+    return None
+
+
+def test_every_study_module_is_on_an_inner_floor():
+    loose = [m for m in MODULES if m.startswith("vaisdc_mj.studies.") and _study_floor(m) is None]
+    assert not loose, loose
+
+
+def test_a_study_floor_imports_only_from_the_floors_below():
+    bad = []
+    for name, path in MODULES.items():
+        floor = _study_floor(name)
+        if floor is None:
+            continue
+        for dep in _project_edges(name, path):
+            below = _study_floor(dep)
+            if below is not None and below > floor:
+                bad.append(
+                    f"{name} ({STUDY_FLOORS[floor][0]}) imports {dep} ({STUDY_FLOORS[below][0]})"
+                )
+    assert not bad, bad

@@ -1,4 +1,4 @@
-"""The clairvoyant bound (`vaisdc_mj.studies.bound`) against problems solved another way.
+"""The clairvoyant bound (`vaisdc_mj.studies.designing.bound`) against problems solved another way.
 
 The convex case exactly (bounded least squares over the inputs of an affine model, box
 inactive and active), the paper ODE against the finite-horizon LQ solution of its
@@ -22,8 +22,8 @@ from vaisdc_mj.sim.plants import PaperPlant, PaperPlantSettings, make_plant, tab
 from vaisdc_mj.sim.plants.contract import PlantState
 from vaisdc_mj.sim.scenarios import ConstantForce, get_scenario
 from vaisdc_mj.sim.simulation import simulate
-from vaisdc_mj.studies.bound import BoundSettings, clairvoyant, linear_optimum, rollout
-from vaisdc_mj.studies.linearize import linearize_plant
+from vaisdc_mj.studies.designing.bound import BoundSettings, clairvoyant, linear_optimum, rollout
+from vaisdc_mj.studies.designing.linearize import linearize_plant
 
 Q, R = cost_weights(MetricSettings())
 

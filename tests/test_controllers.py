@@ -193,7 +193,7 @@ def test_pid_anti_windup_limits_the_integrator(params):
 
 
 def test_fair_tuning_record_is_reproducible(params):
-    from vaisdc_mj.studies.tuning import lqr_matched_pid, objective, training_scenarios
+    from vaisdc_mj.studies.designing.tuning import lqr_matched_pid, objective, training_scenarios
 
     rec = fair_tuning()
     scs = training_scenarios()
@@ -423,14 +423,14 @@ def test_the_oracle_gain_table_is_right_at_the_buckling_band():
     from vaisdc_mj.controllers.lqr import LQR
     from vaisdc_mj.controllers.riccati import riccati
     from vaisdc_mj.sim.plants import table_settings
-    from vaisdc_mj.studies.linearize import (
+    from vaisdc_mj.studies.designing.linearize import (
         closed_loop_radius,
         force_grid,
         full_state_model,
         linearize_plant,
         loop_status,
     )
-    from vaisdc_mj.studies.stability import chain
+    from vaisdc_mj.studies.designing.stability import chain
 
     plant = chain(table_settings({"segments": 10, "base": "clamped"}, "mujoco"))
     grid, onset = force_grid(plant, 0.68, 4.17, 41)

@@ -209,7 +209,7 @@ def test_the_held_base_buckles_as_the_spring_held_column(k, tmp_path):
     #   stuck tip by its sliding speed, not its position, so below the onset it creeps at
     #   rates up to 0.01/s (the issue asked 1%; measured -0.8% to +1.3%);
     # * the limits: the free column (2.47 N) below, the pinned one (20.19 N) above.
-    from vaisdc_mj.studies.linearize import FELT_RATE, buckling_onset
+    from vaisdc_mj.studies.designing.linearize import FELT_RATE, buckling_onset
 
     EI, L = 0.25, 0.5
     column = law.spring_held_buckling(EI, L, k)

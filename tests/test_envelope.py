@@ -10,7 +10,7 @@ from vaisdc_mj.sim.metrics import compute_metrics
 from vaisdc_mj.sim.plants import PaperPlant
 from vaisdc_mj.sim.scenarios import Scenario, get_scenario
 from vaisdc_mj.sim.simulation import simulate
-from vaisdc_mj.studies.envelope import envelope, largest
+from vaisdc_mj.studies.analyses.envelope import envelope, largest
 
 
 def _run(name, **kw):
@@ -72,7 +72,7 @@ def test_envelope_survives_below_and_fails_above():
 
 
 def test_the_range_grows_until_failure_or_the_stated_bound():
-    from vaisdc_mj.studies.envelope import largest
+    from vaisdc_mj.studies.analyses.envelope import largest
 
     v, why = largest(lambda x: x <= 37.0, 0.0, 4.0, iterations=30, bound=(100.0, "a bound"))
     assert v == pytest.approx(37.0, abs=1e-6) and why == ""
@@ -93,7 +93,7 @@ def test_seeded_envelopes_give_a_median_and_an_interval():
 
 def test_batched_envelope_on_mujoco_equals_one_run_at_a_time():
     from vaisdc_mj.sim.plants import plant_settings
-    from vaisdc_mj.studies.envelope import plant_envelopes
+    from vaisdc_mj.studies.analyses.envelope import plant_envelopes
 
     settings = plant_settings("mujoco", {"segments": 1, "tissue": "ideal", "base": "free"})
     kw = {"iterations": 1, "seeds": 2, "constant_forces": (1.0, 3.0)}
@@ -110,8 +110,8 @@ def test_the_constant_force_scan_agrees_with_the_linearised_closed_loop():
     # linearisation is unstable at 1 N (radius 1.061) and stable at 4 N (0.993); the
     # scan's simulated runs must say the same.
     from vaisdc_mj.sim.plants import make_plant, plant_settings
-    from vaisdc_mj.studies.envelope import constant_force_scan, stable_runs
-    from vaisdc_mj.studies.linearize import controller_gain, linearize_plant
+    from vaisdc_mj.studies.analyses.envelope import constant_force_scan, stable_runs
+    from vaisdc_mj.studies.designing.linearize import controller_gain, linearize_plant
 
     settings = plant_settings("mujoco", {"segments": 10})
     plant = make_plant("mujoco", settings)

@@ -14,7 +14,7 @@ import pytest
 
 from vaisdc_mj.cli import main
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.studies.fanout import WorkerDied, check_scheduler, fan_out
+from vaisdc_mj.studies.runs.fanout import WorkerDied, check_scheduler, fan_out
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,7 +71,7 @@ def test_pool_workers_die_with_a_killed_parent(tmp_path):
     script = textwrap.dedent(
         """
         import time
-        from vaisdc_mj.studies.fanout import fan_out
+        from vaisdc_mj.studies.runs.fanout import fan_out
         for _ in fan_out(time.sleep, [30.0] * 4, workers=2):
             pass
         """
@@ -117,7 +117,7 @@ def test_a_killed_evaluation_leaves_no_orphans_and_no_stale_result(tmp_path):
 
 
 def test_a_killed_compare_leaves_no_partial_metrics(tmp_path, monkeypatch):
-    import vaisdc_mj.studies.experiment as experiment
+    import vaisdc_mj.studies.runs.experiment as experiment
 
     calls = []
     real = experiment.simulate

@@ -108,7 +108,7 @@ def test_actuator_range_comes_from_the_mjcf_and_clipping_is_counted():
 
 
 def test_a_toy_plant_needs_one_module_and_one_entry(toy, capsys, tmp_path):
-    from vaisdc_mj.studies.experiment import config_from_mapping, run_compare
+    from vaisdc_mj.studies.runs.experiment import config_from_mapping, run_compare
 
     cfg = config_from_mapping(
         {"plant": {"kind": "toy", "gain": 1.0}}, scenario="linear", controllers=("lqr", "mpc")
@@ -192,7 +192,7 @@ def test_identify_and_make_dataset_run_on_the_toy_plant(toy, capsys, tmp_path):
 def test_render_runs_mpc_preview_on_the_trajectory_of_compare():
     from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.media.render import record
-    from vaisdc_mj.studies.experiment import config_from_mapping, run_compare
+    from vaisdc_mj.studies.runs.experiment import config_from_mapping, run_compare
 
     sc = get_scenario("runout", seed=3)
     sc = Scenario(name="runout", force=sc.force, initial_state=sc.initial_state, duration=2.0)
@@ -215,7 +215,7 @@ def test_evaluate_records_the_prescribed_and_the_measured_force_apart():
     from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.sim import suite
     from vaisdc_mj.sim.suite.plant import SuitePlant
-    from vaisdc_mj.studies.evaluate import run_episode
+    from vaisdc_mj.studies.runs.evaluate import run_episode
 
     env = suite.load("soft_tool", "runout_force", task_kwargs={"random": 2, "time_limit": 1.0})
     plant = SuitePlant(env, 1.0)
@@ -340,7 +340,7 @@ def test_every_command_writes_its_provenance(tmp_path):
 
 def test_a_collapsed_run_does_not_set_the_angle_scale(tmp_path):
     from vaisdc_mj.media.figures import plot_comparison, theta_scale
-    from vaisdc_mj.studies.experiment import config_from_mapping, run_compare
+    from vaisdc_mj.studies.runs.experiment import config_from_mapping, run_compare
 
     cfg = config_from_mapping({}, scenario="linear", controllers=("lqr", "mpc", "mpc-literal"))
     _, trajs = run_compare(cfg, None, figures=False)

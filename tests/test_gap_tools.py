@@ -19,8 +19,8 @@ from vaisdc_mj.model.design import (
 )
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants import make_plant, plant_settings
-from vaisdc_mj.studies.identify import IdentifySettings, identify
-from vaisdc_mj.studies.linearize import analyse, buckling_onset, linearize_plant
+from vaisdc_mj.studies.designing.identify import IdentifySettings, identify
+from vaisdc_mj.studies.designing.linearize import analyse, buckling_onset, linearize_plant
 
 sys.path.insert(0, str(Path(__file__).parent))
 from mdtables import table_problems  # noqa: E402
@@ -301,8 +301,8 @@ def test_gap_takes_the_tissue_rung_as_a_variant_axis(tmp_path, capsys):
 
 
 def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, capsys):
-    from vaisdc_mj.studies.gap import gap_runs, variant_label
-    from vaisdc_mj.studies.transfer import transfer_markdown, transfer_runs
+    from vaisdc_mj.studies.analyses.gap import gap_runs, variant_label
+    from vaisdc_mj.studies.analyses.transfer import transfer_markdown, transfer_runs
 
     # A transfer over a single MuJoCo variant is refused in one line, before any output.
     out = tmp_path / "t"
@@ -336,7 +336,7 @@ def test_the_transfer_matrix_crosses_every_design_with_every_plant(tmp_path, cap
     assert len(kinds) == 3 and any('"kind": "paper"' in k for k in kinds)
     assert sum("design" not in c for c in matrix) == 3 * 2  # the paper model on each plant
     # The robust row: the set of every plant's model (the paper model first), on each plant.
-    from vaisdc_mj.studies.transfer import robust_set
+    from vaisdc_mj.studies.analyses.transfer import robust_set
 
     path = robust_set(closed, variant_label, tmp_path / "models" / "set.json")
     rset = load_design_model(path)

@@ -312,7 +312,7 @@ def test_the_steady_filters_nis_uses_the_innovation_covariance_its_gains_imply()
 
 
 def test_the_pooled_consistency_says_by_how_much_a_filter_is_out_of_band():
-    from vaisdc_mj.studies.sensing import consistency
+    from vaisdc_mj.studies.analyses.sensing import consistency
 
     def run(nis, lag, stable=True):
         st = {
@@ -343,7 +343,7 @@ def test_the_sensing_study_identifies_each_sets_noise_and_runs_filters_with_it(t
 
     from vaisdc_mj.cli import main
     from vaisdc_mj.model.design import TabulatedDesignModel, load_design_model, save_design_model
-    from vaisdc_mj.studies.sweep import read_results
+    from vaisdc_mj.studies.runs.sweep import read_results
 
     forces = np.array([0.5, 1.0, 2.0, 4.0, 8.0])
     Ad, Bd = PaperDesignModel().discrete_batch(forces, DT)

@@ -30,7 +30,7 @@ def test_shipped_tables_render(path):
 
 def test_the_closure_table_renders():
     # Its header, as gap.py writes it (the closure needs minutes to run; its lines are data).
-    src = (ROOT / "vaisdc_mj/studies/gap.py").read_text()
+    src = (ROOT / "vaisdc_mj/studies/analyses/gap.py").read_text()
     start = src.index('"| controller | N | base | tissue | design')
     header = src[start + 1 : src.index('",', start)].replace("\\\\", "\\")
     sep_at = src.index('"|---', start) + 1

@@ -7,7 +7,7 @@ import pytest
 from vaisdc_mj.controllers.kalman import KalmanFilter, KalmanSettings
 from vaisdc_mj.model.design import PaperDesignModel, TabulatedDesignModel
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.studies.noise import fit_noise, with_noise
+from vaisdc_mj.studies.designing.noise import fit_noise, with_noise
 
 DT = 0.02
 

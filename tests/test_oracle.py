@@ -16,7 +16,11 @@ from vaisdc_mj.sim.batch import simulate_batch
 from vaisdc_mj.sim.plants import make_plant, plant_settings
 from vaisdc_mj.sim.scenarios import ConstantForce, LinearForce, Scenario
 from vaisdc_mj.sim.simulation import simulate
-from vaisdc_mj.studies.linearize import closed_loop_radius, full_state_model, linearize_plant
+from vaisdc_mj.studies.designing.linearize import (
+    closed_loop_radius,
+    full_state_model,
+    linearize_plant,
+)
 
 SETTINGS = plant_settings("mujoco", {"segments": 5})
 

@@ -18,7 +18,7 @@ from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants import make_plant
 from vaisdc_mj.sim.scenarios import get_scenario
 from vaisdc_mj.sim.simulation import simulate
-from vaisdc_mj.studies.identify import (
+from vaisdc_mj.studies.designing.identify import (
     IdentifySettings,
     check_order,
     fit_history,

@@ -12,7 +12,7 @@ import pytest
 from vaisdc_mj.cli import main
 from vaisdc_mj.model.provenance import PACKAGES, code_revision, environment, fingerprint, versions
 from vaisdc_mj.model.threads import BLAS_THREAD_VARS, blas_threads
-from vaisdc_mj.studies.sweep import db_environments, read_results
+from vaisdc_mj.studies.runs.sweep import db_environments, read_results
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -10,7 +10,7 @@ from vaisdc_mj.sim.randomize import check_randomization, parse_randomization
 from vaisdc_mj.sim.scenarios import ScaledForce
 from vaisdc_mj.sim.suite.plant import SuitePlant
 from vaisdc_mj.sim.suite.task_batch import run_batch
-from vaisdc_mj.studies.evaluate import run_episode
+from vaisdc_mj.studies.runs.evaluate import run_episode
 
 SPEC = {
     "bending_stiffness": ["uniform", 0.2, 0.3],

@@ -24,7 +24,7 @@ from vaisdc_mj.sim.plants.mujoco_plant import MujocoPlant
 from vaisdc_mj.sim.scenarios import ConstantForce, Scenario, get_scenario, scenario_from_mapping
 from vaisdc_mj.sim.sensors import CHANNELS, SensorBank, SensorModel
 from vaisdc_mj.sim.simulation import simulate
-from vaisdc_mj.studies.identify import IdentifySettings, identify
+from vaisdc_mj.studies.designing.identify import IdentifySettings, identify
 
 DT = 0.02
 EI, L = 0.25, 0.5  # the MJCF's bending stiffness and tool length (models/soft_tool)
@@ -252,7 +252,7 @@ def test_the_observability_report_flags_the_sets_that_never_see_the_base(identif
     # Neither the chord nor the base moment depends on where the base is (translation
     # invariance), so without the encoder x is unobservable at every force; with it,
     # every slow mode shows, and more sensors show it more.
-    from vaisdc_mj.studies.linearize import observability_report
+    from vaisdc_mj.studies.designing.linearize import observability_report
 
     maps = [
         (
@@ -356,7 +356,7 @@ def test_a_video_recording_keeps_the_estimate_beside_the_true_theta(identified):
 
 @pytest.fixture(scope="module")
 def full_state(tmp_path_factory):
-    from vaisdc_mj.studies.linearize import force_grid, full_state_model
+    from vaisdc_mj.studies.designing.linearize import force_grid, full_state_model
 
     plant = MujocoPlant(ChainSettings(segments=4))
     # (the scenarios' range and the buckling load among the nodes, as gap's oracle has it)
@@ -470,7 +470,7 @@ def test_the_sensing_study_has_the_output_feedback_oracle(tmp_path, capsys):
 def test_the_linearisation_is_a_line_in_the_force_on_the_axial_rung_only():
     # gap's stability grid interpolates the axial rung's linearisation from its ends
     # (checked inside, at two interior forces); the fixed rung's is no line (friction).
-    from vaisdc_mj.studies.linearize import affine_family, linearize_plant
+    from vaisdc_mj.studies.designing.linearize import affine_family, linearize_plant
 
     axial = MujocoPlant(ChainSettings(segments=4))
     line = affine_family(axial, 0.5, 4.0)
@@ -484,7 +484,7 @@ def test_the_linearisation_is_a_line_in_the_force_on_the_axial_rung_only():
 def test_a_suite_task_offers_the_base_moment_batched_as_one_at_a_time(identified):
     # evaluate runs the LQG on the encoder and the base moment on a dm_control-style task:
     # batched (its group law) and one episode at a time through the environment alike.
-    from vaisdc_mj.studies.evaluate import evaluate
+    from vaisdc_mj.studies.runs.evaluate import evaluate
 
     kw = {"segments": 10, "time_limit": 2.0}
     runs = [
@@ -618,7 +618,7 @@ def test_a_full_linearisations_curvature_rows_are_its_stations_readings():
     # The rows the oracle's filter reads (`full_state_rows`) against the MJCF sensors at a
     # bent state: exact, the stations being linear in the hinge angles.
     from vaisdc_mj.sim.plants.chain import curvature
-    from vaisdc_mj.studies.linearize import full_state_rows, linearize_plant
+    from vaisdc_mj.studies.designing.linearize import full_state_rows, linearize_plant
 
     plant = MujocoPlant(ChainSettings(segments=4))
     lin = linearize_plant(plant, 1.0)

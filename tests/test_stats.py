@@ -87,7 +87,7 @@ def test_evaluate_needs_exactly_one_of_controller_and_controllers(capsys, tmp_pa
 
 
 def test_evaluation_does_not_depend_on_how_the_episodes_are_split():
-    from vaisdc_mj.studies.evaluate import evaluate
+    from vaisdc_mj.studies.runs.evaluate import evaluate
 
     kw = {"time_limit": 0.6}
     serial, _ = evaluate("soft_tool", "impulse_force", "lqr", episodes=5, seed=4, task_kwargs=kw)

@@ -6,7 +6,7 @@ import pytest
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim import suite
 from vaisdc_mj.sim.policies import ControllerPolicy, RandomPolicy
-from vaisdc_mj.studies.evaluate import evaluate
+from vaisdc_mj.studies.runs.evaluate import evaluate
 
 TASKS = suite.ALL_TASKS
 SHORT = {"time_limit": 2.0}

@@ -10,7 +10,12 @@ from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.metrics import compute_metrics
 from vaisdc_mj.sim.suite.plant import SuitePlant
 from vaisdc_mj.sim.suite.task_batch import run_batch
-from vaisdc_mj.studies.evaluate import RandomController, episode_return, evaluate_many, run_episode
+from vaisdc_mj.studies.runs.evaluate import (
+    RandomController,
+    episode_return,
+    evaluate_many,
+    run_episode,
+)
 
 _KEYS = ("t", "z", "f", "f_measured", "u", "u_command", "reward", "contact")
 

@@ -11,7 +11,7 @@ import pytest
 
 from vaisdc_mj.cli import main
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.studies.sweep import (
+from vaisdc_mj.studies.runs.sweep import (
     config_hash,
     expand,
     load_sweep,
@@ -67,7 +67,7 @@ def test_local_pool_and_dask_give_identical_metrics(tmp_path):
 
 
 def test_batched_sweep_equals_one_run_at_a_time(tmp_path):
-    from vaisdc_mj.studies.sweep import batch_key
+    from vaisdc_mj.studies.runs.sweep import batch_key
 
     text = SMALL + '"plant.tissue" = ["ideal", "contact"]\n'
     runs = expand(_spec(tmp_path, text))
@@ -252,10 +252,14 @@ def test_a_runs_stability_is_its_closed_loop_on_the_linearised_plant():
     # `stability = [lo, hi]` in a run: the closed loop's largest eigenvalue magnitude over
     # the force grid, computed where the run ran; checked here at single forces of the
     # grid with the linearisation and the gain built afresh.
-    from vaisdc_mj.studies.experiment import config_controller
-    from vaisdc_mj.studies.linearize import closed_loop_radius, controller_gain, linearize_plant
-    from vaisdc_mj.studies.stability import STABILITY_GRID
-    from vaisdc_mj.studies.sweep import build_run
+    from vaisdc_mj.studies.designing.linearize import (
+        closed_loop_radius,
+        controller_gain,
+        linearize_plant,
+    )
+    from vaisdc_mj.studies.designing.stability import STABILITY_GRID
+    from vaisdc_mj.studies.runs.experiment import config_controller
+    from vaisdc_mj.studies.runs.sweep import build_run
 
     cfg = {
         "controller": "lqr",
@@ -286,7 +290,7 @@ def test_a_runs_stability_is_its_closed_loop_on_the_linearised_plant():
     "band", [[4.0, 1.0], [0.0, 2.0], [1.0], "1-4", [1.0, float("inf")], [True, 2.0]]
 )
 def test_a_bad_stability_range_is_refused(band):
-    from vaisdc_mj.studies.sweep import build_run
+    from vaisdc_mj.studies.runs.sweep import build_run
 
     cfg = {"controller": "lqr", "plant": {"kind": "mujoco", "segments": 1}, "stability": band}
     with pytest.raises(ConfigError, match="stability="):
@@ -298,7 +302,7 @@ def test_a_bad_stability_range_is_refused(band):
 def test_a_batched_observer_run_records_its_estimation_as_a_lone_run_does():
     # The batch path kept the metrics but dropped the filter's run statistics (its
     # innovations' NIS and whiteness): the sensing table read none.
-    from vaisdc_mj.studies.sweep import run_batch
+    from vaisdc_mj.studies.runs.sweep import run_batch
 
     cfgs = [
         {

@@ -181,8 +181,8 @@ def test_a_trajectory_records_the_force_the_tool_felt():
     import numpy as np
 
     from vaisdc_mj.sim.metrics import compute_metrics
-    from vaisdc_mj.studies.experiment import run_compare
-    from vaisdc_mj.studies.sweep import build_run
+    from vaisdc_mj.studies.runs.experiment import run_compare
+    from vaisdc_mj.studies.runs.sweep import build_run
 
     def run(tissue):
         cfg = {
@@ -210,7 +210,7 @@ def test_the_held_base_onsets_of_the_linearisation_are_the_columns():
     # 20.19 N); below it the tool only creeps, friction holding the tip by its damping
     # (growth below 2e-3 1/s at 19 N). Frictionless, or on the axial rung, the held base
     # changes nothing: Euler's clamped-free load, to 1%, as with the slider free.
-    from vaisdc_mj.studies.linearize import (
+    from vaisdc_mj.studies.designing.linearize import (
         FELT_RATE,
         buckling_onset,
         held_base,
@@ -256,7 +256,7 @@ def test_the_held_base_is_the_welded_base():
     # 2.4722 N on the axial one). And in simulation, welded and never reset, the fixed
     # rung's tool pressed from a 0.01 rad bend decays over 3 s at 19 N and doubles at
     # 23 N (near the onset the growth is too slow for 3 s to tell).
-    from vaisdc_mj.studies.linearize import FELT_RATE, buckling_onset
+    from vaisdc_mj.studies.designing.linearize import FELT_RATE, buckling_onset
 
     for tissue, kw in (("fixed", {"tissue_friction": 1.0}), ("axial", {})):
         held = buckling_onset(
@@ -277,3 +277,10 @@ def test_the_held_base_is_the_welded_base():
         return abs(chord(lay, d)[0]) > 0.02
 
     assert not grows(19.0) and grows(23.0)
+
+
+def test_every_rung_has_one_build_step():
+    # The tissue rung is a step of the model's build of its own (issue 38): one per name.
+    from vaisdc_mj.sim.plants.mujoco_model import TISSUE_STEPS
+
+    assert tuple(TISSUE_STEPS) == TISSUE_MODES

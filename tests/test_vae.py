@@ -230,7 +230,7 @@ def test_the_timing_replay_follows_the_run(small, label, ov):
     # The computation verdict's timing rounds call a fresh controller on its run's own
     # observations: the same commands, call by call, so the same work is timed.
     from vaisdc_mj.sim.plants import make_plant
-    from vaisdc_mj.studies.experiment import CompareConfig, run_compare
+    from vaisdc_mj.studies.runs.experiment import CompareConfig, run_compare
     from vaisdc_mj.studies.vae.evaluation import replay
 
     if label == "vae-mpc":

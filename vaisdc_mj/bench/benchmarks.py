@@ -545,7 +545,7 @@ def bench_sweep(
 
     from distributed import LocalCluster
 
-    from vaisdc_mj.studies.sweep import run_sweep
+    from vaisdc_mj.studies.runs.sweep import run_sweep
 
     say = progress or (lambda _m: None)
     cfgs = [
@@ -652,7 +652,7 @@ def _bench_suite_eval(episodes: int, say: Callable[[str], None]) -> dict[str, An
     import json
     import os
 
-    from vaisdc_mj.studies.evaluate import evaluate_many
+    from vaisdc_mj.studies.runs.evaluate import evaluate_many
 
     names, workers = ("pid", "lqr", "mpc"), os.cpu_count() or 1
     few = max(1, episodes // 10)

@@ -83,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         refuse_bad_names(args)  # (light: the registries' names, nothing of their entries)
         from vaisdc_mj.sim.gl import check_environment
-        from vaisdc_mj.studies.fanout import WorkerDied
+        from vaisdc_mj.studies.runs.fanout import WorkerDied
 
         check_environment()  # a bad MUJOCO_GL is refused before anything imports mujoco
         return COMMANDS[args.command](args)

@@ -123,9 +123,9 @@ def _cmd_export_model(args: argparse.Namespace) -> int:
 
 def _cmd_linearize(args: argparse.Namespace) -> int:
     from vaisdc_mj.sim.plants import make_plant, plant_options, require_capability
-    from vaisdc_mj.studies.experiment import parse_controllers
-    from vaisdc_mj.studies.gap import parse_values
-    from vaisdc_mj.studies.linearize import linearize_request, run_linearize
+    from vaisdc_mj.studies.analyses.gap import parse_values
+    from vaisdc_mj.studies.designing.linearize import linearize_request, run_linearize
+    from vaisdc_mj.studies.runs.experiment import parse_controllers
 
     require_capability(args.plant, "mjmodel", "linearize")
     forces = parse_values("1,2,3,4" if args.forces is None else args.forces, float, "forces")
@@ -156,9 +156,9 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
 
 def _cmd_identify(args: argparse.Namespace) -> int:
     from vaisdc_mj.sim.plants import plant_options
-    from vaisdc_mj.studies.gap import parse_values
-    from vaisdc_mj.studies.identification import identify_request, run_identify
-    from vaisdc_mj.studies.identify import IdentifySettings
+    from vaisdc_mj.studies.analyses.gap import parse_values
+    from vaisdc_mj.studies.designing.identification import identify_request, run_identify
+    from vaisdc_mj.studies.designing.identify import IdentifySettings
 
     kw = {"seed": args.seed}
     if args.forces is not None:

@@ -212,6 +212,6 @@ def env_option(p: argparse.ArgumentParser) -> None:
 def check_env(db: Path, args: argparse.Namespace) -> None:
     """Refuse, before any write, to add to ``db`` if another environment made its results."""
     from vaisdc_mj.model.provenance import check_environment
-    from vaisdc_mj.studies.sweep import db_environments
+    from vaisdc_mj.studies.runs.sweep import db_environments
 
     check_environment(f"database {str(db)!r}", db_environments(db), allow=args.allow_env_change)

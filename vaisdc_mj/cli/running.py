@@ -178,7 +178,7 @@ def _add_check_controller(sub: Any) -> None:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from vaisdc_mj.model.configtools import load_toml
-    from vaisdc_mj.studies.experiment import (
+    from vaisdc_mj.studies.runs.experiment import (
         check_controllers,
         compare_summary,
         config_from_mapping,
@@ -223,7 +223,7 @@ def with_sensors(
     # or unobservable sensor set is a one-line error before anything is written.
     from vaisdc_mj.controllers import CONTROLLERS, Estimated
     from vaisdc_mj.model.configtools import split_list
-    from vaisdc_mj.studies.experiment import config_controller, config_from_mapping, make_plant
+    from vaisdc_mj.studies.runs.experiment import config_controller, config_from_mapping, make_plant
 
     sensors = list(split_list("--sensors", args.sensors))
     est = [n for n in cfg.controllers if CONTROLLERS[n].cls is Estimated]
@@ -254,7 +254,7 @@ def with_sensors(
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.studies.evaluate import (
+    from vaisdc_mj.studies.runs.evaluate import (
         EVALUATION_FILES,
         EvaluationRequest,
         evaluation_summary,
@@ -322,7 +322,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from vaisdc_mj.media.render import RenderSettings, render_video, video_job, video_record
     from vaisdc_mj.sim.gl import require_backend
     from vaisdc_mj.sim.plants import plant_options, require_capability
-    from vaisdc_mj.studies.experiment import parse_controllers
+    from vaisdc_mj.studies.runs.experiment import parse_controllers
 
     require_capability(args.plant, "mjmodel", "render")
     settings = RenderSettings(

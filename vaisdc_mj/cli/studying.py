@@ -244,7 +244,7 @@ def _add_envelope(sub: Any) -> None:
 
 
 def _cmd_claims(args: argparse.Namespace) -> int:
-    from vaisdc_mj.studies.claims import audit, check_audit_inputs, claims_markdown
+    from vaisdc_mj.studies.analyses.claims import audit, check_audit_inputs, claims_markdown
 
     check_audit_inputs(args.vae, args.data, args.mlp)  # (before any write)
     out = prepare_out(args.out)
@@ -269,7 +269,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _cmd_tune_pid(args: argparse.Namespace) -> int:
     from vaisdc_mj.model.provenance import write_json
-    from vaisdc_mj.studies.tuning import tune_pid
+    from vaisdc_mj.studies.designing.tuning import tune_pid
 
     def prog(i: int, v: float) -> None:
         if i % 25 == 0:
@@ -293,7 +293,7 @@ def _cmd_tune_pid(args: argparse.Namespace) -> int:
 def _cmd_gap(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.studies.gap import gap_request, run_gap
+    from vaisdc_mj.studies.analyses.gap import gap_request, run_gap
 
     text = {
         k: getattr(args, k)
@@ -340,7 +340,7 @@ def _cmd_gap(args: argparse.Namespace) -> int:
 def _cmd_sensing(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.studies.sensing import check_noise, sensing_runs, sensing_study
+    from vaisdc_mj.studies.analyses.sensing import check_noise, sensing_runs, sensing_study
 
     plant = {"kind": "mujoco", **plant_table(args), **chain_table(args)}
     design = None if args.design_model is None else str(args.design_model)
@@ -380,8 +380,12 @@ def _cmd_sensing(args: argparse.Namespace) -> int:
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
     from vaisdc_mj.sim.plants import plant_options
-    from vaisdc_mj.studies.envelope import check_envelopes, plant_envelopes, write_envelopes
-    from vaisdc_mj.studies.experiment import parse_controllers
+    from vaisdc_mj.studies.analyses.envelope import (
+        check_envelopes,
+        plant_envelopes,
+        write_envelopes,
+    )
+    from vaisdc_mj.studies.runs.experiment import parse_controllers
 
     names = parse_controllers(args.controllers)
     settings = plant_options(args.plant, plant_table(args), chain_table(args))

@@ -30,13 +30,13 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import os
 
-    from vaisdc_mj.studies.sweep import expand, load_sweep, run_sweep
+    from vaisdc_mj.studies.runs.sweep import expand, load_sweep, run_sweep
 
     spec = load_sweep(args.config)
     runs = expand(spec)
     check_env(args.db, args)
     if args.scheduler is not None:  # an unreachable scheduler is refused before any write
-        from vaisdc_mj.studies.fanout import check_scheduler
+        from vaisdc_mj.studies.runs.fanout import check_scheduler
 
         check_scheduler(args.scheduler)
     prepare_out(args.db.parent if str(args.db.parent) else Path("."))
@@ -61,8 +61,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep_report(args: argparse.Namespace) -> int:
-    from vaisdc_mj.studies.sweep import db_environments, read_results
-    from vaisdc_mj.studies.sweepreport import export
+    from vaisdc_mj.studies.runs.sweep import db_environments, read_results
+    from vaisdc_mj.studies.runs.sweepreport import export
 
     # A file that is not a sweep database fails here, before any output.
     rows = read_results(args.db)

@@ -334,21 +334,32 @@ class ClosedLoop:
     def command(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The running episodes' inputs for this period, delayed and clipped.
 
+        Observe (noise and sensor models on the state and force), decide (each group's
+        law, or a controller alone), actuate (drop failed episodes, delay, clip).
+
         Returns:
             ``(ids, u)``: the episodes whose plants step now (possibly none, when
             every command ended its episode) and their inputs; None once every
             episode has ended. `record` takes these episodes' new states, less
             those the caller ended (`end`) in between.
         """
-        ids, p, sel = self._running, self.period, self._sel
+        ids, p = self._running, self.period
         if ids.size == 0:
             return None
-        z, f = self.z[sel, p].copy(), self.now_fm[sel].copy()  # the observations
+        z, f = self._observe(ids, p)
+        u, failed = self._decide(ids, p, z, f)
+        return self._actuate(ids, p, u, failed)
+
+    def _observe(self, ids: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+        # What the controllers see this period: the state and force with their noise, and
+        # the channels through their sensor models (touch: the force read).
+        sel = self._sel
+        z, f = self.z[sel, p].copy(), self.now_fm[sel].copy()
         for j in self._noisy:
             i = int(ids[j])
             z[j] = z[j] + self.rngs[i].normal(0.0, 1.0, 4) * self.noise[i]
             f[j] = f[j] + float(self.rngs[i].normal(0.0, 1.0)) * self.scenarios[i].force_noise
-        for j in self._sensed:  # the channels through their models (touch: the force read)
+        for j in self._sensed:
             i = int(ids[j])
             y, self.fresh[i] = self.banks[i].read(
                 (z[j, 0], z[j, 1], self.moment[i], f[j], *self.curv[i])
@@ -357,6 +368,14 @@ class ClosedLoop:
             f[j] = y[3]
         self.fm[sel, p] = f
         self._seen = (ids, z)
+        return z, f
+
+    def _decide(
+        self, ids: np.ndarray, p: int, z: np.ndarray, f: float | np.ndarray
+    ) -> tuple[np.ndarray, list[int]]:
+        # Each group's law on its rows (rows with non-finite inputs called alone, so the
+        # controller itself reports the error), then the controllers alone; the rows whose
+        # command failed.
         u = np.zeros(ids.size)
         alone = list(self._alone)
         for law, pos, slots in self._plan:
@@ -369,7 +388,7 @@ class ClosedLoop:
                 good = np.isfinite(zz).all(axis=1)
             if law.uses_force:
                 good &= np.isfinite(ff)
-            if not good.all():  # the controller itself reports the error
+            if not good.all():
                 alone += pos[~good].tolist()
                 pos, slots, zz, ff = pos[good], slots[good], zz[good], ff[good]
             t0 = time.perf_counter()
@@ -402,7 +421,14 @@ class ClosedLoop:
                 failed.append(j)
             else:
                 u[j] = uk
-        delayed = self._delayed
+        return u, failed
+
+    def _actuate(
+        self, ids: np.ndarray, p: int, u: np.ndarray, failed: list[int]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        # The commands recorded, the failed episodes left out, the input delay, the
+        # actuator's range (as the plant would clip it).
+        sel, delayed = self._sel, self._delayed
         if failed:
             keep = np.ones(ids.size, dtype=bool)
             keep[failed] = False
@@ -414,7 +440,7 @@ class ClosedLoop:
             q = self.pending[ids[j]]
             q.append(float(u[j]))
             u[j] = q.popleft()  # the command of input_delay periods ago
-        if self._bounded:  # the actuator's range, as the plant would clip it
+        if self._bounded:
             clipped = np.minimum(np.maximum(u, self.u_lo), self.u_hi)
             out = clipped != u
             if out.any():

@@ -14,8 +14,8 @@ from vaisdc_mj.media.figures import FIGURES, plot_comparison
 from vaisdc_mj.model.design import DesignModel, ModelSet, save_design_model
 from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.scenarios import get_scenario
-from vaisdc_mj.studies.claims import audit, claims_markdown
-from vaisdc_mj.studies.experiment import CompareConfig, run_compare
+from vaisdc_mj.studies.analyses.claims import audit, claims_markdown
+from vaisdc_mj.studies.runs.experiment import CompareConfig, run_compare
 from vaisdc_mj.studies.vae.defaults import (  # (the main job's VAE settings)
     REPORT_DATASET,
     REPORT_VAE,
@@ -119,8 +119,14 @@ def gap_table(
     import os
     import shutil
 
-    from vaisdc_mj.studies.gap import base_label, close_runs, close_study, gap_runs, variant_label
-    from vaisdc_mj.studies.transfer import transfer_study
+    from vaisdc_mj.studies.analyses.gap import (
+        base_label,
+        close_runs,
+        close_study,
+        gap_runs,
+        variant_label,
+    )
+    from vaisdc_mj.studies.analyses.transfer import transfer_study
 
     parts = []
     for name in ("linear", "runout"):
@@ -203,7 +209,7 @@ def randomized_table(
     episodes the task ended early, the probability of improvement) and the record.
     """
     from vaisdc_mj.sim.stats import iqm_text, probability_of_improvement
-    from vaisdc_mj.studies.evaluate import evaluate
+    from vaisdc_mj.studies.runs.evaluate import evaluate
 
     kwargs = {"segments": 10, "randomize": REPORT_RANDOMIZE}
     s = 0 if seed is None else int(seed)
@@ -345,14 +351,14 @@ def render_clip(
 def sensing_table(
     design: DesignModel, out: Path, *, progress: Callable[[str], None] | None = None
 ) -> str:
-    """The sensing study (`vaisdc_mj.studies.sensing`) on the clamped N = 10 chain.
+    """The sensing study (`vaisdc_mj.studies.analyses.sensing`) on the clamped N = 10 chain.
 
     Paper-designed and redesigned (``design``, read from its file) LQR on the full state
     and LQG on each sensor set, 8 seeded noisy runouts each; the Markdown tables.
     """
     import os
 
-    from vaisdc_mj.studies.sensing import sensing_study
+    from vaisdc_mj.studies.analyses.sensing import sensing_study
 
     if progress:
         progress("sensing: LQR on the full state against LQG per sensor set")
@@ -534,13 +540,13 @@ def start_vae(folder: Path, seed: int | None = None):
     second core idle: 46 s of the main job's 272 s; the warm starts ran after the claims
     audit, with the second core idle: 13 s of 283). Training is seeded and
     single-threaded, so the checkpoints are the same bytes as in one process. The
-    worker dies with this process (`vaisdc_mj.studies.fanout.die_with_parent`).
+    worker dies with this process (`vaisdc_mj.studies.runs.fanout.die_with_parent`).
     """
     import multiprocessing as mp
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from vaisdc_mj.studies.fanout import die_with_parent
+    from vaisdc_mj.studies.runs.fanout import die_with_parent
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     pool = ProcessPoolExecutor(
@@ -642,7 +648,11 @@ def make_report(
     )
     robust = None
     if clamped is not None:  # the set at the drawn stiffness's ends, its robust design
-        from vaisdc_mj.studies.robust_study import robust_markdown, robust_report, vertex_set
+        from vaisdc_mj.studies.designing.robust_study import (
+            robust_markdown,
+            robust_report,
+            vertex_set,
+        )
 
         ei = REPORT_RANDOMIZE["bending_stiffness"]
         robust = vertex_set(clamped, {"bending_stiffness": ei[1:]}, progress)

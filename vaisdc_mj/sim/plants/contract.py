@@ -41,7 +41,7 @@ class PlantState:
             termination); the reason, recorded as the run's termination.
         contact: Whether the tool touches the tissue (None: the plant has no tissue body).
         x: The plant's full state in the coordinates of its linearisation
-            (`vaisdc_mj.studies.linearize`), for full-state controllers such as the
+            (`vaisdc_mj.studies.designing.linearize`), for full-state controllers such as the
             oracle; None for a plant that offers none.
         base_moment: The tool's bending moment at its base (N m, positive when it bends
             towards +x): what a strain gauge there reads; None for a plant without one.

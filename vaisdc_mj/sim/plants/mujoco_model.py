@@ -40,6 +40,7 @@ import copy
 import math
 import os
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -705,19 +706,81 @@ def _check_stable(
     )
 
 
-def build_model(settings: ChainSettings | None = None) -> ChainModel:
-    """Generate and compile the scene for ``settings`` (see the module docstring)."""
-    s = settings or ChainSettings()
+@dataclass
+class _Sources:
+    """The parsed tool and scene MJCF, their numerics, and where they came from."""
+
+    folder: Path
+    tool_path: Path
+    scene_path: Path
+    troot: ET.Element
+    sroot: ET.Element
+    tn: dict[str, ET.Element]
+    sn: dict[str, ET.Element]
+
+
+@dataclass
+class _Chain:
+    """The generated chain: its values, hinges and bodies (the chain step's output)."""
+
+    N: int
+    l: float
+    EI: float
+    zeta: float
+    t_arm: float
+    k: np.ndarray
+    arm: np.ndarray
+    clamped: float
+    s_pos: np.ndarray
+    lengths: np.ndarray
+    bodies: list[ET.Element]
+    tip: ET.Element
+    tip_geom: ET.Element
+
+
+@dataclass
+class RungContext:
+    """What a tissue rung's step reads and edits (`TISSUE_STEPS`).
+
+    Attributes:
+        settings: The chain's settings.
+        sroot: The scene MJCF's root (edited in place).
+        troot: The tool MJCF's root (edited in place: options, the tip).
+        sn: The scene's numerics by name.
+        scene_path: Where the scene came from (for messages).
+        tool_path: Where the tool came from.
+        tip: The tip body of the generated chain.
+        tip_geom: The tip sphere.
+        length: The tool's length ``l`` (m).
+        values: The chain's derived values, which the step extends.
+    """
+
+    settings: ChainSettings
+    sroot: ET.Element
+    troot: ET.Element
+    sn: dict[str, ET.Element]
+    scene_path: Path
+    tool_path: Path
+    tip: ET.Element
+    tip_geom: ET.Element
+    length: float
+    values: dict[str, float]
+
+
+#: A rung's work after the first compile (a solref from the compiled contact), or None.
+RungFinish = Callable[[mujoco.MjModel, str, Path], None] | None
+
+
+def _sources(s: ChainSettings) -> _Sources:
+    """Parse the tool and scene MJCF and write ``s``'s overrides into their numerics."""
     folder = Path(s.model_dir) if s.model_dir else model_dir()
     tool_path, scene_path = folder / "soft_tool.xml", folder / "scene.xml"
     if s.model is not None:  # a user's tool; its own scene beside it, else the package's
         tool_path = Path(s.model)
         if (tool_path.parent / "scene.xml").is_file():
             scene_path = tool_path.parent / "scene.xml"
-    tool, scene = _parse(tool_path), _parse(scene_path)
-    troot, sroot = tool.getroot(), scene.getroot()
+    troot, sroot = _parse(tool_path).getroot(), _parse(scene_path).getroot()
     tn, sn = _numerics(troot), _numerics(sroot)
-
     over = {
         "segments": s.segments,
         "bending_stiffness": s.bending_stiffness,
@@ -738,7 +801,22 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         if v is not None:
             _num(sn, k, scene_path)
             sn[k].set("data", _fmt(v))
+    return _Sources(folder, tool_path, scene_path, troot, sroot, tn, sn)
 
+
+def _chain_step(src: _Sources, s: ChainSettings) -> _Chain:
+    """The chain: N hinge segments from the template, their stiffness, armature and mass.
+
+    Hinge compliances ``1 / k_i`` are the weights of a quadrature of the beam's
+    compliance integral: ``w_1 = l / (2N)`` (base) and ``w = l (N - 1/2) / (N (N - 1))``
+    (each inner hinge, at ``s_i = (i - 1) h``) integrate ``x^0, x^1, x^2`` exactly over the
+    tool, so the chain's small-deflection compliance to any tip force and moment is the
+    beam's at every N (a tip load's moment is linear along the tool). For N = 1 the single
+    hinge is a pseudo-rigid-body model: ``k = pi^2 EI / (4 l)`` makes its buckling load
+    ``k / l`` Euler's (``EI / l`` would buckle at 0.41 of it). Damping is written later,
+    from the compiled chain's first mode (`_damping_step`).
+    """
+    tn, troot, tool_path = src.tn, src.troot, src.tool_path
     n_raw = _num(tn, "segments", tool_path)
     N = int(round(n_raw))
     if N != n_raw or not 1 <= N <= _MAX_SEGMENTS:
@@ -766,20 +844,30 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     h = l / (N - 0.5) if N > 1 else 2.0 * l
     s_pos = np.array([0.0] + [(i - 1) * h for i in range(2, N + 1)])
     lengths = np.diff(np.append(s_pos, l))
-    # Hinge compliances 1 / k_i as the weights of a quadrature of the beam's compliance
-    # integral: the weights w_1 = l / (2N) (base) and w = l (N - 1/2) / (N (N - 1)) (each
-    # inner hinge, at s_i = (i - 1) h) integrate x^0, x^1 and x^2 exactly over the tool,
-    # so the chain's small-deflection compliance to any tip force and moment is the
-    # beam's at every N (a tip load's moment is linear along the tool). For N = 1 the
-    # single hinge is a pseudo-rigid-body model: k = pi^2 EI / (4 l) makes its buckling
-    # load k / l Euler's (EI / l would buckle at 0.41 of it).
     w_inner = l * (N - 0.5) / (N * (N - 1)) if N > 1 else l
     k = np.full(N, EI / w_inner * s.inner_stiffness_scale)
     clamped = 2.0 * N * EI / l if N > 1 else math.pi**2 * EI / (4.0 * l)
     k[0] = clamped if k_base < 0 else k_base
     arm = k * t_arm**2
+    bodies = _replicate(seg, tip, N, tool_path)
+    for i, body in enumerate(bodies):
+        body.set("pos", "0 0 0" if i == 0 else f"0 0 {_fmt(lengths[i - 1])}")
+        joint = body.find("joint")
+        geom = body.find("geom")
+        if joint is None or geom is None:
+            raise ConfigError(f"template segment in {str(tool_path)!r} needs a joint and a geom")
+        joint.set("stiffness", _fmt(k[i]))
+        joint.set("damping", "0")  # written below, from the compiled chain's first mode
+        joint.set("armature", _fmt(arm[i]))
+        geom.set("fromto", f"0 0 0 0 0 {_fmt(lengths[i])}")
+        _piece_mass(body, geom, tool_mass * lengths[i] / l, float(lengths[i]))
+    tip.set("pos", f"0 0 {_fmt(lengths[-1])}")
+    bodies[-1].append(tip)
+    return _Chain(N, l, EI, zeta, t_arm, k, arm, clamped, s_pos, lengths, bodies, tip, tip_geom)
 
-    # Replicate the template: segment_i nests segment_{i+1}; the tip ends the chain.
+
+def _replicate(seg: ET.Element, tip: ET.Element, N: int, where: Path) -> list[ET.Element]:
+    """Replicate the template segment: segment_i nests segment_{i+1} (the tip set aside)."""
     seg.remove(tip)
     template = copy.deepcopy(seg)
     parent = seg
@@ -800,141 +888,90 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         parent.append(child)
         bodies.append(child)
         parent = child
-    for i, body in enumerate(bodies):
-        body.set("pos", "0 0 0" if i == 0 else f"0 0 {_fmt(lengths[i - 1])}")
-        joint = body.find("joint")
-        geom = body.find("geom")
-        if joint is None or geom is None:
-            raise ConfigError(f"template segment in {str(tool_path)!r} needs a joint and a geom")
-        joint.set("stiffness", _fmt(k[i]))
-        joint.set("damping", "0")  # written below, from the compiled chain's first mode
-        joint.set("armature", _fmt(arm[i]))
-        geom.set("fromto", f"0 0 0 0 0 {_fmt(lengths[i])}")
-        # Mass by length, as the beam's (the last, half piece carries half), with a
-        # slender rod's inertia: the capsule's radius is for display, and its caps'
-        # inertia would stay as N grows (the Euler-Bernoulli beam has no rotary inertia).
-        m_i = tool_mass * lengths[i] / l
-        geom.set("mass", "0")
-        for old in body.findall("inertial"):
-            body.remove(old)
-        inertial = ET.Element("inertial")
-        i_t = m_i * lengths[i] ** 2 / 12.0
-        inertial.set("pos", f"0 0 {_fmt(lengths[i] / 2)}")
-        inertial.set("mass", _fmt(m_i))
-        inertial.set("diaginertia", f"{_fmt(i_t)} {_fmt(i_t)} {_fmt(1e-3 * i_t)}")
-        body.insert(0, inertial)
-    tip.set("pos", f"0 0 {_fmt(lengths[-1])}")
-    bodies[-1].append(tip)
+    return bodies
+
+
+def _piece_mass(body: ET.Element, geom: ET.Element, mass: float, length: float) -> None:
+    # Mass by length, as the beam's (the last, half piece carries half), with a slender
+    # rod's inertia: the capsule's radius is for display, and its caps' inertia would stay
+    # as N grows (the Euler-Bernoulli beam has no rotary inertia).
+    geom.set("mass", "0")
+    for old in body.findall("inertial"):
+        body.remove(old)
+    inertial = ET.Element("inertial")
+    i_t = mass * length**2 / 12.0
+    inertial.set("pos", f"0 0 {_fmt(length / 2)}")
+    inertial.set("mass", _fmt(mass))
+    inertial.set("diaginertia", f"{_fmt(i_t)} {_fmt(i_t)} {_fmt(1e-3 * i_t)}")
+    body.insert(0, inertial)
+
+
+def _options_step(src: _Sources, s: ChainSettings) -> None:
+    """The integrator and timestep asked for, written into the tool's ``<option>``."""
     if s.timestep is not None or s.integrator is not None:
-        opt = _option(troot)
+        opt = _option(src.troot)
         if s.timestep is not None:
             opt.set("timestep", _fmt(s.timestep))
         if s.integrator is not None:
             opt.set("integrator", s.integrator)
 
-    stations = _curvature_gauges(troot, tn, s_pos, h, N, l, k_base == 0.0, tool_path)
 
-    values = {
-        "curvature_stations": float(stations),
-        "segments": float(N),
-        "tool_length": l,
-        "bending_stiffness": EI,
-        "damping_ratio": zeta,
-        "base_stiffness": float(k[0]),
-        "inner_stiffness_scale": s.inner_stiffness_scale,
-        "tool_mass": tool_mass,
-        "armature_time": t_arm,
-        "euler_load": math.pi**2 * EI / (4 * l**2),
-    }
+def _ideal_rung(ctx: RungContext) -> RungFinish:
+    """No tissue body: the force is applied at the tip (the press and touch sensor go)."""
+    tissue_body = _find(ctx.sroot, "body", "tissue", ctx.scene_path)
+    for parent_el in ctx.sroot.iter():
+        for child in list(parent_el):
+            if child is tissue_body or child.get("name") in ("tissue_press", "tissue_force"):
+                parent_el.remove(child)
+    return None
 
-    # Tissue: contact compliance from the numerics, or no tissue at all (ideal force).
-    tissue_body = _find(sroot, "body", "tissue", scene_path)
-    tissue_solref = None  # (geom, K, B, d): the axial rung's contact compliance, written below
-    elastic_fit = None
-    if s.tissue == "ideal":
-        for parent_el in sroot.iter():
-            for child in list(parent_el):
-                if child is tissue_body or child.get("name") in ("tissue_press", "tissue_force"):
-                    parent_el.remove(child)
-    else:
-        K = _num(sn, "tissue_stiffness", scene_path)
-        B = _num(sn, "tissue_damping", scene_path)
-        fixed, elastic = s.tissue == "fixed", s.tissue == "elastic"
-        if fixed and s.tissue_friction is None:
-            mu = _num(sn, "fixed_friction", scene_path)
-        elif elastic and s.tissue_friction is None:
-            mu = _num(sn, "elastic_friction", scene_path)
-        else:
-            mu = _num(sn, "tissue_friction", scene_path)
-        tg = _find(tissue_body, "geom", "tissue_geom", scene_path)
-        m_t = float(tg.get("mass", "0"))
-        d_imp = _tissue_impedance(sroot, scene_path)
-        if not m_t > 0:
-            raise ConfigError(f"tissue_geom mass in {str(scene_path)!r} must be > 0")
-        # Written after a first compile, from the contact's inverse weight (below).
-        tissue_solref = None if fixed or elastic else (tg, K, B, d_imp)
-        if s.tissue_radius is not None:  # the sphere that indents the elastic rung
-            tip_geom.set("size", _fmt(s.tissue_radius))
-        if elastic:
-            r_sphere = float(_attr(troot, tip_geom, "size", tool_path).split()[0])
-            elastic_fit = _elastic_tissue(tissue_body, tg, sn, s, r_sphere, values, scene_path)
-            # A close view of the contact for the video's inset: it follows the tip (its
-            # axes the world's), 15 cm in front, about 4 cm across, so the indentation
-            # shows at true scale.
-            ET.SubElement(
-                tip,
-                "camera",
-                {
-                    "name": "contact",
-                    "mode": "track",
-                    "pos": f"0 -0.15 {_fmt(r_sphere)}",
-                    "xyaxes": "1 0 0 0 0 1",
-                    "fovy": "15",
-                },
-            )
-            opt = _option(troot)
-            opt.set("cone", "elliptic")
-            opt.set("impratio", _fmt(_num(sn, "elastic_impratio", scene_path)))
-        if fixed:
-            _world_fixed_tissue(tissue_body, tg, K, B, m_t, scene_path)
-            # Coulomb's friction: an elliptic cone, the frictional impedance above the normal.
-            opt = _option(troot)
-            opt.set("cone", "elliptic")
-            opt.set("impratio", _fmt(_num(sn, "fixed_impratio", scene_path)))
-        tg.set("condim", "1" if mu == 0 else "3")
-        # Sliding friction from the numeric; torsional and rolling from the tissue class.
-        tg.set("friction", " ".join([_fmt(mu), *_tissue_friction(sroot, scene_path)[1:]]))
-        r_tip = float(_attr(troot, tip_geom, "size", tool_path).split()[0])
-        tissue_body.set("pos", f"0 0 {_fmt(l + r_tip)}")
-        values.update(tissue_stiffness=K, tissue_damping=B, tissue_friction=mu)
 
-    # The home keyframe: straight tool at the origin, the tissue face on the tip (every
-    # coordinate at its reference). Its length follows the generated chain.
-    for key in sroot.iter("key"):
-        if key.get("name") == "home":
-            # The tissue's joints: none (ideal); track or spring, and slide; slide and the
-            # pad's two lateral springs (elastic).
-            nq = 1 + N + {"ideal": 0, "elastic": 3}.get(s.tissue, 2)
-            key.set("qpos", " ".join(["0"] * nq))
-    tool_xml = ET.tostring(troot, encoding="unicode")
-    model = _compile(sroot, tool_xml, folder)
-    # Damping from the first compile's mass matrix: c_i = beta k_i, zeta at the first mode
-    # of the tool clamped at its base. A material's damping, not the support's: a free or
-    # sprung base keeps the clamped tool's beta (a free pin's zero mode has no ratio).
-    m_inv_half = _hinge_mass_factor(model, N)  # (one mass matrix for both spectra)
-    omega = _frequencies(m_inv_half, k)
-    held = _frequencies(m_inv_half, np.concatenate([[clamped], k[1:]]))
-    beta = 2.0 * zeta / held[0]
-    damp = beta * k
-    for body, c in zip(bodies, damp, strict=True):
-        body.find("joint").set("damping", _fmt(c))  # type: ignore[union-attr]
-    tool_xml = ET.tostring(troot, encoding="unicode")
-    values.update(
-        damping_time=beta,
-        first_mode_frequency=float(omega[0]) if omega.size else 0.0,
-        clamped_first_mode_frequency=float(held[0]),
-    )
-    if tissue_solref is not None:
+def _tissue_block(ctx: RungContext) -> tuple[ET.Element, ET.Element]:
+    """The tissue body and its geom, checked; the tip sphere's radius where one is asked.
+
+    The rung's own edits come next, then `_tissue_block_finish` (friction and pose).
+    """
+    tissue_body = _find(ctx.sroot, "body", "tissue", ctx.scene_path)
+    tg = _find(tissue_body, "geom", "tissue_geom", ctx.scene_path)
+    if not float(tg.get("mass", "0")) > 0:
+        raise ConfigError(f"tissue_geom mass in {str(ctx.scene_path)!r} must be > 0")
+    if ctx.settings.tissue_radius is not None:  # the sphere that indents the elastic rung
+        ctx.tip_geom.set("size", _fmt(ctx.settings.tissue_radius))
+    return tissue_body, tg
+
+
+def _rung_friction(ctx: RungContext, friction_numeric: str) -> float:
+    # The rung's own friction numeric, unless the settings give one (tissue_friction).
+    s, sn = ctx.settings, ctx.sn
+    name = friction_numeric if s.tissue_friction is None else "tissue_friction"
+    return _num(sn, name, ctx.scene_path)
+
+
+def _tissue_block_finish(
+    ctx: RungContext, tissue_body: ET.Element, tg: ET.Element, mu: float
+) -> None:
+    """Contact dimension and friction from ``mu``; the block's face on the straight tip."""
+    tg.set("condim", "1" if mu == 0 else "3")
+    # Sliding friction from the numeric; torsional and rolling from the tissue class.
+    tg.set("friction", " ".join([_fmt(mu), *_tissue_friction(ctx.sroot, ctx.scene_path)[1:]]))
+    r_tip = float(_attr(ctx.troot, ctx.tip_geom, "size", ctx.tool_path).split()[0])
+    tissue_body.set("pos", f"0 0 {_fmt(ctx.length + r_tip)}")
+    K = _num(ctx.sn, "tissue_stiffness", ctx.scene_path)
+    B = _num(ctx.sn, "tissue_damping", ctx.scene_path)
+    ctx.values.update(tissue_stiffness=K, tissue_damping=B, tissue_friction=mu)
+
+
+def _axial_rung(ctx: RungContext) -> RungFinish:
+    """The paper's block: it follows the base sideways; its compliance is its contact's."""
+    K = _num(ctx.sn, "tissue_stiffness", ctx.scene_path)
+    B = _num(ctx.sn, "tissue_damping", ctx.scene_path)
+    mu = _rung_friction(ctx, "tissue_friction")
+    tissue_body, tg = _tissue_block(ctx)
+    d_imp = _tissue_impedance(ctx.sroot, ctx.scene_path)
+    _tissue_block_finish(ctx, tissue_body, tg, mu)
+    values = ctx.values
+
+    def finish(model: mujoco.MjModel, tool_xml: str, folder: Path) -> None:
         # MuJoCo's negative solref (-k', -b') sets the reference acceleration
         # -b'/d v - k'/d r (at a constant impedance d), acting through the regularisation
         # R = (1 - d) / d * A, with A the sum of the two bodies' invweight0 (the diagonal
@@ -942,7 +979,6 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
         # ((1 - d) A). So k' = K (1 - d) A and b' = B (1 - d) A give the stated K and B in
         # SI; with d small, R far exceeds the true inverse inertia and the contact is that
         # spring-damper dynamically too (the model README derives it).
-        tg, K, B, d_imp = tissue_solref
         B_ = mujoco.mjtObj.mjOBJ_BODY
         A = float(model.body_invweight0[mujoco.mj_name2id(model, B_, "tip"), 0]) + float(
             model.body_invweight0[mujoco.mj_name2id(model, B_, "tissue"), 0]
@@ -954,22 +990,162 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
             tissue_mode_frequency=math.sqrt(K / m_t),
             tissue_mode_damping_ratio=B / (2.0 * math.sqrt(K * m_t)),
         )
-    if s.tissue == "elastic":
-        _elastic_solref(sroot, tool_xml, folder, elastic_fit, values, scene_path)
-    model = _compile(sroot, tool_xml, folder)
-    _check_stable(model, omega, beta, zeta, float(held[0]), t_arm)
-    scene_xml = ET.tostring(sroot, encoding="unicode")
+
+    return finish
+
+
+def _fixed_rung(ctx: RungContext) -> RungFinish:
+    """The world-fixed block: a stiff face on a spring joint; Coulomb friction holds the tip."""
+    K = _num(ctx.sn, "tissue_stiffness", ctx.scene_path)
+    B = _num(ctx.sn, "tissue_damping", ctx.scene_path)
+    mu = _rung_friction(ctx, "fixed_friction")
+    tissue_body, tg = _tissue_block(ctx)
+    _tissue_impedance(ctx.sroot, ctx.scene_path)  # (checked as on every block rung)
+    _world_fixed_tissue(tissue_body, tg, K, B, float(tg.get("mass", "0")), ctx.scene_path)
+    # Coulomb's friction: an elliptic cone, the frictional impedance above the normal.
+    opt = _option(ctx.troot)
+    opt.set("cone", "elliptic")
+    opt.set("impratio", _fmt(_num(ctx.sn, "fixed_impratio", ctx.scene_path)))
+    _tissue_block_finish(ctx, tissue_body, tg, mu)
+    return None
+
+
+def _elastic_rung(ctx: RungContext) -> RungFinish:
+    """The anchored, displacement-driven tissue the tip indents (`_elastic_tissue`)."""
+    mu = _rung_friction(ctx, "elastic_friction")
+    tissue_body, tg = _tissue_block(ctx)
+    _tissue_impedance(ctx.sroot, ctx.scene_path)
+    r_sphere = float(_attr(ctx.troot, ctx.tip_geom, "size", ctx.tool_path).split()[0])
+    fit = _elastic_tissue(
+        tissue_body, tg, ctx.sn, ctx.settings, r_sphere, ctx.values, ctx.scene_path
+    )
+    # A close view of the contact for the video's inset: it follows the tip (its axes the
+    # world's), 15 cm in front, about 4 cm across, so the indentation shows at true scale.
+    ET.SubElement(
+        ctx.tip,
+        "camera",
+        {
+            "name": "contact",
+            "mode": "track",
+            "pos": f"0 -0.15 {_fmt(r_sphere)}",
+            "xyaxes": "1 0 0 0 0 1",
+            "fovy": "15",
+        },
+    )
+    opt = _option(ctx.troot)
+    opt.set("cone", "elliptic")
+    opt.set("impratio", _fmt(_num(ctx.sn, "elastic_impratio", ctx.scene_path)))
+    _tissue_block_finish(ctx, tissue_body, tg, mu)
+    sroot, values, path = ctx.sroot, ctx.values, ctx.scene_path
+
+    def finish(model: mujoco.MjModel, tool_xml: str, folder: Path) -> None:
+        _elastic_solref(sroot, tool_xml, folder, fit, values, path)
+
+    return finish
+
+
+#: The tissue rungs' build steps, by `ChainSettings.tissue` (`TISSUE_MODES`, tested equal):
+#: each edits the scene and may return what it must do after the first compile.
+TISSUE_STEPS: dict[str, Callable[[RungContext], RungFinish]] = {
+    "axial": _axial_rung,
+    "fixed": _fixed_rung,
+    "elastic": _elastic_rung,
+    "ideal": _ideal_rung,
+}
+#: The tissue's joints per rung, for the home keyframe: none (ideal); track or spring, and
+#: slide (axial, fixed); slide and the pad's two lateral springs (elastic).
+_TISSUE_JOINTS = {"ideal": 0, "axial": 2, "fixed": 2, "elastic": 3}
+
+
+def _keyframe_step(src: _Sources, nq: int) -> None:
+    """The home keyframe: straight tool at the origin, the tissue face on the tip."""
+    for key in src.sroot.iter("key"):
+        if key.get("name") == "home":
+            key.set("qpos", " ".join(["0"] * nq))
+
+
+def _damping_step(model: mujoco.MjModel, ch: _Chain, values: dict[str, float]) -> tuple:
+    """Hinge damping ``c_i = beta k_i`` from the first compile's mass matrix.
+
+    ``zeta`` at the first mode of the tool clamped at its base: a material's damping, not
+    the support's, so a free or sprung base keeps the clamped tool's beta (a free pin's
+    zero mode has no ratio). Returns ``(omega, held, beta, damping)``.
+    """
+    m_inv_half = _hinge_mass_factor(model, ch.N)  # (one mass matrix for both spectra)
+    omega = _frequencies(m_inv_half, ch.k)
+    held = _frequencies(m_inv_half, np.concatenate([[ch.clamped], ch.k[1:]]))
+    beta = 2.0 * ch.zeta / held[0]
+    damp = beta * ch.k
+    for body, c in zip(ch.bodies, damp, strict=True):
+        body.find("joint").set("damping", _fmt(c))  # type: ignore[union-attr]
+    values.update(
+        damping_time=beta,
+        first_mode_frequency=float(omega[0]) if omega.size else 0.0,
+        clamped_first_mode_frequency=float(held[0]),
+    )
+    return omega, held, beta, damp
+
+
+def build_model(settings: ChainSettings | None = None) -> ChainModel:
+    """Generate and compile the scene for ``settings`` (see the module docstring).
+
+    The steps, in order: the sources and their overrides (`_sources`), the chain
+    (`_chain_step`), options, the curvature sensors (`_curvature_gauges`), the tissue rung
+    (`TISSUE_STEPS`), the keyframe, a first compile for the damping (`_damping_step`) and
+    the rung's solref, and the final compile with its stability check.
+    """
+    s = settings or ChainSettings()
+    src = _sources(s)
+    ch = _chain_step(src, s)
+    _options_step(src, s)
+    h = ch.l / (ch.N - 0.5) if ch.N > 1 else 2.0 * ch.l
+    free = float(ch.k[0]) == 0.0
+    stations = _curvature_gauges(src.troot, src.tn, ch.s_pos, h, ch.N, ch.l, free, src.tool_path)
+    values = {
+        "curvature_stations": float(stations),
+        "segments": float(ch.N),
+        "tool_length": ch.l,
+        "bending_stiffness": ch.EI,
+        "damping_ratio": ch.zeta,
+        "base_stiffness": float(ch.k[0]),
+        "inner_stiffness_scale": s.inner_stiffness_scale,
+        "tool_mass": _num(src.tn, "tool_mass", src.tool_path),
+        "armature_time": ch.t_arm,
+        "euler_load": math.pi**2 * ch.EI / (4 * ch.l**2),
+    }
+    ctx = RungContext(
+        settings=s,
+        sroot=src.sroot,
+        troot=src.troot,
+        sn=src.sn,
+        scene_path=src.scene_path,
+        tool_path=src.tool_path,
+        tip=ch.tip,
+        tip_geom=ch.tip_geom,
+        length=ch.l,
+        values=values,
+    )
+    finish = TISSUE_STEPS[s.tissue](ctx)
+    _keyframe_step(src, 1 + ch.N + _TISSUE_JOINTS[s.tissue])
+    tool_xml = ET.tostring(src.troot, encoding="unicode")
+    model = _compile(src.sroot, tool_xml, src.folder)
+    omega, held, beta, damp = _damping_step(model, ch, values)
+    tool_xml = ET.tostring(src.troot, encoding="unicode")
+    if finish is not None:
+        finish(model, tool_xml, src.folder)
+    model = _compile(src.sroot, tool_xml, src.folder)
+    _check_stable(model, omega, beta, ch.zeta, float(held[0]), ch.t_arm)
     return ChainModel(
         model=model,
-        segments=N,
-        hinge_positions=s_pos,
-        link_lengths=lengths,
-        stiffness=k,
+        segments=ch.N,
+        hinge_positions=ch.s_pos,
+        link_lengths=ch.lengths,
+        stiffness=ch.k,
         damping=damp,
-        armature=arm,
+        armature=ch.arm,
         bending_frequencies=omega,
         values=values,
-        scene_xml=scene_xml,
+        scene_xml=ET.tostring(src.sroot, encoding="unicode"),
         tool_xml=tool_xml,
     )
 

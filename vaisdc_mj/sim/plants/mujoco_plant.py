@@ -212,7 +212,7 @@ class MujocoPlant(Plant):
         f1 = float(sc.force(t1))
         return self._observe(t1, f1, f1)
 
-    # --- What an optimiser on the plant itself needs (`vaisdc_mj.studies.bound`) ---
+    # --- What an optimiser on the plant itself needs (`vaisdc_mj.studies.designing.bound`) ---
 
     def snapshot(self) -> np.ndarray:
         """The plant's whole physics state, MuJoCo's ``mjSTATE_FULLPHYSICS``.

@@ -201,7 +201,7 @@ class PaperPlant(Plant):
         self._t = t1
         return self._state()
 
-    # --- What an optimiser on the plant itself needs (`vaisdc_mj.studies.bound`) ---
+    # --- What an optimiser on the plant itself needs (`vaisdc_mj.studies.designing.bound`) ---
 
     def snapshot(self) -> tuple[np.ndarray, float, int]:
         """The plant's state, time and period count (`restore` returns to them)."""

@@ -24,7 +24,7 @@ import numpy as np
 from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.model.params import U_MAX
 from vaisdc_mj.sim.scenarios import get_scenario
-from vaisdc_mj.studies.experiment import CompareConfig, config_controller, run_compare
+from vaisdc_mj.studies.runs.experiment import CompareConfig, config_controller, run_compare
 
 __all__ = [
     "VARIANTS",

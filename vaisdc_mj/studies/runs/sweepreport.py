@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from vaisdc_mj.studies.sweep import flatten, read_results
+from vaisdc_mj.studies.runs.sweep import flatten, read_results
 
 __all__ = ["export", "flat_rows"]
 

@@ -162,5 +162,5 @@ def tune_pid(
         "training_scenarios": [sc.to_dict() for sc in scenarios],
         "model": dataclasses.asdict(params),
         "note": "Produced by `vaisdc-mj tune-pid`; objective: the MPC's quadratic cost "
-        "(see vaisdc_mj/studies/tuning.py).",
+        "(see vaisdc_mj/studies/designing/tuning.py).",
     }

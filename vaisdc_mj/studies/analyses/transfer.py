@@ -24,7 +24,13 @@ import numpy as np
 
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.provenance import write_text
-from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_results, run_sweep
+from vaisdc_mj.studies.runs.sweep import (
+    build_run,
+    config_hash,
+    iae_over_runs,
+    read_results,
+    run_sweep,
+)
 
 __all__ = [
     "TRANSFER_SEEDS",
@@ -63,7 +69,7 @@ def _plants(
 def check_transfer(runs: Sequence[dict[str, Any]], label: Label) -> None:
     """Refuse (one line) a transfer over fewer than two MuJoCo variants of ``runs``.
 
-    ``label(cfg)`` names a run's variant (`vaisdc_mj.studies.gap`'s labels).
+    ``label(cfg)`` names a run's variant (`vaisdc_mj.studies.analyses.gap`'s labels).
     """
     n = len({label(c) for c in runs})
     if n < 2:
@@ -109,7 +115,7 @@ def transfer_runs(
 ) -> list[dict[str, Any]]:
     """Every (controller, design, plant, seed) run of the matrix, each checked.
 
-    ``closed``: the closure's redesigned runs (`vaisdc_mj.studies.gap.close_runs`);
+    ``closed``: the closure's redesigned runs (`vaisdc_mj.studies.analyses.gap.close_runs`);
     ``label(cfg)`` names a run's variant; ``robust``: the file of `robust_set` (its row
     for the LQR; none without it).
     """
@@ -209,7 +215,7 @@ def transfer_study(
         "cells": cells,
     }
     if robust:
-        from vaisdc_mj.studies.robust_study import robust_report
+        from vaisdc_mj.studies.designing.robust_study import robust_report
 
         model = load_design_model(robust)
         rep = robust_report(model, model.dt)

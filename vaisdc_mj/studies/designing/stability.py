@@ -30,7 +30,7 @@ def chain(settings: Any):
 def _linearized(settings: Any, f: float):
     # The same variant's linearisation serves every controller and design row of it (the
     # continuous model's hold: a 200-force grid per variant costs seconds, not minutes).
-    from vaisdc_mj.studies.linearize import linearize_plant
+    from vaisdc_mj.studies.designing.linearize import linearize_plant
 
     return linearize_plant(chain(settings), f, stepped=False)
 
@@ -39,7 +39,7 @@ def _linearized(settings: Any, f: float):
 def _family(settings: Any, lo: float, hi: float) -> Any:
     # The variant's linearisation over the grid as a line in f where it is one (the axial
     # rung: `affine_family`, four linearisations instead of a grid's 200), else None.
-    from vaisdc_mj.studies.linearize import affine_family
+    from vaisdc_mj.studies.designing.linearize import affine_family
 
     return affine_family(chain(settings), lo, hi)
 
@@ -47,7 +47,7 @@ def _family(settings: Any, lo: float, hi: float) -> Any:
 @functools.lru_cache(maxsize=64)
 def _grid(settings: Any, lo: float, hi: float) -> tuple[float, ...]:
     # Per variant and range (its bisection for the buckling load serves every row of it).
-    from vaisdc_mj.studies.linearize import force_grid
+    from vaisdc_mj.studies.designing.linearize import force_grid
 
     return tuple(force_grid(chain(settings), lo, hi, STABILITY_GRID)[0])
 
@@ -82,16 +82,18 @@ def closed_loop_stability(compare: Any, lo: float, hi: float) -> dict[str, Any]:
 
     Returns:
         The largest closed-loop eigenvalue magnitude; the forces where the loop is
-        unstable and where it is marginal (`vaisdc_mj.studies.linearize.loop_status`:
+        unstable and where it is marginal (`vaisdc_mj.studies.designing.linearize.loop_status`:
         a radius of 1 at a mode no input reaches), each as a range and count; the
         loop's ``stability`` over the grid (the worst of its forces' statuses); and the
         grid. The radius and status are None for a controller whose law has memory (PID).
     """
-    from vaisdc_mj.studies.experiment import config_controller
-    from vaisdc_mj.studies.linearize import controller_gain, loop_status
+    from vaisdc_mj.controllers import make_controller
+    from vaisdc_mj.studies.designing.linearize import controller_gain, loop_status
 
     settings = compare.plant_settings
-    ctrl = config_controller(compare, compare.controllers[0], chain(settings))
+    name = compare.controllers[0]  # (designed as the run designs it: its design model)
+    dm = compare.design_for(name, chain(settings))
+    ctrl = make_controller(name, dm, compare.scenario.dt, compare.override(name))
     forces = _grid(settings, lo, hi)
     line = _family(settings, min(forces), max(forces))
     radius: list[float] | None = []

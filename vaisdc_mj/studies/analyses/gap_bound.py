@@ -1,7 +1,7 @@
 """The gap study's clairvoyant bounds (``gap --close --bound``) and the three-part split.
 
 Per variant and scenario: the least J found on the MuJoCo plant for the known force
-(`vaisdc_mj.studies.bound.clairvoyant`), started from the inputs of every row of
+(`vaisdc_mj.studies.designing.bound.clairvoyant`), started from the inputs of every row of
 that variant (paper-designed and redesigned, each controller, and the oracle) and
 zero; and the paper plant's own bound, started from the rows' paper-plant twins.
 Each row's J then splits in three parts that sum to its J minus the paper plant's
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from vaisdc_mj.model.provenance import config_hash
-from vaisdc_mj.studies.bound import BoundSettings, clairvoyant
+from vaisdc_mj.studies.designing.bound import BoundSettings, clairvoyant
 
 __all__ = ["group_key", "variant_bounds", "cost_split", "bound_markdown"]
 
@@ -38,8 +38,8 @@ def _trajectory(cfg: dict[str, Any], paper_twin: bool = False) -> tuple[Any, Any
     # The run's trajectory and its CompareConfig (its paper-plant twin's with paper_twin:
     # f held over the MuJoCo plant's physics steps, as the gap's twin runs).
     from vaisdc_mj.sim.plants import PaperPlantSettings
-    from vaisdc_mj.studies.experiment import make_plant, run_compare
-    from vaisdc_mj.studies.sweep import build_run
+    from vaisdc_mj.studies.runs.experiment import make_plant, run_compare
+    from vaisdc_mj.studies.runs.sweep import build_run
 
     compare = build_run(cfg)
     if paper_twin:
@@ -109,7 +109,7 @@ def variant_bounds(
     ``runs``, ``closed`` and ``oracles`` are the paper-designed, redesigned and oracle
     configs in the same order (`close_study`'s). Each bound is `Bound.summary`'s.
     """
-    from vaisdc_mj.studies.experiment import make_plant
+    from vaisdc_mj.studies.runs.experiment import make_plant
 
     s = settings or BoundSettings()
     groups: dict[str, dict[str, Any]] = {}

@@ -24,7 +24,7 @@ from typing import Any
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.provenance import write_json, write_text
 from vaisdc_mj.sim.scenarios import get_scenario
-from vaisdc_mj.studies.experiment import CompareConfig, run_compare
+from vaisdc_mj.studies.runs.experiment import CompareConfig, run_compare
 
 __all__ = [
     "CLAIMS",

@@ -1,6 +1,6 @@
 """Sim-to-model gap studies: each controller on the paper plant and on MuJoCo variants.
 
-Runs go through the sweep engine (`vaisdc_mj.studies.sweep`), locally. The report gives,
+Runs go through the sweep engine (`vaisdc_mj.studies.runs.sweep`), locally. The report gives,
 per controller and variant, the metrics on both plants and their difference,
 the RMS and max difference of theta, and whether the controller still
 stabilises; figures show a metric against the swept value per controller, and
@@ -20,10 +20,10 @@ import numpy as np
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
-from vaisdc_mj.studies.gap_bound import bound_markdown, cost_split, group_key
-from vaisdc_mj.studies.stability import chain as stable_chain
-from vaisdc_mj.studies.stability import prepare
-from vaisdc_mj.studies.sweep import build_run, config_hash, read_results, run_sweep
+from vaisdc_mj.studies.analyses.gap_bound import bound_markdown, cost_split, group_key
+from vaisdc_mj.studies.designing.stability import chain as stable_chain
+from vaisdc_mj.studies.designing.stability import prepare
+from vaisdc_mj.studies.runs.sweep import build_run, config_hash, read_results, run_sweep
 
 __all__ = [
     "parse_values",
@@ -256,7 +256,7 @@ def close_runs(
     from vaisdc_mj.model.design import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
     from vaisdc_mj.sim.plants import make_plant, table_settings
-    from vaisdc_mj.studies.identify import IdentifySettings, identify, identify_order
+    from vaisdc_mj.studies.designing.identify import IdentifySettings, identify, identify_order
 
     s = identify_settings or IdentifySettings()
     models: dict[str, str] = {}
@@ -325,7 +325,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
     from vaisdc_mj.model.design import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
     from vaisdc_mj.sim.plants import table_settings
-    from vaisdc_mj.studies.linearize import force_grid, full_state_model
+    from vaisdc_mj.studies.designing.linearize import force_grid, full_state_model
 
     files: dict[tuple[str, float, float], str] = {}
     oracles = []
@@ -361,7 +361,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
 
 def _stability(row: dict[str, Any]) -> dict[str, Any]:
     # The run's closed loop over its force range, computed where it ran (`close_study`
-    # gives every closure run its ``stability`` range: `vaisdc_mj.studies.stability`).
+    # gives every closure run its ``stability`` range: `vaisdc_mj.studies.designing.stability`).
     return row["metrics"]["stability"]
 
 
@@ -389,7 +389,7 @@ def closure_rows(
     settling time and closed loop, and the redesigned row ``remaining_against_oracle
     = (IAE_redesigned - IAE_oracle) / (IAE_paper-designed - IAE_oracle)``: the share of
     what a perfect model removes that the identified model leaves. With ``bounds``
-    (`vaisdc_mj.studies.gap_bound.variant_bounds`) each row carries its variant's
+    (`vaisdc_mj.studies.analyses.gap_bound.variant_bounds`) each row carries its variant's
     ``bound``, its ``cost_split`` in three parts and ``above_bound`` (its J at or above
     the plant's bound, as it must be).
     """
@@ -488,7 +488,7 @@ def _oracle(row: dict[str, Any] | None) -> dict[str, Any] | None:
 
 def _stability_cell(r: dict[str, Any]) -> str:
     # The linear loop over the grid: where unstable, where marginal (radius 1 at a mode no
-    # input reaches: `vaisdc_mj.studies.linearize.loop_status`), else stable.
+    # input reaches: `vaisdc_mj.studies.designing.linearize.loop_status`), else stable.
     g = r["stability_grid"]
     if r["closed_loop_spectral_radius"] is None:
         return "n/a"
@@ -630,17 +630,17 @@ def close_study(
     """The gap study plus its closure: identify, redesign, rerun; ``gap.json`` and ``gap.md``.
 
     With ``preview`` (horizons) also the redesigned MPC that sees the force ahead, per
-    variant and scenario (`vaisdc_mj.studies.gap_preview`): ``gap_preview.json``.
+    variant and scenario (`vaisdc_mj.studies.analyses.gap_preview`): ``gap_preview.json``.
 
     With ``bound`` also each variant's clairvoyant bound on the plant and on the paper
-    plant (`vaisdc_mj.studies.gap_bound`; minutes per variant and scenario, cached in
+    plant (`vaisdc_mj.studies.analyses.gap_bound`; minutes per variant and scenario, cached in
     ``gap.sqlite``) and every row's J split in three parts.
 
-    With ``transfer`` also the transfer matrix (`vaisdc_mj.studies.transfer`): every
+    With ``transfer`` also the transfer matrix (`vaisdc_mj.studies.analyses.transfer`): every
     plant's redesign on every plant over seeded scenarios (``transfer.json``).
     """
     if transfer:  # refused before any run: it needs two variants or more
-        from vaisdc_mj.studies.transfer import check_transfer
+        from vaisdc_mj.studies.analyses.transfer import check_transfer
 
         check_transfer(runs, variant_label)
     from vaisdc_mj.model.provenance import write_json
@@ -673,7 +673,7 @@ def close_study(
     by_hash = {r["hash"]: r for r in read_results(db)}
     bounds = None
     if bound:
-        from vaisdc_mj.studies.gap_bound import variant_bounds
+        from vaisdc_mj.studies.analyses.gap_bound import variant_bounds
 
         if progress:
             progress("the clairvoyant bounds: iLQR on each variant's plant and the paper plant")
@@ -691,7 +691,11 @@ def close_study(
     with md.open("a") as fh:
         fh.write("\n" + closure_markdown(rows, title))
     if preview:
-        from vaisdc_mj.studies.gap_preview import preview_markdown, preview_rows, preview_runs
+        from vaisdc_mj.studies.analyses.gap_preview import (
+            preview_markdown,
+            preview_rows,
+            preview_runs,
+        )
 
         if progress:
             progress("what preview buys: the redesigned MPC seeing the force ahead")
@@ -710,7 +714,7 @@ def close_study(
         with md.open("a") as fh:
             fh.write("\n" + preview_markdown(prows, title))
     if transfer:
-        from vaisdc_mj.studies.transfer import transfer_study
+        from vaisdc_mj.studies.analyses.transfer import transfer_study
 
         if progress:
             progress("the transfer matrix: each plant's redesign on every plant")
@@ -791,7 +795,7 @@ def gap_request(
     from vaisdc_mj.model.vocabulary import BASES, TISSUE_MODES
     from vaisdc_mj.sim.plants import require_capability
     from vaisdc_mj.sim.scenarios import get_scenario
-    from vaisdc_mj.studies.experiment import parse_controllers
+    from vaisdc_mj.studies.runs.experiment import parse_controllers
 
     get_scenario(scenario)
     require_capability(plant, "chain", "gap")
@@ -810,13 +814,13 @@ def gap_request(
         )
     horizons: tuple[int | str, ...] = ()
     if preview is not None:
-        from vaisdc_mj.studies.gap_preview import parse_horizons
+        from vaisdc_mj.studies.analyses.gap_preview import parse_horizons
 
         if not close:
             raise ConfigError("--preview runs the closure's redesigned MPC; add --close")
         horizons = parse_horizons(preview)
     if order != "4":
-        from vaisdc_mj.studies.identify import IdentifySettings, check_order
+        from vaisdc_mj.studies.designing.identify import IdentifySettings, check_order
 
         if not close:
             raise ConfigError(f"--order {order!r} sets the closure's design model; add --close")
@@ -843,7 +847,7 @@ def gap_request(
         duration=duration,
     )
     if transfer:
-        from vaisdc_mj.studies.transfer import check_transfer
+        from vaisdc_mj.studies.analyses.transfer import check_transfer
 
         check_transfer(runs, variant_label)
     title = f"{scenario}, {', '.join(tissues)}"

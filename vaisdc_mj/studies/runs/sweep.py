@@ -33,7 +33,7 @@ import numpy as np
 
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.provenance import check_environment, config_hash, environment
-from vaisdc_mj.studies.fanout import check_scheduler, fan_out
+from vaisdc_mj.studies.runs.fanout import check_scheduler, fan_out
 
 __all__ = [
     "load_sweep",
@@ -187,7 +187,7 @@ def build_run(cfg: Mapping[str, Any]):
     """Check one run config and return its `CompareConfig` (raises `ConfigError`)."""
     from vaisdc_mj.controllers import CONTROLLERS
     from vaisdc_mj.model.errors import check_choice
-    from vaisdc_mj.studies.experiment import config_from_mapping
+    from vaisdc_mj.studies.runs.experiment import config_from_mapping
 
     unknown = sorted(set(cfg) - _RUN_KEYS)
     if unknown:
@@ -230,7 +230,7 @@ def run_one(cfg: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         compare = build_run(cfg)
-        from vaisdc_mj.studies.experiment import run_compare
+        from vaisdc_mj.studies.runs.experiment import run_compare
 
         name = compare.controllers[0]
         metrics, trajs = run_compare(compare, None, figures=False)
@@ -255,11 +255,11 @@ def _with_gap(cfg: Mapping[str, Any], compare: Any, plant_metrics: dict, plant: 
     """A run's metrics, with its paper-plant twin and the gap for a MuJoCo run with ``gap``.
 
     With ``stability = [lo, hi]``, also its closed loop's stability over those forces
-    (`vaisdc_mj.studies.stability`: here, where its controller's tables are built).
+    (`vaisdc_mj.studies.designing.stability`: here, where its controller's tables are built).
     """
     out: dict[str, Any] = {"plant": plant_metrics}
     if cfg.get("stability") is not None:
-        from vaisdc_mj.studies.stability import closed_loop_stability
+        from vaisdc_mj.studies.designing.stability import closed_loop_stability
 
         lo, hi = cfg["stability"]
         out["stability"] = closed_loop_stability(compare, float(lo), float(hi))
@@ -268,7 +268,7 @@ def _with_gap(cfg: Mapping[str, Any], compare: Any, plant_metrics: dict, plant: 
         import dataclasses
 
         from vaisdc_mj.sim.plants import PaperPlantSettings
-        from vaisdc_mj.studies.experiment import run_compare
+        from vaisdc_mj.studies.runs.experiment import run_compare
 
         # The paper twin holds f over the MuJoCo plant's own physics steps (its compiled
         # timestep, which a [plant] override may have changed).
@@ -311,7 +311,7 @@ def run_batch(cfgs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """
     from vaisdc_mj.sim.batch import simulate_batch
     from vaisdc_mj.sim.metrics import compute_metrics
-    from vaisdc_mj.studies.experiment import config_controller, make_plant
+    from vaisdc_mj.studies.runs.experiment import config_controller, make_plant
 
     if len(cfgs) == 1:
         return [run_one(cfgs[0])]

@@ -123,7 +123,7 @@ def identify_set(
     """
     from vaisdc_mj.model.provenance import config_hash
     from vaisdc_mj.sim.plants import make_plant
-    from vaisdc_mj.studies.identify import identify
+    from vaisdc_mj.studies.designing.identify import identify
 
     models = []
     for label, st in members:
@@ -155,7 +155,7 @@ def vertex_set(
     default `IdentifySettings` at that seed, whose forces must be the nominal's).
     """
     from vaisdc_mj.sim.plants import table_settings
-    from vaisdc_mj.studies.identify import IdentifySettings
+    from vaisdc_mj.studies.designing.identify import IdentifySettings
 
     plant = dict(nominal.meta.get("plant") or {})
     if plant.get("kind") != "mujoco":

@@ -1,7 +1,7 @@
 """What preview buys (``gap --close --preview``): the redesigned MPC that sees the force ahead.
 
 The oracle against the clairvoyant bound is the price of not knowing the future
-(`vaisdc_mj.studies.gap_bound`). A controller a user could build pays less of it: the
+(`vaisdc_mj.studies.analyses.gap_bound`). A controller a user could build pays less of it: the
 MPC on the identified design model with ``force_model = "preview"`` (the scenario's
 forces over its horizon, as a planned insertion would give them), over horizons from
 the held-force MPC's 10 steps to the whole run. Per variant and scenario: each
@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from vaisdc_mj.model.errors import ConfigError
-from vaisdc_mj.studies.gap_bound import group_key
+from vaisdc_mj.studies.analyses.gap_bound import group_key
 
 __all__ = ["WHOLE", "parse_horizons", "preview_runs", "preview_rows", "preview_markdown"]
 

@@ -17,7 +17,12 @@ from typing import Any
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.provenance import code_revision, config_hash, versions, write_json, write_text
 from vaisdc_mj.sim.plants import make_plant
-from vaisdc_mj.studies.identify import IdentifySettings, check_order, identify, identify_order
+from vaisdc_mj.studies.designing.identify import (
+    IdentifySettings,
+    check_order,
+    identify,
+    identify_order,
+)
 
 __all__ = ["IdentifyRequest", "identify_request", "run_identify"]
 
@@ -62,7 +67,7 @@ def identify_request(
         plant.check_forces(identify_settings.forces)
     members = None
     if vertices is not None:
-        from vaisdc_mj.studies.robust_study import parse_vertices, vertex_settings
+        from vaisdc_mj.studies.designing.robust_study import parse_vertices, vertex_settings
 
         if plant_kind != "mujoco":
             raise ConfigError(
@@ -104,7 +109,7 @@ def run_identify(
     elif str(req.order) == "4":
         model = identify(build, req.identify, meta, progress=say)
     else:
-        from vaisdc_mj.studies.identify import order_markdown
+        from vaisdc_mj.studies.designing.identify import order_markdown
 
         model, table = identify_order(build, req.order, req.identify, meta, progress=say)
         write_json(out / "order.json", table)
@@ -120,7 +125,11 @@ def run_identify(
 
 def _vertices(req: IdentifyRequest, meta: dict, out: Path, say: Callable, text: list) -> Any:
     # Each member identified with the same excitation; the set; its robust design's report.
-    from vaisdc_mj.studies.robust_study import identify_set, robust_markdown, robust_report
+    from vaisdc_mj.studies.designing.robust_study import (
+        identify_set,
+        robust_markdown,
+        robust_report,
+    )
 
     model = identify_set(req.members, req.plant_config, req.identify, meta, say)
     say("robust LQR: one gain per force over every member")
@@ -134,7 +143,7 @@ def _vertices(req: IdentifyRequest, meta: dict, out: Path, say: Callable, text: 
 
 def _observability(model: Any, out: Path) -> str:
     # Per sensor set and force node: the identified model's observability (observability.md).
-    from vaisdc_mj.studies.linearize import (
+    from vaisdc_mj.studies.designing.linearize import (
         OBSERVER_SETS,
         observability_markdown,
         observability_report,
@@ -156,7 +165,7 @@ def _margin_and_fit(model: Any, grid: int, out: Path) -> list[str]:
     # The controllability margin over the fine grid (band.json), and each node's fit.
     lines = []
     if grid and len(model.forces) > 1:
-        from vaisdc_mj.studies.linearize import model_band
+        from vaisdc_mj.studies.designing.linearize import model_band
 
         fine = model_band(model, grid)
         write_json(out / "band.json", fine)

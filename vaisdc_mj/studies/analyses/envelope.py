@@ -491,7 +491,7 @@ def check_envelopes(
     from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.model.configtools import replace_checked
     from vaisdc_mj.sim.plants import make_plant
-    from vaisdc_mj.studies.experiment import dry_run
+    from vaisdc_mj.studies.runs.experiment import dry_run
 
     if duration is not None:
         sc = replace_checked(Scenario(), "--duration", duration=duration)

@@ -22,7 +22,7 @@ from vaisdc_mj.model.errors import ConfigError, check_choice
 from vaisdc_mj.sim.metrics import compute_metrics, timings
 from vaisdc_mj.sim.simulation import Trajectory, simulate
 from vaisdc_mj.sim.stats import summary
-from vaisdc_mj.studies.fanout import fan_out
+from vaisdc_mj.studies.runs.fanout import fan_out
 
 __all__ = [
     "check_controllers",
@@ -236,7 +236,7 @@ def _evaluate_all(
     kwargs = dict(task_kwargs or {})
     suite.load(domain, task, task_kwargs={**kwargs, "random": seed})  # checked once, here
     if scheduler is not None:
-        from vaisdc_mj.studies.fanout import check_scheduler
+        from vaisdc_mj.studies.runs.fanout import check_scheduler
 
         check_scheduler(scheduler)
     chunks = max(1, min(episodes, 2 * max(workers, 1) if scheduler is None else 4 * 8))
@@ -471,7 +471,7 @@ class EvaluationRequest:
         if limit is not None:  # (the scenario's own check, before any write)
             control_periods(limit, env.control_timestep(), "--time-limit", "the control period")
         if self.scheduler is not None:
-            from vaisdc_mj.studies.fanout import check_scheduler
+            from vaisdc_mj.studies.runs.fanout import check_scheduler
 
             check_scheduler(self.scheduler)
         check_controllers(

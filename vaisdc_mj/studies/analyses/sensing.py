@@ -21,7 +21,13 @@ from vaisdc_mj.model.design import STATE_SENSORS
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.sensors import CURVATURE
-from vaisdc_mj.studies.sweep import build_run, config_hash, iae_over_runs, read_results, run_sweep
+from vaisdc_mj.studies.runs.sweep import (
+    build_run,
+    config_hash,
+    iae_over_runs,
+    read_results,
+    run_sweep,
+)
 
 __all__ = [
     "SENSOR_SETS",
@@ -311,8 +317,8 @@ def calibrate_noise(
     """
     from vaisdc_mj.controllers.kalman import SENSORS, KalmanSettings
     from vaisdc_mj.model.design import load_design_model, save_design_model
-    from vaisdc_mj.studies.experiment import run_compare
-    from vaisdc_mj.studies.noise import CALIBRATION_SEED, fit_noise, with_noise
+    from vaisdc_mj.studies.designing.noise import CALIBRATION_SEED, fit_noise, with_noise
+    from vaisdc_mj.studies.runs.experiment import run_compare
 
     model = load_design_model(design_file)
     fits = []
@@ -399,7 +405,7 @@ def consistency(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
 
 
 def _calibration_seed() -> int:
-    from vaisdc_mj.studies.noise import CALIBRATION_SEED
+    from vaisdc_mj.studies.designing.noise import CALIBRATION_SEED
 
     return CALIBRATION_SEED
 
