@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from vaisdc_mj.cli import main
-from vaisdc_mj.model.design import PaperDesignModel, TabulatedDesignModel, save_design_model
+from vaisdc_mj.model.design import PaperDesignModel, TabulatedDesignModel
+from vaisdc_mj.model.design_files import save_design_model
 
 SWEEP_OK = '[sweep]\nmode = "grid"\n[base]\ncontroller = "lqr"\nscenario.duration = 0.2\n'
 

@@ -41,7 +41,7 @@ def test_standalone_vae_steps_default_to_the_main_jobs():
 
 
 def test_the_light_catalogues_equal_the_registries():
-    from vaisdc_mj.model.design import DESIGN_MODELS
+    from vaisdc_mj.model.design_files import DESIGN_MODELS
     from vaisdc_mj.model.vocabulary import DESIGN_KINDS
     from vaisdc_mj.sim.suite import soft_tool, task_names
 

@@ -8,7 +8,8 @@ import pytest
 from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.controllers.horizon_model import HorizonModel
-from vaisdc_mj.model.design import DESIGN_MODELS, DesignModel, PaperDesignModel, design_model
+from vaisdc_mj.model.design import DesignModel, PaperDesignModel, design_model
+from vaisdc_mj.model.design_files import DESIGN_MODELS
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.params import ModelParams
 
@@ -82,9 +83,10 @@ def test_make_controller_takes_a_design_model_and_refuses_parameters():
 def test_a_design_file_is_read_once_per_version_through_the_registry(tmp_path, monkeypatch):
     import os
 
-    from vaisdc_mj.model import design as dm
+    from vaisdc_mj.model import design_files as dm
+    from vaisdc_mj.model.design import TabulatedDesignModel
 
-    model = dm.TabulatedDesignModel(
+    model = TabulatedDesignModel(
         np.array([1.0, 2.0]), np.stack([np.eye(4)] * 2), np.ones((2, 4)), 0.02
     )
     path = dm.save_design_model(model, tmp_path / "m.json")

@@ -150,7 +150,7 @@ def test_a_command_a_plant_cannot_serve_names_the_missing_capability(
 
 
 def test_identify_and_make_dataset_run_on_the_toy_plant(toy, capsys, tmp_path):
-    from vaisdc_mj.model.design import load_design_model
+    from vaisdc_mj.model.design_files import load_design_model
     from vaisdc_mj.studies.vae.dataset import load_dataset
 
     assert (

@@ -11,12 +11,8 @@ import pytest
 from vaisdc_mj.cli import main
 from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.controllers.base import Observation
-from vaisdc_mj.model.design import (
-    PaperDesignModel,
-    TabulatedDesignModel,
-    load_design_model,
-    save_design_model,
-)
+from vaisdc_mj.model.design import PaperDesignModel, TabulatedDesignModel
+from vaisdc_mj.model.design_files import load_design_model, save_design_model
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants import make_plant, plant_settings
 from vaisdc_mj.studies.designing.identify import IdentifySettings, identify

@@ -342,7 +342,8 @@ def test_the_sensing_study_identifies_each_sets_noise_and_runs_filters_with_it(t
     import json
 
     from vaisdc_mj.cli import main
-    from vaisdc_mj.model.design import TabulatedDesignModel, load_design_model, save_design_model
+    from vaisdc_mj.model.design import TabulatedDesignModel
+    from vaisdc_mj.model.design_files import load_design_model, save_design_model
     from vaisdc_mj.studies.runs.sweep import read_results
 
     forces = np.array([0.5, 1.0, 2.0, 4.0, 8.0])

@@ -10,7 +10,8 @@ from vaisdc_mj.cli import main
 from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.controllers.lqr import PAPER_Q, PAPER_R
-from vaisdc_mj.model.design import FullStateDesignModel, load_design_model, save_design_model
+from vaisdc_mj.model.design import FullStateDesignModel
+from vaisdc_mj.model.design_files import load_design_model, save_design_model
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.batch import simulate_batch
 from vaisdc_mj.sim.plants import make_plant, plant_settings

@@ -11,9 +11,8 @@ from vaisdc_mj.model.design import (
     PaperDesignModel,
     history_rate_map,
     history_states,
-    load_design_model,
-    save_design_model,
 )
+from vaisdc_mj.model.design_files import load_design_model, save_design_model
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants import make_plant
 from vaisdc_mj.sim.scenarios import get_scenario

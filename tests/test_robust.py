@@ -11,13 +11,8 @@ from scipy.linalg import solve_discrete_lyapunov
 from vaisdc_mj.cli import main
 from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.controllers.robust import _cost, _lqr, robust_gain
-from vaisdc_mj.model.design import (
-    PaperDesignModel,
-    TabulatedDesignModel,
-    load_design_model,
-    model_set,
-    save_design_model,
-)
+from vaisdc_mj.model.design import PaperDesignModel, TabulatedDesignModel, model_set
+from vaisdc_mj.model.design_files import load_design_model, save_design_model
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings

@@ -11,12 +11,8 @@ import pytest
 from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.controllers.kalman import KalmanFilter, KalmanSettings
-from vaisdc_mj.model.design import (
-    PaperDesignModel,
-    TabulatedDesignModel,
-    load_design_model,
-    save_design_model,
-)
+from vaisdc_mj.model.design import PaperDesignModel, TabulatedDesignModel
+from vaisdc_mj.model.design_files import load_design_model, save_design_model
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.batch import simulate_batch
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings

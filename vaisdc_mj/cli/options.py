@@ -186,7 +186,7 @@ def design_arg(args: argparse.Namespace) -> Any:
     """The ``--design-model`` file's model, read once here at the edge (None: not given)."""
     if getattr(args, "design_model", None) is None:
         return None
-    from vaisdc_mj.model.design import load_design_model
+    from vaisdc_mj.model.design_files import load_design_model
 
     return load_design_model(args.design_model)
 

@@ -29,6 +29,6 @@ BASES = ("clamped", "free")
 INTEGRATORS = ("RK4", "implicitfast", "implicit", "Euler")
 #: The most hinge segments a chain may have.
 MAX_SEGMENTS = 50
-#: The kinds of design model (`vaisdc_mj.model.design.DESIGN_MODELS`' keys, tested equal),
+#: The kinds of design model (`vaisdc_mj.model.design_files.DESIGN_MODELS`' keys, tested equal),
 #: for ``vaisdc-mj list`` without numpy or scipy.
 DESIGN_KINDS = ("paper", "identified", "linearized", "full-state", "model-set", "history")

@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from vaisdc_mj.media.figures import FIGURES, plot_comparison
-from vaisdc_mj.model.design import DesignModel, ModelSet, save_design_model
+from vaisdc_mj.model.design import DesignModel, ModelSet
+from vaisdc_mj.model.design_files import save_design_model
 from vaisdc_mj.model.provenance import write_text
 from vaisdc_mj.sim.scenarios import get_scenario
 from vaisdc_mj.studies.analyses.claims import audit, claims_markdown
@@ -382,7 +383,7 @@ def sensing_table(
 
 def _clamped_model(models: Sequence[Path], tissue: str = "axial") -> DesignModel | None:
     # The gap study's model of the clamped chain on a rung (the axial one: the clip's plant).
-    from vaisdc_mj.model.design import load_design_model
+    from vaisdc_mj.model.design_files import load_design_model
 
     for path in models:
         model = load_design_model(path)

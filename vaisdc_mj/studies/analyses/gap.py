@@ -253,7 +253,7 @@ def close_runs(
     structured model (`identify`), or another order of `identify_order` (an ARX model
     of that order, or ``auto``: the holdout's choice, per variant).
     """
-    from vaisdc_mj.model.design import save_design_model
+    from vaisdc_mj.model.design_files import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
     from vaisdc_mj.sim.plants import make_plant, table_settings
     from vaisdc_mj.studies.designing.identify import IdentifySettings, identify, identify_order
@@ -322,7 +322,7 @@ def oracle_runs(runs: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
     scenario (the same for every controller of it), in ``runs``' order; its model is
     written to ``out/oracles/<variant>-<range>.json``.
     """
-    from vaisdc_mj.model.design import save_design_model
+    from vaisdc_mj.model.design_files import save_design_model
     from vaisdc_mj.model.provenance import code_revision, versions
     from vaisdc_mj.sim.plants import table_settings
     from vaisdc_mj.studies.designing.linearize import force_grid, full_state_model

@@ -98,7 +98,7 @@ def sensing_runs(
 
     get_scenario(scenario)
     if oracle_file is not None:
-        from vaisdc_mj.model.design import load_design_model
+        from vaisdc_mj.model.design_files import load_design_model
 
         if (kind := load_design_model(oracle_file).kind) != "full-state":
             raise ConfigError(
@@ -150,7 +150,7 @@ def _sets(design_file: str | None) -> tuple[tuple[str, ...] | None, ...]:
     # The full state (None), then the sensor sets the design can express: the paper's
     # reads z only; another has a sensor's rows where its plant has the sensor (a chain
     # of 2 segments has no middle curvature station).
-    from vaisdc_mj.model.design import load_design_model
+    from vaisdc_mj.model.design_files import load_design_model
 
     have = set(STATE_SENSORS)
     if design_file is not None:
@@ -316,7 +316,7 @@ def calibrate_noise(
     ``meta["noise"]`` (`with_noise`): ``kalman.noise = "identified"`` reads them.
     """
     from vaisdc_mj.controllers.kalman import SENSORS, KalmanSettings
-    from vaisdc_mj.model.design import load_design_model, save_design_model
+    from vaisdc_mj.model.design_files import load_design_model, save_design_model
     from vaisdc_mj.studies.designing.noise import CALIBRATION_SEED, fit_noise, with_noise
     from vaisdc_mj.studies.runs.experiment import run_compare
 

@@ -85,12 +85,8 @@ def robust_set(closed: Sequence[dict[str, Any]], label: Label, path: Path) -> Pa
     The paper model is tabulated at the first identified model's forces and period (the
     set's members share them); each MuJoCo variant's member is its identified model.
     """
-    from vaisdc_mj.model.design import (
-        TabulatedDesignModel,
-        load_design_model,
-        model_set,
-        save_design_model,
-    )
+    from vaisdc_mj.model.design import TabulatedDesignModel, model_set
+    from vaisdc_mj.model.design_files import load_design_model, save_design_model
     from vaisdc_mj.sim.plants import make_plant
 
     plants = _plants(closed, label)
@@ -163,7 +159,7 @@ def transfer_study(
     inherit the gain table).
     """
     from vaisdc_mj.controllers import make_controller
-    from vaisdc_mj.model.design import load_design_model
+    from vaisdc_mj.model.design_files import load_design_model
     from vaisdc_mj.model.provenance import write_json
 
     robust = None

@@ -88,7 +88,7 @@ def run_identify(
 
     Returns the model's path and the text the command prints.
     """
-    from vaisdc_mj.model.design import save_design_model
+    from vaisdc_mj.model.design_files import save_design_model
 
     say = progress or (lambda _m: None)
     cfg = req.plant_config

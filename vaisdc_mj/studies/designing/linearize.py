@@ -986,7 +986,7 @@ def run_linearize(
 
 
 def _save_full_state(req: LinearizeRequest, out: Any, say: Callable[[str], None]) -> None:
-    from vaisdc_mj.model.design import save_design_model
+    from vaisdc_mj.model.design_files import save_design_model
     from vaisdc_mj.model.provenance import code_revision, config_hash, versions
 
     lo, hi = min(req.forces), max(req.forces)  # (one force: a model of that force alone)

@@ -16,7 +16,8 @@ from typing import Any
 from vaisdc_mj.controllers import CONTROLLERS, controller_settings, make_controller
 from vaisdc_mj.controllers.base import Controller
 from vaisdc_mj.model.configtools import from_mapping, to_plain
-from vaisdc_mj.model.design import DESIGN_MODELS, DesignModel, load_design_model
+from vaisdc_mj.model.design import DesignModel
+from vaisdc_mj.model.design_files import DESIGN_MODELS, load_design_model
 from vaisdc_mj.model.errors import ConfigError, check_choice
 from vaisdc_mj.model.params import ModelParams
 from vaisdc_mj.model.provenance import environment, write_json, write_table
@@ -54,7 +55,7 @@ class CompareConfig:
         overrides: Per-controller settings overrides (name -> {setting: value}).
         metrics: Metric thresholds.
         design: Kind of design model the controllers are designed on (a key of
-            `vaisdc_mj.model.design.DESIGN_MODELS`): ``paper`` from the plant's design values,
+            `vaisdc_mj.model.design_files.DESIGN_MODELS`): ``paper`` from the plant's design values,
             or the kind of ``design_file``.
         design_file: A design-model file (`vaisdc-mj identify`); its kind sets ``design``.
         designs: Per-controller design-model files (``[controllers.<name>] design_model``),
