@@ -511,6 +511,9 @@ class KalmanFilter:
         its last sample (a slower rate) is not used again: the correction uses the
         fresh ones, with the gain of the prior covariance (the steady one of the force
         in steady mode); with none fresh the estimate is the prediction.
+
+        Long: predict and correct in the order of the equations, with their numerical
+        checks; split, the covariance's intermediate products would travel between calls.
         """
         if fresh is not None and not np.all(fresh):
             return self._partial(np.asarray(y, dtype=float), float(f), float(u), fresh)

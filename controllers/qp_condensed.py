@@ -81,6 +81,10 @@ def _condense(
     ent: np.ndarray, nc: int, Q: np.ndarray, QN: np.ndarray, H: np.ndarray, F: np.ndarray
 ) -> None:
     # H (upper triangle, without R) and F of the module docstring.
+    """The condensed QP's matrices for this horizon.
+
+    Long: the condensed QP's blocks built in one pass over the horizon.
+    """
     Np = ent.shape[0]
     A = np.zeros((4, 4))
     Phi = np.zeros((4, 4))  # the identity (np.eye compiles for a second here)

@@ -39,6 +39,10 @@ class SparseQP(QPFormulation):
     def _build(
         self, s: MPCSettings, Q: np.ndarray, R: float, osqp_settings: dict[str, Any], fast_osqp
     ) -> None:
+        """The sparse QP's matrices for this horizon.
+
+        Long: the sparse QP's blocks built in one pass over the horizon.
+        """
         model, table = self.model, self.table
         Np, Nc = self.Np, self.Nc
         self.nz = nz = 4 * (Np + 1)

@@ -152,6 +152,10 @@ def _worst_cost(As, Bs, K, Q, R, P_out):  # pragma: no cover
     # Acl' P Acl - P + W = 0 for W = Q + R K K' (the cost) and W = I (stability: Acl is
     # stable iff that P is positive definite), by Gaussian elimination on their
     # Kronecker form. The worst member's trace P (to P_out), inf if any is not stable.
+    """The worst vertex's cost of a gain, and its gradient.
+
+    Long: the worst model's cost and its gradient computed together over the vertices.
+    """
     n = K.shape[0]
     nn = n * n
     worst = -1.0
@@ -232,6 +236,8 @@ def robust_gain(
     others: bool = True,
 ) -> RobustGain:
     """The min-max gain over the models ``mats`` (pairs ``(Ad (n, n), Bd (n, 1))``).
+
+    Long: the min-max search's starts, iterations and checks share the vertex set.
 
     Args:
         mats: Each member's ZOH at the force.

@@ -227,3 +227,15 @@ def test_a_study_floor_imports_only_from_the_floors_below():
                     f"{name} ({STUDY_FLOORS[floor][0]}) imports {dep} ({STUDY_FLOORS[below][0]})"
                 )
     assert not bad, bad
+
+
+def test_no_function_over_60_lines_without_its_reason():
+    # A long function says why it is long: a "Long: ..." paragraph in its docstring.
+    long = []
+    for name, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                if node.end_lineno - node.lineno + 1 > 60:
+                    if "Long: " not in (ast.get_docstring(node) or ""):
+                        long.append(f"{name}.{node.name}")
+    assert not long, long

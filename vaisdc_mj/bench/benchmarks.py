@@ -108,7 +108,12 @@ def _replay(ctrl, observations: list[Observation], repeats: int) -> list[float]:
 def bench_mpc(
     *, repeats: int = 3, scipy_steps: int = 100, progress: Callable[[str], None] | None = None
 ) -> dict[str, Any]:
-    """Run the MPC benchmark and return its JSON-ready record."""
+    """Run the MPC benchmark and return its JSON-ready record.
+
+    Long: every MPC formulation and solver timed in one interleaved loop, so that their
+    ratios come from the same moments of a noisy machine; split, the rounds would no longer
+    interleave.
+    """
     say = progress or (lambda _m: None)
     params = ModelParams()
     sc = get_scenario("linear")
@@ -294,7 +299,11 @@ def bench_sim(
     repeats: int = 3,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Physics steps per second and closed-loop real-time factors on the MuJoCo plant."""
+    """Physics steps per second and closed-loop real-time factors on the MuJoCo plant.
+
+    Long: one row per chain and rung, each timing bare physics and both closed loops in the
+    same run, so that every ratio is taken at one moment.
+    """
     import mujoco
 
     from vaisdc_mj.sim.plants.mujoco_model import ChainSettings
@@ -450,6 +459,9 @@ def bench_vae(checkpoint: str, *, progress: Callable[[str], None] | None = None)
 
     All QP variants replay the same observations (a closed-loop MPC run on the linear
     preset) with ``check_termination=1`` at the same tolerances.
+
+    Long: the decoder's time and the warm against cold MPC are timed in one loop of
+    interleaved rounds.
     """
     import torch
 
@@ -539,6 +551,9 @@ def bench_sweep(
 
     The Dask target is checked on warm workers (``dask_2``); ``dask_2_cold`` is the
     first pass on a fresh cluster.
+
+    Long: the three schedulers (1 and 2 local workers, Dask) run the same sweep back to
+    back, one record.
     """
     import tempfile
     from pathlib import Path
@@ -714,6 +729,9 @@ def bench_eval(
     a pool of every CPU, against a tenth of them one at a time through the
     dm_control environment on the same pool (the issue's evaluation command). Each
     round's batch is also timed against its physics floor (`_physics_floor`).
+
+    Long: batched and one-at-a-time evaluation interleaved round by round against their
+    floor; the rounds must stay in one loop for the ratios to be fair.
     """
     import os
 
@@ -830,6 +848,9 @@ def bench_flex(
     where that is exact), the same indentation with a soft contact (MuJoCo's usual
     ``solref``), and the RK4 and Euler integrators, which flex elasticity in MuJoCo 4
     does not support implicitly.
+
+    Long: one flex mesh per row, each built, pressed at three forces and timed; the checks
+    against Hertz and the flat press read the same runs.
     """
     from dataclasses import asdict, replace
 

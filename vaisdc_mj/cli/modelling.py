@@ -19,7 +19,10 @@ from vaisdc_mj.cli.output import prepare_out, provenance, say
 
 
 def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
-    """Add this group's commands to ``sub``; return their handlers by command name."""
+    """Add this group's commands to ``sub``; return their handlers by command name.
+
+    Long: the argparse declarations of three commands (a list of options, no logic).
+    """
     for name, helptext in (
         ("linearize", "linearise the MuJoCo plant: poles, gains, zeros, closed loops"),
         (

@@ -86,7 +86,10 @@ def _add_tune_pid(sub: Any) -> None:
 
 
 def _add_gap(sub: Any) -> None:
-    """The ``gap`` command's options."""
+    """The ``gap`` command's options.
+
+    Long: the argparse declarations of the gap command's options (no logic).
+    """
     gp = sub.add_parser("gap", help="sim-to-model gap: paper plant against MuJoCo variants")
     gp.add_argument("--scenario", default="runout", help="scenario preset")
     gp.add_argument("--plant", default="mujoco", help="a plant with chain variants (mujoco)")

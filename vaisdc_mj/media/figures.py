@@ -68,7 +68,11 @@ def _mark_exit(ax, t: np.ndarray, y: np.ndarray, lim: float, color) -> None:
 def plot_comparison(
     trajs: Mapping[str, Trajectory], out: Path, title: str, params: ModelParams
 ) -> list[Path]:
-    """Write the six charts for ``trajs`` into ``out``; return their paths."""
+    """Write the six charts for ``trajs`` into ``out``; return their paths.
+
+    Long: six matplotlib charts laid out one after the other; each is a few lines of
+    plotting calls.
+    """
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     names = list(trajs)

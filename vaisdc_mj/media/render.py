@@ -178,7 +178,11 @@ def render_frames(
     title: str = "",
     progress: Callable[[int, int], None] | None = None,
 ) -> list[np.ndarray]:
-    """Compose the video frames (H, W, 3) uint8 for ``recordings`` on ``model``."""
+    """Compose the video frames (H, W, 3) uint8 for ``recordings`` on ``model``.
+
+    Long: the per-frame compositing loop (panels, inset, labels, chart) keeps its renderers
+    and fonts in one scope.
+    """
     import mujoco
     from PIL import Image, ImageDraw
 

@@ -82,6 +82,8 @@ def check_controller(
 ) -> ContractReport:
     """Run the contract's checks on controller ``target`` (a registered name or a factory).
 
+    Long: the contract's checks in the order a user reads their report, each a few lines.
+
     Args:
         target: A name in `vaisdc_mj.controllers.CONTROLLERS`, or ``factory(model, dt)``.
         model: The design model it is built on (default: the paper's).

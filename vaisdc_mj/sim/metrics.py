@@ -159,6 +159,8 @@ def compute_metrics(tr: Trajectory, settings: MetricSettings | None = None) -> d
         completed: Whether the run reached the scenario's end.
         termination: Why the run ended.
         duration: Simulated time (s).
+
+    Long: one metric after another, each a line or two over the same trajectory arrays.
     """
     s = settings or MetricSettings()
     t, z, u = tr.t, tr.z, tr.u

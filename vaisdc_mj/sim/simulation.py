@@ -216,6 +216,10 @@ class ClosedLoop:
         scenarios: Sequence[Scenario],
         input_limits: tuple[float, float],
     ) -> None:
+        """Allocate the closed loop's per-episode arrays.
+
+        Long: the arrays of every episode of a batch, allocated once.
+        """
         if len(controllers) != len(scenarios) or not scenarios:
             raise ValueError(f"{len(controllers)} controllers for {len(scenarios)} scenarios")
         self.controllers, self.scenarios = list(controllers), list(scenarios)
@@ -537,6 +541,9 @@ class ClosedLoop:
         curvature: np.ndarray | None = None,
     ) -> None:
         """Store the states the plants of the running episodes reached with the last commands.
+
+        Long: the new states of the running episodes and every end condition (collapse, NaN,
+        lost contact, MuJoCo's warnings) checked on the same rows.
 
         Args:
             ids: The running episodes (`command`'s, less any ended since), in order.

@@ -116,6 +116,8 @@ def gap_table(
 
     The axial rung with a clamped and a free base, and the fixed and elastic rungs with a
     clamped one. Through the sweep engine; each variant identified, LQR and MPC redesigned on it.
+
+    Long: both scenarios' gap studies and the transfer matrix, in the report's order.
     """
     import os
     import shutil
@@ -208,6 +210,8 @@ def randomized_table(
 
     Returns the Markdown table (return and IAE as IQM with 95% bootstrap intervals, the
     episodes the task ended early, the probability of improvement) and the record.
+
+    Long: three designs evaluated on the same randomised episodes, and their table.
     """
     from vaisdc_mj.sim.stats import iqm_text, probability_of_improvement
     from vaisdc_mj.studies.runs.evaluate import evaluate
@@ -295,6 +299,8 @@ def render_clip(
     ``design`` (an identified model of that chain), PID, LQR and MPC designed on the
     paper model. ``tissue``: the rung (the elastic one's clip has the two MPCs and an
     inset of the contact, the indentation at true scale). Markdown that links or explains.
+
+    Long: the clip's job, its files and the sentence that links them.
     """
     import os
 
@@ -592,6 +598,9 @@ def make_report(
 
     ``stage`` is called with each of `STAGES` as it starts (a progress bar over them;
     a skipped stage is announced with " (skipped)"), ``progress`` with messages.
+
+    Long: the main job's ten stages in the order the report reads, each one call; the
+    background jobs are started and joined here.
     """
     stages = iter(STAGES)
 

@@ -224,7 +224,10 @@ class ChainLayout:
 
     @classmethod
     def from_model(cls, m: mujoco.MjModel) -> ChainLayout:
-        """Read the layout from a compiled soft-tool model."""
+        """Read the layout from a compiled soft-tool model.
+
+        Long: one field per named element of the compiled model, read in one pass.
+        """
         J, B, A = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_ACTUATOR
         N = 0
         while mujoco.mj_name2id(m, J, f"hinge_{N + 1}") >= 0:
@@ -547,6 +550,9 @@ def set_design_state(
 
     The chord angle is reached by bending the chain in its static lateral-load
     shape (exactly, by root finding); the chord rate likewise.
+
+    Long: the chain's bend and the tissue's preload depend on each other (a bent tip moves
+    the face), solved in one place for every rung.
     """
     x0, th0, xd0, thd0 = (float(v) for v in z0)
     d.qpos[lay.slider_q] = x0

@@ -188,6 +188,9 @@ def fit_contact(e_star: float, radius: float, f_lo: float, f_hi: float) -> Conta
     force everywhere and Hertz's too where Hertz holds (within 5% of Sneddon), and
     ``kappa`` centres the error. Several starts of Nelder-Mead; deterministic.
 
+    Long: the fit, its minimax objective and its stated errors share the grid and the Hertz
+    range; split, they would pass the same arrays around.
+
     Example:
         >>> fit = fit_contact(effective_modulus(5e4, 0.45), 0.008, 0.1, 5.0)
         >>> bool(fit.max_error < 0.05 and fit.hertz_error < 0.05)

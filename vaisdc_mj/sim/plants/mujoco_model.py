@@ -176,6 +176,10 @@ class ChainSettings:
     model: str | None = None
 
     def __post_init__(self) -> None:
+        """Check every field: one-line errors naming the value and what is allowed.
+
+        Long: one check per settings field, in the order of the fields.
+        """
         if self.model is not None:
             m = self.model
             if not isinstance(m, str | os.PathLike) or not str(m).strip():
@@ -441,6 +445,10 @@ def _elastic_tissue(
     operating force. The tip-pad contact follows Sneddon's sphere through MuJoCo's own
     contact: the solimp here, the solref from the compiled contact's ``efc_diagA``
     (`_elastic_solref`). Returns the contact's fit.
+
+    Long: the rung's settings, their checks against the law's range, the series solid,
+    Mindlin's springs and the MJCF edits read each other's values; the checks must all come
+    before the first edit.
     """
     young = s.tissue_young if s.tissue_young is not None else _num(sn, "elastic_young", path)
     nu = s.tissue_poisson if s.tissue_poisson is not None else _num(sn, "elastic_poisson", path)
@@ -1093,6 +1101,8 @@ def build_model(settings: ChainSettings | None = None) -> ChainModel:
     (`_chain_step`), options, the curvature sensors (`_curvature_gauges`), the tissue rung
     (`TISSUE_STEPS`), the keyframe, a first compile for the damping (`_damping_step`) and
     the rung's solref, and the final compile with its stability check.
+
+    Long: the orchestration of the named steps and the ChainModel it returns.
     """
     s = settings or ChainSettings()
     src = _sources(s)

@@ -41,6 +41,9 @@ def run_batch(
 ) -> list[Trajectory]:
     """Episode ``i``: ``controllers[i]`` on the task reset with random seed ``seeds[i]``.
 
+    Long: the suite's episodes in one batch: reset, policy, step and the time-step records
+    share the batch's arrays.
+
     Args:
         plant: The task (a soft_tool environment behind `SuitePlant`); its
             environment is used to reset each episode and left as the last reset left it.

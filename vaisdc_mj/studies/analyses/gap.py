@@ -392,6 +392,9 @@ def closure_rows(
     (`vaisdc_mj.studies.analyses.gap_bound.variant_bounds`) each row carries its variant's
     ``bound``, its ``cost_split`` in three parts and ``above_bound`` (its J at or above
     the plant's bound, as it must be).
+
+    Long: one row per controller and variant, reading the paper-designed run, the redesigned
+    run and the oracle's together.
     """
     out = []
     oracle_rows = oracle_rows or [None] * len(paper_rows)
@@ -638,6 +641,9 @@ def close_study(
 
     With ``transfer`` also the transfer matrix (`vaisdc_mj.studies.analyses.transfer`): every
     plant's redesign on every plant over seeded scenarios (``transfer.json``).
+
+    Long: the study's stages (identify, redesign, rerun, oracle, preview, bound) in their
+    order, each a call; they share the store and the progress line.
     """
     if transfer:  # refused before any run: it needs two variants or more
         from vaisdc_mj.studies.analyses.transfer import check_transfer
@@ -790,6 +796,9 @@ def gap_request(
 
     Every combination the study cannot run is a one-line `ConfigError` here, before
     any write.
+
+    Long: every command-line option parsed and checked before anything runs, in the order of
+    the options.
     """
     from vaisdc_mj.model.configtools import split_choices
     from vaisdc_mj.model.vocabulary import BASES, TISSUE_MODES

@@ -167,7 +167,11 @@ def cost_split(row: dict[str, Any], bound: dict[str, Any]) -> dict[str, Any] | N
 
 
 def bound_markdown(rows: list[dict[str, Any]]) -> list[str]:
-    """The bounds per variant and the three-part split per row, as Markdown lines."""
+    """The bounds per variant and the three-part split per row, as Markdown lines.
+
+    Long: the bounds' table and the three-part split per row, as Markdown lines from the
+    same rows.
+    """
 
     def num(v: Any, fmt: str = ".4g") -> str:
         return "n/a" if v is None else format(v, fmt)

@@ -179,6 +179,9 @@ def sensing_study(
     filters' noise models: ``assumed`` (`KalmanSettings`' defaults) and/or
     ``identified``, fitted per sensor set to a calibration run (`calibrate_noise`) of
     each design read from a file, written to ``out/<design>-noise.json``.
+
+    Long: the noise calibration, the runs per design and sensor set and the consistency
+    statistics share one store and one pass over the runs.
     """
     from vaisdc_mj.model.provenance import write_json
 
@@ -423,7 +426,10 @@ def _consistency_cell(c: dict[str, Any] | None) -> str:
 
 
 def sensing_markdown(record: dict[str, Any]) -> str:
-    """The estimation gap per design and sensor set, and the smallest set that is enough."""
+    """The estimation gap per design and sensor set, and the smallest set that is enough.
+
+    Long: the table's columns and the sentences that read them, from the same record.
+    """
     from vaisdc_mj.sim.stats import iqm_text
 
     n = len(record["seeds"])

@@ -157,6 +157,9 @@ def transfer_study(
     With an LQR among the closure's controllers, the robust row too: its set is written
     to ``out/models/robust_set.json`` and designed here, before the workers fork (they
     inherit the gain table).
+
+    Long: the matrix's runs and its table share one store; the robust row is designed
+    between them.
     """
     from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.model.design_files import load_design_model

@@ -283,6 +283,9 @@ def clairvoyant(
 ) -> Bound:
     """The least ``J`` found on ``plant`` for ``scenario``'s known force, from each start.
 
+    Long: the iLQR's starts, iterations and line search share the plant's snapshots and the
+    best plan found so far.
+
     Args:
         plant: A plant with `snapshot`, `restore`, `period_jacobian` and
             `design_jacobian` (the MuJoCo chain, the paper ODE).

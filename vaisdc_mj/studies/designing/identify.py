@@ -426,6 +426,9 @@ def identify_order(
     `AUTO_WITHIN` of the best worst-case residual. Order 4 returns `identify`'s model
     (the same bursts, so the same bytes); others a `HistoryDesignModel`.
 
+    Long: each candidate order is fitted, checked on the holdout and recorded in one loop;
+    the best is chosen from the same records.
+
     Returns:
         ``(model, table)``; ``table``: ``{"orders", "residual": {order: [per force]},
         "worst": {order: worst}, "chosen", "rule"}``.

@@ -100,6 +100,9 @@ def linearize_plant(
     ``stepped``: the discrete map from differences of the plant's own stepping (the
     default, exact to the integrator); False: the zero-order hold of the continuous
     model over ``dt`` (about 25x cheaper, for fine force grids: `band`).
+
+    Long: the load, rate, step and Jacobian closures share the plant's state at the
+    equilibrium; split, they would carry it between functions.
     """
     m, d, lay = plant.model, plant.data, plant.layout
     ts = float(m.opt.timestep)

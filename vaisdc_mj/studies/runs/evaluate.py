@@ -225,7 +225,11 @@ def _evaluate_all(
     scheduler: str | None,
     batch: bool,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Every controller's record and timings; their episodes share one pool."""
+    """Every controller's record and timings; their episodes share one pool.
+
+    Long: every controller's episodes share one pool; their records are built as they come
+    back.
+    """
     from vaisdc_mj.controllers import CONTROLLERS
     from vaisdc_mj.sim import suite
 
@@ -359,6 +363,9 @@ def evaluate_many(
     `ControllerEntry`; a value that is a registered name's string keeps that name). A
     factory is registered for this process under its name (a local pool's forked
     workers inherit it; a Dask cluster's workers need it installed as a plug-in).
+
+    Long: the options' checks, the shared episodes and the record, in one place a command
+    calls.
 
     Example:
         >>> from vaisdc_mj.controllers import make_controller

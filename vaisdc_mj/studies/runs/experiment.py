@@ -174,6 +174,9 @@ def config_from_mapping(
     Tables: ``[model]``, ``[scenario]`` (with ``preset`` and ``[scenario.force]``),
     ``[plant]``, ``[metrics]``, ``[controllers.<name>]``; a top-level
     ``controllers = [...]`` list. Command-line values win over the file.
+
+    Long: every table of a config file read and checked in one pass, so that an unknown key
+    anywhere is one error.
     """
     data = dict(data)
     allowed = {"model", "scenario", "plant", "metrics", "controllers", "design"}

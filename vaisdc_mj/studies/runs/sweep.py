@@ -470,6 +470,9 @@ def run_sweep(
     (`run_batch`, the same results as one at a time); each job's runs are recorded
     when the job finishes. Each row records the environment's fingerprint.
 
+    Long: the store's resume, the fan-out and the records as runs finish share the database
+    connection.
+
     Raises:
         EnvironmentChanged: ``db`` holds results of another environment (another
             MuJoCo, solver or Python) and ``allow_env_change`` is false.

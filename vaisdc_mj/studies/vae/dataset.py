@@ -129,7 +129,10 @@ def controller_settings_record(name: str) -> dict[str, Any]:
 
 
 def make_dataset(cfg: DatasetConfig, out: Path, progress=None) -> Path:
-    """Run the MPC over ``cfg``'s episodes and write ``out/dataset.npz``."""
+    """Run the MPC over ``cfg``'s episodes and write ``out/dataset.npz``.
+
+    Long: the MPC's episodes and the arrays the dataset keeps are filled in one loop.
+    """
     from vaisdc_mj.controllers import make_controller
     from vaisdc_mj.model.provenance import versions
     from vaisdc_mj.sim.plants import make_plant, plant_options

@@ -131,7 +131,10 @@ def _loss(torch, out, target, mu, logvar, beta):
 
 
 def train_vae(dataset, cfg: VAEConfig, progress=None) -> dict[str, Any]:
-    """Train on ``dataset`` (a `Dataset`); return the checkpoint dict."""
+    """Train on ``dataset`` (a `Dataset`); return the checkpoint dict.
+
+    Long: the training loop with its validation, early stop and checkpoint.
+    """
     torch = _torch()
     torch.manual_seed(cfg.seed)
     val = dataset.is_val
