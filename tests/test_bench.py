@@ -2,7 +2,7 @@
 
 import json
 
-from vaisdc_mj.bench.benchmarks import TARGETS
+from vaisdc_mj.bench.mpc_bench import TARGETS
 from vaisdc_mj.cli import main
 
 
@@ -36,7 +36,7 @@ def test_bench_mpc_writes_a_complete_record(tmp_path, capsys):
 
 
 def test_bench_sim_judges_its_target_on_completed_runs_only():
-    from vaisdc_mj.bench.benchmarks import bench_sim
+    from vaisdc_mj.bench.sim_bench import bench_sim
 
     rec = bench_sim(segments=(10,), repeats=1)
     rows = rec["results"]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vaisdc_mj.bench.benchmarks import exact_plan
+from vaisdc_mj.bench.mpc_bench import exact_plan
 from vaisdc_mj.controllers import make_controller
 from vaisdc_mj.controllers.base import Observation
 from vaisdc_mj.model.design import PaperDesignModel

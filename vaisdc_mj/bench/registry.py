@@ -16,13 +16,13 @@ __all__ = ["BENCHES", "check_bench", "run_bench"]
 
 #: name -> "module:function" of the benchmark.
 BENCHES: dict[str, str] = {
-    "mpc": "vaisdc_mj.bench.benchmarks:bench_mpc",
-    "sim": "vaisdc_mj.bench.benchmarks:bench_sim",
-    "render": "vaisdc_mj.bench.benchmarks:bench_render",
-    "vae": "vaisdc_mj.bench.benchmarks:bench_vae",
-    "sweep": "vaisdc_mj.bench.benchmarks:bench_sweep",
-    "eval": "vaisdc_mj.bench.benchmarks:bench_eval",
-    "flex": "vaisdc_mj.bench.benchmarks:bench_flex",
+    "mpc": "vaisdc_mj.bench.mpc_bench:bench_mpc",
+    "sim": "vaisdc_mj.bench.sim_bench:bench_sim",
+    "render": "vaisdc_mj.bench.render_bench:bench_render",
+    "vae": "vaisdc_mj.bench.vae_bench:bench_vae",
+    "sweep": "vaisdc_mj.bench.sweep_bench:bench_sweep",
+    "eval": "vaisdc_mj.bench.eval_bench:bench_eval",
+    "flex": "vaisdc_mj.bench.flex_bench:bench_flex",
     "cli": "vaisdc_mj.bench.startup:bench_cli",
 }
 
