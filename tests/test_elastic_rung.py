@@ -356,7 +356,7 @@ def test_respiration_moves_the_tissue_only_on_the_elastic_rung():
     # force swings by A |k(w)| about the preload, k(w) the contact's stiffness at the
     # preload (2 E* a) in series with the standard linear solid's k_s + i w c (linear
     # theory, to 10%: the contact's stiffness changes over the swing). The force-driven
-    # rungs and the paper plant refuse the scenario in one line.
+    # rungs refuse the scenario in one line.
     from vaisdc_mj.sim.plants.paper import PaperPlant
     from vaisdc_mj.sim.scenarios import RespirationForce
 
@@ -376,10 +376,14 @@ def test_respiration_moves_the_tissue_only_on_the_elastic_rung():
     w = 2 * math.pi * 0.25
     k = 1.0 / (1.0 / k_contact + 1.0 / (pad.k_s + 1j * w * pad.c))
     assert swing == pytest.approx(1e-3 * abs(k), rel=0.10)
-    for plant in (_plant_axial(), PaperPlant()):
-        with pytest.raises(ConfigError, match="moves the tissue") as e:
-            plant.check_scenario(sc)
-        assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match="moves the tissue") as e:
+        _plant_axial().check_scenario(sc)
+    assert "\n" not in str(e.value)
+    # The paper plant (the paper's exogenous force) runs it as its preload: the reference.
+    paper = PaperPlant()
+    paper.check_scenario(sc)
+    paper.reset(sc)
+    assert paper.step(0.0).f_measured == 2.0
 
 
 def _plant_axial() -> MujocoPlant:

@@ -51,7 +51,8 @@ class ForceProfile:
 
     A profile that also moves the tissue (``moves_tissue``: respiration) gives the
     tissue's displacement towards the tool beside ``f``; only a displacement-driven rung
-    (the elastic one) expresses it, and the other plants refuse it.
+    (the elastic one) expresses it. The MuJoCo rungs driven by force refuse it; the paper
+    plant runs it as its ``f`` (the paper's exogenous force: the gap's reference).
     """
 
     kind: ClassVar[str] = ""

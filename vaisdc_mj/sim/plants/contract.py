@@ -86,9 +86,11 @@ class Plant(abc.ABC):
 
         Called before any run starts (e.g. a force outside an actuator's range,
         or a control period that is not a multiple of the physics timestep).
-        The base class accepts every scenario but one that moves the tissue.
+        The base class accepts every scenario. (One that moves the tissue runs as its
+        preload: the paper's model, whose force is exogenous, sees nothing else; that is
+        the gap's reference. A MuJoCo rung driven by force refuses it.)
         """
-        refuse_moving_tissue(scenario, f"the {self.kind} plant")
+        return None
 
     @property
     @abc.abstractmethod
