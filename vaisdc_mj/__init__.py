@@ -1,7 +1,7 @@
 """vaisdc-mj: a MuJoCo physics-validation testbed for the VAI-SDC controller.
 
 The package is four layers and two drivers, each a folder; a layer imports only the
-layers below it (tests/test_architecture.py):
+layers below it (tests/house/test_architecture.py):
 
 - ``model``: the paper's model and design models as data, errors, configs, provenance
   (no import side effects; the only part ``controllers`` may import);

@@ -16,7 +16,7 @@ from vaisdc_mj.cli import main
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.studies.runs.fanout import WorkerDied, check_scheduler, fan_out
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _suicidal(job):

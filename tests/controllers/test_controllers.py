@@ -247,7 +247,7 @@ def test_bad_control_period(params, dt):
 
 
 @pytest.mark.parametrize("name", sorted(n for n in CONTROLLERS if not n.startswith("vae")))
-def test_nan_state_is_detected(params, name):  # the VAE variants: tests/test_vae.py
+def test_nan_state_is_detected(params, name):  # the VAE variants: tests/controllers/test_vae.py
     from vaisdc_mj.model.errors import NumericalError
 
     ctrl = make_controller(name, _model_for(name, params), DT)

@@ -165,7 +165,7 @@ def _tip_deflection(N: int, P: float = 0.01) -> float:
 def test_static_tip_deflection_is_beam_theorys_at_every_N():
     # The hinge compliances integrate a tip load's (linear) moment exactly: the small
     # deflection is P l^3 / (3 EI) at any N (what is left, 1e-5, is the elastica's own
-    # nonlinearity at P l^2 / EI = 0.01; large deflections: tests/test_beam_dynamics.py).
+    # nonlinearity at P l^2 / EI = 0.01; large deflections: tests/sim/test_beam_dynamics.py).
     EI, l, P = 0.25, 0.5, 0.01
     beam = P * l**3 / (3 * EI)
     errors = [abs(_tip_deflection(N, P) / beam - 1.0) for N in (2, 5, 20)]
@@ -313,7 +313,7 @@ def test_reset_sets_the_design_state():
 def test_model_folders_follow_the_menagerie_layout():
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1] / "models"
+    root = Path(__file__).resolve().parents[2] / "models"
     folders = [p for p in root.iterdir() if p.is_dir()]
     assert folders
     for folder in folders:

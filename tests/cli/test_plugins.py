@@ -16,7 +16,7 @@ from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.model.plugins import Registry
 from vaisdc_mj.sim.conformance import ControllerContractError, assert_conforms, check_controller
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 PLUGIN = '''
 from vaisdc_mj.controllers.base import ControlInfo, Controller, check_state
@@ -187,7 +187,7 @@ def test_registry_names_without_loading():
     ),
 )
 def test_every_builtin_controller_meets_the_contract(name):
-    # (The VAE variants need a checkpoint: tests/test_vae.py; lqg-strain a base-moment model.)
+    # (The VAE variants need a checkpoint: tests/controllers/test_vae.py; lqg-strain a base-moment model.)
     assert_conforms(name, duration=0.4)
 
 

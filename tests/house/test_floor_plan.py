@@ -16,8 +16,8 @@ from vaisdc_mj.model.errors import ConfigError, NumericalError
 from vaisdc_mj.sim.plants import PLANTS, PlantEntry, PlantState, make_plant
 from vaisdc_mj.sim.scenarios import ConstantForce, LinearForce, Scenario, get_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).parent))
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from toy_plant import ToyPlant, ToySettings  # noqa: E402
 
 SHORT = Scenario(force=LinearForce(a=0.5, b=1.0), initial_state=(0.0, 0.1, 0.0, 0.0), duration=0.2)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: Source folder -> the package it installs as (pyproject.toml's package-dir).
 FOLDERS = {"vaisdc_mj": "vaisdc_mj", "controllers": "vaisdc_mj.controllers"}
 PACKAGES = ("vaisdc_mj",)
@@ -239,3 +239,15 @@ def test_no_function_over_60_lines_without_its_reason():
                     if "Long: " not in (ast.get_docstring(node) or ""):
                         long.append(f"{name}.{node.name}")
     assert not long, long
+
+
+#: The test folders, one per layer of the package (and the house's own checks).
+TEST_LAYERS = ("model", "controllers", "sim", "media", "studies", "bench", "cli", "house")
+
+
+def test_the_tests_sit_by_layer():
+    tests = ROOT / "tests"
+    loose = sorted(p.name for p in tests.glob("test_*.py"))
+    assert not loose, f"tests outside a layer folder: {loose}"
+    for path in tests.rglob("test_*.py"):
+        assert path.parent.name in TEST_LAYERS, path

@@ -197,6 +197,25 @@ def _chain_buckling(plant: MujocoPlant, k: float, radius: float) -> float:
     return float(np.min(scipy.linalg.eigvalsh(K, G)))
 
 
+def _contact_arm(plant: MujocoPlant, k: float) -> float:
+    # The stuck contact's lever arm above the sphere's centre: MuJoCo puts the contact (and
+    # its friction) at the penetration's midpoint, R - r/2, r the fitted law's penetration
+    # at the load, so the discrete value is found with its own load (a fixed point).
+    pad, R = plant.layout.elastic, plant.layout.tip_radius
+    arm = R
+    for _ in range(4):
+        f = _chain_buckling(plant, k, arm)
+        r = float(np.interp(f, pad.table_f, pad.table_s)) - f / pad.k_s
+        arm = R - r / 2
+    return arm
+
+
+#: A growth rate (1/s) that tells the buckling branch from the creep below it: a stuck tip
+#: creeps at up to 0.01/s below the onset (MuJoCo holds it by its sliding speed), and the
+#: linearisation's felt rate (0.1/s) lags the onset by 2% at the softest pad.
+BUCKLING_RATE = 0.05
+
+
 @pytest.mark.parametrize("k", [14.0, 120.0, 1000.0])
 def test_the_held_base_buckles_as_the_spring_held_column(k, tmp_path):
     # k spans the pad's lateral stiffness for E = 1-100 kPa at the scenarios' forces
@@ -204,12 +223,12 @@ def test_the_held_base_buckles_as_the_spring_held_column(k, tmp_path):
     # axial load rises, as the column's formula assumes. Three checks:
     # * the chain's own discrete value against the clamped column with a lateral tip
     #   spring, k L^3/EI = (aL)^3 / (aL - tan aL), for a fine chain and a point tip;
-    # * MuJoCo's held-base onset (the linearisation, growth felt: > 0.1/s) against the
-    #   N = 10 chain's discrete value with its rolling tip sphere, to 1.5%: MuJoCo holds a
-    #   stuck tip by its sliding speed, not its position, so below the onset it creeps at
-    #   rates up to 0.01/s (the issue asked 1%; measured -0.8% to +1.3%);
+    # * MuJoCo's held-base onset (the linearisation, growing faster than BUCKLING_RATE)
+    #   against the N = 10 chain's discrete value, its spring held by the stuck sphere at
+    #   MuJoCo's contact point (the penetration's midpoint), to 1% (measured -0.44% to
+    #   +0.54%; at the felt rate 0.1/s, -0.12% to +2.05%);
     # * the limits: the free column (2.47 N) below, the pinned one (20.19 N) above.
-    from vaisdc_mj.studies.designing.linearize import FELT_RATE, buckling_onset
+    from vaisdc_mj.studies.designing.linearize import buckling_onset
 
     EI, L = 0.25, 0.5
     column = law.spring_held_buckling(EI, L, k)
@@ -222,8 +241,8 @@ def test_the_held_base_buckles_as_the_spring_held_column(k, tmp_path):
     for j in range(m.njnt):  # the pad's lateral springs set to k
         if m.jnt_qposadr[j] in p.layout.elastic.lateral:
             m.jnt_stiffness[j] = k
-    onset = buckling_onset(p, 0.5, 25.0, held=True, rate=FELT_RATE)
-    assert onset == pytest.approx(_chain_buckling(p, k, p.layout.tip_radius), rel=0.015)
+    onset = buckling_onset(p, 0.5, 25.0, held=True, rate=BUCKLING_RATE)
+    assert onset == pytest.approx(_chain_buckling(p, k, _contact_arm(p, k)), rel=0.01)
 
 
 def test_no_energy_gain_in_free_vibration_without_damping():

@@ -8,7 +8,7 @@ import pytest
 
 from vaisdc_mj.cli import main
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mdtables import table_problems  # noqa: E402
 
 

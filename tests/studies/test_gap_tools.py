@@ -18,7 +18,7 @@ from vaisdc_mj.sim.plants import make_plant, plant_settings
 from vaisdc_mj.studies.designing.identify import IdentifySettings, identify
 from vaisdc_mj.studies.designing.linearize import analyse, buckling_onset, linearize_plant
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mdtables import table_problems  # noqa: E402
 
 

@@ -14,7 +14,7 @@ from vaisdc_mj.model.provenance import PACKAGES, code_revision, environment, fin
 from vaisdc_mj.model.threads import BLAS_THREAD_VARS, blas_threads
 from vaisdc_mj.studies.runs.sweep import db_environments, read_results
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 TINY = """
 [sweep]

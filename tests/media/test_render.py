@@ -15,7 +15,7 @@ import pytest
 from vaisdc_mj.cli import main
 from vaisdc_mj.sim import gl
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 RMS_TOLERANCE = 3.0  # on the 0-255 scale
 
 

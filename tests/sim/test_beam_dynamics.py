@@ -9,7 +9,7 @@ smooth forces (``qfrc_smooth``), equilibria by a Newton solve on ``qfrc_smooth``
 damping from a free vibration stepped with the integrator the plant runs.
 
 ``docs/physics.md`` carries the table `beam_table` makes from these numbers;
-``VAISDC_WRITE_DOCS=1 pytest tests/test_beam_dynamics.py`` rewrites it.
+``VAISDC_WRITE_DOCS=1 pytest tests/sim/test_beam_dynamics.py`` rewrites it.
 """
 
 import functools
@@ -29,7 +29,7 @@ from scipy.integrate import solve_ivp
 from vaisdc_mj.model.errors import ConfigError
 from vaisdc_mj.sim.plants.mujoco_model import ChainSettings, build_model
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "physics.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "physics.md"
 SEGMENTS = (5, 10, 20, 40)
 LATERAL = (0.5, 2.0, 5.0, 10.0)  # alpha = P l^2 / EI
 AXIAL = (1.05, 1.5, 2.0, 3.0)  # P over the buckling load
@@ -436,7 +436,7 @@ def beam_table():
 
 def test_the_docs_table_is_todays():
     text = DOC.read_text()
-    start, end = "<!-- beam-table: tests/test_beam_dynamics.py -->", "<!-- /beam-table -->"
+    start, end = "<!-- beam-table: tests/sim/test_beam_dynamics.py -->", "<!-- /beam-table -->"
     table = beam_table()
     if os.environ.get("VAISDC_WRITE_DOCS") == "1":
         pattern = re.escape(start) + r".*?" + re.escape(end)

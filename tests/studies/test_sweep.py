@@ -20,7 +20,7 @@ from vaisdc_mj.studies.runs.sweep import (
     run_sweep,
 )
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def _spec(tmp_path, text):
