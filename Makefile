@@ -17,7 +17,7 @@ UV_LINKS := $(foreach d,$(PIP_FIND_LINKS),--find-links $(d)) $(if $(PIP_EXTRA_IN
 # Where pip finds the CPU torch wheel on a machine without it on disk: set
 # PIP_EXTRA_INDEX_URL to PyTorch's CPU wheel index before `make`.
 
-.PHONY: install-check print-uv-links venv lock test-latest system-deps demo test test-fast lint format bench bench-sim bench-render ci-render claims clean
+.PHONY: install-check print-uv-links venv lock test-latest system-deps demo test test-fast lint format bench bench-sim bench-render ci-render claims clean docs
 
 $(STAMP): pyproject.toml $(LOCK)
 	rm -rf $(VENV)
@@ -107,6 +107,13 @@ bench: venv
 
 bench-sim: venv
 	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
+
+# The docs' marked figures from today's code: the main job and the sim bench, their JSON
+# taken into docs/data, every block rewritten (tests/media/test_docgen.py holds them).
+docs: venv system-deps
+	$(VENV)/bin/vaisdc-mj report --out results/report
+	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
+	$(VENV)/bin/vaisdc-mj docs --report results/report --bench-sim results/bench/sim.json
 
 bench-render: venv system-deps
 	$(VENV)/bin/vaisdc-mj bench render --out results/bench/render.json

@@ -1,4 +1,4 @@
-"""Benchmarks, written as JSON."""
+"""Benchmarks, written as JSON; the docs regenerated from results' JSON."""
 
 from __future__ import annotations
 
@@ -32,7 +32,40 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         default=3,
         help="timing repeats (bench eval: back-to-back rounds, the median ratio reported)",
     )
-    return {"bench": _cmd_bench}
+    d = sub.add_parser(
+        "docs", help="regenerate the docs' marked figures from the results' JSON (docs/data)"
+    )
+    d.add_argument("--docs", type=path_arg, default=Path("docs"), help="the docs folder")
+    d.add_argument(
+        "--data", type=path_arg, default=None, help="the JSON folder (default DOCS/data)"
+    )
+    d.add_argument("--report", type=path_arg, default=None, help="a main job's output to take in")
+    d.add_argument(
+        "--bench-sim", type=path_arg, default=None, help="a `bench sim` JSON file to take in"
+    )
+    d.add_argument("--check", action="store_true", help="write nothing; exit 1 if a block is stale")
+    return {"bench": _cmd_bench, "docs": _cmd_docs}
+
+
+def _cmd_docs(args: argparse.Namespace) -> int:
+    from vaisdc_mj.media.docgen import collect, regenerate, stale_blocks
+
+    docs = Path(args.docs)
+    if not docs.is_dir():
+        raise ConfigError(f"--docs {str(docs)!r} is not a folder")
+    data = Path(args.data) if args.data is not None else docs / "data"
+    if args.check:
+        if args.report is not None or args.bench_sim is not None:
+            raise ConfigError("--check takes no --report or --bench-sim (it writes nothing)")
+        stale = stale_blocks(docs, data)
+        for name in stale:
+            say(f"stale: {name}")
+        return 1 if stale else 0
+    for path in collect(data, report=args.report, bench_sim=args.bench_sim):
+        say(f"took in {path}")
+    for name in regenerate(docs, data):
+        say(f"regenerated {name}")
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
