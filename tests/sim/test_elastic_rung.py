@@ -426,3 +426,25 @@ def test_gap_close_writes_identified_rows_on_the_elastic_rung(tmp_path, capsys):
     elastic = [r for r in rows if r["variant"]["tissue"] == "elastic"]
     assert all(r["felt_force_rms_error"] is not None for r in elastic)
     assert "| elastic | identified |" in (out / "gap.md").read_text()
+
+
+def test_the_anchor_is_never_clipped():
+    # A force step is an anchor step over one physics step: its damper force runs to kN on
+    # the runout's jumps. The press has no range, so the force MuJoCo applies is the one
+    # commanded at every step (with the scene's 0-1000 N range it was clipped).
+    from vaisdc_mj.sim.scenarios import get_scenario
+
+    p = _plant(segments=2)
+    m, d, lay = p.model, p.data, p.layout
+    sc = get_scenario("runout")
+    p.reset(sc)
+    h, worst = m.opt.timestep, 0.0
+    n = round(sc.duration / h)
+    t = np.arange(0, n + 1) * h
+    push = lay.elastic.press(sc.force.values(t)[None, :], h)[0]
+    assert push.max() > 1000.0 and push.min() < 0.0  # (what a 0-1000 N range would clip)
+    for j in range(n):
+        d.ctrl[lay.press] = push[j] / -lay.press_gear
+        mujoco.mj_step(m, d)
+        worst = max(worst, abs(float(d.actuator_force[lay.press]) - push[j] * -lay.press_gear))
+    assert worst < 1e-9 * max(1.0, float(np.abs(push).max()))

@@ -1019,7 +1019,13 @@ def _fixed_rung(ctx: RungContext) -> RungFinish:
 
 
 def _elastic_rung(ctx: RungContext) -> RungFinish:
-    """The anchored, displacement-driven tissue the tip indents (`_elastic_tissue`)."""
+    """The anchored, displacement-driven tissue the tip indents (`_elastic_tissue`).
+
+    The press actuator is the anchor's spring and damper, ``k_s s + c s'``: a force step
+    of the scenario is an anchor step over one physics step, whose damper force reaches
+    thousands of newtons (runout: -3.9 to 4.9 kN), so it has no range to clip it (the
+    forces the rung accepts are its law's, `ChainLayout.force_range`).
+    """
     mu = _rung_friction(ctx, "elastic_friction")
     tissue_body, tg = _tissue_block(ctx)
     _tissue_impedance(ctx.sroot, ctx.scene_path)
@@ -1043,6 +1049,9 @@ def _elastic_rung(ctx: RungContext) -> RungFinish:
     opt = _option(ctx.troot)
     opt.set("cone", "elliptic")
     opt.set("impratio", _fmt(_num(ctx.sn, "elastic_impratio", ctx.scene_path)))
+    press = _find(ctx.sroot, "motor", "tissue_press", ctx.scene_path)
+    press.attrib.pop("ctrlrange", None)
+    press.set("ctrllimited", "false")
     _tissue_block_finish(ctx, tissue_body, tg, mu)
     sroot, values, path = ctx.sroot, ctx.values, ctx.scene_path
 
