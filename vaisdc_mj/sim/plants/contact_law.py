@@ -162,20 +162,6 @@ class ContactFit:
     hertz_error: float
     hertz_force_limit: float
 
-    def force(self, r: np.ndarray | float) -> np.ndarray:
-        """The fitted contact's static force (N) at penetration ``r`` (m)."""
-        return mujoco_static_force(r, self.kappa, self.solimp)
-
-    def penetration(self, force: np.ndarray | float) -> np.ndarray:
-        """The penetration (m) at which the fitted contact carries ``force`` (N)."""
-        f = np.atleast_1d(np.asarray(force, dtype=float))
-        hi = 0.05
-        out = np.zeros(f.shape)
-        for i, fi in enumerate(f):
-            if fi > 0:
-                out[i] = brentq(lambda r, fi=fi: float(self.force(r)) - fi, 0.0, hi, xtol=1e-15)
-        return out if np.ndim(force) else out[0]
-
 
 @functools.lru_cache(maxsize=32)
 def fit_contact(e_star: float, radius: float, f_lo: float, f_hi: float) -> ContactFit:

@@ -542,7 +542,7 @@ def _elastic_solref(
     sroot: ET.Element,
     tool_xml: str,
     folder: Path,
-    fit: ContactFit | None,
+    fit: ContactFit,
     values: dict[str, float],
     path: Path,
 ) -> None:
@@ -555,7 +555,6 @@ def _elastic_solref(
     Also writes the numerics the layout reads: ``elastic_contact`` (kappa, then solimp)
     and ``elastic_spring`` (k_s, c).
     """
-    assert fit is not None
     model = _compile(sroot, tool_xml, folder)
     data = mujoco.MjData(model)
     slide = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "tissue_slide")
