@@ -110,10 +110,11 @@
     <!-- Fixed views; the tool's own "side" camera follows the base (soft_tool.xml). -->
     <camera name="overview" pos="0 -2.2 0.35" xyaxes="1 0 0 0 0 1" fovy="45"/>
     <camera name="oblique" pos="0.9 -1.0 0.8" xyaxes="0.74 0.67 0 -0.3 0.33 0.9" fovy="40"/>
-    <!-- The tissue block slides along the tool axis; its press actuator supplies f(t). Its
-         lateral position is prescribed to follow the tool base (tissue_track, set every
-         physics step), so the force acts along the tool axis wherever the base goes, as
-         in the paper model: contact is lost by the tool's motion, never by the scene's size.
+    <!-- The tissue block slides along the tool axis; its press actuator supplies f(t). It
+         rides a frictionless lateral rail (tissue_track) that its frictionless contact never
+         pushes, and the generator widens its contact face on the axial rung (README), so the
+         force acts along the tool axis wherever the base goes, as in the paper model:
+         contact is lost by the tool's motion, never by the scene's size.
          Its height is set by the generator so that the face touches the straight tool's tip. -->
     <body name="tissue" pos="0 0 0.508">
       <joint name="tissue_track" type="slide" axis="1 0 0" limited="false"/>

@@ -79,8 +79,8 @@ class ChainBatch(ChainRows):
     def set_clock(self, sel: slice | np.ndarray, t: np.ndarray) -> None:  # noqa: D102
         self.time[sel] = t
 
-    def _mj_step(self, bid: np.ndarray | None) -> None:
-        self.batch.step(bid, 1, 0)
+    def _rollout(self, bid: np.ndarray | None, control: np.ndarray, spec: int) -> None:
+        self.batch.rollout(control.shape[1], control, spec, record=(), ids=bid)
 
     def _mj_forward(self, bid: np.ndarray | None) -> None:
         self.batch.forward(bid)  # (it checks the state as OneChain's mj_checkPos/Vel)

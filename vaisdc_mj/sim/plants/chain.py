@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from dataclasses import dataclass
 
 import mujoco
+import mujoco.rollout
 import numba
 import numpy as np
 from scipy.optimize import brentq
@@ -39,6 +41,20 @@ __all__ = [
     "curvature",
     "CURVATURE_STATIONS",
 ]
+
+
+# The inputs a period lays out per physics step (rollout resets the others to defaults).
+_INPUTS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+_FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_POOLS = threading.local()
+
+
+def _rollout_pool() -> mujoco.rollout.Rollout:
+    # One calling-thread rollout per Python thread (nthread 0 starts no pool).
+    pool = getattr(_POOLS, "pool", None)
+    if pool is None:
+        pool = _POOLS.pool = mujoco.rollout.Rollout(nthread=0)
+    return pool
 
 
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
@@ -351,8 +367,10 @@ class ChainRows:
         """Set the clocks of rows ``sel`` to ``t`` (s)."""
         raise NotImplementedError
 
-    def _mj_step(self, bid: np.ndarray | None) -> None:
-        raise NotImplementedError  # one physics step of rows bid (None: all)
+    def _rollout(self, bid: np.ndarray | None, control: np.ndarray, spec: int) -> None:
+        # Rows bid (None: all) advanced control.shape[1] physics steps in one call, the
+        # inputs in spec (_INPUTS) set from control before each.
+        raise NotImplementedError
 
     def _mj_forward(self, bid: np.ndarray | None) -> None:
         raise NotImplementedError  # the end-of-period state checks and forward
@@ -360,10 +378,10 @@ class ChainRows:
     def advance(self, ids: np.ndarray | None, forces: ForceBatch, n: int) -> np.ndarray:
         """``n`` physics steps of rows ``ids`` (sorted, unique; None: all), ``f`` per step.
 
-        Before each step: the force ``f(i h)`` (the press control, or the ideal force at
-        the tip: ``forces`` holds every row's profile, row ``i`` for simulation ``i``), the
-        tissue's lateral track following the base (a prescribed motion; a world-fixed
-        block has none). After the last: the track again, the clock set to ``i h``, and
+        One physics call per period: the force ``f(i h)`` of every step (the press
+        control, or the ideal force at the tip: ``forces`` holds every row's profile, row
+        ``i`` for simulation ``i``) is laid out as the rows' per-step inputs and MuJoCo's
+        rollout sets them before each step. After the last: the clock set to ``i h``, and
         ``mj_forward``, so that sensors (the touch force) and contacts are those of the
         new state.
 
@@ -377,30 +395,21 @@ class ChainRows:
         t = (i0[:, None] + np.arange(n + 1)) * h
         # (the elastic rung's anchor moves between the steps' advances: it needs the next)
         f = forces(ids, t if lay.elastic is not None else t[:, :n])
-        qpos, qvel, mj_step = self.qpos, self.qvel, self._mj_step
+        # Every step's inputs, MuJoCo's mjSTATE_CTRL then mjSTATE_XFRC_APPLIED per row.
+        k, nu = ids.size, self.ctrl.shape[-1]
+        held = np.concatenate([self.ctrl[sel].reshape(k, -1), self.xfrc[sel].reshape(k, -1)], 1)
+        control = np.repeat(held[:, None, :], n, axis=1)
+        if lay.ideal:  # the force at the tip body, along -z
+            control[:, :, nu + 6 * lay.tip + 2] = -f
+        elif lay.elastic is not None:  # the anchor's spring and damper, in newtons
+            moved = forces.displacement(ids, t) if forces.moving else None
+            control[:, :, lay.press] = lay.elastic.press(f, h, moved) / -lay.press_gear
+        else:  # a negative gear pushes towards the base
+            control[:, :, lay.press] = -f / lay.press_gear
+        if n > 0:
+            self._rollout(bid, control, _INPUTS)
         if lay.ideal:
-            push, xfrc, tip = (-f).T.copy(), self.xfrc, lay.tip
-            for j in range(n):
-                xfrc[sel, tip, 2] = push[j]
-                mj_step(bid)
-            xfrc[sel, tip, 2] = 0.0  # applied per step, never left behind
-        else:
-            if lay.elastic is not None:  # the anchor's spring and damper, in newtons
-                moved = forces.displacement(ids, t) if forces.moving else None
-                press = (lay.elastic.press(f, h, moved) / -lay.press_gear).T.copy()
-            else:  # a negative gear pushes towards the base
-                press = (-f / lay.press_gear).T.copy()
-            ctrl, p, tracked = self.ctrl, lay.press, lay.track_q >= 0
-            tq, sq, tv, sv = lay.track_q, lay.slider_q, lay.track_v, lay.slider_v
-            for j in range(n):
-                ctrl[sel, p] = press[j]
-                if tracked:
-                    qpos[sel, tq] = qpos[sel, sq]
-                    qvel[sel, tv] = qvel[sel, sv]
-                mj_step(bid)
-            if tracked:
-                qpos[sel, tq] = qpos[sel, sq]
-                qvel[sel, tv] = qvel[sel, sv]
+            self.xfrc[sel, lay.tip, 2] = 0.0  # applied per step, never left behind
         self.set_clock(sel, t[:, n])  # on the grid again: MuJoCo's sum of h drifts
         self._mj_forward(bid)
         return t[:, n]
@@ -413,6 +422,9 @@ class OneChain(ChainRows):
         self.m, self.d, self.layout, self.n = m, d, layout, 1
         self.timestep = float(m.opt.timestep)
         self.qpos, self.qvel, self.ctrl, self.xfrc = d.qpos, d.qvel, d.ctrl, d.xfrc_applied
+        self._start = np.empty((1, mujoco.mj_stateSize(m, _FULLPHYSICS)))
+        self._warm = np.empty((1, m.nv))
+        self._states: dict[int, np.ndarray] = {}  # rollout's per-step record, by length
 
     def clock(self, sel: slice | np.ndarray) -> np.ndarray:  # noqa: D102
         return np.array([self.d.time])
@@ -420,8 +432,26 @@ class OneChain(ChainRows):
     def set_clock(self, sel: slice | np.ndarray, t: np.ndarray) -> None:  # noqa: D102
         self.d.time = float(t[0])
 
-    def _mj_step(self, bid: np.ndarray | None) -> None:
-        mujoco.mj_step(self.m, self.d)
+    def _rollout(self, bid: np.ndarray | None, control: np.ndarray, spec: int) -> None:
+        m, d, n = self.m, self.d, control.shape[1]
+        mujoco.mj_getState(m, d, self._start[0], _FULLPHYSICS)
+        self._warm[0] = d.qacc_warmstart  # (rollout starts the solver from zeros otherwise)
+        out = self._states.get(n)
+        if out is None:
+            out = self._states[n] = np.empty((1, n, self._start.shape[1]))
+        warned = d.warning.number.copy()  # rollout clears the counters; the plant keeps them
+        _rollout_pool().rollout(
+            [m],
+            [d],
+            self._start,
+            np.ascontiguousarray(control),
+            control_spec=spec,
+            skip_checks=True,
+            nstep=n,
+            initial_warmstart=self._warm,
+            state=out,
+        )
+        d.warning.number[:] += warned
 
     def _mj_forward(self, bid: np.ndarray | None) -> None:
         # Checked as mj_step and mujoco.batch's forward check a state (a huge or non-finite
@@ -557,8 +587,8 @@ def set_design_state(
     x0, th0, xd0, thd0 = (float(v) for v in z0)
     d.qpos[lay.slider_q] = x0
     d.qvel[lay.slider_v] = xd0
-    if lay.track_q >= 0:
-        d.qpos[lay.track_q], d.qvel[lay.track_v] = x0, xd0
+    if lay.track_q >= 0:  # the block on its frictionless rail, at rest under the base
+        d.qpos[lay.track_q], d.qvel[lay.track_v] = x0, 0.0
     w = lay.shape()
     d.qpos[lay.hinge_q] = 0.0
     if th0 != 0.0:

@@ -84,6 +84,12 @@ _TISSUE_ALIASES = TISSUE_ALIASES
 #: 1e-6 s/kg): a normal damping of 1e-3 N s/m, nothing beside the tissue's series damper.
 ELASTIC_FRICTION_RATE = 250.0
 #: The settings only the elastic rung reads.
+#: The axial rung's contact face, half its width (m): wider than any run's base travel, so
+#: that the force acts along the tool axis wherever the base goes (the paper's tissue).
+#: The block rides a frictionless rail that nothing pushes sideways, so it stays put; the
+#: face it shows keeps the scene's size, and this wide one, in geom group 3, is not drawn.
+AXIAL_FACE_HALF_WIDTH = 1.0e4
+
 ELASTIC_FIELDS = ("tissue_young", "tissue_poisson", "tissue_radius", "tissue_relaxation_time")
 _MAX_SEGMENTS = MAX_SEGMENTS
 
@@ -968,12 +974,33 @@ def _tissue_block_finish(
     ctx.values.update(tissue_stiffness=K, tissue_damping=B, tissue_friction=mu)
 
 
+def _wide_face(body: ET.Element, geom: ET.Element, path: Path) -> None:
+    """The axial block's face as wide as `AXIAL_FACE_HALF_WIDTH`; the drawn block as it was.
+
+    The contact geom (and the touch site) widen and leave the drawn groups; a copy of
+    the scene's geom, colliding with nothing, carries the block's look and mass.
+    """
+    shown = copy.deepcopy(geom)
+    shown.set("name", "tissue_block")
+    shown.set("contype", "0")
+    shown.set("conaffinity", "0")
+    body.insert(list(body).index(geom) + 1, shown)
+    size = geom.get("size", "0 0 0").split()
+    geom.set("size", " ".join([_fmt(AXIAL_FACE_HALF_WIDTH), *size[1:]]))
+    geom.set("mass", "0")
+    geom.set("group", "3")
+    site = _find(body, "site", "tissue_face", path)
+    pad = float(site.get("size", "0").split()[0]) - float(size[0])  # the site's margin
+    site.set("size", " ".join([_fmt(AXIAL_FACE_HALF_WIDTH + pad), *site.get("size").split()[1:]]))
+
+
 def _axial_rung(ctx: RungContext) -> RungFinish:
-    """The paper's block: it follows the base sideways; its compliance is its contact's."""
+    """The paper's block: a face along the axis wherever the base goes; its contact's K, B."""
     K = _num(ctx.sn, "tissue_stiffness", ctx.scene_path)
     B = _num(ctx.sn, "tissue_damping", ctx.scene_path)
     mu = _rung_friction(ctx, "tissue_friction")
     tissue_body, tg = _tissue_block(ctx)
+    _wide_face(tissue_body, tg, ctx.scene_path)
     d_imp = _tissue_impedance(ctx.sroot, ctx.scene_path)
     _tissue_block_finish(ctx, tissue_body, tg, mu)
     values = ctx.values

@@ -48,8 +48,9 @@ def state_indices(
 ) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
     """The ``qpos`` and ``qvel`` indices of the chain's state and the state's names.
 
-    Every joint's position and velocity but the tissue track's (the axial rung's lateral
-    track is prescribed by the base, not a state; a world-fixed block has none).
+    Every joint's position and velocity but the tissue track's (the axial rung's block
+    rides a frictionless lateral rail that nothing pushes, so its lateral coordinate stays
+    where the reset put it and is no state of the tool; a world-fixed block has none).
     """
     tracked = lay.track_q >= 0
     qi = np.array([i for i in range(m.nq) if not (tracked and i == lay.track_q)])
@@ -246,11 +247,8 @@ class MujocoPlant(Plant):
         snap = self.snapshot()
         nv, nx = m.nv, 2 * m.nv + m.na
         keep = np.concatenate([self._qi, nv + self._vi])
-        lift = np.zeros((nx, keep.size))  # the reduced state into MuJoCo's, the track following
+        lift = np.zeros((nx, keep.size))  # the reduced state into MuJoCo's (the rail's: none)
         lift[keep, np.arange(keep.size)] = 1.0
-        if lay.track_q >= 0:
-            lift[lay.track_q] = lift[lay.slider_q]
-            lift[nv + lay.track_v] = lift[nv + lay.slider_v]
         h = self.timestep
         t = (round(float(d.time) / h) + np.arange(self._substeps)) * h
         f = self._scenario.force.values(np.append(t, t[-1] + h))
@@ -260,11 +258,6 @@ class MujocoPlant(Plant):
         d.ctrl[lay.motor] = u / lay.gear
         for j in range(self._substeps):
             set_tissue_force(lay, d, float(f[j]), float(f[j + 1]), h, moved[j : j + 2])
-            if lay.track_q >= 0:
-                d.qpos[lay.track_q], d.qvel[lay.track_v] = (
-                    d.qpos[lay.slider_q],
-                    d.qvel[lay.slider_v],
-                )
             mujoco.mjd_transitionFD(m, d, eps, False, A_step, B_step, None, None)
             Aj = A_step[keep] @ lift
             A, B = Aj @ A, Aj @ B + B_step[keep, lay.motor] / lay.gear

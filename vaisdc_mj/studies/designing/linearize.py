@@ -121,8 +121,6 @@ def linearize_plant(
     def load(x: np.ndarray, u: float) -> None:
         d.qpos[:], d.qvel[:] = q0, v0
         d.qpos[qi], d.qvel[vi] = x[:n], x[n:]
-        if lay.track_q >= 0:
-            d.qpos[lay.track_q], d.qvel[lay.track_v] = d.qpos[lay.slider_q], d.qvel[lay.slider_v]
         d.act[:] = 0.0
         d.ctrl[lay.motor] = u / lay.gear
         d.time = 0.0
