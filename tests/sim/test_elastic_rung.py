@@ -245,21 +245,13 @@ def test_the_held_base_buckles_as_the_spring_held_column(k, tmp_path):
     assert onset == pytest.approx(_chain_buckling(p, k, _contact_arm(p, k)), rel=0.01)
 
 
-def test_no_energy_gain_in_free_vibration_without_damping():
+def test_no_energy_gain_in_free_vibration_without_damping(undamped, energy_gains):
     # Every damper off (the hinges', the tissue's series damper, the pad's), no friction,
     # the tissue anchored for 1 N, the tool released bent: the mechanical energy (kinetic
     # plus the joints' springs plus the contact's, less the press's work) never grows by
     # more than 0.5% of what the vibration carries.
-    p = _plant(
-        segments=5,
-        damping_ratio=0.0,
-        tissue_relaxation_time=0.0,
-        tissue_friction=0.0,
-        integrator="RK4",
-        timestep=0.0005,
-    )
+    p = undamped("elastic", tissue_relaxation_time=0.0)
     m, d, lay = p.model, p.data, p.layout
-    m.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
     f = 1.0
     _at_rest(p, f, 0.02)
     push = float(lay.elastic.k_s * lay.elastic.anchor(f))  # the press's constant force
@@ -275,24 +267,13 @@ def test_no_energy_gain_in_free_vibration_without_damping():
         ]
     )
 
-    def energy() -> float:
-        mujoco.mj_energyPos(m, d)
-        mujoco.mj_energyVel(m, d)
+    def tissue_energy() -> float:
         face = float(d.geom_xpos[lay.tissue_geom, 2]) - lay.tissue_half[1]
         pen = max(0.0, float(d.geom_xpos[lay.tip_geom, 2]) + lay.tip_radius - face)
-        return (
-            float(d.energy[0] + d.energy[1])
-            + float(np.interp(pen, r, work))
-            + push * float(d.qpos[lay.tissue_q])
-        )
+        return float(np.interp(pen, r, work)) + push * float(d.qpos[lay.tissue_q])
 
-    e0 = energy()
-    scale = float(d.energy[0])
-    gains = []
-    for _ in range(int(2.0 / m.opt.timestep)):
-        set_tissue_force(lay, d, f, f, m.opt.timestep)
-        mujoco.mj_step(m, d)
-        gains.append(energy() - e0)
+    h = m.opt.timestep
+    gains, scale = energy_gains(p, tissue_energy, lambda: set_tissue_force(lay, d, f, f, h))
     assert max(gains) < 5e-3 * scale
 
 

@@ -1,6 +1,6 @@
 """Tissue rungs against contact mechanics and beam theory.
 
-``axial`` is the paper's block (it follows the base sideways); ``fixed`` stays where the
+``axial`` is the paper's block (a frictionless face along the axis wherever the base goes); ``fixed`` stays where the
 world puts it, and the tip slides on its face with Coulomb friction or sticks. The
 checks here compute what they compare with another way: the slip load mu f (Coulomb),
 the free-tip and pinned-tip Euler loads of the clamped column (beam theory), and the
@@ -23,7 +23,7 @@ FREE_TIP = math.pi**2 * EI / (4 * L**2)  # clamped base, free tip: 2.467 N
 PINNED_TIP = 2.046 * math.pi**2 * EI / L**2  # clamped base, pinned tip: 20.19 N
 
 
-def _plant(tissue: str, **kw) -> MujocoPlant:
+def _plant(tissue: str, **kw) -> MujocoPlant:  # (module helpers need it outside a test)
     return MujocoPlant(ChainSettings(tissue=tissue, **kw))
 
 
@@ -114,29 +114,17 @@ def test_a_tip_held_by_friction_buckles_near_the_pinned_limit():
 
 
 @pytest.mark.parametrize("tissue", ["axial", "fixed"])
-def test_no_energy_gain_in_free_vibration_without_damping(tissue):
+def test_no_energy_gain_in_free_vibration_without_damping(tissue, undamped, energy_gains):
     # Every damper off (hinges, tissue), no friction, the tissue preloaded by a constant
     # force below buckling, the tool released bent: the mechanical energy (kinetic plus
     # the hinges' springs plus the tissue's, less the press's work) never grows.
-    # Undamped, the chain needs an explicit integrator at a step below its fastest mode's.
-    p = _plant(
-        tissue,
-        segments=5,
-        damping_ratio=0.0,
-        tissue_damping=0.0,
-        tissue_friction=0.0,
-        integrator="RK4",
-        timestep=0.0005,
-    )
+    p = undamped(tissue, tissue_damping=0.0)
     m, d, lay = p.model, p.data, p.layout
-    m.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
     f = 1.0
     mujoco.mj_resetData(m, d)
     set_design_state(lay, m, d, (0.0, 0.05, 0.0, 0.0), f)
 
-    def energy() -> float:
-        mujoco.mj_energyPos(m, d)
-        mujoco.mj_energyVel(m, d)
+    def tissue_energy() -> float:
         # The press pushes the tissue body with f along -z: its potential is f z.
         z = float(d.qpos[lay.tissue_q])
         tissue = 0.0
@@ -155,15 +143,9 @@ def test_no_energy_gain_in_free_vibration_without_damping(tissue):
                 - (float(d.geom_xpos[lay.tissue_geom, 2]) - lay.tissue_half[1]),
             )
             tissue = 0.5 * lay.tissue_stiffness * pen**2
-        return float(d.energy[0] + d.energy[1]) + tissue + f * z
+        return tissue + f * z
 
-    e0 = energy()
-    scale = float(d.energy[0])  # the bent tool's spring energy: what the vibration carries
-    gains = []
-    for _ in range(int(2.0 / m.opt.timestep)):
-        set_tissue_force(lay, d, f)
-        mujoco.mj_step(m, d)
-        gains.append(energy() - e0)
+    gains, scale = energy_gains(p, tissue_energy, lambda: set_tissue_force(lay, d, f))
     # No gain beyond 0.5% of the vibration's energy on the axial rung (measured 0.001%),
     # 2% on the fixed one: 1.6%, the same at RK4 0.25 ms and implicitfast 0.2 ms, so the
     # stiff face contact's (solimp's impedance varies with penetration: not a conservative

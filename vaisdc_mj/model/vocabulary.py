@@ -15,12 +15,13 @@ __all__ = [
     "DESIGN_KINDS",
 ]
 
-#: Tissue rungs: ``axial`` (the paper's: the block follows the base sideways, so the force
-#: stays along the tool axis), ``fixed`` (the block stays where the world puts it; the tip
-#: slides on its face with Coulomb friction or sticks) and ``ideal`` (no tissue body: ``f``
-#: applied at the tip along the undeflected axis). ``elastic``: an anchored tissue the tip
-#: indents (Sneddon's sphere, Mindlin's lateral stiffness), driven by displacement, so the
-#: force the tool feels depends on where its tip is. ``contact`` is the old name of ``axial``.
+#: Tissue rungs: ``axial`` (the paper's: a frictionless face as wide as any run, so the
+#: force stays along the tool axis wherever the base goes), ``fixed`` (the block stays
+#: where the world puts it; the tip slides on its face with Coulomb friction or sticks)
+#: and ``ideal`` (no tissue body: ``f`` applied at the tip along the undeflected axis).
+#: ``elastic``: an anchored tissue the tip indents (Sneddon's sphere, Mindlin's lateral
+#: stiffness), driven by displacement, so the force the tool feels depends on where its
+#: tip is. ``contact`` is the old name of ``axial``.
 TISSUE_MODES = ("axial", "fixed", "elastic", "ideal")
 TISSUE_ALIASES = {"contact": "axial"}
 #: Base hinge conditions: ``clamped`` (the default: the beam's root, ``2 EI / h``) or

@@ -170,9 +170,9 @@ def gap_table(
             progress(f"gap table {name}")
     return "\n".join(parts) + (
         "\n(A variant names its base when free and its tissue when not axial; axial: the "
-        "paper's block, which follows the base; fixed: a world-fixed block whose friction "
-        "holds the tip; elastic: an anchored tissue the tip indents, driven by "
-        "displacement, so a bent tool feels less than f.)\n\n"
+        "paper's block, a frictionless face along the axis wherever the base goes; fixed: a "
+        "world-fixed block whose friction holds the tip; elastic: an anchored tissue the tip "
+        "indents, driven by displacement, so a bent tool feels less than f.)\n\n"
         "The clairvoyant bound on the plant (the least J any input sequence reaches for the "
         "known force, and each row's J split into the design model's part, not knowing the "
         "future and the plant's) costs minutes per variant and is left out here: "

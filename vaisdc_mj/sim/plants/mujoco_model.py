@@ -123,7 +123,7 @@ class ChainSettings:
     Attributes:
         segments: Number of hinge segments N (1 to 50).
         tissue: The tissue rung, one of ``TISSUE_MODES``: ``"axial"`` (the default: the
-            block presses the tip and follows the base sideways), ``"fixed"`` (the block
+            block presses the tip along the axis wherever the base goes), ``"fixed"`` (the block
             stays put, the tip slides on it with friction or sticks) or ``"ideal"`` (``f``
             applied at the tip along the undeflected axis, no tissue body). ``"contact"``
             is read as ``"axial"``.
