@@ -198,7 +198,7 @@ STUDY_FLOORS = (
     ("runs", ("vaisdc_mj.studies.runs",)),
     ("vae", ("vaisdc_mj.studies.vae",)),
     ("analyses", ("vaisdc_mj.studies.analyses",)),
-    ("report", ("vaisdc_mj.studies.report",)),
+    ("report", ("vaisdc_mj.studies.report", "vaisdc_mj.studies.docgen")),
 )
 
 

@@ -209,8 +209,11 @@ def bench_eval(
         )
         >= EVAL_TARGETS["batch_over_single_rate_min"],
         "identical": all(r["identical_to_single"] for r in results.values()) and suite["identical"],
-        # The LQR's: the physics-bound case (an MPC step costs more than the physics).
-        "batch_over_floor_max": ratios["lqr_batch_over_physics_floor"]
+        # In every round, not only the median: the LQR's (the physics-bound case) and the
+        # MPC's (whose QPs, one per episode, may cost more than the physics).
+        "batch_over_floor_max": max(results["lqr"]["round_batch_over_floor"])
+        <= EVAL_TARGETS["batch_over_floor_max"],
+        "mpc_batch_over_floor_max": max(results["mpc"]["round_batch_over_floor"])
         <= EVAL_TARGETS["batch_over_floor_max"],
         "suite_3x200_episodes_max_s": suite["batched_wall_s"] * 600 / (3 * suite_episodes)
         <= EVAL_TARGETS["suite_3x200_episodes_max_s"],

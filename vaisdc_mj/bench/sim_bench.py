@@ -21,6 +21,28 @@ from vaisdc_mj.sim.simulation import simulate
 #: faster than real time at N = 10; 200x is the stretch goal over any physics preset.
 SIM_TARGETS = {"rtf_mpc_contact_n10_min": 200.0, "rtf_default_physics_n10_min": 10.0}
 
+#: The closed loop's physics rate may fall at most this far below its own run's physics
+#: replayed in one call, per row and controller (issue 38's goal: one physics call per
+#: control period).
+OVER_BARE_GOAL = 1.2
+
+
+def _over_replay(rows: dict[str, Any]) -> dict[str, Any]:
+    # Each row's closed loops against their own runs replayed, the worst of them, the goal.
+    ratios = {
+        f"{key}/{name}": loop["over_replay"]
+        for key, r in rows.items()
+        for name, loop in r["closed_loop"].items()
+    }
+    worst = max(ratios, key=ratios.get)
+    return {
+        "goal_max": OVER_BARE_GOAL,
+        "best": min(ratios.values()),
+        "worst": ratios[worst],
+        "worst_row": worst,
+        "met": ratios[worst] <= OVER_BARE_GOAL,
+    }
+
 
 #: The elastic rung's physics may cost at most this many times the fixed rung's per step.
 ELASTIC_COST_GOAL = 1.5
@@ -39,6 +61,53 @@ def _elastic_over_fixed(rows: dict[str, Any]) -> dict[str, Any] | None:
         "ratios": ratios,
         "goal_max": ELASTIC_COST_GOAL,
         "met": all(r <= ELASTIC_COST_GOAL for r in ratios.values()),
+    }
+
+
+def _closed_loop(plant: Any, name: str, sc: Any, repeats: int, bare: list[float]) -> dict:
+    """One controller's closed loop on ``plant``: its rate against the same physics alone.
+
+    Each repeat runs the loop keeping its per-step inputs, then replays them from the same
+    start in one rollout call (`chain.rollout_inputs`): the physics of that very run with
+    no Python between the steps, the floor a closed loop's rate is held to.
+    """
+    from vaisdc_mj.sim.plants.chain import rollout_inputs
+
+    m, d = plant.model, plant.data
+    walls, ctrl_share, replays, same = [], [], [], True
+    for _ in range(repeats):
+        ctrl = make_controller(name, plant.design_model, sc.dt)
+        inputs = plant.keep_inputs()
+        t0 = time.perf_counter()
+        tr = simulate(plant, ctrl, sc)
+        wall = time.perf_counter() - t0
+        plant.keep_inputs(False)
+        end = d.qpos.copy()
+        walls.append(wall)
+        ctrl_share.append(float(np.sum(tr.step_time)) / wall)
+        plant.reset(sc)
+        start = plant.snapshot()
+        steps = np.concatenate([c[0] for c in inputs])
+        t0 = time.perf_counter()
+        rollout_inputs(m, d, start, steps)
+        replays.append(steps.shape[0] / (time.perf_counter() - t0))
+        same = same and bool(np.array_equal(d.qpos, end))
+    w = float(np.median(walls))
+    steps_per_s = sc.n_steps * round(sc.dt / m.opt.timestep) / w
+    replay = float(np.median(replays))
+    return {
+        "wall_s": w,
+        "real_time_factor": sc.duration / w,
+        "physics_steps_per_s": steps_per_s,
+        # The closed loop's physics rate against bare mj_step in the same run (another
+        # state: the reset's) and against its own run's physics replayed in one call.
+        "over_bare_mj_step": float(np.median(bare)) / steps_per_s,
+        "replay_steps_per_s": replay,
+        "over_replay": replay / steps_per_s,
+        "replay_identical": same,
+        "controller_share": float(np.median(ctrl_share)),
+        "completed": tr.completed,
+        "termination": tr.termination,
     }
 
 
@@ -78,28 +147,7 @@ def bench_sim(
             t0 = time.perf_counter()
             mujoco.mj_step(m, d, nstep=n_steps)
             bare.append(n_steps / (time.perf_counter() - t0))
-        loops = {}
-        for name in ("lqr", "mpc"):
-            walls, ctrl_share = [], []
-            for _ in range(repeats):
-                ctrl = make_controller(name, plant.design_model, sc.dt)
-                t0 = time.perf_counter()
-                tr = simulate(plant, ctrl, sc)
-                wall = time.perf_counter() - t0
-                walls.append(wall)
-                ctrl_share.append(float(np.sum(tr.step_time)) / wall)
-            w = float(np.median(walls))
-            steps_per_s = sc.n_steps * round(sc.dt / m.opt.timestep) / w
-            loops[name] = {
-                "wall_s": w,
-                "real_time_factor": sc.duration / w,
-                "physics_steps_per_s": steps_per_s,
-                # The closed loop's physics rate against bare mj_step in the same run.
-                "over_bare_mj_step": float(np.median(bare)) / steps_per_s,
-                "controller_share": float(np.median(ctrl_share)),
-                "completed": tr.completed,
-                "termination": tr.termination,
-            }
+        loops = {name: _closed_loop(plant, name, sc, repeats, bare) for name in ("lqr", "mpc")}
         rows[key] = {
             "segments": N,
             "tissue": plant.settings.tissue,
@@ -130,6 +178,7 @@ def bench_sim(
         "scenario": "linear",
         "tissue": "axial (each row names its rung)",
         "elastic_over_fixed": elastic,
+        "closed_loop_over_replay": _over_replay(rows),
         "results": rows,
         "targets": SIM_TARGETS,
         "judged_on": {"rtf_mpc_contact_n10_min": best, "rtf_default_physics_n10_min": "N10"},

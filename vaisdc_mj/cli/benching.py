@@ -41,27 +41,31 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
     )
     d.add_argument("--report", type=path_arg, default=None, help="a main job's output to take in")
     d.add_argument(
-        "--bench-sim", type=path_arg, default=None, help="a `bench sim` JSON file to take in"
+        "--bench",
+        type=path_arg,
+        action="append",
+        default=[],
+        help="a bench's JSON record to take in (sim, eval); repeat for several",
     )
     d.add_argument("--check", action="store_true", help="write nothing; exit 1 if a block is stale")
     return {"bench": _cmd_bench, "docs": _cmd_docs}
 
 
 def _cmd_docs(args: argparse.Namespace) -> int:
-    from vaisdc_mj.media.docgen import collect, regenerate, stale_blocks
+    from vaisdc_mj.studies.docgen import collect, regenerate, stale_blocks
 
     docs = Path(args.docs)
     if not docs.is_dir():
         raise ConfigError(f"--docs {str(docs)!r} is not a folder")
     data = Path(args.data) if args.data is not None else docs / "data"
     if args.check:
-        if args.report is not None or args.bench_sim is not None:
-            raise ConfigError("--check takes no --report or --bench-sim (it writes nothing)")
+        if args.report is not None or args.bench:
+            raise ConfigError("--check takes no --report or --bench (it writes nothing)")
         stale = stale_blocks(docs, data)
         for name in stale:
             say(f"stale: {name}")
         return 1 if stale else 0
-    for path in collect(data, report=args.report, bench_sim=args.bench_sim):
+    for path in collect(data, report=args.report, benches=tuple(args.bench)):
         say(f"took in {path}")
     for name in regenerate(docs, data):
         say(f"regenerated {name}")

@@ -91,7 +91,7 @@ class ChainBatch(ChainRows):
         MuJoCo's error first, then a warning raised in the call, then a non-finite state.
         """
         out = {}
-        for i in ids.tolist():
+        for i in ids[self.batch.status[ids] != 0].tolist():  # (error() only where one is)
             err = self.batch.error(i)
             if err:
                 out[i] = err

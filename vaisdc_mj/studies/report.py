@@ -213,7 +213,7 @@ def randomized_table(
 
     Long: three designs evaluated on the same randomised episodes, and their table.
     """
-    from vaisdc_mj.sim.stats import iqm_text, probability_of_improvement
+    from vaisdc_mj.sim.stats import probability_of_improvement
     from vaisdc_mj.studies.runs.evaluate import evaluate
 
     kwargs = {"segments": 10, "randomize": REPORT_RANDOMIZE}
@@ -234,40 +234,51 @@ def randomized_table(
             task_kwargs=kwargs,
             design=model,
         )
-    spec = ", ".join(f"{k} {d[0]} [{d[1]:g}, {d[2]:g}]" for k, d in REPORT_RANDOMIZE.items())
-    lines = [
-        f"`soft_tool/runout_force`, N = 10, clamped base, axial tissue, {episodes} episodes "
-        f"(seed {s}); drawn per episode: {spec}.",
-        "",
-        "| LQR | return IQM [95% CI] | IAE IQM [95% CI] | IAE median | IAE worst | ended early |",
-        "|---|---|---|---|---|---|",
-    ]
-    names = {"robust": f"robust (min-max over {', '.join(robust.labels)})" if robust else ""}
-    for label, r in rows.items():
-        worst = max(e["metrics"]["iae"] for e in r["per_episode"])
-        lines.append(
-            f"| {names.get(label, label)} | {iqm_text(r['return'], '.1f')} | "
-            f"{iqm_text(r['iae'])} | {r['iae']['median']:.3g} | {worst:.3g} | "
-            f"{r['ended_early']} of {episodes} |"
-        )
     record: dict[str, Any] = {
         "task": "soft_tool/runout_force",
         "task_kwargs": kwargs,
         "episodes": episodes,
         "seed": s,
+        "robust_members": list(robust.labels) if robust else None,
         "designs": rows,
     }
     ret = {k: [e["return"] for e in r["per_episode"]] for k, r in rows.items()}
-    pairs = [
-        (a, b)
-        for a, b in (("redesigned", "paper-designed"), ("robust", "redesigned"))
-        if a in ret and b in ret
+    for a, b in (("redesigned", "paper-designed"), ("robust", "redesigned")):
+        if a in ret and b in ret:
+            poi = probability_of_improvement(ret[a], ret[b], seed=s)
+            record.setdefault("probability_of_improvement", {})[f"{a} > {b}"] = poi
+    return randomized_markdown(record), record
+
+
+def randomized_markdown(record: dict[str, Any]) -> str:
+    """The randomised task's table from its record (`randomized_table`; the docs' block)."""
+    from vaisdc_mj.sim.stats import iqm_text
+
+    episodes, rows = record["episodes"], record["designs"]
+    spec = ", ".join(
+        f"{k} {d[0]} [{d[1]:g}, {d[2]:g}]" for k, d in record["task_kwargs"]["randomize"].items()
+    )
+    lines = [
+        f"`{record['task']}`, N = {record['task_kwargs']['segments']}, clamped base, axial "
+        f"tissue, {episodes} episodes (seed {record['seed']}); drawn per episode: {spec}.",
+        "",
+        "| LQR | return IQM [95% CI] | IAE IQM [95% CI] | IAE median | IAE worst | ended early |",
+        "|---|---|---|---|---|---|",
     ]
-    if pairs:
+    members = record.get("robust_members")
+    names = {"robust": f"robust (min-max over {', '.join(members)})" if members else ""}
+    for label, r in rows.items():
+        worst = max(e["metrics"]["iae"] for e in r["per_episode"])
+        lines.append(
+            f"| {names.get(label) or label} | {iqm_text(r['return'], '.1f')} | "
+            f"{iqm_text(r['iae'])} | {r['iae']['median']:.3g} | {worst:.3g} | "
+            f"{r['ended_early']} of {episodes} |"
+        )
+    pois = record.get("probability_of_improvement") or {}
+    if pois:
         lines.append("")
-    for a, b in pairs:
-        poi = probability_of_improvement(ret[a], ret[b], seed=s)
-        record.setdefault("probability_of_improvement", {})[f"{a} > {b}"] = poi
+    for pair, poi in pois.items():
+        a, b = pair.split(" > ")
         c = poi["ci95"]
         lines.append(
             f"P({a} return > {b}) = {poi['value']:.3f}"
@@ -280,7 +291,7 @@ def randomized_table(
         "by collapse or lost contact, keeps the IAE up to its end; the return counts what "
         "it lost. Per-episode draws and metrics: `randomized.json`.)",
     ]
-    return "\n".join(lines) + "\n", record
+    return "\n".join(lines) + "\n"
 
 
 def render_clip(

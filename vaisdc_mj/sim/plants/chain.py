@@ -30,6 +30,7 @@ __all__ = [
     "set_tissue_force",
     "ChainRows",
     "OneChain",
+    "rollout_inputs",
     "on_grid",
     "in_contact",
     "contact_from_xpos",
@@ -43,10 +44,37 @@ __all__ = [
 ]
 
 
-# The inputs a period lays out per physics step (rollout resets the others to defaults).
-_INPUTS = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+# The inputs a period lays out per physics step: the controls, and the ideal tissue's force
+# at the tip (one MjData's rollout resets the inputs it is not given; none are used).
+_INPUTS = int(mujoco.mjtState.mjSTATE_CTRL)
+_INPUTS_IDEAL = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+_ALL_INPUTS = int(_INPUTS_IDEAL | mujoco.mjtState.mjSTATE_QFRC_APPLIED)
 _FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _POOLS = threading.local()
+
+
+def rollout_inputs(
+    m: mujoco.MjModel, d: mujoco.MjData, start: np.ndarray, inputs: np.ndarray
+) -> None:
+    """Step ``d`` from ``start`` (mjSTATE_FULLPHYSICS) through ``inputs`` in one call.
+
+    ``inputs`` (n, ninput) are per-step inputs as `ChainRows.inputs` keeps them (the
+    controls, then on the ideal tissue the applied forces); the solver starts from
+    ``d``'s warm start, as the run it replays did.
+    """
+    n = inputs.shape[0]
+    spec = _INPUTS if inputs.shape[1] == m.nu else _INPUTS_IDEAL
+    _rollout_pool().rollout(
+        [m],
+        [d],
+        np.ascontiguousarray(start, dtype=float).reshape(1, -1),
+        np.ascontiguousarray(inputs, dtype=float).reshape(1, n, -1),
+        control_spec=spec,
+        skip_checks=True,
+        nstep=n,
+        initial_warmstart=d.qacc_warmstart.copy().reshape(1, -1),
+        state=np.empty((1, n, start.size)),
+    )
 
 
 def _rollout_pool() -> mujoco.rollout.Rollout:
@@ -358,6 +386,9 @@ class ChainRows:
     qvel: np.ndarray
     ctrl: np.ndarray
     xfrc: np.ndarray
+    #: When a list, each period's per-step inputs are appended to it (``(rows, n, ninput)``
+    #: in the layout MuJoCo's rollout takes), so a run can be replayed in one call.
+    inputs: list[np.ndarray] | None = None
 
     def clock(self, sel: slice | np.ndarray) -> np.ndarray:
         """The clocks (s) of rows ``sel``."""
@@ -369,7 +400,7 @@ class ChainRows:
 
     def _rollout(self, bid: np.ndarray | None, control: np.ndarray, spec: int) -> None:
         # Rows bid (None: all) advanced control.shape[1] physics steps in one call, the
-        # inputs in spec (_INPUTS) set from control before each.
+        # inputs in spec (_INPUTS or _INPUTS_IDEAL) set from control before each.
         raise NotImplementedError
 
     def _mj_forward(self, bid: np.ndarray | None) -> None:
@@ -395,10 +426,13 @@ class ChainRows:
         t = (i0[:, None] + np.arange(n + 1)) * h
         # (the elastic rung's anchor moves between the steps' advances: it needs the next)
         f = forces(ids, t if lay.elastic is not None else t[:, :n])
-        # Every step's inputs, MuJoCo's mjSTATE_CTRL then mjSTATE_XFRC_APPLIED per row.
+        # Every step's inputs per row: mjSTATE_CTRL, and for the ideal tissue (a force at
+        # the tip body) mjSTATE_XFRC_APPLIED after it.
         k, nu = ids.size, self.ctrl.shape[-1]
-        held = np.concatenate([self.ctrl[sel].reshape(k, -1), self.xfrc[sel].reshape(k, -1)], 1)
-        control = np.repeat(held[:, None, :], n, axis=1)
+        held = [self.ctrl[sel].reshape(k, -1)]
+        if lay.ideal:
+            held.append(self.xfrc[sel].reshape(k, -1))
+        control = np.repeat(np.concatenate(held, 1)[:, None, :], n, axis=1)
         if lay.ideal:  # the force at the tip body, along -z
             control[:, :, nu + 6 * lay.tip + 2] = -f
         elif lay.elastic is not None:  # the anchor's spring and damper, in newtons
@@ -406,8 +440,10 @@ class ChainRows:
             control[:, :, lay.press] = lay.elastic.press(f, h, moved) / -lay.press_gear
         else:  # a negative gear pushes towards the base
             control[:, :, lay.press] = -f / lay.press_gear
+        if self.inputs is not None:
+            self.inputs.append(control)
         if n > 0:
-            self._rollout(bid, control, _INPUTS)
+            self._rollout(bid, control, _INPUTS_IDEAL if lay.ideal else _INPUTS)
         if lay.ideal:
             self.xfrc[sel, lay.tip, 2] = 0.0  # applied per step, never left behind
         self.set_clock(sel, t[:, n])  # on the grid again: MuJoCo's sum of h drifts
@@ -434,6 +470,14 @@ class OneChain(ChainRows):
 
     def _rollout(self, bid: np.ndarray | None, control: np.ndarray, spec: int) -> None:
         m, d, n = self.m, self.d, control.shape[1]
+        # MuJoCo's rollout resets the inputs it is not given: the applied forces a caller
+        # set are held over the period as given (as a batch leaves them).
+        held = [d.qfrc_applied.reshape(1, 1, -1)]
+        if spec == _INPUTS:
+            held.append(d.xfrc_applied.reshape(1, 1, -1))
+        ctrl, rest = control[:, :, : m.nu], control[:, :, m.nu :]
+        held = [np.broadcast_to(a, (1, n, a.shape[2])) for a in held]
+        control = np.concatenate([ctrl, held[0], rest if spec != _INPUTS else held[1]], axis=2)
         mujoco.mj_getState(m, d, self._start[0], _FULLPHYSICS)
         self._warm[0] = d.qacc_warmstart  # (rollout starts the solver from zeros otherwise)
         out = self._states.get(n)
@@ -445,7 +489,7 @@ class OneChain(ChainRows):
             [d],
             self._start,
             np.ascontiguousarray(control),
-            control_spec=spec,
+            control_spec=_ALL_INPUTS,
             skip_checks=True,
             nstep=n,
             initial_warmstart=self._warm,

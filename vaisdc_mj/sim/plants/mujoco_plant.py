@@ -213,6 +213,16 @@ class MujocoPlant(Plant):
         f1 = float(sc.force(t1))
         return self._observe(t1, f1, f1)
 
+    def keep_inputs(self, keep: bool = True) -> list[np.ndarray] | None:
+        """From now on keep (or, ``keep=False``, stop keeping) each period's physics inputs.
+
+        Returns the list they go to: each entry is one period's ``(1, substeps,
+        ninput)`` (``chain.rollout_inputs`` replays them in one call; ``bench sim`` times
+        the same run's physics that way).
+        """
+        self._rows.inputs = [] if keep else None
+        return self._rows.inputs
+
     # --- What an optimiser on the plant itself needs (`vaisdc_mj.studies.designing.bound`) ---
 
     def snapshot(self) -> np.ndarray:

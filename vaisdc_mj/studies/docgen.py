@@ -1,0 +1,370 @@
+"""Docs that regenerate: marked blocks of the docs rebuilt from the results' JSON.
+
+A block in a Markdown file reads::
+
+    <!-- gen: NAME FILE -->
+    ... (written by `regenerate`) ...
+    <!-- /gen -->
+
+``NAME`` is a renderer of `BLOCKS`, ``FILE`` a JSON file under the data folder
+(``docs/data``: what `collect` copied there from a main job's or a bench's output,
+with the provenance that stamps the block). `regenerate` rewrites every block;
+`stale_blocks` names those whose text differs from what their JSON gives (the docs
+test holds it empty).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from vaisdc_mj.model.errors import ConfigError
+
+__all__ = ["BLOCKS", "collect", "regenerate", "stale_blocks", "render_block"]
+
+_BLOCK = re.compile(
+    r"(?P<open><!-- gen: (?P<name>[a-z0-9-]+) (?P<src>[A-Za-z0-9_.-]+) -->)\n"
+    r"(?P<body>.*?)\n?(?P<close><!-- /gen -->)",
+    re.S,
+)
+
+
+def _stamp(data: dict[str, Any], command: str) -> str:
+    code = data.get("code") or {}
+    commit = str(code.get("commit") or "unknown")[:7] + (" (dirty)" if code.get("dirty") else "")
+    mujoco = (data.get("versions") or {}).get("mujoco", "?")
+    return f"(`{command}`, commit {commit}, MuJoCo {mujoco}; regenerate: `make docs`.)"
+
+
+def _replayed(lq: dict[str, Any], mp: dict[str, Any]) -> str:
+    # The replay's rate and the loop over it, "n/a" for a record from before the replay.
+    if "replay_steps_per_s" not in lq:
+        return "n/a | n/a"
+    return (
+        f"{lq['replay_steps_per_s']:,.0f} / {mp['replay_steps_per_s']:,.0f} | "
+        f"{lq['over_replay']:.2f}x / {mp['over_replay']:.2f}x"
+    )
+
+
+def _bench_sim_notes(data: dict[str, Any]) -> list[str]:
+    # The bench sim table's targets, its closed loops against their replays, the elastic rung.
+    met, tg = data.get("met", {}), data.get("targets", {})
+    best = max(
+        (
+            r["closed_loop"]["mpc"]["real_time_factor"]
+            for r in data["results"].values()
+            if r["segments"] == 10 and r["tissue"] == "axial"
+        ),
+        default=None,
+    )
+    words = {True: "met", False: "not met", None: "not judged"}
+    rows = [
+        "",
+        f"Targets: the default physics' closed loop at least "
+        f"{tg.get('rtf_default_physics_n10_min', 10):g}x faster than real time at N = 10 (the "
+        f"slower of LQR and MPC): {data.get('rtf_default_physics_n10') or 0:.1f}x, "
+        f"**{words[met.get('rtf_default_physics_n10_min')]}**; MPC at "
+        f"{tg.get('rtf_mpc_contact_n10_min', 200):g}x over any preset at N = 10: "
+        f"{best or 0:.1f}x, **{words[met.get('rtf_mpc_contact_n10_min')]}**.",
+    ]
+    ob = data.get("closed_loop_over_replay")
+    if ob:
+        same = all(
+            loop.get("replay_identical", False)
+            for r in data["results"].values()
+            for loop in r["closed_loop"].values()
+        )
+        rows += [
+            "",
+            "The closed loop against its own run's physics replayed in one rollout call (the "
+            "same per-step inputs from the same start; every replay ends in the loop's state "
+            f"bit for bit: **{'yes' if same else 'no'}**): {ob['best']:.2f}x to "
+            f"{ob['worst']:.2f}x ({ob['worst_row']}); goal at most {ob['goal_max']:g}x: "
+            f"**{'met' if ob['met'] else 'not met'}**.",
+        ]
+    el = data.get("elastic_over_fixed")
+    if el:
+        r = el["ratios"]
+        rows += [
+            "",
+            f"The elastic rung's physics against the fixed rung's (fixed's steps/s over "
+            f"elastic's): bare {r['bare_mj_step']:.2f}, LQR {r['lqr']:.2f}, MPC {r['mpc']:.2f}; "
+            f"goal at most {el['goal_max']:g}: **{'met' if el['met'] else 'not met'}**.",
+        ]
+    return rows
+
+
+def _bench_sim(data: dict[str, Any]) -> str:
+    # The closed loop against bare physics per chain and rung, from one `bench sim` run.
+    head = (
+        "chain",
+        "rung",
+        "integrator, step",
+        "bare `mj_step`/s",
+        "closed loop LQR / MPC, physics steps/s",
+        "over bare, LQR / MPC",
+        "its run's physics in one call, steps/s, LQR / MPC",
+        "over it, LQR / MPC",
+        "real-time factor, LQR / MPC",
+        "completed",
+    )
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key in sorted(data["results"], key=lambda k: (data["results"][k]["segments"], k)):
+        r = data["results"][key]
+        lq, mp = r["closed_loop"]["lqr"], r["closed_loop"]["mpc"]
+        integ = r["integrator"].removeprefix("mjINT_").lower()
+        rows.append(
+            f"| N = {r['segments']} ({key}) | {r['tissue']} | "
+            f"{integ}, {1e3 * r['timestep']:g} ms | "
+            f"{r['bare_mj_step_per_s']:,.0f} | {lq['physics_steps_per_s']:,.0f} / "
+            f"{mp['physics_steps_per_s']:,.0f} | {lq['over_bare_mj_step']:.2f}x / "
+            f"{mp['over_bare_mj_step']:.2f}x | {_replayed(lq, mp)} | "
+            f"{lq['real_time_factor']:.1f}x / "
+            f"{mp['real_time_factor']:.1f}x | "
+            f"{'yes' if lq['completed'] and mp['completed'] else 'no'} |"
+        )
+    rows += _bench_sim_notes(data)
+    return "\n".join(rows + ["", _stamp(data, "vaisdc-mj bench sim")])
+
+
+def _gap_rungs(data: dict[str, Any]) -> str:
+    # The main job's closure per rung at N = 10 (runout), clamped base.
+    rows = [
+        "| controller | rung | design | IAE | gap closed | contact | felt - f rms (N) | stable |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in data["rows"]:
+        v = r["variant"]
+        if v.get("base") != "clamped" or "error" in r:
+            continue
+        contact = (
+            "n/a"
+            if r["contact_kept"] is None
+            else ("kept" if r["contact_kept"] else f"{r['contact_fraction']:.0%}")
+        )
+        closed = "" if r["gap_closed"] is None else f"{r['gap_closed']:.1%}"
+        felt = r.get("felt_force_rms_error")
+        rows.append(
+            f"| {r['controller'].upper()} | {v['tissue']} | {r['design']} | "
+            f"{r['iae_mujoco']:.4g} | "
+            f"{closed} | {contact} | {'n/a' if felt is None else format(felt, '.3g')} | "
+            f"{'yes' if r['stable'] else 'no'} |"
+        )
+    ref = {r["iae_paper_plant"] for r in data["rows"] if "iae_paper_plant" in r}
+    note = f"Paper plant IAE {min(ref):.4g}. " if ref else ""
+    return "\n".join(rows + ["", note + _stamp(data, "vaisdc-mj report, gap stage")])
+
+
+#: The claims table's rows: each claim's label, in the paper's order.
+_CLAIM_LABELS = {
+    "convergence": "convergence time -50%",
+    "deformation_error": "deformation error (IAE) -75%",
+    "energy": "input energy <= 1/6",
+    "smoothness": "smoother input (TV ratio < 1)",
+}
+
+
+def _claims(data: dict[str, Any]) -> str:
+    # The paper's headline claims, MPC against each PID on both scenarios (the main job).
+    cols = [(sc, base) for sc in ("linear", "runout") for base in ("pid-literal", "pid")]
+    got = {(r["claim"], r["scenario"], r["baseline"]): r for r in data["claims"]}
+    rows = [
+        "| claim (paper) | linear, vs paper-literal PID | linear, vs fair PID | "
+        "runout, vs literal | runout, vs fair |",
+        "|---|---|---|---|---|",
+    ]
+    for cid, label in _CLAIM_LABELS.items():
+        cells = []
+        for sc, base in cols:
+            r = got[cid, sc, base]
+            v = r["measured"]
+            if v is None:
+                cells.append(f"n/a: {r['verdict']}")
+                continue
+            text = f"{-100 * v:+.1f}%" if r["kind"] == "reduction" else f"{v:.2g}"
+            cells.append(("<= " if r.get("bound") == "lower" else "") + f"{text}: {r['verdict']}")
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(rows + ["", _stamp(data, "vaisdc-mj report, claims stage")])
+
+
+def _bench_eval(data: dict[str, Any]) -> str:
+    # Batched evaluation against one at a time and against its physics floor, per controller.
+    res, tg, met = data["results"], data.get("targets", {}), data.get("met", {})
+    words = {True: "met", False: "not met", None: "not judged"}
+    rows = [
+        "| | one at a time | batched | batched over one at a time (rounds) | "
+        "batched over its physics floor (rounds) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, label in (("lqr", "LQR"), ("mpc", "MPC (DAQP)")):
+        r = res[name]
+        rounds = ", ".join(f"{x:.2f}" for x in r["round_ratios"])
+        floor = ", ".join(f"{x:.2f}" for x in r["round_batch_over_floor"])
+        rows.append(
+            f"| {label}, N = 10 chain, {r['episodes']} episodes | "
+            f"{r['single_episodes_per_s']:.2f} episodes/s | "
+            f"{r['batch_episodes_per_s']:.2f} episodes/s, {r['episodes']} in "
+            f"{r['batch_wall_s']:.0f} s | {data['ratios'][name + '_batch_over_single']:.2f}x "
+            f"({rounds}) | {data['ratios'][name + '_batch_over_physics_floor']:.2f}x ({floor}); "
+            f"floor {r['physics_floor_s']:.1f} s |"
+        )
+    su = res.get("suite")
+    if su:
+        rows.append(
+            f"| suite, {' + '.join(c.upper() for c in su['controllers'])}, "
+            f"{len(su['controllers'])} x {su['episodes_per_controller']} episodes, "
+            f"{su['workers']} workers | {su['one_at_a_time_episodes_per_s']:.2f} episodes/s | "
+            f"{su['batched_episodes_per_s']:.1f} episodes/s, "
+            f"{len(su['controllers']) * su['episodes_per_controller']} in "
+            f"{su['batched_wall_s']:.1f} s | "
+            f"{data['ratios']['suite_batched_over_one_at_a_time']:.2f}x | |"
+        )
+    same = all(res[n]["identical_to_single"] for n in ("lqr", "mpc"))
+    goal = tg.get("batch_over_floor_max", 1.2)
+    worst = {n: max(res[n]["round_batch_over_floor"]) for n in ("lqr", "mpc")}
+    rows += [
+        "",
+        "Targets: batched over one at a time at least "
+        f"{tg.get('batch_over_single_rate_min', 1.8):g}x: "
+        f"**{words[met.get('batch_over_single_rate_min')]}**; batched within {goal:g}x of "
+        f"its physics floor in every round: LQR's worst round {worst['lqr']:.2f}x, "
+        f"**{words[worst['lqr'] <= goal]}**, MPC's {worst['mpc']:.2f}x, "
+        f"**{words[worst['mpc'] <= goal]}**; 1000 episodes in "
+        f"{tg.get('eval_1000_episodes_max_s', 60):g} s: "
+        f"**{words[met.get('eval_1000_episodes_max_s')]}**; the suite's "
+        f"{tg.get('suite_3x200_episodes_max_s', 60):g} s: "
+        f"**{words[met.get('suite_3x200_episodes_max_s')]}**. Every batched episode equals "
+        f"its one-at-a-time run: **{'yes' if same else 'no'}**.",
+    ]
+    return "\n".join(rows + ["", _stamp(data, "vaisdc-mj bench eval")])
+
+
+def _randomized(data: dict[str, Any]) -> str:
+    # The main job's randomised task: the report's own table, from its record.
+    from vaisdc_mj.studies.report import randomized_markdown
+
+    return randomized_markdown(data).rstrip() + "\n\n" + _stamp(data, "vaisdc-mj report")
+
+
+def _transfer(data: dict[str, Any]) -> str:
+    # The main job's transfer matrix (runout): the study's own Markdown, from its record.
+    from vaisdc_mj.studies.analyses.transfer import transfer_markdown
+
+    return transfer_markdown(data).rstrip() + "\n\n" + _stamp(data, "vaisdc-mj report")
+
+
+#: The benches whose records feed blocks (`collect` takes these in).
+_BENCH_BLOCKS = {"sim": "bench-sim", "eval": "bench-eval"}
+
+#: Block renderers by name: each takes its JSON document and returns the block's Markdown.
+BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
+    "bench-sim": _bench_sim,
+    "bench-eval": _bench_eval,
+    "gap-rungs": _gap_rungs,
+    "claims": _claims,
+    "randomized": _randomized,
+    "transfer": _transfer,
+}
+
+
+def render_block(name: str, data_dir: Path, src: str) -> str:
+    """Block ``name``'s Markdown from ``data_dir / src``."""
+    if name not in BLOCKS:
+        raise ConfigError(f"doc block {name!r}; expected one of: {', '.join(BLOCKS)}")
+    path = Path(data_dir) / src
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"doc block {name!r}: {str(path)!r} does not exist") from None
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"doc block {name!r}: {str(path)!r} is not JSON: {e}") from None
+    return BLOCKS[name](data)
+
+
+def _each(docs: Path) -> list[Path]:
+    return sorted(p for p in Path(docs).glob("*.md"))
+
+
+def stale_blocks(docs: Path, data_dir: Path) -> list[str]:
+    """``file:name`` of every block whose text is not what its JSON gives."""
+    stale = []
+    for path in _each(docs):
+        for m in _BLOCK.finditer(path.read_text()):
+            want = render_block(m["name"], data_dir, m["src"])
+            if m["body"].strip() != want.strip():
+                stale.append(f"{path.name}:{m['name']}")
+    return stale
+
+
+def regenerate(docs: Path, data_dir: Path) -> list[str]:
+    """Rewrite every block of ``docs/*.md`` from its JSON; the blocks rewritten."""
+    done = []
+    for path in _each(docs):
+        text = path.read_text()
+        parts, at = [], 0
+        for m in _BLOCK.finditer(text):
+            body = render_block(m["name"], data_dir, m["src"])
+            parts += [text[at : m.start()], f"{m['open']}\n\n{body}\n\n{m['close']}"]
+            at = m.end()
+            done.append(f"{path.name}:{m['name']}")
+        new = "".join([*parts, text[at:]])
+        if new != text:
+            path.write_text(new)
+    return done
+
+
+#: What `collect` takes from a main job's output: the data file, its source in the output
+#: and the key it is kept under.
+REPORT_FILES: dict[str, tuple[str, str | None]] = {
+    "gap_runout.json": ("gap/runout/gap.json", "rows"),
+    "claims.json": ("claims/claims.json", "claims"),
+    "randomized.json": ("randomized.json", None),  # (None: the record itself)
+    "transfer_runout.json": ("gap/runout/transfer.json", None),
+}
+
+
+def collect(
+    data_dir: Path, *, report: Path | None = None, benches: tuple[Path, ...] = ()
+) -> list[Path]:
+    """Copy a main job's and the benches' JSON into ``data_dir`` (with their provenance).
+
+    A bench record goes to ``bench_WHAT.json`` (``WHAT`` its ``benchmark``); a main job's
+    files (`REPORT_FILES`) go under their names, stamped with the job's provenance.
+    """
+    data_dir = Path(data_dir)
+    docs: dict[Path, dict[str, Any]] = {}
+    for bench in benches:
+        try:
+            doc = json.loads(Path(bench).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            msg = " ".join(str(e).split())
+            raise ConfigError(f"--bench {str(bench)!r} is not readable JSON: {msg}") from None
+        what = doc.get("benchmark") if isinstance(doc, dict) else None
+        if what not in _BENCH_BLOCKS:
+            raise ConfigError(
+                f"{str(bench)!r} is not a bench record the docs use (its benchmark: {what!r}; "
+                f"expected one of: {', '.join(_BENCH_BLOCKS)})"
+            )
+        docs[data_dir / f"bench_{what}.json"] = doc
+    if report is not None:
+        report = Path(report)
+        prov = report / "provenance.json"
+        wanted = [prov, *(report / src for src, _ in REPORT_FILES.values())]
+        for p in wanted:
+            if not p.is_file():
+                raise ConfigError(f"{str(report)!r} is not a main job's output: no {p.name}")
+        stamp = json.loads(prov.read_text())
+        for name, (src, key) in REPORT_FILES.items():
+            data = json.loads((report / src).read_text())
+            if key is None:
+                doc = dict(data)
+            else:
+                doc = {key: data[key] if isinstance(data, dict) and key in data else data}
+            docs[data_dir / name] = {**doc, "code": stamp["code"], "versions": stamp["versions"]}
+    data_dir.mkdir(parents=True, exist_ok=True)  # (every input read before any write)
+    for path, doc in docs.items():
+        path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    return list(docs)
