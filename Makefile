@@ -108,15 +108,16 @@ bench: venv
 bench-sim: venv
 	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
 
-# The docs' marked figures from today's code: the main job and the sim and eval benches
-# (about 15 min), their JSON taken into docs/data, every block rewritten
+# The docs' marked figures from today's code: the main job and the mpc, sim and eval
+# benches (about 15 min), their JSON taken into docs/data, every block rewritten
 # (tests/studies/test_docgen.py holds them).
 docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj report --out results/report
+	$(VENV)/bin/vaisdc-mj bench mpc --out results/bench/mpc.json
 	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
 	$(VENV)/bin/vaisdc-mj bench eval --out results/bench/eval.json
-	$(VENV)/bin/vaisdc-mj docs --report results/report --bench results/bench/sim.json \
-		--bench results/bench/eval.json
+	$(VENV)/bin/vaisdc-mj docs --report results/report --bench results/bench/mpc.json \
+		--bench results/bench/sim.json --bench results/bench/eval.json
 
 bench-render: venv system-deps
 	$(VENV)/bin/vaisdc-mj bench render --out results/bench/render.json

@@ -54,3 +54,13 @@ def test_bench_sim_judges_its_target_on_completed_runs_only():
         for loop in r["closed_loop"].values():
             ratio = r["bare_mj_step_per_s"] / loop["physics_steps_per_s"]
             assert loop["over_bare_mj_step"] == ratio and ratio > 0
+    # ... and against its own run replayed in one call, which ends where the loop did.
+    ob = rec["closed_loop_over_replay"]
+    ratios = []
+    for key, r in rows.items():
+        for name, loop in r["closed_loop"].items():
+            assert loop["replay_identical"], (key, name)
+            assert loop["over_replay"] == loop["replay_steps_per_s"] / loop["physics_steps_per_s"]
+            ratios.append(loop["over_replay"])
+    assert ob["worst"] == max(ratios) and ob["best"] == min(ratios)
+    assert ob["met"] == (ob["worst"] <= ob["goal_max"])

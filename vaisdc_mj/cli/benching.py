@@ -45,7 +45,7 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         type=path_arg,
         action="append",
         default=[],
-        help="a bench's JSON record to take in (sim, eval); repeat for several",
+        help="a bench's JSON record to take in (mpc, sim, eval); repeat for several",
     )
     d.add_argument("--check", action="store_true", help="write nothing; exit 1 if a block is stale")
     return {"bench": _cmd_bench, "docs": _cmd_docs}

@@ -256,13 +256,76 @@ def _transfer(data: dict[str, Any]) -> str:
     return transfer_markdown(data).rstrip() + "\n\n" + _stamp(data, "vaisdc-mj report")
 
 
+#: The MPC bench's rows: its result key, the row's label, and whether it has iterations.
+_MPC_ROWS = (
+    (
+        "daqp_mpc",
+        "**DAQP** (active set), condensed QP, warm from the previous working set (**default**)",
+    ),
+    ("daqp_mpc_none", "DAQP, cold start every step"),
+    ("daqp_mpc_shifted", "DAQP, warm from the shifted previous plan"),
+    ("daqp_floor", "DAQP's bare solve (data written)"),
+    ("osqp_mpc", "OSQP (ADMM), condensed QP, warm from the previous solution"),
+    ("osqp_floor", "OSQP's bare solve, started at the solution"),
+    ("osqp_mpc_sparse", "OSQP, sparse QP (states as variables)"),
+    ("lqr", "LQR"),
+    ("mpc_measured", "MPC on the measured force (the observer's reference)"),
+    ("mpc_kf", "`mpc-kf`: the same MPC on the Kalman filter's estimate"),
+    ("scipy_mpc_finite_difference", "scipy baseline, finite-difference gradient"),
+    ("scipy_mpc_exact", "scipy baseline, exact gradient"),
+)
+
+
+def _us(v: float) -> str:
+    return f"{v / 1e3:.3g} ms" if v >= 1e3 else f"{v:.3g} us"
+
+
+def _bench_mpc(data: dict[str, Any]) -> str:
+    # One MPC step per solver and warm start, the observer's cost and the targets.
+    res, ra, met, tg = data["results"], data["ratios"], data["met"], data["targets"]
+    err = res.get("exact_error_n", {})
+    far = {"daqp_mpc": err.get("daqp_max"), "osqp_mpc": err.get("osqp_max")}
+    rows = [
+        "| | median | p99 | iterations | distance to the exact optimum (N) |",
+        "|---|---|---|---|---|",
+    ]
+    for key, label in _MPC_ROWS:
+        r = res[key]
+        it = r.get("iterations_median")
+        d = far.get(key)
+        rows.append(
+            f"| {label} | {_us(r['median_us'])} | {_us(r['p99_us'])} | "
+            f"{'' if it is None else format(it, 'g')} | {'' if d is None else format(d, '.2g')} |"
+        )
+    loop = res["closed_loop_10s_mpc_s"]["median_s"]
+    rows.append(f"| 10 s closed loop, MPC on the paper plant | {loop:.3g} s | | | |")
+    words = {True: "met", False: "not met"}
+    kf = ", ".join(f"{x:.2f}" for x in res["kf_over_mpc_rounds"])
+    rows += [
+        "",
+        f"Ratios in the same run: DAQP over OSQP {ra['daqp_over_osqp']:.2f} (p99 "
+        f"{ra['daqp_p99_over_osqp_p99']:.2f}; target at most {tg['daqp_over_osqp_max']:g}: "
+        f"**{words[met['daqp_over_osqp_max']]}**); scipy over OSQP {ra['scipy_fd_over_osqp']:.0f}x "
+        f"(finite differences) and {ra['scipy_exact_over_osqp']:.0f}x (exact gradient; target "
+        f"at least {tg['speedup_vs_scipy_min']:g}x: **{words[met['speedup_vs_scipy_min']]}** "
+        f"and **{words[met['speedup_vs_scipy_exact_gradient_min']]}**); the observer's cost, "
+        f"`mpc-kf` over `mpc` on the measured force, {ra['kf_over_mpc']:.2f} (rounds {kf}; "
+        f"target at most {tg['kf_over_mpc_max']:g}: **{words[met['kf_over_mpc_max']]}**); the "
+        f"DAQP plan's distance to the exact optimum within {tg['daqp_exact_error_max_n']:g} N: "
+        f"**{words[met['daqp_exact_error_max_n']]}**; the 10 s closed loop within "
+        f"{tg['closed_loop_10s_max_s']:g} s: **{words[met['closed_loop_10s_max_s']]}**.",
+    ]
+    return "\n".join(rows + ["", _stamp(data, "vaisdc-mj bench mpc")])
+
+
 #: The benches whose records feed blocks (`collect` takes these in).
-_BENCH_BLOCKS = {"sim": "bench-sim", "eval": "bench-eval"}
+_BENCH_BLOCKS = {"sim": "bench-sim", "eval": "bench-eval", "mpc": "bench-mpc"}
 
 #: Block renderers by name: each takes its JSON document and returns the block's Markdown.
 BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "bench-sim": _bench_sim,
     "bench-eval": _bench_eval,
+    "bench-mpc": _bench_mpc,
     "gap-rungs": _gap_rungs,
     "claims": _claims,
     "randomized": _randomized,

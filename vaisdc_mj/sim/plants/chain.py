@@ -460,7 +460,7 @@ class OneChain(ChainRows):
         self.qpos, self.qvel, self.ctrl, self.xfrc = d.qpos, d.qvel, d.ctrl, d.xfrc_applied
         self._start = np.empty((1, mujoco.mj_stateSize(m, _FULLPHYSICS)))
         self._warm = np.empty((1, m.nv))
-        self._states: dict[int, np.ndarray] = {}  # rollout's per-step record, by length
+        self._bufs: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def clock(self, sel: slice | np.ndarray) -> np.ndarray:  # noqa: D102
         return np.array([self.d.time])
@@ -470,25 +470,25 @@ class OneChain(ChainRows):
 
     def _rollout(self, bid: np.ndarray | None, control: np.ndarray, spec: int) -> None:
         m, d, n = self.m, self.d, control.shape[1]
+        bufs = self._bufs.get(n)
+        if bufs is None:  # (the period's inputs and rollout's per-step record, by length)
+            size = m.nu + m.nv + 6 * m.nbody
+            bufs = self._bufs[n] = (np.empty((1, n, size)), np.empty((1, n, self._start.size)))
+        inputs, out = bufs
         # MuJoCo's rollout resets the inputs it is not given: the applied forces a caller
         # set are held over the period as given (as a batch leaves them).
-        held = [d.qfrc_applied.reshape(1, 1, -1)]
-        if spec == _INPUTS:
-            held.append(d.xfrc_applied.reshape(1, 1, -1))
-        ctrl, rest = control[:, :, : m.nu], control[:, :, m.nu :]
-        held = [np.broadcast_to(a, (1, n, a.shape[2])) for a in held]
-        control = np.concatenate([ctrl, held[0], rest if spec != _INPUTS else held[1]], axis=2)
+        nu, nq = m.nu, m.nu + m.nv
+        inputs[0, :, :nu] = control[0, :, :nu]
+        inputs[0, :, nu:nq] = d.qfrc_applied
+        inputs[0, :, nq:] = control[0, :, nu:] if spec != _INPUTS else d.xfrc_applied.ravel()
         mujoco.mj_getState(m, d, self._start[0], _FULLPHYSICS)
         self._warm[0] = d.qacc_warmstart  # (rollout starts the solver from zeros otherwise)
-        out = self._states.get(n)
-        if out is None:
-            out = self._states[n] = np.empty((1, n, self._start.shape[1]))
         warned = d.warning.number.copy()  # rollout clears the counters; the plant keeps them
         _rollout_pool().rollout(
             [m],
             [d],
             self._start,
-            np.ascontiguousarray(control),
+            inputs,
             control_spec=_ALL_INPUTS,
             skip_checks=True,
             nstep=n,
