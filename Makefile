@@ -108,16 +108,24 @@ bench: venv
 bench-sim: venv
 	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
 
-# The docs' marked figures from today's code: the main job and the mpc, sim and eval
-# benches (about 15 min), their JSON taken into docs/data, every block rewritten
-# (tests/studies/test_docgen.py holds them).
+# The docs' marked figures from today's code: the main job, the gap over N on both
+# scenarios and the mpc, sim and eval benches (about 15 min), their JSON taken into
+# docs/data, every block rewritten (tests/studies/test_docgen.py holds them).
+GAP_N := --close --controllers lqr,mpc --segments 1,5,10,20 --base clamped --tissue axial
 docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj report --out results/report
+	rm -rf results/docs-gap  # (fresh: a gap study resumes by config)
+	$(VENV)/bin/vaisdc-mj gap $(GAP_N) --scenario runout --out results/docs-gap/runout
+	$(VENV)/bin/vaisdc-mj gap $(GAP_N) --scenario linear --out results/docs-gap/linear
 	$(VENV)/bin/vaisdc-mj bench mpc --out results/bench/mpc.json
 	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
 	$(VENV)/bin/vaisdc-mj bench eval --out results/bench/eval.json
-	$(VENV)/bin/vaisdc-mj docs --report results/report --bench results/bench/mpc.json \
-		--bench results/bench/sim.json --bench results/bench/eval.json
+	$(VENV)/bin/vaisdc-mj linearize --segments 10 --base clamped --forces 1,2,3,4 \
+		--out results/docs-gap/linearize
+	$(VENV)/bin/vaisdc-mj docs --report results/report --study results/docs-gap/runout \
+		--study results/docs-gap/linear --study results/docs-gap/linearize \
+		--bench results/bench/mpc.json --bench results/bench/sim.json \
+		--bench results/bench/eval.json
 
 bench-render: venv system-deps
 	$(VENV)/bin/vaisdc-mj bench render --out results/bench/render.json

@@ -87,7 +87,20 @@ def test_collect_takes_a_main_job_and_benches_in_and_refuses_others(tmp_path):
         collect(fresh, benches=(other,))
     with pytest.raises(ConfigError, match="not a main job's output"):
         collect(fresh, report=tmp_path)
+    gap = tmp_path / "gap"
+    gap.mkdir()
+    (gap / "gap.json").write_text("[]")
+    runs = [{"scenario": {"preset": "runout"}}, {"scenario": {"preset": "linear"}}]
+    prov = {"command": "gap", "code": {}, "versions": {}, "config": {"runs": runs}}
+    (gap / "provenance.json").write_text(json.dumps(prov))
+    with pytest.raises(ConfigError, match="one scenario preset is expected"):
+        collect(fresh, studies=(gap,))
     assert not fresh.exists()  # refused before anything is written
+    prov["config"]["runs"] = runs[:1]
+    (gap / "provenance.json").write_text(json.dumps(prov))
+    (out,) = collect(fresh, studies=(gap,))
+    assert out.name == "gap_segments_runout.json"
+    assert json.loads(out.read_text())["scenario"] == "runout"
 
 
 def test_the_docs_command_checks_without_writing(capsys):
@@ -96,4 +109,10 @@ def test_the_docs_command_checks_without_writing(capsys):
     assert main(["docs", "--check", "--docs", str(DOCS)]) == 0
     assert main(["docs", "--check", "--bench", "x.json"]) == 2
     err = capsys.readouterr().err
-    assert "--check takes no --report or --bench" in err and err.count("\n") == 1
+    assert "--check takes no --report, --bench or --study" in err and err.count("\n") == 1
+
+
+def test_a_study_the_docs_do_not_use_is_refused(tmp_path):
+    (tmp_path / "provenance.json").write_text(json.dumps({"command": "sweep"}))
+    with pytest.raises(ConfigError, match="the output of 'sweep'; expected one of: gap"):
+        collect(tmp_path / "data", studies=(tmp_path,))

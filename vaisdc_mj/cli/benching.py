@@ -47,6 +47,14 @@ def add_commands(sub: Any) -> dict[str, Callable[[argparse.Namespace], int]]:
         default=[],
         help="a bench's JSON record to take in (mpc, sim, eval); repeat for several",
     )
+    d.add_argument(
+        "--study",
+        type=path_arg,
+        action="append",
+        default=[],
+        help="a study's output folder to take in (gap --close over N, one scenario; "
+        "linearize); repeat for several",
+    )
     d.add_argument("--check", action="store_true", help="write nothing; exit 1 if a block is stale")
     return {"bench": _cmd_bench, "docs": _cmd_docs}
 
@@ -59,13 +67,14 @@ def _cmd_docs(args: argparse.Namespace) -> int:
         raise ConfigError(f"--docs {str(docs)!r} is not a folder")
     data = Path(args.data) if args.data is not None else docs / "data"
     if args.check:
-        if args.report is not None or args.bench:
-            raise ConfigError("--check takes no --report or --bench (it writes nothing)")
+        if args.report is not None or args.bench or args.study:
+            raise ConfigError("--check takes no --report, --bench or --study (it writes nothing)")
         stale = stale_blocks(docs, data)
         for name in stale:
             say(f"stale: {name}")
         return 1 if stale else 0
-    for path in collect(data, report=args.report, benches=tuple(args.bench)):
+    studies = tuple(args.study)
+    for path in collect(data, report=args.report, benches=tuple(args.bench), studies=studies):
         say(f"took in {path}")
     for name in regenerate(docs, data):
         say(f"regenerated {name}")

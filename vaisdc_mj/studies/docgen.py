@@ -256,6 +256,114 @@ def _transfer(data: dict[str, Any]) -> str:
     return transfer_markdown(data).rstrip() + "\n\n" + _stamp(data, "vaisdc-mj report")
 
 
+def _by_segments(data: dict[str, Any]) -> tuple[list[int], dict[tuple[str, str, int], dict]]:
+    # A `gap --close` run's clamped axial rows by (controller, design, N), and its Ns.
+    rows = {}
+    for r in data["rows"]:
+        v = r["variant"]
+        if "error" in r or v.get("base") != "clamped" or v.get("tissue") != "axial":
+            continue
+        rows[r["controller"], r["design"], int(v["segments"])] = r
+    return sorted({n for _, _, n in rows}), rows
+
+
+def _gap_segments(data: dict[str, Any]) -> str:
+    # The gap and its closure against N (clamped base, axial rung), one scenario.
+    ns, rows = _by_segments(data)
+    head = f"| {data['scenario']}, clamped base | " + " | ".join(
+        f"N = {n}" if i == 0 else str(n) for i, n in enumerate(ns)
+    )
+    out = [head + " |", "|---|" + "---|" * len(ns)]
+    for c in ("lqr", "mpc"):
+        if not any((c, "paper", n) in rows for n in ns):
+            continue
+        paper = [rows.get((c, "paper", n)) for n in ns]
+        red = [rows.get((c, "identified", n)) for n in ns]
+        out.append(
+            f"| {c.upper()}, paper-designed IAE | "
+            + " | ".join("" if r is None else f"{r['iae_mujoco']:.4g}" for r in paper)
+            + " |"
+        )
+        cells = []
+        for r in red:
+            if r is None:
+                cells.append("")
+                continue
+            closed = "" if r["gap_closed"] is None else f" ({r['gap_closed']:.1%})"
+            cells.append(f"{r['iae_mujoco']:.4g}{closed}" + ("" if r["stable"] else ", unstable"))
+        out.append(f"| {c.upper()}, redesigned IAE (gap closed) | " + " | ".join(cells) + " |")
+    ref = {r["iae_paper_plant"] for r in data["rows"] if "iae_paper_plant" in r}
+    note = f"Paper plant IAE {min(ref):.4g}. " if ref else ""
+    return "\n".join(out + ["", note + _stamp(data, _gap_command(data))])
+
+
+def _gap_oracle(data: dict[str, Any]) -> str:
+    # The redesigned LQR against the oracle per N, and the share of the gap left to it.
+    ns, rows = _by_segments(data)
+    head = f"| {data['scenario']}, clamped, axial | " + " | ".join(
+        f"N = {n}" if i == 0 else str(n) for i, n in enumerate(ns)
+    )
+    pair, left = [], []
+    for n in ns:
+        r = rows.get(("lqr", "identified", n))
+        o = (r or {}).get("oracle") or {}
+        if r is None or o.get("iae") is None:
+            pair.append("n/a")
+            left.append("n/a")
+            continue
+        pair.append(f"{r['iae_mujoco']:.4g} / {o['iae']:.4g}")
+        rem = r.get("remaining_against_oracle")
+        left.append("n/a" if rem is None else f"{rem:.1%}")
+    out = [
+        head + " |",
+        "|---|" + "---|" * len(ns),
+        "| redesigned LQR / oracle IAE | " + " | ".join(pair) + " |",
+        "| remaining against the oracle | " + " | ".join(left) + " |",
+    ]
+    return "\n".join(out + ["", _stamp(data, _gap_command(data))])
+
+
+def _poles(pairs: list[list[float]]) -> str:
+    # The two dominant poles: a complex pair, a +- pair, or two reals.
+    (a, ai), (b, bi) = pairs[:2]
+    if ai != 0.0 and abs(a - b) < 1e-12 and abs(ai + bi) < 1e-12:
+        return f"{a:.3g} +- {abs(ai):.3g}j"
+    if abs(a + b) < 1e-9 * max(abs(a), 1.0):
+        return f"+-{abs(a):.3g}"
+    return f"{a:+.3g}, {b:+.3g}"
+
+
+def _linearize(data: dict[str, Any]) -> str:
+    # Why the paper-designed controllers fail on the clamped chain: poles, gains, loops.
+    rows = [
+        "| f (N) | dominant poles, MuJoCo (1/s) | paper | d theta / d F, MuJoCo (rad/N) | "
+        "paper | paper LQR closed loop, spectral radius at the control period: MuJoCo / "
+        "paper |",
+        "|---|---|---|---|---|---|",
+    ]
+    for f in data["forces"]:
+        p, lq = f["paper"], f["closed_loop"]["lqr"]
+        rows.append(
+            f"| {f['force']:g} | {_poles(f['dominant_poles'])} | {_poles(p['dominant_poles'])} | "
+            f"{f['static_gain_theta_per_F']:+.3g} | {p['static_gain_theta_per_F']:+.3g} | "
+            f"{lq['mujoco_spectral_radius']:.4g} / {lq['paper_spectral_radius']:.4g} |"
+        )
+    pl = data["config"]["plant"]
+    forces = ",".join(f"{x:g}" for x in data["config"]["forces"])
+    command = (
+        f"vaisdc-mj linearize --segments {pl['segments']} --base {pl['base']} --forces {forces}"
+    )
+    note = f"Buckling onset (the base free): {data['buckling_onset']:.4g} N. "
+    return "\n".join(rows + ["", note + _stamp(data, command)])
+
+
+def _gap_command(data: dict[str, Any]) -> str:
+    return (
+        f"vaisdc-mj gap --close --scenario {data['scenario']} --controllers lqr,mpc "
+        "--segments 1,5,10,20 --base clamped --tissue axial"
+    )
+
+
 #: The MPC bench's rows: its result key, the row's label, and whether it has iterations.
 _MPC_ROWS = (
     (
@@ -330,6 +438,9 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "claims": _claims,
     "randomized": _randomized,
     "transfer": _transfer,
+    "gap-segments": _gap_segments,
+    "gap-oracle": _gap_oracle,
+    "linearize": _linearize,
 }
 
 
@@ -389,16 +500,73 @@ REPORT_FILES: dict[str, tuple[str, str | None]] = {
 }
 
 
+def _gap_study(folder: Path, stamp: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    # A `gap --close` output over N: its rows and its one scenario preset.
+    runs = (stamp.get("config") or {}).get("runs") or []
+    presets = {(r.get("scenario") or {}).get("preset") for r in runs}
+    if len(presets) != 1 or None in presets:
+        raise ConfigError(
+            f"--study {str(folder)!r}: a gap study of one scenario preset is expected, got "
+            f"{sorted(map(str, presets))}"
+        )
+    (preset,) = presets
+    rows = json.loads(_study_file(folder, "gap.json").read_text())
+    return f"gap_segments_{preset}.json", {"scenario": preset, "rows": rows}
+
+
+def _linearize_study(folder: Path, stamp: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    # A `linearize` output: poles, gains and closed loops per force.
+    doc = json.loads(_study_file(folder, "linearize.json").read_text())
+    segments = ((doc.get("config") or {}).get("plant") or {}).get("segments")
+    return f"linearize_N{segments}.json", doc
+
+
+def _study_file(folder: Path, name: str) -> Path:
+    path = Path(folder) / name
+    if not path.is_file():
+        raise ConfigError(f"--study {str(folder)!r}: no {name}")
+    return path
+
+
+#: The study commands whose outputs the docs take in (`collect`), by the command's name.
+STUDIES: dict[str, Callable[[Path, dict[str, Any]], tuple[str, dict[str, Any]]]] = {
+    "gap": _gap_study,
+    "linearize": _linearize_study,
+}
+
+
+def _study(folder: Path) -> tuple[str, dict[str, Any]]:
+    # A study's output folder: its data file's name and document, stamped.
+    stamp = json.loads(_study_file(folder, "provenance.json").read_text())
+    command = stamp.get("command")
+    if command not in STUDIES:
+        raise ConfigError(
+            f"--study {str(folder)!r} is the output of {command!r}; expected one of: "
+            f"{', '.join(STUDIES)}"
+        )
+    name, doc = STUDIES[command](Path(folder), stamp)
+    return name, {**doc, "code": stamp["code"], "versions": stamp["versions"]}
+
+
 def collect(
-    data_dir: Path, *, report: Path | None = None, benches: tuple[Path, ...] = ()
+    data_dir: Path,
+    *,
+    report: Path | None = None,
+    benches: tuple[Path, ...] = (),
+    studies: tuple[Path, ...] = (),
 ) -> list[Path]:
-    """Copy a main job's and the benches' JSON into ``data_dir`` (with their provenance).
+    """Copy a main job's, the benches' and studies' JSON into ``data_dir``.
 
     A bench record goes to ``bench_WHAT.json`` (``WHAT`` its ``benchmark``); a main job's
-    files (`REPORT_FILES`) go under their names, stamped with the job's provenance.
+    files (`REPORT_FILES`) go under their names, stamped with the job's provenance; a
+    study's output (`STUDIES`: a ``gap --close`` over N goes to
+    ``gap_segments_SCENARIO.json``, a ``linearize`` to ``linearize_NSEGMENTS.json``).
     """
     data_dir = Path(data_dir)
     docs: dict[Path, dict[str, Any]] = {}
+    for folder in studies:
+        name, doc = _study(folder)
+        docs[data_dir / name] = doc
     for bench in benches:
         try:
             doc = json.loads(Path(bench).read_text())
