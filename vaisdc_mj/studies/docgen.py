@@ -26,7 +26,7 @@ from vaisdc_mj.model.errors import ConfigError
 __all__ = ["BLOCKS", "collect", "regenerate", "stale_blocks", "render_block"]
 
 _BLOCK = re.compile(
-    r"(?P<open><!-- gen: (?P<name>[a-z0-9-]+) (?P<src>[A-Za-z0-9_.-]+) -->)\n"
+    r"(?P<open><!-- gen: (?P<name>[a-z0-9-]+) (?P<src>[A-Za-z0-9_.+-]+) -->)\n"
     r"(?P<body>.*?)\n?(?P<close><!-- /gen -->)",
     re.S,
 )
@@ -267,6 +267,45 @@ def _by_segments(data: dict[str, Any]) -> tuple[list[int], dict[tuple[str, str, 
     return sorted({n for _, _, n in rows}), rows
 
 
+def _gap_others(data: dict[str, Any]) -> str:
+    # The main job's other variants (not clamped axial): the redesigned LQR against the
+    # oracle, with the model's share of what is left against the paper plant; its two
+    # sources are the runout's and the ramp's gap files (``gap_runout.json+gap_linear.json``).
+    rows = {sc: data["parts"][f"gap_{sc}.json"]["rows"] for sc in ("runout", "linear")}
+    variants: dict[str, dict[str, dict]] = {}
+    for sc, rs in rows.items():
+        for r in rs:
+            v = r["variant"]
+            if "error" in r or r["controller"] != "lqr" or r["design"] != "identified":
+                continue
+            if v.get("base") == "clamped" and v.get("tissue") == "axial":
+                continue
+            name = f"{v['base']} base, {v['tissue']} rung"
+            variants.setdefault(name, {})[sc] = r
+    out = [
+        "| redesigned LQR: IAE / oracle IAE (the model's share of what is left) | runout | "
+        "linear |",
+        "|---|---|---|",
+    ]
+    for name, per in variants.items():
+        cells = []
+        for sc in ("runout", "linear"):
+            r = per.get(sc)
+            o = (r or {}).get("oracle") or {}
+            if r is None or o.get("iae") is None:
+                cells.append("n/a")
+                continue
+            pair = f"{r['iae_mujoco']:.4g} / {o['iae']:.4g}"
+            if o.get("contact_kept") is False:
+                cells.append(f"{pair} (no split: the oracle loses contact)")
+                continue
+            left = r["iae_mujoco"] - r["iae_paper_plant"]
+            share = (r["iae_mujoco"] - o["iae"]) / left if left else None
+            cells.append(pair + ("" if share is None else f" ({share:+.0%})"))
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(out + ["", _stamp(data, "vaisdc-mj report, gap stage")])
+
+
 def _gap_segments(data: dict[str, Any]) -> str:
     # The gap and its closure against N (clamped base, axial rung), one scenario.
     ns, rows = _by_segments(data)
@@ -435,6 +474,7 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "bench-eval": _bench_eval,
     "bench-mpc": _bench_mpc,
     "gap-rungs": _gap_rungs,
+    "gap-others": _gap_others,
     "claims": _claims,
     "randomized": _randomized,
     "transfer": _transfer,
@@ -444,18 +484,30 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
 }
 
 
-def render_block(name: str, data_dir: Path, src: str) -> str:
-    """Block ``name``'s Markdown from ``data_dir / src``."""
-    if name not in BLOCKS:
-        raise ConfigError(f"doc block {name!r}; expected one of: {', '.join(BLOCKS)}")
-    path = Path(data_dir) / src
+def _load(name: str, path: Path) -> dict[str, Any]:
     try:
-        data = json.loads(path.read_text())
+        return json.loads(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"doc block {name!r}: {str(path)!r} does not exist") from None
     except json.JSONDecodeError as e:
         raise ConfigError(f"doc block {name!r}: {str(path)!r} is not JSON: {e}") from None
-    return BLOCKS[name](data)
+
+
+def render_block(name: str, data_dir: Path, src: str) -> str:
+    """Block ``name``'s Markdown from ``data_dir / src``.
+
+    ``src`` may join several files with ``+``: the renderer then gets them as
+    ``parts`` (by file name), stamped with the first one's provenance.
+    """
+    if name not in BLOCKS:
+        raise ConfigError(f"doc block {name!r}; expected one of: {', '.join(BLOCKS)}")
+    files = src.split("+")
+    docs = {f: _load(name, Path(data_dir) / f) for f in files}
+    if len(files) == 1:
+        return BLOCKS[name](docs[files[0]])
+    first = docs[files[0]]
+    stamp = {"code": first.get("code"), "versions": first.get("versions")}
+    return BLOCKS[name]({"parts": docs, **stamp})
 
 
 def _each(docs: Path) -> list[Path]:
@@ -495,6 +547,7 @@ def regenerate(docs: Path, data_dir: Path) -> list[str]:
 REPORT_FILES: dict[str, tuple[str, str | None]] = {
     "gap_runout.json": ("gap/runout/gap.json", "rows"),
     "claims.json": ("claims/claims.json", "claims"),
+    "gap_linear.json": ("gap/linear/gap.json", "rows"),
     "randomized.json": ("randomized.json", None),  # (None: the record itself)
     "transfer_runout.json": ("gap/runout/transfer.json", None),
 }
