@@ -108,9 +108,11 @@ bench: venv
 bench-sim: venv
 	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
 
-# The docs' marked figures from today's code: the main job, the gap over N on both
-# scenarios and the mpc, sim and eval benches (about 15 min), their JSON taken into
-# docs/data, every block rewritten (tests/studies/test_docgen.py holds them).
+# The docs' marked figures from today's code: the main job, the studies behind the
+# findings' other tables (the gap over N on both scenarios, the transfer over five
+# plants, the linearisation, the model orders; about 2 min) and the mpc, sim and eval
+# benches (about 15 min in all), their JSON taken into docs/data, every block rewritten
+# (tests/studies/test_docgen.py holds them).
 GAP_N := --close --controllers lqr,mpc --segments 1,5,10,20 --base clamped --tissue axial
 docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj report --out results/report
@@ -120,10 +122,15 @@ docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj bench mpc --out results/bench/mpc.json
 	$(VENV)/bin/vaisdc-mj bench sim --out results/bench/sim.json
 	$(VENV)/bin/vaisdc-mj bench eval --out results/bench/eval.json
+	$(VENV)/bin/vaisdc-mj gap --close --transfer --controllers lqr --segments 10 \
+		--base clamped,free --tissue axial,fixed --out results/docs-gap/transfer
 	$(VENV)/bin/vaisdc-mj linearize --segments 10 --base clamped --forces 1,2,3,4 \
 		--out results/docs-gap/linearize
-	$(VENV)/bin/vaisdc-mj docs --report results/report --study results/docs-gap/runout \
-		--study results/docs-gap/linear --study results/docs-gap/linearize \
+	$(VENV)/bin/vaisdc-mj identify --segments 10 --order auto --out results/docs-gap/id-axial
+	$(VENV)/bin/vaisdc-mj identify --segments 10 --tissue fixed --order auto \
+		--out results/docs-gap/id-fixed
+	$(VENV)/bin/vaisdc-mj docs --report results/report \
+		$(foreach s,runout linear transfer linearize id-axial id-fixed,--study results/docs-gap/$(s)) \
 		--bench results/bench/mpc.json --bench results/bench/sim.json \
 		--bench results/bench/eval.json
 

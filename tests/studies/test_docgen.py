@@ -90,7 +90,11 @@ def test_collect_takes_a_main_job_and_benches_in_and_refuses_others(tmp_path):
     gap = tmp_path / "gap"
     gap.mkdir()
     (gap / "gap.json").write_text("[]")
-    runs = [{"scenario": {"preset": "runout"}}, {"scenario": {"preset": "linear"}}]
+    plant = {"segments": 10, "base": "clamped", "tissue": "axial"}
+    runs = [
+        {"scenario": {"preset": p}, "controller": "lqr", "plant": plant}
+        for p in ("runout", "linear")
+    ]
     prov = {"command": "gap", "code": {}, "versions": {}, "config": {"runs": runs}}
     (gap / "provenance.json").write_text(json.dumps(prov))
     with pytest.raises(ConfigError, match="one scenario preset is expected"):
@@ -100,7 +104,12 @@ def test_collect_takes_a_main_job_and_benches_in_and_refuses_others(tmp_path):
     (gap / "provenance.json").write_text(json.dumps(prov))
     (out,) = collect(fresh, studies=(gap,))
     assert out.name == "gap_segments_runout.json"
-    assert json.loads(out.read_text())["scenario"] == "runout"
+    doc = json.loads(out.read_text())
+    assert doc["scenario"] == "runout"
+    assert doc["command"] == (
+        "vaisdc-mj gap --close --scenario runout --controllers lqr --segments 10 "
+        "--base clamped --tissue axial"
+    )
 
 
 def test_the_docs_command_checks_without_writing(capsys):

@@ -253,7 +253,8 @@ def _transfer(data: dict[str, Any]) -> str:
     # The main job's transfer matrix (runout): the study's own Markdown, from its record.
     from vaisdc_mj.studies.analyses.transfer import transfer_markdown
 
-    return transfer_markdown(data).rstrip() + "\n\n" + _stamp(data, "vaisdc-mj report")
+    command = data.get("command", "vaisdc-mj report")  # (a gap study's, or the main job's)
+    return transfer_markdown(data).rstrip() + "\n\n" + _stamp(data, command)
 
 
 def _by_segments(data: dict[str, Any]) -> tuple[list[int], dict[tuple[str, str, int], dict]]:
@@ -396,11 +397,36 @@ def _linearize(data: dict[str, Any]) -> str:
     return "\n".join(rows + ["", note + _stamp(data, command)])
 
 
+def _orders(data: dict[str, Any]) -> str:
+    # identify's order search per rung: the worst holdout residual and the unsteerable
+    # unstable modes, order by order (sources: one order file per rung, joined by '+').
+    parts = sorted(data["parts"].values(), key=lambda d: d["tissue"] != "axial")
+    head, rule = "| order |", "|---|"
+    for d in parts:
+        head += f" {d['tissue']} rung | {d['tissue']}: unstable modes no input reaches |"
+        rule += "---|---|"
+    out = [head, rule]
+    for order in parts[0]["orders"]:
+        kind = (
+            "structured"
+            if order == 4
+            else f"{(order + 1) // 3} lag" + ("s" if (order + 1) // 3 > 1 else "")
+        )
+        cells = []
+        for d in parts:
+            worst = d["worst"].get(str(order))
+            at = d["unsteerable_at"].get(str(order)) or []
+            chosen = " (chosen)" if d["chosen"] == order else ""
+            cells.append("n/a" if worst is None else f"{worst:.3g}{chosen}")
+            cells.append(", ".join(f"{f:g}" for f in at) + " N" if at else "-")
+        out.append(f"| {order} ({kind}) | " + " | ".join(cells) + " |")
+    segs = parts[0]["plant"].get("segments")
+    command = f"vaisdc-mj identify --segments {segs} [--tissue fixed] --order auto"
+    return "\n".join(out + ["", _stamp(parts[0], command)])
+
+
 def _gap_command(data: dict[str, Any]) -> str:
-    return (
-        f"vaisdc-mj gap --close --scenario {data['scenario']} --controllers lqr,mpc "
-        "--segments 1,5,10,20 --base clamped --tissue axial"
-    )
+    return data["command"]
 
 
 #: The MPC bench's rows: its result key, the row's label, and whether it has iterations.
@@ -481,6 +507,7 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "gap-segments": _gap_segments,
     "gap-oracle": _gap_oracle,
     "linearize": _linearize,
+    "orders": _orders,
 }
 
 
@@ -553,9 +580,10 @@ REPORT_FILES: dict[str, tuple[str, str | None]] = {
 }
 
 
-def _gap_study(folder: Path, stamp: dict[str, Any]) -> tuple[str, dict[str, Any]]:
-    # A `gap --close` output over N: its rows and its one scenario preset.
-    runs = (stamp.get("config") or {}).get("runs") or []
+def _gap_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    # A `gap --close` output of one scenario preset: its rows by N, or its transfer matrix.
+    cfg = stamp.get("config") or {}
+    runs = cfg.get("runs") or []
     presets = {(r.get("scenario") or {}).get("preset") for r in runs}
     if len(presets) != 1 or None in presets:
         raise ConfigError(
@@ -563,15 +591,35 @@ def _gap_study(folder: Path, stamp: dict[str, Any]) -> tuple[str, dict[str, Any]
             f"{sorted(map(str, presets))}"
         )
     (preset,) = presets
+
+    def listed(key: str, of: str = "plant") -> str:
+        got = {str(r[of][key]) if of else str(r[key]) for r in runs}
+        return ",".join(sorted(got, key=lambda v: (len(v), v)))
+
+    command = (
+        f"vaisdc-mj gap --close --scenario {preset} --controllers {listed('controller', '')} "
+        f"--segments {listed('segments')} --base {listed('base')} --tissue {listed('tissue')}"
+    )
+    if cfg.get("transfer"):
+        doc = json.loads(_study_file(folder, "transfer.json").read_text())
+        return {f"transfer_{preset}_all.json": {**doc, "command": f"{command} --transfer"}}
     rows = json.loads(_study_file(folder, "gap.json").read_text())
-    return f"gap_segments_{preset}.json", {"scenario": preset, "rows": rows}
+    return {f"gap_segments_{preset}.json": {"scenario": preset, "rows": rows, "command": command}}
 
 
-def _linearize_study(folder: Path, stamp: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+def _linearize_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, Any]]:
     # A `linearize` output: poles, gains and closed loops per force.
     doc = json.loads(_study_file(folder, "linearize.json").read_text())
     segments = ((doc.get("config") or {}).get("plant") or {}).get("segments")
-    return f"linearize_N{segments}.json", doc
+    return {f"linearize_N{segments}.json": doc}
+
+
+def _identify_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    # An `identify --order auto` output: every order's holdout residual, per rung.
+    doc = json.loads(_study_file(folder, "order.json").read_text())
+    plant = (stamp.get("config") or {}).get("plant") or {}
+    tissue = plant.get("tissue") or "axial"
+    return {f"identify_order_{tissue}.json": {**doc, "tissue": tissue, "plant": plant}}
 
 
 def _study_file(folder: Path, name: str) -> Path:
@@ -582,14 +630,15 @@ def _study_file(folder: Path, name: str) -> Path:
 
 
 #: The study commands whose outputs the docs take in (`collect`), by the command's name.
-STUDIES: dict[str, Callable[[Path, dict[str, Any]], tuple[str, dict[str, Any]]]] = {
+STUDIES: dict[str, Callable[[Path, dict[str, Any]], dict[str, dict[str, Any]]]] = {
     "gap": _gap_study,
     "linearize": _linearize_study,
+    "identify": _identify_study,
 }
 
 
-def _study(folder: Path) -> tuple[str, dict[str, Any]]:
-    # A study's output folder: its data file's name and document, stamped.
+def _study(folder: Path) -> dict[str, dict[str, Any]]:
+    # A study's output folder: its data files' names and documents, stamped.
     stamp = json.loads(_study_file(folder, "provenance.json").read_text())
     command = stamp.get("command")
     if command not in STUDIES:
@@ -597,8 +646,9 @@ def _study(folder: Path) -> tuple[str, dict[str, Any]]:
             f"--study {str(folder)!r} is the output of {command!r}; expected one of: "
             f"{', '.join(STUDIES)}"
         )
-    name, doc = STUDIES[command](Path(folder), stamp)
-    return name, {**doc, "code": stamp["code"], "versions": stamp["versions"]}
+    found = STUDIES[command](Path(folder), stamp)
+    stamped = {"code": stamp["code"], "versions": stamp["versions"]}
+    return {n: {**d, **stamped} for n, d in found.items()}
 
 
 def collect(
@@ -613,13 +663,15 @@ def collect(
     A bench record goes to ``bench_WHAT.json`` (``WHAT`` its ``benchmark``); a main job's
     files (`REPORT_FILES`) go under their names, stamped with the job's provenance; a
     study's output (`STUDIES`: a ``gap --close`` over N goes to
-    ``gap_segments_SCENARIO.json``, a ``linearize`` to ``linearize_NSEGMENTS.json``).
+    ``gap_segments_SCENARIO.json``, with ``--transfer`` to ``transfer_SCENARIO_all.json``,
+    a ``linearize`` to ``linearize_NSEGMENTS.json``, an ``identify --order auto`` to
+    ``identify_order_RUNG.json``).
     """
     data_dir = Path(data_dir)
     docs: dict[Path, dict[str, Any]] = {}
     for folder in studies:
-        name, doc = _study(folder)
-        docs[data_dir / name] = doc
+        for name, doc in _study(folder).items():
+            docs[data_dir / name] = doc
     for bench in benches:
         try:
             doc = json.loads(Path(bench).read_text())
