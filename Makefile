@@ -110,10 +110,12 @@ bench-sim: venv
 
 # The docs' marked figures from today's code: the main job, the studies behind the
 # findings' other tables (the gap over N on both scenarios, the transfer over five
-# plants, the linearisation, the model orders; about 2 min) and the mpc, sim and eval
+# plants, the linearisation, the model orders, the envelopes; about 4 min) and the mpc, sim and eval
 # benches (about 15 min in all), their JSON taken into docs/data, every block rewritten
 # (tests/studies/test_docgen.py holds them).
 GAP_N := --close --controllers lqr,mpc --segments 1,5,10,20 --base clamped --tissue axial
+DOC_STUDIES := runout linear transfer linearize id-axial id-fixed env-paper env-mujoco \
+	$(foreach s,linear runout,$(foreach o,4 5 8,order-$(s)-$(o)))
 docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj report --out results/report
 	rm -rf results/docs-gap  # (fresh: a gap study resumes by config)
@@ -129,8 +131,15 @@ docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj identify --segments 10 --order auto --out results/docs-gap/id-axial
 	$(VENV)/bin/vaisdc-mj identify --segments 10 --tissue fixed --order auto \
 		--out results/docs-gap/id-fixed
-	$(VENV)/bin/vaisdc-mj docs --report results/report \
-		$(foreach s,runout linear transfer linearize id-axial id-fixed,--study results/docs-gap/$(s)) \
+	for s in linear runout; do for o in 4 5 8; do $(VENV)/bin/vaisdc-mj gap --close \
+		--scenario $$s --controllers lqr --segments 10 --tissue fixed,axial --order $$o \
+		--out results/docs-gap/order-$$s-$$o || exit 1; done; done
+	$(VENV)/bin/vaisdc-mj envelope --controllers pid,lqr,mpc --plant paper \
+		--out results/docs-gap/env-paper
+	$(VENV)/bin/vaisdc-mj envelope --controllers lqr,mpc --plant mujoco --segments 10 \
+		--base clamped --design-model results/docs-gap/id-axial/design_model.json --seeds 4 \
+		--out results/docs-gap/env-mujoco
+	$(VENV)/bin/vaisdc-mj docs --report results/report $(foreach s,$(DOC_STUDIES),--study results/docs-gap/$(s)) \
 		--bench results/bench/mpc.json --bench results/bench/sim.json \
 		--bench results/bench/eval.json
 

@@ -103,12 +103,12 @@ def test_collect_takes_a_main_job_and_benches_in_and_refuses_others(tmp_path):
     prov["config"]["runs"] = runs[:1]
     (gap / "provenance.json").write_text(json.dumps(prov))
     (out,) = collect(fresh, studies=(gap,))
-    assert out.name == "gap_segments_runout.json"
+    assert out.name == "gap_runout_order4.json"  # one chain: a closure at a model order
     doc = json.loads(out.read_text())
     assert doc["scenario"] == "runout"
     assert doc["command"] == (
         "vaisdc-mj gap --close --scenario runout --controllers lqr --segments 10 "
-        "--base clamped --tissue axial"
+        "--base clamped --tissue axial --order 4"
     )
 
 

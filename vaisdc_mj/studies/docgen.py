@@ -425,6 +425,70 @@ def _orders(data: dict[str, Any]) -> str:
     return "\n".join(out + ["", _stamp(parts[0], command)])
 
 
+def _envelope(data: dict[str, Any]) -> str:
+    # The stability envelopes: the study's own table, without its heading.
+    from vaisdc_mj.studies.analyses.envelope import envelope_markdown
+
+    cfg, env = data["config"], data["envelopes"]
+    ordered = {c: env[c] for c in cfg["controllers"] if c in env}  # (the command's order)
+    md = envelope_markdown(ordered, data["plant"]).strip().split("\n")
+    table = [ln for ln in md if ln.startswith("|")]
+    names = ",".join(cfg["controllers"])
+    command = f"vaisdc-mj envelope --controllers {names} --plant {cfg['plant']}"
+    ps = cfg.get("plant_settings") or {}
+    if cfg["plant"] == "mujoco":
+        command += f" --segments {ps.get('segments')} --base {ps.get('base')}"
+    if cfg.get("design_model"):
+        command += " --design-model (identify's model)"
+    if cfg.get("seeds"):
+        command += f" --seeds {cfg['seeds']}"
+    return "\n".join(table + ["", _stamp(data, command)])
+
+
+def _order_closure(data: dict[str, Any]) -> str:
+    # The closure with each model order: the redesigned LQR's IAE per scenario and rung
+    # against the oracle's; "no design" where the order's model gives none (its error).
+    cells: dict[tuple[str, str], dict[str, str]] = {}
+    oracle: dict[tuple[str, str], float] = {}
+    orders = []
+    for doc in data["parts"].values():
+        order = doc["order"]
+        orders.append(order) if order not in orders else None
+        for r in doc["rows"]:
+            if r["controller"] != "lqr":
+                continue
+            key = (doc["scenario"], r["variant"]["tissue"])
+            if "error" in r:
+                why = "no stabilising Riccati solution" in r["error"]
+                text = "no design" + (" (no stabilising Riccati solution)" if why else "")
+                cells.setdefault(key, {})[order] = text
+            elif r["design"] == "identified":
+                cells.setdefault(key, {})[order] = r["iae_mujoco"]
+                if (r.get("oracle") or {}).get("iae") is not None:
+                    oracle[key] = r["oracle"]["iae"]
+    orders.sort(key=int)
+    out = [
+        "| scenario, rung | " + " | ".join(f"order {o}" for o in orders) + " | oracle |",
+        "|---|" + "---|" * (len(orders) + 1),
+    ]
+    for key in sorted(cells):
+        got = cells[key]
+        iaes = [v for v in got.values() if isinstance(v, float)]
+        best = min(iaes) if iaes else None
+        row = []
+        for o in orders:
+            v = got.get(o, "n/a")
+            if isinstance(v, float):
+                v = f"**{v:.4g}**" if v == best else f"{v:.4g}"
+            row.append(v)
+        o_iae = oracle.get(key)
+        row.append("n/a" if o_iae is None else f"{o_iae:.4g}")
+        out.append(f"| {key[0]}, {key[1]} | " + " | ".join(row) + " |")
+    first = next(iter(data["parts"].values()))
+    command = first["command"].rsplit(" --order", 1)[0] + " --order N"
+    return "\n".join(out + ["", _stamp(data, command.replace(first["scenario"], "S"))])
+
+
 def _gap_command(data: dict[str, Any]) -> str:
     return data["command"]
 
@@ -508,6 +572,8 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "gap-oracle": _gap_oracle,
     "linearize": _linearize,
     "orders": _orders,
+    "envelope": _envelope,
+    "order-closure": _order_closure,
 }
 
 
@@ -594,7 +660,9 @@ def _gap_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, Any]]
 
     def listed(key: str, of: str = "plant") -> str:
         got = {str(r[of][key]) if of else str(r[key]) for r in runs}
-        return ",".join(sorted(got, key=lambda v: (len(v), v)))
+        return ",".join(
+            sorted(got, key=lambda v: (not v.isdigit(), int(v) if v.isdigit() else 0, v))
+        )
 
     command = (
         f"vaisdc-mj gap --close --scenario {preset} --controllers {listed('controller', '')} "
@@ -604,7 +672,12 @@ def _gap_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, Any]]
         doc = json.loads(_study_file(folder, "transfer.json").read_text())
         return {f"transfer_{preset}_all.json": {**doc, "command": f"{command} --transfer"}}
     rows = json.loads(_study_file(folder, "gap.json").read_text())
-    return {f"gap_segments_{preset}.json": {"scenario": preset, "rows": rows, "command": command}}
+    order = str(cfg.get("order", "4"))
+    doc = {"scenario": preset, "rows": rows, "order": order}
+    if len({r["plant"]["segments"] for r in runs}) > 1:  # the gap over N
+        return {f"gap_segments_{preset}.json": {**doc, "command": command}}
+    # one chain, its rungs: a closure with the redesign's model order
+    return {f"gap_{preset}_order{order}.json": {**doc, "command": f"{command} --order {order}"}}
 
 
 def _linearize_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -622,6 +695,18 @@ def _identify_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, 
     return {f"identify_order_{tissue}.json": {**doc, "tissue": tissue, "plant": plant}}
 
 
+def _envelope_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    # An `envelope` output: each controller's limits, on one plant.
+    doc = json.loads(_study_file(folder, "envelope.json").read_text())
+    cfg = doc.get("config") or {}
+    name = str(cfg.get("plant", "plant"))
+    if cfg.get("plant") == "mujoco":
+        name += f"_N{(cfg.get('plant_settings') or {}).get('segments')}"
+    if cfg.get("seeds"):
+        name += f"_seeds{cfg['seeds']}"
+    return {f"envelope_{name}.json": doc}
+
+
 def _study_file(folder: Path, name: str) -> Path:
     path = Path(folder) / name
     if not path.is_file():
@@ -634,6 +719,7 @@ STUDIES: dict[str, Callable[[Path, dict[str, Any]], dict[str, dict[str, Any]]]] 
     "gap": _gap_study,
     "linearize": _linearize_study,
     "identify": _identify_study,
+    "envelope": _envelope_study,
 }
 
 

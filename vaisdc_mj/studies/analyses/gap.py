@@ -768,6 +768,7 @@ class GapRequest:
             "transfer": self.transfer,
             "bound": self.bound,
             "preview": list(self.preview),
+            "order": str(self.order),
         }
 
 
