@@ -114,7 +114,7 @@ bench-sim: venv
 # benches (about 15 min in all), their JSON taken into docs/data, every block rewritten
 # (tests/studies/test_docgen.py holds them).
 GAP_N := --close --controllers lqr,mpc --segments 1,5,10,20 --base clamped --tissue axial
-DOC_STUDIES := runout linear transfer linearize id-axial id-fixed env-paper env-mujoco \
+DOC_STUDIES := runout linear transfer linearize id-axial id-fixed env-paper env-mujoco sensing \
 	$(foreach s,linear runout,$(foreach o,4 5 8,order-$(s)-$(o)))
 docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj report --out results/report
@@ -134,6 +134,11 @@ docs: venv system-deps
 	for s in linear runout; do for o in 4 5 8; do $(VENV)/bin/vaisdc-mj gap --close \
 		--scenario $$s --controllers lqr --segments 10 --tissue fixed,axial --order $$o \
 		--out results/docs-gap/order-$$s-$$o || exit 1; done; done
+	$(VENV)/bin/vaisdc-mj linearize --segments 10 --forces 0.25,6 --grid 41 --save-model \
+		--out results/docs-gap/lin-oracle
+	$(VENV)/bin/vaisdc-mj sensing --segments 10 --design-model \
+		results/docs-gap/id-axial/design_model.json \
+		--oracle results/docs-gap/lin-oracle/full_state_model.json --out results/docs-gap/sensing
 	$(VENV)/bin/vaisdc-mj envelope --controllers pid,lqr,mpc --plant paper \
 		--out results/docs-gap/env-paper
 	$(VENV)/bin/vaisdc-mj envelope --controllers lqr,mpc --plant mujoco --segments 10 \

@@ -489,6 +489,30 @@ def _order_closure(data: dict[str, Any]) -> str:
     return "\n".join(out + ["", _stamp(data, command.replace(first["scenario"], "S"))])
 
 
+def _sensing(data: dict[str, Any]) -> str:
+    # The estimation gap per design and sensor set (the study's IAE columns).
+    from vaisdc_mj.sim.stats import iqm_text
+
+    out = [
+        "| design | sensing | IAE IQM [95% CI] | over full state | unstable |",
+        "|---|---|---|---|---|",
+    ]
+    for r in data["rows"]:
+        cell = f"failed ({r['failed']})" if r["iae"] is None else iqm_text(r["iae"])
+        over = r.get("over_full_state")
+        out.append(
+            f"| {r['design']} | {r['sensing']} | {cell} | "
+            f"{'' if over is None else format(over, '.3f')} | {r['unstable']} of {r['runs']} |"
+        )
+    cfg = data.get("config") or {}
+    command = (
+        f"vaisdc-mj sensing --segments {(cfg.get('plant') or {}).get('segments')} "
+        "--design-model (identify's model)"
+        + (" --oracle (linearize --save-model's)" if cfg.get("oracle") else "")
+    )
+    return "\n".join(out + ["", _stamp(data, command)])
+
+
 def _gap_command(data: dict[str, Any]) -> str:
     return data["command"]
 
@@ -574,6 +598,7 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "orders": _orders,
     "envelope": _envelope,
     "order-closure": _order_closure,
+    "sensing": _sensing,
 }
 
 
@@ -707,6 +732,15 @@ def _envelope_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, 
     return {f"envelope_{name}.json": doc}
 
 
+def _sensing_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    # A `sensing` output: the estimation gap per design and sensor set.
+    doc = json.loads(_study_file(folder, "sensing.json").read_text())
+    cfg = stamp.get("config") or {}
+    segs = (cfg.get("plant") or {}).get("segments")
+    oracle = "_oracle" if cfg.get("oracle") else ""
+    return {f"sensing_N{segs}{oracle}.json": {**doc, "config": cfg}}
+
+
 def _study_file(folder: Path, name: str) -> Path:
     path = Path(folder) / name
     if not path.is_file():
@@ -720,6 +754,7 @@ STUDIES: dict[str, Callable[[Path, dict[str, Any]], dict[str, dict[str, Any]]]] 
     "linearize": _linearize_study,
     "identify": _identify_study,
     "envelope": _envelope_study,
+    "sensing": _sensing_study,
 }
 
 
