@@ -513,6 +513,40 @@ def _sensing(data: dict[str, Any]) -> str:
     return "\n".join(out + ["", _stamp(data, command)])
 
 
+def _filter_consistency(data: dict[str, Any]) -> str:
+    # Is the redesigned LQG's filter consistent on the plant, with the noise assumed and
+    # with the noise identified per sensor set (the main job's sensing stage)?
+    got: dict[str, dict[str, dict]] = {}
+    for r in data["rows"]:
+        if r["design"] == "redesigned" and not r["sensing"].startswith("full"):
+            got.setdefault(r["sensing"], {})[r.get("noise") or "assumed"] = r
+    fitted = {
+        ", ".join(f["sensors"]): f for f in data.get("identified_noise", {}).get("redesigned", [])
+    }
+
+    def worst(c: dict | None) -> str:
+        return "n/a" if not c else f"{max(c['lag1_autocorrelation'], key=abs):+.3f}"
+
+    out = [
+        "| redesigned LQG | NIS mean, assumed [band] | identified (q, r) | lag-1 worst, assumed "
+        "/ identified |",
+        "|---|---|---|---|",
+    ]
+    for sensing, by in got.items():
+        a = (by.get("assumed") or {}).get("consistency")
+        i = (by.get("identified") or {}).get("consistency")
+        f = fitted.get(sensing)
+        band = "" if not a else "[{:.3g}, {:.3g}]".format(*a["nis_mean_band95"])
+        cell_a = "n/a" if not a else f"{a['nis_mean']:.3g} {band}"
+        cell_i = (
+            "n/a"
+            if not i
+            else f"{i['nis_mean']:.3g}" + (f" ({f['q']:.3g}, {f['r']:.3g})" if f else "")
+        )
+        out.append(f"| {sensing} | {cell_a} | {cell_i} | {worst(a)} / {worst(i)} |")
+    return "\n".join(out + ["", _stamp(data, "vaisdc-mj report, sensing stage")])
+
+
 def _gap_command(data: dict[str, Any]) -> str:
     return data["command"]
 
@@ -599,6 +633,7 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "envelope": _envelope,
     "order-closure": _order_closure,
     "sensing": _sensing,
+    "filter-consistency": _filter_consistency,
 }
 
 
@@ -668,6 +703,7 @@ REPORT_FILES: dict[str, tuple[str, str | None]] = {
     "gap_linear.json": ("gap/linear/gap.json", "rows"),
     "randomized.json": ("randomized.json", None),  # (None: the record itself)
     "transfer_runout.json": ("gap/runout/transfer.json", None),
+    "sensing_report.json": ("sensing/sensing.json", None),
 }
 
 
