@@ -113,8 +113,10 @@ bench-sim: venv
 # plants, the linearisation, the model orders, the envelopes; about 4 min) and the mpc, sim and eval
 # benches (about 15 min in all), their JSON taken into docs/data, every block rewritten
 # (tests/studies/test_docgen.py holds them).
+FILTERS := lqr,lqg,lqg-encoder,mpc-kf
 GAP_N := --close --controllers lqr,mpc --segments 1,5,10,20 --base clamped --tissue axial
 DOC_STUDIES := runout linear transfer linearize id-axial id-fixed env-paper env-mujoco sensing \
+	cmp-paper cmp-noisy cmp-mujoco \
 	$(foreach s,linear runout,$(foreach o,4 5 8,order-$(s)-$(o)))
 docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj report --out results/report
@@ -139,6 +141,13 @@ docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj sensing --segments 10 --design-model \
 		results/docs-gap/id-axial/design_model.json \
 		--oracle results/docs-gap/lin-oracle/full_state_model.json --out results/docs-gap/sensing
+	$(VENV)/bin/vaisdc-mj compare --scenario runout --controllers $(FILTERS) --no-figures \
+		--out results/docs-gap/cmp-paper
+	$(VENV)/bin/vaisdc-mj compare --config examples/noisy_runout.toml --seed 3 \
+		--controllers $(FILTERS) --no-figures --out results/docs-gap/cmp-noisy
+	$(VENV)/bin/vaisdc-mj compare --scenario runout --plant mujoco --segments 10 \
+		--design-model results/docs-gap/id-axial/design_model.json --controllers $(FILTERS) \
+		--no-figures --out results/docs-gap/cmp-mujoco
 	$(VENV)/bin/vaisdc-mj envelope --controllers pid,lqr,mpc --plant paper \
 		--out results/docs-gap/env-paper
 	$(VENV)/bin/vaisdc-mj envelope --controllers lqr,mpc --plant mujoco --segments 10 \

@@ -198,7 +198,10 @@ STUDY_FLOORS = (
     ("runs", ("vaisdc_mj.studies.runs",)),
     ("vae", ("vaisdc_mj.studies.vae",)),
     ("analyses", ("vaisdc_mj.studies.analyses",)),
-    ("report", ("vaisdc_mj.studies.report", "vaisdc_mj.studies.docgen")),
+    (
+        "report",
+        ("vaisdc_mj.studies.report", "vaisdc_mj.studies.docgen", "vaisdc_mj.studies.docblocks"),
+    ),
 )
 
 
