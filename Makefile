@@ -114,9 +114,10 @@ bench-sim: venv
 # benches (about 15 min in all), their JSON taken into docs/data, every block rewritten
 # (tests/studies/test_docgen.py holds them).
 FILTERS := lqr,lqg,lqg-encoder,mpc-kf
+SENSOR_MODELS := $(basename $(notdir $(wildcard examples/sensor_models/*.toml)))
 GAP_N := --close --controllers lqr,mpc --segments 1,5,10,20 --base clamped --tissue axial
 DOC_STUDIES := runout linear transfer linearize id-axial id-fixed env-paper env-mujoco sensing \
-	cmp-paper cmp-noisy cmp-mujoco \
+	cmp-paper cmp-noisy cmp-mujoco $(foreach m,$(SENSOR_MODELS),sm-$(m)) \
 	$(foreach s,linear runout,$(foreach o,4 5 8,order-$(s)-$(o)))
 docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj report --out results/report
@@ -148,6 +149,10 @@ docs: venv system-deps
 	$(VENV)/bin/vaisdc-mj compare --scenario runout --plant mujoco --segments 10 \
 		--design-model results/docs-gap/id-axial/design_model.json --controllers $(FILTERS) \
 		--no-figures --out results/docs-gap/cmp-mujoco
+	for m in $(SENSOR_MODELS); do $(VENV)/bin/vaisdc-mj compare \
+		--config examples/sensor_models/$$m.toml --plant mujoco --segments 10 --controllers lqg \
+		--sensors encoder,base-moment --design-model results/docs-gap/id-axial/design_model.json \
+		--no-figures --out results/docs-gap/sm-$$m || exit 1; done
 	$(VENV)/bin/vaisdc-mj envelope --controllers pid,lqr,mpc --plant paper \
 		--out results/docs-gap/env-paper
 	$(VENV)/bin/vaisdc-mj envelope --controllers lqr,mpc --plant mujoco --segments 10 \

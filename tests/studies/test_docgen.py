@@ -125,3 +125,21 @@ def test_a_study_the_docs_do_not_use_is_refused(tmp_path):
     (tmp_path / "provenance.json").write_text(json.dumps({"command": "sweep"}))
     with pytest.raises(ConfigError, match="the output of 'sweep'; expected one of: gap"):
         collect(tmp_path / "data", studies=(tmp_path,))
+
+
+def test_a_compare_run_is_named_by_its_plant_noise_and_sensor_model(tmp_path):
+    (tmp_path / "metrics.json").write_text(json.dumps({"controllers": {}}))
+    cfg = {
+        "plant": "mujoco",
+        "plant_settings": {"segments": 10},
+        "controllers": ["lqg"],
+        "controller_settings": {"lqg": {"kalman": {"sensors": ["encoder", "base-moment"]}}},
+        "scenario": {
+            "sensor_noise": [0.0, 0.0, 0.0, 0.0],
+            "sensors": {"base-moment": {"delay": 2, "bias": 0.0, "rate_hz": None}},
+        },
+    }
+    prov = {"command": "compare", "code": {}, "versions": {}, "config": cfg}
+    (tmp_path / "provenance.json").write_text(json.dumps(prov))
+    (out,) = collect(tmp_path / "data", studies=(tmp_path,))
+    assert out.name == "compare_mujoco_N10_lqg-encoder.base-moment_base-moment-delay2.json"

@@ -573,6 +573,56 @@ def _gap_command(data: dict[str, Any]) -> str:
     return data["command"]
 
 
+#: The sensor-model table's rows: a label and the sensor model(s) of its runs (the
+#: ``compare`` files' suffixes; two runs share a row as "a / b").
+_SENSOR_ROWS = (
+    ("none", ("",)),
+    ("base moment 1 period late (20 ms)", ("_base-moment-delay1",)),
+    ("base moment 2 periods late (40 ms)", ("_base-moment-delay2",)),
+    (
+        "base moment at 25 Hz / 12.5 Hz (held; the filter corrects with fresh samples only)",
+        ("_base-moment-rate_hz25", "_base-moment-rate_hz12.5"),
+    ),
+    (
+        "base moment quantised to 1 / 10 mN m",
+        ("_base-moment-quantum0.001", "_base-moment-quantum0.01"),
+    ),
+    ("base moment biased by 10 mN m", ("_base-moment-bias0.01",)),
+    ("base moment noise 10 mN m", ("_base-moment-std0.01",)),
+    ("encoder 3 periods late / at 12.5 Hz", ("_encoder-delay3", "_encoder-rate_hz12.5")),
+)
+
+
+def _sensor_models(data: dict[str, Any]) -> str:
+    # The LQG reading the encoder and the base moment, one sensor model at a time.
+    runs = {}
+    for name, doc in data["parts"].items():
+        suffix = name.removeprefix("compare_mujoco_N10_lqg-encoder.base-moment")
+        suffix = suffix.removesuffix(".json")
+        runs[suffix] = doc["controllers"]["lqg"]
+    out = ["| sensor model | IAE | settling | stable |", "|---|---|---|---|"]
+    for label, keys in _SENSOR_ROWS:
+        got = [runs.get(k) for k in keys]
+        if any(g is None for g in got):
+            out.append(f"| {label} | n/a | n/a | n/a |")
+            continue
+        iae = " / ".join(f"{g['iae']:.4g}" for g in got)
+        settle = [
+            "never" if g["settling_time"] is None else f"{g['settling_time']:.2f}" for g in got
+        ]
+        unit = "" if all(x == "never" for x in settle) else " s"
+        settling = (settle[0] if len(set(settle)) == 1 else " / ".join(settle)) + unit
+        stable = "yes" if all(g["stable"] for g in got) else "**no**"
+        out.append(f"| {label} | {iae} | {settling} | {stable} |")
+    first = next(iter(data["parts"].values()))
+    command = (
+        "vaisdc-mj compare --config examples/sensor_models/NAME.toml --plant mujoco "
+        "--segments 10 --controllers lqg --sensors encoder,base-moment --design-model "
+        "(identify's model)"
+    )
+    return "\n".join(out + ["", _stamp(first, command)])
+
+
 #: The MPC bench's rows: its result key, the row's label, and whether it has iterations.
 _MPC_ROWS = (
     (
@@ -657,4 +707,5 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "sensing": _sensing,
     "filter-consistency": _filter_consistency,
     "filters": _filters,
+    "sensor-models": _sensor_models,
 }

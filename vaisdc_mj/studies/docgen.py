@@ -181,9 +181,20 @@ def _compare_study(folder: Path, stamp: dict[str, Any]) -> dict[str, dict[str, A
     name = str(cfg.get("plant"))
     if cfg.get("plant") == "mujoco":
         name += f"_N{(cfg.get('plant_settings') or {}).get('segments')}"
-    noise = (cfg.get("scenario") or {}).get("sensor_noise") or []
-    if any(noise):
+    sc = cfg.get("scenario") or {}
+    if any(sc.get("sensor_noise") or []):
         name += "_noisy"
+    ctrls = cfg.get("controllers") or []
+    if len(ctrls) == 1:  # one controller: it and, for an estimating one, what it reads
+        sensors = (
+            ((cfg.get("controller_settings") or {}).get(ctrls[0]) or {}).get("kalman") or {}
+        ).get("sensors")
+        name += f"_{ctrls[0]}" + (f"-{'.'.join(sensors)}" if sensors else "")
+    # A sensor model in the scenario names itself: channel, setting and value.
+    for channel, model in sorted((sc.get("sensors") or {}).items()):
+        for key, value in sorted(model.items()):
+            if value not in (None, 0, 0.0):
+                name += f"_{channel}-{key}{value:g}"
     return {f"compare_{name}.json": {**doc, "config": cfg}}
 
 
