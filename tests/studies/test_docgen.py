@@ -67,9 +67,12 @@ def test_a_claim_that_moves_in_the_main_jobs_json_moves_its_cell(tmp_path):
 
 def test_collect_takes_a_main_job_and_benches_in_and_refuses_others(tmp_path):
     report = tmp_path / "report"
+    sources: dict[str, dict] = {}  # (one file may feed several: the claims and the VAE's)
     for src, key in REPORT_FILES.values():
+        sources.setdefault(src, {"cells": []}).update({key: [1]} if key else {})
+    for src, doc in sources.items():
         (report / src).parent.mkdir(parents=True, exist_ok=True)
-        (report / src).write_text(json.dumps({key: [1]} if key else {"cells": []}))
+        (report / src).write_text(json.dumps(doc))
     (report / "provenance.json").write_text(
         json.dumps({"code": {"commit": "abc1234"}, "versions": {"mujoco": "4.1.0"}})
     )

@@ -623,6 +623,58 @@ def _sensor_models(data: dict[str, Any]) -> str:
     return "\n".join(out + ["", _stamp(first, command)])
 
 
+def _vae_claims(data: dict[str, Any]) -> str:
+    # The VAE-MPC variants against the MPC on both scenarios (the main job's claims stage),
+    # and the decoder's at-bound prediction (the paper's Table 2).
+    vae = data["vae"]
+    by: dict[str, dict[str, dict]] = {}
+    for c in vae["claims"]:
+        by.setdefault(c["variant"], {})[c["scenario"]] = c
+
+    def pair(v: dict[str, dict], key: str, fmt: str = ".3f") -> str:
+        got = [v.get(sc, {}).get(key) for sc in ("linear", "runout")]
+        return " / ".join("n/a" if g is None else format(g, fmt) for g in got)
+
+    def holding(c: dict | None) -> str:
+        if c is None:
+            return "n/a"
+        ok = [k for k in ("energy", "accuracy", "computation") if c[f"{k}_verdict"] == "holds"]
+        return ", ".join(ok) or "none"
+
+    out = [
+        "| variant (linear / runout) | energy / MPC | IAE / MPC | step time / MPC shifted | "
+        "iterations / MPC cold | the paper's claims that hold |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, v in by.items():
+        its = pair(v, "iterations_ratio_vs_cold", ".2f")
+        if all(v.get(sc, {}).get("iterations_ratio_vs_cold") == 0 for sc in v):
+            its = "no QP"
+        claims = " / ".join(holding(v.get(sc)) for sc in ("linear", "runout"))
+        out.append(
+            f"| {name} | {pair(v, 'energy_ratio')} | {pair(v, 'iae_ratio')} | "
+            f"{pair(v, 'step_time_ratio_vs_shifted', '.2f')} | {its} | {claims} |"
+        )
+    t2 = vae.get("table2") or {}
+    if t2:
+        mlp = t2.get("mlp") or {}
+        out += [
+            "",
+            f"The decoder's at-bound prediction per input on the validation set ({t2['steps']} "
+            f"steps; the paper's Table 2): accuracy {t2['accuracy']:.3f}, precision "
+            f"{t2['precision']:.3f}, recall {t2['recall']:.3f}, RMSE {t2['rmse']:.3g} N, "
+            f"R^2 {t2['r2']:.3f}"
+            + (
+                f"; the MLP: accuracy {mlp['accuracy']:.3f}, precision {mlp['precision']:.3f}, "
+                f"recall {mlp['recall']:.3f}, RMSE {mlp['rmse']:.3g} N, R^2 {mlp['r2']:.3f}"
+                if mlp
+                else ""
+            )
+            + ".",
+        ]
+    return "\n".join(out + ["", _stamp(data, "vaisdc-mj report, claims stage")])
+
+
 #: The MPC bench's rows: its result key, the row's label, and whether it has iterations.
 _MPC_ROWS = (
     (
@@ -708,4 +760,5 @@ BLOCKS: dict[str, Callable[[dict[str, Any]], str]] = {
     "filter-consistency": _filter_consistency,
     "filters": _filters,
     "sensor-models": _sensor_models,
+    "vae-claims": _vae_claims,
 }

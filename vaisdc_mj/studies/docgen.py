@@ -97,6 +97,7 @@ def regenerate(docs: Path, data_dir: Path) -> list[str]:
 REPORT_FILES: dict[str, tuple[str, str | None]] = {
     "gap_runout.json": ("gap/runout/gap.json", "rows"),
     "claims.json": ("claims/claims.json", "claims"),
+    "vae_claims.json": ("claims/claims.json", "vae"),
     "gap_linear.json": ("gap/linear/gap.json", "rows"),
     "randomized.json": ("randomized.json", None),  # (None: the record itself)
     "transfer_runout.json": ("gap/runout/transfer.json", None),
