@@ -316,7 +316,7 @@ def _gap_segments(data: dict[str, Any]) -> str:
         out.append(f"| {c.upper()}, redesigned IAE (gap closed) | " + " | ".join(cells) + " |")
     ref = {r["iae_paper_plant"] for r in data["rows"] if "iae_paper_plant" in r}
     note = f"Paper plant IAE {min(ref):.4g}. " if ref else ""
-    return "\n".join(out + ["", note + _stamp(data, _gap_command(data))])
+    return "\n".join(out + ["", note + _stamp(data, data["command"])])
 
 
 def _gap_oracle(data: dict[str, Any]) -> str:
@@ -342,7 +342,7 @@ def _gap_oracle(data: dict[str, Any]) -> str:
         "| redesigned LQR / oracle IAE | " + " | ".join(pair) + " |",
         "| remaining against the oracle | " + " | ".join(left) + " |",
     ]
-    return "\n".join(out + ["", _stamp(data, _gap_command(data))])
+    return "\n".join(out + ["", _stamp(data, data["command"])])
 
 
 def _poles(pairs: list[list[float]]) -> str:
@@ -435,7 +435,8 @@ def _order_closure(data: dict[str, Any]) -> str:
     orders = []
     for doc in data["parts"].values():
         order = doc["order"]
-        orders.append(order) if order not in orders else None
+        if order not in orders:
+            orders.append(order)
         for r in doc["rows"]:
             if r["controller"] != "lqr":
                 continue
@@ -533,10 +534,11 @@ def _filters(data: dict[str, Any]) -> str:
     # The estimating controllers' IAE on the paper plant without and with sensor noise and
     # on the clamped chain designed on its identified model (three `compare` runs).
     docs = list(data["parts"].values())
-    heads = []
+    heads, noise = [], []
     for d in docs:
         cfg = d["config"]
         sc = cfg.get("scenario") or {}
+        noise.append(list(sc.get("sensor_noise") or [0.0] * 4))
         if cfg.get("plant") == "mujoco":
             n = (cfg.get("plant_settings") or {}).get("segments")
             heads.append(f"N = {n} clamped chain, identified model, no noise")
@@ -556,21 +558,17 @@ def _filters(data: dict[str, Any]) -> str:
     out = ["| controller | " + " | ".join(heads) + " |", "|---|" + "---|" * len(docs)]
     for c in docs[0]["config"]["controllers"]:
         cells = []
-        for d, h in zip(docs, heads, strict=True):
+        for d, std in zip(docs, noise, strict=True):
             m = d["controllers"][c]
             cell = f"{m['iae']:.4g}"
-            if "noise (" in h and c == "lqr":
+            if any(std) and c == "lqr" and not any(std[2:]):  # (the full state's rates)
                 cell += " (its rates noise-free)"
-            if "noise (" in h and c == "lqg-encoder" and "lqg" in d["controllers"]:
+            if any(std) and c == "lqg-encoder" and "lqg" in d["controllers"]:
                 tv = d["controllers"]["lqg"]["input_tv"]
                 cell += f" (input TV {m['input_tv']:.0f} N against {tv:.0f})"
             cells.append(cell)
         out.append(f"| {label.get(c, c)} | " + " | ".join(cells) + " |")
     return "\n".join(out + ["", _stamp(docs[0], "vaisdc-mj compare --scenario runout")])
-
-
-def _gap_command(data: dict[str, Any]) -> str:
-    return data["command"]
 
 
 #: The sensor-model table's rows: a label and the sensor model(s) of its runs (the
